@@ -1,0 +1,338 @@
+"""Every setting of the hyperstable controller, validated at construction.
+
+The settings follow ``ALGORITHM.md`` (the project's reading of the paper).  Two
+presets make the choice of safeguards visible:
+
+``ControllerConfig.paper(n)``
+    The paper's section-5 numbers with the minimum of safeguards that lets the
+    algorithm run at all: projection of ``a_hat``/``b_hat`` (without it ``b_hat``
+    crosses zero within ten samples and the gain explodes), a bounded
+    covariance, and limits far outside the working range.  The network output is
+    the paper's plain sigmoid.
+
+``ControllerConfig.default(n)``
+    The tuned default: forgetting 0.995, SPR margin ``delta = 1`` (which makes
+    the proportional term the one-step dead-beat gain ``|a|/b``), adaptation rates
+    twenty times the paper's, a bipolar network output bounded by ``f_max``,
+    output limits of +-5 with anti-windup, a small leakage on the adaptive gains
+    and a bound on them.  One set of numbers for every plant: nothing here is
+    tuned to one scenario.
+
+Decisions not covered by ``ALGORITHM.md`` (documented here once):
+
+* ``kp_min``/``kp_max`` bound the proportional gain *in the control direction*:
+  ``sign(b_hat) * kp`` is clipped to ``[kp_min, kp_max]``, so the same bounds serve
+  plants with ``sign_b = -1``.
+* ``k_max`` bounds every adaptive gain ``|k1..k4| <= k_max`` (parameter projection
+  of the gains, Ioannou & Sun section 8.5); leakage alone does not bound them.
+* ``input_max`` is the range the controller accepts for ``r`` and ``y``; values
+  beyond it (and NaN/inf) are refused with ``ValueError`` rather than fed to the
+  estimator, where they would overflow.
+* ``hs_pole`` realises the optional filter ``Hs`` of eq. 44 as the first-order
+  low-pass ``Hs(z) = (1 - c) / (1 - c z^-1)``, so ``Hs(1) = 1``; ``c = 0`` is ``Hs = 1``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any
+
+__all__ = ["ControllerConfig", "PER_CHANNEL_FIELDS", "OUTPUT_KINDS"]
+
+#: Network output kinds: ``bipolar`` is ``f_max (2 sigma - 1)``, ``sigmoid`` the
+#: paper's ``f_max sigma`` in ``(0, f_max)``, ``linear`` an unbounded unit whose
+#: value is clipped to ``[-f_max, f_max]`` where it is used.
+OUTPUT_KINDS = ("bipolar", "sigmoid", "linear")
+
+#: Settings that hold one value per channel (tuples of length ``n``).
+PER_CHANNEL_FIELDS = (
+    "a0", "b0", "sign_b", "lam1", "lam2", "lam3", "lam4", "u_min", "u_max",
+)
+
+
+def _meta(description: str, unit: str = "", low: float | None = None,
+          high: float | None = None, low_open: bool = False,
+          high_open: bool = False) -> dict:
+    return {"description": description, "unit": unit, "low": low, "high": high,
+            "low_open": low_open, "high_open": high_open}
+
+
+def _range_text(m: dict) -> str:
+    lo, hi = m["low"], m["high"]
+    left = "(" if m["low_open"] else "["
+    right = ")" if m["high_open"] else "]"
+    lo_s = "-inf" if lo is None else f"{lo:g}"
+    hi_s = "inf" if hi is None else f"{hi:g}"
+    if lo is None:
+        left = "("
+    if hi is None:
+        right = ")"
+    return f"{left}{lo_s}, {hi_s}{right}"
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Settings of :class:`~controller_fmu.core.controller.HyperstableController`.
+
+    Parameters
+    ----------
+    n : int
+        Number of channels (plant inputs = plant outputs).
+    y_lags, u_lags : int
+        Network input lags: ``y(t) .. y(t-y_lags+1)`` and ``u(t-1) .. u(t-u_lags)``
+        of every channel (eq. 26; 2 and 2 give the paper's ``L = 4n``).
+    hidden : int
+        Hidden sigmoid units ``m`` (eq. 30).
+    eta, rho : float
+        Back-propagation learning rates of the weights (eqs. 33-34) and of the
+        thresholds (eqs. 35-36).
+    train_passes : int
+        Back-propagation passes per sample ``S``.
+    weight_init : float
+        Initial weights are uniform in ``+-weight_init / sqrt(fan_in)``.
+    output : str
+        Network output unit, one of :data:`OUTPUT_KINDS`.
+    f_max : float
+        Bound of the network output (and of its training target).
+    forgetting : float
+        RLS forgetting factor ``lam`` (eq. 43 with ``beta1 = lam``).
+    p0 : float
+        Initial covariance ``P = p0 I`` and the value a reset returns to.
+    p_max : float
+        Trace cap of ``P``.
+    hs_pole : float
+        Pole ``c`` of the prediction-error filter ``Hs`` (eq. 44).
+    a0, b0 : tuple of float
+        Initial estimates per channel.
+    a_max : float
+        Projection bound ``|a_hat| <= a_max``.
+    b_min, b_max : float
+        Projection bounds ``b_min <= sign_b * b_hat <= b_max``.
+    sign_b : tuple of int
+        Known control direction per channel, +1 or -1.
+    delta : float
+        SPR margin of eq. 17: ``kp = (|a_hat| - 1 + delta) / b_hat``.
+    kp_min, kp_max : float
+        Bounds of ``sign(b_hat) * kp``.
+    lam1, lam2, lam3, lam4 : tuple of float
+        Adaptation rates of ``k1 .. k4`` per channel (eqs. 18-21).
+    leakage : float
+        Sigma-modification: each adaptive step first scales ``k`` by ``1 - leakage``.
+    dead_zone : float
+        No gain adaptation while ``|e| <= dead_zone``.
+    k_max : float
+        Bound of every adaptive gain.
+    u_min, u_max : tuple of float
+        Output limits per channel.
+    anti_windup : bool
+        Freeze the gains of a channel whose output would be limited.
+    input_max : float
+        Accepted range ``|r|, |y| <= input_max``.
+    seed : int
+        Seed of the generator of the initial network weights.
+
+    Raises
+    ------
+    ValueError
+        Naming the field, the value and the allowed range, for any bad setting.
+
+    References
+    ----------
+    .. [1] ALGORITHM.md of this project (the reading of the paper).
+    .. [2] P. A. Ioannou, J. Sun, *Robust Adaptive Control*, Prentice Hall, 1996.
+    """
+
+    n: int = field(default=2, metadata=_meta("number of channels", "", 1, 64))
+    y_lags: int = field(default=2, metadata=_meta("output lags in the network input", "", 1, 8))
+    u_lags: int = field(default=2, metadata=_meta("input lags in the network input", "", 0, 8))
+    hidden: int = field(default=9, metadata=_meta("hidden units of the network", "", 1, 256))
+    eta: float = field(default=0.05, metadata=_meta("learning rate of the network weights", "", 0, 10))
+    rho: float = field(default=0.05, metadata=_meta("learning rate of the network thresholds", "", 0, 10))
+    train_passes: int = field(default=2, metadata=_meta("back-propagation passes per sample", "", 0, 100))
+    weight_init: float = field(default=0.5, metadata=_meta("scale of the initial weights", "", 0, 10))
+    output: str = field(default="bipolar", metadata=_meta("network output unit: bipolar, sigmoid or linear"))
+    f_max: float = field(default=1.0, metadata=_meta("bound of the network output", "", 0, 1e6, low_open=True))
+    forgetting: float = field(default=0.995, metadata=_meta("RLS forgetting factor", "", 0.5, 1.0))
+    p0: float = field(default=100.0, metadata=_meta("initial RLS covariance", "", 0, 1e12, low_open=True))
+    p_max: float = field(default=1e4, metadata=_meta("trace cap of the RLS covariance", "", 0, 1e15, low_open=True))
+    hs_pole: float = field(default=0.0, metadata=_meta("pole of the prediction-error filter Hs", "", 0, 1, high_open=True))
+    a0: tuple = field(default=0.0, metadata=_meta("initial estimate of a", "", -1e3, 1e3))
+    b0: tuple = field(default=1.0, metadata=_meta("initial estimate of b", "", -1e6, 1e6))
+    a_max: float = field(default=1.5, metadata=_meta("projection bound of |a_hat|", "", 0, 1e3, low_open=True))
+    b_min: float = field(default=0.05, metadata=_meta("lower projection bound of sign_b*b_hat", "", 0, 1e6, low_open=True))
+    b_max: float = field(default=10.0, metadata=_meta("upper projection bound of sign_b*b_hat", "", 0, 1e6, low_open=True))
+    sign_b: tuple = field(default=1, metadata=_meta("known sign of the input gain b (+1 or -1)", "", -1, 1))
+    delta: float = field(default=1.0, metadata=_meta("SPR margin of the proportional gain", "", 0, 100, low_open=True))
+    kp_min: float = field(default=0.0, metadata=_meta("lower bound of sign(b_hat)*kp", "", -1e9, 1e9))
+    kp_max: float = field(default=10.0, metadata=_meta("upper bound of sign(b_hat)*kp", "", -1e9, 1e9))
+    lam1: tuple = field(default=0.166, metadata=_meta("adaptation rate of k1", "", 0, 1e3))
+    lam2: tuple = field(default=0.0022, metadata=_meta("adaptation rate of k2", "", 0, 1e3))
+    lam3: tuple = field(default=0.002, metadata=_meta("adaptation rate of k3", "", 0, 1e3))
+    lam4: tuple = field(default=0.013332, metadata=_meta("adaptation rate of k4", "", 0, 1e3))
+    leakage: float = field(default=0.0, metadata=_meta("sigma-modification leakage of the gains", "", 0, 1, high_open=True))
+    dead_zone: float = field(default=0.0, metadata=_meta("adaptation dead zone on |e|", "", 0, 1e6))
+    k_max: float = field(default=100.0, metadata=_meta("bound of the adaptive gains", "", 0, 1e9, low_open=True))
+    u_min: tuple = field(default=-5.0, metadata=_meta("lower output limit", "", -1e9, 1e9))
+    u_max: tuple = field(default=5.0, metadata=_meta("upper output limit", "", -1e9, 1e9))
+    anti_windup: bool = field(default=True, metadata=_meta("freeze the gains while the output is limited"))
+    input_max: float = field(default=1e6, metadata=_meta("accepted range of |r| and |y|", "", 0, 1e12, low_open=True))
+    seed: int = field(default=0, metadata=_meta("seed of the initial network weights", "", 0, 2**63 - 1))
+
+    # ------------------------------------------------------------------ presets
+    @classmethod
+    def default(cls, n: int = 2, **overrides: Any) -> "ControllerConfig":
+        """The tuned default preset for ``n`` channels (see the module docstring).
+
+        Per-channel settings given as one number apply to every channel.
+        """
+        return cls(n=n, **overrides)
+
+    @classmethod
+    def paper(cls, n: int = 2, **overrides: Any) -> "ControllerConfig":
+        """The paper's section-5 numbers plus the minimum of safeguards."""
+        values = dict(lam1=0.0083, lam2=0.00011, lam3=0.0001, lam4=0.0006666,
+                      u_min=-1e3, u_max=1e3)
+        values.update(dict(
+            hidden=9, eta=0.0025, rho=0.0025, train_passes=2, output="bipolar",
+            f_max=1.0, forgetting=0.97, delta=1.0, kp_min=-1e6, kp_max=1e6,
+            leakage=0.0, dead_zone=0.0, k_max=1e6, anti_windup=False,
+        ))
+        values.update(overrides)
+        return cls(n=n, **values)
+
+    @classmethod
+    def preset(cls, name: str, n: int = 2, **overrides: Any) -> "ControllerConfig":
+        """The preset called ``name`` (``"default"`` or ``"paper"``)."""
+        if name not in PRESETS:
+            raise ValueError(f"preset = {name!r} is unknown; allowed: {', '.join(PRESETS)}")
+        return getattr(cls, name)(n, **overrides)
+
+    # --------------------------------------------------------------- validation
+    def __post_init__(self) -> None:
+        self._check_scalar("n", int)
+        n = self.n
+        for f in fields(self):
+            name = f.name
+            if name == "n":
+                continue
+            value = getattr(self, name)
+            if name in PER_CHANNEL_FIELDS:
+                if isinstance(value, (int, float)) and not isinstance(value, bool):
+                    value = (value,) * n
+                if isinstance(value, list):
+                    value = tuple(value)
+                if not isinstance(value, tuple) or len(value) != n:
+                    raise ValueError(
+                        f"{name} = {value!r}: needs one value per channel "
+                        f"(a sequence of length n = {n})")
+                kind = int if name == "sign_b" else float
+                value = tuple(self._coerce(f"{name}[{i + 1}]", v, kind, f.metadata)
+                              for i, v in enumerate(value))
+                object.__setattr__(self, name, value)
+            elif name == "output":
+                if value not in OUTPUT_KINDS:
+                    raise ValueError(f"output = {value!r}: allowed: {', '.join(OUTPUT_KINDS)}")
+            elif name == "anti_windup":
+                if not isinstance(value, (bool, int)) or value not in (0, 1):
+                    raise ValueError(f"anti_windup = {value!r}: allowed: true or false")
+                object.__setattr__(self, name, bool(value))
+            else:
+                kind = int if isinstance(f.default, int) and not isinstance(f.default, bool) else float
+                self._check_scalar(name, kind)
+        self._check_relations()
+
+    def _check_scalar(self, name: str, kind: type) -> None:
+        f = next(f for f in fields(self) if f.name == name)
+        value = self._coerce(name, getattr(self, name), kind, f.metadata)
+        object.__setattr__(self, name, value)
+
+    @staticmethod
+    def _coerce(label: str, value: Any, kind: type, meta: Any) -> Any:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            try:
+                import numpy as _np  # numpy scalars are welcome
+                if isinstance(value, _np.generic) and not isinstance(value, _np.bool_):
+                    value = value.item()
+                else:
+                    raise TypeError
+            except TypeError:
+                raise ValueError(f"{label} = {value!r}: must be a {kind.__name__} "
+                                 f"in {_range_text(meta)}") from None
+        if kind is int:
+            if isinstance(value, float) and not value.is_integer():
+                raise ValueError(f"{label} = {value!r}: must be a whole number "
+                                 f"in {_range_text(meta)}")
+            if isinstance(value, float) and not math.isfinite(value):
+                raise ValueError(f"{label} = {value!r}: must be a whole number "
+                                 f"in {_range_text(meta)}")
+            value = int(value)
+        else:
+            value = float(value)
+        lo, hi = meta["low"], meta["high"]
+        ok = math.isfinite(value)
+        if ok and lo is not None:
+            ok = value > lo if meta["low_open"] else value >= lo
+        if ok and hi is not None:
+            ok = value < hi if meta["high_open"] else value <= hi
+        if not ok:
+            raise ValueError(f"{label} = {value!r} is out of range; allowed: {_range_text(meta)}")
+        return value
+
+    def _check_relations(self) -> None:
+        if self.b_min >= self.b_max:
+            raise ValueError(f"b_min = {self.b_min!r} must be below b_max = {self.b_max!r}")
+        if self.kp_min > self.kp_max:
+            raise ValueError(f"kp_min = {self.kp_min!r} must not exceed kp_max = {self.kp_max!r}")
+        for i in range(self.n):
+            if self.sign_b[i] not in (-1, 1):
+                raise ValueError(f"sign_b[{i + 1}] = {self.sign_b[i]!r}; allowed: -1 or 1")
+            if self.u_min[i] >= self.u_max[i]:
+                raise ValueError(f"u_min[{i + 1}] = {self.u_min[i]!r} must be below "
+                                 f"u_max[{i + 1}] = {self.u_max[i]!r}")
+            if abs(self.a0[i]) > self.a_max:
+                raise ValueError(f"a0[{i + 1}] = {self.a0[i]!r} is outside the projection "
+                                 f"range; allowed: [{-self.a_max:g}, {self.a_max:g}] (a_max)")
+            sb = self.sign_b[i] * self.b0[i]
+            if not self.b_min <= sb <= self.b_max:
+                lo, hi = sorted((self.sign_b[i] * self.b_min, self.sign_b[i] * self.b_max))
+                raise ValueError(f"b0[{i + 1}] = {self.b0[i]!r} is outside the projection "
+                                 f"range; allowed: [{lo:g}, {hi:g}] (b_min, b_max, sign_b)")
+        if self.p0 > self.p_max:
+            raise ValueError(f"p0 = {self.p0!r} must not exceed p_max = {self.p_max!r}")
+
+    # ---------------------------------------------------------------- helpers
+    @property
+    def inputs(self) -> int:
+        """Length ``L`` of the network input vector."""
+        return self.n * (self.y_lags + self.u_lags)
+
+    def replace(self, **changes: Any) -> "ControllerConfig":
+        """A validated copy with ``changes`` applied."""
+        return replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        """Plain JSON-safe dict (tuples as lists)."""
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "ControllerConfig":
+        """Inverse of :meth:`to_dict`; unknown keys raise ``ValueError``."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"unknown controller setting(s): {', '.join(unknown)}; "
+                             f"allowed: {', '.join(sorted(known))}")
+        return cls(**data)
+
+    @classmethod
+    def describe(cls, name: str) -> dict:
+        """Description, unit and range of the setting ``name``."""
+        f = next((f for f in fields(cls) if f.name == name), None)
+        if f is None:
+            raise ValueError(f"unknown controller setting {name!r}")
+        m = dict(f.metadata)
+        m["range"] = _range_text(m) if m.get("low") is not None or m.get("high") is not None else ""
+        return m
+
+
+PRESETS = ("default", "paper")

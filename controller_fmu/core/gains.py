@@ -1,0 +1,76 @@
+"""Proportional gain, adaptive feed-forward gains and the control law.
+
+All functions are pure and work per channel on arrays of shape ``(n,)``; the
+adaptive gains are stacked as ``K`` of shape ``(4, n)`` (rows ``k1 .. k4``) and
+their regressors as ``phi`` of shape ``(4, n)``:
+``phi = [r(t), r(t-1), du(t-1), f0hat(t+1)]``.
+
+References
+----------
+.. [1] The paper, eqs. 7-10 and 16-22; ALGORITHM.md steps 5-8.
+.. [2] P. A. Ioannou, J. Sun, *Robust Adaptive Control*, 1996, section 8.5
+   (leakage, dead zone, projection).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["spr_gain", "adapt_gains", "control_law"]
+
+
+def spr_gain(a_hat: np.ndarray, b_hat: np.ndarray, delta: float, kp_min: float,
+             kp_max: float) -> tuple[np.ndarray, np.ndarray]:
+    """Proportional gain from the SPR condition (eqs. 16-17).
+
+    ``H(z) = 1 / ((1 + b kp) - a z^-1)`` is strictly positive real iff
+    ``1 + b kp > |a|``.  ``kp = (|a_hat| - 1 + delta) / b_hat`` meets it with margin
+    ``delta``; ``sign(b_hat) kp`` is then clipped to ``[kp_min, kp_max]``.
+
+    Returns
+    -------
+    kp : ndarray
+        Proportional gain per channel.
+    spr_ok : ndarray of bool
+        Whether ``1 + b_hat kp > |a_hat|`` holds with the clipped gain.
+    """
+    l = np.sign(b_hat)
+    # kp = (|a| - 1 + delta) / b   -- eq. 17 with margin delta
+    kp = (np.abs(a_hat) - 1.0 + delta) / b_hat
+    kp = l * np.clip(l * kp, kp_min, kp_max)
+    spr_ok = 1.0 + b_hat * kp > np.abs(a_hat)
+    return kp, spr_ok
+
+
+def adapt_gains(K: np.ndarray, phi: np.ndarray, e: np.ndarray, l: np.ndarray,
+                lam: np.ndarray, leakage: float, dead_zone: float,
+                k_max: float) -> np.ndarray:
+    """One step of the adaptive laws (eqs. 18-22) with robustness modifications.
+
+    ``k_i += l lam_i phi_i e`` for ``i = 1..4`` (``l = sign(b_hat)``, eq. 22), after
+    leakage ``k_i *= 1 - leakage``; no change on channels with ``|e| <= dead_zone``;
+    every gain bounded to ``[-k_max, k_max]``.
+
+    Parameters
+    ----------
+    K : ndarray, shape (4, n)
+    phi : ndarray, shape (4, n)
+    e : ndarray, shape (n,)
+    l : ndarray, shape (n,)
+    lam : ndarray, shape (4, n)
+    leakage, dead_zone, k_max : float
+
+    Returns
+    -------
+    ndarray, shape (4, n)
+        New gains.
+    """
+    # k(t) = (1 - sigma) k(t-1) + l lam phi e   -- eqs. 18-21 with sigma-modification
+    gain = l * e * (np.abs(e) > dead_zone)
+    K_new = (1.0 - leakage) * K + lam * phi * gain
+    return np.clip(K_new, -k_max, k_max)
+
+
+def control_law(kp: np.ndarray, e: np.ndarray, K: np.ndarray,
+                phi: np.ndarray) -> np.ndarray:
+    """Unlimited control ``u = kp e + k1 r + k2 r(t-1) + k3 du(t-1) + k4 f0hat`` (eqs. 8-10)."""
+    return kp * e + (K * phi).sum(0)

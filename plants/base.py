@@ -1,0 +1,151 @@
+"""What every plant model provides, and the error a plant raises.
+
+A plant is a plain model: a parameters dataclass, the equations in the module
+docstring, and a class with
+
+* ``n_u``, ``n_y``: numbers of inputs and outputs;
+* ``y``: the current output ``y(t)`` (a copy);
+* ``step(u, dt=None)``: apply ``u(t)`` over one sample (discrete plants) or over
+  ``dt`` seconds (continuous plants) and return the new output;
+* ``reset()``, ``get_state()`` / ``set_state()`` (JSON-safe), and
+* ``true_modelling_error(a, b)``: for plotting, ``y(t) - a y(t-1) - b u(t-1)``
+  of the last step given first-order estimates ``a, b``.
+
+The generic FMU wrapper and the co-simulation master rely on nothing else.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import fields
+
+import numpy as np
+
+__all__ = ["PlantError", "Plant", "check_params"]
+
+
+class PlantError(RuntimeError):
+    """The plant left its domain of definition (a denominator reached zero, ...)."""
+
+
+def check_params(params) -> None:
+    """Every field of a parameters dataclass must be a finite number in its range.
+
+    Field metadata may hold ``low``/``high`` bounds (inclusive).
+
+    Raises
+    ------
+    ValueError
+        Naming the parameter, the value and the allowed range.
+    """
+    for f in fields(params):
+        v = getattr(params, f.name)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ValueError(f"{type(params).__name__}.{f.name} = {v!r}: must be a finite number")
+        lo, hi = f.metadata.get("low"), f.metadata.get("high")
+        if (lo is not None and v < lo) or (hi is not None and v > hi):
+            lo_s = "-inf" if lo is None else f"{lo:g}"
+            hi_s = "inf" if hi is None else f"{hi:g}"
+            raise ValueError(f"{type(params).__name__}.{f.name} = {v!r} is out of range; "
+                             f"allowed: [{lo_s}, {hi_s}]")
+
+
+class Plant:
+    """Base class: holds the output history and the state plumbing.
+
+    Subclasses set ``n_u``, ``n_y``, ``discrete``, ``Params`` and implement
+    ``_advance(u, dt) -> y`` and, if they have more state than the output
+    history, ``_extra_state``.
+    """
+
+    n_u = 1
+    n_y = 1
+    discrete = True
+    Params = None
+    #: history lengths kept: outputs y(t), y(t-1), ...; inputs u(t-1), ...
+    y_len = 2
+    u_len = 1
+
+    def __init__(self, params=None, **kwargs):
+        if params is None:
+            names = {f.name for f in fields(self.Params)}
+            unknown = sorted(set(kwargs) - names)
+            if unknown:
+                raise ValueError(f"unknown parameter(s) of {type(self).__name__}: "
+                                 f"{', '.join(unknown)}; allowed: {', '.join(sorted(names))}")
+            params = self.Params(**kwargs)
+        check_params(params)
+        self.params = params
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the initial state (at rest, zero history)."""
+        self._yh = np.zeros((self.y_len, self.n_y))
+        self._uh = np.zeros((self.u_len, self.n_u))
+        self._init_extra()
+        self.k = 0
+        self._last_regressor = (np.zeros(self.n_y), np.zeros(self.n_y), np.zeros(self.n_u))
+
+    def _init_extra(self) -> None:
+        pass
+
+    @property
+    def y(self) -> np.ndarray:
+        """Current output ``y(t)``."""
+        return self._yh[0].copy()
+
+    def step(self, u, dt: float | None = None) -> np.ndarray:
+        """Apply ``u`` and advance; return the new output.
+
+        Raises
+        ------
+        ValueError
+            If ``u`` has the wrong length or is not finite.
+        PlantError
+            If the plant leaves its domain.
+        """
+        u = np.asarray(u, dtype=float)
+        if u.shape != (self.n_u,):
+            raise ValueError(f"u has shape {u.shape}; allowed: ({self.n_u},)")
+        if not np.isfinite(u).all():
+            i = int(np.flatnonzero(~np.isfinite(u))[0])
+            raise ValueError(f"u[{i + 1}] = {u[i]!r} is not finite")
+        y_prev = self._yh[0].copy()
+        y = np.asarray(self._advance(u, dt), dtype=float)
+        if not np.isfinite(y).all():
+            raise PlantError(f"{type(self).__name__}: output became non-finite at sample "
+                             f"{self.k + 1}: y = {y.tolist()}")
+        self._yh = np.concatenate([y[None], self._yh[:-1]])
+        self._uh = np.concatenate([u[None], self._uh[:-1]])
+        self._last_regressor = (y, y_prev, u)
+        self.k += 1
+        return y.copy()
+
+    def true_modelling_error(self, a, b) -> np.ndarray:
+        """``y(t) - a y(t-1) - b u(t-1)`` of the last step (square plants)."""
+        y, y_prev, u = self._last_regressor
+        return y - np.asarray(a) * y_prev - np.asarray(b) * u
+
+    def get_state(self) -> dict:
+        """JSON-safe state."""
+        return {"k": self.k, "yh": self._yh.tolist(), "uh": self._uh.tolist(),
+                "extra": self._extra_state(),
+                "last": [v.tolist() for v in self._last_regressor]}
+
+    def set_state(self, state: dict) -> None:
+        """Restore from :meth:`get_state`."""
+        yh = np.array(state["yh"], dtype=float)
+        uh = np.array(state["uh"], dtype=float)
+        if yh.shape != self._yh.shape or uh.shape != self._uh.shape:
+            raise ValueError("plant state has the wrong shape")
+        self._set_extra(state.get("extra"))
+        self._yh, self._uh, self.k = yh, uh, int(state["k"])
+        self._last_regressor = tuple(np.array(v, dtype=float) for v in state["last"])
+
+    def _extra_state(self):
+        return None
+
+    def _set_extra(self, extra) -> None:
+        pass
+
+    def _advance(self, u: np.ndarray, dt: float | None) -> np.ndarray:  # pragma: no cover
+        raise NotImplementedError

@@ -1,0 +1,65 @@
+"""``hyperstable loop``: the in-process closed loop on the paper plant, with metrics."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from controller_fmu.core import PRESETS, ControllerConfig, HyperstableController
+
+from .loop import run_loop
+from .metrics import channel_metrics
+from .reference import paper_reference
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("loop", help="run the in-process paper loop (no FMU) and print metrics",
+                       description="Closed loop of the core controller and the paper plant, "
+                                   "in one process, with the paper reference.")
+    p.add_argument("--preset", choices=PRESETS, default="default")
+    p.add_argument("--samples", type=int, default=5000)
+    p.add_argument("--seeds", type=int, default=1, help="run seeds 0..N-1 and report each")
+    p.add_argument("--window-start", type=int, default=None,
+                   help="first row of the evaluation window (default: half the samples)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.set_defaults(execute=execute)
+
+
+def evaluate(preset: str, samples: int, seed: int, first: int) -> dict:
+    """One run of the paper loop; its per-channel metrics over ``[first, samples)``."""
+    import plants
+
+    ctrl = HyperstableController(ControllerConfig.preset(preset, 2, seed=seed))
+    res = run_loop(ctrl, plants.create("paper"), paper_reference(samples))
+    out = {"preset": preset, "seed": seed, "samples": samples, "window": [first, samples],
+           "diverged": res.diverged, "message": res.message}
+    if not res.diverged:
+        out["channels"] = channel_metrics(res.channels("r"), res.channels("y"), (first, samples),
+                                          bedding_in=first)
+    return out
+
+
+def execute(args) -> int:
+    if args.samples < 2:
+        raise ValueError(f"--samples = {args.samples}: allowed: at least 2")
+    first = args.samples // 2 if args.window_start is None else args.window_start
+    if not 0 <= first < args.samples:
+        raise ValueError(f"--window-start = {first}: allowed: 0 .. {args.samples - 1}")
+    runs = [evaluate(args.preset, args.samples, s, first) for s in range(args.seeds)]
+    if args.json:
+        print(json.dumps(runs, indent=2))
+    else:
+        print(f"paper loop, preset {args.preset}, {args.samples} samples, "
+              f"window [{first}, {args.samples}) -- rms(e)/floor (1.0 is the one-step limit)")
+        print(f"{'seed':>4}  {'ch1':>8}  {'ch2':>8}")
+        for r in runs:
+            if r["diverged"]:
+                print(f"{r['seed']:>4}  diverged: {r['message']}")
+            else:
+                c = r["channels"]
+                print(f"{r['seed']:>4}  {c[0]['ratio_to_floor']:8.4f}  {c[1]['ratio_to_floor']:8.4f}")
+        ok = [r for r in runs if not r["diverged"]]
+        if ok:
+            worst = np.max([[c["ratio_to_floor"] for c in r["channels"]] for r in ok], axis=0)
+            print(f"{'max':>4}  {worst[0]:8.4f}  {worst[1]:8.4f}")
+    return 1 if any(r["diverged"] for r in runs) else 0

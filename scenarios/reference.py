@@ -1,0 +1,47 @@
+"""Reference signals, as arrays of shape ``(samples, n)``.
+
+Each generator is a pure function of its settings (random ones of their seed).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["square", "paper_reference", "constant", "step", "sine", "random_steps"]
+
+
+def square(samples: int, high: float, low: float, period: int, start_high: bool = True) -> np.ndarray:
+    """Alternates ``high`` / ``low`` every ``period`` samples."""
+    k = np.arange(samples)
+    first_half = (k // period) % 2 == 0
+    return np.where(first_half == start_high, high, low).astype(float)
+
+
+def paper_reference(samples: int) -> np.ndarray:
+    """The ``paper`` scenario's reference (ALGORITHM.md, section 5).
+
+    ``r1`` alternates 1.0 / 0.5 every 100 samples, ``r2`` 0.8 / 0.4 every 150.
+    """
+    return np.stack([square(samples, 1.0, 0.5, 100), square(samples, 0.8, 0.4, 150)], axis=1)
+
+
+def constant(samples: int, value: float) -> np.ndarray:
+    """``value`` throughout."""
+    return np.full(samples, float(value))
+
+
+def step(samples: int, before: float, after: float, at: int) -> np.ndarray:
+    """``before`` until sample ``at``, then ``after``."""
+    return np.where(np.arange(samples) < at, before, after).astype(float)
+
+
+def sine(samples: int, offset: float, amplitude: float, period: float, phase: float = 0.0) -> np.ndarray:
+    """``offset + amplitude sin(2 pi k / period + phase)``."""
+    k = np.arange(samples)
+    return offset + amplitude * np.sin(2 * np.pi * k / period + phase)
+
+
+def random_steps(samples: int, low: float, high: float, hold: int, seed: int) -> np.ndarray:
+    """Uniform random levels in ``[low, high]``, each held ``hold`` samples (seeded)."""
+    rng = np.random.default_rng(seed)
+    levels = rng.uniform(low, high, size=-(-samples // hold))
+    return np.repeat(levels, hold)[:samples]

@@ -1,0 +1,197 @@
+"""The controller: one sample in ALGORITHM.md order, bad input, state, determinism."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from controller_fmu.core import ControllerConfig, HyperstableController
+from controller_fmu.core.gains import adapt_gains, control_law, spr_gain
+from controller_fmu.core.network import forward, init_params, train
+from controller_fmu.core.rls import bound_covariance, project, rls_correct
+
+
+def test_second_sample_follows_the_algorithm_in_order():
+    """Recompute sample t = 1 from the pure functions, in ALGORITHM.md order."""
+    cfg = ControllerConfig.default(2, seed=5)
+    c = HyperstableController(cfg)
+    r0, y0, r1, y1 = np.array([1.0, 0.8]), np.array([0.1, -0.2]), np.array([1.0, 0.4]), np.array([0.3, 0.1])
+    u0 = c.step(r0, y0)
+    u1 = c.step(r1, y1)
+
+    W = init_params(np.random.default_rng(5), cfg.inputs, cfg.hidden, 2, cfg.weight_init)
+    theta = np.array([[0.0, 1.0], [0.0, 1.0]])
+    lam = np.array([cfg.lam1, cfg.lam2, cfg.lam3, cfg.lam4])
+    # t = 0: at rest before start, y(-1) = y(0), u(-1) = u(-2) = 0, r(-1) = r(0)
+    I0 = np.concatenate([y0, y0, np.zeros(4)])
+    f0 = forward(W, I0)[1]
+    kp, _ = spr_gain(theta[:, 0], theta[:, 1], cfg.delta, cfg.kp_min, cfg.kp_max)
+    e0 = r0 - y0
+    phi0 = np.stack([r0, r0, np.zeros(2), f0])
+    K = adapt_gains(np.zeros((4, 2)), phi0, e0, np.ones(2), lam, 0.0, 0.0, cfg.k_max)
+    np.testing.assert_allclose(u0, np.clip(control_law(kp, e0, K, phi0), -5, 5), atol=1e-15)
+    # t = 1, step 1: RLS on x = [y(0), u(0)], nu = y(1) - x'theta - f0hat(1)
+    x = np.stack([y0, u0], axis=1)
+    nu = y1 - (x * theta).sum(1) - f0
+    theta, P = rls_correct(theta, np.broadcast_to(cfg.p0 * np.eye(2), (2, 2, 2)), x, nu, cfg.forgetting)
+    P = bound_covariance(P, cfg.p_max, cfg.p0)
+    theta = project(theta, cfg.a_max, cfg.b_min, cfg.b_max, np.ones(2))            # step 2
+    fd = y1 - theta[:, 0] * y0 - theta[:, 1] * u0                                   # step 3
+    W = train(W, I0, fd, cfg.eta, cfg.rho, cfg.train_passes)
+    I1 = np.concatenate([y1, y0, u0, np.zeros(2)])                                  # step 4
+    f1 = forward(W, I1)[1]
+    e1 = r1 - y1                                                                    # step 5
+    kp, ok = spr_gain(theta[:, 0], theta[:, 1], cfg.delta, cfg.kp_min, cfg.kp_max)  # step 6
+    phi1 = np.stack([r1, r0, u0 - 0.0, f1])                                         # step 7
+    K = adapt_gains(K, phi1, e1, np.sign(theta[:, 1]), lam, 0.0, 0.0, cfg.k_max)
+    u_expect = np.clip(control_law(kp, e1, K, phi1), -5, 5)                          # step 8
+    np.testing.assert_allclose(u1, u_expect, atol=1e-14)
+    d = c.diagnostics()
+    np.testing.assert_allclose(d["a_hat"], theta[:, 0], atol=1e-15)
+    np.testing.assert_allclose(d["b_hat"], theta[:, 1], atol=1e-15)
+    np.testing.assert_allclose(d["f0_hat"], f1, atol=1e-15)
+    np.testing.assert_allclose(d["kp"], kp, atol=1e-15)
+    np.testing.assert_allclose(d["k4"], K[3], atol=1e-15)
+    np.testing.assert_array_equal(d["spr_ok"], ok)
+    np.testing.assert_allclose(d["e"], e1)
+
+
+def _run(c, n=50, seed=0):
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        out.append(c.step(rng.uniform(0, 1, 2), rng.uniform(-1, 1, 2)))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf, 2e6])
+@pytest.mark.parametrize("which", ["r", "y"])
+def test_bad_value_raises_and_leaves_state_untouched(bad, which):
+    c = HyperstableController()
+    _run(c, 10)
+    before = json.dumps(c.get_state())
+    args = {"r": [0.5, 0.5], "y": [0.1, 0.2]}
+    args[which] = [0.5, bad]
+    with pytest.raises(ValueError) as exc:
+        c.step(args["r"], args["y"])
+    msg = str(exc.value)
+    assert f"{which}[2]" in msg and "allowed" in msg and repr(float(bad)) in msg
+    assert json.dumps(c.get_state()) == before
+
+
+def test_wrong_length_raises():
+    c = HyperstableController()
+    before = json.dumps(c.get_state())
+    with pytest.raises(ValueError, match=r"y has shape \(3,\)"):
+        c.step([1.0, 1.0], [0.0, 0.0, 0.0])
+    assert json.dumps(c.get_state()) == before
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.floats(-1e6, 1e6), st.floats(-1e6, 1e6),
+                          st.floats(-1e6, 1e6), st.floats(-1e6, 1e6)), min_size=1, max_size=40),
+       st.sampled_from(["default", "paper"]))
+def test_output_always_finite_and_within_limits(seq, preset):
+    cfg = ControllerConfig.preset(preset, 2)
+    c = HyperstableController(cfg)
+    for r1, r2, y1, y2 in seq:
+        u = c.step([r1, r2], [y1, y2])
+        assert np.all(np.isfinite(u))
+        assert np.all(u >= np.array(cfg.u_min)) and np.all(u <= np.array(cfg.u_max))
+    assert all(np.all(np.isfinite(v)) for v in c.diagnostics().values())
+
+
+def test_state_json_roundtrip_continues_bit_identically():
+    a = HyperstableController(ControllerConfig.default(2, seed=3))
+    _run(a, 40, seed=1)
+    snap = json.loads(json.dumps(a.get_state()))
+    ref = _run(a, 60, seed=2)
+    b = HyperstableController(ControllerConfig.default(2, seed=3))
+    b.set_state(snap)
+    np.testing.assert_array_equal(_run(b, 60, seed=2), ref)
+
+
+def test_set_state_rejects_foreign_state_and_changes_nothing():
+    a = HyperstableController()
+    _run(a, 5)
+    snap = a.get_state()
+    b = HyperstableController()
+    before = json.dumps(b.get_state())
+    bad = dict(snap); bad["W1"] = [[0.0]]
+    with pytest.raises(ValueError, match="W1"):
+        b.set_state(bad)
+    other = HyperstableController(ControllerConfig.default(2, seed=9))
+    with pytest.raises(ValueError, match="config"):
+        other.set_state(snap)
+    assert json.dumps(b.get_state()) == before
+
+
+def test_same_seed_bit_identical_other_seed_differs():
+    a = _run(HyperstableController(ControllerConfig.default(2, seed=11)), 80)
+    b = _run(HyperstableController(ControllerConfig.default(2, seed=11)), 80)
+    c = _run(HyperstableController(ControllerConfig.default(2, seed=12)), 80)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+
+
+def test_reset_returns_to_initial_state():
+    c = HyperstableController()
+    initial = json.dumps(c.get_state())
+    first = _run(c, 30)
+    c.reset()
+    assert json.dumps(c.get_state()) == initial
+    np.testing.assert_array_equal(_run(c, 30), first)
+
+
+def test_adapt_switch_freezes_estimates_network_and_gains():
+    c = HyperstableController()
+    _run(c, 20)
+    c.adapt = False
+    s0 = c.get_state()
+    _run(c, 20, seed=4)
+    s1 = c.get_state()
+    for key in ("theta", "P", "W1", "b1", "W2", "b2", "K"):
+        assert s0[key] == s1[key], key
+    assert s0["y_hist"] != s1["y_hist"]   # the histories still advance
+    c.adapt = True
+    _run(c, 5, seed=5)
+    assert c.get_state()["K"] != s1["K"]
+
+
+@pytest.mark.parametrize("field,value,fragment", [
+    ("forgetting", 1.2, "forgetting = 1.2 is out of range; allowed: [0.5, 1]"),
+    ("hidden", 0, "hidden = 0 is out of range; allowed: [1, 256]"),
+    ("lam1", (0.1, -1.0), "lam1[2] = -1.0 is out of range"),
+    ("lam2", (0.1,), "lam2 = (0.1,): needs one value per channel"),
+    ("output", "tanh", "output = 'tanh'"),
+    ("eta", float("nan"), "eta = nan is out of range"),
+    ("b_min", 20.0, "b_min = 20.0 must be below b_max"),
+    ("sign_b", (1, 0), "sign_b[2] = 0; allowed: -1 or 1"),
+    ("u_min", (-1.0, 6.0), "u_min[2] = 6.0 must be below u_max[2] = 5.0"),
+    ("seed", 1.5, "seed = 1.5: must be a whole number"),
+])
+def test_config_validation_names_field_value_and_range(field, value, fragment):
+    with pytest.raises(ValueError) as exc:
+        ControllerConfig.default(2, **{field: value})
+    assert fragment in str(exc.value)
+
+
+def test_presets_and_broadcast():
+    d, p = ControllerConfig.default(3), ControllerConfig.paper(3)
+    assert d.lam1 == (0.166,) * 3 and p.lam1 == (0.0083,) * 3
+    assert p.eta == 0.0025 and p.hidden == 9 and p.train_passes == 2 and p.forgetting == 0.97
+    assert ControllerConfig.paper(2).inputs == 8   # the paper's L = 8
+    assert ControllerConfig.from_dict(d.to_dict()) == d
+    with pytest.raises(ValueError, match="unknown controller setting"):
+        ControllerConfig.from_dict({"n": 2, "bogus": 1})
+
+
+def test_core_imports_numpy_only():
+    code = ("import sys, controller_fmu.core; "
+            "bad = [m for m in ('pythonfmu', 'fmpy', 'matplotlib') if m in sys.modules]; "
+            "print(bad); sys.exit(1 if bad else 0)")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
