@@ -12,6 +12,8 @@ import sys
 from . import __version__
 
 COMMAND_MODULES = (
+    "controller_fmu.export",
+    "controller_fmu.validate",
     "scenarios.cli_loop",
 )
 

@@ -108,7 +108,7 @@ class Plant:
             raise ValueError(f"u has shape {u.shape}; allowed: ({self.n_u},)")
         if not np.isfinite(u).all():
             i = int(np.flatnonzero(~np.isfinite(u))[0])
-            raise ValueError(f"u[{i + 1}] = {u[i]!r} is not finite")
+            raise ValueError(f"u[{i + 1}] = {float(u[i])!r} is not finite")
         y_prev = self._yh[0].copy()
         y = np.asarray(self._advance(u, dt), dtype=float)
         if not np.isfinite(y).all():

@@ -195,3 +195,14 @@ def test_core_imports_numpy_only():
             "print(bad); sys.exit(1 if bad else 0)")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_state_does_not_alias_the_callers_buffers():
+    """An FMU adapter passes its live input arrays; later writes must not reach the state."""
+    a, b = HyperstableController(), HyperstableController()
+    r, y = np.array([1.0, 0.5]), np.array([0.1, 0.2])
+    a.step(r, y)
+    b.step(r.copy(), y.copy())
+    r[:] = 7.0
+    y[:] = -3.0
+    assert json.dumps(a.get_state()) == json.dumps(b.get_state())

@@ -184,12 +184,12 @@ class HyperstableController:
     # ----------------------------------------------------------------- inputs
     def _checked(self, v, name: str) -> np.ndarray:
         n, lim = self.config.n, self.config.input_max
-        arr = np.asarray(v, dtype=float)
+        arr = np.array(v, dtype=float)   # a copy: the state must not alias the caller's buffer
         if arr.shape != (n,):
             raise ValueError(f"{name} has shape {arr.shape}; allowed: ({n},), one value per channel")
         if not (np.abs(arr) <= lim).all():  # NaN fails the comparison too
             i = int(np.flatnonzero(~(np.abs(arr) <= lim))[0])
-            raise ValueError(f"{name}[{i + 1}] = {arr[i]!r} is not allowed; allowed: finite "
+            raise ValueError(f"{name}[{i + 1}] = {float(arr[i])!r} is not allowed; allowed: finite "
                              f"values in [-{lim:g}, {lim:g}] (input_max)")
         return arr
 

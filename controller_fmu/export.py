@@ -1,0 +1,121 @@
+"""``hyperstable export`` and the export API: controller, plant and PI baseline FMUs."""
+from __future__ import annotations
+
+from dataclasses import asdict
+from pathlib import Path
+
+from controller_fmu.core import PRESETS, ControllerConfig
+
+__all__ = ["export_controller", "export_plant", "export_pi", "add_parser"]
+
+DEFAULT_CONTROLLER_NAME = "HyperstableController"
+
+
+def export_controller(out=".", channels: int = 2, preset: str = "default",
+                      name: str = DEFAULT_CONTROLLER_NAME, Ts: float = 1.0,
+                      overrides: dict | None = None) -> Path:
+    """Write the controller FMU; start values of its parameters come from the preset.
+
+    Parameters
+    ----------
+    out : path
+        Folder for ``<name>.fmu``.
+    channels : int
+        Number of channels ``N`` (``r[1..N]``, ``y[1..N]``, ``u[1..N]``).
+    preset : str
+        ``default`` or ``paper``.
+    name : str
+        Model identifier and file name.
+    Ts : float
+        Start value of the sample period (``DefaultExperiment`` step size).
+    overrides : dict, optional
+        ``ControllerConfig`` fields that replace the preset's values.
+
+    Returns
+    -------
+    Path
+    """
+    from controller_fmu.fmu.build import build_fmu
+    config = ControllerConfig.preset(preset, channels, **(overrides or {}))
+    _check_Ts(Ts)
+    settings = {"config": config.to_dict(), "Ts": float(Ts), "preset": preset,
+                "description": f"Hyperstable neural-network adaptive decoupling controller, "
+                               f"{channels} channel(s), preset {preset}"}
+    return build_fmu("controller", settings, out, name)
+
+
+def export_plant(plant: str, out=".", name: str | None = None, Ts: float = 1.0,
+                 params: dict | None = None) -> Path:
+    """Write a plant FMU (any plant of the registry) with the generic wrapper."""
+    import plants
+    from controller_fmu.fmu.build import build_fmu
+    cls = plants.get(plant)
+    _check_Ts(Ts)
+    p = cls(**(params or {})).params    # validates the parameters
+    settings = {"plant": plant, "params": asdict(p), "Ts": float(Ts),
+                "description": (cls.__module__ and (__import__(cls.__module__, fromlist=['x']).__doc__
+                                                    or "").strip().splitlines()[0])}
+    return build_fmu("plant", settings, out, name or _plant_identifier(plant))
+
+
+def export_pi(out=".", channels: int = 2, kp=0.5, ki=0.3, u_min=-5.0, u_max=5.0,
+              name: str = "DiscretePI", Ts: float = 1.0) -> Path:
+    """Write the discrete PI baseline FMU (same interface as the controller)."""
+    from controller_fmu.fmu.build import build_fmu
+    _check_Ts(Ts)
+
+    def per(v):
+        return [float(x) for x in (v if isinstance(v, (list, tuple)) else [v] * channels)]
+    pi = {"kp": per(kp), "ki": per(ki), "u_min": per(u_min), "u_max": per(u_max)}
+    settings = {"n": channels, "pi": pi, "Ts": float(Ts),
+                "description": f"Discrete PI baseline, {channels} channel(s)"}
+    return build_fmu("pi", settings, out, name)
+
+
+def _check_Ts(Ts: float) -> None:
+    if not (isinstance(Ts, (int, float)) and Ts > 0 and Ts < float("inf")):
+        raise ValueError(f"Ts = {Ts!r} is out of range; allowed: (0, inf) seconds")
+
+
+def _plant_identifier(plant: str) -> str:
+    return "Plant_" + "".join(part.capitalize() for part in plant.replace("-", "_").split("_"))
+
+
+# ------------------------------------------------------------------------- CLI
+def add_parser(sub) -> None:
+    p = sub.add_parser("export", help="export the controller or a plant as an FMI 2.0 co-simulation FMU")
+    what = p.add_subparsers(title="what", metavar="WHAT")
+    c = what.add_parser("controller", help="the hyperstable controller FMU")
+    c.add_argument("--channels", type=int, default=2, help="number of channels N (default 2)")
+    c.add_argument("--preset", choices=PRESETS, default="default")
+    c.add_argument("--name", default=DEFAULT_CONTROLLER_NAME, help="model identifier / file name")
+    c.add_argument("--Ts", type=float, default=1.0, help="sample period in seconds (default 1)")
+    c.add_argument("--out", default=".", help="output folder")
+    c.set_defaults(execute=_export_controller)
+    pl = what.add_parser("plant", help="a plant of the registry")
+    pl.add_argument("plant", nargs="?", help="plant name (see --list)")
+    pl.add_argument("--list", action="store_true", help="list the plants")
+    pl.add_argument("--name", default=None, help="model identifier / file name")
+    pl.add_argument("--Ts", type=float, default=1.0, help="sample period in seconds (default 1)")
+    pl.add_argument("--out", default=".", help="output folder")
+    pl.set_defaults(execute=_export_plant)
+    p.set_defaults(execute=lambda args: p.print_help() or 0)
+
+
+def _export_controller(args) -> int:
+    if not 1 <= args.channels <= 64:
+        raise ValueError(f"--channels = {args.channels}: allowed: 1 .. 64")
+    path = export_controller(args.out, args.channels, args.preset, args.name, args.Ts)
+    print(path)
+    return 0
+
+
+def _export_plant(args) -> int:
+    import plants
+    if args.list or not args.plant:
+        for name in plants.names():
+            doc = (plants.get(name).__doc__ or "").strip().splitlines()[0]
+            print(f"{name:14s} {doc}")
+        return 0 if args.list else 2
+    print(export_plant(args.plant, args.out, args.name, args.Ts))
+    return 0

@@ -1,0 +1,245 @@
+"""The runtimes of the three FMU kinds: controller, plant and PI baseline."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pythonfmu.enums import Fmi2Status
+
+from controller_fmu.core import ControllerConfig, HyperstableController
+from controller_fmu.core.config import PER_CHANNEL_FIELDS
+from controller_fmu.interface import (DIAGNOSTICS, OUTPUT_CODES, controller_interface,
+                                      pi_interface, plant_interface)
+
+from .runtime import Runtime, SampleClock
+
+_OUTPUT_NAMES = {v: k for k, v in OUTPUT_CODES.items()}
+
+
+class ControllerRuntime(Runtime):
+    """The hyperstable controller: ``r``, ``y``, ``adapt`` in; ``u`` and diagnostics out."""
+
+    def table(self, settings):
+        self.base_config = ControllerConfig.from_dict(settings["config"])
+        return controller_interface(self.base_config, settings["Ts"])
+
+    def exit_initialization_mode(self):
+        Ts = self.check_Ts()
+        if Ts is None:
+            return Fmi2Status.error
+        values = {}
+        for key in self.base_config.to_dict():
+            if key == "n":
+                continue
+            if key in PER_CHANNEL_FIELDS:
+                values[key] = self.per_channel(key, int if key == "sign_b" else float)
+            elif key == "output":
+                code = self.scalar("output")
+                if code not in _OUTPUT_NAMES:
+                    self.log(f"output = {code!r} is out of range; allowed: 0 (bipolar), 1 (sigmoid), "
+                             f"2 (linear)", Fmi2Status.error)
+                    return Fmi2Status.error
+                values[key] = _OUTPUT_NAMES[int(code)]
+            elif key == "anti_windup":
+                values[key] = bool(self.scalar(key))
+            else:
+                default = getattr(self.base_config, key)
+                values[key] = self.scalar(key, type(default))
+        try:
+            config = ControllerConfig(n=self.base_config.n, **values)
+        except ValueError as exc:
+            self.log(f"invalid parameter: {exc}", Fmi2Status.error)
+            return Fmi2Status.error
+        self.core = HyperstableController(config)
+        self.clock = SampleClock(Ts)
+        self.clock.t0 = self.t0
+        self.initialized = True
+        self._publish()
+        return Fmi2Status.ok
+
+    def _publish(self) -> None:
+        d = self.core.diagnostics()
+        for key, _, _ in DIAGNOSTICS:
+            self.v[key][:] = d[key]
+
+    def do_step(self, t: float, h: float) -> bool:
+        if self.not_ready():
+            return False
+        count, next_k = self.clock.instants(t, h)
+        self.warn_step(h)
+        if count:
+            core = self.core
+            core.adapt = bool(self.v["adapt"][0])
+            r, y = self.v["r"], self.v["y"]
+            try:
+                for _ in range(count):
+                    u = core.step(r, y)
+            except ValueError as exc:
+                self.log(f"doStep at t = {t!r}: input {exc}; step discarded, state unchanged",
+                         Fmi2Status.discard)
+                return False
+            self.v["u"][:] = u
+            self._publish()
+        self.clock.next_k = next_k
+        return True
+
+    def get_state(self) -> dict:
+        s = self.base_state()
+        s["core"] = self.core.get_state() if self.initialized else None
+        return s
+
+    def set_state(self, state: dict) -> None:
+        if state.get("core") is not None:
+            if not self.initialized:
+                self.exit_initialization_mode()
+            self.core.set_state(state["core"])
+        self.restore_base(state)
+
+
+class PlantRuntime(Runtime):
+    """Any registered plant: ``u`` in, ``y`` out, its parameters."""
+
+    def table(self, settings):
+        import plants
+        self.plant_cls = plants.get(settings["plant"])
+        self.params = self.plant_cls.Params(**settings.get("params", {}))
+        return plant_interface(self.plant_cls, self.params, settings["Ts"])
+
+    def exit_initialization_mode(self):
+        Ts = self.check_Ts()
+        if Ts is None:
+            return Fmi2Status.error
+        from dataclasses import fields
+        values = {f.name: self.scalar(f.name) for f in fields(self.params)}
+        try:
+            self.plant = self.plant_cls(**values)
+        except ValueError as exc:
+            self.log(f"invalid parameter: {exc}", Fmi2Status.error)
+            return Fmi2Status.error
+        self.clock = SampleClock(Ts, right_closed=True)
+        self.clock.t0 = self.t0
+        self.initialized = True
+        self.v["y"][:] = self.plant.y
+        return Fmi2Status.ok
+
+    def do_step(self, t: float, h: float) -> bool:
+        from plants.base import PlantError
+        if self.not_ready():
+            return False
+        plant, u = self.plant, self.v["u"]
+        if not np.isfinite(u).all():
+            i = int(np.flatnonzero(~np.isfinite(u))[0])
+            self.log(f"doStep at t = {t!r}: input u[{i + 1}] = {float(u[i])!r} is not finite; allowed: finite "
+                     f"values; step discarded, state unchanged", Fmi2Status.discard)
+            return False
+        before = plant.get_state()
+        try:
+            if plant.discrete:
+                count, next_k = self.clock.instants(t, h)
+                self.warn_step(h)
+                for _ in range(count):
+                    y = plant.step(u)
+                self.clock.next_k = next_k
+            else:
+                y = plant.step(u, h)
+        except PlantError as exc:
+            plant.set_state(before)
+            self.log(f"doStep at t = {t!r}: {exc}", Fmi2Status.error)
+            return False
+        self.v["y"][:] = plant.y
+        return True
+
+    def get_state(self) -> dict:
+        s = self.base_state()
+        s["plant"] = self.plant.get_state() if self.initialized else None
+        return s
+
+    def set_state(self, state: dict) -> None:
+        if state.get("plant") is not None:
+            if not self.initialized:
+                self.exit_initialization_mode()
+            self.plant.set_state(state["plant"])
+        self.restore_base(state)
+
+
+class PIRuntime(Runtime):
+    """A discrete PI baseline with the controller's interface (for comparisons).
+
+    ``u(t) = kp e(t) + ki sum_{j <= t} e(j)``, limited to ``[u_min, u_max]`` with
+    conditional integration (no integration while the output is limited).
+    """
+
+    def table(self, settings):
+        self.n = settings["n"]
+        return pi_interface(self.n, settings["pi"], settings["Ts"])
+
+    def exit_initialization_mode(self):
+        Ts = self.check_Ts()
+        if Ts is None:
+            return Fmi2Status.error
+        for key in ("kp", "ki", "u_min", "u_max"):
+            bad = ~np.isfinite(self.v[key])
+            if bad.any():
+                i = int(np.flatnonzero(bad)[0])
+                self.log(f"{key}[{i + 1}] = {float(self.v[key][i])!r} is out of range; allowed: finite values",
+                         Fmi2Status.error)
+                return Fmi2Status.error
+        low = self.v["u_min"] >= self.v["u_max"]
+        if low.any():
+            i = int(np.flatnonzero(low)[0])
+            self.log(f"u_min[{i + 1}] = {float(self.v['u_min'][i])!r} must be below u_max[{i + 1}]",
+                     Fmi2Status.error)
+            return Fmi2Status.error
+        self.integral = np.zeros(self.n)
+        self.clock = SampleClock(Ts)
+        self.clock.t0 = self.t0
+        self.initialized = True
+        return Fmi2Status.ok
+
+    def do_step(self, t: float, h: float) -> bool:
+        if self.not_ready():
+            return False
+        count, next_k = self.clock.instants(t, h)
+        self.warn_step(h)
+        r, y = self.v["r"], self.v["y"]
+        if count:
+            for name, arr in (("r", r), ("y", y)):
+                bad = ~np.isfinite(arr)
+                if bad.any():
+                    i = int(np.flatnonzero(bad)[0])
+                    self.log(f"doStep at t = {t!r}: input {name}[{i + 1}] = {float(arr[i])!r} is not finite; "
+                             f"step discarded", Fmi2Status.discard)
+                    return False
+            for _ in range(count):
+                e = r - y
+                integral = self.integral + e
+                u = self.v["kp"] * e + self.v["ki"] * integral
+                limited = (u > self.v["u_max"]) | (u < self.v["u_min"])
+                self.integral = np.where(limited, self.integral, integral)
+                u = np.clip(self.v["kp"] * e + self.v["ki"] * self.integral, self.v["u_min"], self.v["u_max"])
+            self.v["u"][:] = u
+            self.v["e"][:] = e
+        self.clock.next_k = next_k
+        return True
+
+    def get_state(self) -> dict:
+        s = self.base_state()
+        s["integral"] = self.integral.tolist() if self.initialized else None
+        return s
+
+    def set_state(self, state: dict) -> None:
+        if state.get("integral") is not None:
+            if not self.initialized:
+                self.exit_initialization_mode()
+            self.integral = np.array(state["integral"], dtype=float)
+        self.restore_base(state)
+
+
+RUNTIMES = {"controller": ControllerRuntime, "plant": PlantRuntime, "pi": PIRuntime}
+
+
+def make_runtime(slave):
+    """The runtime for the kind recorded in the FMU's settings."""
+    from .runtime import load_settings
+    kind = load_settings(slave.resources)["kind"]
+    return RUNTIMES[kind](slave)

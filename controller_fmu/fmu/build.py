@@ -1,0 +1,229 @@
+"""Export FMUs: controller, plants and the PI baseline.
+
+An exported FMU holds
+
+* ``modelDescription.xml``, written by pythonfmu from the interface table and then
+  completed here: GUID from the settings, units, ``DefaultExperiment`` with
+  ``stepSize = Ts``, ``dependencies=""`` on the outputs (they change only in
+  ``doStep``), the state capabilities;
+* ``binaries/linux64/<id>.so``: hyperstable's own export library
+  (``hyperstable_export.c``, compiled once per source version with the system C
+  compiler and cached), which loads in non-Python hosts too.  Where no C
+  compiler is found, pythonfmu's stock library is used instead, with a warning:
+  it then runs only inside Python hosts, and exceptions become fmi2Fatal;
+* ``resources/``: the slave script, the bridge, the packages it needs
+  (``controller_fmu``, ``plants``, ``pythonfmu``), ``hyperstable_fmu.json`` (the
+  settings) and ``python_runtime.txt`` (the Python the FMU was exported with:
+  ``libpython``, its home and site directories).
+"""
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import json
+import os
+import shutil
+import site
+import subprocess
+import sys
+import sysconfig
+import tempfile
+import uuid
+import warnings
+import zipfile
+from pathlib import Path
+from xml.dom.minidom import parseString
+from xml.etree.ElementTree import Element, SubElement, tostring
+
+HERE = Path(__file__).resolve().parent
+PACKAGE_ROOT = HERE.parent.parent
+EXPORT_SOURCE = HERE / "hyperstable_export.c"
+BRIDGE = HERE / "hyperstable_fmi_bridge.py"
+SLAVE = HERE / "hyperstable_slave.py"
+MODULE_NAMES = {"controller": "hyperstable_controller_slave", "plant": "hyperstable_plant_slave",
+                "pi": "hyperstable_pi_slave"}
+
+__all__ = ["build_fmu", "export_library", "python_runtime", "settings_key"]
+
+
+def settings_key(settings: dict) -> str:
+    """A stable hash of export settings plus the code that shapes the FMU."""
+    h = hashlib.sha256(json.dumps(settings, sort_keys=True).encode())
+    for path in sorted(_package_files()):
+        h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+def _package_files():
+    for pkg in ("controller_fmu", "plants"):
+        root = PACKAGE_ROOT / pkg
+        yield from (p for p in root.rglob("*") if p.is_file() and "__pycache__" not in p.parts
+                    and p.suffix in (".py", ".c"))
+
+
+def _cache_dir() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    d = Path(base) / "hyperstable"
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+def _fmi_headers() -> Path:
+    import fmpy
+    return Path(fmpy.__file__).resolve().parent / "c-code"
+
+
+def export_library() -> Path | None:
+    """Path of the compiled export library (built and cached on first use), or None."""
+    if not sys.platform.startswith("linux"):
+        return None
+    digest = hashlib.sha256(EXPORT_SOURCE.read_bytes()).hexdigest()[:16]
+    target = _cache_dir() / f"hyperstable_export-{digest}.so"
+    if target.exists():
+        return target
+    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if not cc:
+        return None
+    tmp = target.with_suffix(f".{os.getpid()}.tmp")
+    cmd = [cc, "-shared", "-fPIC", "-O2", "-Wall", f"-I{_fmi_headers()}", "-o", str(tmp),
+           str(EXPORT_SOURCE), "-ldl"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        warnings.warn(f"compiling the FMU export library failed ({' '.join(cmd)}):\n{proc.stderr}")
+        return None
+    os.replace(tmp, target)
+    return target
+
+
+def python_runtime() -> dict:
+    """The running interpreter as a C host must find it: libpython, home, site dirs."""
+    libdir = sysconfig.get_config_var("LIBDIR") or ""
+    lib = ""
+    for name in (sysconfig.get_config_var("INSTSONAME"), sysconfig.get_config_var("LDLIBRARY")):
+        if name and name.endswith((".so", ".so.1.0")) or (name and ".so." in name):
+            candidate = os.path.join(libdir, name)
+            if os.path.exists(candidate):
+                lib = candidate
+                break
+    dirs = [d for d in site.getsitepackages() + [site.getusersitepackages()] if os.path.isdir(d)]
+    return {"lib": lib, "home": sys.base_prefix, "version": f"{sys.version_info[0]}.{sys.version_info[1]}",
+            "path": dirs}
+
+
+def _copy_packages(res: Path) -> None:
+    import pythonfmu
+    for pkg, root in (("controller_fmu", PACKAGE_ROOT / "controller_fmu"), ("plants", PACKAGE_ROOT / "plants"),
+                      ("pythonfmu", Path(pythonfmu.__file__).parent)):
+        for p in root.rglob("*.py"):
+            if "__pycache__" in p.parts or "tests" in p.relative_to(root).parts:
+                continue
+            dest = res / pkg / p.relative_to(root)
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(p, dest)
+
+
+def _model_description(res: Path, module: str, settings: dict) -> bytes:
+    spec = importlib.util.spec_from_file_location(f"_hyperstable_export_{module}", res / f"{module}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    slave = mod.HyperstableSlave(instance_name="export", resources=str(res))
+    xml = slave.to_xml({})
+    return _complete_xml(xml, slave, settings)
+
+
+def _complete_xml(root: Element, slave, settings: dict) -> bytes:
+    root.set("guid", settings["guid"])
+    root.set("generationDateAndTime", settings.get("date", root.get("generationDateAndTime")))
+    cs = root.find("CoSimulation")
+    for k, v in (("canHandleVariableCommunicationStepSize", "true"), ("canGetAndSetFMUstate", "true"),
+                 ("canSerializeFMUstate", "true"), ("canInterpolateInputs", "false"),
+                 ("canBeInstantiatedOnlyOncePerProcess", "false"), ("needsExecutionTool", "true")):
+        cs.set(k, v)
+    table = {v.name: v for v in slave.runtime.vars}
+    units = sorted({v.unit for v in table.values() if v.unit})
+    children = list(root)
+    if units:
+        ud = Element("UnitDefinitions")
+        for u in units:
+            unit = SubElement(ud, "Unit", name=u)
+            if u == "s":
+                SubElement(unit, "BaseUnit", s="1")
+        root.insert(children.index(cs) + 1, ud)
+    de = root.find("DefaultExperiment")
+    if de is None:
+        de = Element("DefaultExperiment")
+        root.insert(list(root).index(root.find("ModelVariables")), de)
+    de.set("startTime", "0.0")
+    de.set("stepSize", repr(float(settings["Ts"])))
+    if settings.get("stop_time"):
+        de.set("stopTime", repr(float(settings["stop_time"])))
+    for sv in root.find("ModelVariables"):
+        var = table[sv.get("name")]
+        if var.unit:
+            sv[0].set("unit", var.unit)
+    outputs = root.find("ModelStructure/Outputs")
+    if outputs is not None:
+        for u in outputs:
+            u.set("dependencies", "")
+    return parseString(tostring(root, "UTF-8")).toprettyxml(encoding="UTF-8")
+
+
+def build_fmu(kind: str, settings: dict, out: Path | str, model_identifier: str) -> Path:
+    """Write ``out/<model_identifier>.fmu`` for a runtime ``kind`` with ``settings``.
+
+    Parameters
+    ----------
+    kind : str
+        ``controller``, ``plant`` or ``pi``.
+    settings : dict
+        What the runtime reads (``Ts``, ``config``/``plant``/``pi``, ...).
+    out : path
+        Folder (created if missing).
+    model_identifier : str
+        FMI model identifier and file name.
+
+    Returns
+    -------
+    Path
+        The FMU written.
+    """
+    if not model_identifier.isidentifier():
+        raise ValueError(f"name = {model_identifier!r}: an FMU model identifier must be a valid "
+                         f"C/Python identifier (letters, digits, _; not starting with a digit)")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    module = MODULE_NAMES[kind]
+    settings = dict(settings, kind=kind, module=module, **{"class": "HyperstableSlave"},
+                    model_identifier=model_identifier)
+    settings["guid"] = "{" + str(uuid.UUID(settings_key(settings)[:32])) + "}"
+    lib = export_library()
+    with tempfile.TemporaryDirectory(prefix="hyperstable_fmu_") as tmp:
+        res = Path(tmp) / "resources"
+        res.mkdir()
+        shutil.copy2(SLAVE, res / f"{module}.py")
+        shutil.copy2(BRIDGE, res / BRIDGE.name)
+        _copy_packages(res)
+        (res / "hyperstable_fmu.json").write_text(json.dumps(settings, indent=1))
+        rt = python_runtime()
+        lines = [f"lib={rt['lib']}", f"home={rt['home']}", f"version={rt['version']}"]
+        lines += [f"path={d}" for d in rt["path"]]
+        (res / "python_runtime.txt").write_text("\n".join(lines) + "\n")
+        xml = _model_description(res, module, settings)
+        target = out / f"{model_identifier}.fmu"
+        with zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as z:
+            z.writestr("modelDescription.xml", xml)
+            for p in sorted(res.rglob("*")):
+                if p.is_file() and "__pycache__" not in p.parts:
+                    z.write(p, str(Path("resources") / p.relative_to(res)))
+            if lib is not None:
+                z.write(lib, f"binaries/linux64/{model_identifier}.so")
+            else:
+                import pythonfmu
+                warnings.warn("no C compiler: using pythonfmu's stock export library; this FMU runs "
+                              "only inside Python hosts and a Python exception is fmi2Fatal there")
+                stock = Path(pythonfmu.__file__).parent / "resources" / "binaries"
+                for f in stock.rglob("*"):
+                    if f.suffix in (".so", ".dll", ".dylib"):
+                        z.write(f, f"binaries/{f.parent.name}/{model_identifier}{f.suffix}")
+                z.writestr("resources/slavemodule.txt", module)
+    return target

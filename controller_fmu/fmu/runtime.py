@@ -1,0 +1,175 @@
+"""What runs inside the FMUs: variable storage, the sample clock and the adapters.
+
+Each FMU's slave script (``hyperstable_*_slave.py``) is a thin ``Fmi2Slave``
+subclass that builds one runtime here and delegates every call to it.  A runtime
+registers the variables of its interface table (:mod:`controller_fmu.interface`),
+builds its core at ``exit_initialization_mode`` from the parameters the importer
+set, and in ``do_step`` executes the sample instants that fall in the step.
+
+Sampled-data semantics (FMI 2.0 cannot declare a sample time):
+
+* the controller executes every instant ``t0 + k Ts`` in ``[t, t + h)`` with the
+  inputs of that step and holds ``u`` in between;
+* a discrete plant takes its transition ``y(k) -> y(k+1)`` at the instants
+  ``t0 + (k+1) Ts`` in ``(t, t + h]``, with the input held over the sample;
+* a continuous plant integrates over ``[t, t + h]`` in sub-steps of at most ``Ts``;
+* a warning is logged once when ``h`` is not ``Ts``.
+
+Failure handling: a bad input makes ``do_step`` return False (fmi2Discard) with
+a logged message naming the variable and its value, and changes nothing; a bad
+parameter makes ``exit_initialization_mode`` return ``Fmi2Status.error`` with a
+message naming the parameter and its range.  Nothing raises out of a runtime
+except a setter refusing a fixed parameter after initialisation (the export
+library turns that into fmi2Error with the message).
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Variability, Integer, Real
+from pythonfmu.enums import Fmi2Initial, Fmi2Status
+
+SETTINGS_FILE = "hyperstable_fmu.json"
+
+_TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
+_CONV = {"Real": float, "Integer": int, "Boolean": bool}
+
+
+def load_settings(resources) -> dict:
+    """The export settings written beside the slave script."""
+    return json.loads((Path(resources) / SETTINGS_FILE).read_text())
+
+
+class SampleClock:
+    """Which sample instants ``t0 + k Ts`` fall into a communication step.
+
+    Parameters
+    ----------
+    Ts : float
+        Sample period.
+    right_closed : bool
+        Count instants in ``(t, t + h]`` (plants) instead of ``[t, t + h)``.
+    """
+
+    def __init__(self, Ts: float, right_closed: bool = False):
+        self.Ts, self.right_closed = float(Ts), right_closed
+        self.t0, self.next_k, self.warned = 0.0, 0, False
+        self._tol = 1e-9
+
+    def instants(self, t: float, h: float) -> tuple[int, int]:
+        """``(count, next_k after the step)``; nothing changes until :meth:`commit`."""
+        a, b = (t - self.t0) / self.Ts, (t + h - self.t0) / self.Ts
+        if self.right_closed:
+            first, end = math.floor(a + self._tol) + 1, math.floor(b + self._tol) + 1
+        else:
+            first, end = math.ceil(a - self._tol), math.ceil(b - self._tol)
+        first = max(first, self.next_k)
+        return max(0, end - first), max(end, self.next_k)
+
+    def off_period(self, h: float) -> bool:
+        return abs(h - self.Ts) > 1e-9 * self.Ts
+
+    def get_state(self) -> dict:
+        return {"t0": self.t0, "next_k": self.next_k, "warned": self.warned}
+
+    def set_state(self, s: dict) -> None:
+        self.t0, self.next_k, self.warned = float(s["t0"]), int(s["next_k"]), bool(s["warned"])
+
+
+class Runtime:
+    """Variable store and registration shared by all FMU adapters.
+
+    Every variable group (``key`` in the table) is a float array ``self.v[key]``
+    with one entry per channel; getters and setters index into it.
+    """
+
+    #: subclasses: build the interface table from the settings
+    def table(self, settings: dict) -> list:  # pragma: no cover
+        raise NotImplementedError
+
+    def __init__(self, slave):
+        self.slave = slave
+        self.settings = load_settings(slave.resources)
+        slave.modelName = self.settings["model_identifier"]
+        slave.description = self.settings.get("description")
+        self.initialized = False
+        self.vars = self.table(self.settings)
+        sizes: dict[str, int] = {}
+        for var in self.vars:
+            sizes[var.key] = max(sizes.get(var.key, 1), var.channel + 1)
+        self.v: dict[str, np.ndarray] = {k: np.zeros(m) for k, m in sizes.items()}
+        for var in self.vars:
+            self.v[var.key][max(var.channel, 0)] = float(var.start)
+            self._register(var)
+        self.t0 = 0.0
+
+    def _register(self, var) -> None:
+        arr, i, conv = self.v[var.key], max(var.channel, 0), _CONV[var.type]
+        kwargs = dict(causality=getattr(Fmi2Causality, var.causality),
+                      variability=getattr(Fmi2Variability, var.variability),
+                      description=var.description)
+        if var.initial:
+            kwargs["initial"] = getattr(Fmi2Initial, var.initial)
+        getter = (lambda: arr[i]) if conv is float else (lambda: conv(arr[i]))
+        if var.causality == "parameter":
+            def setter(value, name=var.name):
+                if self.initialized:
+                    raise ValueError(f"{name} is a fixed parameter: it can only be set before "
+                                     f"initialisation (exit_initialization_mode)")
+                arr[i] = value
+        elif var.causality == "input":
+            def setter(value):
+                arr[i] = value
+        else:
+            setter = None
+        self.slave.register_variable(_TYPES[var.type](var.name, getter=getter, setter=setter, **kwargs))
+
+    # helpers for subclasses
+    def log(self, msg: str, status: Fmi2Status) -> None:
+        category = {Fmi2Status.warning: "logStatusWarning", Fmi2Status.discard: "logStatusDiscard",
+                    Fmi2Status.error: "logStatusError"}.get(status, "logAll")
+        self.slave.log(msg, status, category=category)
+
+    def per_channel(self, key: str, kind=float) -> tuple:
+        return tuple(kind(x) for x in self.v[key])
+
+    def scalar(self, key: str, kind=float):
+        return kind(self.v[key][0])
+
+    def check_Ts(self) -> float | None:
+        Ts = self.scalar("Ts")
+        if not (math.isfinite(Ts) and Ts > 0):
+            self.log(f"Ts = {Ts!r} is out of range; allowed: (0, inf) seconds", Fmi2Status.error)
+            return None
+        return Ts
+
+    def base_state(self) -> dict:
+        return {"v": {k: a.tolist() for k, a in self.v.items()}, "initialized": self.initialized,
+                "clock": self.clock.get_state() if self.initialized else None}
+
+    def restore_base(self, state: dict) -> None:
+        for k, a in state["v"].items():
+            self.v[k][:] = a
+        self.initialized = bool(state["initialized"])
+        if state["clock"] is not None:
+            self.clock.set_state(state["clock"])
+
+    def setup_experiment(self, start_time: float) -> None:
+        self.t0 = float(start_time)
+
+    def warn_step(self, h: float) -> None:
+        if self.clock.off_period(h) and not self.clock.warned:
+            self.clock.warned = True
+            self.log(f"communication step {h!r} s differs from the sample period Ts = {self.clock.Ts!r} s: "
+                     f"the FMU executes each sample instant k*Ts in the step and holds its output "
+                     f"in between (logged once)", Fmi2Status.warning)
+
+    def not_ready(self) -> bool:
+        if not self.initialized:
+            self.log("doStep called before exit_initialization_mode succeeded", Fmi2Status.error)
+            return True
+        return False

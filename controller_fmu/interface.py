@@ -1,0 +1,172 @@
+"""The FMU interfaces, each declared once.
+
+Each table is a list of :class:`Var`; it drives the variable registration of the
+FMU adapters, the units and structure written into ``modelDescription.xml``, the
+project's own validation (``hyperstable validate``), the interface section of the
+README (``hyperstable export --describe``) and the wiring of scenarios.
+
+Value references follow the order of the table; look variables up by name.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+from controller_fmu.core.config import PER_CHANNEL_FIELDS, ControllerConfig
+
+__all__ = ["Var", "controller_interface", "plant_interface", "pi_interface",
+           "DIAGNOSTICS", "OUTPUT_CODES", "config_parameters"]
+
+#: Integer codes of the network output kind, for the FMU parameter ``output``.
+OUTPUT_CODES = {"bipolar": 0, "sigmoid": 1, "linear": 2}
+
+#: Diagnostic outputs of the controller: name, type, description.
+DIAGNOSTICS = (
+    ("e", "Real", "tracking error r - y (eq. 7)"),
+    ("a_hat", "Real", "RLS estimate of a (eq. 41)"),
+    ("b_hat", "Real", "RLS estimate of b (eq. 41)"),
+    ("f0_hat", "Real", "network estimate of the next modelling error (eq. 26)"),
+    ("kp", "Real", "proportional gain from the SPR condition (eq. 17)"),
+    ("k1", "Real", "adaptive gain on r(t) (eq. 18)"),
+    ("k2", "Real", "adaptive gain on r(t-1) (eq. 19)"),
+    ("k3", "Real", "adaptive gain on du(t-1) (eq. 20)"),
+    ("k4", "Real", "adaptive gain on f0_hat (eq. 21)"),
+    ("spr_ok", "Boolean", "the SPR condition 1 + b_hat kp > |a_hat| holds"),
+)
+
+
+@dataclass(frozen=True)
+class Var:
+    """One FMU scalar variable.
+
+    Attributes
+    ----------
+    name : str
+        FMI name (``r[1]`` for channel 1 of ``r``).
+    type : str
+        ``Real``, ``Integer`` or ``Boolean``.
+    causality : str
+        ``input``, ``output`` or ``parameter``.
+    variability : str
+        ``continuous``, ``discrete``, ``fixed`` or ``tunable``.
+    start : float | int | bool
+        Start value (for outputs, the value before the first step).
+    description : str
+    unit : str
+        Unit name, ``""`` when the quantity has no fixed unit.
+    key : str
+        Group the variable belongs to (``r``, ``lam1``, ``Ts``, ...).
+    channel : int
+        0-based channel, or -1 for scalars.
+    low, high : float
+        Allowed range (parameters), for docs and the project's validation.
+    """
+
+    name: str
+    type: str
+    causality: str
+    variability: str
+    start: object
+    description: str
+    unit: str = ""
+    key: str = ""
+    channel: int = -1
+    low: float = -math.inf
+    high: float = math.inf
+
+    @property
+    def initial(self) -> str | None:
+        return "exact" if self.causality in ("output", "parameter") else None
+
+
+def _chan(name: str, n: int):
+    return [(f"{name}[{i + 1}]", i) for i in range(n)]
+
+
+def config_parameters(config: ControllerConfig) -> list[Var]:
+    """One parameter per ``ControllerConfig`` field (per channel where it is), but ``n``."""
+    out = []
+    for f in fields(ControllerConfig):
+        if f.name == "n":
+            continue   # structural: fixed by the export
+        meta = ControllerConfig.describe(f.name)
+        desc, value = meta["description"], getattr(config, f.name)
+        lo = -math.inf if meta["low"] is None else meta["low"]
+        hi = math.inf if meta["high"] is None else meta["high"]
+        if f.name == "output":
+            out.append(Var("output", "Integer", "parameter", "fixed", OUTPUT_CODES[value],
+                           "network output unit: 0 bipolar, 1 sigmoid, 2 linear", key="output",
+                           low=0, high=2))
+        elif f.name == "anti_windup":
+            out.append(Var("anti_windup", "Boolean", "parameter", "fixed", bool(value), desc,
+                           key="anti_windup"))
+        elif f.name in PER_CHANNEL_FIELDS:
+            typ = "Integer" if f.name == "sign_b" else "Real"
+            for name, i in _chan(f.name, config.n):
+                out.append(Var(name, typ, "parameter", "fixed", value[i], f"{desc}, channel {i + 1}",
+                               key=f.name, channel=i, low=lo, high=hi))
+        else:
+            typ = "Integer" if isinstance(f.default, int) and not isinstance(f.default, bool) else "Real"
+            out.append(Var(f.name, typ, "parameter", "fixed", value, desc, key=f.name, low=lo, high=hi))
+    return out
+
+
+def controller_interface(config: ControllerConfig, Ts: float = 1.0) -> list[Var]:
+    """The controller FMU: inputs ``r``, ``y``, ``adapt``; output ``u``; diagnostics; parameters."""
+    n = config.n
+    vs = [Var(name, "Real", "input", "continuous", 0.0, f"reference r, channel {i + 1}",
+              key="r", channel=i) for name, i in _chan("r", n)]
+    vs += [Var(name, "Real", "input", "continuous", 0.0, f"measured plant output y, channel {i + 1}",
+               key="y", channel=i) for name, i in _chan("y", n)]
+    vs.append(Var("adapt", "Boolean", "input", "discrete", True,
+                  "adaptation on (RLS, network, gains); false freezes them", key="adapt"))
+    vs += [Var(name, "Real", "output", "discrete", 0.0, f"control u, channel {i + 1} (held between samples)",
+               key="u", channel=i) for name, i in _chan("u", n)]
+    for key, typ, desc in DIAGNOSTICS:
+        start = False if typ == "Boolean" else 0.0
+        vs += [Var(name, typ, "output", "discrete", start, f"{desc}, channel {i + 1}", key=key, channel=i)
+               for name, i in _chan(key, n)]
+    vs.append(Var("Ts", "Real", "parameter", "fixed", float(Ts), "sample period", unit="s", key="Ts",
+                  low=0.0, high=math.inf))
+    vs += config_parameters(config)
+    return vs
+
+
+def plant_interface(plant_cls, params, Ts: float = 1.0) -> list[Var]:
+    """A plant FMU: inputs ``u``, outputs ``y``, its parameters and ``Ts``."""
+    vs = [Var(name, "Real", "input", "continuous", 0.0, f"plant input u, channel {i + 1}", key="u", channel=i)
+          for name, i in _chan("u", plant_cls.n_u)]
+    variability = "discrete" if plant_cls.discrete else "continuous"
+    vs += [Var(name, "Real", "output", variability, 0.0, f"plant output y, channel {i + 1}", key="y", channel=i)
+           for name, i in _chan("y", plant_cls.n_y)]
+    desc = "sample period" if plant_cls.discrete else "largest integration step"
+    vs.append(Var("Ts", "Real", "parameter", "fixed", float(Ts), desc, unit="s", key="Ts",
+                  low=0.0, high=math.inf))
+    for f in fields(params):
+        meta = f.metadata
+        vs.append(Var(f.name, "Real", "parameter", "fixed", float(getattr(params, f.name)),
+                      meta.get("description", f.name), unit=meta.get("unit", ""), key=f.name,
+                      low=meta.get("low", -math.inf) if meta.get("low") is not None else -math.inf,
+                      high=meta.get("high", math.inf) if meta.get("high") is not None else math.inf))
+    return vs
+
+
+def pi_interface(n: int, settings: dict, Ts: float = 1.0) -> list[Var]:
+    """The discrete PI baseline FMU: the controller's inputs and ``u``; gains and limits."""
+    vs = [Var(name, "Real", "input", "continuous", 0.0, f"reference r, channel {i + 1}", key="r", channel=i)
+          for name, i in _chan("r", n)]
+    vs += [Var(name, "Real", "input", "continuous", 0.0, f"measured plant output y, channel {i + 1}",
+               key="y", channel=i) for name, i in _chan("y", n)]
+    vs.append(Var("adapt", "Boolean", "input", "discrete", True, "unused (interface compatibility)",
+                  key="adapt"))
+    vs += [Var(name, "Real", "output", "discrete", 0.0, f"control u, channel {i + 1}", key="u", channel=i)
+           for name, i in _chan("u", n)]
+    vs += [Var(name, "Real", "output", "discrete", 0.0, f"tracking error, channel {i + 1}", key="e", channel=i)
+           for name, i in _chan("e", n)]
+    vs.append(Var("Ts", "Real", "parameter", "fixed", float(Ts), "sample period", unit="s", key="Ts",
+                  low=0.0, high=math.inf))
+    for key, desc in (("kp", "proportional gain"), ("ki", "integral gain per sample"),
+                      ("u_min", "lower output limit"), ("u_max", "upper output limit")):
+        vs += [Var(name, "Real", "parameter", "fixed", float(settings[key][i]), f"{desc}, channel {i + 1}",
+                   key=key, channel=i) for name, i in _chan(key, n)]
+    return vs

@@ -1,0 +1,117 @@
+"""``hyperstable validate``: fmpy's validation plus the project's own checks.
+
+The project's checks, for FMUs that hyperstable exported (they carry
+``resources/hyperstable_fmu.json``): the variables of ``modelDescription.xml``
+match the interface table rebuilt from the export settings (names and order,
+types, causality, variability, start values, units), ``DefaultExperiment``
+``stepSize`` equals ``Ts``, every output declares ``dependencies=""``, the
+binary for this platform is present, and every unit used is defined.
+"""
+from __future__ import annotations
+
+import json
+import math
+import zipfile
+from pathlib import Path
+
+__all__ = ["validate_fmu", "add_parser"]
+
+
+def _table(settings: dict):
+    from controller_fmu.core import ControllerConfig
+    from controller_fmu.interface import controller_interface, pi_interface, plant_interface
+    kind = settings["kind"]
+    if kind == "controller":
+        return controller_interface(ControllerConfig.from_dict(settings["config"]), settings["Ts"])
+    if kind == "plant":
+        import plants
+        cls = plants.get(settings["plant"])
+        return plant_interface(cls, cls.Params(**settings["params"]), settings["Ts"])
+    return pi_interface(settings["n"], settings["pi"], settings["Ts"])
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, bool) or isinstance(b, bool):
+        return bool(a) == bool(b)
+    try:
+        return math.isclose(float(a), float(b), rel_tol=1e-15, abs_tol=0.0) or float(a) == float(b)
+    except (TypeError, ValueError):
+        return str(a) == str(b)
+
+
+def validate_fmu(path) -> list[str]:
+    """Problems found in the FMU at ``path`` (an empty list when there are none)."""
+    from fmpy import read_model_description
+    from fmpy.validation import validate_fmu as fmpy_validate
+    path = Path(path)
+    if not path.is_file():
+        return [f"{path}: no such file"]
+    problems = [f"fmpy: {p}" for p in fmpy_validate(str(path))]
+    try:
+        md = read_model_description(str(path), validate=False)
+    except Exception as exc:  # noqa: BLE001 - report any parse failure as a problem
+        return problems + [f"modelDescription.xml cannot be read: {exc}"]
+    with zipfile.ZipFile(path) as z:
+        names = set(z.namelist())
+        cs = md.coSimulation
+        if cs is None:
+            return problems + ["not a co-simulation FMU"]
+        if f"binaries/linux64/{cs.modelIdentifier}.so" not in names:
+            problems.append(f"binaries/linux64/{cs.modelIdentifier}.so is missing")
+        settings = json.loads(z.read("resources/hyperstable_fmu.json")) \
+            if "resources/hyperstable_fmu.json" in names else None
+    defined = {u.name for u in md.unitDefinitions}
+    for v in md.modelVariables:
+        if v.unit and v.unit not in defined:
+            problems.append(f"{v.name}: unit {v.unit!r} is not in UnitDefinitions")
+    for u in md.outputs:
+        if u.dependencies is None or len(u.dependencies) != 0:
+            problems.append(f"output {u.variable.name}: dependencies must be \"\" (outputs change only in doStep)")
+    if settings is None:
+        return problems
+    table = _table(settings)
+    mvs = list(md.modelVariables)
+    if [v.name for v in mvs] != [t.name for t in table]:
+        extra = sorted({v.name for v in mvs} ^ {t.name for t in table})
+        problems.append(f"variables differ from the interface table (order or names): {extra[:10]}")
+    by_name = {v.name: v for v in mvs}
+    for t in table:
+        v = by_name.get(t.name)
+        if v is None:
+            continue
+        for attr, want in (("type", t.type), ("causality", t.causality), ("variability", t.variability),
+                           ("unit", t.unit or None)):
+            got = getattr(v, attr)
+            if (got or None) != (want or None):
+                problems.append(f"{t.name}: {attr} is {got!r}, the interface table says {want!r}")
+        start = v.start
+        if start is None:
+            problems.append(f"{t.name}: no start value")
+        else:
+            value = {"true": True, "false": False}.get(start, start) if t.type == "Boolean" else start
+            if not _same(value, t.start):
+                problems.append(f"{t.name}: start is {start!r}, the interface table says {t.start!r}")
+    de = md.defaultExperiment
+    if de is None or de.stepSize is None or not _same(de.stepSize, settings["Ts"]):
+        problems.append(f"DefaultExperiment stepSize must equal Ts = {settings['Ts']!r}")
+    return problems
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("validate", help="validate FMUs (fmpy's checks plus the project's own)")
+    p.add_argument("fmus", nargs="+", metavar="FMU")
+    p.set_defaults(execute=execute)
+
+
+def execute(args) -> int:
+    bad = 0
+    for f in args.fmus:
+        problems = validate_fmu(f)
+        if problems:
+            bad += 1
+            print(f"{f}: {len(problems)} problem(s)")
+            for pr in problems:
+                print(f"  - {pr}")
+        else:
+            print(f"{f}: no problems found")
+    return 1 if bad else 0

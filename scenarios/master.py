@@ -1,0 +1,298 @@
+"""A co-simulation master on fmpy's ``FMU2Slave``.
+
+Fixed communication step ``h``, any number of FMUs and connections, two modes:
+
+``gauss-seidel``
+    FMUs step one after another in the given order; each FMU's inputs are set
+    from the latest outputs, including those its predecessors produced in this
+    same step.  Controller first on ``y(t)``, then the plant on ``u(t)``
+    reproduces the discrete loop exactly.
+``jacobi``
+    Every FMU's inputs are set from the outputs at the start of the step, then
+    all step.  For the paper loop this adds exactly one sample of delay: the
+    plant receives ``u(t-1)`` at step ``t`` (documented and tested).
+
+Every FMI call's status is checked; a status worse than warning stops the run
+with :class:`MasterError` naming the FMU, the call, the time and the FMU's own
+last log message.  Instances are always terminated and freed, and extracted
+folders removed.
+"""
+from __future__ import annotations
+
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .loop import ResultTable
+
+__all__ = ["FMUSpec", "Connection", "Master", "MasterError", "MODES"]
+
+MODES = ("gauss-seidel", "jacobi")
+_STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
+
+
+class MasterError(RuntimeError):
+    """A co-simulation stopped on an FMI call that did not return OK/warning.
+
+    Attributes
+    ----------
+    partial : ResultTable or None
+        The rows recorded before the failure.
+    """
+
+    def __init__(self, msg: str, partial: ResultTable | None = None):
+        super().__init__(msg)
+        self.partial = partial
+
+
+@dataclass
+class FMUSpec:
+    """One FMU of a co-simulation: an instance name, the file and parameter values."""
+
+    name: str
+    path: Path
+    parameters: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Connection:
+    """``src_fmu.src_var -> dst_fmu.dst_var`` (Real variables)."""
+
+    src_fmu: str
+    src_var: str
+    dst_fmu: str
+    dst_var: str
+
+
+class _Instance:
+    def __init__(self, spec: FMUSpec, workdir: Path, logging_on: bool):
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import (FMU2Slave, defaultCallbacks, fmi2CallbackFunctions,
+                               fmi2CallbackLoggerTYPE)
+        self.name = spec.name
+        self.md = read_model_description(str(spec.path))
+        self.dir = extract(str(spec.path), unzipdir=str(workdir / spec.name))
+        self.vars = {v.name: v for v in self.md.modelVariables}
+        self.log: list[tuple[int, str]] = []
+
+        def logger(env, instance, status, category, message):
+            self.log.append((status, message.decode("utf-8", "replace") if message else ""))
+        self.callbacks = fmi2CallbackFunctions()
+        self.callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+        self.callbacks.allocateMemory = defaultCallbacks.allocateMemory
+        self.callbacks.freeMemory = defaultCallbacks.freeMemory
+        self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
+                               modelIdentifier=self.md.coSimulation.modelIdentifier,
+                               instanceName=spec.name)
+        self.logging_on = logging_on
+        self.instantiated = False
+
+    def vr(self, name: str) -> int:
+        if name not in self.vars:
+            raise ValueError(f"{self.name}: no variable {name!r}; it has "
+                             f"{', '.join(list(self.vars)[:12])}, ...")
+        return self.vars[name].valueReference
+
+    def last_message(self) -> str:
+        return self.log[-1][1] if self.log else "(no log message)"
+
+
+class Master:
+    """Fixed-step co-simulation of connected FMUs.
+
+    Parameters
+    ----------
+    fmus : list of FMUSpec
+        In stepping order (Gauss-Seidel order).
+    connections : list of Connection
+    step_size : float
+        Communication step ``h``.
+    mode : str
+        ``gauss-seidel`` or ``jacobi``.
+    logging_on : bool
+        Instantiate with ``loggingOn`` (warnings and infos reach the log too).
+    """
+
+    def __init__(self, fmus, connections, step_size: float, mode: str = "gauss-seidel",
+                 logging_on: bool = False):
+        if mode not in MODES:
+            raise ValueError(f"mode = {mode!r}; allowed: {', '.join(MODES)}")
+        if not step_size > 0:
+            raise ValueError(f"step_size = {step_size!r}; allowed: > 0")
+        names = [f.name for f in fmus]
+        if len(set(names)) != len(names):
+            raise ValueError(f"FMU instance names must be unique: {names}")
+        for c in connections:
+            for fmu in (c.src_fmu, c.dst_fmu):
+                if fmu not in names:
+                    raise ValueError(f"connection {c}: no FMU named {fmu!r}")
+        self.fmus, self.connections = list(fmus), list(connections)
+        self.step_size, self.mode, self.logging_on = float(step_size), mode, logging_on
+        self.warnings: list[str] = []
+
+    # ------------------------------------------------------------------ calls
+    def _call(self, inst: _Instance, what: str, t: float, fn, *args):
+        from fmpy.fmi1 import FMICallException
+        try:
+            return fn(*args)
+        except FMICallException as exc:
+            status = getattr(exc, "status", None)
+            label = _STATUS[status] if isinstance(status, int) and 0 <= status < len(_STATUS) else str(status)
+            raise MasterError(f"FMU {inst.name!r}: {what} at t = {t:g} returned {label}: "
+                              f"{inst.last_message()}") from None
+        except Exception as exc:  # instantiate raises a plain Exception
+            raise MasterError(f"FMU {inst.name!r}: {what} at t = {t:g} failed ({exc}): "
+                              f"{inst.last_message()}") from None
+
+    def _set(self, inst: _Instance, t: float, values: dict) -> None:
+        by_type: dict[str, tuple[list, list]] = {}
+        for name, value in values.items():
+            v = inst.vars.get(name)
+            if v is None:
+                raise MasterError(f"FMU {inst.name!r}: no variable {name!r} to set")
+            vrs, vals = by_type.setdefault(v.type, ([], []))
+            vrs.append(v.valueReference)
+            vals.append(value)
+        for typ, (vrs, vals) in by_type.items():
+            fn = {"Real": inst.slave.setReal, "Integer": inst.slave.setInteger,
+                  "Boolean": inst.slave.setBoolean}[typ]
+            conv = {"Real": float, "Integer": int, "Boolean": bool}[typ]
+            self._call(inst, f"fmi2Set{typ}({', '.join(k for k in values)})", t, fn, vrs,
+                       [conv(x) for x in vals])
+
+    # -------------------------------------------------------------------- run
+    def run(self, steps: int, inputs: dict | None = None, record: str | None = None,
+            start_time: float = 0.0) -> ResultTable:
+        """Run ``steps`` communication steps.
+
+        Parameters
+        ----------
+        steps : int
+        inputs : dict, optional
+            ``{(fmu, var): array of length steps}``: external inputs set before
+            each step (e.g. the reference ``r[i]`` of the controller).
+        record : str, optional
+            Instance whose variables are recorded, one row per step: its inputs
+            as set for the step and its outputs after its ``doStep`` (for the
+            controller: ``r(t)``, ``y(t)``, ``u(t)`` and the diagnostics).
+            Default: the first FMU.
+        start_time : float
+
+        Returns
+        -------
+        ResultTable
+            ``time`` then the recorded variables named as in the FMU.
+
+        Raises
+        ------
+        MasterError
+            On any FMI call that fails; ``partial`` holds the rows so far.
+        """
+        inputs = inputs or {}
+        h = self.step_size
+        workdir = Path(tempfile.mkdtemp(prefix="hyperstable_master_"))
+        insts: dict[str, _Instance] = {}
+        rec_name = record or self.fmus[0].name
+        rows: list[list[float]] = []
+        columns: list[str] = []
+        try:
+            for spec in self.fmus:
+                inst = _Instance(spec, workdir, self.logging_on)
+                insts[spec.name] = inst
+                self._call(inst, "fmi2Instantiate", start_time, inst.slave.instantiate,
+                           False, inst.callbacks, self.logging_on)
+                inst.instantiated = True
+                self._call(inst, "fmi2SetupExperiment", start_time, inst.slave.setupExperiment,
+                           None, start_time)
+                self._call(inst, "fmi2EnterInitializationMode", start_time,
+                           inst.slave.enterInitializationMode)
+                if spec.parameters:
+                    self._set(inst, start_time, spec.parameters)
+                self._call(inst, "fmi2ExitInitializationMode", start_time,
+                           inst.slave.exitInitializationMode)
+            rec = insts[rec_name]
+            rec_in = [n for n, v in rec.vars.items() if v.causality == "input" and v.type == "Real"]
+            rec_out = [n for n, v in rec.vars.items() if v.causality == "output"]
+            columns = rec_in + rec_out
+            rin_vr = [rec.vr(n) for n in rec_in]
+            out_real = [rec.vr(n) for n in rec_out if rec.vars[n].type == "Real"]
+            out_bool = [rec.vr(n) for n in rec_out if rec.vars[n].type == "Boolean"]
+            bool_pos = [i for i, n in enumerate(rec_out) if rec.vars[n].type == "Boolean"]
+            real_pos = [i for i, n in enumerate(rec_out) if rec.vars[n].type == "Real"]
+            # connections grouped by destination, with value references resolved
+            links = {name: [] for name in insts}
+            for c in self.connections:
+                links[c.dst_fmu].append((insts[c.src_fmu], insts[c.src_fmu].vr(c.src_var),
+                                         insts[c.dst_fmu].vr(c.dst_var)))
+            ext = {name: [] for name in insts}
+            for (fmu, var), values in inputs.items():
+                if fmu not in insts:
+                    raise ValueError(f"input for unknown FMU {fmu!r}")
+                values = np.asarray(values, dtype=float)
+                if len(values) < steps:
+                    raise ValueError(f"input {fmu}.{var} has {len(values)} values for {steps} steps")
+                ext[fmu].append((insts[fmu].vr(var), values))
+            order = [insts[s.name] for s in self.fmus]
+            for k in range(steps):
+                t = start_time + k * h
+                cache = {}
+                if self.mode == "jacobi":   # every input from the outputs at the step's start
+                    for inst in order:
+                        for src, svr, _dvr in links[inst.name]:
+                            if (src.name, svr) not in cache:
+                                cache[(src.name, svr)] = self._call(src, "fmi2GetReal", t,
+                                                                    src.slave.getReal, [svr])[0]
+                row_in = None
+                for inst in order:
+                    vrs, vals = [], []
+                    for src, svr, dvr in links[inst.name]:
+                        if self.mode == "jacobi":
+                            value = cache[(src.name, svr)]
+                        else:
+                            value = self._call(src, "fmi2GetReal", t, src.slave.getReal, [svr])[0]
+                        vrs.append(dvr)
+                        vals.append(value)
+                    for dvr, series in ext[inst.name]:
+                        vrs.append(dvr)
+                        vals.append(float(series[k]))
+                    if vrs:
+                        self._call(inst, "fmi2SetReal", t, inst.slave.setReal, vrs, vals)
+                    if inst is rec:
+                        row_in = self._call(inst, "fmi2GetReal", t, inst.slave.getReal, rin_vr) if rin_vr else []
+                    self._call(inst, "fmi2DoStep", t, inst.slave.doStep, t, h)
+                    if inst is rec:
+                        out = [0.0] * len(rec_out)
+                        if out_real:
+                            for i, v in zip(real_pos, self._call(inst, "fmi2GetReal", t, inst.slave.getReal, out_real)):
+                                out[i] = v
+                        if out_bool:
+                            for i, v in zip(bool_pos, self._call(inst, "fmi2GetBoolean", t,
+                                                                 inst.slave.getBoolean, out_bool)):
+                                out[i] = float(v)
+                        rows.append([t] + list(row_in) + out)
+            for inst in order:
+                self._call(inst, "fmi2Terminate", start_time + steps * h, inst.slave.terminate)
+        except MasterError as exc:
+            exc.partial = self._table(columns, rows)
+            raise
+        finally:
+            for inst in insts.values():
+                self.warnings += [m for s, m in inst.log if s == 1]
+                if inst.instantiated:
+                    try:
+                        inst.slave.freeInstance()
+                    except Exception:  # noqa: BLE001 - freeing must not mask the first error
+                        pass
+            shutil.rmtree(workdir, ignore_errors=True)
+        return self._table(columns, rows)
+
+    @staticmethod
+    def _table(columns, rows) -> ResultTable:
+        data = np.array(rows, dtype=float).reshape(len(rows), len(columns) + 1)
+        cols = {"time": data[:, 0]}
+        for j, name in enumerate(columns):
+            cols[name] = data[:, j + 1]
+        return ResultTable(cols)
