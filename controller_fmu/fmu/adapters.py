@@ -34,7 +34,7 @@ class ControllerRuntime(Runtime):
             if key in PER_CHANNEL_FIELDS:
                 values[key] = self.per_channel(key, int if key == "sign_b" else float)
             elif key == "output":
-                code = self.scalar("output")
+                code = self.scalar("output", int)
                 if code not in _OUTPUT_NAMES:
                     self.log(f"output = {code!r} is out of range; allowed: 0 (bipolar), 1 (sigmoid), "
                              f"2 (linear)", Fmi2Status.error)
