@@ -14,6 +14,8 @@ from . import __version__
 COMMAND_MODULES = (
     "controller_fmu.export",
     "controller_fmu.validate",
+    "controller_fmu.interface",
+    "scenarios.cli",
     "scenarios.cli_loop",
 )
 

@@ -2,13 +2,45 @@
 from __future__ import annotations
 
 from dataclasses import asdict
+import sys
 from pathlib import Path
 
 from controller_fmu.core import PRESETS, ControllerConfig
 
-__all__ = ["export_controller", "export_plant", "export_pi", "add_parser"]
+__all__ = ["export_controller", "export_plant", "export_pi", "controller_settings", "plant_settings",
+           "pi_settings", "plant_identifier", "add_parser"]
 
 DEFAULT_CONTROLLER_NAME = "HyperstableController"
+
+
+def controller_settings(channels: int = 2, preset: str = "default", Ts: float = 1.0,
+                        overrides: dict | None = None) -> dict:
+    """Export settings of the controller FMU (validated)."""
+    config = ControllerConfig.preset(preset, channels, **(overrides or {}))
+    _check_Ts(Ts)
+    return {"config": config.to_dict(), "Ts": float(Ts), "preset": preset,
+            "description": f"Hyperstable neural-network adaptive decoupling controller, "
+                           f"{channels} channel(s), preset {preset}"}
+
+
+def plant_settings(plant: str, Ts: float = 1.0, params: dict | None = None) -> dict:
+    """Export settings of a plant FMU (validated)."""
+    import plants
+    cls = plants.get(plant)
+    _check_Ts(Ts)
+    p = cls(**(params or {})).params    # validates the parameters
+    doc = (sys.modules[cls.__module__].__doc__ or plant).strip().splitlines()[0]
+    return {"plant": plant, "params": asdict(p), "Ts": float(Ts), "description": doc}
+
+
+def pi_settings(channels: int = 2, kp=0.5, ki=0.3, u_min=-5.0, u_max=5.0, Ts: float = 1.0) -> dict:
+    """Export settings of the discrete PI baseline FMU."""
+    _check_Ts(Ts)
+
+    def per(v):
+        return [float(x) for x in (v if isinstance(v, (list, tuple)) else [v] * channels)]
+    return {"n": channels, "pi": {"kp": per(kp), "ki": per(ki), "u_min": per(u_min), "u_max": per(u_max)},
+            "Ts": float(Ts), "description": f"Discrete PI baseline, {channels} channel(s)"}
 
 
 def export_controller(out=".", channels: int = 2, preset: str = "default",
@@ -36,40 +68,21 @@ def export_controller(out=".", channels: int = 2, preset: str = "default",
     Path
     """
     from controller_fmu.fmu.build import build_fmu
-    config = ControllerConfig.preset(preset, channels, **(overrides or {}))
-    _check_Ts(Ts)
-    settings = {"config": config.to_dict(), "Ts": float(Ts), "preset": preset,
-                "description": f"Hyperstable neural-network adaptive decoupling controller, "
-                               f"{channels} channel(s), preset {preset}"}
-    return build_fmu("controller", settings, out, name)
+    return build_fmu("controller", controller_settings(channels, preset, Ts, overrides), out, name)
 
 
 def export_plant(plant: str, out=".", name: str | None = None, Ts: float = 1.0,
                  params: dict | None = None) -> Path:
     """Write a plant FMU (any plant of the registry) with the generic wrapper."""
-    import plants
     from controller_fmu.fmu.build import build_fmu
-    cls = plants.get(plant)
-    _check_Ts(Ts)
-    p = cls(**(params or {})).params    # validates the parameters
-    settings = {"plant": plant, "params": asdict(p), "Ts": float(Ts),
-                "description": (cls.__module__ and (__import__(cls.__module__, fromlist=['x']).__doc__
-                                                    or "").strip().splitlines()[0])}
-    return build_fmu("plant", settings, out, name or _plant_identifier(plant))
+    return build_fmu("plant", plant_settings(plant, Ts, params), out, name or plant_identifier(plant))
 
 
 def export_pi(out=".", channels: int = 2, kp=0.5, ki=0.3, u_min=-5.0, u_max=5.0,
               name: str = "DiscretePI", Ts: float = 1.0) -> Path:
     """Write the discrete PI baseline FMU (same interface as the controller)."""
     from controller_fmu.fmu.build import build_fmu
-    _check_Ts(Ts)
-
-    def per(v):
-        return [float(x) for x in (v if isinstance(v, (list, tuple)) else [v] * channels)]
-    pi = {"kp": per(kp), "ki": per(ki), "u_min": per(u_min), "u_max": per(u_max)}
-    settings = {"n": channels, "pi": pi, "Ts": float(Ts),
-                "description": f"Discrete PI baseline, {channels} channel(s)"}
-    return build_fmu("pi", settings, out, name)
+    return build_fmu("pi", pi_settings(channels, kp, ki, u_min, u_max, Ts), out, name)
 
 
 def _check_Ts(Ts: float) -> None:
@@ -77,7 +90,8 @@ def _check_Ts(Ts: float) -> None:
         raise ValueError(f"Ts = {Ts!r} is out of range; allowed: (0, inf) seconds")
 
 
-def _plant_identifier(plant: str) -> str:
+def plant_identifier(plant: str) -> str:
+    """The default model identifier of a plant FMU."""
     return "Plant_" + "".join(part.capitalize() for part in plant.replace("-", "_").split("_"))
 
 

@@ -97,9 +97,8 @@ def config_parameters(config: ControllerConfig) -> list[Var]:
             out.append(Var("output", "Integer", "parameter", "fixed", OUTPUT_CODES[value],
                            "network output unit: 0 bipolar, 1 sigmoid, 2 linear", key="output",
                            low=0, high=2))
-        elif f.name == "anti_windup":
-            out.append(Var("anti_windup", "Boolean", "parameter", "fixed", bool(value), desc,
-                           key="anti_windup"))
+        elif f.name in ("anti_windup", "normalize", "sign_projection"):
+            out.append(Var(f.name, "Boolean", "parameter", "fixed", bool(value), desc, key=f.name))
         elif f.name in PER_CHANNEL_FIELDS:
             typ = "Integer" if f.name == "sign_b" else "Real"
             for name, i in _chan(f.name, config.n):
@@ -122,10 +121,12 @@ def controller_interface(config: ControllerConfig, Ts: float = 1.0) -> list[Var]
                   "adaptation on (RLS, network, gains); false freezes them", key="adapt"))
     vs += [Var(name, "Real", "output", "discrete", 0.0, f"control u, channel {i + 1} (held between samples)",
                key="u", channel=i) for name, i in _chan("u", n)]
+    from controller_fmu.core import HyperstableController
+    initial = HyperstableController(config).diagnostics()   # the values before the first step
     for key, typ, desc in DIAGNOSTICS:
-        start = False if typ == "Boolean" else 0.0
-        vs += [Var(name, typ, "output", "discrete", start, f"{desc}, channel {i + 1}", key=key, channel=i)
-               for name, i in _chan(key, n)]
+        conv = bool if typ == "Boolean" else float
+        vs += [Var(name, typ, "output", "discrete", conv(initial[key][i]), f"{desc}, channel {i + 1}",
+                   key=key, channel=i) for name, i in _chan(key, n)]
     vs.append(Var("Ts", "Real", "parameter", "fixed", float(Ts), "sample period", unit="s", key="Ts",
                   low=0.0, high=math.inf))
     vs += config_parameters(config)
@@ -170,3 +171,27 @@ def pi_interface(n: int, settings: dict, Ts: float = 1.0) -> list[Var]:
         vs += [Var(name, "Real", "parameter", "fixed", float(settings[key][i]), f"{desc}, channel {i + 1}",
                    key=key, channel=i) for name, i in _chan(key, n)]
     return vs
+
+
+def markdown_table(variables: list[Var]) -> str:
+    """The interface as a Markdown table (the README's interface section is this output)."""
+    lines = ["| variable | type | causality | variability | start | unit | description |",
+             "|---|---|---|---|---|---|---|"]
+    for v in variables:
+        start = str(v.start).lower() if isinstance(v.start, bool) else f"{v.start:g}" \
+            if isinstance(v.start, float) else str(v.start)
+        lines.append(f"| `{v.name}` | {v.type} | {v.causality} | {v.variability} | {start} | {v.unit} | "
+                     f"{v.description} |")
+    return "\n".join(lines)
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("interface", help="print the controller FMU's interface table (Markdown)")
+    p.add_argument("--channels", type=int, default=2)
+    p.add_argument("--preset", default="default")
+    p.set_defaults(execute=_print_interface)
+
+
+def _print_interface(args) -> int:
+    print(markdown_table(controller_interface(ControllerConfig.preset(args.preset, args.channels))))
+    return 0

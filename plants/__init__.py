@@ -5,12 +5,20 @@
 from __future__ import annotations
 
 from .base import Plant, PlantError, check_params
+from .coupled3 import Coupled3Plant
+from .narendra import NarendraPlant
 from .paper import PaperPlant, PaperPlantParams
+from .quadruple_tank import QuadrupleTank
+from .switching import SwitchingPlant
 
 __all__ = ["Plant", "PlantError", "check_params", "names", "create", "get", "REGISTRY"]
 
 REGISTRY: dict[str, type] = {
     "paper": PaperPlant,
+    "narendra": NarendraPlant,
+    "quadruple_tank": QuadrupleTank,
+    "switching": SwitchingPlant,
+    "coupled3": Coupled3Plant,
 }
 
 

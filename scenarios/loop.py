@@ -111,6 +111,7 @@ def run_loop(controller, plant, reference, samples: int | None = None,
     if samples > len(reference):
         raise ValueError(f"samples = {samples} exceeds the reference length {len(reference)}")
     n = reference.shape[1]
+    diag_names = None
     rec = {k: np.zeros((samples, n)) for k in ("r", "y", "u", *DIAGNOSTIC_NAMES)}
     diverged, message, done = False, "", samples
     for k in range(samples):
@@ -121,7 +122,9 @@ def run_loop(controller, plant, reference, samples: int | None = None,
         u = controller.step(r, y)
         rec["r"][k], rec["y"][k], rec["u"][k] = r, y, u
         d = controller.diagnostics()
-        for name in DIAGNOSTIC_NAMES:
+        if diag_names is None:
+            diag_names = [name for name in DIAGNOSTIC_NAMES if name in d]
+        for name in diag_names:
             rec[name][k] = d[name]
         try:
             y_next = plant.step(u, Ts)
@@ -132,7 +135,7 @@ def run_loop(controller, plant, reference, samples: int | None = None,
             diverged, message, done = True, f"plant output blew up at sample {k + 1}: {y_next}", k + 1
             break
     cols = {"time": np.arange(done) * Ts}
-    for name in ("r", "y", "u", *DIAGNOSTIC_NAMES):
+    for name in ("r", "y", "u", *(diag_names or [])):
         for i in range(n):
             cols[f"{name}[{i + 1}]"] = rec[name][:done, i]
     return ResultTable(cols, diverged, message)

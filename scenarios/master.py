@@ -165,7 +165,7 @@ class Master:
 
     # -------------------------------------------------------------------- run
     def run(self, steps: int, inputs: dict | None = None, record: str | None = None,
-            start_time: float = 0.0) -> ResultTable:
+            start_time: float = 0.0, progress=None) -> ResultTable:
         """Run ``steps`` communication steps.
 
         Parameters
@@ -180,6 +180,8 @@ class Master:
             controller: ``r(t)``, ``y(t)``, ``u(t)`` and the diagnostics).
             Default: the first FMU.
         start_time : float
+        progress : callable, optional
+            ``progress(done, steps)``, called about a hundred times.
 
         Returns
         -------
@@ -236,6 +238,7 @@ class Master:
                     raise ValueError(f"input {fmu}.{var} has {len(values)} values for {steps} steps")
                 ext[fmu].append((insts[fmu].vr(var), values))
             order = [insts[s.name] for s in self.fmus]
+            every = max(1, steps // 100)
             for k in range(steps):
                 t = start_time + k * h
                 cache = {}
@@ -273,6 +276,8 @@ class Master:
                                                                  inst.slave.getBoolean, out_bool)):
                                 out[i] = float(v)
                         rows.append([t] + list(row_in) + out)
+                if progress is not None and ((k + 1) % every == 0 or k + 1 == steps):
+                    progress(k + 1, steps)
             for inst in order:
                 self._call(inst, "fmi2Terminate", start_time + steps * h, inst.slave.terminate)
         except MasterError as exc:

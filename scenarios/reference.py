@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["square", "paper_reference", "constant", "step", "sine", "random_steps"]
+__all__ = ["square", "paper_reference", "constant", "step", "sine", "random_steps", "from_csv"]
 
 
 def square(samples: int, high: float, low: float, period: int, start_high: bool = True) -> np.ndarray:
@@ -45,3 +45,21 @@ def random_steps(samples: int, low: float, high: float, hold: int, seed: int) ->
     rng = np.random.default_rng(seed)
     levels = rng.uniform(low, high, size=-(-samples // hold))
     return np.repeat(levels, hold)[:samples]
+
+
+def from_csv(path, column: str, samples: int) -> np.ndarray:
+    """Column ``column`` of a CSV file with a header row; the last value is held past its end."""
+    import csv
+    from pathlib import Path
+    with Path(path).open(newline="") as fh:
+        rows = list(csv.reader(fh))
+    header = rows[0]
+    if column not in header:
+        raise ValueError(f"{path}: no column {column!r}; it has {', '.join(header)}")
+    j = header.index(column)
+    values = np.array([float(r[j]) for r in rows[1:]], dtype=float)
+    if len(values) == 0 or not np.isfinite(values).all():
+        raise ValueError(f"{path}: column {column!r} must hold finite numbers")
+    if len(values) < samples:
+        values = np.concatenate([values, np.full(samples - len(values), values[-1])])
+    return values[:samples]

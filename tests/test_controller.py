@@ -31,7 +31,8 @@ def test_second_sample_follows_the_algorithm_in_order():
     kp, _ = spr_gain(theta[:, 0], theta[:, 1], cfg.delta, cfg.kp_min, cfg.kp_max)
     e0 = r0 - y0
     phi0 = np.stack([r0, r0, np.zeros(2), f0])
-    K = adapt_gains(np.zeros((4, 2)), phi0, e0, np.ones(2), lam, 0.0, 0.0, cfg.k_max)
+    K = adapt_gains(np.zeros((4, 2)), phi0, e0, np.ones(2), lam, 0.0, 0.0, cfg.k_max, cfg.normalize, cfg.sign_projection,
+                    (cfg.k3_min, cfg.k3_max))
     np.testing.assert_allclose(u0, np.clip(control_law(kp, e0, K, phi0), -5, 5), atol=1e-15)
     # t = 1, step 1: RLS on x = [y(0), u(0)], nu = y(1) - x'theta - f0hat(1)
     x = np.stack([y0, u0], axis=1)
@@ -46,7 +47,8 @@ def test_second_sample_follows_the_algorithm_in_order():
     e1 = r1 - y1                                                                    # step 5
     kp, ok = spr_gain(theta[:, 0], theta[:, 1], cfg.delta, cfg.kp_min, cfg.kp_max)  # step 6
     phi1 = np.stack([r1, r0, u0 - 0.0, f1])                                         # step 7
-    K = adapt_gains(K, phi1, e1, np.sign(theta[:, 1]), lam, 0.0, 0.0, cfg.k_max)
+    K = adapt_gains(K, phi1, e1, np.sign(theta[:, 1]), lam, 0.0, 0.0, cfg.k_max, cfg.normalize, cfg.sign_projection,
+                    (cfg.k3_min, cfg.k3_max))
     u_expect = np.clip(control_law(kp, e1, K, phi1), -5, 5)                          # step 8
     np.testing.assert_allclose(u1, u_expect, atol=1e-14)
     d = c.diagnostics()
@@ -181,7 +183,8 @@ def test_config_validation_names_field_value_and_range(field, value, fragment):
 
 def test_presets_and_broadcast():
     d, p = ControllerConfig.default(3), ControllerConfig.paper(3)
-    assert d.lam1 == (0.166,) * 3 and p.lam1 == (0.0083,) * 3
+    assert d.lam1 == (0.415,) * 3 and p.lam1 == (0.0083,) * 3
+    assert d.normalize and not p.normalize
     assert p.eta == 0.0025 and p.hidden == 9 and p.train_passes == 2 and p.forgetting == 0.97
     assert ControllerConfig.paper(2).inputs == 8   # the paper's L = 8
     assert ControllerConfig.from_dict(d.to_dict()) == d

@@ -60,7 +60,7 @@ def test_controller_fmu_interface(fmus):
         ts = next(v for v in md.modelVariables if v.name == "Ts")
         assert ts.unit == "s" and ts.causality == "parameter"
         assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
-        assert float(next(v for v in md.modelVariables if v.name == "lam1[1]").start) == 0.166
+        assert float(next(v for v in md.modelVariables if v.name == "lam1[1]").start) == 0.415
     finally:
         inst.s.freeInstance()
 
@@ -306,5 +306,18 @@ def test_export_works_from_an_installed_package(tmp_path):
         inst.s.doStep(0.0, 1.0)
         core = HyperstableController()
         assert inst.get("u[1]", "u[2]") == core.step([1.0, 0.5], [0.0, 0.0]).tolist()
+    finally:
+        inst.close()
+
+
+def test_outputs_after_initialisation_equal_their_start_values(fmus):
+    inst = Instance(fmus["c2"]).init()
+    try:
+        for v in inst.md.modelVariables:
+            if v.causality != "output":
+                continue
+            got = (inst.s.getBoolean if v.type == "Boolean" else inst.s.getReal)([v.valueReference])[0]
+            start = {"true": True, "false": False}.get(v.start, v.start) if v.type == "Boolean" else float(v.start)
+            assert got == start, v.name
     finally:
         inst.close()

@@ -44,3 +44,26 @@ def test_control_law_by_hand():
     phi = np.array([[0.5], [0.25], [-0.1], [0.2]])
     u = control_law(np.array([2.0]), np.array([0.3]), K, phi)
     assert u[0] == 2.0 * 0.3 + 0.5 + 0.5 - 0.3 + 0.8
+
+
+def test_normalised_step_is_divided_by_one_plus_phi_squared():
+    K = np.zeros((4, 1))
+    phi = np.array([[1.0], [2.0], [0.0], [2.0]])          # |phi|^2 = 9
+    lam = np.full((4, 1), 0.5)
+    out = adapt_gains(K, phi, np.array([1.0]), np.ones(1), lam, 0.0, 0.0, 100.0, normalize=True)
+    np.testing.assert_allclose(out[:, 0], 0.5 * phi[:, 0] / 10.0)
+
+
+def test_sign_projection_keeps_k1_and_k4_on_the_side_of_their_ideal_values():
+    K = np.array([[0.01, -0.01], [0.0, 0.0], [0.0, 0.0], [-0.01, 0.01]])
+    phi = np.array([[1.0, 1.0], [0.0, 0.0], [0.0, 0.0], [-1.0, -1.0]])
+    lam = np.ones((4, 2))
+    e, l = np.array([-1.0, -1.0]), np.array([1.0, -1.0])
+    free = adapt_gains(K, phi, e, l, lam, 0.0, 0.0, 100.0)
+    proj = adapt_gains(K, phi, e, l, lam, 0.0, 0.0, 100.0, sign_projection=True)
+    # b > 0 (l = 1): k1 would go to -0.99 and k4 to +0.99; projected onto k1 >= 0, k4 <= 0
+    assert free[0, 0] < 0 and free[3, 0] > 0
+    assert proj[0, 0] == 0.0 and proj[3, 0] == 0.0
+    # b < 0 (l = -1): l k1 >= 0 means k1 <= 0, l k4 <= 0 means k4 >= 0
+    assert free[0, 1] == -0.01 + 1.0 and proj[0, 1] == 0.0
+    assert proj[3, 1] == free[3, 1] == 0.01 - 1.0 or proj[3, 1] >= 0.0

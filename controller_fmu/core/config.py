@@ -11,18 +11,31 @@ presets make the choice of safeguards visible:
     the paper's plain sigmoid.
 
 ``ControllerConfig.default(n)``
-    The tuned default: forgetting 0.995, SPR margin ``delta = 1`` (which makes
-    the proportional term the one-step dead-beat gain ``|a|/b``), adaptation rates
-    twenty times the paper's, a bipolar network output bounded by ``f_max``,
-    output limits of +-5 with anti-windup, a small leakage on the adaptive gains
-    and a bound on them.  One set of numbers for every plant: nothing here is
-    tuned to one scenario.
+    The tuned default, one set of numbers for every plant (chosen on five
+    plants of different kinds, none tuned alone): forgetting 0.99; SPR margin
+    ``delta = 1``, which makes the proportional term the one-step dead-beat gain
+    ``|a_hat| / b_hat``; adaptation rates fifty times the paper's with the
+    *normalised* adaptive law (steps divided by ``1 + |phi|^2``, so that large
+    signals cannot drive the gains away: without it the Narendra benchmark
+    falls into a limit cycle at the output limits, and the quadruple tank
+    sits at three times the floor), ``lam4`` five hundred times the paper's (so
+    that ``k4`` reaches ``-1/b`` and the network's estimate is used); projection
+    of ``k1``/``k4`` onto their known signs and of ``k3`` into the range where the
+    control law's own recursion in ``u`` is stable; 16 hidden units learning at
+    ``eta = 0.15``, a bipolar network output bounded by ``f_max = 1``; output limits
+    of +-5 with anti-windup; gains bounded by 100.
 
 Decisions not covered by ``ALGORITHM.md`` (documented here once):
 
 * ``kp_min``/``kp_max`` bound the proportional gain *in the control direction*:
   ``sign(b_hat) * kp`` is clipped to ``[kp_min, kp_max]``, so the same bounds serve
   plants with ``sign_b = -1``.
+* ``normalize`` divides each adaptive step by ``m^2 = 1 + phi'phi`` (Ioannou & Sun,
+  section 4.3); the paper's law is the unnormalised one (``normalize = False``).
+* ``sign_projection`` keeps ``sign(b) k1 >= 0`` and ``sign(b) k4 <= 0``, the signs of
+  the ideal gains ``1/b`` and ``-1/b`` (see :func:`~controller_fmu.core.gains.adapt_gains`).
+* ``k3_min``/``k3_max`` keep the gain on ``du(t-1)`` where the control law's own
+  recursion in ``u`` is stable (default ``[-0.25, 0.5]``, half of ``(-0.5, 1)``).
 * ``k_max`` bounds every adaptive gain ``|k1..k4| <= k_max`` (parameter projection
   of the gains, Ioannou & Sun section 8.5); leakage alone does not bound them.
 * ``input_max`` is the range the controller accepts for ``r`` and ``y``; values
@@ -145,14 +158,14 @@ class ControllerConfig:
     n: int = field(default=2, metadata=_meta("number of channels", "", 1, 64))
     y_lags: int = field(default=2, metadata=_meta("output lags in the network input", "", 1, 8))
     u_lags: int = field(default=2, metadata=_meta("input lags in the network input", "", 0, 8))
-    hidden: int = field(default=9, metadata=_meta("hidden units of the network", "", 1, 256))
-    eta: float = field(default=0.05, metadata=_meta("learning rate of the network weights", "", 0, 10))
+    hidden: int = field(default=16, metadata=_meta("hidden units of the network", "", 1, 256))
+    eta: float = field(default=0.15, metadata=_meta("learning rate of the network weights", "", 0, 10))
     rho: float = field(default=0.05, metadata=_meta("learning rate of the network thresholds", "", 0, 10))
     train_passes: int = field(default=2, metadata=_meta("back-propagation passes per sample", "", 0, 100))
     weight_init: float = field(default=0.5, metadata=_meta("scale of the initial weights", "", 0, 10))
     output: str = field(default="bipolar", metadata=_meta("network output unit: bipolar, sigmoid or linear"))
     f_max: float = field(default=1.0, metadata=_meta("bound of the network output", "", 0, 1e6, low_open=True))
-    forgetting: float = field(default=0.995, metadata=_meta("RLS forgetting factor", "", 0.5, 1.0))
+    forgetting: float = field(default=0.99, metadata=_meta("RLS forgetting factor", "", 0.5, 1.0))
     p0: float = field(default=100.0, metadata=_meta("initial RLS covariance", "", 0, 1e12, low_open=True))
     p_max: float = field(default=1e4, metadata=_meta("trace cap of the RLS covariance", "", 0, 1e15, low_open=True))
     hs_pole: float = field(default=0.0, metadata=_meta("pole of the prediction-error filter Hs", "", 0, 1, high_open=True))
@@ -165,12 +178,16 @@ class ControllerConfig:
     delta: float = field(default=1.0, metadata=_meta("SPR margin of the proportional gain", "", 0, 100, low_open=True))
     kp_min: float = field(default=0.0, metadata=_meta("lower bound of sign(b_hat)*kp", "", -1e9, 1e9))
     kp_max: float = field(default=10.0, metadata=_meta("upper bound of sign(b_hat)*kp", "", -1e9, 1e9))
-    lam1: tuple = field(default=0.166, metadata=_meta("adaptation rate of k1", "", 0, 1e3))
-    lam2: tuple = field(default=0.0022, metadata=_meta("adaptation rate of k2", "", 0, 1e3))
-    lam3: tuple = field(default=0.002, metadata=_meta("adaptation rate of k3", "", 0, 1e3))
-    lam4: tuple = field(default=0.013332, metadata=_meta("adaptation rate of k4", "", 0, 1e3))
+    lam1: tuple = field(default=0.415, metadata=_meta("adaptation rate of k1", "", 0, 1e3))
+    lam2: tuple = field(default=0.0055, metadata=_meta("adaptation rate of k2", "", 0, 1e3))
+    lam3: tuple = field(default=0.005, metadata=_meta("adaptation rate of k3", "", 0, 1e3))
+    lam4: tuple = field(default=0.333, metadata=_meta("adaptation rate of k4", "", 0, 1e3))
     leakage: float = field(default=0.0, metadata=_meta("sigma-modification leakage of the gains", "", 0, 1, high_open=True))
     dead_zone: float = field(default=0.0, metadata=_meta("adaptation dead zone on |e|", "", 0, 1e6))
+    normalize: bool = field(default=True, metadata=_meta("normalise the adaptive steps by 1 + |phi|^2"))
+    sign_projection: bool = field(default=True, metadata=_meta("keep sign(b)*k1 >= 0 and sign(b)*k4 <= 0"))
+    k3_min: float = field(default=-0.25, metadata=_meta("lower bound of k3 (stable u-recursion needs > -0.5)", "", -1e9, 1e9))
+    k3_max: float = field(default=0.5, metadata=_meta("upper bound of k3 (stable u-recursion needs < 1)", "", -1e9, 1e9))
     k_max: float = field(default=100.0, metadata=_meta("bound of the adaptive gains", "", 0, 1e9, low_open=True))
     u_min: tuple = field(default=-5.0, metadata=_meta("lower output limit", "", -1e9, 1e9))
     u_max: tuple = field(default=5.0, metadata=_meta("upper output limit", "", -1e9, 1e9))
@@ -195,7 +212,8 @@ class ControllerConfig:
         values.update(dict(
             hidden=9, eta=0.0025, rho=0.0025, train_passes=2, output="bipolar",
             f_max=1.0, forgetting=0.97, delta=1.0, kp_min=-1e6, kp_max=1e6,
-            leakage=0.0, dead_zone=0.0, k_max=1e6, anti_windup=False,
+            leakage=0.0, dead_zone=0.0, k_max=1e6, anti_windup=False, normalize=False,
+            sign_projection=False, k3_min=-1e6, k3_max=1e6,
         ))
         values.update(overrides)
         return cls(n=n, **values)
@@ -232,9 +250,9 @@ class ControllerConfig:
             elif name == "output":
                 if value not in OUTPUT_KINDS:
                     raise ValueError(f"output = {value!r}: allowed: {', '.join(OUTPUT_KINDS)}")
-            elif name == "anti_windup":
+            elif name in ("anti_windup", "normalize", "sign_projection"):
                 if not isinstance(value, (bool, int)) or value not in (0, 1):
-                    raise ValueError(f"anti_windup = {value!r}: allowed: true or false")
+                    raise ValueError(f"{name} = {value!r}: allowed: true or false")
                 object.__setattr__(self, name, bool(value))
             else:
                 kind = int if isinstance(f.default, int) and not isinstance(f.default, bool) else float
@@ -281,6 +299,8 @@ class ControllerConfig:
     def _check_relations(self) -> None:
         if self.b_min >= self.b_max:
             raise ValueError(f"b_min = {self.b_min!r} must be below b_max = {self.b_max!r}")
+        if self.k3_min > self.k3_max:
+            raise ValueError(f"k3_min = {self.k3_min!r} must not exceed k3_max = {self.k3_max!r}")
         if self.kp_min > self.kp_max:
             raise ValueError(f"kp_min = {self.kp_min!r} must not exceed kp_max = {self.kp_max!r}")
         for i in range(self.n):

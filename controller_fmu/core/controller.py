@@ -255,14 +255,16 @@ class HyperstableController:
         # 7. adaptive gains (eqs. 18-22), l = sign(b_hat)
         phi = np.stack([r, s["r_prev"], u1 - u2, f0_next])
         K_new = adapt_gains(K, phi, e, np.sign(b_hat), self._lam, c.leakage,
-                            c.dead_zone, c.k_max) if self.adapt else K
+                            c.dead_zone, c.k_max, c.normalize, c.sign_projection,
+                            (c.k3_min, c.k3_max)) if self.adapt else K
         # 8. control law (eqs. 8-10), limited to [u_min, u_max]
         u = control_law(kp, e, K_new, phi)
         if c.anti_windup and self.adapt:
             limited = (u > self._u_max) | (u < self._u_min)
             if limited.any():
-                # conditional integration: undo this sample's gain step where limited
-                K_new = np.where(limited, K, K_new)
+                # conditional integration: undo this sample's adaptive step where
+                # limited, but keep the leakage (so a limit cycle cannot freeze the gains)
+                K_new = np.where(limited, (1.0 - c.leakage) * K, K_new)
                 u = control_law(kp, e, K_new, phi)
         u = np.clip(u, self._u_min, self._u_max)
 

@@ -43,7 +43,8 @@ def spr_gain(a_hat: np.ndarray, b_hat: np.ndarray, delta: float, kp_min: float,
 
 def adapt_gains(K: np.ndarray, phi: np.ndarray, e: np.ndarray, l: np.ndarray,
                 lam: np.ndarray, leakage: float, dead_zone: float,
-                k_max: float) -> np.ndarray:
+                k_max: float, normalize: bool = False, sign_projection: bool = False,
+                k3_range: tuple = (-np.inf, np.inf)) -> np.ndarray:
     """One step of the adaptive laws (eqs. 18-22) with robustness modifications.
 
     ``k_i += l lam_i phi_i e`` for ``i = 1..4`` (``l = sign(b_hat)``, eq. 22), after
@@ -58,6 +59,22 @@ def adapt_gains(K: np.ndarray, phi: np.ndarray, e: np.ndarray, l: np.ndarray,
     l : ndarray, shape (n,)
     lam : ndarray, shape (4, n)
     leakage, dead_zone, k_max : float
+    normalize : bool
+        Divide the step by ``m^2 = 1 + |phi|^2`` (per channel): the normalised
+        adaptive law, whose step stays bounded for any signal size.
+    sign_projection : bool
+        Keep ``k1`` and ``k4`` on the side of their ideal values: substituting the
+        control law into eq. 6 (eq. 11) makes the error vanish for
+        ``k1 = 1/b`` and ``k4 = -1/b``, so ``l k1 >= 0`` and ``l k4 <= 0`` are known a
+        priori; projecting onto them stops the bursting in which ``k4`` changes
+        sign and the modelling-error compensation turns into positive feedback.
+    k3_range : tuple
+        ``(k3_min, k3_max)``.  ``k3`` feeds ``du(t-1)`` back into ``u(t)``: the control
+        law holds the recursion ``u(t) = k3 (u(t-1) - u(t-2)) + ..``, whose poles,
+        the roots of ``z^2 - k3 z + k3``, lie inside the unit circle only for
+        ``-0.5 < k3 < 1`` (at ``k3 = -0.5`` one sits at ``z = -1``: a period-2
+        oscillation of ``u``).  The bound is dimensionless, so one range serves every
+        plant.
 
     Returns
     -------
@@ -66,8 +83,17 @@ def adapt_gains(K: np.ndarray, phi: np.ndarray, e: np.ndarray, l: np.ndarray,
     """
     # k(t) = (1 - sigma) k(t-1) + l lam phi e   -- eqs. 18-21 with sigma-modification
     gain = l * e * (np.abs(e) > dead_zone)
-    K_new = (1.0 - leakage) * K + lam * phi * gain
-    return np.clip(K_new, -k_max, k_max)
+    if normalize:
+        # m^2 = 1 + phi' phi   -- normalisation (Ioannou & Sun, section 4.3)
+        gain = gain / (1.0 + (phi * phi).sum(0))
+    K_new = np.clip((1.0 - leakage) * K + lam * phi * gain, -k_max, k_max)
+    # k3 inside the range that keeps the u-recursion stable
+    K_new[2] = np.clip(K_new[2], k3_range[0], k3_range[1])
+    if sign_projection:
+        # l k1 >= 0 and l k4 <= 0   -- the signs of k1* = 1/b and k4* = -1/b
+        K_new[0] = l * np.maximum(l * K_new[0], 0.0)
+        K_new[3] = l * np.minimum(l * K_new[3], 0.0)
+    return K_new
 
 
 def control_law(kp: np.ndarray, e: np.ndarray, K: np.ndarray,

@@ -8,6 +8,7 @@ from pythonfmu.enums import Fmi2Status
 
 from controller_fmu.core import ControllerConfig, HyperstableController
 from controller_fmu.core.config import PER_CHANNEL_FIELDS
+from controller_fmu.core.pi import DiscretePI
 from controller_fmu.interface import (DIAGNOSTICS, OUTPUT_CODES, controller_interface,
                                       pi_interface, plant_interface)
 
@@ -40,7 +41,7 @@ class ControllerRuntime(Runtime):
                              f"2 (linear)", Fmi2Status.error)
                     return Fmi2Status.error
                 values[key] = _OUTPUT_NAMES[int(code)]
-            elif key == "anti_windup":
+            elif key in ("anti_windup", "normalize", "sign_projection"):
                 values[key] = bool(self.scalar(key))
             else:
                 default = getattr(self.base_config, key)
@@ -163,11 +164,8 @@ class PlantRuntime(Runtime):
 
 
 class PIRuntime(Runtime):
-    """A discrete PI baseline with the controller's interface (for comparisons).
-
-    ``u(t) = kp e(t) + ki sum_{j <= t} e(j)``, limited to ``[u_min, u_max]`` with
-    conditional integration (no integration while the output is limited).
-    """
+    """The discrete PI baseline (:class:`~controller_fmu.core.pi.DiscretePI`) with the
+    controller's interface, for comparisons."""
 
     def table(self, settings):
         self.n = settings["n"]
@@ -190,7 +188,7 @@ class PIRuntime(Runtime):
             self.log(f"u_min[{i + 1}] = {float(self.v['u_min'][i])!r} must be below u_max[{i + 1}]",
                      Fmi2Status.error)
             return Fmi2Status.error
-        self.integral = np.zeros(self.n)
+        self.core = DiscretePI(self.v["kp"], self.v["ki"], self.v["u_min"], self.v["u_max"])
         self.clock = SampleClock(Ts)
         self.clock.t0 = self.t0
         self.initialized = True
@@ -201,37 +199,29 @@ class PIRuntime(Runtime):
             return False
         count, next_k = self.clock.instants(t, h)
         self.warn_step(h)
-        r, y = self.v["r"], self.v["y"]
         if count:
-            for name, arr in (("r", r), ("y", y)):
-                bad = ~np.isfinite(arr)
-                if bad.any():
-                    i = int(np.flatnonzero(bad)[0])
-                    self.log(f"doStep at t = {t!r}: input {name}[{i + 1}] = {float(arr[i])!r} is not finite; "
-                             f"step discarded", Fmi2Status.discard)
-                    return False
-            for _ in range(count):
-                e = r - y
-                integral = self.integral + e
-                u = self.v["kp"] * e + self.v["ki"] * integral
-                limited = (u > self.v["u_max"]) | (u < self.v["u_min"])
-                self.integral = np.where(limited, self.integral, integral)
-                u = np.clip(self.v["kp"] * e + self.v["ki"] * self.integral, self.v["u_min"], self.v["u_max"])
+            try:
+                for _ in range(count):
+                    u = self.core.step(self.v["r"], self.v["y"])
+            except ValueError as exc:
+                self.log(f"doStep at t = {t!r}: input {exc}; step discarded, state unchanged",
+                         Fmi2Status.discard)
+                return False
             self.v["u"][:] = u
-            self.v["e"][:] = e
+            self.v["e"][:] = self.core.e
         self.clock.next_k = next_k
         return True
 
     def get_state(self) -> dict:
         s = self.base_state()
-        s["integral"] = self.integral.tolist() if self.initialized else None
+        s["integral"] = self.core.integral.tolist() if self.initialized else None
         return s
 
     def set_state(self, state: dict) -> None:
         if state.get("integral") is not None:
             if not self.initialized:
                 self.exit_initialization_mode()
-            self.integral = np.array(state["integral"], dtype=float)
+            self.core.integral = np.array(state["integral"], dtype=float)
         self.restore_base(state)
 
 

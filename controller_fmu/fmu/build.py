@@ -43,7 +43,7 @@ SLAVE = HERE / "hyperstable_slave.py"
 MODULE_NAMES = {"controller": "hyperstable_controller_slave", "plant": "hyperstable_plant_slave",
                 "pi": "hyperstable_pi_slave"}
 
-__all__ = ["build_fmu", "export_library", "python_runtime", "settings_key"]
+__all__ = ["build_fmu", "cached_fmu", "export_library", "python_runtime", "settings_key"]
 
 
 def settings_key(settings: dict) -> str:
@@ -226,4 +226,25 @@ def build_fmu(kind: str, settings: dict, out: Path | str, model_identifier: str)
                     if f.suffix in (".so", ".dll", ".dylib"):
                         z.write(f, f"binaries/{f.parent.name}/{model_identifier}{f.suffix}")
                 z.writestr("resources/slavemodule.txt", module)
+    return target
+
+
+def cached_fmu(kind: str, settings: dict, model_identifier: str) -> Path:
+    """The FMU for these settings from the cache, exported first if it is not there.
+
+    The cache key is the hash of the settings and of the package's code, so an
+    FMU is re-exported exactly when either changes.
+    """
+    key = settings_key(dict(settings, kind=kind, model_identifier=model_identifier))[:24]
+    folder = _cache_dir() / "fmus" / key
+    target = folder / f"{model_identifier}.fmu"
+    if target.exists():
+        return target
+    tmp = Path(tempfile.mkdtemp(prefix="export_", dir=_cache_dir()))
+    try:
+        built = build_fmu(kind, settings, tmp, model_identifier)
+        folder.mkdir(parents=True, exist_ok=True)
+        os.replace(built, target)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
     return target

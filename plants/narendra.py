@@ -1,0 +1,47 @@
+"""SISO nonlinear plant of Narendra & Parthasarathy (1990), example 2.
+
+::
+
+    y(t) = y(t-1) y(t-2) (y(t-1) + 2.5) / (1 + y(t-1)^2 + y(t-2)^2) + b u(t-1)
+
+with ``b = 1``.  The autonomous part is a bounded nonlinear function of the last
+two outputs; the paper identifies it with a multilayer network, the standard
+benchmark of neural adaptive control.
+
+Source: K. S. Narendra, K. Parthasarathy, "Identification and control of
+dynamical systems using neural networks", *IEEE Trans. Neural Networks* 1(1),
+1990, example 2 (eq. 19).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .base import Plant
+
+__all__ = ["NarendraPlant", "NarendraParams"]
+
+
+@dataclass(frozen=True)
+class NarendraParams:
+    """Input gain and the constant of the numerator."""
+
+    b: float = field(default=1.0, metadata={"description": "input gain b"})
+    c: float = field(default=2.5, metadata={"description": "constant c in (y(t-1) + c)"})
+
+
+class NarendraPlant(Plant):
+    """Narendra & Parthasarathy example 2 (SISO)."""
+
+    n_u = 1
+    n_y = 1
+    discrete = True
+    Params = NarendraParams
+    y_len = 2
+    u_len = 1
+
+    def _advance(self, u: np.ndarray, dt: float | None) -> np.ndarray:
+        p = self.params
+        ya, yb = float(self._yh[0][0]), float(self._yh[1][0])
+        return np.array([ya * yb * (ya + p.c) / (1.0 + ya * ya + yb * yb) + p.b * float(u[0])])

@@ -1,0 +1,118 @@
+"""The quadruple-tank process (continuous time, 2x2, coupled), integrated in the model.
+
+Four tanks; pump ``i`` (voltage ``v_i``) feeds a fraction ``gamma_i`` of its flow to a
+lower tank and the rest to the upper tank on the other side::
+
+    dh1/dt = (-a1 sqrt(2 g h1) + a3 sqrt(2 g h3) + gamma1 k1 v1) / A1
+    dh2/dt = (-a2 sqrt(2 g h2) + a4 sqrt(2 g h4) + gamma2 k2 v2) / A2
+    dh3/dt = (-a3 sqrt(2 g h3) + (1 - gamma2) k2 v2) / A3
+    dh4/dt = (-a4 sqrt(2 g h4) + (1 - gamma1) k1 v1) / A4
+    y = kc [h1, h2]
+
+Levels are kept at or above zero (an empty tank stays empty) and the pump
+voltages are limited to ``[0, v_max]`` (a pump cannot run backwards).  Between
+samples the model is integrated with classical Runge-Kutta (RK4) in sub-steps of
+at most ``max_step`` seconds, the input held.  It starts at the operating point
+of ``v = (3, 3)`` V.
+
+Parameters are those of the minimum-phase setting of the source (cm, s, V).
+
+Source: K. H. Johansson, "The quadruple-tank process: a multivariable laboratory
+process with an adjustable zero", *IEEE Trans. Control Systems Technology* 8(3),
+2000, table I and eqs. 1-2.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .base import Plant
+
+__all__ = ["QuadrupleTank", "QuadrupleTankParams"]
+
+
+def _m(desc, unit="", low=None, high=None):
+    return {"description": desc, "unit": unit, "low": low, "high": high}
+
+
+@dataclass(frozen=True)
+class QuadrupleTankParams:
+    """Johansson (2000), minimum-phase setting P-."""
+
+    A1: float = field(default=28.0, metadata=_m("cross-section of tank 1", "cm2", 1e-6))
+    A2: float = field(default=32.0, metadata=_m("cross-section of tank 2", "cm2", 1e-6))
+    A3: float = field(default=28.0, metadata=_m("cross-section of tank 3", "cm2", 1e-6))
+    A4: float = field(default=32.0, metadata=_m("cross-section of tank 4", "cm2", 1e-6))
+    a1: float = field(default=0.071, metadata=_m("outlet of tank 1", "cm2", 0.0))
+    a2: float = field(default=0.057, metadata=_m("outlet of tank 2", "cm2", 0.0))
+    a3: float = field(default=0.071, metadata=_m("outlet of tank 3", "cm2", 0.0))
+    a4: float = field(default=0.057, metadata=_m("outlet of tank 4", "cm2", 0.0))
+    k1: float = field(default=3.33, metadata=_m("pump 1 gain", "cm3/(V.s)", 0.0))
+    k2: float = field(default=3.35, metadata=_m("pump 2 gain", "cm3/(V.s)", 0.0))
+    gamma1: float = field(default=0.70, metadata=_m("flow split of valve 1", "", 0.0, 1.0))
+    gamma2: float = field(default=0.60, metadata=_m("flow split of valve 2", "", 0.0, 1.0))
+    kc: float = field(default=0.50, metadata=_m("level sensor gain", "V/cm", 1e-6))
+    g: float = field(default=981.0, metadata=_m("gravity", "cm/s2", 1e-6))
+    v_max: float = field(default=10.0, metadata=_m("largest pump voltage", "V", 0.0))
+    max_step: float = field(default=0.5, metadata=_m("largest integration step", "s", 1e-6))
+
+
+class QuadrupleTank(Plant):
+    """Johansson's quadruple-tank process; outputs ``kc h1``, ``kc h2`` (V)."""
+
+    n_u = 2
+    n_y = 2
+    discrete = False
+    Params = QuadrupleTankParams
+    y_len = 2
+    u_len = 1
+
+    def _init_extra(self) -> None:
+        self.h = self.equilibrium(np.array([3.0, 3.0]))
+        self._yh[:] = self.params.kc * self.h[:2]
+
+    def equilibrium(self, v: np.ndarray) -> np.ndarray:
+        """Steady levels for constant pump voltages ``v``."""
+        p = self.params
+        q3 = (1 - p.gamma2) * p.k2 * v[1]
+        q4 = (1 - p.gamma1) * p.k1 * v[0]
+        h3 = (q3 / p.a3) ** 2 / (2 * p.g)
+        h4 = (q4 / p.a4) ** 2 / (2 * p.g)
+        h1 = ((p.gamma1 * p.k1 * v[0] + q3) / p.a1) ** 2 / (2 * p.g)
+        h2 = ((p.gamma2 * p.k2 * v[1] + q4) / p.a2) ** 2 / (2 * p.g)
+        return np.array([h1, h2, h3, h4])
+
+    def _f(self, h: np.ndarray, v: np.ndarray) -> np.ndarray:
+        p = self.params
+        s = np.sqrt(2 * p.g * np.maximum(h, 0.0))
+        return np.array([
+            (-p.a1 * s[0] + p.a3 * s[2] + p.gamma1 * p.k1 * v[0]) / p.A1,
+            (-p.a2 * s[1] + p.a4 * s[3] + p.gamma2 * p.k2 * v[1]) / p.A2,
+            (-p.a3 * s[2] + (1 - p.gamma2) * p.k2 * v[1]) / p.A3,
+            (-p.a4 * s[3] + (1 - p.gamma1) * p.k1 * v[0]) / p.A4,
+        ])
+
+    def _advance(self, u: np.ndarray, dt: float | None) -> np.ndarray:
+        p = self.params
+        dt = 1.0 if dt is None else float(dt)
+        v = np.clip(u, 0.0, p.v_max)
+        steps = max(1, math.ceil(dt / p.max_step - 1e-9))
+        hs = dt / steps
+        h = self.h.copy()
+        for _ in range(steps):
+            k1 = self._f(h, v)
+            k2 = self._f(h + 0.5 * hs * k1, v)
+            k3 = self._f(h + 0.5 * hs * k2, v)
+            k4 = self._f(h + hs * k3, v)
+            h = np.maximum(h + hs / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4), 0.0)
+        self.h = h
+        return p.kc * h[:2]
+
+    def _extra_state(self):
+        return self.h.tolist()
+
+    def _set_extra(self, extra) -> None:
+        if extra is not None:
+            self.h = np.array(extra, dtype=float)

@@ -1,0 +1,135 @@
+"""Figures from result files: plotting reads results and never simulates.
+
+``plot_run`` draws, as the paper's figures 4-6 do, the outputs against the
+references, the estimates ``a_hat`` and ``b_hat``, the control inputs, and the
+network's modelling-error estimate against the one realised, from a
+``result.csv``.  The realised modelling error of sample ``k`` is
+``y(k) - a_hat(k) y(k-1) - b_hat(k) u(k-1)``, the network's estimate of it was
+made at ``k - 1`` (column ``f0_hat`` of row ``k - 1``).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .loop import ResultTable
+
+__all__ = ["plot_run", "plot_overlay"]
+
+
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _n(table: ResultTable) -> int:
+    return table.channels("y").shape[1]
+
+
+def _window_shade(ax, table, window):
+    if window:
+        t = table["time"]
+        first = t[min(window[0], len(t) - 1)]
+        ax.axvspan(first, t[-1], color="0.93", zorder=0, label="evaluation window")
+
+
+def plot_run(result_csv, out, title: str = "", window=None) -> list[Path]:
+    """Write ``outputs.png``, ``estimates.png``, ``control.png`` and (when the
+    result has the diagnostics) ``modelling_error.png`` into ``out``."""
+    plt = _plt()
+    table = ResultTable.from_csv(result_csv)
+    out = Path(out)
+    t = table["time"]
+    n = _n(table)
+    files = []
+
+    fig, axes = plt.subplots(n, 1, figsize=(10, 2.6 * n), sharex=True, squeeze=False)
+    for i, ax in enumerate(axes[:, 0]):
+        _window_shade(ax, table, window)
+        ax.step(t, table[f"r[{i + 1}]"], where="post", color="k", lw=1.0, label=f"reference r{i + 1}")
+        ax.plot(t, table[f"y[{i + 1}]"], color="C0", lw=1.0, label=f"output y{i + 1}")
+        ax.set_ylabel(f"y{i + 1} (plant units)")
+        ax.legend(loc="upper right", fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("time [s]")
+    fig.suptitle(f"{title}: outputs against reference (paper fig. 4)")
+    fig.tight_layout()
+    files.append(out / "outputs.png")
+    fig.savefig(files[-1], dpi=110)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(10, 3.2))
+    for i in range(n):
+        ax.plot(t, table[f"u[{i + 1}]"], lw=0.9, label=f"u{i + 1}")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("control u (plant input units)")
+    ax.set_title(f"{title}: control inputs (paper fig. 6)")
+    ax.legend(loc="upper right", fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    files.append(out / "control.png")
+    fig.savefig(files[-1], dpi=110)
+    plt.close(fig)
+
+    if "a_hat[1]" not in table.names:
+        return files
+
+    fig, axes = plt.subplots(2, 1, figsize=(10, 5.2), sharex=True)
+    for i in range(n):
+        axes[0].plot(t, table[f"a_hat[{i + 1}]"], lw=1.0, label=f"a_hat{i + 1}")
+        axes[1].plot(t, table[f"b_hat[{i + 1}]"], lw=1.0, label=f"b_hat{i + 1}")
+    axes[0].set_ylabel("a_hat (-)")
+    axes[1].set_ylabel("b_hat (output/input units)")
+    axes[1].set_xlabel("time [s]")
+    for ax in axes:
+        ax.legend(loc="upper right", fontsize=8)
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"{title}: estimated parameters a and b (paper fig. 5)")
+    fig.tight_layout()
+    files.append(out / "estimates.png")
+    fig.savefig(files[-1], dpi=110)
+    plt.close(fig)
+
+    fig, axes = plt.subplots(n, 1, figsize=(10, 2.6 * n), sharex=True, squeeze=False)
+    for i, ax in enumerate(axes[:, 0]):
+        y, u = table[f"y[{i + 1}]"], table[f"u[{i + 1}]"]
+        a, b, f = table[f"a_hat[{i + 1}]"], table[f"b_hat[{i + 1}]"], table[f"f0_hat[{i + 1}]"]
+        realised = y[1:] - a[1:] * y[:-1] - b[1:] * u[:-1]
+        ax.plot(t[1:], realised, color="0.4", lw=0.8, label="realised y - a_hat y(t-1) - b_hat u(t-1)")
+        ax.plot(t[1:], f[:-1], color="C3", lw=0.8, label="network estimate f0_hat (made one sample before)")
+        ax.set_ylabel(f"modelling error {i + 1}")
+        ax.legend(loc="upper right", fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("time [s]")
+    fig.suptitle(f"{title}: modelling error and its network estimate")
+    fig.tight_layout()
+    files.append(out / "modelling_error.png")
+    fig.savefig(files[-1], dpi=110)
+    plt.close(fig)
+    return files
+
+
+def plot_overlay(results: dict, out, title: str = "") -> Path:
+    """Outputs of several runs (``{label: result.csv}``) over each other, one axis per channel."""
+    plt = _plt()
+    tables = {k: ResultTable.from_csv(v) for k, v in results.items()}
+    first = next(iter(tables.values()))
+    n = _n(first)
+    fig, axes = plt.subplots(n, 1, figsize=(10, 2.6 * n), sharex=True, squeeze=False)
+    for i, ax in enumerate(axes[:, 0]):
+        ax.step(first["time"], first[f"r[{i + 1}]"], where="post", color="k", lw=1.0, label="reference")
+        for j, (label, tab) in enumerate(tables.items()):
+            ax.plot(tab["time"], tab[f"y[{i + 1}]"], lw=0.9, color=f"C{j}", label=label)
+        ax.set_ylabel(f"y{i + 1} (plant units)")
+        ax.legend(loc="upper right", fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("time [s]")
+    fig.suptitle(f"{title}: outputs of each controller")
+    fig.tight_layout()
+    path = Path(out) / "compare_outputs.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
