@@ -12,6 +12,7 @@ from controller_fmu.core import ControllerConfig, HyperstableController
 from controller_fmu.core.gains import adapt_gains, control_law, spr_gain
 from controller_fmu.core.network import forward, init_params, train
 from controller_fmu.core.rls import bound_covariance, project, rls_correct
+from scenarios import paper_reference
 
 
 def test_second_sample_follows_the_algorithm_in_order():
@@ -122,8 +123,8 @@ def test_set_state_rejects_foreign_state_and_changes_nothing():
     snap = a.get_state()
     b = HyperstableController()
     before = json.dumps(b.get_state())
-    bad = dict(snap); bad["W1"] = [[0.0]]
-    with pytest.raises(ValueError, match="W1"):
+    bad = dict(snap); bad["W1h"] = [[0.0]]
+    with pytest.raises(ValueError, match="W1h"):
         b.set_state(bad)
     other = HyperstableController(ControllerConfig.default(2, seed=9))
     with pytest.raises(ValueError, match="config"):
@@ -155,12 +156,12 @@ def test_adapt_switch_freezes_estimates_network_and_gains():
     s0 = c.get_state()
     _run(c, 20, seed=4)
     s1 = c.get_state()
-    for key in ("theta", "P", "W1", "b1", "W2", "b2", "K"):
+    for key in ("a", "b", "p11", "p12", "p22", "W1h", "W2h", "k1", "k2", "k3", "k4"):
         assert s0[key] == s1[key], key
-    assert s0["y_hist"] != s1["y_hist"]   # the histories still advance
+    assert s0["Ia"] != s1["Ia"]           # the histories still advance
     c.adapt = True
     _run(c, 5, seed=5)
-    assert c.get_state()["K"] != s1["K"]
+    assert c.get_state()["k1"] != s1["k1"]
 
 
 @pytest.mark.parametrize("field,value,fragment", [
@@ -209,3 +210,61 @@ def test_state_does_not_alias_the_callers_buffers():
     r[:] = 7.0
     y[:] = -3.0
     assert json.dumps(a.get_state()) == json.dumps(b.get_state())
+
+
+CONFIGS = [
+    dict(),
+    dict(output="sigmoid", hs_pole=0.3, leakage=0.01, dead_zone=0.05),
+    dict(output="linear", f_max=2.0, normalize=False, sign_projection=False, anti_windup=False),
+    dict(sign_b=(-1, 1), b0=(-1.0, 0.5), y_lags=3, u_lags=1, hidden=5, rho=0.0),
+    dict(u_lags=0, y_lags=1, eta=0.0, rho=0.0, k3_min=-1e6, k3_max=1e6, p0=20.0, p_max=50.0),
+    dict(n=6),
+]
+
+
+@pytest.mark.parametrize("kw", CONFIGS)
+def test_optimised_controller_equals_the_reference_composition(kw):
+    """The fused step against the plain composition of the pure functions.
+
+    Random inputs (no plant) for 150 samples, switching adaptation off and on,
+    then 1500 samples of the closed loop on the paper plant.  Agreement is to
+    rounding: the two order some sums differently.
+    """
+    import plants
+    from controller_fmu.core import ReferenceController
+    kw = dict(kw)
+    n = kw.pop("n", 2)
+    cfg = ControllerConfig.default(n, seed=4, **kw)
+    fast, ref = HyperstableController(cfg), ReferenceController(cfg)
+    rng = np.random.default_rng(9)
+    for k in range(150):
+        r = rng.uniform(-1, 1.5, n) if k % 30 == 0 or k < 5 else r
+        y = rng.uniform(-2, 2, n)
+        if k == 80:
+            fast.adapt = ref.adapt = False
+        if k == 100:
+            fast.adapt = ref.adapt = True
+        np.testing.assert_allclose(fast.step(r, y), ref.step(r, y), rtol=1e-9, atol=1e-10,
+                                   err_msg=f"sample {k}")
+    if n != 2:
+        return
+    fast, ref = HyperstableController(cfg), ReferenceController(cfg)
+    pf, pr = plants.create("paper"), plants.create("paper")
+    R = paper_reference(1500) * 0.8
+    for k in range(1500):
+        uf, ur = fast.step(R[k], pf.y), ref.step(R[k], pr.y)
+        np.testing.assert_allclose(uf, ur, rtol=1e-8, atol=1e-9, err_msg=f"loop sample {k}")
+        pf.step(uf)
+        pr.step(ur)
+    df, dr = fast.diagnostics(), ref.diagnostics()
+    for key in dr:
+        np.testing.assert_allclose(df[key].astype(float), dr[key].astype(float), rtol=1e-8, atol=1e-9,
+                                   err_msg=key)
+    W = fast.network_params()
+    for a, b in zip(W, (ref._s["W1"], ref._s["b1"], ref._s["W2"], ref._s["b2"])):
+        np.testing.assert_allclose(a, b, rtol=1e-8, atol=1e-10)
+
+
+def test_rho_without_eta_is_refused():
+    with pytest.raises(ValueError, match="rho = 0.05 needs eta > 0"):
+        ControllerConfig.default(2, eta=0.0)

@@ -299,6 +299,9 @@ class ControllerConfig:
     def _check_relations(self) -> None:
         if self.b_min >= self.b_max:
             raise ValueError(f"b_min = {self.b_min!r} must be below b_max = {self.b_max!r}")
+        if self.rho > 0 and self.eta == 0:
+            raise ValueError(f"rho = {self.rho!r} needs eta > 0: the thresholds learn with the weights "
+                             f"(set both to 0 to freeze the network)")
         if self.k3_min > self.k3_max:
             raise ValueError(f"k3_min = {self.k3_min!r} must not exceed k3_max = {self.k3_max!r}")
         if self.kp_min > self.kp_max:

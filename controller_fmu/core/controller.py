@@ -1,9 +1,28 @@
-"""The hyperstable neural-network adaptive decoupling controller.
+"""The hyperstable neural-network adaptive decoupling controller (optimised step).
 
 One call of :meth:`HyperstableController.step` is one sample of ALGORITHM.md,
 in its order: RLS estimate of ``a, b`` (1), projection (2), network training (3),
 network prediction (4), tracking error (5), SPR proportional gain (6), adaptive
-gains (7) and the limited control law (8).
+gains (7) and the limited control law (8).  The maths is that of the pure
+functions in :mod:`.rls`, :mod:`.network` and :mod:`.gains`, composed plainly in
+:class:`~controller_fmu.core.reference.ReferenceController`; this class computes
+the same numbers (to rounding), measured with ``hyperstable bench``:
+
+* **Per-channel arithmetic in Python floats.**  Each channel's RLS is a 2x2
+  update of a dozen multiplications; a numpy call costs about 0.5 us whatever
+  its size, more than the arithmetic, so the per-channel quantities (estimates,
+  the three distinct entries ``p11, p12, p22`` of ``P``, gains, histories) are
+  lists of floats updated in one loop over the channels.  Its cost grows with
+  ``n`` at about 3 us per channel, which the benchmark's scaling table reports.
+* **The network in numpy**, as *half* weights with the thresholds as an extra
+  column (``W1h = [W1, b1 / c] / 2``, inputs ``[I, c]`` with ``c = sqrt(rho / eta)``),
+  so that ``sigma(W1 I + b1) = (1 + tanh(W1h [I, c])) / 2`` is one product and
+  one tanh, and the weight and threshold updates with their two learning
+  rates are one outer product each.
+* **The network input** ``I(t) = [y(t), y(t-1), .., u(t-1), ..]`` is a view of a
+  history buffer shifted in place.
+* **All bounds on a gain** (``k_max``, the ``k3`` range, the sign projection of
+  ``k1``/``k4``) are one pair of limits per gain and channel.
 
 Decisions not covered by ALGORITHM.md:
 
@@ -12,48 +31,33 @@ Decisions not covered by ALGORITHM.md:
   ``r(-1) = r(0)``.  Steps 1 and 3 need a previous sample and are skipped at
   ``t = 0`` (there is no prediction ``f0hat(0)`` to correct and no ``I(-1)``).
 * **Anti-windup** is conditional integration: on a channel whose unlimited
-  ``u`` would leave ``[u_min, u_max]`` the gain step of that sample is undone and
-  ``u`` recomputed with the previous gains before it is limited.  The RLS keeps
+  ``u`` would leave ``[u_min, u_max]`` the adaptive step of that sample is undone
+  (the leakage kept) and ``u`` recomputed before it is limited.  The RLS keeps
   running on the applied (limited) ``u``, which is what the plant saw.
 * **Network output where used** (RLS error, training target, control law) is
   clipped to ``[-f_max, f_max]``, which only matters for the ``linear`` unit.
 * **The adapt switch** freezes the RLS, the network training and the gains; the
   network still predicts and the histories still advance, so adaptation can be
   switched on again at any sample without a bump.
+* **Bad input** (wrong length, NaN, inf, beyond ``input_max``) raises
+  ``ValueError`` before anything changes.
 """
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
 from .config import ControllerConfig
-from .gains import adapt_gains, control_law, spr_gain
-from .network import forward, init_params, output_range, train
-from .rls import bound_covariance, project, rls_correct
+from .network import init_params, output_range
 
 __all__ = ["HyperstableController", "STATE_VERSION"]
 
-STATE_VERSION = 1
+STATE_VERSION = 2
 
-# arrays of the state, with their shapes as functions of the config
-_STATE_ARRAYS = {
-    "theta": lambda c: (c.n, 2),
-    "P": lambda c: (c.n, 2, 2),
-    "nu_f": lambda c: (c.n,),
-    "W1": lambda c: (c.hidden, c.inputs),
-    "b1": lambda c: (c.hidden,),
-    "W2": lambda c: (c.n, c.hidden),
-    "b2": lambda c: (c.n,),
-    "K": lambda c: (4, c.n),
-    "y_hist": lambda c: (max(c.y_lags, 2), c.n),
-    "u_hist": lambda c: (max(c.u_lags, 2), c.n),
-    "r_prev": lambda c: (c.n,),
-    "I_prev": lambda c: (c.inputs,),
-    "f0_hat": lambda c: (c.n,),
-    "e": lambda c: (c.n,),
-    "kp": lambda c: (c.n,),
-    "spr_ok": lambda c: (c.n,),
-    "u": lambda c: (c.n,),
-}
+
+_LIST_KEYS = ("a", "b", "p11", "p12", "p22", "nu_f", "k1", "k2", "k3", "k4", "y1", "u1", "u2",
+              "r_prev", "f0_hat", "e", "kp", "u")
 
 
 class HyperstableController:
@@ -82,48 +86,73 @@ class HyperstableController:
     """
 
     def __init__(self, config: ControllerConfig | None = None):
-        self.config = config if config is not None else ControllerConfig.default(2)
-        c = self.config
-        # constant per-channel settings as arrays
-        self._sign_b = np.array(c.sign_b, dtype=float)
-        self._lam = np.array([c.lam1, c.lam2, c.lam3, c.lam4], dtype=float)
-        self._u_min = np.array(c.u_min, dtype=float)
-        self._u_max = np.array(c.u_max, dtype=float)
+        self.config = c = config if config is not None else ControllerConfig.default(2)
+        n, m = c.n, c.hidden
+        self._n, self._m, self._L, self._yl = n, m, c.inputs, c.y_lags
+        self._sign = [float(v) for v in c.sign_b]
+        self._lam = [list(c.lam1), list(c.lam2), list(c.lam3), list(c.lam4)]
+        self._u_lo, self._u_hi = list(c.u_min), list(c.u_max)
+        pos = [v > 0 for v in self._sign]
+        # projection box: |a_hat| <= a_max, b_min <= sign_b b_hat <= b_max
+        self._b_lo = [c.b_min if p else -c.b_max for p in pos]
+        self._b_hi = [c.b_max if p else -c.b_min for p in pos]
+        # bounds of sign(b) kp, as bounds of kp
+        self._kp_lo = [c.kp_min if p else -c.kp_max for p in pos]
+        self._kp_hi = [c.kp_max if p else -c.kp_min for p in pos]
+        # every bound on a gain (k_max, k3 range, signs of k1 and k4) as one pair of limits
+        km = c.k_max
+        k3 = (max(-km, c.k3_min), min(km, c.k3_max))
+        lo = [[-km] * n, [-km] * n, [k3[0]] * n, [-km] * n]
+        hi = [[km] * n, [km] * n, [k3[1]] * n, [km] * n]
+        if c.sign_projection:
+            lo[0] = [0.0 if p else -km for p in pos]
+            hi[0] = [km if p else 0.0 for p in pos]
+            lo[3] = [-km if p else 0.0 for p in pos]
+            hi[3] = [0.0 if p else km for p in pos]
+        self._k_lo, self._k_hi = lo, hi
         self._f_lo, self._f_hi = output_range(c.output, c.f_max)
+        self._learn = c.train_passes > 0 and (c.eta > 0 or c.rho > 0)
+        self._cb = math.sqrt(c.rho / c.eta) if c.eta > 0 else 0.0
+        # work buffers of the network (never part of the state)
+        self._Oa = np.empty(m + 1)
+        self._tanh = np.empty(m)
         self.reset()
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
         """Back to the initial state (the same weights: the generator is re-seeded)."""
         c = self.config
-        n = c.n
+        n, m, L, cb = self._n, self._m, self._L, self._cb
         self._rng = np.random.default_rng(c.seed)
-        W1, b1, W2, b2 = init_params(self._rng, c.inputs, c.hidden, n, c.weight_init)
-        self._s = {
-            "theta": np.stack([np.array(c.a0, float), np.array(c.b0, float)], axis=1),
-            "P": np.broadcast_to(c.p0 * np.eye(2), (n, 2, 2)).copy(),
-            "nu_f": np.zeros(n),
-            "W1": W1, "b1": b1, "W2": W2, "b2": b2,
-            "K": np.zeros((4, n)),
-            "y_hist": np.zeros((max(c.y_lags, 2), n)),
-            "u_hist": np.zeros((max(c.u_lags, 2), n)),
-            "r_prev": np.zeros(n),
-            "I_prev": np.zeros(c.inputs),
-            "f0_hat": np.zeros(n),
-            "e": np.zeros(n),
-            "kp": np.zeros(n),
-            "spr_ok": np.zeros(n),
-            "u": np.zeros(n),
-        }
-        kp, ok = spr_gain(self._s["theta"][:, 0], self._s["theta"][:, 1], c.delta, c.kp_min, c.kp_max)
-        self._s["kp"], self._s["spr_ok"] = kp, ok.astype(float)
+        W1, b1, W2, b2 = init_params(self._rng, L, m, n, c.weight_init)
+        W1h, W2h, Ia = np.zeros((m, L + 1)), np.zeros((n, m + 1)), np.zeros(L + 1)
+        W1h[:, :L], W2h[:, :m] = 0.5 * W1, 0.5 * W2
+        if cb > 0:
+            W1h[:, L], W2h[:, m] = 0.5 * b1 / cb, 0.5 * b2 / cb
+        Ia[L] = cb
+        self._W1h, self._W2h, self._Ia = W1h, W2h, Ia
+        self._bind()
+        zeros = [0.0] * n
+        v = {k: list(zeros) for k in _LIST_KEYS}
+        v["a"], v["b"] = list(c.a0), list(c.b0)
+        v["p11"], v["p22"] = [c.p0] * n, [c.p0] * n
+        v["kp"] = [min(max((abs(a) + (c.delta - 1.0)) / b, lo), hi)
+                   for a, b, lo, hi in zip(v["a"], v["b"], self._kp_lo, self._kp_hi)]
+        self._v = v
         self.t = 0
         self.adapt = True
 
+    def _bind(self) -> None:
+        c = self.config
+        self._cache = None          # forward values of the last prediction (see _train)
+        self._H = self._Ia[:self._L].reshape(c.y_lags + c.u_lags, self._n)   # history view of I
+        self._Oa[self._m] = self._cb
+
     def get_state(self) -> dict:
         """The complete state as JSON-serialisable values (floats round-trip exactly)."""
-        state = {k: v.tolist() for k, v in self._s.items()}
-        state.update(version=STATE_VERSION, t=self.t, adapt=bool(self.adapt),
+        state = {k: list(v) for k, v in self._v.items()}
+        state.update(W1h=self._W1h.tolist(), W2h=self._W2h.tolist(), Ia=self._Ia.tolist(),
+                     version=STATE_VERSION, t=self.t, adapt=bool(self.adapt),
                      rng=self._rng.bit_generator.state, config=self.config.to_dict())
         return state
 
@@ -142,17 +171,20 @@ class HyperstableController:
             raise ValueError(f"state version = {state.get('version')!r}; allowed: {STATE_VERSION}")
         if state.get("config") != self.config.to_dict():
             raise ValueError("state was taken from a controller with other settings (config differs)")
-        missing = [k for k in (*_STATE_ARRAYS, "t", "adapt", "rng") if k not in state]
+        n, m, L = self._n, self._m, self._L
+        shapes = {k: (n,) for k in _LIST_KEYS}
+        shapes.update(W1h=(m, L + 1), W2h=(n, m + 1), Ia=(L + 1,))
+        missing = [k for k in (*shapes, "t", "adapt", "rng") if k not in state]
         if missing:
             raise ValueError(f"state lacks {', '.join(missing)}")
         new = {}
-        for key, shape_of in _STATE_ARRAYS.items():
+        for key, shape in shapes.items():
             try:
                 arr = np.array(state[key], dtype=float)
             except (TypeError, ValueError):
                 raise ValueError(f"state[{key!r}] is not numeric") from None
-            if arr.shape != shape_of(self.config):
-                raise ValueError(f"state[{key!r}] has shape {arr.shape}; allowed: {shape_of(self.config)}")
+            if arr.shape != shape:
+                raise ValueError(f"state[{key!r}] has shape {arr.shape}; allowed: {shape}")
             if not np.all(np.isfinite(arr)):
                 raise ValueError(f"state[{key!r}] holds non-finite values")
             new[key] = arr
@@ -164,34 +196,147 @@ class HyperstableController:
             rng.bit_generator.state = state["rng"]
         except (TypeError, ValueError, KeyError) as exc:
             raise ValueError(f"state['rng'] is not a generator state: {exc}") from None
-        self._s, self.t, self.adapt, self._rng = new, t, bool(state["adapt"]), rng
+        self._v = {k: new[k].tolist() for k in _LIST_KEYS}
+        self._W1h, self._W2h, self._Ia = new["W1h"], new["W2h"], new["Ia"]
+        self._bind()
+        self.t, self.adapt, self._rng = t, bool(state["adapt"]), rng
+
+    def network_params(self) -> tuple:
+        """The network's ``(W1, b1, W2, b2)`` in the paper's form (eqs. 29-32)."""
+        L, m, cb = self._L, self._m, self._cb
+        return (2.0 * self._W1h[:, :L], 2.0 * cb * self._W1h[:, L],
+                2.0 * self._W2h[:, :m], 2.0 * cb * self._W2h[:, m])
 
     def diagnostics(self) -> dict:
         """Per-channel diagnostics of the last sample (arrays of length n).
 
         Keys: ``a_hat``, ``b_hat``, ``f0_hat`` (the prediction for the next sample),
-        ``kp``, ``k1`` .. ``k4``, ``e``, ``spr_ok``.
+        ``kp``, ``k1`` .. ``k4``, ``e``, ``spr_ok`` (the SPR condition of eq. 17 with
+        the gain in use: ``1 + b_hat kp > |a_hat|``).
         """
-        s = self._s
+        v = self._v
+        a, b, kp = np.array(v["a"]), np.array(v["b"]), np.array(v["kp"])
         return {
-            "a_hat": s["theta"][:, 0].copy(), "b_hat": s["theta"][:, 1].copy(),
-            "f0_hat": s["f0_hat"].copy(), "kp": s["kp"].copy(),
-            "k1": s["K"][0].copy(), "k2": s["K"][1].copy(),
-            "k3": s["K"][2].copy(), "k4": s["K"][3].copy(),
-            "e": s["e"].copy(), "spr_ok": s["spr_ok"].astype(bool),
+            "a_hat": a, "b_hat": b, "f0_hat": np.array(v["f0_hat"]), "kp": kp,
+            "k1": np.array(v["k1"]), "k2": np.array(v["k2"]), "k3": np.array(v["k3"]),
+            "k4": np.array(v["k4"]), "e": np.array(v["e"]), "spr_ok": 1.0 + b * kp > np.abs(a),
         }
 
+    _VALUE_KEYS = {"u": "u", "e": "e", "a_hat": "a", "b_hat": "b", "f0_hat": "f0_hat", "kp": "kp",
+                   "k1": "k1", "k2": "k2", "k3": "k3", "k4": "k4"}
+
+    def value(self, name: str, i: int):
+        """One signal of channel ``i`` (0-based) after the last sample, without copies.
+
+        ``name`` is ``u`` or a key of :meth:`diagnostics`; ``spr_ok`` is a bool, the
+        rest floats.  This is what the FMU's getters read.
+        """
+        v = self._v
+        if name == "spr_ok":
+            return 1.0 + v["b"][i] * v["kp"][i] > abs(v["a"][i])
+        return v[self._VALUE_KEYS[name]][i]
+
     # ----------------------------------------------------------------- inputs
-    def _checked(self, v, name: str) -> np.ndarray:
-        n, lim = self.config.n, self.config.input_max
-        arr = np.array(v, dtype=float)   # a copy: the state must not alias the caller's buffer
-        if arr.shape != (n,):
-            raise ValueError(f"{name} has shape {arr.shape}; allowed: ({n},), one value per channel")
-        if not (np.abs(arr) <= lim).all():  # NaN fails the comparison too
-            i = int(np.flatnonzero(~(np.abs(arr) <= lim))[0])
-            raise ValueError(f"{name}[{i + 1}] = {float(arr[i])!r} is not allowed; allowed: finite "
-                             f"values in [-{lim:g}, {lim:g}] (input_max)")
-        return arr
+    def _checked(self, value, name: str) -> list:
+        arr = np.asarray(value, dtype=float)
+        if arr.shape != (self._n,):
+            raise ValueError(f"{name} has shape {arr.shape}; allowed: ({self._n},), one value per channel")
+        return self._in_range(arr.tolist(), name)
+
+    def _in_range(self, vals: list, name: str) -> list:
+        lim = self.config.input_max
+        # a NaN or inf makes the sum non-finite; then max/min are safe to compare
+        if not (math.isfinite(sum(vals)) and max(vals) <= lim and min(vals) >= -lim):
+            for i, x in enumerate(vals):
+                if not -lim <= x <= lim:     # NaN fails the comparison too
+                    raise ValueError(f"{name}[{i + 1}] = {x!r} is not allowed; allowed: finite "
+                                     f"values in [-{lim:g}, {lim:g}] (input_max)")
+        return vals
+
+    # -------------------------------------------------------------- network
+    def _forward(self):
+        """Network output on the current input buffer (eqs. 29-32), an array or a list.
+
+        Leaves the pre-activation ``h``, the hidden ``tanh`` and ``Oa`` in the work
+        buffers: the first training pass of the next sample runs on the same
+        input with the same weights and reuses them.
+        """
+        c, t, Oa = self.config, self._tanh, self._Oa
+        # O = sigma(W1 I + b1) = (1 + tanh(W1h [I, c])) / 2
+        h = np.dot(self._W1h, self._Ia)
+        np.tanh(h, out=t)
+        O = Oa[:-1]
+        np.multiply(t, 0.5, out=O)
+        O += 0.5
+        # f = out(W2 O + b2) = out(2 W2h [O, c])
+        z = np.dot(self._W2h, Oa)
+        self._cache = (h, z)
+        if c.output == "bipolar":
+            if self._n <= 4:
+                return [c.f_max * math.tanh(x) for x in z.tolist()]
+            return c.f_max * np.tanh(z)           # f_max (2 sigma - 1) = f_max tanh(net / 2)
+        if c.output == "sigmoid":
+            return c.f_max * (0.5 + 0.5 * np.tanh(z))
+        return 2.0 * z
+
+    def _train(self, target: np.ndarray) -> None:
+        """``train_passes`` back-propagation steps (eqs. 33-38) on the half weights.
+
+        All passes see the same input ``Ia``, so the passes' input-to-hidden
+        updates ``W1h += g_s [I, c]'`` add up to one: they are accumulated in
+        ``acc = sum g_s`` and applied once, and pass ``s`` gets its pre-activation as
+        ``h_0 + acc |[I, c]|^2`` instead of a new product.  The first pass reuses the
+        forward values of the last prediction (same input, same weights).
+        """
+        c = self.config
+        eta_half = 0.5 * c.eta
+        kind, f_max = c.output, c.f_max
+        W1h, W2h, Ia, t, Oa = self._W1h, self._W2h, self._Ia, self._tanh, self._Oa
+        O = Oa[:-1]
+        W2m = W2h[:, :self._m]
+        if self._cache is None:
+            self._forward()
+        h0, z = self._cache
+        acc = None
+        small = self._n <= 4
+        target_l, gk = target.tolist(), eta_half * 0.5 * f_max
+        for s in range(c.train_passes):
+            if s:
+                # forward (eqs. 29-32) with W1h + acc [I, c]': h = h0 + acc |[I, c]|^2
+                if s == 1:
+                    ss = float(np.dot(Ia, Ia))
+                np.tanh(h0 + acc * ss, out=t)
+                np.multiply(t, 0.5, out=O)
+                O += 0.5
+                z = np.dot(W2h, Oa)
+            # delta_k = f'(net) (f_kd - f)   -- eq. 37; edk = (eta / 2) delta_k
+            if kind == "bipolar" and small:
+                # the same with Python floats: cheaper than six numpy calls on n <= 4 values
+                tl = [math.tanh(x) for x in z.tolist()]
+                edk = np.array([(1.0 - ta * ta) * (tg - f_max * ta) * gk for ta, tg in zip(tl, target_l)])
+            elif kind == "bipolar":
+                # f = f_max tau, tau = tanh(z): f' = (f_max / 2) (1 - tau^2)
+                tau = np.tanh(z)
+                err = target - tau if f_max == 1.0 else target - f_max * tau
+                edk = (1.0 - tau * tau) * err
+                edk *= eta_half * 0.5 * f_max
+            elif kind == "sigmoid":
+                f = f_max * (0.5 + 0.5 * np.tanh(z))
+                edk = f * (1.0 - f / f_max) * (target - f)
+                edk *= eta_half
+            else:
+                edk = target - 2.0 * z
+                edk *= eta_half
+            # delta_j = O (1 - O) sum_k delta_k W_kj = (1 - t^2) / 2 (delta_k @ W2h)   -- eq. 38
+            # so (eta / 2) delta_j = (1 - t^2) / 2 (edk @ W2h), taken before W2h changes
+            edj = (1.0 - t * t) * np.dot(edk, W2m)
+            # W_kj += eta delta_k O_j, beta_k += rho delta_k  (half weights: eta / 2)   -- eqs. 34, 36
+            W2h += edk[:, None] * Oa
+            edj *= 0.5
+            acc = edj if acc is None else acc + edj
+        # W_jp += eta delta_j I_p, beta_j += rho delta_j  (half weights: eta / 2)   -- eqs. 33, 35
+        W1h += acc[:, None] * Ia
+        self._cache = None
 
     # ------------------------------------------------------------------- step
     def step(self, r, y) -> np.ndarray:
@@ -213,65 +358,121 @@ class HyperstableController:
             For a wrong length or a value that is not finite or beyond
             ``input_max``, naming the channel; the state is then unchanged.
         """
-        r = self._checked(r, "r")
-        y = self._checked(y, "y")
-        c, s = self.config, self._s
+        return self._step(self._checked(r, "r"), self._checked(y, "y"))
+
+    def step_values(self, r: list, y: list) -> None:
+        """:meth:`step` for callers that hold ``r`` and ``y`` as lists of ``n`` Python
+        floats (the FMU adapter): the same checks of range and finiteness, no
+        conversion, nothing returned (read :meth:`value`)."""
+        if len(r) != self._n or len(y) != self._n:
+            raise ValueError(f"r and y need {self._n} values each, got {len(r)} and {len(y)}")
+        self._step(self._in_range(list(r), "r"), self._in_range(list(y), "y"))
+
+    def _step(self, r: list, y: list) -> np.ndarray:
+        c, v, n = self.config, self._v, self._n
+        H, yl = self._H, self._yl
         if self.t == 0:
             # plant taken as at rest before the first sample
-            s["y_hist"][:] = y
-            s["r_prev"][:] = r
-        y1, u1, u2 = s["y_hist"][0], s["u_hist"][0], s["u_hist"][1]
-        theta, P, K = s["theta"], s["P"], s["K"]
-        W = (s["W1"], s["b1"], s["W2"], s["b2"])
-        adapt = self.adapt and self.t > 0
+            H[:yl] = y
+            v["y1"], v["r_prev"] = list(y), list(r)
+        adapt = self.adapt
+        a_l, b_l = v["a"], v["b"]
+        y1_l, u1_l = v["y1"], v["u1"]
 
-        if adapt:
-            # 1. RLS (eqs. 39-44): x = [y(t-1), u(t-1)],
-            #    nu = Hs[y - x' theta - f0hat(t)], theta += k nu, P = (P - k x'P)/lam
-            x = np.stack([y1, u1], axis=1)
-            nu = y - (x * theta).sum(1) - s["f0_hat"]
-            if c.hs_pole:
-                nu = c.hs_pole * s["nu_f"] + (1.0 - c.hs_pole) * nu
-                s["nu_f"] = nu
-            theta, P = rls_correct(theta, P, x, nu, c.forgetting)
-            P = bound_covariance(P, c.p_max, c.p0)
-            # 2. projection: |a_hat| <= a_max, b_min <= sign_b b_hat <= b_max
-            theta = project(theta, c.a_max, c.b_min, c.b_max, self._sign_b)
-            # 3. teach the network (eqs. 28, 45): fd = y - a_hat y(t-1) - b_hat u(t-1)
-            #    on the input I(t-1) formed at the previous sample
-            fd = y - theta[:, 0] * y1 - theta[:, 1] * u1
-            W = train(W, s["I_prev"], fd, c.eta, c.rho, c.train_passes, c.output, c.f_max)
+        if adapt and self.t > 0:
+            lam, p_max, p0, hs = c.forgetting, c.p_max, c.p0, c.hs_pole
+            a_max, b_lo, b_hi = c.a_max, self._b_lo, self._b_hi
+            f_lo, f_hi = self._f_lo, self._f_hi
+            p11_l, p12_l, p22_l, f0_l, nuf_l = v["p11"], v["p12"], v["p22"], v["f0_hat"], v["nu_f"]
+            fd = [0.0] * n
+            for i in range(n):
+                x1, x2, a, b = y1_l[i], u1_l[i], a_l[i], b_l[i]
+                p11, p12, p22 = p11_l[i], p12_l[i], p22_l[i]
+                # 1. RLS (eqs. 39-44): x = [y(t-1), u(t-1)], Px = P x,
+                #    k = Px / (lam + x'Px), nu = Hs[y - x'theta - f0hat(t)], theta += k nu
+                px1, px2 = p11 * x1 + p12 * x2, p12 * x1 + p22 * x2
+                den = (px1 * x1 + px2 * x2) + lam
+                nu = y[i] - a * x1 - b * x2 - f0_l[i]
+                if hs:
+                    nu = hs * nuf_l[i] + (1.0 - hs) * nu
+                    nuf_l[i] = nu
+                g = nu / den
+                a += px1 * g
+                b += px2 * g
+                #    P = (P - k x'P) / lam   -- eq. 43 with beta1 = lam, beta2 = 1
+                p11 = (p11 - px1 * px1 / den) / lam
+                p12 = (p12 - px2 * px1 / den) / lam
+                p22 = (p22 - px2 * px2 / den) / lam
+                #    bounded covariance: trace cap; reset where rounding made P indefinite
+                tr = p11 + p22
+                if tr > p_max:
+                    sc = p_max / tr
+                    p11, p12, p22 = p11 * sc, p12 * sc, p22 * sc
+                if not (p11 > 0.0 and p11 * p22 - p12 * p12 > 0.0):
+                    p11, p12, p22 = p0, 0.0, p0
+                # 2. projection: |a_hat| <= a_max, b_min <= sign_b b_hat <= b_max
+                a = min(max(a, -a_max), a_max)
+                b = min(max(b, b_lo[i]), b_hi[i])
+                a_l[i], b_l[i], p11_l[i], p12_l[i], p22_l[i] = a, b, p11, p12, p22
+                # 3. training target (eqs. 28, 45): fd = y - a_hat y(t-1) - b_hat u(t-1)
+                fd[i] = min(max(y[i] - a * x1 - b * x2, f_lo), f_hi)
+            if self._learn:
+                self._train(np.array(fd))   # on I(t-1), still in the buffer
 
-        # 4. predict the next modelling error (eq. 26):
-        #    I(t) = [y(t) .. y(t-y_lags+1), u(t-1) .. u(t-u_lags)]
-        I = np.concatenate([y, s["y_hist"][:c.y_lags - 1].ravel(), s["u_hist"][:c.u_lags].ravel()])
-        f0_next = np.clip(forward(W, I, c.output, c.f_max)[1], -c.f_max, c.f_max)
+        # 4. predict the next modelling error (eq. 26) on I(t) = [y(t) .., u(t-1) ..]
+        if yl > 1:
+            H[1:yl] = H[0:yl - 1]
+        H[0] = y
+        if c.u_lags:
+            H[yl + 1:] = H[yl:-1]
+            H[yl] = u1_l                      # u(t-1)
+        f0 = self._forward()
+        if c.output == "linear":
+            f0 = np.minimum(np.maximum(f0, -c.f_max), c.f_max)
+        if type(f0) is not list:
+            f0 = f0.tolist()
 
-        # 5. tracking error (eq. 7)
-        e = r - y
-        # 6. proportional gain from the SPR condition (eqs. 16-17)
-        a_hat, b_hat = theta[:, 0], theta[:, 1]
-        kp, spr_ok = spr_gain(a_hat, b_hat, c.delta, c.kp_min, c.kp_max)
-        # 7. adaptive gains (eqs. 18-22), l = sign(b_hat)
-        phi = np.stack([r, s["r_prev"], u1 - u2, f0_next])
-        K_new = adapt_gains(K, phi, e, np.sign(b_hat), self._lam, c.leakage,
-                            c.dead_zone, c.k_max, c.normalize, c.sign_projection,
-                            (c.k3_min, c.k3_max)) if self.adapt else K
-        # 8. control law (eqs. 8-10), limited to [u_min, u_max]
-        u = control_law(kp, e, K_new, phi)
-        if c.anti_windup and self.adapt:
-            limited = (u > self._u_max) | (u < self._u_min)
-            if limited.any():
-                # conditional integration: undo this sample's adaptive step where
-                # limited, but keep the leakage (so a limit cycle cannot freeze the gains)
-                K_new = np.where(limited, (1.0 - c.leakage) * K, K_new)
-                u = control_law(kp, e, K_new, phi)
-        u = np.clip(u, self._u_min, self._u_max)
+        # 5.-8. per channel: error, SPR gain, adaptive gains, limited control law
+        delta1, dz, lk, normalize, aw = c.delta - 1.0, c.dead_zone, c.leakage, c.normalize, c.anti_windup
+        K = (v["k1"], v["k2"], v["k3"], v["k4"])
+        lam1, lam2, lam3, lam4 = self._lam
+        (klo1, klo2, klo3, klo4), (khi1, khi2, khi3, khi4) = self._k_lo, self._k_hi
+        kp_lo, kp_hi, u_lo, u_hi, sign = self._kp_lo, self._kp_hi, self._u_lo, self._u_hi, self._sign
+        rp_l, u2_l, e_l, kp_l, u_l = v["r_prev"], v["u2"], v["e"], v["kp"], v["u"]
+        K1, K2, K3, K4 = K
+        for i in range(n):
+            ri, yi, a, b = r[i], y[i], a_l[i], b_l[i]
+            # 5. tracking error (eq. 7)
+            e = ri - yi
+            # 6. proportional gain from the SPR condition (eqs. 16-17), bounded
+            kp = min(max((abs(a) + delta1) / b, kp_lo[i]), kp_hi[i])
+            # 7. adaptive gains (eqs. 18-22): k_j += l lam_j phi_j e, phi = [r, r(t-1), du(t-1), f0hat]
+            p1, p2, p3, p4 = ri, rp_l[i], u1_l[i] - u2_l[i], f0[i]
+            k1, k2, k3, k4 = K1[i], K2[i], K3[i], K4[i]
+            if adapt:
+                if lk:
+                    k1, k2, k3, k4 = (1.0 - lk) * k1, (1.0 - lk) * k2, (1.0 - lk) * k3, (1.0 - lk) * k4
+                gain = sign[i] * e if abs(e) > dz else 0.0
+                if normalize:   # m^2 = 1 + phi'phi
+                    gain /= 1.0 + (p1 * p1 + p2 * p2 + p3 * p3 + p4 * p4)
+                n1 = min(max(k1 + lam1[i] * p1 * gain, klo1[i]), khi1[i])
+                n2 = min(max(k2 + lam2[i] * p2 * gain, klo2[i]), khi2[i])
+                n3 = min(max(k3 + lam3[i] * p3 * gain, klo3[i]), khi3[i])
+                n4 = min(max(k4 + lam4[i] * p4 * gain, klo4[i]), khi4[i])
+            else:
+                n1, n2, n3, n4 = k1, k2, k3, k4
+            # 8. control law (eqs. 8-10), limited to [u_min, u_max]
+            u = kp * e + (n1 * p1 + n2 * p2 + n3 * p3 + n4 * p4)
+            uc = min(max(u, u_lo[i]), u_hi[i])
+            if aw and adapt and uc != u:
+                # conditional integration: undo this sample's adaptive step (keep the leakage)
+                n1, n2, n3, n4 = k1, k2, k3, k4
+                u = kp * e + (n1 * p1 + n2 * p2 + n3 * p3 + n4 * p4)
+                uc = min(max(u, u_lo[i]), u_hi[i])
+            K1[i], K2[i], K3[i], K4[i] = n1, n2, n3, n4
+            e_l[i], kp_l[i], u_l[i] = e, kp, uc
 
         # advance the histories
-        s["y_hist"] = np.concatenate([y[None], s["y_hist"][:-1]])
-        s["u_hist"] = np.concatenate([u[None], s["u_hist"][:-1]])
-        s.update(theta=theta, P=P, K=K_new, r_prev=r, I_prev=I, f0_hat=f0_next, e=e, kp=kp, spr_ok=spr_ok.astype(float), u=u)
-        s["W1"], s["b1"], s["W2"], s["b2"] = W
+        v["u2"], v["u1"], v["y1"], v["r_prev"], v["f0_hat"] = u1_l, list(u_l), y, r, f0
         self.t += 1
-        return u.copy()
+        return np.array(u_l)

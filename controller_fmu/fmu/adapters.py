@@ -9,8 +9,7 @@ from pythonfmu.enums import Fmi2Status
 from controller_fmu.core import ControllerConfig, HyperstableController
 from controller_fmu.core.config import PER_CHANNEL_FIELDS
 from controller_fmu.core.pi import DiscretePI
-from controller_fmu.interface import (DIAGNOSTICS, OUTPUT_CODES, controller_interface,
-                                      pi_interface, plant_interface)
+from controller_fmu.interface import OUTPUT_CODES, controller_interface, pi_interface, plant_interface
 
 from .runtime import Runtime, SampleClock
 
@@ -22,7 +21,13 @@ class ControllerRuntime(Runtime):
 
     def table(self, settings):
         self.base_config = ControllerConfig.from_dict(settings["config"])
+        self.core = None
         return controller_interface(self.base_config, settings["Ts"])
+
+    def output_getter(self, var):
+        # outputs read the core's own values (start values until it exists): no copies per step
+        start, key, i = var.start, var.key, var.channel
+        return lambda: start if self.core is None else self.core.value(key, i)
 
     def exit_initialization_mode(self):
         Ts = self.check_Ts()
@@ -55,32 +60,26 @@ class ControllerRuntime(Runtime):
         self.clock = SampleClock(Ts)
         self.clock.t0 = self.t0
         self.initialized = True
-        self._publish()
         return Fmi2Status.ok
 
-    def _publish(self) -> None:
-        d = self.core.diagnostics()
-        for key, _, _ in DIAGNOSTICS:
-            self.v[key][:] = d[key]
-
     def do_step(self, t: float, h: float) -> bool:
-        if self.not_ready():
-            return False
-        count, next_k = self.clock.instants(t, h)
-        self.warn_step(h)
+        if not self.initialized:
+            return not self.not_ready()
+        clock = self.clock
+        count, next_k = clock.instants(t, h)
+        if not clock.warned:
+            self.warn_step(h)
         if count:
-            core = self.core
-            core.adapt = bool(self.v["adapt"][0])
-            r, y = self.v["r"], self.v["y"]
+            core, v = self.core, self.v
+            core.adapt = v["adapt"][0] != 0.0
+            r, y = v["r"], v["y"]
             try:
                 for _ in range(count):
-                    u = core.step(r, y)
+                    core.step_values(r, y)
             except ValueError as exc:
                 self.log(f"doStep at t = {t!r}: input {exc}; step discarded, state unchanged",
                          Fmi2Status.discard)
                 return False
-            self.v["u"][:] = u
-            self._publish()
         self.clock.next_k = next_k
         return True
 
@@ -120,34 +119,38 @@ class PlantRuntime(Runtime):
         self.clock = SampleClock(Ts, right_closed=True)
         self.clock.t0 = self.t0
         self.initialized = True
-        self.v["y"][:] = self.plant.y
+        self.v["y"][:] = self.plant.y.tolist()
         return Fmi2Status.ok
 
     def do_step(self, t: float, h: float) -> bool:
         from plants.base import PlantError
         if self.not_ready():
             return False
-        plant, u = self.plant, self.v["u"]
+        plant, u = self.plant, np.array(self.v["u"])
         if not np.isfinite(u).all():
             i = int(np.flatnonzero(~np.isfinite(u))[0])
             self.log(f"doStep at t = {t!r}: input u[{i + 1}] = {float(u[i])!r} is not finite; allowed: finite "
                      f"values; step discarded, state unchanged", Fmi2Status.discard)
             return False
-        before = plant.get_state()
+        if plant.discrete:
+            count, next_k = self.clock.instants(t, h)
+            if not self.clock.warned:
+                self.warn_step(h)
+        # one plant step is atomic (it raises before it changes anything); several need a snapshot
+        before = plant.get_state() if plant.discrete and count > 1 else None
         try:
             if plant.discrete:
-                count, next_k = self.clock.instants(t, h)
-                self.warn_step(h)
                 for _ in range(count):
-                    y = plant.step(u)
+                    plant.step(u)
                 self.clock.next_k = next_k
             else:
-                y = plant.step(u, h)
+                plant.step(u, h)
         except PlantError as exc:
-            plant.set_state(before)
+            if before is not None:
+                plant.set_state(before)
             self.log(f"doStep at t = {t!r}: {exc}", Fmi2Status.error)
             return False
-        self.v["y"][:] = plant.y
+        self.v["y"][:] = plant.y.tolist()
         return True
 
     def get_state(self) -> dict:
@@ -176,13 +179,13 @@ class PIRuntime(Runtime):
         if Ts is None:
             return Fmi2Status.error
         for key in ("kp", "ki", "u_min", "u_max"):
-            bad = ~np.isfinite(self.v[key])
+            bad = ~np.isfinite(np.array(self.v[key]))
             if bad.any():
                 i = int(np.flatnonzero(bad)[0])
                 self.log(f"{key}[{i + 1}] = {float(self.v[key][i])!r} is out of range; allowed: finite values",
                          Fmi2Status.error)
                 return Fmi2Status.error
-        low = self.v["u_min"] >= self.v["u_max"]
+        low = np.array(self.v["u_min"]) >= np.array(self.v["u_max"])
         if low.any():
             i = int(np.flatnonzero(low)[0])
             self.log(f"u_min[{i + 1}] = {float(self.v['u_min'][i])!r} must be below u_max[{i + 1}]",
@@ -207,8 +210,8 @@ class PIRuntime(Runtime):
                 self.log(f"doStep at t = {t!r}: input {exc}; step discarded, state unchanged",
                          Fmi2Status.discard)
                 return False
-            self.v["u"][:] = u
-            self.v["e"][:] = self.core.e
+            self.v["u"][:] = u.tolist()
+            self.v["e"][:] = self.core.e.tolist()
         self.clock.next_k = next_k
         return True
 

@@ -65,8 +65,13 @@ static int g_ready = 0;
 static void *g_lib = NULL;
 static PyObject *g_bridge = NULL;
 
+enum { M_GET_REAL, M_GET_INTEGER, M_GET_BOOLEAN, M_SET_REAL, M_SET_INTEGER, M_SET_BOOLEAN, M_DO_STEP, M_COUNT };
+static const char *METHOD_NAMES[M_COUNT] = {"get_real", "get_integer", "get_boolean", "set_real",
+                                            "set_integer", "set_boolean", "do_step"};
+
 typedef struct {
     PyObject *obj;                 /* hyperstable_fmi_bridge.Instance */
+    PyObject *methods[M_COUNT];    /* its bound methods of the per-step calls */
     fmi2CallbackFunctions cb;
     char *name;
     int logging_on;
@@ -362,6 +367,14 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
             in->obj = obj;
             p_IncRef(obj);
             ok = 1;
+            for (int m = 0; m < M_COUNT && ok; m++) {
+                in->methods[m] = p_GetAttr(obj, METHOD_NAMES[m]);
+                if (!in->methods[m]) { log_exception(in, "fmi2Instantiate"); ok = 0; }
+            }
+            if (!ok) {
+                for (int m = 0; m < M_COUNT; m++) if (in->methods[m]) p_DecRef(in->methods[m]);
+                p_DecRef(obj);
+            }
         }
         p_DecRef(res);
     }
@@ -381,6 +394,7 @@ void fmi2FreeInstance(fmi2Component c)
     call(in, "free", NULL, NULL);
     int gil = p_GILEnsure();
     if (in->strings) p_DecRef(in->strings);
+    for (int m = 0; m < M_COUNT; m++) if (in->methods[m]) p_DecRef(in->methods[m]);
     p_DecRef(in->obj);
     p_GILRelease(gil);
     free(in->name);
@@ -413,41 +427,56 @@ fmi2Status fmi2Reset(fmi2Component c) { return call((Inst *)c, "reset", NULL, NU
 /* value arrays travel as memoryviews over the caller's buffers (no copies) */
 #define VIEW(ptr, count, size, flags) p_MemView((char *)(ptr), (Py_ssize_t_)((count) * (size)), flags)
 
-static fmi2Status get_values(Inst *in, const char *method, const fmi2ValueReference vr[],
-                             size_t nvr, void *values, size_t size)
+/* Call in->obj.<method>(view of vr, view of values) in one hold of the GIL. */
+static fmi2Status call_views(Inst *in, int method, const fmi2ValueReference vr[], size_t nvr,
+                             const void *values, size_t size, int flags)
 {
     if (nvr == 0) return fmi2OK;
     int gil = p_GILEnsure();
+    fmi2Status st = fmi2Error;
     PyObject *a = VIEW(vr, nvr, sizeof(fmi2ValueReference), PyBUF_READ);
-    PyObject *b = VIEW(values, nvr, size, PyBUF_WRITE);
+    PyObject *b = VIEW(values, nvr, size, flags);
+    PyObject *args = (a && b) ? build("(OO)", a, b) : NULL;
+    PyObject *res = args ? p_CallObject(in->methods[method], args) : NULL;
+    if (args) p_DecRef(args);
+    if (a) p_DecRef(a);
+    if (b) p_DecRef(b);
+    if (!res) {
+        log_exception(in, METHOD_NAMES[method]);
+    } else {
+        long c = p_AsLong(res);
+        st = (fmi2Status)(c & 15);
+        if (c & 16) flush_log(in);
+        p_DecRef(res);
+    }
     p_GILRelease(gil);
-    fmi2Status st = call(in, method, NULL, "(NN)", a, b);
     return st;
 }
 
-static fmi2Status set_values(Inst *in, const char *method, const fmi2ValueReference vr[],
+static fmi2Status get_values(Inst *in, int method, const fmi2ValueReference vr[],
+                             size_t nvr, void *values, size_t size)
+{
+    return call_views(in, method, vr, nvr, values, size, PyBUF_WRITE);
+}
+
+static fmi2Status set_values(Inst *in, int method, const fmi2ValueReference vr[],
                              size_t nvr, const void *values, size_t size)
 {
-    if (nvr == 0) return fmi2OK;
-    int gil = p_GILEnsure();
-    PyObject *a = VIEW(vr, nvr, sizeof(fmi2ValueReference), PyBUF_READ);
-    PyObject *b = VIEW(values, nvr, size, PyBUF_READ);
-    p_GILRelease(gil);
-    return call(in, method, NULL, "(NN)", a, b);
+    return call_views(in, method, vr, nvr, values, size, PyBUF_READ);
 }
 
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
-{ return get_values((Inst *)c, "get_real", vr, nvr, value, sizeof(fmi2Real)); }
+{ return get_values((Inst *)c, M_GET_REAL, vr, nvr, value, sizeof(fmi2Real)); }
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[])
-{ return get_values((Inst *)c, "get_integer", vr, nvr, value, sizeof(fmi2Integer)); }
+{ return get_values((Inst *)c, M_GET_INTEGER, vr, nvr, value, sizeof(fmi2Integer)); }
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[])
-{ return get_values((Inst *)c, "get_boolean", vr, nvr, value, sizeof(fmi2Boolean)); }
+{ return get_values((Inst *)c, M_GET_BOOLEAN, vr, nvr, value, sizeof(fmi2Boolean)); }
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
-{ return set_values((Inst *)c, "set_real", vr, nvr, value, sizeof(fmi2Real)); }
+{ return set_values((Inst *)c, M_SET_REAL, vr, nvr, value, sizeof(fmi2Real)); }
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[])
-{ return set_values((Inst *)c, "set_integer", vr, nvr, value, sizeof(fmi2Integer)); }
+{ return set_values((Inst *)c, M_SET_INTEGER, vr, nvr, value, sizeof(fmi2Integer)); }
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[])
-{ return set_values((Inst *)c, "set_boolean", vr, nvr, value, sizeof(fmi2Boolean)); }
+{ return set_values((Inst *)c, M_SET_BOOLEAN, vr, nvr, value, sizeof(fmi2Boolean)); }
 
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[])
 {
@@ -591,7 +620,20 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
 {
     (void)noSetFMUStatePriorToCurrentPoint;
     Inst *in = (Inst *)c;
-    fmi2Status st = call(in, "do_step", NULL, "(dd)", currentCommunicationPoint, communicationStepSize);
+    int gil = p_GILEnsure();
+    fmi2Status st = fmi2Error;
+    PyObject *args = build("(dd)", currentCommunicationPoint, communicationStepSize);
+    PyObject *res = args ? p_CallObject(in->methods[M_DO_STEP], args) : NULL;
+    if (args) p_DecRef(args);
+    if (!res) {
+        log_exception(in, "do_step");
+    } else {
+        long code = p_AsLong(res);
+        st = (fmi2Status)(code & 15);
+        if (code & 16) flush_log(in);
+        p_DecRef(res);
+    }
+    p_GILRelease(gil);
     in->last_time = st <= fmi2Warning ? currentCommunicationPoint + communicationStepSize
                                       : currentCommunicationPoint;
     return st;

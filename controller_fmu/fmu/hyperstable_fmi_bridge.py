@@ -88,6 +88,9 @@ class Instance:
                 self.getters[kind][vr] = var.getter
                 self.setters[kind][vr] = var.setter
         self.names = [v.name for v in self.slave.vars.values()]
+        # the slave's do_step only delegates to its runtime: call that directly
+        runtime = getattr(self.slave, "runtime", None)
+        self._do_step = getattr(runtime, "do_step", None) or self.slave.do_step
 
     # ---------------------------------------------------------------- logging
     def _code(self, status: int) -> int:
@@ -150,7 +153,7 @@ class Instance:
 
     def do_step(self, t: float, h: float) -> int:
         try:
-            ok = self.slave.do_step(t, h)
+            ok = self._do_step(t, h)
         except BaseException as exc:  # noqa: BLE001
             return self._fail(f"fmi2DoStep at t = {t!r}", exc)
         status = (OK if ok else DISCARD) if isinstance(ok, bool) else int(ok)
@@ -159,14 +162,16 @@ class Instance:
     # ---------------------------------------------------------------- values
     def _get(self, kind: str, vrs, out, fmt: str, conv) -> int:
         getters = self.getters[kind]
-        vrs, out = vrs.cast("I"), out.cast(fmt)
+        out = out.cast(fmt)
         try:
-            for j, vr in enumerate(vrs):
-                g = getters[vr] if vr < len(getters) else None
-                if g is None:
-                    raise ValueError(f"valueReference {vr} is not a {kind} variable of this FMU")
-                out[j] = conv(g())
-        except BaseException as exc:  # noqa: BLE001
+            j = 0
+            for vr in vrs.cast("I"):
+                out[j] = conv(getters[vr]())
+                j += 1
+        except BaseException as exc:  # noqa: BLE001 - an unknown reference is TypeError/IndexError
+            bad = next((vr for vr in vrs.cast("I") if vr >= len(getters) or getters[vr] is None), None)
+            if bad is not None:
+                exc = ValueError(f"valueReference {bad} is not a {kind} variable of this FMU")
             return self._fail(f"fmi2Get{kind}", exc)
         return PENDING if self.queue else OK
 

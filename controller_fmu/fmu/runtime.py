@@ -62,13 +62,16 @@ class SampleClock:
 
     def instants(self, t: float, h: float) -> tuple[int, int]:
         """``(count, next_k after the step)``; nothing changes until :meth:`commit`."""
-        a, b = (t - self.t0) / self.Ts, (t + h - self.t0) / self.Ts
+        t0, Ts, tol, next_k = self.t0, self.Ts, self._tol, self.next_k
         if self.right_closed:
-            first, end = math.floor(a + self._tol) + 1, math.floor(b + self._tol) + 1
+            first = math.floor((t - t0) / Ts + tol) + 1
+            end = math.floor((t + h - t0) / Ts + tol) + 1
         else:
-            first, end = math.ceil(a - self._tol), math.ceil(b - self._tol)
-        first = max(first, self.next_k)
-        return max(0, end - first), max(end, self.next_k)
+            first = math.ceil((t - t0) / Ts - tol)
+            end = math.ceil((t + h - t0) / Ts - tol)
+        if first < next_k:
+            first = next_k
+        return (end - first if end > first else 0), (end if end > next_k else next_k)
 
     def off_period(self, h: float) -> bool:
         return abs(h - self.Ts) > 1e-9 * self.Ts
@@ -83,8 +86,10 @@ class SampleClock:
 class Runtime:
     """Variable store and registration shared by all FMU adapters.
 
-    Every variable group (``key`` in the table) is a float array ``self.v[key]``
-    with one entry per channel; getters and setters index into it.
+    Every variable group (``key`` in the table) is a list of floats ``self.v[key]``
+    with one entry per channel; getters and setters index into it (lists, not
+    numpy arrays: a scalar write into a list costs a third of one into an array,
+    and the core takes lists without conversion).
     """
 
     #: subclasses: build the interface table from the settings
@@ -101,11 +106,15 @@ class Runtime:
         sizes: dict[str, int] = {}
         for var in self.vars:
             sizes[var.key] = max(sizes.get(var.key, 1), var.channel + 1)
-        self.v: dict[str, np.ndarray] = {k: np.zeros(m) for k, m in sizes.items()}
+        self.v: dict[str, list] = {k: [0.0] * m for k, m in sizes.items()}
         for var in self.vars:
             self.v[var.key][max(var.channel, 0)] = float(var.start)
             self._register(var)
         self.t0 = 0.0
+
+    def output_getter(self, var):
+        """A getter for output ``var`` other than reading ``self.v`` (None: read ``self.v``)."""
+        return None
 
     def _register(self, var) -> None:
         arr, i, conv = self.v[var.key], max(var.channel, 0), _CONV[var.type]
@@ -115,12 +124,14 @@ class Runtime:
         if var.initial:
             kwargs["initial"] = getattr(Fmi2Initial, var.initial)
         getter = (lambda: arr[i]) if conv is float else (lambda: conv(arr[i]))
+        if var.causality == "output":
+            getter = self.output_getter(var) or getter
         if var.causality == "parameter":
             def setter(value, name=var.name):
                 if self.initialized:
                     raise ValueError(f"{name} is a fixed parameter: it can only be set before "
                                      f"initialisation (exit_initialization_mode)")
-                arr[i] = value
+                arr[i] = float(value)
         elif var.causality == "input":
             def setter(value):
                 arr[i] = value
@@ -148,12 +159,12 @@ class Runtime:
         return Ts
 
     def base_state(self) -> dict:
-        return {"v": {k: a.tolist() for k, a in self.v.items()}, "initialized": self.initialized,
+        return {"v": {k: list(a) for k, a in self.v.items()}, "initialized": self.initialized,
                 "clock": self.clock.get_state() if self.initialized else None}
 
     def restore_base(self, state: dict) -> None:
         for k, a in state["v"].items():
-            self.v[k][:] = a
+            self.v[k][:] = [float(x) for x in a]
         self.initialized = bool(state["initialized"])
         if state["clock"] is not None:
             self.clock.set_state(state["clock"])

@@ -1,0 +1,282 @@
+"""The controller written as the plain composition of the pure functions.
+
+:class:`ReferenceController` is the readable statement of one sample; the
+production :class:`~controller_fmu.core.controller.HyperstableController` is an
+optimised equivalent (fused, allocation-free updates), and the tests check the
+two against each other over long random runs.
+
+One call of :meth:`ReferenceController.step` is one sample of ALGORITHM.md,
+in its order: RLS estimate of ``a, b`` (1), projection (2), network training (3),
+network prediction (4), tracking error (5), SPR proportional gain (6), adaptive
+gains (7) and the limited control law (8).
+
+Decisions not covered by ALGORITHM.md:
+
+* **Start-up.** Before the first sample nothing is known of the past: the plant
+  is taken as at rest, ``y(-1) = y(-2) = .. = y(0)``, ``u(-1) = u(-2) = .. = 0`` and
+  ``r(-1) = r(0)``.  Steps 1 and 3 need a previous sample and are skipped at
+  ``t = 0`` (there is no prediction ``f0hat(0)`` to correct and no ``I(-1)``).
+* **Anti-windup** is conditional integration: on a channel whose unlimited
+  ``u`` would leave ``[u_min, u_max]`` the gain step of that sample is undone and
+  ``u`` recomputed with the previous gains before it is limited.  The RLS keeps
+  running on the applied (limited) ``u``, which is what the plant saw.
+* **Network output where used** (RLS error, training target, control law) is
+  clipped to ``[-f_max, f_max]``, which only matters for the ``linear`` unit.
+* **The adapt switch** freezes the RLS, the network training and the gains; the
+  network still predicts and the histories still advance, so adaptation can be
+  switched on again at any sample without a bump.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .config import ControllerConfig
+from .gains import adapt_gains, control_law, spr_gain
+from .network import forward, init_params, output_range, train
+from .rls import bound_covariance, project, rls_correct
+
+__all__ = ["ReferenceController"]
+
+STATE_VERSION = 1
+
+# arrays of the state, with their shapes as functions of the config
+_STATE_ARRAYS = {
+    "theta": lambda c: (c.n, 2),
+    "P": lambda c: (c.n, 2, 2),
+    "nu_f": lambda c: (c.n,),
+    "W1": lambda c: (c.hidden, c.inputs),
+    "b1": lambda c: (c.hidden,),
+    "W2": lambda c: (c.n, c.hidden),
+    "b2": lambda c: (c.n,),
+    "K": lambda c: (4, c.n),
+    "y_hist": lambda c: (max(c.y_lags, 2), c.n),
+    "u_hist": lambda c: (max(c.u_lags, 2), c.n),
+    "r_prev": lambda c: (c.n,),
+    "I_prev": lambda c: (c.inputs,),
+    "f0_hat": lambda c: (c.n,),
+    "e": lambda c: (c.n,),
+    "kp": lambda c: (c.n,),
+    "spr_ok": lambda c: (c.n,),
+    "u": lambda c: (c.n,),
+}
+
+
+class ReferenceController:
+    """The controller of the paper, per ALGORITHM.md.
+
+    Parameters
+    ----------
+    config : ControllerConfig, optional
+        Settings; ``ControllerConfig.default(2)`` when omitted.
+
+    Attributes
+    ----------
+    adapt : bool
+        Adaptation switch (RLS, network, gains).  True after construction.
+    t : int
+        Number of samples executed.
+
+    Examples
+    --------
+    >>> c = ReferenceController(ControllerConfig.default(2))
+    >>> u = c.step([1.0, 0.5], [0.0, 0.0])
+
+    References
+    ----------
+    .. [1] ALGORITHM.md of this project.
+    """
+
+    def __init__(self, config: ControllerConfig | None = None):
+        self.config = config if config is not None else ControllerConfig.default(2)
+        c = self.config
+        # constant per-channel settings as arrays
+        self._sign_b = np.array(c.sign_b, dtype=float)
+        self._lam = np.array([c.lam1, c.lam2, c.lam3, c.lam4], dtype=float)
+        self._u_min = np.array(c.u_min, dtype=float)
+        self._u_max = np.array(c.u_max, dtype=float)
+        self._f_lo, self._f_hi = output_range(c.output, c.f_max)
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Back to the initial state (the same weights: the generator is re-seeded)."""
+        c = self.config
+        n = c.n
+        self._rng = np.random.default_rng(c.seed)
+        W1, b1, W2, b2 = init_params(self._rng, c.inputs, c.hidden, n, c.weight_init)
+        self._s = {
+            "theta": np.stack([np.array(c.a0, float), np.array(c.b0, float)], axis=1),
+            "P": np.broadcast_to(c.p0 * np.eye(2), (n, 2, 2)).copy(),
+            "nu_f": np.zeros(n),
+            "W1": W1, "b1": b1, "W2": W2, "b2": b2,
+            "K": np.zeros((4, n)),
+            "y_hist": np.zeros((max(c.y_lags, 2), n)),
+            "u_hist": np.zeros((max(c.u_lags, 2), n)),
+            "r_prev": np.zeros(n),
+            "I_prev": np.zeros(c.inputs),
+            "f0_hat": np.zeros(n),
+            "e": np.zeros(n),
+            "kp": np.zeros(n),
+            "spr_ok": np.zeros(n),
+            "u": np.zeros(n),
+        }
+        kp, ok = spr_gain(self._s["theta"][:, 0], self._s["theta"][:, 1], c.delta, c.kp_min, c.kp_max)
+        self._s["kp"], self._s["spr_ok"] = kp, ok.astype(float)
+        self.t = 0
+        self.adapt = True
+
+    def get_state(self) -> dict:
+        """The complete state as JSON-serialisable values (floats round-trip exactly)."""
+        state = {k: v.tolist() for k, v in self._s.items()}
+        state.update(version=STATE_VERSION, t=self.t, adapt=bool(self.adapt),
+                     rng=self._rng.bit_generator.state, config=self.config.to_dict())
+        return state
+
+    def set_state(self, state: dict) -> None:
+        """Restore a state from :meth:`get_state`.
+
+        Raises
+        ------
+        ValueError
+            If the state is not one of this controller's (version, settings,
+            missing keys, shapes, non-finite values).  Nothing is changed then.
+        """
+        if not isinstance(state, dict):
+            raise ValueError(f"state must be a dict from get_state(), got {type(state).__name__}")
+        if state.get("version") != STATE_VERSION:
+            raise ValueError(f"state version = {state.get('version')!r}; allowed: {STATE_VERSION}")
+        if state.get("config") != self.config.to_dict():
+            raise ValueError("state was taken from a controller with other settings (config differs)")
+        missing = [k for k in (*_STATE_ARRAYS, "t", "adapt", "rng") if k not in state]
+        if missing:
+            raise ValueError(f"state lacks {', '.join(missing)}")
+        new = {}
+        for key, shape_of in _STATE_ARRAYS.items():
+            try:
+                arr = np.array(state[key], dtype=float)
+            except (TypeError, ValueError):
+                raise ValueError(f"state[{key!r}] is not numeric") from None
+            if arr.shape != shape_of(self.config):
+                raise ValueError(f"state[{key!r}] has shape {arr.shape}; allowed: {shape_of(self.config)}")
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"state[{key!r}] holds non-finite values")
+            new[key] = arr
+        t = state["t"]
+        if isinstance(t, bool) or not isinstance(t, int) or t < 0:
+            raise ValueError(f"state['t'] = {t!r}; allowed: a whole number >= 0")
+        rng = np.random.default_rng()
+        try:
+            rng.bit_generator.state = state["rng"]
+        except (TypeError, ValueError, KeyError) as exc:
+            raise ValueError(f"state['rng'] is not a generator state: {exc}") from None
+        self._s, self.t, self.adapt, self._rng = new, t, bool(state["adapt"]), rng
+
+    def diagnostics(self) -> dict:
+        """Per-channel diagnostics of the last sample (arrays of length n).
+
+        Keys: ``a_hat``, ``b_hat``, ``f0_hat`` (the prediction for the next sample),
+        ``kp``, ``k1`` .. ``k4``, ``e``, ``spr_ok``.
+        """
+        s = self._s
+        return {
+            "a_hat": s["theta"][:, 0].copy(), "b_hat": s["theta"][:, 1].copy(),
+            "f0_hat": s["f0_hat"].copy(), "kp": s["kp"].copy(),
+            "k1": s["K"][0].copy(), "k2": s["K"][1].copy(),
+            "k3": s["K"][2].copy(), "k4": s["K"][3].copy(),
+            "e": s["e"].copy(), "spr_ok": s["spr_ok"].astype(bool),
+        }
+
+    # ----------------------------------------------------------------- inputs
+    def _checked(self, v, name: str) -> np.ndarray:
+        n, lim = self.config.n, self.config.input_max
+        arr = np.array(v, dtype=float)   # a copy: the state must not alias the caller's buffer
+        if arr.shape != (n,):
+            raise ValueError(f"{name} has shape {arr.shape}; allowed: ({n},), one value per channel")
+        if not (np.abs(arr) <= lim).all():  # NaN fails the comparison too
+            i = int(np.flatnonzero(~(np.abs(arr) <= lim))[0])
+            raise ValueError(f"{name}[{i + 1}] = {float(arr[i])!r} is not allowed; allowed: finite "
+                             f"values in [-{lim:g}, {lim:g}] (input_max)")
+        return arr
+
+    # ------------------------------------------------------------------- step
+    def step(self, r, y) -> np.ndarray:
+        """One sample: given ``r(t)`` and the measured ``y(t)``, return ``u(t)``.
+
+        Parameters
+        ----------
+        r, y : array_like, shape (n,)
+            Reference and measured output.
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            Control ``u(t)``, finite and within ``[u_min, u_max]``.
+
+        Raises
+        ------
+        ValueError
+            For a wrong length or a value that is not finite or beyond
+            ``input_max``, naming the channel; the state is then unchanged.
+        """
+        r = self._checked(r, "r")
+        y = self._checked(y, "y")
+        c, s = self.config, self._s
+        if self.t == 0:
+            # plant taken as at rest before the first sample
+            s["y_hist"][:] = y
+            s["r_prev"][:] = r
+        y1, u1, u2 = s["y_hist"][0], s["u_hist"][0], s["u_hist"][1]
+        theta, P, K = s["theta"], s["P"], s["K"]
+        W = (s["W1"], s["b1"], s["W2"], s["b2"])
+        adapt = self.adapt and self.t > 0
+
+        if adapt:
+            # 1. RLS (eqs. 39-44): x = [y(t-1), u(t-1)],
+            #    nu = Hs[y - x' theta - f0hat(t)], theta += k nu, P = (P - k x'P)/lam
+            x = np.stack([y1, u1], axis=1)
+            nu = y - (x * theta).sum(1) - s["f0_hat"]
+            if c.hs_pole:
+                nu = c.hs_pole * s["nu_f"] + (1.0 - c.hs_pole) * nu
+                s["nu_f"] = nu
+            theta, P = rls_correct(theta, P, x, nu, c.forgetting)
+            P = bound_covariance(P, c.p_max, c.p0)
+            # 2. projection: |a_hat| <= a_max, b_min <= sign_b b_hat <= b_max
+            theta = project(theta, c.a_max, c.b_min, c.b_max, self._sign_b)
+            # 3. teach the network (eqs. 28, 45): fd = y - a_hat y(t-1) - b_hat u(t-1)
+            #    on the input I(t-1) formed at the previous sample
+            fd = y - theta[:, 0] * y1 - theta[:, 1] * u1
+            W = train(W, s["I_prev"], fd, c.eta, c.rho, c.train_passes, c.output, c.f_max)
+
+        # 4. predict the next modelling error (eq. 26):
+        #    I(t) = [y(t) .. y(t-y_lags+1), u(t-1) .. u(t-u_lags)]
+        I = np.concatenate([y, s["y_hist"][:c.y_lags - 1].ravel(), s["u_hist"][:c.u_lags].ravel()])
+        f0_next = np.clip(forward(W, I, c.output, c.f_max)[1], -c.f_max, c.f_max)
+
+        # 5. tracking error (eq. 7)
+        e = r - y
+        # 6. proportional gain from the SPR condition (eqs. 16-17)
+        a_hat, b_hat = theta[:, 0], theta[:, 1]
+        kp, spr_ok = spr_gain(a_hat, b_hat, c.delta, c.kp_min, c.kp_max)
+        # 7. adaptive gains (eqs. 18-22), l = sign(b_hat)
+        phi = np.stack([r, s["r_prev"], u1 - u2, f0_next])
+        K_new = adapt_gains(K, phi, e, np.sign(b_hat), self._lam, c.leakage,
+                            c.dead_zone, c.k_max, c.normalize, c.sign_projection,
+                            (c.k3_min, c.k3_max)) if self.adapt else K
+        # 8. control law (eqs. 8-10), limited to [u_min, u_max]
+        u = control_law(kp, e, K_new, phi)
+        if c.anti_windup and self.adapt:
+            limited = (u > self._u_max) | (u < self._u_min)
+            if limited.any():
+                # conditional integration: undo this sample's adaptive step where
+                # limited, but keep the leakage (so a limit cycle cannot freeze the gains)
+                K_new = np.where(limited, (1.0 - c.leakage) * K, K_new)
+                u = control_law(kp, e, K_new, phi)
+        u = np.clip(u, self._u_min, self._u_max)
+
+        # advance the histories
+        s["y_hist"] = np.concatenate([y[None], s["y_hist"][:-1]])
+        s["u_hist"] = np.concatenate([u[None], s["u_hist"][:-1]])
+        s.update(theta=theta, P=P, K=K_new, r_prev=r, I_prev=I, f0_hat=f0_next, e=e, kp=kp, spr_ok=spr_ok.astype(float), u=u)
+        s["W1"], s["b1"], s["W2"], s["b2"] = W
+        self.t += 1
+        return u.copy()
