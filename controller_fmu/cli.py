@@ -17,6 +17,7 @@ COMMAND_MODULES = (
     "controller_fmu.interface",
     "scenarios.cli",
     "scenarios.cli_loop",
+    "scenarios.bench",
 )
 
 

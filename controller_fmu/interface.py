@@ -14,7 +14,7 @@ from dataclasses import dataclass, fields
 
 from controller_fmu.core.config import PER_CHANNEL_FIELDS, ControllerConfig
 
-__all__ = ["Var", "controller_interface", "plant_interface", "pi_interface",
+__all__ = ["Var", "controller_interface", "plant_interface", "pi_interface", "passthrough_interface",
            "DIAGNOSTICS", "OUTPUT_CODES", "config_parameters"]
 
 #: Integer codes of the network output kind, for the FMU parameter ``output``.
@@ -170,6 +170,17 @@ def pi_interface(n: int, settings: dict, Ts: float = 1.0) -> list[Var]:
                       ("u_min", "lower output limit"), ("u_max", "upper output limit")):
         vs += [Var(name, "Real", "parameter", "fixed", float(settings[key][i]), f"{desc}, channel {i + 1}",
                    key=key, channel=i) for name, i in _chan(key, n)]
+    return vs
+
+
+def passthrough_interface(inputs: list, outputs: list, Ts: float = 1.0) -> list[Var]:
+    """A trivial FMU for the benchmark floor: each output copies one input."""
+    vs = [Var(name, "Real", "input", "continuous", 0.0, "input", key="in", channel=i)
+          for i, name in enumerate(inputs)]
+    vs += [Var(name, "Real", "output", "discrete", 0.0, "copy of an input", key="out", channel=i)
+           for i, name in enumerate(outputs)]
+    vs.append(Var("Ts", "Real", "parameter", "fixed", float(Ts), "sample period", unit="s", key="Ts",
+                  low=0.0, high=math.inf))
     return vs
 
 

@@ -27,6 +27,9 @@ def _table(settings: dict):
         import plants
         cls = plants.get(settings["plant"])
         return plant_interface(cls, cls.Params(**settings["params"]), settings["Ts"])
+    if kind == "passthrough":
+        from controller_fmu.interface import passthrough_interface
+        return passthrough_interface(settings["inputs"], settings["outputs"], settings["Ts"])
     return pi_interface(settings["n"], settings["pi"], settings["Ts"])
 
 

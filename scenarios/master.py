@@ -224,11 +224,14 @@ class Master:
             out_bool = [rec.vr(n) for n in rec_out if rec.vars[n].type == "Boolean"]
             bool_pos = [i for i, n in enumerate(rec_out) if rec.vars[n].type == "Boolean"]
             real_pos = [i for i, n in enumerate(rec_out) if rec.vars[n].type == "Real"]
-            # connections grouped by destination, with value references resolved
-            links = {name: [] for name in insts}
+            # connections grouped by destination, then by source (one getReal per source)
+            links = {name: {} for name in insts}
             for c in self.connections:
-                links[c.dst_fmu].append((insts[c.src_fmu], insts[c.src_fmu].vr(c.src_var),
-                                         insts[c.dst_fmu].vr(c.dst_var)))
+                src = insts[c.src_fmu]
+                svrs, dvrs = links[c.dst_fmu].setdefault(src.name, (src, [], []))[1:]
+                svrs.append(src.vr(c.src_var))
+                dvrs.append(insts[c.dst_fmu].vr(c.dst_var))
+            links = {name: list(groups.values()) for name, groups in links.items()}
             ext = {name: [] for name in insts}
             for (fmu, var), values in inputs.items():
                 if fmu not in insts:
@@ -244,27 +247,29 @@ class Master:
                 cache = {}
                 if self.mode == "jacobi":   # every input from the outputs at the step's start
                     for inst in order:
-                        for src, svr, _dvr in links[inst.name]:
-                            if (src.name, svr) not in cache:
-                                cache[(src.name, svr)] = self._call(src, "fmi2GetReal", t,
-                                                                    src.slave.getReal, [svr])[0]
+                        for src, svrs, _dvrs in links[inst.name]:
+                            key = (src.name, tuple(svrs))
+                            if key not in cache:
+                                cache[key] = self._call(src, "fmi2GetReal", t, src.slave.getReal, svrs)
                 row_in = None
                 for inst in order:
                     vrs, vals = [], []
-                    for src, svr, dvr in links[inst.name]:
+                    for src, svrs, dvrs in links[inst.name]:
                         if self.mode == "jacobi":
-                            value = cache[(src.name, svr)]
+                            got = cache[(src.name, tuple(svrs))]
                         else:
-                            value = self._call(src, "fmi2GetReal", t, src.slave.getReal, [svr])[0]
-                        vrs.append(dvr)
-                        vals.append(value)
+                            got = self._call(src, "fmi2GetReal", t, src.slave.getReal, svrs)
+                        vrs += dvrs
+                        vals += got
                     for dvr, series in ext[inst.name]:
                         vrs.append(dvr)
                         vals.append(float(series[k]))
                     if vrs:
                         self._call(inst, "fmi2SetReal", t, inst.slave.setReal, vrs, vals)
-                    if inst is rec:
-                        row_in = self._call(inst, "fmi2GetReal", t, inst.slave.getReal, rin_vr) if rin_vr else []
+                    if inst is rec:   # the recorded inputs are those just set (else ask the FMU)
+                        given = dict(zip(vrs, vals))
+                        row_in = [given[v] for v in rin_vr] if all(v in given for v in rin_vr) else \
+                            self._call(inst, "fmi2GetReal", t, inst.slave.getReal, rin_vr)
                     self._call(inst, "fmi2DoStep", t, inst.slave.doStep, t, h)
                     if inst is rec:
                         out = [0.0] * len(rec_out)

@@ -228,7 +228,37 @@ class PIRuntime(Runtime):
         self.restore_base(state)
 
 
-RUNTIMES = {"controller": ControllerRuntime, "plant": PlantRuntime, "pi": PIRuntime}
+class PassThroughRuntime(Runtime):
+    """Output ``j`` copies input ``source[j]`` at every step: the benchmark's floor."""
+
+    def table(self, settings):
+        from controller_fmu.interface import passthrough_interface
+        self.source = settings["source"]
+        return passthrough_interface(settings["inputs"], settings["outputs"], settings["Ts"])
+
+    def exit_initialization_mode(self):
+        Ts = self.check_Ts()
+        if Ts is None:
+            return Fmi2Status.error
+        self.clock = SampleClock(Ts)
+        self.initialized = True
+        return Fmi2Status.ok
+
+    def do_step(self, t: float, h: float) -> bool:
+        src, out = self.v["in"], self.v["out"]
+        for j, i in enumerate(self.source):
+            out[j] = src[i]
+        return True
+
+    def get_state(self) -> dict:
+        return self.base_state()
+
+    def set_state(self, state: dict) -> None:
+        self.restore_base(state)
+
+
+RUNTIMES = {"controller": ControllerRuntime, "plant": PlantRuntime, "pi": PIRuntime,
+            "passthrough": PassThroughRuntime}
 
 
 def make_runtime(slave):

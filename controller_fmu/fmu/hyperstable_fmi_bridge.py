@@ -160,37 +160,47 @@ class Instance:
         return status | PENDING if self.queue else status
 
     # ---------------------------------------------------------------- values
+    def _bad_reference(self, kind: str, vrs, table) -> ValueError:
+        for vr in vrs.cast("I"):
+            if vr >= len(table) or table[vr] is None:
+                what = self.names[vr] if vr < len(self.names) else f"valueReference {vr}"
+                return ValueError(f"{what} is not a {'settable ' if table is self.setters[kind] else ''}"
+                                  f"{kind} variable of this FMU")
+        return None
+
     def _get(self, kind: str, vrs, out, fmt: str, conv) -> int:
         getters = self.getters[kind]
         out = out.cast(fmt)
         try:
             j = 0
-            for vr in vrs.cast("I"):
-                out[j] = conv(getters[vr]())
-                j += 1
-        except BaseException as exc:  # noqa: BLE001 - an unknown reference is TypeError/IndexError
-            bad = next((vr for vr in vrs.cast("I") if vr >= len(getters) or getters[vr] is None), None)
-            if bad is not None:
-                exc = ValueError(f"valueReference {bad} is not a {kind} variable of this FMU")
-            return self._fail(f"fmi2Get{kind}", exc)
+            if conv is None:
+                for vr in vrs.cast("I"):
+                    out[j] = getters[vr]()
+                    j += 1
+            else:
+                for vr in vrs.cast("I"):
+                    out[j] = conv(getters[vr]())
+                    j += 1
+        except BaseException as exc:  # noqa: BLE001 - an unknown reference is a TypeError/IndexError
+            return self._fail(f"fmi2Get{kind}", self._bad_reference(kind, vrs, getters) or exc)
         return PENDING if self.queue else OK
 
     def _set(self, kind: str, vrs, values, fmt: str, conv) -> int:
         setters = self.setters[kind]
-        vrs, values = vrs.cast("I"), values.cast(fmt)
         try:
-            for vr, value in zip(vrs, values):
-                s = setters[vr] if vr < len(setters) else None
-                if s is None:
-                    what = self.names[vr] if vr < len(self.names) else f"valueReference {vr}"
-                    raise ValueError(f"{what} is not a settable {kind} variable of this FMU")
-                s(conv(value))
+            if conv is None:
+                for vr, value in zip(vrs.cast("I"), values.cast(fmt)):
+                    setters[vr](value)
+            else:
+                for vr, value in zip(vrs.cast("I"), values.cast(fmt)):
+                    setters[vr](conv(value))
         except BaseException as exc:  # noqa: BLE001
-            return self._fail(f"fmi2Set{kind}", exc)
+            return self._fail(f"fmi2Set{kind}", self._bad_reference(kind, vrs, setters) or exc)
         return PENDING if self.queue else OK
 
+    # Real values arrive and leave as Python floats already: no conversion
     def get_real(self, vrs, out) -> int:
-        return self._get("Real", vrs, out, "d", float)
+        return self._get("Real", vrs, out, "d", None)
 
     def get_integer(self, vrs, out) -> int:
         return self._get("Integer", vrs, out, "i", int)
@@ -199,7 +209,7 @@ class Instance:
         return self._get("Boolean", vrs, out, "i", lambda b: 1 if b else 0)
 
     def set_real(self, vrs, values) -> int:
-        return self._set("Real", vrs, values, "d", float)
+        return self._set("Real", vrs, values, "d", None)
 
     def set_integer(self, vrs, values) -> int:
         return self._set("Integer", vrs, values, "i", int)
