@@ -113,6 +113,12 @@ def add_parser(sub) -> None:
     pl.add_argument("--Ts", type=float, default=1.0, help="sample period in seconds (default 1)")
     pl.add_argument("--out", default=".", help="output folder")
     pl.set_defaults(execute=_export_plant)
+    sp = what.add_parser("ssp", help="a scenario's FMUs, connections and parameters as an SSP 1.0 archive")
+    sp.add_argument("scenario", nargs="?", default="paper", help="scenario name or .toml file")
+    sp.add_argument("--out", required=True, help="the .ssp file to write")
+    sp.add_argument("--samples", type=int, default=None, help="reference samples to include")
+    sp.add_argument("--seed", type=int, default=0)
+    sp.set_defaults(execute=_export_ssp)
     p.set_defaults(execute=lambda args: p.print_help() or 0)
 
 
@@ -121,6 +127,16 @@ def _export_controller(args) -> int:
         raise ValueError(f"--channels = {args.channels}: allowed: 1 .. 64")
     path = export_controller(args.out, args.channels, args.preset, args.name, args.Ts)
     print(path)
+    return 0
+
+
+def _export_ssp(args) -> int:
+    from scenarios.spec import find
+    from scenarios.ssp import export_ssp
+    sc = find(args.scenario)
+    if args.samples is not None:
+        sc = sc.shortened(args.samples)
+    print(export_ssp(sc, Path(args.out), args.seed))
     return 0
 
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass, fields
 from controller_fmu.core.config import PER_CHANNEL_FIELDS, ControllerConfig
 
 __all__ = ["Var", "controller_interface", "plant_interface", "pi_interface", "passthrough_interface",
+           "reference_interface",
            "DIAGNOSTICS", "OUTPUT_CODES", "config_parameters"]
 
 #: Integer codes of the network output kind, for the FMU parameter ``output``.
@@ -179,6 +180,15 @@ def passthrough_interface(inputs: list, outputs: list, Ts: float = 1.0) -> list[
           for i, name in enumerate(inputs)]
     vs += [Var(name, "Real", "output", "discrete", 0.0, "copy of an input", key="out", channel=i)
            for i, name in enumerate(outputs)]
+    vs.append(Var("Ts", "Real", "parameter", "fixed", float(Ts), "sample period", unit="s", key="Ts",
+                  low=0.0, high=math.inf))
+    return vs
+
+
+def reference_interface(n: int, first: list, Ts: float = 1.0) -> list[Var]:
+    """A reference-signal FMU: outputs ``r[1..n]`` (the samples come from its settings)."""
+    vs = [Var(name, "Real", "output", "discrete", float(first[i]), f"reference r, channel {i + 1}",
+              key="r", channel=i) for name, i in _chan("r", n)]
     vs.append(Var("Ts", "Real", "parameter", "fixed", float(Ts), "sample period", unit="s", key="Ts",
                   low=0.0, high=math.inf))
     return vs

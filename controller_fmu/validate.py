@@ -27,6 +27,9 @@ def _table(settings: dict):
         import plants
         cls = plants.get(settings["plant"])
         return plant_interface(cls, cls.Params(**settings["params"]), settings["Ts"])
+    if kind == "reference":
+        from controller_fmu.interface import reference_interface
+        return reference_interface(len(settings["table"][0]), settings["table"][0], settings["Ts"])
     if kind == "passthrough":
         from controller_fmu.interface import passthrough_interface
         return passthrough_interface(settings["inputs"], settings["outputs"], settings["Ts"])

@@ -23,6 +23,12 @@ def fmus(tmp_path_factory):
     for name in plants.names():
         paths[f"plant_{name}"] = export_plant(name, out)
     paths["pi"] = export_pi(out, 2)
+    from scenarios.bench import _fmus
+    from scenarios.spec import find
+    from scenarios.system import system_fmus
+    paths["reference"] = system_fmus(find("coupled3").shortened(20))["reference"]
+    bench = _fmus(out)
+    paths["pass_c"], paths["pass_p"] = bench["pass_c"], bench["pass_p"]
     return paths
 
 

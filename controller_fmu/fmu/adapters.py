@@ -257,8 +257,46 @@ class PassThroughRuntime(Runtime):
         self.restore_base(state)
 
 
+class ReferenceRuntime(Runtime):
+    """Outputs the reference samples of its settings: ``r(k)`` from ``t0 + k Ts`` on (held
+    after the last sample).  Lets a whole scenario run in tools without a signal
+    generator (SSP, libcosim)."""
+
+    def table(self, settings):
+        from controller_fmu.interface import reference_interface
+        self.samples = [list(map(float, row)) for row in settings["table"]]
+        return reference_interface(len(self.samples[0]), self.samples[0], settings["Ts"])
+
+    def exit_initialization_mode(self):
+        Ts = self.check_Ts()
+        if Ts is None:
+            return Fmi2Status.error
+        self.clock = SampleClock(Ts, right_closed=True)
+        self.clock.t0 = self.t0
+        self.initialized = True
+        self.v["r"][:] = self.samples[0]
+        return Fmi2Status.ok
+
+    def do_step(self, t: float, h: float) -> bool:
+        if not self.initialized:
+            return not self.not_ready()
+        count, next_k = self.clock.instants(t, h)
+        if not self.clock.warned:
+            self.warn_step(h)
+        self.clock.next_k = next_k
+        k = min(next_k - 1, len(self.samples) - 1)   # instants done so far: 0 .. next_k - 1
+        self.v["r"][:] = self.samples[max(k, 0)]
+        return True
+
+    def get_state(self) -> dict:
+        return self.base_state()
+
+    def set_state(self, state: dict) -> None:
+        self.restore_base(state)
+
+
 RUNTIMES = {"controller": ControllerRuntime, "plant": PlantRuntime, "pi": PIRuntime,
-            "passthrough": PassThroughRuntime}
+            "passthrough": PassThroughRuntime, "reference": ReferenceRuntime}
 
 
 def make_runtime(slave):

@@ -41,7 +41,8 @@ EXPORT_SOURCE = HERE / "hyperstable_export.c"
 BRIDGE = HERE / "hyperstable_fmi_bridge.py"
 SLAVE = HERE / "hyperstable_slave.py"
 MODULE_NAMES = {"controller": "hyperstable_controller_slave", "plant": "hyperstable_plant_slave",
-                "pi": "hyperstable_pi_slave", "passthrough": "hyperstable_passthrough_slave"}
+                "pi": "hyperstable_pi_slave", "passthrough": "hyperstable_passthrough_slave",
+                "reference": "hyperstable_reference_slave"}
 
 __all__ = ["build_fmu", "cached_fmu", "export_library", "python_runtime", "settings_key"]
 

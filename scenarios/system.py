@@ -1,0 +1,102 @@
+"""A scenario as a self-contained system of three FMUs, for other tools.
+
+``reference`` (the scenario's reference samples, exported as an FMU of their
+own) -> ``controller`` <-> ``plant``.  The same wiring serves our master, an
+SSP archive (``hyperstable export ssp``) and libcosim (Open Simulation
+Platform), so that their runs can be compared sample by sample.
+
+In a Jacobi master (libcosim, fmpy's ``simulate_ssp``) every FMU steps on the
+exchange of the previous step: the controller gets ``r(t)`` and ``y(t)`` as it
+should, and the plant gets ``u(t-1)``: one sample of extra delay against the
+discrete loop.  In Gauss-Seidel order the reference FMU must step last (it
+outputs ``r(t+1)`` after the step that starts at ``t``).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .loop import ResultTable
+from .master import Connection
+from .runner import _controller_config
+from .spec import Scenario
+
+__all__ = ["system_fmus", "system_connections", "run_libcosim", "ORDER_GAUSS_SEIDEL"]
+
+#: Stepping order that reproduces the discrete loop in a Gauss-Seidel master.
+ORDER_GAUSS_SEIDEL = ("controller", "plant", "reference")
+
+
+def system_fmus(sc: Scenario, seed: int = 0, variant: str = "default") -> dict:
+    """Paths of the three FMUs (from the export cache) of scenario ``sc``."""
+    from controller_fmu.export import controller_settings, plant_identifier, plant_settings
+    from controller_fmu.fmu.build import cached_fmu
+    cfg = _controller_config(sc, variant, seed)
+    settings = controller_settings(sc.n, "default", sc.Ts)
+    settings["config"], settings["preset"] = cfg.to_dict(), variant
+    R = sc.reference(seed)
+    ref_settings = {"table": R.tolist(), "Ts": float(sc.Ts),
+                    "description": f"reference signals of scenario {sc.name} (seed {seed})"}
+    return {
+        "reference": cached_fmu("reference", ref_settings, "Reference"),
+        "controller": cached_fmu("controller", settings, "HyperstableController"),
+        "plant": cached_fmu("plant", plant_settings(sc.plant, sc.Ts, sc.plant_params), plant_identifier(sc.plant)),
+    }
+
+
+def system_connections(n: int) -> list:
+    """``reference.r -> controller.r``, ``plant.y -> controller.y``, ``controller.u -> plant.u``."""
+    out = [Connection("reference", f"r[{i}]", "controller", f"r[{i}]") for i in range(1, n + 1)]
+    out += [Connection("plant", f"y[{i}]", "controller", f"y[{i}]") for i in range(1, n + 1)]
+    out += [Connection("controller", f"u[{i}]", "plant", f"u[{i}]") for i in range(1, n + 1)]
+    return out
+
+
+def run_libcosim(sc: Scenario, seed: int = 0, steps: int | None = None, fmus: dict | None = None,
+                 ssp: Path | None = None) -> ResultTable:
+    """Run the scenario's system in libcosim (directly wired, or from an SSP file).
+
+    Returns one row per step: the controller's outputs after the step (``u``
+    and the diagnostics) and the plant's outputs after it.
+    """
+    from libcosimpy import CosimConstants
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimObserver import CosimObserver
+    from libcosimpy.CosimSlave import CosimLocalSlave
+    steps = sc.samples if steps is None else steps
+    step_ns = int(round(sc.Ts * 1e9))
+    if ssp is not None:
+        ex = CosimExecution.from_ssp_file(str(Path(ssp).resolve()), step_size=step_ns)
+        index = {name: ex.slave_index_from_instance_name(name) for name in ("reference", "controller", "plant")}
+    else:
+        fmus = fmus or system_fmus(sc, seed)
+        ex = CosimExecution.from_step_size(step_size=step_ns)
+        index = {name: ex.add_local_slave(CosimLocalSlave(fmu_path=str(Path(p).resolve()), instance_name=name))
+                 for name, p in fmus.items()}
+    vrs = {name: {v.name.decode(): v.reference for v in ex.slave_variables(i)} for name, i in index.items()}
+    if ssp is None:
+        for c in system_connections(sc.n):
+            status = ex.connect_real_variables(index[c.src_fmu], vrs[c.src_fmu][c.src_var],
+                                               index[c.dst_fmu], vrs[c.dst_fmu][c.dst_var])
+            if status != CosimConstants.success:
+                raise RuntimeError(f"libcosim refused the connection {c}")
+    obs = CosimObserver.create_last_value()
+    ex.add_observer(obs)
+    ctrl_names = [n for n in vrs["controller"] if n.split("[")[0] in
+                  ("u", "e", "a_hat", "b_hat", "f0_hat", "kp", "k1", "k2", "k3", "k4")]
+    plant_names = [f"y[{i}]" for i in range(1, sc.n + 1)]
+    rows = []
+    for k in range(steps):
+        if not ex.step():
+            raise RuntimeError(f"libcosim failed at step {k}")
+        cu = obs.last_real_values(index["controller"], [vrs["controller"][n] for n in ctrl_names])
+        py = obs.last_real_values(index["plant"], [vrs["plant"][n] for n in plant_names])
+        rows.append([(k + 1) * sc.Ts] + list(cu) + list(py))
+    data = np.array(rows, dtype=float)
+    cols = {"time": data[:, 0]}
+    for j, name in enumerate(ctrl_names):
+        cols[name] = data[:, 1 + j]
+    for j, name in enumerate(plant_names):
+        cols[f"plant.{name}"] = data[:, 1 + len(ctrl_names) + j]
+    return ResultTable(cols)
