@@ -119,14 +119,8 @@ def _time_master(ctrl_path: Path, plant_path: Path, samples: int, names) -> floa
     inputs = {("controller", f"r[{i + 1}]"): R[:, i] for i in range(2)}
     master = Master([FMUSpec("controller", ctrl_path), FMUSpec("plant", plant_path)], conns, 1.0)
     master.run(5, inputs, record="controller")   # warm: extraction, loading and imports are not per sample
-    t0 = time.perf_counter()
     master.run(samples, inputs, record="controller")
-    elapsed = time.perf_counter() - t0
-    # subtract the set-up of a run (instantiate, initialise, free) measured on a 1-step run
-    t1 = time.perf_counter()
-    master.run(1, inputs, record="controller")
-    setup = time.perf_counter() - t1
-    return max(elapsed - setup, 0.0) / samples * 1e6
+    return master.loop_seconds / samples * 1e6   # the stepping loop only, not set-up and tear-down
 
 
 def _fmus(workdir: Path) -> dict:

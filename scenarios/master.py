@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import shutil
 import tempfile
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -132,6 +133,8 @@ class Master:
         self.fmus, self.connections = list(fmus), list(connections)
         self.step_size, self.mode, self.logging_on = float(step_size), mode, logging_on
         self.warnings: list[str] = []
+        #: seconds spent in the stepping loop of the last run (no set-up, no tear-down)
+        self.loop_seconds = 0.0
 
     # ------------------------------------------------------------------ calls
     def _call(self, inst: _Instance, what: str, t: float, fn, *args):
@@ -242,6 +245,7 @@ class Master:
                 ext[fmu].append((insts[fmu].vr(var), values))
             order = [insts[s.name] for s in self.fmus]
             every = max(1, steps // 100)
+            loop_start = time.perf_counter()
             for k in range(steps):
                 t = start_time + k * h
                 cache = {}
@@ -283,6 +287,7 @@ class Master:
                         rows.append([t] + list(row_in) + out)
                 if progress is not None and ((k + 1) % every == 0 or k + 1 == steps):
                     progress(k + 1, steps)
+            self.loop_seconds = time.perf_counter() - loop_start
             for inst in order:
                 self._call(inst, "fmi2Terminate", start_time + steps * h, inst.slave.terminate)
         except MasterError as exc:

@@ -327,3 +327,25 @@ def test_outputs_after_initialisation_equal_their_start_values(fmus):
             assert got == start, v.name
     finally:
         inst.close()
+
+
+def test_fast_and_python_paths_see_the_same_values(fmus):
+    """fmi2Set/GetReal of inputs and u bypass Python; mixed requests go through it."""
+    inst = Instance(fmus["c2"])
+    try:
+        inst.s.setupExperiment(startTime=0.0)
+        inst.s.enterInitializationMode()
+        inst.s.setReal([inst.vr["r[1]"], inst.vr["eta"]], [0.7, 0.1])      # mixed: through Python
+        inst.s.exitInitializationMode()
+        assert inst.get("r[1]") == [0.7]                                     # fast read
+        assert inst.get("r[1]", "eta") == [0.7, 0.1]                         # Python read
+        inst.set_many(["r[2]", "y[1]", "y[2]"], [0.4, 0.1, 0.2])             # fast write
+        inst.s.doStep(0.0, 1.0)
+        core = HyperstableController(ControllerConfig.default(2, eta=0.1))
+        u = core.step([0.7, 0.4], [0.1, 0.2]).tolist()
+        assert inst.get("u[1]", "u[2]") == u                                 # fast read of outputs
+        assert inst.get("u[2]", "kp[1]") == [u[1], core.diagnostics()["kp"][0]]
+        with pytest.raises(FMICallException):
+            inst.s.setReal([inst.vr["u[1]"]], [1.0])                         # an output is not settable
+    finally:
+        inst.close()

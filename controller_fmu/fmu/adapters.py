@@ -19,6 +19,8 @@ _OUTPUT_NAMES = {v: k for k, v in OUTPUT_CODES.items()}
 class ControllerRuntime(Runtime):
     """The hyperstable controller: ``r``, ``y``, ``adapt`` in; ``u`` and diagnostics out."""
 
+    FAST_INPUTS, FAST_OUTPUTS = ("r", "y"), ("u",)
+
     def table(self, settings):
         self.base_config = ControllerConfig.from_dict(settings["config"])
         self.core = None
@@ -99,6 +101,8 @@ class ControllerRuntime(Runtime):
 class PlantRuntime(Runtime):
     """Any registered plant: ``u`` in, ``y`` out, its parameters."""
 
+    FAST_INPUTS, FAST_OUTPUTS = ("u",), ("y",)
+
     def table(self, settings):
         import plants
         self.plant_cls = plants.get(settings["plant"])
@@ -170,6 +174,8 @@ class PIRuntime(Runtime):
     """The discrete PI baseline (:class:`~controller_fmu.core.pi.DiscretePI`) with the
     controller's interface, for comparisons."""
 
+    FAST_INPUTS, FAST_OUTPUTS = ("r", "y"), ("u",)
+
     def table(self, settings):
         self.n = settings["n"]
         return pi_interface(self.n, settings["pi"], settings["Ts"])
@@ -230,6 +236,8 @@ class PIRuntime(Runtime):
 
 class PassThroughRuntime(Runtime):
     """Output ``j`` copies input ``source[j]`` at every step: the benchmark's floor."""
+
+    FAST_INPUTS, FAST_OUTPUTS = ("in",), ("out",)
 
     def table(self, settings):
         from controller_fmu.interface import passthrough_interface

@@ -86,7 +86,8 @@ def export_library() -> Path | None:
     if not cc:
         return None
     tmp = target.with_suffix(f".{os.getpid()}.tmp")
-    cmd = [cc, "-shared", "-fPIC", "-O2", "-Wall", f"-I{_fmi_headers()}", "-o", str(tmp),
+    cmd = [cc, "-shared", "-fPIC", "-O2", "-Wall", "-Werror=implicit-function-declaration",
+           f"-I{_fmi_headers()}", "-o", str(tmp),
            str(EXPORT_SOURCE), "-ldl"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:

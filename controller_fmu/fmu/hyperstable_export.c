@@ -60,6 +60,8 @@ static void (*p_IncRef)(PyObject *);
 
 #define PyBUF_READ 0x100
 #define PyBUF_WRITE 0x200
+/* value arrays travel as memoryviews over the caller's buffers (no copies) */
+#define VIEW(ptr, count, size, flags) p_MemView((char *)(ptr), (Py_ssize_t_)((count) * (size)), flags)
 
 static int g_ready = 0;
 static void *g_lib = NULL;
@@ -72,6 +74,9 @@ static const char *METHOD_NAMES[M_COUNT] = {"get_real", "get_integer", "get_bool
 typedef struct {
     PyObject *obj;                 /* hyperstable_fmi_bridge.Instance */
     PyObject *methods[M_COUNT];    /* its bound methods of the per-step calls */
+    double *fast;                  /* values of the fast Real variables, shared with Python */
+    unsigned char *fast_kind;      /* per value reference: 0 Python, 1 input, 2 output */
+    size_t nfast;
     fmi2CallbackFunctions cb;
     char *name;
     int logging_on;
@@ -376,6 +381,33 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                 p_DecRef(obj);
             }
         }
+        if (ok) {
+            /* fast Real inputs and outputs: one shared array of doubles indexed by value
+               reference; fmi2SetReal/GetReal on them never enter Python */
+            PyObject *table = call_attr(in->obj, "fast_table", NULL);
+            if (table) {
+                PyObject *kinds = p_TupleGet(table, 0);
+                Py_ssize_t_ n = kinds ? p_BytesSize(kinds) : 0;
+                if (n > 0) {
+                    in->nfast = (size_t)n;
+                    in->fast = calloc((size_t)n, sizeof(double));
+                    in->fast_kind = malloc((size_t)n);
+                    memcpy(in->fast_kind, p_BytesAsString(kinds), (size_t)n);
+                    PyObject *view = VIEW(in->fast, n, sizeof(double), PyBUF_WRITE);
+                    PyObject *r = view ? call_attr(in->obj, "attach", build("(N)", view)) : NULL;
+                    if (!r) {
+                        log_exception(in, "fmi2Instantiate (attach)");
+                        free(in->fast); free(in->fast_kind);
+                        in->fast = NULL; in->fast_kind = NULL; in->nfast = 0;
+                    } else {
+                        p_DecRef(r);
+                    }
+                }
+                p_DecRef(table);
+            } else {
+                log_exception(in, "fmi2Instantiate (fast_table)");
+            }
+        }
         p_DecRef(res);
     }
     p_GILRelease(gil);
@@ -397,6 +429,8 @@ void fmi2FreeInstance(fmi2Component c)
     for (int m = 0; m < M_COUNT; m++) if (in->methods[m]) p_DecRef(in->methods[m]);
     p_DecRef(in->obj);
     p_GILRelease(gil);
+    free(in->fast);
+    free(in->fast_kind);
     free(in->name);
     free(in);
 }
@@ -424,8 +458,6 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 fmi2Status fmi2Terminate(fmi2Component c) { return call((Inst *)c, "terminate", NULL, NULL); }
 fmi2Status fmi2Reset(fmi2Component c) { return call((Inst *)c, "reset", NULL, NULL); }
 
-/* value arrays travel as memoryviews over the caller's buffers (no copies) */
-#define VIEW(ptr, count, size, flags) p_MemView((char *)(ptr), (Py_ssize_t_)((count) * (size)), flags)
 
 /* Call in->obj.<method>(view of vr, view of values) in one hold of the GIL. */
 static fmi2Status call_views(Inst *in, int method, const fmi2ValueReference vr[], size_t nvr,
@@ -465,14 +497,38 @@ static fmi2Status set_values(Inst *in, int method, const fmi2ValueReference vr[]
     return call_views(in, method, vr, nvr, values, size, PyBUF_READ);
 }
 
+/* all value references fast (kind >= min_kind)? */
+static int all_fast(const Inst *in, const fmi2ValueReference vr[], size_t nvr, unsigned char min_kind,
+                     unsigned char max_kind)
+{
+    if (!in->fast) return 0;
+    for (size_t i = 0; i < nvr; i++)
+        if (vr[i] >= in->nfast || in->fast_kind[vr[i]] < min_kind || in->fast_kind[vr[i]] > max_kind) return 0;
+    return 1;
+}
+
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
-{ return get_values((Inst *)c, M_GET_REAL, vr, nvr, value, sizeof(fmi2Real)); }
+{
+    Inst *in = (Inst *)c;
+    if (all_fast(in, vr, nvr, 1, 2)) {
+        for (size_t i = 0; i < nvr; i++) value[i] = in->fast[vr[i]];
+        return fmi2OK;
+    }
+    return get_values(in, M_GET_REAL, vr, nvr, value, sizeof(fmi2Real));
+}
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[])
 { return get_values((Inst *)c, M_GET_INTEGER, vr, nvr, value, sizeof(fmi2Integer)); }
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[])
 { return get_values((Inst *)c, M_GET_BOOLEAN, vr, nvr, value, sizeof(fmi2Boolean)); }
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
-{ return set_values((Inst *)c, M_SET_REAL, vr, nvr, value, sizeof(fmi2Real)); }
+{
+    Inst *in = (Inst *)c;
+    if (all_fast(in, vr, nvr, 1, 1)) {          /* inputs only: store, Python reads them in doStep */
+        for (size_t i = 0; i < nvr; i++) in->fast[vr[i]] = value[i];
+        return fmi2OK;
+    }
+    return set_values(in, M_SET_REAL, vr, nvr, value, sizeof(fmi2Real));
+}
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[])
 { return set_values((Inst *)c, M_SET_INTEGER, vr, nvr, value, sizeof(fmi2Integer)); }
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[])

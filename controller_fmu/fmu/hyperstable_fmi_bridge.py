@@ -70,13 +70,38 @@ class Instance:
         self.resources, self.instance_name = resources, instance_name
         self.settings, self.logging_on = settings, logging_on
         self._errors: list = []
+        self._fast = None
         self._make_slave()
+
+    # ------------------------------------------------------------ fast path
+    def fast_table(self) -> tuple:
+        """``(kinds,)``: per value reference 1 fast input, 2 fast output, 0 via Python."""
+        runtime = getattr(self.slave, "runtime", None)
+        return (runtime.fast_kinds() if runtime is not None else b"",)
+
+    def attach(self, view) -> int:
+        """Take the export library's array of fast values (doubles, by value reference)."""
+        self._fast = view.cast("d")
+        self._attach()
+        return OK
+
+    def _attach(self) -> None:
+        runtime = getattr(self.slave, "runtime", None)
+        if self._fast is not None and runtime is not None:
+            runtime.attach(self._fast)
+            self._tables()
 
     def _make_slave(self) -> None:
         module = importlib.import_module(self.settings["module"])
         cls = getattr(module, self.settings["class"])
         self.slave = cls(instance_name=self.instance_name, resources=self.resources, visible=False)
         self.queue = self.slave.log_queue
+        self._tables()
+        # the slave's do_step only delegates to its runtime: call that directly
+        runtime = getattr(self.slave, "runtime", None)
+        self._do_step = getattr(runtime, "step", None) or self.slave.do_step
+
+    def _tables(self) -> None:
         from pythonfmu.variables import Boolean, Integer, Real
         n = len(self.slave.vars)
         self.getters = {"Real": [None] * n, "Integer": [None] * n, "Boolean": [None] * n}
@@ -88,9 +113,6 @@ class Instance:
                 self.getters[kind][vr] = var.getter
                 self.setters[kind][vr] = var.setter
         self.names = [v.name for v in self.slave.vars.values()]
-        # the slave's do_step only delegates to its runtime: call that directly
-        runtime = getattr(self.slave, "runtime", None)
-        self._do_step = getattr(runtime, "do_step", None) or self.slave.do_step
 
     # ---------------------------------------------------------------- logging
     def _code(self, status: int) -> int:
@@ -147,6 +169,7 @@ class Instance:
     def reset(self) -> int:
         try:
             self._make_slave()   # fmi2Reset re-runs __init__, as in pythonfmu
+            self._attach()
             return self._code(OK)
         except BaseException as exc:  # noqa: BLE001
             return self._fail("fmi2Reset", exc)

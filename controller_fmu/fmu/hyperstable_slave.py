@@ -21,13 +21,16 @@ class HyperstableSlave(Fmi2Slave):
         self.runtime.setup_experiment(start_time)
 
     def exit_initialization_mode(self):
-        return self.runtime.exit_initialization_mode()
+        status = self.runtime.exit_initialization_mode()
+        self.runtime.publish()
+        return status
 
     def do_step(self, current_time, step_size):
-        return self.runtime.do_step(current_time, step_size)
+        return self.runtime.step(current_time, step_size)
 
     def _get_fmu_state(self):
         return self.runtime.get_state()
 
     def _set_fmu_state(self, state):
         self.runtime.set_state(state)
+        self.runtime.publish()

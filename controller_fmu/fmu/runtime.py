@@ -92,6 +92,11 @@ class Runtime:
     and the core takes lists without conversion).
     """
 
+    #: variable groups that the export library may store and read without Python
+    #: (fast Real inputs and outputs; see :meth:`attach`)
+    FAST_INPUTS: tuple = ()
+    FAST_OUTPUTS: tuple = ()
+
     #: subclasses: build the interface table from the settings
     def table(self, settings: dict) -> list:  # pragma: no cover
         raise NotImplementedError
@@ -111,6 +116,7 @@ class Runtime:
             self.v[var.key][max(var.channel, 0)] = float(var.start)
             self._register(var)
         self.t0 = 0.0
+        self.buf = None
 
     def output_getter(self, var):
         """A getter for output ``var`` other than reading ``self.v`` (None: read ``self.v``)."""
@@ -137,7 +143,63 @@ class Runtime:
                 arr[i] = value
         else:
             setter = None
-        self.slave.register_variable(_TYPES[var.type](var.name, getter=getter, setter=setter, **kwargs))
+        sv = _TYPES[var.type](var.name, getter=getter, setter=setter, **kwargs)
+        self.slave.register_variable(sv)
+        self._svs = getattr(self, "_svs", {})
+        self._svs[var.name] = (var, sv)
+
+    # ------------------------------------------------------------ fast path
+    def fast_kinds(self) -> bytes:
+        """Per value reference: 1 a fast input, 2 a fast output, 0 through Python."""
+        kinds = bytearray(len(self._svs))
+        for var, sv in self._svs.values():
+            if var.type == "Real" and var.causality == "input" and var.key in self.FAST_INPUTS:
+                kinds[sv.value_reference] = 1
+            elif var.type == "Real" and var.causality == "output" and var.key in self.FAST_OUTPUTS:
+                kinds[sv.value_reference] = 2
+        return bytes(kinds)
+
+    def attach(self, buf) -> None:
+        """Share the export library's array of fast values (a memoryview of doubles).
+
+        The importer's ``fmi2SetReal`` of fast inputs writes into ``buf`` and its
+        ``fmi2GetReal`` of fast inputs and outputs reads from it, without Python;
+        :meth:`step` copies the inputs into ``self.v`` before the step and publishes
+        the outputs after it.
+        """
+        kinds = self.fast_kinds()
+        self.buf = buf
+        self._fin, self._fout = [], []
+        for var, sv in self._svs.values():
+            vr = sv.value_reference
+            if kinds[vr] == 1:
+                lst, i = self.v[var.key], max(var.channel, 0)
+                buf[vr] = float(lst[i])
+                self._fin.append((lst, i, vr))
+                sv.getter = lambda vr=vr: buf[vr]
+                sv.setter = lambda value, vr=vr: buf.__setitem__(vr, value)
+            elif kinds[vr] == 2:
+                self._fout.append((sv.getter, vr))
+        self.publish()
+
+    def sync_inputs(self) -> None:
+        if self.buf is not None:
+            buf = self.buf
+            for lst, i, vr in self._fin:
+                lst[i] = buf[vr]
+
+    def publish(self) -> None:
+        if self.buf is not None:
+            buf = self.buf
+            for getter, vr in self._fout:
+                buf[vr] = getter()
+
+    def step(self, t: float, h: float):
+        """``do_step`` with the fast inputs read before and the fast outputs published after."""
+        self.sync_inputs()
+        ok = self.do_step(t, h)
+        self.publish()
+        return ok
 
     # helpers for subclasses
     def log(self, msg: str, status: Fmi2Status) -> None:
@@ -159,6 +221,7 @@ class Runtime:
         return Ts
 
     def base_state(self) -> dict:
+        self.sync_inputs()
         return {"v": {k: list(a) for k, a in self.v.items()}, "initialized": self.initialized,
                 "clock": self.clock.get_state() if self.initialized else None}
 
@@ -168,6 +231,9 @@ class Runtime:
         self.initialized = bool(state["initialized"])
         if state["clock"] is not None:
             self.clock.set_state(state["clock"])
+        if self.buf is not None:
+            for lst, i, vr in self._fin:
+                self.buf[vr] = lst[i]
 
     def setup_experiment(self, start_time: float) -> None:
         self.t0 = float(start_time)
