@@ -201,8 +201,9 @@ def markdown_table(variables: list[Var]) -> str:
     for v in variables:
         start = str(v.start).lower() if isinstance(v.start, bool) else f"{v.start:g}" \
             if isinstance(v.start, float) else str(v.start)
+        desc = v.description.replace("|", "\\|")   # a bar would end the cell
         lines.append(f"| `{v.name}` | {v.type} | {v.causality} | {v.variability} | {start} | {v.unit} | "
-                     f"{v.description} |")
+                     f"{desc} |")
     return "\n".join(lines)
 
 

@@ -349,3 +349,11 @@ def test_fast_and_python_paths_see_the_same_values(fmus):
             inst.s.setReal([inst.vr["u[1]"]], [1.0])                         # an output is not settable
     finally:
         inst.close()
+
+
+def test_readme_interface_table_is_the_generated_one():
+    from pathlib import Path
+    from controller_fmu.interface import controller_interface, markdown_table
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = text.split("<!-- interface-table -->\n")[1].split("\n<!-- /interface-table -->")[0]
+    assert section == markdown_table(controller_interface(ControllerConfig.default(2)))

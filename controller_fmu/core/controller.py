@@ -50,6 +50,7 @@ import numpy as np
 
 from .config import ControllerConfig
 from .network import init_params, output_range
+from .state import checked_state
 
 __all__ = ["HyperstableController", "STATE_VERSION"]
 
@@ -165,41 +166,14 @@ class HyperstableController:
             If the state is not one of this controller's (version, settings,
             missing keys, shapes, non-finite values).  Nothing is changed then.
         """
-        if not isinstance(state, dict):
-            raise ValueError(f"state must be a dict from get_state(), got {type(state).__name__}")
-        if state.get("version") != STATE_VERSION:
-            raise ValueError(f"state version = {state.get('version')!r}; allowed: {STATE_VERSION}")
-        if state.get("config") != self.config.to_dict():
-            raise ValueError("state was taken from a controller with other settings (config differs)")
         n, m, L = self._n, self._m, self._L
         shapes = {k: (n,) for k in _LIST_KEYS}
         shapes.update(W1h=(m, L + 1), W2h=(n, m + 1), Ia=(L + 1,))
-        missing = [k for k in (*shapes, "t", "adapt", "rng") if k not in state]
-        if missing:
-            raise ValueError(f"state lacks {', '.join(missing)}")
-        new = {}
-        for key, shape in shapes.items():
-            try:
-                arr = np.array(state[key], dtype=float)
-            except (TypeError, ValueError):
-                raise ValueError(f"state[{key!r}] is not numeric") from None
-            if arr.shape != shape:
-                raise ValueError(f"state[{key!r}] has shape {arr.shape}; allowed: {shape}")
-            if not np.all(np.isfinite(arr)):
-                raise ValueError(f"state[{key!r}] holds non-finite values")
-            new[key] = arr
-        t = state["t"]
-        if isinstance(t, bool) or not isinstance(t, int) or t < 0:
-            raise ValueError(f"state['t'] = {t!r}; allowed: a whole number >= 0")
-        rng = np.random.default_rng()
-        try:
-            rng.bit_generator.state = state["rng"]
-        except (TypeError, ValueError, KeyError) as exc:
-            raise ValueError(f"state['rng'] is not a generator state: {exc}") from None
+        new, t, adapt, rng = checked_state(state, self.config, STATE_VERSION, shapes)
         self._v = {k: new[k].tolist() for k in _LIST_KEYS}
         self._W1h, self._W2h, self._Ia = new["W1h"], new["W2h"], new["Ia"]
         self._bind()
-        self.t, self.adapt, self._rng = t, bool(state["adapt"]), rng
+        self.t, self.adapt, self._rng = t, adapt, rng
 
     def network_params(self) -> tuple:
         """The network's ``(W1, b1, W2, b2)`` in the paper's form (eqs. 29-32)."""

@@ -34,6 +34,7 @@ from .config import ControllerConfig
 from .gains import adapt_gains, control_law, spr_gain
 from .network import forward, init_params, output_range, train
 from .rls import bound_covariance, project, rls_correct
+from .state import checked_state
 
 __all__ = ["ReferenceController"]
 
@@ -62,28 +63,11 @@ _STATE_ARRAYS = {
 
 
 class ReferenceController:
-    """The controller of the paper, per ALGORITHM.md.
-
-    Parameters
-    ----------
-    config : ControllerConfig, optional
-        Settings; ``ControllerConfig.default(2)`` when omitted.
-
-    Attributes
-    ----------
-    adapt : bool
-        Adaptation switch (RLS, network, gains).  True after construction.
-    t : int
-        Number of samples executed.
-
-    Examples
-    --------
-    >>> c = ReferenceController(ControllerConfig.default(2))
-    >>> u = c.step([1.0, 0.5], [0.0, 0.0])
-
-    References
-    ----------
-    .. [1] ALGORITHM.md of this project.
+    """The same controller as :class:`~controller_fmu.core.controller.HyperstableController`
+    (same settings, same interface: ``step``, ``diagnostics``, ``get_state``,
+    ``set_state``, ``reset``, ``adapt``), written as the plain composition of the pure
+    functions: the statement of the algorithm that the optimised class is tested
+    against.  About 130 us per sample (n = 2) instead of 35.
     """
 
     def __init__(self, config: ControllerConfig | None = None):
@@ -141,35 +125,9 @@ class ReferenceController:
             If the state is not one of this controller's (version, settings,
             missing keys, shapes, non-finite values).  Nothing is changed then.
         """
-        if not isinstance(state, dict):
-            raise ValueError(f"state must be a dict from get_state(), got {type(state).__name__}")
-        if state.get("version") != STATE_VERSION:
-            raise ValueError(f"state version = {state.get('version')!r}; allowed: {STATE_VERSION}")
-        if state.get("config") != self.config.to_dict():
-            raise ValueError("state was taken from a controller with other settings (config differs)")
-        missing = [k for k in (*_STATE_ARRAYS, "t", "adapt", "rng") if k not in state]
-        if missing:
-            raise ValueError(f"state lacks {', '.join(missing)}")
-        new = {}
-        for key, shape_of in _STATE_ARRAYS.items():
-            try:
-                arr = np.array(state[key], dtype=float)
-            except (TypeError, ValueError):
-                raise ValueError(f"state[{key!r}] is not numeric") from None
-            if arr.shape != shape_of(self.config):
-                raise ValueError(f"state[{key!r}] has shape {arr.shape}; allowed: {shape_of(self.config)}")
-            if not np.all(np.isfinite(arr)):
-                raise ValueError(f"state[{key!r}] holds non-finite values")
-            new[key] = arr
-        t = state["t"]
-        if isinstance(t, bool) or not isinstance(t, int) or t < 0:
-            raise ValueError(f"state['t'] = {t!r}; allowed: a whole number >= 0")
-        rng = np.random.default_rng()
-        try:
-            rng.bit_generator.state = state["rng"]
-        except (TypeError, ValueError, KeyError) as exc:
-            raise ValueError(f"state['rng'] is not a generator state: {exc}") from None
-        self._s, self.t, self.adapt, self._rng = new, t, bool(state["adapt"]), rng
+        shapes = {k: f(self.config) for k, f in _STATE_ARRAYS.items()}
+        new, t, adapt, rng = checked_state(state, self.config, STATE_VERSION, shapes)
+        self._s, self.t, self.adapt, self._rng = new, t, adapt, rng
 
     def diagnostics(self) -> dict:
         """Per-channel diagnostics of the last sample (arrays of length n).

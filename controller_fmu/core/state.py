@@ -1,0 +1,54 @@
+"""Checking a controller state dict before it is restored (shared by both controllers)."""
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["checked_state"]
+
+
+def checked_state(state, config, version: int, shapes: dict) -> tuple:
+    """Validate ``state`` (from ``get_state()``) against ``config`` and ``shapes``.
+
+    Returns
+    -------
+    arrays : dict
+        ``{key: ndarray}`` for every key of ``shapes``.
+    t : int
+    adapt : bool
+    rng : numpy.random.Generator
+
+    Raises
+    ------
+    ValueError
+        If the state is not one of this controller's (version, settings, missing
+        keys, shapes, non-finite values).  Nothing has been changed then.
+    """
+    if not isinstance(state, dict):
+        raise ValueError(f"state must be a dict from get_state(), got {type(state).__name__}")
+    if state.get("version") != version:
+        raise ValueError(f"state version = {state.get('version')!r}; allowed: {version}")
+    if state.get("config") != config.to_dict():
+        raise ValueError("state was taken from a controller with other settings (config differs)")
+    missing = [k for k in (*shapes, "t", "adapt", "rng") if k not in state]
+    if missing:
+        raise ValueError(f"state lacks {', '.join(missing)}")
+    arrays = {}
+    for key, shape in shapes.items():
+        try:
+            arr = np.array(state[key], dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"state[{key!r}] is not numeric") from None
+        if arr.shape != shape:
+            raise ValueError(f"state[{key!r}] has shape {arr.shape}; allowed: {shape}")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"state[{key!r}] holds non-finite values")
+        arrays[key] = arr
+    t = state["t"]
+    if isinstance(t, bool) or not isinstance(t, int) or t < 0:
+        raise ValueError(f"state['t'] = {t!r}; allowed: a whole number >= 0")
+    rng = np.random.default_rng()
+    try:
+        rng.bit_generator.state = state["rng"]
+    except (TypeError, ValueError, KeyError) as exc:
+        raise ValueError(f"state['rng'] is not a generator state: {exc}") from None
+    return arrays, t, bool(state["adapt"]), rng
