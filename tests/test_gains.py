@@ -67,3 +67,15 @@ def test_sign_projection_keeps_k1_and_k4_on_the_side_of_their_ideal_values():
     # b < 0 (l = -1): l k1 >= 0 means k1 <= 0, l k4 <= 0 means k4 >= 0
     assert free[0, 1] == -0.01 + 1.0 and proj[0, 1] == 0.0
     assert proj[3, 1] == free[3, 1] == 0.01 - 1.0 or proj[3, 1] >= 0.0
+
+
+def test_pole_bound_keeps_the_proportional_gain_stabilising():
+    # a = -0.6, b = 0.8, delta = 1: the SPR formula gives kp = 0.75 and the pole a - b kp = -1.2
+    kp_free, _ = spr_gain(np.array([-0.6]), np.array([0.8]), 1.0, -10.0, 10.0)
+    assert abs(-0.6 - 0.8 * kp_free[0]) > 1.0
+    kp, ok = spr_gain(np.array([-0.6]), np.array([0.8]), 1.0, -10.0, 10.0, pole_max=0.5)
+    assert kp[0] == (-0.6 + 0.5) / 0.8 and abs(-0.6 - 0.8 * kp[0]) <= 0.5 + 1e-15
+    assert ok[0]                                   # 1 + b kp = 0.9 > 0.6: still SPR
+    # a >= 0 with delta = 1: dead-beat pole 0, the bound changes nothing
+    same, _ = spr_gain(np.array([0.5, 0.9]), np.array([0.5, -2.0]), 1.0, 0.0, 10.0, pole_max=0.5)
+    np.testing.assert_allclose(same, [1.0, -0.45])

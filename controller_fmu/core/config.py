@@ -23,19 +23,31 @@ presets make the choice of safeguards visible:
     of ``k1``/``k4`` onto their known signs and of ``k3`` into the range where the
     control law's own recursion in ``u`` is stable; 16 hidden units learning at
     ``eta = 0.15``, a bipolar network output bounded by ``f_max = 1``; output limits
-    of +-5 with anti-windup; gains bounded by 100.
+    of +-5 with anti-windup; gains bounded by 100 and ``k1``, ``k4`` by ``1.5 / |b_hat|``
+    (their ideal values are ``+-1/b``); the proportional gain kept stabilising
+    (``|a_hat - b_hat kp| <= 0.5``).  Checked beyond the scenarios on first- and
+    second-order, unstable, oscillatory (``a < 0``), high-gain (``b = 5``) and noisy
+    plants; plants with more than one sample of input delay are outside the
+    model (``d = 1``) and end in a limit cycle at the output limits.
 
 Decisions not covered by ``ALGORITHM.md`` (documented here once):
 
 * ``kp_min``/``kp_max`` bound the proportional gain *in the control direction*:
   ``sign(b_hat) * kp`` is clipped to ``[kp_min, kp_max]``, so the same bounds serve
   plants with ``sign_b = -1``.
+* ``pole_max`` keeps the proportional gain stabilising: ``|a_hat - b_hat kp| <= pole_max``
+  (the pole of ``y(t+1) = a y(t) + b u(t)`` under ``u = kp e``).  With ``delta = 1`` and
+  ``a_hat >= 0`` that pole is 0 and nothing changes; for ``a_hat < -1/2`` the SPR
+  formula alone would place it at ``2 a_hat``, outside the unit circle (see
+  :func:`~controller_fmu.core.gains.spr_gain`).
 * ``normalize`` divides each adaptive step by ``m^2 = 1 + phi'phi`` (Ioannou & Sun,
   section 4.3); the paper's law is the unnormalised one (``normalize = False``).
 * ``sign_projection`` keeps ``sign(b) k1 >= 0`` and ``sign(b) k4 <= 0``, the signs of
   the ideal gains ``1/b`` and ``-1/b`` (see :func:`~controller_fmu.core.gains.adapt_gains`).
 * ``k3_min``/``k3_max`` keep the gain on ``du(t-1)`` where the control law's own
   recursion in ``u`` is stable (default ``[-0.25, 0.5]``, half of ``(-0.5, 1)``).
+* ``k_scale`` bounds ``|k1|, |k4| <= k_scale / |b_hat|``, around their ideal values
+  ``1/b`` and ``-1/b`` (see :func:`~controller_fmu.core.gains.adapt_gains`).
 * ``k_max`` bounds every adaptive gain ``|k1..k4| <= k_max`` (parameter projection
   of the gains, Ioannou & Sun section 8.5); leakage alone does not bound them.
 * ``input_max`` is the range the controller accepts for ``r`` and ``y``; values
@@ -176,6 +188,7 @@ class ControllerConfig:
     b_max: float = field(default=10.0, metadata=_meta("upper projection bound of sign_b*b_hat", "", 0, 1e6, low_open=True))
     sign_b: tuple = field(default=1, metadata=_meta("known sign of the input gain b (+1 or -1)", "", -1, 1))
     delta: float = field(default=1.0, metadata=_meta("SPR margin of the proportional gain", "", 0, 100, low_open=True))
+    pole_max: float = field(default=0.5, metadata=_meta("bound of the model's closed-loop pole |a_hat - b_hat kp|", "", 0, 1e9, low_open=True))
     kp_min: float = field(default=0.0, metadata=_meta("lower bound of sign(b_hat)*kp", "", -1e9, 1e9))
     kp_max: float = field(default=10.0, metadata=_meta("upper bound of sign(b_hat)*kp", "", -1e9, 1e9))
     lam1: tuple = field(default=0.415, metadata=_meta("adaptation rate of k1", "", 0, 1e3))
@@ -188,6 +201,7 @@ class ControllerConfig:
     sign_projection: bool = field(default=True, metadata=_meta("keep sign(b)*k1 >= 0 and sign(b)*k4 <= 0"))
     k3_min: float = field(default=-0.25, metadata=_meta("lower bound of k3 (stable u-recursion needs > -0.5)", "", -1e9, 1e9))
     k3_max: float = field(default=0.5, metadata=_meta("upper bound of k3 (stable u-recursion needs < 1)", "", -1e9, 1e9))
+    k_scale: float = field(default=1.5, metadata=_meta("bound of |k1|, |k4| in units of 1/|b_hat|", "", 0, 1e9, low_open=True))
     k_max: float = field(default=100.0, metadata=_meta("bound of the adaptive gains", "", 0, 1e9, low_open=True))
     u_min: tuple = field(default=-5.0, metadata=_meta("lower output limit", "", -1e9, 1e9))
     u_max: tuple = field(default=5.0, metadata=_meta("upper output limit", "", -1e9, 1e9))
@@ -213,7 +227,7 @@ class ControllerConfig:
             hidden=9, eta=0.0025, rho=0.0025, train_passes=2, output="bipolar",
             f_max=1.0, forgetting=0.97, delta=1.0, kp_min=-1e6, kp_max=1e6,
             leakage=0.0, dead_zone=0.0, k_max=1e6, anti_windup=False, normalize=False,
-            sign_projection=False, k3_min=-1e6, k3_max=1e6,
+            sign_projection=False, k3_min=-1e6, k3_max=1e6, pole_max=1e9, k_scale=1e9,
         ))
         values.update(overrides)
         return cls(n=n, **values)

@@ -137,8 +137,9 @@ class HyperstableController:
         v = {k: list(zeros) for k in _LIST_KEYS}
         v["a"], v["b"] = list(c.a0), list(c.b0)
         v["p11"], v["p22"] = [c.p0] * n, [c.p0] * n
-        v["kp"] = [min(max((abs(a) + (c.delta - 1.0)) / b, lo), hi)
-                   for a, b, lo, hi in zip(v["a"], v["b"], self._kp_lo, self._kp_hi)]
+        from .gains import spr_gain
+        v["kp"] = spr_gain(np.array(v["a"]), np.array(v["b"]), c.delta, c.kp_min, c.kp_max,
+                           c.pole_max if c.pole_max < 1e9 else np.inf)[0].tolist()
         self._v = v
         self.t = 0
         self.adapt = True
@@ -408,6 +409,8 @@ class HyperstableController:
 
         # 5.-8. per channel: error, SPR gain, adaptive gains, limited control law
         delta1, dz, lk, normalize, aw = c.delta - 1.0, c.dead_zone, c.leakage, c.normalize, c.anti_windup
+        pole = c.pole_max if c.pole_max < 1e9 else 0.0
+        kscale = c.k_scale if c.k_scale < 1e9 else 0.0
         K = (v["k1"], v["k2"], v["k3"], v["k4"])
         lam1, lam2, lam3, lam4 = self._lam
         (klo1, klo2, klo3, klo4), (khi1, khi2, khi3, khi4) = self._k_lo, self._k_hi
@@ -419,7 +422,11 @@ class HyperstableController:
             # 5. tracking error (eq. 7)
             e = ri - yi
             # 6. proportional gain from the SPR condition (eqs. 16-17), bounded
-            kp = min(max((abs(a) + delta1) / b, kp_lo[i]), kp_hi[i])
+            kp = (abs(a) + delta1) / b
+            if pole:   # keep |a - b kp| <= pole_max (see gains.spr_gain)
+                k1, k2 = (a - pole) / b, (a + pole) / b
+                kp = min(max(kp, k1), k2) if k1 <= k2 else min(max(kp, k2), k1)
+            kp = min(max(kp, kp_lo[i]), kp_hi[i])
             # 7. adaptive gains (eqs. 18-22): k_j += l lam_j phi_j e, phi = [r, r(t-1), du(t-1), f0hat]
             p1, p2, p3, p4 = ri, rp_l[i], u1_l[i] - u2_l[i], f0[i]
             k1, k2, k3, k4 = K1[i], K2[i], K3[i], K4[i]
@@ -433,6 +440,9 @@ class HyperstableController:
                 n2 = min(max(k2 + lam2[i] * p2 * gain, klo2[i]), khi2[i])
                 n3 = min(max(k3 + lam3[i] * p3 * gain, klo3[i]), khi3[i])
                 n4 = min(max(k4 + lam4[i] * p4 * gain, klo4[i]), khi4[i])
+                if kscale:   # |k1|, |k4| <= k_scale / |b_hat|, around 1/b and -1/b
+                    bound = kscale / abs(b)
+                    n1, n4 = min(max(n1, -bound), bound), min(max(n4, -bound), bound)
             else:
                 n1, n2, n3, n4 = k1, k2, k3, k4
             # 8. control law (eqs. 8-10), limited to [u_min, u_max]

@@ -19,12 +19,18 @@ __all__ = ["spr_gain", "adapt_gains", "control_law"]
 
 
 def spr_gain(a_hat: np.ndarray, b_hat: np.ndarray, delta: float, kp_min: float,
-             kp_max: float) -> tuple[np.ndarray, np.ndarray]:
-    """Proportional gain from the SPR condition (eqs. 16-17).
+             kp_max: float, pole_max: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+    """Proportional gain from the SPR condition (eqs. 16-17), kept stabilising.
 
     ``H(z) = 1 / ((1 + b kp) - a z^-1)`` is strictly positive real iff
     ``1 + b kp > |a|``.  ``kp = (|a_hat| - 1 + delta) / b_hat`` meets it with margin
-    ``delta``; ``sign(b_hat) kp`` is then clipped to ``[kp_min, kp_max]``.
+    ``delta``.  The paper's error equation (eq. 13) puts ``u(t)`` into ``y(t)``; in
+    the causal loop ``y(t+1) = a y(t) + b u(t)`` the proportional term places the
+    model's closed-loop pole at ``a - b kp``, which for ``a < -1/2`` and
+    ``delta = 1`` lies outside the unit circle (``2a``).  So ``kp`` is then clipped
+    to keep ``|a_hat - b_hat kp| <= pole_max`` (no change for ``a_hat >= 0`` with
+    ``delta = 1``: the pole is 0), and last ``sign(b_hat) kp`` to
+    ``[kp_min, kp_max]``.
 
     Returns
     -------
@@ -36,6 +42,10 @@ def spr_gain(a_hat: np.ndarray, b_hat: np.ndarray, delta: float, kp_min: float,
     l = np.sign(b_hat)
     # kp = (|a| - 1 + delta) / b   -- eq. 17 with margin delta
     kp = (np.abs(a_hat) - 1.0 + delta) / b_hat
+    if np.isfinite(pole_max):
+        # |a - b kp| <= pole_max  <=>  kp between (a - pole_max) / b and (a + pole_max) / b
+        k1, k2 = (a_hat - pole_max) / b_hat, (a_hat + pole_max) / b_hat
+        kp = np.clip(kp, np.minimum(k1, k2), np.maximum(k1, k2))
     kp = l * np.clip(l * kp, kp_min, kp_max)
     spr_ok = 1.0 + b_hat * kp > np.abs(a_hat)
     return kp, spr_ok
@@ -44,7 +54,8 @@ def spr_gain(a_hat: np.ndarray, b_hat: np.ndarray, delta: float, kp_min: float,
 def adapt_gains(K: np.ndarray, phi: np.ndarray, e: np.ndarray, l: np.ndarray,
                 lam: np.ndarray, leakage: float, dead_zone: float,
                 k_max: float, normalize: bool = False, sign_projection: bool = False,
-                k3_range: tuple = (-np.inf, np.inf)) -> np.ndarray:
+                k3_range: tuple = (-np.inf, np.inf), b_hat: np.ndarray | None = None,
+                k_scale: float = np.inf) -> np.ndarray:
     """One step of the adaptive laws (eqs. 18-22) with robustness modifications.
 
     ``k_i += l lam_i phi_i e`` for ``i = 1..4`` (``l = sign(b_hat)``, eq. 22), after
@@ -75,6 +86,17 @@ def adapt_gains(K: np.ndarray, phi: np.ndarray, e: np.ndarray, l: np.ndarray,
         ``-0.5 < k3 < 1`` (at ``k3 = -0.5`` one sits at ``z = -1``: a period-2
         oscillation of ``u``).  The bound is dimensionless, so one range serves every
         plant.
+    b_hat : ndarray, optional
+        Current estimates of ``b``, for ``k_scale``.
+    k_scale : float
+        ``|k1|, |k4| <= k_scale / |b_hat|``: the ideal values are ``1/b`` and ``-1/b``
+        (eq. 11), so this projects onto a set that contains them with a factor
+        ``k_scale`` to spare, in the plant's own units (``k_max`` is the same bound
+        for every plant).  ``k1`` and ``k2`` are told apart only by the reference
+        steps, so they drift along ``k1 - k2`` (and ``k4`` with them) until a step
+        overshoots: on ``y(t+1) = 0.5 y(t) + 5 u(t)`` ``k4`` drifted to 15 times
+        ``-1/b`` and the loop ended in a limit cycle at the output limits (ratio to
+        the floor 56); with ``k_scale = 1.5`` it stays at 1.6.
 
     Returns
     -------
@@ -93,6 +115,11 @@ def adapt_gains(K: np.ndarray, phi: np.ndarray, e: np.ndarray, l: np.ndarray,
         # l k1 >= 0 and l k4 <= 0   -- the signs of k1* = 1/b and k4* = -1/b
         K_new[0] = l * np.maximum(l * K_new[0], 0.0)
         K_new[3] = l * np.minimum(l * K_new[3], 0.0)
+    if b_hat is not None and np.isfinite(k_scale):
+        # |k1|, |k4| <= k_scale / |b_hat|   -- around the ideal 1/b and -1/b
+        bound = k_scale / np.abs(b_hat)
+        K_new[0] = np.clip(K_new[0], -bound, bound)
+        K_new[3] = np.clip(K_new[3], -bound, bound)
     return K_new
 
 

@@ -104,7 +104,7 @@ class ReferenceController:
             "spr_ok": np.zeros(n),
             "u": np.zeros(n),
         }
-        kp, ok = spr_gain(self._s["theta"][:, 0], self._s["theta"][:, 1], c.delta, c.kp_min, c.kp_max)
+        kp, ok = spr_gain(self._s["theta"][:, 0], self._s["theta"][:, 1], c.delta, c.kp_min, c.kp_max, c.pole_max)
         self._s["kp"], self._s["spr_ok"] = kp, ok.astype(float)
         self.t = 0
         self.adapt = True
@@ -214,12 +214,12 @@ class ReferenceController:
         e = r - y
         # 6. proportional gain from the SPR condition (eqs. 16-17)
         a_hat, b_hat = theta[:, 0], theta[:, 1]
-        kp, spr_ok = spr_gain(a_hat, b_hat, c.delta, c.kp_min, c.kp_max)
+        kp, spr_ok = spr_gain(a_hat, b_hat, c.delta, c.kp_min, c.kp_max, c.pole_max)
         # 7. adaptive gains (eqs. 18-22), l = sign(b_hat)
         phi = np.stack([r, s["r_prev"], u1 - u2, f0_next])
         K_new = adapt_gains(K, phi, e, np.sign(b_hat), self._lam, c.leakage,
                             c.dead_zone, c.k_max, c.normalize, c.sign_projection,
-                            (c.k3_min, c.k3_max)) if self.adapt else K
+                            (c.k3_min, c.k3_max), b_hat, c.k_scale if c.k_scale < 1e9 else np.inf) if self.adapt else K
         # 8. control law (eqs. 8-10), limited to [u_min, u_max]
         u = control_law(kp, e, K_new, phi)
         if c.anti_windup and self.adapt:
