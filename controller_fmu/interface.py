@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
-from controller_fmu.core.config import PER_CHANNEL_FIELDS, ControllerConfig
+from controller_fmu.core.config import BOOL_FIELDS, PER_CHANNEL_FIELDS, ControllerConfig
 
 __all__ = ["Var", "controller_interface", "plant_interface", "pi_interface", "passthrough_interface",
            "reference_interface",
@@ -98,7 +98,7 @@ def config_parameters(config: ControllerConfig) -> list[Var]:
             out.append(Var("output", "Integer", "parameter", "fixed", OUTPUT_CODES[value],
                            "network output unit: 0 bipolar, 1 sigmoid, 2 linear", key="output",
                            low=0, high=2))
-        elif f.name in ("anti_windup", "normalize", "sign_projection"):
+        elif f.name in BOOL_FIELDS:
             out.append(Var(f.name, "Boolean", "parameter", "fixed", bool(value), desc, key=f.name))
         elif f.name in PER_CHANNEL_FIELDS:
             typ = "Integer" if f.name == "sign_b" else "Real"

@@ -62,7 +62,7 @@ import math
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
-__all__ = ["ControllerConfig", "PER_CHANNEL_FIELDS", "OUTPUT_KINDS"]
+__all__ = ["ControllerConfig", "PER_CHANNEL_FIELDS", "OUTPUT_KINDS", "BOOL_FIELDS", "PRESETS"]
 
 #: Network output kinds: ``bipolar`` is ``f_max (2 sigma - 1)``, ``sigmoid`` the
 #: paper's ``f_max sigma`` in ``(0, f_max)``, ``linear`` an unbounded unit whose
@@ -264,7 +264,7 @@ class ControllerConfig:
             elif name == "output":
                 if value not in OUTPUT_KINDS:
                     raise ValueError(f"output = {value!r}: allowed: {', '.join(OUTPUT_KINDS)}")
-            elif name in ("anti_windup", "normalize", "sign_projection"):
+            elif isinstance(f.default, bool):
                 if not isinstance(value, (bool, int)) or value not in (0, 1):
                     raise ValueError(f"{name} = {value!r}: allowed: true or false")
                 object.__setattr__(self, name, bool(value))
@@ -373,3 +373,6 @@ class ControllerConfig:
 
 
 PRESETS = ("default", "paper")
+
+#: The on/off settings (Boolean FMU parameters).
+BOOL_FIELDS = tuple(f.name for f in fields(ControllerConfig) if isinstance(f.default, bool))

@@ -410,6 +410,7 @@ class HyperstableController:
         # 5.-8. per channel: error, SPR gain, adaptive gains, limited control law
         delta1, dz, lk, normalize, aw = c.delta - 1.0, c.dead_zone, c.leakage, c.normalize, c.anti_windup
         pole = c.pole_max if c.pole_max < 1e9 else 0.0
+        pole_nonneg = abs(c.delta - 1.0) > c.pole_max
         kscale = c.k_scale if c.k_scale < 1e9 else 0.0
         K = (v["k1"], v["k2"], v["k3"], v["k4"])
         lam1, lam2, lam3, lam4 = self._lam
@@ -423,7 +424,9 @@ class HyperstableController:
             e = ri - yi
             # 6. proportional gain from the SPR condition (eqs. 16-17), bounded
             kp = (abs(a) + delta1) / b
-            if pole:   # keep |a - b kp| <= pole_max (see gains.spr_gain)
+            if pole and (a < 0.0 or pole_nonneg):
+                # keep |a - b kp| <= pole_max (see gains.spr_gain); for a >= 0 the pole is
+                # 1 - delta, inside the bound unless delta is far from 1
                 k1, k2 = (a - pole) / b, (a + pole) / b
                 kp = min(max(kp, k1), k2) if k1 <= k2 else min(max(kp, k2), k1)
             kp = min(max(kp, kp_lo[i]), kp_hi[i])
@@ -440,7 +443,8 @@ class HyperstableController:
                 n2 = min(max(k2 + lam2[i] * p2 * gain, klo2[i]), khi2[i])
                 n3 = min(max(k3 + lam3[i] * p3 * gain, klo3[i]), khi3[i])
                 n4 = min(max(k4 + lam4[i] * p4 * gain, klo4[i]), khi4[i])
-                if kscale:   # |k1|, |k4| <= k_scale / |b_hat|, around 1/b and -1/b
+                if kscale and (abs(n1 * b) > kscale or abs(n4 * b) > kscale):
+                    # |k1|, |k4| <= k_scale / |b_hat|, around 1/b and -1/b
                     bound = kscale / abs(b)
                     n1, n4 = min(max(n1, -bound), bound), min(max(n4, -bound), bound)
             else:

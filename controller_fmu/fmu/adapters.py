@@ -1,4 +1,5 @@
-"""The runtimes of the three FMU kinds: controller, plant and PI baseline."""
+"""The runtimes of the FMU kinds: controller, plant, PI baseline, reference signals and
+the benchmark's pass-through."""
 from __future__ import annotations
 
 import math
@@ -7,7 +8,7 @@ import numpy as np
 from pythonfmu.enums import Fmi2Status
 
 from controller_fmu.core import ControllerConfig, HyperstableController
-from controller_fmu.core.config import PER_CHANNEL_FIELDS
+from controller_fmu.core.config import BOOL_FIELDS, PER_CHANNEL_FIELDS
 from controller_fmu.core.pi import DiscretePI
 from controller_fmu.interface import OUTPUT_CODES, controller_interface, pi_interface, plant_interface
 
@@ -48,7 +49,7 @@ class ControllerRuntime(Runtime):
                              f"2 (linear)", Fmi2Status.error)
                     return Fmi2Status.error
                 values[key] = _OUTPUT_NAMES[int(code)]
-            elif key in ("anti_windup", "normalize", "sign_projection"):
+            elif key in BOOL_FIELDS:
                 values[key] = bool(self.scalar(key))
             else:
                 default = getattr(self.base_config, key)

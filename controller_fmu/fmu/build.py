@@ -102,7 +102,8 @@ def python_runtime() -> dict:
     libdir = sysconfig.get_config_var("LIBDIR") or ""
     lib = ""
     for name in (sysconfig.get_config_var("INSTSONAME"), sysconfig.get_config_var("LDLIBRARY")):
-        if name and name.endswith((".so", ".so.1.0")) or (name and ".so." in name):
+        # a shared libpython (libpython3.X.so[.1.0]); a static build (.a) cannot be loaded
+        if name and (name.endswith(".so") or ".so." in name):
             candidate = os.path.join(libdir, name)
             if os.path.exists(candidate):
                 lib = candidate
@@ -207,6 +208,9 @@ def build_fmu(kind: str, settings: dict, out: Path | str, model_identifier: str)
         _copy_packages(res)
         (res / "hyperstable_fmu.json").write_text(json.dumps(settings, indent=1))
         rt = python_runtime()
+        if not rt["lib"]:
+            warnings.warn("this Python has no shared libpython: the FMU will load only in Python hosts "
+                          "(a C host would need HYPERSTABLE_PYTHON_LIB)")
         lines = [f"lib={rt['lib']}", f"home={rt['home']}", f"version={rt['version']}"]
         lines += [f"path={d}" for d in rt["path"]]
         (res / "python_runtime.txt").write_text("\n".join(lines) + "\n")

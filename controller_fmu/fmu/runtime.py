@@ -107,6 +107,7 @@ class Runtime:
         slave.modelName = self.settings["model_identifier"]
         slave.description = self.settings.get("description")
         self.initialized = False
+        self._svs: dict = {}        # name -> (interface Var, registered pythonfmu variable)
         self.vars = self.table(self.settings)
         sizes: dict[str, int] = {}
         for var in self.vars:
@@ -145,7 +146,6 @@ class Runtime:
             setter = None
         sv = _TYPES[var.type](var.name, getter=getter, setter=setter, **kwargs)
         self.slave.register_variable(sv)
-        self._svs = getattr(self, "_svs", {})
         self._svs[var.name] = (var, sv)
 
     # ------------------------------------------------------------ fast path
