@@ -46,6 +46,9 @@ def _controller_config(sc: Scenario, variant: str, seed: int):
     from controller_fmu.core import ControllerConfig
     preset = "paper" if variant == "paper" else ("default" if variant in ("default", "no-network") else sc.preset)
     overrides = dict(sc.overrides, seed=seed)
+    if sc.master == "jacobi":
+        # a Jacobi master gives the plant u(t-1): two samples from u to y (see scenarios.system)
+        overrides.setdefault("input_delay", 2)
     if variant == "no-network":
         overrides.update(NO_NETWORK)
     return ControllerConfig.preset(preset, sc.n, **overrides)

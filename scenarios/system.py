@@ -8,7 +8,8 @@ Platform), so that their runs can be compared sample by sample.
 In a Jacobi master (libcosim, fmpy's ``simulate_ssp``) every FMU steps on the
 exchange of the previous step: the controller gets ``r(t)`` and ``y(t)`` as it
 should, and the plant gets ``u(t-1)``: one sample of extra delay against the
-discrete loop.  In Gauss-Seidel order the reference FMU must step last (it
+discrete loop, which the controller's ``input_delay = 2`` accounts for (with the
+paper's ``d = 1`` the paper loop ends in a limit cycle at the output limits).  In Gauss-Seidel order the reference FMU must step last (it
 outputs ``r(t+1)`` after the step that starts at ``t``).
 """
 from __future__ import annotations
@@ -28,11 +29,16 @@ __all__ = ["system_fmus", "system_connections", "run_libcosim", "ORDER_GAUSS_SEI
 ORDER_GAUSS_SEIDEL = ("controller", "plant", "reference")
 
 
-def system_fmus(sc: Scenario, seed: int = 0, variant: str = "default") -> dict:
-    """Paths of the three FMUs (from the export cache) of scenario ``sc``."""
+def system_fmus(sc: Scenario, seed: int = 0, variant: str = "default", input_delay: int = 2) -> dict:
+    """Paths of the three FMUs (from the export cache) of scenario ``sc``.
+
+    The controller is exported with ``input_delay = 2`` by default: the tools this
+    system is for (libcosim, fmpy's ``simulate_ssp``) are Jacobi masters, which add
+    one sample between ``u`` and the plant.
+    """
     from controller_fmu.export import controller_settings, plant_identifier, plant_settings
     from controller_fmu.fmu.build import cached_fmu
-    cfg = _controller_config(sc, variant, seed)
+    cfg = _controller_config(sc, variant, seed).replace(input_delay=input_delay)
     settings = controller_settings(sc.n, "default", sc.Ts)
     settings["config"], settings["preset"] = cfg.to_dict(), variant
     R = sc.reference(seed)

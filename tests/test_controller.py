@@ -32,8 +32,9 @@ def test_second_sample_follows_the_algorithm_in_order():
     kp, _ = spr_gain(theta[:, 0], theta[:, 1], cfg.delta, cfg.kp_min, cfg.kp_max, cfg.pole_max)
     e0 = r0 - y0
     phi0 = np.stack([r0, r0, np.zeros(2), f0])
-    K = adapt_gains(np.zeros((4, 2)), phi0, e0, np.ones(2), lam, 0.0, 0.0, cfg.k_max, cfg.normalize, cfg.sign_projection,
-                    (cfg.k3_min, cfg.k3_max), theta[:, 1], cfg.k_scale)
+    # causal adaptation (the default): at t = 0 there is no phi(-1): no gain step
+    K = adapt_gains(np.zeros((4, 2)), np.zeros((4, 2)), np.zeros(2), np.ones(2), lam, 0.0, 0.0, cfg.k_max,
+                    cfg.normalize, cfg.sign_projection, (cfg.k3_min, cfg.k3_max), theta[:, 1], cfg.k_scale)
     np.testing.assert_allclose(u0, np.clip(control_law(kp, e0, K, phi0), -5, 5), atol=1e-15)
     # t = 1, step 1: RLS on x = [y(0), u(0)], nu = y(1) - x'theta - f0hat(1)
     x = np.stack([y0, u0], axis=1)
@@ -48,8 +49,9 @@ def test_second_sample_follows_the_algorithm_in_order():
     e1 = r1 - y1                                                                    # step 5
     kp, ok = spr_gain(theta[:, 0], theta[:, 1], cfg.delta, cfg.kp_min, cfg.kp_max, cfg.pole_max)  # step 6
     phi1 = np.stack([r1, r0, u0 - 0.0, f1])                                         # step 7
-    K = adapt_gains(K, phi1, e1, np.sign(theta[:, 1]), lam, 0.0, 0.0, cfg.k_max, cfg.normalize, cfg.sign_projection,
-                    (cfg.k3_min, cfg.k3_max), theta[:, 1], cfg.k_scale)
+    # causal gradient step: phi(t-1) = phi0 with eps(t) = r(t-1) - y(t)
+    K = adapt_gains(K, phi0, r0 - y1, np.sign(theta[:, 1]), lam, 0.0, 0.0, cfg.k_max, cfg.normalize,
+                    cfg.sign_projection, (cfg.k3_min, cfg.k3_max), theta[:, 1], cfg.k_scale)
     u_expect = np.clip(control_law(kp, e1, K, phi1), -5, 5)                          # step 8
     np.testing.assert_allclose(u1, u_expect, atol=1e-14)
     d = c.diagnostics()
@@ -214,13 +216,15 @@ def test_state_does_not_alias_the_callers_buffers():
 
 CONFIGS = [
     dict(),
-    dict(output="sigmoid", hs_pole=0.3, leakage=0.01, dead_zone=0.05),
+    dict(output="sigmoid", hs_pole=0.3, leakage=0.01, dead_zone=0.05, causal_adaptation=False),
     # the next two are chaotic in a loop (unnormalised linear unit; wrong control direction),
     # where rounding differences grow: checked on the random inputs only
     dict(output="linear", f_max=2.0, normalize=False, sign_projection=False, anti_windup=False, loop=False),
     dict(sign_b=(-1, 1), b0=(-1.0, 0.5), y_lags=3, u_lags=1, hidden=5, rho=0.0, loop=False),
     dict(u_lags=0, y_lags=1, eta=0.0, rho=0.0, k3_min=-1e6, k3_max=1e6, p0=20.0, p_max=50.0),
     dict(n=6),
+    dict(input_delay=2, loop=False),
+    dict(input_delay=3, causal_adaptation=False, u_lags=1, loop=False),
 ]
 
 
@@ -271,3 +275,32 @@ def test_optimised_controller_equals_the_reference_composition(kw):
 def test_rho_without_eta_is_refused():
     with pytest.raises(ValueError, match="rho = 0.05 needs eta > 0"):
         ControllerConfig.default(2, eta=0.0)
+
+
+class _DelayedPlant:
+    """The paper plant receiving u(t-1): the loop a Jacobi co-simulation master makes."""
+
+    def __init__(self):
+        import plants
+        self.p, self.prev = plants.create("paper"), np.zeros(2)
+
+    @property
+    def y(self):
+        return self.p.y
+
+    def step(self, u, dt=None):
+        y = self.p.step(self.prev)
+        self.prev = np.array(u, dtype=float)
+        return y
+
+
+def test_input_delay_two_controls_the_jacobi_loop():
+    from scenarios import floor_ratio, run_loop
+    R = paper_reference(5000)
+    bad = run_loop(HyperstableController(ControllerConfig.default(2)), _DelayedPlant(), R)
+    good = run_loop(HyperstableController(ControllerConfig.default(2, input_delay=2)), _DelayedPlant(), R)
+    assert not good.diverged
+    worst_bad = floor_ratio(bad.channels("r"), bad.channels("y"), (2500, 5000)).max() if not bad.diverged else np.inf
+    worst_good = floor_ratio(good.channels("r"), good.channels("y"), (2500, 5000)).max()
+    # with two samples of delay the floor itself is about sqrt(2) = 1.41 of the one-step floor
+    assert worst_good < 1.6 and worst_bad > 10.0, (worst_good, worst_bad)

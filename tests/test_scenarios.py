@@ -194,13 +194,9 @@ def test_one_set_of_defaults_keeps_step_like_scenarios_close_to_the_floor(name):
         assert worst <= LIMIT_STEP_LIKE.get(name, 1.5), (name, seed, worst)
 
 
-#: The issue's target is 1.5 for every step-like scenario.  The Narendra benchmark
-#: misses it with the shared defaults (measured 1.655 worst over 5 seeds): its
-#: nonlinearity y(t-1) y(t-2) (y(t-1) + 2.5) / (1 + ..) switches with the
-#: two-samples-old output, which the first-order model cannot follow in the two
-#: samples after a set-point step.  This records what is achieved, so that a
-#: regression still fails; the closing note reports the gap.
-LIMIT_STEP_LIKE = {"narendra": 1.7}
+#: The issue's target: one set of defaults keeps every step-like scenario within 1.5 of
+#: the floor, worst over 5 seeds.
+LIMIT_STEP_LIKE = {}
 
 
 def test_non_step_like_scenarios_stay_bounded():

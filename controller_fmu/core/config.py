@@ -48,6 +48,24 @@ Decisions not covered by ``ALGORITHM.md`` (documented here once):
   recursion in ``u`` is stable (default ``[-0.25, 0.5]``, half of ``(-0.5, 1)``).
 * ``k_scale`` bounds ``|k1|, |k4| <= k_scale / |b_hat|``, around their ideal values
   ``1/b`` and ``-1/b`` (see :func:`~controller_fmu.core.gains.adapt_gains`).
+* ``causal_adaptation`` (a deliberate departure from step 7, the literal law stays as
+  ``causal_adaptation = False``, the paper preset): the paper derives eqs. 18-21 from
+  an error equation that puts ``u(t)`` into ``y(t)`` (eqs. 6, 11, 13); in the causal
+  loop the gains of sample ``t-1`` set ``u(t-1)``, which shows in ``y(t)``.  So each
+  gain step pairs the regressor ``phi(t-1) = [r(t-1), r(t-2), du(t-2), f0hat(t)]``
+  with ``eps(t) = r(t-1) - y(t)``, the error those gains could have changed: the
+  causal gradient law.  The literal pairing ``phi(t) e(t)`` also adapts on the
+  one-step error ``r(t) - r(t-1)``, which no gain can affect, at every reference
+  step.  Measured (5 seeds, worst channel, ratio to the floor): Narendra 1.66 ->
+  1.42, switching 1.13 -> 1.07, a second-order oscillatory plant 1.31 -> 1.17, the
+  paper plant 1.09 -> 1.12.
+* ``input_delay = d > 1`` (the paper assumes ``d = 1``): the model is
+  ``y(t) = a y(t-1) + b u(t-d) + f0``, the RLS regressor ``[y(t-1), u(t-d)]``, the
+  network predicts ``f0(t+d)`` and learns on ``I(t-d)``, the proportional term acts on
+  ``r(t) - y(t+d-1)`` with ``y(t+d-1)`` predicted from the model and the inputs
+  already applied (a Smith-predictor reading), and the causal gain step pairs
+  ``phi(t-d)`` with ``r(t-d) - y(t)``.  With ``d = 1`` all of this is the algorithm
+  as above.
 * ``k_max`` bounds every adaptive gain ``|k1..k4| <= k_max`` (parameter projection
   of the gains, Ioannou & Sun section 8.5); leakage alone does not bound them.
 * ``input_max`` is the range the controller accepts for ``r`` and ``y``; values
@@ -106,6 +124,10 @@ class ControllerConfig:
     y_lags, u_lags : int
         Network input lags: ``y(t) .. y(t-y_lags+1)`` and ``u(t-1) .. u(t-u_lags)``
         of every channel (eq. 26; 2 and 2 give the paper's ``L = 4n``).
+    input_delay : int
+        ``d``: ``u(t)`` first shows in ``y(t+d)``.  The paper's ``d = 1``; a Jacobi
+        co-simulation master adds one sample (the plant gets ``u(t-1)``), so ``d = 2``
+        there.
     hidden : int
         Hidden sigmoid units ``m`` (eq. 30).
     eta, rho : float
@@ -170,6 +192,7 @@ class ControllerConfig:
     n: int = field(default=2, metadata=_meta("number of channels", "", 1, 64))
     y_lags: int = field(default=2, metadata=_meta("output lags in the network input", "", 1, 8))
     u_lags: int = field(default=2, metadata=_meta("input lags in the network input", "", 0, 8))
+    input_delay: int = field(default=1, metadata=_meta("samples from u to y seen by the controller (1; 2 under a Jacobi master)", "", 1, 8))
     hidden: int = field(default=16, metadata=_meta("hidden units of the network", "", 1, 256))
     eta: float = field(default=0.15, metadata=_meta("learning rate of the network weights", "", 0, 10))
     rho: float = field(default=0.05, metadata=_meta("learning rate of the network thresholds", "", 0, 10))
@@ -205,6 +228,7 @@ class ControllerConfig:
     k_max: float = field(default=100.0, metadata=_meta("bound of the adaptive gains", "", 0, 1e9, low_open=True))
     u_min: tuple = field(default=-5.0, metadata=_meta("lower output limit", "", -1e9, 1e9))
     u_max: tuple = field(default=5.0, metadata=_meta("upper output limit", "", -1e9, 1e9))
+    causal_adaptation: bool = field(default=True, metadata=_meta("adapt k1..k4 on phi(t-1) and r(t-1) - y(t)"))
     anti_windup: bool = field(default=True, metadata=_meta("freeze the gains while the output is limited"))
     input_max: float = field(default=1e6, metadata=_meta("accepted range of |r| and |y|", "", 0, 1e12, low_open=True))
     seed: int = field(default=0, metadata=_meta("seed of the initial network weights", "", 0, 2**63 - 1))
@@ -228,6 +252,7 @@ class ControllerConfig:
             f_max=1.0, forgetting=0.97, delta=1.0, kp_min=-1e6, kp_max=1e6,
             leakage=0.0, dead_zone=0.0, k_max=1e6, anti_windup=False, normalize=False,
             sign_projection=False, k3_min=-1e6, k3_max=1e6, pole_max=1e9, k_scale=1e9,
+            causal_adaptation=False,
         ))
         values.update(overrides)
         return cls(n=n, **values)

@@ -39,6 +39,8 @@ Decisions not covered by ALGORITHM.md:
 * **The adapt switch** freezes the RLS, the network training and the gains; the
   network still predicts and the histories still advance, so adaptation can be
   switched on again at any sample without a bump.
+* **Causal adaptation** (``causal_adaptation``, default on; the paper preset keeps
+  the literal law): see :class:`~controller_fmu.core.config.ControllerConfig`.
 * **Bad input** (wrong length, NaN, inf, beyond ``input_max``) raises
   ``ValueError`` before anything changes.
 """
@@ -57,8 +59,12 @@ __all__ = ["HyperstableController", "STATE_VERSION"]
 STATE_VERSION = 2
 
 
-_LIST_KEYS = ("a", "b", "p11", "p12", "p22", "nu_f", "k1", "k2", "k3", "k4", "y1", "u1", "u2",
-              "r_prev", "f0_hat", "e", "kp", "u")
+#: per-channel values (lists of n floats)
+_LIST_KEYS = ("a", "b", "p11", "p12", "p22", "nu_f", "k1", "k2", "k3", "k4", "y1", "e", "kp", "u")
+#: histories (lists of rows of n floats), rows as functions of the config:
+#: uh[j] = u(t-1-j), rh[j] = r(t-1-j), fh[j] = f0hat(t+j), qh[4j + m] = phi_m(t-1-j)
+_ROW_KEYS = {"uh": lambda c: max(2, c.input_delay), "rh": lambda c: c.input_delay,
+             "fh": lambda c: c.input_delay, "qh": lambda c: 4 * c.input_delay}
 
 
 class HyperstableController:
@@ -89,7 +95,7 @@ class HyperstableController:
     def __init__(self, config: ControllerConfig | None = None):
         self.config = c = config if config is not None else ControllerConfig.default(2)
         n, m = c.n, c.hidden
-        self._n, self._m, self._L, self._yl = n, m, c.inputs, c.y_lags
+        self._n, self._m, self._L, self._yl, self._d = n, m, c.inputs, c.y_lags, c.input_delay
         self._sign = [float(v) for v in c.sign_b]
         self._lam = [list(c.lam1), list(c.lam2), list(c.lam3), list(c.lam4)]
         self._u_lo, self._u_hi = list(c.u_min), list(c.u_max)
@@ -132,9 +138,13 @@ class HyperstableController:
             W1h[:, L], W2h[:, m] = 0.5 * b1 / cb, 0.5 * b2 / cb
         Ia[L] = cb
         self._W1h, self._W2h, self._Ia = W1h, W2h, Ia
+        self._Ih = np.zeros((self._d - 1, L + 1))      # I(t-2), I(t-3), .. (input_delay > 1)
+        self._Ih[:, L] = cb
         self._bind()
         zeros = [0.0] * n
         v = {k: list(zeros) for k in _LIST_KEYS}
+        for k, rows in _ROW_KEYS.items():
+            v[k] = [list(zeros) for _ in range(rows(c))]
         v["a"], v["b"] = list(c.a0), list(c.b0)
         v["p11"], v["p22"] = [c.p0] * n, [c.p0] * n
         from .gains import spr_gain
@@ -152,8 +162,9 @@ class HyperstableController:
 
     def get_state(self) -> dict:
         """The complete state as JSON-serialisable values (floats round-trip exactly)."""
-        state = {k: list(v) for k, v in self._v.items()}
-        state.update(W1h=self._W1h.tolist(), W2h=self._W2h.tolist(), Ia=self._Ia.tolist(),
+        state = {k: list(self._v[k]) for k in _LIST_KEYS}
+        state.update({k: [list(row) for row in self._v[k]] for k in _ROW_KEYS})
+        state.update(W1h=self._W1h.tolist(), W2h=self._W2h.tolist(), Ia=self._Ia.tolist(), Ih=self._Ih.tolist(),
                      version=STATE_VERSION, t=self.t, adapt=bool(self.adapt),
                      rng=self._rng.bit_generator.state, config=self.config.to_dict())
         return state
@@ -169,10 +180,11 @@ class HyperstableController:
         """
         n, m, L = self._n, self._m, self._L
         shapes = {k: (n,) for k in _LIST_KEYS}
-        shapes.update(W1h=(m, L + 1), W2h=(n, m + 1), Ia=(L + 1,))
+        shapes.update({k: (rows(self.config), n) for k, rows in _ROW_KEYS.items()})
+        shapes.update(W1h=(m, L + 1), W2h=(n, m + 1), Ia=(L + 1,), Ih=(self._d - 1, L + 1))
         new, t, adapt, rng = checked_state(state, self.config, STATE_VERSION, shapes)
-        self._v = {k: new[k].tolist() for k in _LIST_KEYS}
-        self._W1h, self._W2h, self._Ia = new["W1h"], new["W2h"], new["Ia"]
+        self._v = {k: new[k].tolist() for k in (*_LIST_KEYS, *_ROW_KEYS)}
+        self._W1h, self._W2h, self._Ia, self._Ih = new["W1h"], new["W2h"], new["Ia"], new["Ih"]
         self._bind()
         self.t, self.adapt, self._rng = t, adapt, rng
 
@@ -192,12 +204,12 @@ class HyperstableController:
         v = self._v
         a, b, kp = np.array(v["a"]), np.array(v["b"]), np.array(v["kp"])
         return {
-            "a_hat": a, "b_hat": b, "f0_hat": np.array(v["f0_hat"]), "kp": kp,
+            "a_hat": a, "b_hat": b, "f0_hat": np.array(v["fh"][-1]), "kp": kp,
             "k1": np.array(v["k1"]), "k2": np.array(v["k2"]), "k3": np.array(v["k3"]),
             "k4": np.array(v["k4"]), "e": np.array(v["e"]), "spr_ok": 1.0 + b * kp > np.abs(a),
         }
 
-    _VALUE_KEYS = {"u": "u", "e": "e", "a_hat": "a", "b_hat": "b", "f0_hat": "f0_hat", "kp": "kp",
+    _VALUE_KEYS = {"u": "u", "e": "e", "a_hat": "a", "b_hat": "b", "kp": "kp",
                    "k1": "k1", "k2": "k2", "k3": "k3", "k4": "k4"}
 
     def value(self, name: str, i: int):
@@ -209,6 +221,8 @@ class HyperstableController:
         v = self._v
         if name == "spr_ok":
             return 1.0 + v["b"][i] * v["kp"][i] > abs(v["a"][i])
+        if name == "f0_hat":
+            return v["fh"][-1][i]
         return v[self._VALUE_KEYS[name]][i]
 
     # ----------------------------------------------------------------- inputs
@@ -229,16 +243,17 @@ class HyperstableController:
         return vals
 
     # -------------------------------------------------------------- network
-    def _forward(self):
-        """Network output on the current input buffer (eqs. 29-32), an array or a list.
+    def _forward(self, Ia=None):
+        """Network output on the input ``Ia`` (default: the current input buffer)
+        (eqs. 29-32), an array or a list.
 
         Leaves the pre-activation ``h``, the hidden ``tanh`` and ``Oa`` in the work
-        buffers: the first training pass of the next sample runs on the same
-        input with the same weights and reuses them.
+        buffers: with ``input_delay = 1`` the first training pass of the next sample
+        runs on the same input with the same weights and reuses them.
         """
         c, t, Oa = self.config, self._tanh, self._Oa
         # O = sigma(W1 I + b1) = (1 + tanh(W1h [I, c])) / 2
-        h = np.dot(self._W1h, self._Ia)
+        h = np.dot(self._W1h, self._Ia if Ia is None else Ia)
         np.tanh(h, out=t)
         O = Oa[:-1]
         np.multiply(t, 0.5, out=O)
@@ -254,27 +269,33 @@ class HyperstableController:
             return c.f_max * (0.5 + 0.5 * np.tanh(z))
         return 2.0 * z
 
-    def _train(self, target: np.ndarray) -> None:
+    def _train(self, target_l: list, Ia=None) -> None:
         """``train_passes`` back-propagation steps (eqs. 33-38) on the half weights.
 
         All passes see the same input ``Ia``, so the passes' input-to-hidden
         updates ``W1h += g_s [I, c]'`` add up to one: they are accumulated in
         ``acc = sum g_s`` and applied once, and pass ``s`` gets its pre-activation as
         ``h_0 + acc |[I, c]|^2`` instead of a new product.  The first pass reuses the
-        forward values of the last prediction (same input, same weights).
+        forward values of the last prediction (same input, same weights); with an
+        explicit ``Ia`` (the input of ``input_delay`` samples ago) it runs its own.
         """
         c = self.config
         eta_half = 0.5 * c.eta
         kind, f_max = c.output, c.f_max
-        W1h, W2h, Ia, t, Oa = self._W1h, self._W2h, self._Ia, self._tanh, self._Oa
+        W1h, W2h, t, Oa = self._W1h, self._W2h, self._tanh, self._Oa
         O = Oa[:-1]
         W2m = W2h[:, :self._m]
-        if self._cache is None:
-            self._forward()
+        if Ia is not None:
+            self._forward(Ia)
+        else:
+            Ia = self._Ia
+            if self._cache is None:
+                self._forward()
         h0, z = self._cache
         acc = None
         small = self._n <= 4
-        target_l, gk = target.tolist(), eta_half * 0.5 * f_max
+        gk = eta_half * 0.5 * f_max
+        target = None if small and kind == "bipolar" else np.array(target_l)
         for s in range(c.train_passes):
             if s:
                 # forward (eqs. 29-32) with W1h + acc [I, c]': h = h0 + acc |[I, c]|^2
@@ -344,26 +365,30 @@ class HyperstableController:
         self._step(self._in_range(list(r), "r"), self._in_range(list(y), "y"))
 
     def _step(self, r: list, y: list) -> np.ndarray:
-        c, v, n = self.config, self._v, self._n
+        c, v, n, d = self.config, self._v, self._n, self._d
         H, yl = self._H, self._yl
         if self.t == 0:
-            # plant taken as at rest before the first sample
+            # plant taken as at rest before the first sample (so are the earlier network inputs)
             H[:yl] = y
-            v["y1"], v["r_prev"] = list(y), list(r)
+            v["y1"], v["rh"] = list(y), [list(r) for _ in range(d)]
+            self._Ih[:] = self._Ia
         adapt = self.adapt
         a_l, b_l = v["a"], v["b"]
-        y1_l, u1_l = v["y1"], v["u1"]
+        uh, rh, fh, qh = v["uh"], v["rh"], v["fh"], v["qh"]
+        y1_l, u1_l, u2_l, ud_l = v["y1"], uh[0], uh[1], uh[d - 1]
+        if d > 1:
+            I_prev = self._Ia.copy()             # I(t-1), for the history of inputs
 
         if adapt and self.t > 0:
             lam, p_max, p0, hs = c.forgetting, c.p_max, c.p0, c.hs_pole
             a_max, b_lo, b_hi = c.a_max, self._b_lo, self._b_hi
             f_lo, f_hi = self._f_lo, self._f_hi
-            p11_l, p12_l, p22_l, f0_l, nuf_l = v["p11"], v["p12"], v["p22"], v["f0_hat"], v["nu_f"]
+            p11_l, p12_l, p22_l, f0_l, nuf_l = v["p11"], v["p12"], v["p22"], fh[0], v["nu_f"]
             fd = [0.0] * n
             for i in range(n):
-                x1, x2, a, b = y1_l[i], u1_l[i], a_l[i], b_l[i]
+                x1, x2, a, b = y1_l[i], ud_l[i], a_l[i], b_l[i]
                 p11, p12, p22 = p11_l[i], p12_l[i], p22_l[i]
-                # 1. RLS (eqs. 39-44): x = [y(t-1), u(t-1)], Px = P x,
+                # 1. RLS (eqs. 39-44): x = [y(t-1), u(t-d)], Px = P x,
                 #    k = Px / (lam + x'Px), nu = Hs[y - x'theta - f0hat(t)], theta += k nu
                 px1, px2 = p11 * x1 + p12 * x2, p12 * x1 + p22 * x2
                 den = (px1 * x1 + px2 * x2) + lam
@@ -389,18 +414,22 @@ class HyperstableController:
                 a = min(max(a, -a_max), a_max)
                 b = min(max(b, b_lo[i]), b_hi[i])
                 a_l[i], b_l[i], p11_l[i], p12_l[i], p22_l[i] = a, b, p11, p12, p22
-                # 3. training target (eqs. 28, 45): fd = y - a_hat y(t-1) - b_hat u(t-1)
+                # 3. training target (eqs. 28, 45): fd = y - a_hat y(t-1) - b_hat u(t-d)
                 fd[i] = min(max(y[i] - a * x1 - b * x2, f_lo), f_hi)
             if self._learn:
-                self._train(np.array(fd))   # on I(t-1), still in the buffer
+                # on I(t-d), whose prediction was f0hat(t): for d = 1 still in the buffer
+                self._train(fd, None if d == 1 else self._Ih[d - 2])
 
-        # 4. predict the next modelling error (eq. 26) on I(t) = [y(t) .., u(t-1) ..]
-        if yl > 1:
-            H[1:yl] = H[0:yl - 1]
-        H[0] = y
-        if c.u_lags:
-            H[yl + 1:] = H[yl:-1]
-            H[yl] = u1_l                      # u(t-1)
+        # 4. predict the modelling error of sample t+d (eq. 26) on I(t) = [y(t) .., u(t-1) ..]
+        if yl == 2 and c.u_lags == 2:         # the default lags: one write of the whole input
+            self._Ia[:self._L] = y + y1_l + u1_l + u2_l
+        else:
+            if yl > 1:
+                H[1:yl] = H[0:yl - 1]
+            H[0] = y
+            if c.u_lags:
+                H[yl + 1:] = H[yl:-1]
+                H[yl] = u1_l                  # u(t-1)
         f0 = self._forward()
         if c.output == "linear":
             f0 = np.minimum(np.maximum(f0, -c.f_max), c.f_max)
@@ -416,12 +445,26 @@ class HyperstableController:
         lam1, lam2, lam3, lam4 = self._lam
         (klo1, klo2, klo3, klo4), (khi1, khi2, khi3, khi4) = self._k_lo, self._k_hi
         kp_lo, kp_hi, u_lo, u_hi, sign = self._kp_lo, self._kp_hi, self._u_lo, self._u_hi, self._sign
-        rp_l, u2_l, e_l, kp_l, u_l = v["r_prev"], v["u2"], v["e"], v["kp"], v["u"]
+        rp_l, rd_l, e_l, kp_l, u_l = rh[0], rh[d - 1], v["e"], v["kp"], v["u"]
         K1, K2, K3, K4 = K
+        Q1, Q2, Q3, Q4 = qh[4 * d - 4:4 * d]           # phi(t-d)
+        if d == 1:   # phi(t-1) is read before phi(t) is written, channel by channel: in place
+            N1, N2, N3, N4 = Q1, Q2, Q3, Q4
+        else:
+            N1, N2, N3, N4 = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n   # phi(t)
+        causal, first_done = c.causal_adaptation, self.t > 0
         for i in range(n):
             ri, yi, a, b = r[i], y[i], a_l[i], b_l[i]
-            # 5. tracking error (eq. 7)
+            # 5. tracking error (eq. 7); with d > 1 the control acts on r(t) - y(t+d-1),
+            #    y(t+d-1) predicted by the model from the inputs already applied
             e = ri - yi
+            if d > 1:
+                yp = yi
+                for j in range(1, d):
+                    yp = a * yp + b * uh[d - 1 - j][i] + fh[j][i]
+                ec = ri - yp
+            else:
+                ec = e
             # 6. proportional gain from the SPR condition (eqs. 16-17), bounded
             kp = (abs(a) + delta1) / b
             if pole and (a < 0.0 or pole_nonneg):
@@ -436,13 +479,19 @@ class HyperstableController:
             if adapt:
                 if lk:
                     k1, k2, k3, k4 = (1.0 - lk) * k1, (1.0 - lk) * k2, (1.0 - lk) * k3, (1.0 - lk) * k4
-                gain = sign[i] * e if abs(e) > dz else 0.0
+                if causal:
+                    # phi(t-d) with eps(t) = r(t-d) - y(t): the gains of t-d set u(t-d), seen in y(t)
+                    q1, q2, q3, q4 = Q1[i], Q2[i], Q3[i], Q4[i]
+                    ea = (rd_l[i] - yi) if first_done else 0.0
+                else:
+                    q1, q2, q3, q4, ea = p1, p2, p3, p4, e
+                gain = sign[i] * ea if abs(ea) > dz else 0.0
                 if normalize:   # m^2 = 1 + phi'phi
-                    gain /= 1.0 + (p1 * p1 + p2 * p2 + p3 * p3 + p4 * p4)
-                n1 = min(max(k1 + lam1[i] * p1 * gain, klo1[i]), khi1[i])
-                n2 = min(max(k2 + lam2[i] * p2 * gain, klo2[i]), khi2[i])
-                n3 = min(max(k3 + lam3[i] * p3 * gain, klo3[i]), khi3[i])
-                n4 = min(max(k4 + lam4[i] * p4 * gain, klo4[i]), khi4[i])
+                    gain /= 1.0 + (q1 * q1 + q2 * q2 + q3 * q3 + q4 * q4)
+                n1 = min(max(k1 + lam1[i] * q1 * gain, klo1[i]), khi1[i])
+                n2 = min(max(k2 + lam2[i] * q2 * gain, klo2[i]), khi2[i])
+                n3 = min(max(k3 + lam3[i] * q3 * gain, klo3[i]), khi3[i])
+                n4 = min(max(k4 + lam4[i] * q4 * gain, klo4[i]), khi4[i])
                 if kscale and (abs(n1 * b) > kscale or abs(n4 * b) > kscale):
                     # |k1|, |k4| <= k_scale / |b_hat|, around 1/b and -1/b
                     bound = kscale / abs(b)
@@ -450,17 +499,28 @@ class HyperstableController:
             else:
                 n1, n2, n3, n4 = k1, k2, k3, k4
             # 8. control law (eqs. 8-10), limited to [u_min, u_max]
-            u = kp * e + (n1 * p1 + n2 * p2 + n3 * p3 + n4 * p4)
+            u = kp * ec + (n1 * p1 + n2 * p2 + n3 * p3 + n4 * p4)
             uc = min(max(u, u_lo[i]), u_hi[i])
             if aw and adapt and uc != u:
                 # conditional integration: undo this sample's adaptive step (keep the leakage)
                 n1, n2, n3, n4 = k1, k2, k3, k4
-                u = kp * e + (n1 * p1 + n2 * p2 + n3 * p3 + n4 * p4)
+                u = kp * ec + (n1 * p1 + n2 * p2 + n3 * p3 + n4 * p4)
                 uc = min(max(u, u_lo[i]), u_hi[i])
             K1[i], K2[i], K3[i], K4[i] = n1, n2, n3, n4
+            N1[i], N2[i], N3[i], N4[i] = p1, p2, p3, p4
             e_l[i], kp_l[i], u_l[i] = e, kp, uc
 
         # advance the histories
-        v["u2"], v["u1"], v["y1"], v["r_prev"], v["f0_hat"] = u1_l, list(u_l), y, r, f0
+        uh.insert(0, list(u_l))
+        uh.pop()
+        rh.insert(0, r)
+        rh.pop()
+        fh.append(f0)
+        del fh[0]
+        v["y1"] = y
+        if d > 1:
+            qh[4:] = qh[:-4]
+            qh[:4] = [N1, N2, N3, N4]
+            self._Ih = np.concatenate([I_prev[None], self._Ih[:-1]])
         self.t += 1
         return np.array(u_l)

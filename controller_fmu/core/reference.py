@@ -51,14 +51,15 @@ _STATE_ARRAYS = {
     "b2": lambda c: (c.n,),
     "K": lambda c: (4, c.n),
     "y_hist": lambda c: (max(c.y_lags, 2), c.n),
-    "u_hist": lambda c: (max(c.u_lags, 2), c.n),
-    "r_prev": lambda c: (c.n,),
-    "I_prev": lambda c: (c.inputs,),
-    "f0_hat": lambda c: (c.n,),
+    "u_hist": lambda c: (max(c.u_lags, 2, c.input_delay), c.n),
+    "r_hist": lambda c: (c.input_delay, c.n),
+    "I_hist": lambda c: (c.input_delay, c.inputs),
+    "f0_buf": lambda c: (c.input_delay, c.n),
     "e": lambda c: (c.n,),
     "kp": lambda c: (c.n,),
     "spr_ok": lambda c: (c.n,),
     "u": lambda c: (c.n,),
+    "phi_hist": lambda c: (c.input_delay, 4, c.n),
 }
 
 
@@ -95,14 +96,15 @@ class ReferenceController:
             "W1": W1, "b1": b1, "W2": W2, "b2": b2,
             "K": np.zeros((4, n)),
             "y_hist": np.zeros((max(c.y_lags, 2), n)),
-            "u_hist": np.zeros((max(c.u_lags, 2), n)),
-            "r_prev": np.zeros(n),
-            "I_prev": np.zeros(c.inputs),
-            "f0_hat": np.zeros(n),
+            "u_hist": np.zeros((max(c.u_lags, 2, c.input_delay), n)),
+            "r_hist": np.zeros((c.input_delay, n)),
+            "I_hist": np.zeros((c.input_delay, c.inputs)),
+            "f0_buf": np.zeros((c.input_delay, n)),
             "e": np.zeros(n),
             "kp": np.zeros(n),
             "spr_ok": np.zeros(n),
             "u": np.zeros(n),
+            "phi_hist": np.zeros((c.input_delay, 4, n)),
         }
         kp, ok = spr_gain(self._s["theta"][:, 0], self._s["theta"][:, 1], c.delta, c.kp_min, c.kp_max, c.pole_max)
         self._s["kp"], self._s["spr_ok"] = kp, ok.astype(float)
@@ -138,7 +140,7 @@ class ReferenceController:
         s = self._s
         return {
             "a_hat": s["theta"][:, 0].copy(), "b_hat": s["theta"][:, 1].copy(),
-            "f0_hat": s["f0_hat"].copy(), "kp": s["kp"].copy(),
+            "f0_hat": s["f0_buf"][-1].copy(), "kp": s["kp"].copy(),
             "k1": s["K"][0].copy(), "k2": s["K"][1].copy(),
             "k3": s["K"][2].copy(), "k4": s["K"][3].copy(),
             "e": s["e"].copy(), "spr_ok": s["spr_ok"].astype(bool),
@@ -179,20 +181,22 @@ class ReferenceController:
         r = self._checked(r, "r")
         y = self._checked(y, "y")
         c, s = self.config, self._s
+        d = c.input_delay
         if self.t == 0:
-            # plant taken as at rest before the first sample
+            # plant taken as at rest before the first sample (so are the earlier network inputs)
             s["y_hist"][:] = y
-            s["r_prev"][:] = r
-        y1, u1, u2 = s["y_hist"][0], s["u_hist"][0], s["u_hist"][1]
+            s["r_hist"][:] = r
+            s["I_hist"][:] = np.concatenate([y, s["y_hist"][:c.y_lags - 1].ravel(), s["u_hist"][:c.u_lags].ravel()])
+        y1, u1, u2, ud = s["y_hist"][0], s["u_hist"][0], s["u_hist"][1], s["u_hist"][d - 1]
         theta, P, K = s["theta"], s["P"], s["K"]
         W = (s["W1"], s["b1"], s["W2"], s["b2"])
         adapt = self.adapt and self.t > 0
 
         if adapt:
-            # 1. RLS (eqs. 39-44): x = [y(t-1), u(t-1)],
+            # 1. RLS (eqs. 39-44): x = [y(t-1), u(t-d)],
             #    nu = Hs[y - x' theta - f0hat(t)], theta += k nu, P = (P - k x'P)/lam
-            x = np.stack([y1, u1], axis=1)
-            nu = y - (x * theta).sum(1) - s["f0_hat"]
+            x = np.stack([y1, ud], axis=1)
+            nu = y - (x * theta).sum(1) - s["f0_buf"][0]
             if c.hs_pole:
                 nu = c.hs_pole * s["nu_f"] + (1.0 - c.hs_pole) * nu
                 s["nu_f"] = nu
@@ -200,41 +204,55 @@ class ReferenceController:
             P = bound_covariance(P, c.p_max, c.p0)
             # 2. projection: |a_hat| <= a_max, b_min <= sign_b b_hat <= b_max
             theta = project(theta, c.a_max, c.b_min, c.b_max, self._sign_b)
-            # 3. teach the network (eqs. 28, 45): fd = y - a_hat y(t-1) - b_hat u(t-1)
-            #    on the input I(t-1) formed at the previous sample
-            fd = y - theta[:, 0] * y1 - theta[:, 1] * u1
-            W = train(W, s["I_prev"], fd, c.eta, c.rho, c.train_passes, c.output, c.f_max)
+            # 3. teach the network (eqs. 28, 45): fd = y - a_hat y(t-1) - b_hat u(t-d)
+            #    on the input I(t-d) whose prediction was f0hat(t)
+            fd = y - theta[:, 0] * y1 - theta[:, 1] * ud
+            W = train(W, s["I_hist"][d - 1], fd, c.eta, c.rho, c.train_passes, c.output, c.f_max)
 
-        # 4. predict the next modelling error (eq. 26):
+        # 4. predict the modelling error of sample t+d (eq. 26):
         #    I(t) = [y(t) .. y(t-y_lags+1), u(t-1) .. u(t-u_lags)]
         I = np.concatenate([y, s["y_hist"][:c.y_lags - 1].ravel(), s["u_hist"][:c.u_lags].ravel()])
         f0_next = np.clip(forward(W, I, c.output, c.f_max)[1], -c.f_max, c.f_max)
 
-        # 5. tracking error (eq. 7)
+        # 5. tracking error (eq. 7), and with d > 1 the error the control can still act on:
+        #    y(t+d-1) predicted by the model with the inputs already applied
         e = r - y
-        # 6. proportional gain from the SPR condition (eqs. 16-17)
         a_hat, b_hat = theta[:, 0], theta[:, 1]
+        y_pred = y
+        for j in range(1, d):
+            y_pred = a_hat * y_pred + b_hat * s["u_hist"][d - 1 - j] + s["f0_buf"][j]
+        e_c = r - y_pred
+        # 6. proportional gain from the SPR condition (eqs. 16-17)
         kp, spr_ok = spr_gain(a_hat, b_hat, c.delta, c.kp_min, c.kp_max, c.pole_max)
         # 7. adaptive gains (eqs. 18-22), l = sign(b_hat)
-        phi = np.stack([r, s["r_prev"], u1 - u2, f0_next])
-        K_new = adapt_gains(K, phi, e, np.sign(b_hat), self._lam, c.leakage,
+        phi = np.stack([r, s["r_hist"][0], u1 - u2, f0_next])
+        if c.causal_adaptation:
+            # phi(t-d) with eps(t) = r(t-d) - y(t) (none at t = 0)
+            phi_a, e_a = s["phi_hist"][d - 1], (s["r_hist"][d - 1] - y) if self.t > 0 else np.zeros(c.n)
+        else:
+            phi_a, e_a = phi, e
+        K_new = adapt_gains(K, phi_a, e_a, np.sign(b_hat), self._lam, c.leakage,
                             c.dead_zone, c.k_max, c.normalize, c.sign_projection,
                             (c.k3_min, c.k3_max), b_hat, c.k_scale if c.k_scale < 1e9 else np.inf) if self.adapt else K
         # 8. control law (eqs. 8-10), limited to [u_min, u_max]
-        u = control_law(kp, e, K_new, phi)
+        u = control_law(kp, e_c, K_new, phi)
         if c.anti_windup and self.adapt:
             limited = (u > self._u_max) | (u < self._u_min)
             if limited.any():
                 # conditional integration: undo this sample's adaptive step where
                 # limited, but keep the leakage (so a limit cycle cannot freeze the gains)
                 K_new = np.where(limited, (1.0 - c.leakage) * K, K_new)
-                u = control_law(kp, e, K_new, phi)
+                u = control_law(kp, e_c, K_new, phi)
         u = np.clip(u, self._u_min, self._u_max)
 
         # advance the histories
         s["y_hist"] = np.concatenate([y[None], s["y_hist"][:-1]])
         s["u_hist"] = np.concatenate([u[None], s["u_hist"][:-1]])
-        s.update(theta=theta, P=P, K=K_new, r_prev=r, I_prev=I, f0_hat=f0_next, e=e, kp=kp, spr_ok=spr_ok.astype(float), u=u)
+        s["r_hist"] = np.concatenate([r[None], s["r_hist"][:-1]])
+        s["I_hist"] = np.concatenate([I[None], s["I_hist"][:-1]])
+        s["f0_buf"] = np.concatenate([s["f0_buf"][1:], f0_next[None]])
+        s["phi_hist"] = np.concatenate([phi[None], s["phi_hist"][:-1]])
+        s.update(theta=theta, P=P, K=K_new, e=e, kp=kp, spr_ok=spr_ok.astype(float), u=u)
         s["W1"], s["b1"], s["W2"], s["b2"] = W
         self.t += 1
         return u.copy()

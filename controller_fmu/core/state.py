@@ -38,6 +38,8 @@ def checked_state(state, config, version: int, shapes: dict) -> tuple:
             arr = np.array(state[key], dtype=float)
         except (TypeError, ValueError):
             raise ValueError(f"state[{key!r}] is not numeric") from None
+        if arr.size == 0 and 0 in shape:
+            arr = arr.reshape(shape)      # an empty history comes back from JSON as []
         if arr.shape != shape:
             raise ValueError(f"state[{key!r}] has shape {arr.shape}; allowed: {shape}")
         if not np.all(np.isfinite(arr)):
