@@ -7,7 +7,7 @@ from __future__ import annotations
 from .base import Plant, PlantError, check_params
 from .coupled3 import Coupled3Plant
 from .narendra import NarendraPlant
-from .paper import PaperPlant, PaperPlantParams
+from .paper import PaperPlant
 from .quadruple_tank import QuadrupleTank
 from .switching import SwitchingPlant
 

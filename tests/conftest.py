@@ -2,7 +2,6 @@ import os
 import sys
 from pathlib import Path
 
-import pytest
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 ROOT = Path(__file__).resolve().parents[1]

@@ -1,6 +1,5 @@
 """The in-process closed loop on the paper plant (issue: core acceptance)."""
 import numpy as np
-import pytest
 
 import plants
 from controller_fmu.core import ControllerConfig, HyperstableController

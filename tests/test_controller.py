@@ -244,6 +244,7 @@ def test_optimised_controller_equals_the_reference_composition(kw):
     cfg = ControllerConfig.default(n, seed=4, **kw)
     fast, ref = HyperstableController(cfg), ReferenceController(cfg)
     rng = np.random.default_rng(9)
+    r = rng.uniform(-1, 1.5, n)
     for k in range(150):
         r = rng.uniform(-1, 1.5, n) if k % 30 == 0 or k < 5 else r
         y = rng.uniform(-2, 2, n)

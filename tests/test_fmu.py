@@ -1,5 +1,4 @@
 """The controller and plant FMUs, built with the export command and run in fmpy."""
-import json
 import subprocess
 import sys
 import zipfile

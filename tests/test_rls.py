@@ -1,6 +1,5 @@
 """RLS (ALGORITHM.md steps 1-2): hand-computed values and a least-squares cross-check."""
 import numpy as np
-import pytest
 
 from controller_fmu.core.rls import (RLSEstimator, bound_covariance, project, rls_correct,
                                      rls_update)

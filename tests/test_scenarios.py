@@ -2,17 +2,16 @@
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 import plants
-from controller_fmu.core import ControllerConfig, HyperstableController
+from controller_fmu.core import HyperstableController
 from scenarios import paper_reference, run_loop
 from scenarios.cli import REFERENCE_SAMPLES, REFERENCE_TOLERANCE, compare_to_reference, reference_path
 from scenarios.master import Connection, FMUSpec, Master, MasterError
-from scenarios.runner import VARIANTS, run_scenario, write_outputs
+from scenarios.runner import VARIANTS, run_scenario
 from scenarios.spec import ScenarioError, find, load, names
 
 

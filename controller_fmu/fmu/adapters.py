@@ -2,7 +2,6 @@
 the benchmark's pass-through."""
 from __future__ import annotations
 
-import math
 
 import numpy as np
 from pythonfmu.enums import Fmi2Status

@@ -28,7 +28,6 @@ import json
 import math
 from pathlib import Path
 
-import numpy as np
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
