@@ -356,3 +356,20 @@ def test_readme_interface_table_is_the_generated_one():
     text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     section = text.split("<!-- interface-table -->\n")[1].split("\n<!-- /interface-table -->")[0]
     assert section == markdown_table(controller_interface(ControllerConfig.default(2)))
+
+
+def test_adapt_input_freezes_the_estimates_in_the_fmu(fmus):
+    R, Y = _inputs(40, seed=8)
+    names = ["r[1]", "r[2]", "y[1]", "y[2]"]
+    inst = Instance(fmus["c2"]).init()
+    try:
+        for k in range(40):
+            if k == 20:
+                inst.set("adapt", False)
+                frozen = inst.get("a_hat[1]", "b_hat[2]", "k1[1]", "k4[2]")
+            inst.set_many(names, [*R[k], *Y[k]])
+            inst.s.doStep(float(k), 1.0)
+        assert inst.get("a_hat[1]", "b_hat[2]", "k1[1]", "k4[2]") == frozen
+        assert inst.s.getBoolean([inst.vr["adapt"]]) == [False]
+    finally:
+        inst.close()

@@ -1,5 +1,6 @@
 """Scenario files, the co-simulation master, the runner and the CLI (issue: the main job)."""
 import json
+from pathlib import Path
 import subprocess
 import sys
 
@@ -241,3 +242,15 @@ def test_compare_runs_every_variant(tmp_path):
 def test_no_network_variant_has_zero_network_output():
     run = run_scenario(find("paper").shortened(100), "no-network", 0, "inprocess")
     assert np.all(run.table["f0_hat[1]"] == 0.0) and np.all(run.table["f0_hat[2]"] == 0.0)
+
+
+def test_a_jacobi_scenario_gets_input_delay_two_and_tracks(tmp_path):
+    text = (Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml").read_text()
+    path = tmp_path / "paper_jacobi.toml"
+    path.write_text(text.replace('master = "gauss-seidel"', 'master = "jacobi"'))
+    sc = load(path).shortened(1500)
+    run = run_scenario(sc, "default", 0, "fmu")
+    assert not run.diverged
+    ratios = [c["ratio_to_floor"] for c in run.metrics["channels"]]
+    # a Jacobi loop has two samples from u to y: its own floor is about 1.41 of the one-step one
+    assert max(ratios) < 1.8, ratios
