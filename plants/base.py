@@ -7,9 +7,7 @@ docstring, and a class with
 * ``y``: the current output ``y(t)`` (a copy);
 * ``step(u, dt=None)``: apply ``u(t)`` over one sample (discrete plants) or over
   ``dt`` seconds (continuous plants) and return the new output;
-* ``reset()``, ``get_state()`` / ``set_state()`` (JSON-safe), and
-* ``true_modelling_error(a, b)``: for plotting, ``y(t) - a y(t-1) - b u(t-1)``
-  of the last step given first-order estimates ``a, b``.
+* ``reset()``, ``get_state()`` / ``set_state()`` (JSON-safe).
 
 The generic FMU wrapper and the co-simulation master rely on nothing else.
 """
@@ -83,7 +81,6 @@ class Plant:
         self._uh = np.zeros((self.u_len, self.n_u))
         self._init_extra()
         self.k = 0
-        self._last_regressor = (np.zeros(self.n_y), np.zeros(self.n_y), np.zeros(self.n_u))
 
     def _init_extra(self) -> None:
         pass
@@ -109,27 +106,19 @@ class Plant:
         if not np.isfinite(u).all():
             i = int(np.flatnonzero(~np.isfinite(u))[0])
             raise ValueError(f"u[{i + 1}] = {float(u[i])!r} is not finite")
-        y_prev = self._yh[0].copy()
         y = np.asarray(self._advance(u, dt), dtype=float)
         if not np.isfinite(y).all():
             raise PlantError(f"{type(self).__name__}: output became non-finite at sample "
                              f"{self.k + 1}: y = {y.tolist()}")
         self._yh = np.concatenate([y[None], self._yh[:-1]])
         self._uh = np.concatenate([u[None], self._uh[:-1]])
-        self._last_regressor = (y, y_prev, u)
         self.k += 1
         return y.copy()
-
-    def true_modelling_error(self, a, b) -> np.ndarray:
-        """``y(t) - a y(t-1) - b u(t-1)`` of the last step (square plants)."""
-        y, y_prev, u = self._last_regressor
-        return y - np.asarray(a) * y_prev - np.asarray(b) * u
 
     def get_state(self) -> dict:
         """JSON-safe state."""
         return {"k": self.k, "yh": self._yh.tolist(), "uh": self._uh.tolist(),
-                "extra": self._extra_state(),
-                "last": [v.tolist() for v in self._last_regressor]}
+                "extra": self._extra_state()}
 
     def set_state(self, state: dict) -> None:
         """Restore from :meth:`get_state`."""
@@ -139,7 +128,6 @@ class Plant:
             raise ValueError("plant state has the wrong shape")
         self._set_extra(state.get("extra"))
         self._yh, self._uh, self.k = yh, uh, int(state["k"])
-        self._last_regressor = tuple(np.array(v, dtype=float) for v in state["last"])
 
     def _extra_state(self):
         return None
