@@ -69,7 +69,7 @@ class Connection:
 
 
 class _Instance:
-    def __init__(self, spec: FMUSpec, workdir: Path, logging_on: bool):
+    def __init__(self, spec: FMUSpec, workdir: Path):
         from fmpy import extract, read_model_description
         from fmpy.fmi2 import (FMU2Slave, defaultCallbacks, fmi2CallbackFunctions,
                                fmi2CallbackLoggerTYPE)
@@ -88,7 +88,6 @@ class _Instance:
         self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
                                modelIdentifier=self.md.coSimulation.modelIdentifier,
                                instanceName=spec.name)
-        self.logging_on = logging_on
         self.instantiated = False
 
     def vr(self, name: str) -> int:
@@ -205,7 +204,7 @@ class Master:
         columns: list[str] = []
         try:
             for spec in self.fmus:
-                inst = _Instance(spec, workdir, self.logging_on)
+                inst = _Instance(spec, workdir)
                 insts[spec.name] = inst
                 self._call(inst, "fmi2Instantiate", start_time, inst.slave.instantiate,
                            False, inst.callbacks, self.logging_on)

@@ -23,10 +23,8 @@ from .master import Connection
 from .runner import _controller_config
 from .spec import Scenario
 
-__all__ = ["system_fmus", "system_connections", "run_libcosim", "ORDER_GAUSS_SEIDEL"]
+__all__ = ["system_fmus", "system_connections", "run_libcosim"]
 
-#: Stepping order that reproduces the discrete loop in a Gauss-Seidel master.
-ORDER_GAUSS_SEIDEL = ("controller", "plant", "reference")
 
 
 def system_fmus(sc: Scenario, seed: int = 0, variant: str = "default", input_delay: int = 2) -> dict:
