@@ -53,7 +53,7 @@ import numpy as np
 from .config import ControllerConfig
 from .halfnet import HalfWeightNetwork
 from .network import init_params, output_range
-from .state import checked_state
+from .state import checked_state, checked_values, in_range
 
 __all__ = ["HyperstableController", "STATE_VERSION"]
 
@@ -227,22 +227,6 @@ class HyperstableController(HalfWeightNetwork):
         return v[self._VALUE_KEYS[name]][i]
 
     # ----------------------------------------------------------------- inputs
-    def _checked(self, value, name: str) -> list:
-        arr = np.asarray(value, dtype=float)
-        if arr.shape != (self._n,):
-            raise ValueError(f"{name} has shape {arr.shape}; allowed: ({self._n},), one value per channel")
-        return self._in_range(arr.tolist(), name)
-
-    def _in_range(self, vals: list, name: str) -> list:
-        lim = self.config.input_max
-        # a NaN or inf makes the sum non-finite; then max/min are safe to compare
-        if not (math.isfinite(sum(vals)) and max(vals) <= lim and min(vals) >= -lim):
-            for i, x in enumerate(vals):
-                if not -lim <= x <= lim:     # NaN fails the comparison too
-                    raise ValueError(f"{name}[{i + 1}] = {x!r} is not allowed; allowed: finite "
-                                     f"values in [-{lim:g}, {lim:g}] (input_max)")
-        return vals
-
     # ------------------------------------------------------------------- step
     def step(self, r, y) -> np.ndarray:
         """One sample: given ``r(t)`` and the measured ``y(t)``, return ``u(t)``.
@@ -263,7 +247,8 @@ class HyperstableController(HalfWeightNetwork):
             For a wrong length or a value that is not finite or beyond
             ``input_max``, naming the channel; the state is then unchanged.
         """
-        return self._step(self._checked(r, "r"), self._checked(y, "y"))
+        n, lim = self._n, self.config.input_max
+        return self._step(checked_values(r, "r", n, lim), checked_values(y, "y", n, lim))
 
     def step_values(self, r: list, y: list) -> None:
         """:meth:`step` for callers that hold ``r`` and ``y`` as lists of ``n`` Python
@@ -271,7 +256,8 @@ class HyperstableController(HalfWeightNetwork):
         conversion, nothing returned (read :meth:`value`)."""
         if len(r) != self._n or len(y) != self._n:
             raise ValueError(f"r and y need {self._n} values each, got {len(r)} and {len(y)}")
-        self._step(self._in_range(list(r), "r"), self._in_range(list(y), "y"))
+        lim = self.config.input_max
+        self._step(in_range(list(r), "r", lim), in_range(list(y), "y", lim))
 
     def _step(self, r: list, y: list) -> np.ndarray:
         c, v, n, d = self.config, self._v, self._n, self._d

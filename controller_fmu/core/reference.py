@@ -34,7 +34,7 @@ from .config import ControllerConfig
 from .gains import adapt_gains, control_law, spr_gain
 from .network import forward, init_params, output_range, train
 from .rls import bound_covariance, project, rls_correct
-from .state import checked_state
+from .state import checked_state, checked_values
 
 __all__ = ["ReferenceController"]
 
@@ -147,39 +147,13 @@ class ReferenceController:
         }
 
     # ----------------------------------------------------------------- inputs
-    def _checked(self, v, name: str) -> np.ndarray:
-        n, lim = self.config.n, self.config.input_max
-        arr = np.array(v, dtype=float)   # a copy: the state must not alias the caller's buffer
-        if arr.shape != (n,):
-            raise ValueError(f"{name} has shape {arr.shape}; allowed: ({n},), one value per channel")
-        if not (np.abs(arr) <= lim).all():  # NaN fails the comparison too
-            i = int(np.flatnonzero(~(np.abs(arr) <= lim))[0])
-            raise ValueError(f"{name}[{i + 1}] = {float(arr[i])!r} is not allowed; allowed: finite "
-                             f"values in [-{lim:g}, {lim:g}] (input_max)")
-        return arr
-
     # ------------------------------------------------------------------- step
     def step(self, r, y) -> np.ndarray:
-        """One sample: given ``r(t)`` and the measured ``y(t)``, return ``u(t)``.
-
-        Parameters
-        ----------
-        r, y : array_like, shape (n,)
-            Reference and measured output.
-
-        Returns
-        -------
-        ndarray, shape (n,)
-            Control ``u(t)``, finite and within ``[u_min, u_max]``.
-
-        Raises
-        ------
-        ValueError
-            For a wrong length or a value that is not finite or beyond
-            ``input_max``, naming the channel; the state is then unchanged.
-        """
-        r = self._checked(r, "r")
-        y = self._checked(y, "y")
+        """One sample: as :meth:`HyperstableController.step
+        <controller_fmu.core.controller.HyperstableController.step>`."""
+        n, lim = self.config.n, self.config.input_max
+        r = np.array(checked_values(r, "r", n, lim))
+        y = np.array(checked_values(y, "y", n, lim))
         c, s = self.config, self._s
         d = c.input_delay
         if self.t == 0:

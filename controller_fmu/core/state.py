@@ -1,9 +1,37 @@
-"""Checking a controller state dict before it is restored (shared by both controllers)."""
+"""Checking what a controller is given: signals and state dicts (shared by both controllers)."""
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
-__all__ = ["checked_state"]
+__all__ = ["checked_state", "checked_values", "in_range"]
+
+
+def in_range(vals: list, name: str, lim: float) -> list:
+    """``vals`` if every value is finite and within ``[-lim, lim]``.
+
+    Raises
+    ------
+    ValueError
+        Naming the first bad channel (``name[i]``, 1-based), its value and the range.
+    """
+    # a NaN or inf makes the sum non-finite; then max/min are safe to compare
+    if not (math.isfinite(sum(vals)) and max(vals) <= lim and min(vals) >= -lim):
+        for i, x in enumerate(vals):
+            if not -lim <= x <= lim:     # NaN fails the comparison too
+                raise ValueError(f"{name}[{i + 1}] = {x!r} is not allowed; allowed: finite "
+                                 f"values in [-{lim:g}, {lim:g}] (input_max)")
+    return vals
+
+
+def checked_values(value, name: str, n: int, lim: float) -> list:
+    """``value`` (any array-like of ``n`` numbers) as a new list of floats, checked by
+    :func:`in_range`; ``ValueError`` for a wrong length too."""
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (n,):
+        raise ValueError(f"{name} has shape {arr.shape}; allowed: ({n},), one value per channel")
+    return in_range(arr.tolist(), name, lim)
 
 
 def checked_state(state, config, version: int, shapes: dict) -> tuple:
