@@ -373,3 +373,30 @@ def test_adapt_input_freezes_the_estimates_in_the_fmu(fmus):
         assert inst.s.getBoolean([inst.vr["adapt"]]) == [False]
     finally:
         inst.close()
+
+
+@pytest.mark.parametrize("key,inputs", [("plant_paper", ["u[1]", "u[2]"]), ("plant_quadruple_tank", ["u[1]", "u[2]"]),
+                                        ("pi", ["r[1]", "r[2]", "y[1]", "y[2]"])])
+def test_plant_and_pi_fmu_state_replay(fmus, key, inputs):
+    rng = np.random.default_rng(11)
+    U = rng.uniform(0.5, 3.0, (30, len(inputs)))
+    inst = Instance(fmus[key], key).init()
+    outs = [n for n in inst.vr if n.startswith(("y[", "u["))
+            and next(v for v in inst.md.modelVariables if v.name == n).causality == "output"]
+    try:
+        for k in range(15):
+            inst.set_many(inputs, U[k])
+            inst.s.doStep(float(k), 1.0)
+        state = inst.s.deSerializeFMUstate(inst.s.serializeFMUstate(inst.s.getFMUstate()))
+        runs = []
+        for _ in range(2):
+            out = []
+            for k in range(15, 30):
+                inst.set_many(inputs, U[k])
+                inst.s.doStep(float(k), 1.0)
+                out.append(inst.get(*outs))
+            runs.append(out)
+            inst.s.setFMUstate(state)
+        assert runs[0] == runs[1] and len(outs) > 0
+    finally:
+        inst.close()

@@ -85,17 +85,11 @@ class ControllerRuntime(Runtime):
         self.clock.next_k = next_k
         return True
 
-    def get_state(self) -> dict:
-        s = self.base_state()
-        s["core"] = self.core.get_state() if self.initialized else None
-        return s
+    def model_state(self):
+        return self.core.get_state()
 
-    def set_state(self, state: dict) -> None:
-        if state.get("core") is not None:
-            if not self.initialized:
-                self.exit_initialization_mode()
-            self.core.set_state(state["core"])
-        self.restore_base(state)
+    def load_model_state(self, state) -> None:
+        self.core.set_state(state)
 
 
 class PlantRuntime(Runtime):
@@ -157,17 +151,11 @@ class PlantRuntime(Runtime):
         self.v["y"][:] = plant.y.tolist()
         return True
 
-    def get_state(self) -> dict:
-        s = self.base_state()
-        s["plant"] = self.plant.get_state() if self.initialized else None
-        return s
+    def model_state(self):
+        return self.plant.get_state()
 
-    def set_state(self, state: dict) -> None:
-        if state.get("plant") is not None:
-            if not self.initialized:
-                self.exit_initialization_mode()
-            self.plant.set_state(state["plant"])
-        self.restore_base(state)
+    def load_model_state(self, state) -> None:
+        self.plant.set_state(state)
 
 
 class PIRuntime(Runtime):
@@ -221,17 +209,11 @@ class PIRuntime(Runtime):
         self.clock.next_k = next_k
         return True
 
-    def get_state(self) -> dict:
-        s = self.base_state()
-        s["integral"] = self.core.integral.tolist() if self.initialized else None
-        return s
+    def model_state(self):
+        return self.core.integral.tolist()
 
-    def set_state(self, state: dict) -> None:
-        if state.get("integral") is not None:
-            if not self.initialized:
-                self.exit_initialization_mode()
-            self.core.integral = np.array(state["integral"], dtype=float)
-        self.restore_base(state)
+    def load_model_state(self, state) -> None:
+        self.core.integral = np.array(state, dtype=float)
 
 
 class PassThroughRuntime(Runtime):
@@ -257,13 +239,6 @@ class PassThroughRuntime(Runtime):
         for j, i in enumerate(self.source):
             out[j] = src[i]
         return True
-
-    def get_state(self) -> dict:
-        return self.base_state()
-
-    def set_state(self, state: dict) -> None:
-        self.restore_base(state)
-
 
 class ReferenceRuntime(Runtime):
     """Outputs the reference samples of its settings: ``r(k)`` from ``t0 + k Ts`` on (held
@@ -295,12 +270,6 @@ class ReferenceRuntime(Runtime):
         k = min(next_k - 1, len(self.samples) - 1)   # instants done so far: 0 .. next_k - 1
         self.v["r"][:] = self.samples[max(k, 0)]
         return True
-
-    def get_state(self) -> dict:
-        return self.base_state()
-
-    def set_state(self, state: dict) -> None:
-        self.restore_base(state)
 
 
 RUNTIMES = {"controller": ControllerRuntime, "plant": PlantRuntime, "pi": PIRuntime,

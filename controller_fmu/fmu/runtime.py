@@ -219,6 +219,28 @@ class Runtime:
             return None
         return Ts
 
+    # ---------------------------------------------------------------- state
+    def model_state(self):
+        """JSON-safe state of what the runtime built at initialisation (None: nothing)."""
+        return None
+
+    def load_model_state(self, state) -> None:
+        """Restore :meth:`model_state`."""
+
+    def get_state(self) -> dict:
+        """The FMU state: variables, clock and the model's own state."""
+        s = self.base_state()
+        s["model"] = self.model_state() if self.initialized else None
+        return s
+
+    def set_state(self, state: dict) -> None:
+        """Restore :meth:`get_state` (initialising first if this instance was not)."""
+        if state.get("model") is not None:
+            if not self.initialized:
+                self.exit_initialization_mode()
+            self.load_model_state(state["model"])
+        self.restore_base(state)
+
     def base_state(self) -> dict:
         self.sync_inputs()
         return {"v": {k: list(a) for k, a in self.v.items()}, "initialized": self.initialized,
