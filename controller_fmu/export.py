@@ -5,7 +5,9 @@ from dataclasses import asdict
 import sys
 from pathlib import Path
 
+import plants
 from controller_fmu.core import PRESETS, ControllerConfig
+from controller_fmu.fmu.build import build_fmu
 
 __all__ = ["export_controller", "export_plant", "export_pi", "controller_settings", "plant_settings",
            "pi_settings", "plant_identifier", "add_parser"]
@@ -25,7 +27,6 @@ def controller_settings(channels: int = 2, preset: str = "default", Ts: float = 
 
 def plant_settings(plant: str, Ts: float = 1.0, params: dict | None = None) -> dict:
     """Export settings of a plant FMU (validated)."""
-    import plants
     cls = plants.get(plant)
     _check_Ts(Ts)
     p = cls(**(params or {})).params    # validates the parameters
@@ -67,21 +68,18 @@ def export_controller(out=".", channels: int = 2, preset: str = "default",
     -------
     Path
     """
-    from controller_fmu.fmu.build import build_fmu
     return build_fmu("controller", controller_settings(channels, preset, Ts, overrides), out, name)
 
 
 def export_plant(plant: str, out=".", name: str | None = None, Ts: float = 1.0,
                  params: dict | None = None) -> Path:
     """Write a plant FMU (any plant of the registry) with the generic wrapper."""
-    from controller_fmu.fmu.build import build_fmu
     return build_fmu("plant", plant_settings(plant, Ts, params), out, name or plant_identifier(plant))
 
 
 def export_pi(out=".", channels: int = 2, kp=0.5, ki=0.3, u_min=-5.0, u_max=5.0,
               name: str = "DiscretePI", Ts: float = 1.0) -> Path:
     """Write the discrete PI baseline FMU (same interface as the controller)."""
-    from controller_fmu.fmu.build import build_fmu
     return build_fmu("pi", pi_settings(channels, kp, ki, u_min, u_max, Ts), out, name)
 
 
@@ -96,7 +94,8 @@ def plant_identifier(plant: str) -> str:
 
 
 # ------------------------------------------------------------------------- CLI
-def add_parser(sub) -> None:
+def add_parser(sub):
+    """Register ``export controller|plant``; returns the group, for the layers above to extend."""
     p = sub.add_parser("export", help="export the controller or a plant as an FMI 2.0 co-simulation FMU")
     what = p.add_subparsers(title="what", metavar="WHAT")
     c = what.add_parser("controller", help="the hyperstable controller FMU")
@@ -113,13 +112,8 @@ def add_parser(sub) -> None:
     pl.add_argument("--Ts", type=float, default=1.0, help="sample period in seconds (default 1)")
     pl.add_argument("--out", default=".", help="output folder")
     pl.set_defaults(execute=_export_plant)
-    sp = what.add_parser("ssp", help="a scenario's FMUs, connections and parameters as an SSP 1.0 archive")
-    sp.add_argument("scenario", nargs="?", default="paper", help="scenario name or .toml file")
-    sp.add_argument("--out", required=True, help="the .ssp file to write")
-    sp.add_argument("--samples", type=int, default=None, help="reference samples to include")
-    sp.add_argument("--seed", type=int, default=0)
-    sp.set_defaults(execute=_export_ssp)
     p.set_defaults(execute=lambda args: p.print_help() or 0)
+    return what
 
 
 def _export_controller(args) -> int:
@@ -130,18 +124,7 @@ def _export_controller(args) -> int:
     return 0
 
 
-def _export_ssp(args) -> int:
-    from scenarios.spec import find
-    from scenarios.ssp import export_ssp
-    sc = find(args.scenario)
-    if args.samples is not None:
-        sc = sc.shortened(args.samples)
-    print(export_ssp(sc, Path(args.out), args.seed))
-    return 0
-
-
 def _export_plant(args) -> int:
-    import plants
     if args.list or not args.plant:
         for name in plants.names():
             doc = (plants.get(name).__doc__ or "").strip().splitlines()[0]

@@ -10,16 +10,16 @@ Value references follow the order of the table; look variables up by name.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import fields
 
-from controller_fmu.core.config import BOOL_FIELDS, PER_CHANNEL_FIELDS, ControllerConfig
+import plants
+from controller_fmu.core import HyperstableController
+from controller_fmu.core.config import BOOL_FIELDS, OUTPUT_CODES, PER_CHANNEL_FIELDS, ControllerConfig
+from controller_fmu.variables import Var
 
 __all__ = ["Var", "controller_interface", "plant_interface", "pi_interface", "passthrough_interface",
            "reference_interface",
-           "DIAGNOSTICS", "OUTPUT_CODES", "config_parameters"]
-
-#: Integer codes of the network output kind, for the FMU parameter ``output``.
-OUTPUT_CODES = {"bipolar": 0, "sigmoid": 1, "linear": 2}
+           "DIAGNOSTICS", "OUTPUT_CODES", "config_parameters", "table_for", "markdown_table"]
 
 #: Diagnostic outputs of the controller: name, type, description.
 DIAGNOSTICS = (
@@ -34,50 +34,6 @@ DIAGNOSTICS = (
     ("k4", "Real", "adaptive gain on f0_hat (eq. 21)"),
     ("spr_ok", "Boolean", "the SPR condition 1 + b_hat kp > |a_hat| holds"),
 )
-
-
-@dataclass(frozen=True)
-class Var:
-    """One FMU scalar variable.
-
-    Attributes
-    ----------
-    name : str
-        FMI name (``r[1]`` for channel 1 of ``r``).
-    type : str
-        ``Real``, ``Integer`` or ``Boolean``.
-    causality : str
-        ``input``, ``output`` or ``parameter``.
-    variability : str
-        ``continuous``, ``discrete``, ``fixed`` or ``tunable``.
-    start : float | int | bool
-        Start value (for outputs, the value before the first step).
-    description : str
-    unit : str
-        Unit name, ``""`` when the quantity has no fixed unit.
-    key : str
-        Group the variable belongs to (``r``, ``lam1``, ``Ts``, ...).
-    channel : int
-        0-based channel, or -1 for scalars.
-    low, high : float
-        Allowed range (parameters), for docs and the project's validation.
-    """
-
-    name: str
-    type: str
-    causality: str
-    variability: str
-    start: object
-    description: str
-    unit: str = ""
-    key: str = ""
-    channel: int = -1
-    low: float = -math.inf
-    high: float = math.inf
-
-    @property
-    def initial(self) -> str | None:
-        return "exact" if self.causality in ("output", "parameter") else None
 
 
 def _chan(name: str, n: int):
@@ -122,7 +78,6 @@ def controller_interface(config: ControllerConfig, Ts: float = 1.0) -> list[Var]
                   "adaptation on (RLS, network, gains); false freezes them", key="adapt"))
     vs += [Var(name, "Real", "output", "discrete", 0.0, f"control u, channel {i + 1} (held between samples)",
                key="u", channel=i) for name, i in _chan("u", n)]
-    from controller_fmu.core import HyperstableController
     initial = HyperstableController(config).diagnostics()   # the values before the first step
     for key, typ, desc in DIAGNOSTICS:
         conv = bool if typ == "Boolean" else float
@@ -192,6 +147,28 @@ def reference_interface(n: int, first: list, Ts: float = 1.0) -> list[Var]:
     vs.append(Var("Ts", "Real", "parameter", "fixed", float(Ts), "sample period", unit="s", key="Ts",
                   low=0.0, high=math.inf))
     return vs
+
+
+def table_for(settings: dict) -> list[Var]:
+    """The interface table of the FMU that the export ``settings`` describe (any kind).
+
+    ``settings["kind"]`` is ``controller``, ``plant``, ``pi``, ``reference`` or
+    ``passthrough``; the rest is what the export functions of
+    :mod:`controller_fmu.export` put there.
+    """
+    kind = settings["kind"]
+    if kind == "controller":
+        return controller_interface(ControllerConfig.from_dict(settings["config"]), settings["Ts"])
+    if kind == "plant":
+        cls = plants.get(settings["plant"])
+        return plant_interface(cls, cls.Params(**settings["params"]), settings["Ts"])
+    if kind == "pi":
+        return pi_interface(settings["n"], settings["pi"], settings["Ts"])
+    if kind == "reference":
+        return reference_interface(len(settings["table"][0]), settings["table"][0], settings["Ts"])
+    if kind == "passthrough":
+        return passthrough_interface(settings["inputs"], settings["outputs"], settings["Ts"])
+    raise ValueError(f"kind = {kind!r} is unknown; allowed: controller, plant, pi, reference, passthrough")
 
 
 def markdown_table(variables: list[Var]) -> str:

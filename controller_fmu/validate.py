@@ -14,26 +14,12 @@ import math
 import zipfile
 from pathlib import Path
 
+from fmpy import read_model_description
+from fmpy.validation import validate_fmu as fmpy_validate
+
+from controller_fmu.interface import table_for
+
 __all__ = ["validate_fmu", "add_parser"]
-
-
-def _table(settings: dict):
-    from controller_fmu.core import ControllerConfig
-    from controller_fmu.interface import controller_interface, pi_interface, plant_interface
-    kind = settings["kind"]
-    if kind == "controller":
-        return controller_interface(ControllerConfig.from_dict(settings["config"]), settings["Ts"])
-    if kind == "plant":
-        import plants
-        cls = plants.get(settings["plant"])
-        return plant_interface(cls, cls.Params(**settings["params"]), settings["Ts"])
-    if kind == "reference":
-        from controller_fmu.interface import reference_interface
-        return reference_interface(len(settings["table"][0]), settings["table"][0], settings["Ts"])
-    if kind == "passthrough":
-        from controller_fmu.interface import passthrough_interface
-        return passthrough_interface(settings["inputs"], settings["outputs"], settings["Ts"])
-    return pi_interface(settings["n"], settings["pi"], settings["Ts"])
 
 
 def _same(a, b) -> bool:
@@ -47,8 +33,6 @@ def _same(a, b) -> bool:
 
 def validate_fmu(path) -> list[str]:
     """Problems found in the FMU at ``path`` (an empty list when there are none)."""
-    from fmpy import read_model_description
-    from fmpy.validation import validate_fmu as fmpy_validate
     path = Path(path)
     if not path.is_file():
         return [f"{path}: no such file"]
@@ -75,7 +59,7 @@ def validate_fmu(path) -> list[str]:
             problems.append(f"output {u.variable.name}: dependencies must be \"\" (outputs change only in doStep)")
     if settings is None:
         return problems
-    table = _table(settings)
+    table = table_for(settings)
     mvs = list(md.modelVariables)
     if [v.name for v in mvs] != [t.name for t in table]:
         extra = sorted({v.name for v in mvs} ^ {t.name for t in table})

@@ -9,7 +9,7 @@ def _triple(d):
 
 
 def test_bench_quick_json_structure():
-    proc = subprocess.run([sys.executable, "-m", "controller_fmu.cli", "bench", "--quick", "--json"],
+    proc = subprocess.run([sys.executable, "-m", "hyperstable", "bench", "--quick", "--json"],
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     res = json.loads(proc.stdout)

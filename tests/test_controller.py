@@ -12,6 +12,7 @@ from controller_fmu.core import ControllerConfig, HyperstableController
 from controller_fmu.core.gains import adapt_gains, control_law, spr_gain
 from controller_fmu.core.network import forward, init_params, train
 from controller_fmu.core.rls import bound_covariance, project, rls_correct
+from oracle import ReferenceController
 from scenarios import paper_reference
 
 
@@ -237,7 +238,6 @@ def test_optimised_controller_equals_the_reference_composition(kw):
     rounding: the two order some sums differently.
     """
     import plants
-    from controller_fmu.core import ReferenceController
     kw = dict(kw)
     n = kw.pop("n", 2)
     loop = kw.pop("loop", True)

@@ -268,7 +268,7 @@ def test_plant_fmu_steps_like_the_model_for_any_step_size(fmus):
 
 
 def test_export_cli_writes_valid_fmus(tmp_path):
-    exe = [sys.executable, "-m", "controller_fmu.cli"]
+    exe = [sys.executable, "-m", "hyperstable"]
     proc = subprocess.run(exe + ["export", "controller", "--channels", "3", "--name", "C3",
                                  "--out", str(tmp_path)], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
@@ -297,7 +297,7 @@ def test_export_works_from_an_installed_package(tmp_path):
     wheel = next(wheels.glob("hyperstable-*.whl"))
     subprocess.run(pip + ["install", "--no-deps", "--target", str(target), str(wheel)],
                    check=True, capture_output=True)
-    code = ("import sys, controller_fmu, controller_fmu.cli as cli; print(controller_fmu.__file__); "
+    code = ("import sys, controller_fmu, hyperstable.cli as cli; print(controller_fmu.__file__); "
             f"sys.exit(cli.main(['export', 'controller', '--out', {str(out)!r}]))")
     env = {"PYTHONPATH": str(target), "PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
     proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True)

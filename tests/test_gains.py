@@ -66,7 +66,7 @@ def test_sign_projection_keeps_k1_and_k4_on_the_side_of_their_ideal_values():
     assert proj[0, 0] == 0.0 and proj[3, 0] == 0.0
     # b < 0 (l = -1): l k1 >= 0 means k1 <= 0, l k4 <= 0 means k4 >= 0
     assert free[0, 1] == -0.01 + 1.0 and proj[0, 1] == 0.0
-    assert proj[3, 1] == free[3, 1] == 0.01 - 1.0 or proj[3, 1] >= 0.0
+    assert free[3, 1] == 0.01 - 1.0 and proj[3, 1] == 0.0
 
 
 def test_pole_bound_keeps_the_proportional_gain_stabilising():

@@ -70,10 +70,10 @@ def test_ssp_archive_runs_in_fmpy_and_libcosim(paper, tmp_path):
 
 def test_export_ssp_cli(tmp_path):
     out = tmp_path / "s.ssp"
-    proc = subprocess.run([sys.executable, "-m", "controller_fmu.cli", "export", "ssp", "paper", "--samples", "50",
+    proc = subprocess.run([sys.executable, "-m", "hyperstable", "export", "ssp", "paper", "--samples", "50",
                            "--out", str(out)], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     assert zipfile.is_zipfile(out)
-    bad = subprocess.run([sys.executable, "-m", "controller_fmu.cli", "export", "ssp", "paper", "--out",
+    bad = subprocess.run([sys.executable, "-m", "hyperstable", "export", "ssp", "paper", "--out",
                           str(tmp_path / "s.zip")], capture_output=True, text=True)
     assert bad.returncode == 2 and "must end in .ssp" in bad.stderr

@@ -211,7 +211,7 @@ def test_non_step_like_scenarios_stay_bounded():
 
 def test_simulate_cli_writes_every_file(tmp_path):
     out = tmp_path / "sim"
-    proc = subprocess.run([sys.executable, "-m", "controller_fmu.cli", "simulate", "--samples", "300",
+    proc = subprocess.run([sys.executable, "-m", "hyperstable", "simulate", "--samples", "300",
                            "--out", str(out)], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     for f in ("result.csv", "metrics.json", "outputs.png", "estimates.png", "control.png",
@@ -229,7 +229,7 @@ def test_simulate_cli_writes_every_file(tmp_path):
 
 
 def test_compare_runs_every_variant(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "controller_fmu.cli", "compare", "paper", "--samples", "300",
+    proc = subprocess.run([sys.executable, "-m", "hyperstable", "compare", "paper", "--samples", "300",
                            "--out", str(tmp_path)], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     data = json.loads((tmp_path / "compare.json").read_text())

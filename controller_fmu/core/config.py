@@ -80,12 +80,15 @@ import math
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
-__all__ = ["ControllerConfig", "PER_CHANNEL_FIELDS", "OUTPUT_KINDS", "BOOL_FIELDS", "PRESETS"]
+__all__ = ["ControllerConfig", "PER_CHANNEL_FIELDS", "OUTPUT_KINDS", "OUTPUT_CODES", "BOOL_FIELDS", "PRESETS"]
 
 #: Network output kinds: ``bipolar`` is ``f_max (2 sigma - 1)``, ``sigmoid`` the
 #: paper's ``f_max sigma`` in ``(0, f_max)``, ``linear`` an unbounded unit whose
 #: value is clipped to ``[-f_max, f_max]`` where it is used.
 OUTPUT_KINDS = ("bipolar", "sigmoid", "linear")
+
+#: Integer codes of the output kinds (their index), for the FMU parameter ``output``.
+OUTPUT_CODES = {kind: code for code, kind in enumerate(OUTPUT_KINDS)}
 
 #: Settings that hold one value per channel (tuples of length ``n``).
 PER_CHANNEL_FIELDS = (
@@ -95,9 +98,11 @@ PER_CHANNEL_FIELDS = (
 
 def _meta(description: str, unit: str = "", low: float | None = None,
           high: float | None = None, low_open: bool = False,
-          high_open: bool = False) -> dict:
+          high_open: bool = False, inf_off: bool = False) -> dict:
+    """Field metadata: description, unit and range; ``inf_off``: ``math.inf`` is
+    allowed and switches the bound the setting stands for off."""
     return {"description": description, "unit": unit, "low": low, "high": high,
-            "low_open": low_open, "high_open": high_open}
+            "low_open": low_open, "high_open": high_open, "inf_off": inf_off}
 
 
 def _range_text(m: dict) -> str:
@@ -109,8 +114,9 @@ def _range_text(m: dict) -> str:
     if lo is None:
         left = "("
     if hi is None:
-        right = ")"
-    return f"{left}{lo_s}, {hi_s}{right}"
+        right = "]" if m.get("inf_off") else ")"
+    text = f"{left}{lo_s}, {hi_s}{right}"
+    return text + " (inf: off)" if m.get("inf_off") else text
 
 
 @dataclass(frozen=True)
@@ -211,7 +217,7 @@ class ControllerConfig:
     b_max: float = field(default=10.0, metadata=_meta("upper projection bound of sign_b*b_hat", "", 0, 1e6, low_open=True))
     sign_b: tuple = field(default=1, metadata=_meta("known sign of the input gain b (+1 or -1)", "", -1, 1))
     delta: float = field(default=1.0, metadata=_meta("SPR margin of the proportional gain", "", 0, 100, low_open=True))
-    pole_max: float = field(default=0.5, metadata=_meta("bound of the model's closed-loop pole |a_hat - b_hat kp|", "", 0, 1e9, low_open=True))
+    pole_max: float = field(default=0.5, metadata=_meta("bound of the model's closed-loop pole |a_hat - b_hat kp|", "", 0, None, low_open=True, inf_off=True))
     kp_min: float = field(default=0.0, metadata=_meta("lower bound of sign(b_hat)*kp", "", -1e9, 1e9))
     kp_max: float = field(default=10.0, metadata=_meta("upper bound of sign(b_hat)*kp", "", -1e9, 1e9))
     lam1: tuple = field(default=0.415, metadata=_meta("adaptation rate of k1", "", 0, 1e3))
@@ -224,7 +230,7 @@ class ControllerConfig:
     sign_projection: bool = field(default=True, metadata=_meta("keep sign(b)*k1 >= 0 and sign(b)*k4 <= 0"))
     k3_min: float = field(default=-0.25, metadata=_meta("lower bound of k3 (stable u-recursion needs > -0.5)", "", -1e9, 1e9))
     k3_max: float = field(default=0.5, metadata=_meta("upper bound of k3 (stable u-recursion needs < 1)", "", -1e9, 1e9))
-    k_scale: float = field(default=1.5, metadata=_meta("bound of |k1|, |k4| in units of 1/|b_hat|", "", 0, 1e9, low_open=True))
+    k_scale: float = field(default=1.5, metadata=_meta("bound of |k1|, |k4| in units of 1/|b_hat|", "", 0, None, low_open=True, inf_off=True))
     k_max: float = field(default=100.0, metadata=_meta("bound of the adaptive gains", "", 0, 1e9, low_open=True))
     u_min: tuple = field(default=-5.0, metadata=_meta("lower output limit", "", -1e9, 1e9))
     u_max: tuple = field(default=5.0, metadata=_meta("upper output limit", "", -1e9, 1e9))
@@ -251,7 +257,7 @@ class ControllerConfig:
             hidden=9, eta=0.0025, rho=0.0025, train_passes=2, output="bipolar",
             f_max=1.0, forgetting=0.97, delta=1.0, kp_min=-1e6, kp_max=1e6,
             leakage=0.0, dead_zone=0.0, k_max=1e6, anti_windup=False, normalize=False,
-            sign_projection=False, k3_min=-1e6, k3_max=1e6, pole_max=1e9, k_scale=1e9,
+            sign_projection=False, k3_min=-1e6, k3_max=1e6, pole_max=math.inf, k_scale=math.inf,
             causal_adaptation=False,
         ))
         values.update(overrides)
@@ -326,7 +332,7 @@ class ControllerConfig:
         else:
             value = float(value)
         lo, hi = meta["low"], meta["high"]
-        ok = math.isfinite(value)
+        ok = math.isfinite(value) or (meta.get("inf_off", False) and value == math.inf)
         if ok and lo is not None:
             ok = value > lo if meta["low_open"] else value >= lo
         if ok and hi is not None:

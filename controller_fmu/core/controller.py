@@ -52,6 +52,8 @@ import numpy as np
 
 from .config import ControllerConfig
 from .halfnet import HalfWeightNetwork
+from ._kernels import GainChannel, GainLaw, RLSSettings, SPRSettings, adapt_gains, control_law, project, \
+    rls_update, spr_gain
 from .network import init_params, output_range
 from .state import checked_state, checked_values, in_range
 
@@ -97,27 +99,31 @@ class HyperstableController(HalfWeightNetwork):
         self.config = c = config if config is not None else ControllerConfig.default(2)
         n, m = c.n, c.hidden
         self._n, self._m, self._L, self._yl, self._d = n, m, c.inputs, c.y_lags, c.input_delay
-        self._sign = [float(v) for v in c.sign_b]
-        self._lam = [list(c.lam1), list(c.lam2), list(c.lam3), list(c.lam4)]
-        self._u_lo, self._u_hi = list(c.u_min), list(c.u_max)
-        pos = [v > 0 for v in self._sign]
-        # projection box: |a_hat| <= a_max, b_min <= sign_b b_hat <= b_max
+        pos = [v > 0 for v in c.sign_b]
+        # step 1: RLS settings; step 2: the projection box |a_hat| <= a_max,
+        # b_min <= sign_b b_hat <= b_max as bounds of b_hat
+        self._rls = RLSSettings(c.forgetting, c.p_max, c.p0, c.hs_pole)
         self._b_lo = [c.b_min if p else -c.b_max for p in pos]
         self._b_hi = [c.b_max if p else -c.b_min for p in pos]
-        # bounds of sign(b) kp, as bounds of kp
+        # step 6: the SPR gain; bounds of sign(b) kp as bounds of kp
+        pole = c.pole_max if math.isfinite(c.pole_max) else None
+        self._spr = SPRSettings(c.delta - 1.0, pole, pole is not None and abs(c.delta - 1.0) > pole)
         self._kp_lo = [c.kp_min if p else -c.kp_max for p in pos]
         self._kp_hi = [c.kp_max if p else -c.kp_min for p in pos]
-        # every bound on a gain (k_max, k3 range, signs of k1 and k4) as one pair of limits
+        # step 7: every bound on a gain (k_max, k3 range, signs of k1 and k4) as one pair of limits
+        self._law = GainLaw(c.leakage, c.dead_zone, c.normalize,
+                            c.k_scale if math.isfinite(c.k_scale) else None)
         km = c.k_max
         k3 = (max(-km, c.k3_min), min(km, c.k3_max))
-        lo = [[-km] * n, [-km] * n, [k3[0]] * n, [-km] * n]
-        hi = [[km] * n, [km] * n, [k3[1]] * n, [km] * n]
-        if c.sign_projection:
-            lo[0] = [0.0 if p else -km for p in pos]
-            hi[0] = [km if p else 0.0 for p in pos]
-            lo[3] = [-km if p else 0.0 for p in pos]
-            hi[3] = [0.0 if p else km for p in pos]
-        self._k_lo, self._k_hi = lo, hi
+        self._chan = []
+        for i, p in enumerate(pos):
+            lo, hi = [-km, -km, k3[0], -km], [km, km, k3[1], km]
+            if c.sign_projection:
+                lo[0], hi[0] = (0.0, km) if p else (-km, 0.0)
+                lo[3], hi[3] = (-km, 0.0) if p else (0.0, km)
+            lam = (c.lam1[i], c.lam2[i], c.lam3[i], c.lam4[i])
+            self._chan.append(GainChannel(float(c.sign_b[i]), lam, tuple(lo), tuple(hi)))
+        self._u_lo, self._u_hi = list(c.u_min), list(c.u_max)
         self._f_lo, self._f_hi = output_range(c.output, c.f_max)
         self._learn = c.train_passes > 0 and (c.eta > 0 or c.rho > 0)
         self._cb = math.sqrt(c.rho / c.eta) if c.eta > 0 else 0.0
@@ -148,9 +154,8 @@ class HyperstableController(HalfWeightNetwork):
             v[k] = [list(zeros) for _ in range(rows(c))]
         v["a"], v["b"] = list(c.a0), list(c.b0)
         v["p11"], v["p22"] = [c.p0] * n, [c.p0] * n
-        from .gains import spr_gain
-        v["kp"] = spr_gain(np.array(v["a"]), np.array(v["b"]), c.delta, c.kp_min, c.kp_max,
-                           c.pole_max if c.pole_max < 1e9 else np.inf)[0].tolist()
+        v["kp"] = [spr_gain(a, b, self._spr, lo, hi)
+                   for a, b, lo, hi in zip(v["a"], v["b"], self._kp_lo, self._kp_hi)]
         self._v = v
         self.t = 0
         self.adapt = True
@@ -275,40 +280,18 @@ class HyperstableController(HalfWeightNetwork):
             I_prev = self._Ia.copy()             # I(t-1), for the history of inputs
 
         if adapt and self.t > 0:
-            lam, p_max, p0, hs = c.forgetting, c.p_max, c.p0, c.hs_pole
-            a_max, b_lo, b_hi = c.a_max, self._b_lo, self._b_hi
-            f_lo, f_hi = self._f_lo, self._f_hi
+            rls, a_max, b_lo, b_hi, f_lo, f_hi = self._rls, c.a_max, self._b_lo, self._b_hi, self._f_lo, self._f_hi
             p11_l, p12_l, p22_l, f0_l, nuf_l = v["p11"], v["p12"], v["p22"], fh[0], v["nu_f"]
             fd = [0.0] * n
             for i in range(n):
-                x1, x2, a, b = y1_l[i], ud_l[i], a_l[i], b_l[i]
-                p11, p12, p22 = p11_l[i], p12_l[i], p22_l[i]
-                # 1. RLS (eqs. 39-44): x = [y(t-1), u(t-d)], Px = P x,
-                #    k = Px / (lam + x'Px), nu = Hs[y - x'theta - f0hat(t)], theta += k nu
-                px1, px2 = p11 * x1 + p12 * x2, p12 * x1 + p22 * x2
-                den = (px1 * x1 + px2 * x2) + lam
-                nu = y[i] - a * x1 - b * x2 - f0_l[i]
-                if hs:
-                    nu = hs * nuf_l[i] + (1.0 - hs) * nu
-                    nuf_l[i] = nu
-                g = nu / den
-                a += px1 * g
-                b += px2 * g
-                #    P = (P - k x'P) / lam   -- eq. 43 with beta1 = lam, beta2 = 1
-                p11 = (p11 - px1 * px1 / den) / lam
-                p12 = (p12 - px2 * px1 / den) / lam
-                p22 = (p22 - px2 * px2 / den) / lam
-                #    bounded covariance: trace cap; reset where rounding made P indefinite
-                tr = p11 + p22
-                if tr > p_max:
-                    sc = p_max / tr
-                    p11, p12, p22 = p11 * sc, p12 * sc, p22 * sc
-                if not (p11 > 0.0 and p11 * p22 - p12 * p12 > 0.0):
-                    p11, p12, p22 = p0, 0.0, p0
+                x1, x2 = y1_l[i], ud_l[i]
+                # 1. RLS (eqs. 39-44) on x = [y(t-1), u(t-d)] and y(t) - f0hat(t)
+                a, b, P, nuf_l[i] = rls_update((x1, x2), y[i], f0_l[i], (a_l[i], b_l[i]),
+                                              (p11_l[i], p12_l[i], p22_l[i]), rls, nuf_l[i])
                 # 2. projection: |a_hat| <= a_max, b_min <= sign_b b_hat <= b_max
-                a = min(max(a, -a_max), a_max)
-                b = min(max(b, b_lo[i]), b_hi[i])
-                a_l[i], b_l[i], p11_l[i], p12_l[i], p22_l[i] = a, b, p11, p12, p22
+                a, b = project(a, b, a_max, b_lo[i], b_hi[i])
+                a_l[i], b_l[i] = a, b
+                p11_l[i], p12_l[i], p22_l[i] = P
                 # 3. training target (eqs. 28, 45): fd = y - a_hat y(t-1) - b_hat u(t-d)
                 fd[i] = min(max(y[i] - a * x1 - b * x2, f_lo), f_hi)
             if self._learn:
@@ -326,22 +309,12 @@ class HyperstableController(HalfWeightNetwork):
                 H[yl + 1:] = H[yl:-1]
                 H[yl] = u1_l                  # u(t-1)
         f0 = self._forward()
-        if c.output == "linear":
-            f0 = np.minimum(np.maximum(f0, -c.f_max), c.f_max)
-        if type(f0) is not list:
-            f0 = f0.tolist()
 
         # 5.-8. per channel: error, SPR gain, adaptive gains, limited control law
-        delta1, dz, lk, normalize, aw = c.delta - 1.0, c.dead_zone, c.leakage, c.normalize, c.anti_windup
-        pole = c.pole_max if c.pole_max < 1e9 else 0.0
-        pole_nonneg = abs(c.delta - 1.0) > c.pole_max
-        kscale = c.k_scale if c.k_scale < 1e9 else 0.0
-        K = (v["k1"], v["k2"], v["k3"], v["k4"])
-        lam1, lam2, lam3, lam4 = self._lam
-        (klo1, klo2, klo3, klo4), (khi1, khi2, khi3, khi4) = self._k_lo, self._k_hi
-        kp_lo, kp_hi, u_lo, u_hi, sign = self._kp_lo, self._kp_hi, self._u_lo, self._u_hi, self._sign
+        spr, law, chan, aw = self._spr, self._law, self._chan, c.anti_windup
+        kp_lo, kp_hi, u_lo, u_hi = self._kp_lo, self._kp_hi, self._u_lo, self._u_hi
         rp_l, rd_l, e_l, kp_l, u_l = rh[0], rh[d - 1], v["e"], v["kp"], v["u"]
-        K1, K2, K3, K4 = K
+        K1, K2, K3, K4 = v["k1"], v["k2"], v["k3"], v["k4"]
         Q1, Q2, Q3, Q4 = qh[4 * d - 4:4 * d]           # phi(t-d)
         if d == 1:   # phi(t-1) is read before phi(t) is written, channel by channel: in place
             N1, N2, N3, N4 = Q1, Q2, Q3, Q4
@@ -361,48 +334,27 @@ class HyperstableController(HalfWeightNetwork):
             else:
                 ec = e
             # 6. proportional gain from the SPR condition (eqs. 16-17), bounded
-            kp = (abs(a) + delta1) / b
-            if pole and (a < 0.0 or pole_nonneg):
-                # keep |a - b kp| <= pole_max (see gains.spr_gain); for a >= 0 the pole is
-                # 1 - delta, inside the bound unless delta is far from 1
-                k1, k2 = (a - pole) / b, (a + pole) / b
-                kp = min(max(kp, k1), k2) if k1 <= k2 else min(max(kp, k2), k1)
-            kp = min(max(kp, kp_lo[i]), kp_hi[i])
-            # 7. adaptive gains (eqs. 18-22): k_j += l lam_j phi_j e, phi = [r, r(t-1), du(t-1), f0hat]
-            p1, p2, p3, p4 = ri, rp_l[i], u1_l[i] - u2_l[i], f0[i]
-            k1, k2, k3, k4 = K1[i], K2[i], K3[i], K4[i]
+            kp = spr_gain(a, b, spr, kp_lo[i], kp_hi[i])
+            # 7. adaptive gains (eqs. 18-22) on phi = [r, r(t-1), du(t-1), f0hat]
+            p = (ri, rp_l[i], u1_l[i] - u2_l[i], f0[i])
+            k = (K1[i], K2[i], K3[i], K4[i])
             if adapt:
-                if lk:
-                    k1, k2, k3, k4 = (1.0 - lk) * k1, (1.0 - lk) * k2, (1.0 - lk) * k3, (1.0 - lk) * k4
                 if causal:
                     # phi(t-d) with eps(t) = r(t-d) - y(t): the gains of t-d set u(t-d), seen in y(t)
-                    q1, q2, q3, q4 = Q1[i], Q2[i], Q3[i], Q4[i]
-                    ea = (rd_l[i] - yi) if first_done else 0.0
+                    q, ea = (Q1[i], Q2[i], Q3[i], Q4[i]), (rd_l[i] - yi) if first_done else 0.0
                 else:
-                    q1, q2, q3, q4, ea = p1, p2, p3, p4, e
-                gain = sign[i] * ea if abs(ea) > dz else 0.0
-                if normalize:   # m^2 = 1 + phi'phi
-                    gain /= 1.0 + (q1 * q1 + q2 * q2 + q3 * q3 + q4 * q4)
-                n1 = min(max(k1 + lam1[i] * q1 * gain, klo1[i]), khi1[i])
-                n2 = min(max(k2 + lam2[i] * q2 * gain, klo2[i]), khi2[i])
-                n3 = min(max(k3 + lam3[i] * q3 * gain, klo3[i]), khi3[i])
-                n4 = min(max(k4 + lam4[i] * q4 * gain, klo4[i]), khi4[i])
-                if kscale and (abs(n1 * b) > kscale or abs(n4 * b) > kscale):
-                    # |k1|, |k4| <= k_scale / |b_hat|, around 1/b and -1/b
-                    bound = kscale / abs(b)
-                    n1, n4 = min(max(n1, -bound), bound), min(max(n4, -bound), bound)
+                    q, ea = p, e
+                k, new = adapt_gains(k, q, ea, b, law, chan[i])
             else:
-                n1, n2, n3, n4 = k1, k2, k3, k4
+                new = k
             # 8. control law (eqs. 8-10), limited to [u_min, u_max]
-            u = kp * ec + (n1 * p1 + n2 * p2 + n3 * p3 + n4 * p4)
-            uc = min(max(u, u_lo[i]), u_hi[i])
+            u, uc = control_law(kp, ec, new, p, u_lo[i], u_hi[i])
             if aw and adapt and uc != u:
                 # conditional integration: undo this sample's adaptive step (keep the leakage)
-                n1, n2, n3, n4 = k1, k2, k3, k4
-                u = kp * ec + (n1 * p1 + n2 * p2 + n3 * p3 + n4 * p4)
-                uc = min(max(u, u_lo[i]), u_hi[i])
-            K1[i], K2[i], K3[i], K4[i] = n1, n2, n3, n4
-            N1[i], N2[i], N3[i], N4[i] = p1, p2, p3, p4
+                new = k
+                u, uc = control_law(kp, ec, new, p, u_lo[i], u_hi[i])
+            K1[i], K2[i], K3[i], K4[i] = new
+            N1[i], N2[i], N3[i], N4[i] = p
             e_l[i], kp_l[i], u_l[i] = e, kp, uc
 
         # advance the histories

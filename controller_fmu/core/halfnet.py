@@ -25,7 +25,7 @@ class HalfWeightNetwork:
 
     def _forward(self, Ia=None):
         """Network output on the input ``Ia`` (default: the current input buffer)
-        (eqs. 29-32), an array or a list.
+        (eqs. 29-32), a list of ``n`` floats (the linear unit's clipped to ``+-f_max``).
 
         Leaves the pre-activation ``h``, the hidden ``tanh`` and ``Oa`` in the work
         buffers: with ``input_delay = 1`` the first training pass of the next sample
@@ -42,12 +42,14 @@ class HalfWeightNetwork:
         z = np.dot(self._W2h, Oa)
         self._cache = (h, z)
         if c.output == "bipolar":
+            # f_max (2 sigma - 1) = f_max tanh(net / 2); Python floats are cheaper for few channels
             if self._n <= 4:
                 return [c.f_max * math.tanh(x) for x in z.tolist()]
-            return c.f_max * np.tanh(z)           # f_max (2 sigma - 1) = f_max tanh(net / 2)
+            return (c.f_max * np.tanh(z)).tolist()
         if c.output == "sigmoid":
-            return c.f_max * (0.5 + 0.5 * np.tanh(z))
-        return 2.0 * z
+            return (c.f_max * (0.5 + 0.5 * np.tanh(z))).tolist()
+        # linear: unbounded unit, clipped to [-f_max, f_max] where it is used
+        return np.minimum(np.maximum(2.0 * z, -c.f_max), c.f_max).tolist()
 
     def _train(self, target_l: list, Ia=None) -> None:
         """``train_passes`` back-propagation steps (eqs. 33-38) on the half weights.

@@ -11,9 +11,11 @@ An exported FMU holds
   compiler and cached), which loads in non-Python hosts too.  Where no C
   compiler is found, pythonfmu's stock library is used instead, with a warning:
   it then runs only inside Python hosts, and exceptions become fmi2Fatal;
-* ``resources/``: the slave script, the bridge, the packages it needs
-  (``controller_fmu``, ``plants``, ``pythonfmu``), ``hyperstable_fmu.json`` (the
-  settings) and ``python_runtime.txt`` (the Python the FMU was exported with:
+* ``resources/``: the slave script, the bridge, the code its kind needs and no
+  more (:data:`RUNTIMES`: the runtime modules, ``controller_fmu.core`` for the
+  controller and the PI, ``plants`` for a plant; ``pythonfmu``),
+  ``hyperstable_fmu.json`` (the settings, with the interface table) and
+  ``python_runtime.txt`` (the Python the FMU was exported with:
   ``libpython``, its home and site directories).
 """
 from __future__ import annotations
@@ -31,35 +33,61 @@ import tempfile
 import uuid
 import warnings
 import zipfile
+from dataclasses import asdict
 from pathlib import Path
 from xml.dom.minidom import parseString
 from xml.etree.ElementTree import Element, SubElement, tostring
+
+import fmpy
+import pythonfmu
+
+from controller_fmu.interface import table_for
 
 HERE = Path(__file__).resolve().parent
 PACKAGE_ROOT = HERE.parent.parent
 EXPORT_SOURCE = HERE / "hyperstable_export.c"
 BRIDGE = HERE / "hyperstable_fmi_bridge.py"
-SLAVE = HERE / "hyperstable_slave.py"
-MODULE_NAMES = {"controller": "hyperstable_controller_slave", "plant": "hyperstable_plant_slave",
-                "pi": "hyperstable_pi_slave", "passthrough": "hyperstable_passthrough_slave",
-                "reference": "hyperstable_reference_slave"}
+
+#: Per FMU kind: the runtime (module of ``controller_fmu.fmu``, class) and the
+#: project's code the FMU ships beside the runtime (folders below the package root).
+RUNTIMES = {
+    "controller": ("runtime_controller", "ControllerRuntime", ("controller_fmu/core",)),
+    "plant": ("runtime_plant", "PlantRuntime", ("plants",)),
+    "pi": ("runtime_pi", "PIRuntime", ("controller_fmu/core",)),
+    "passthrough": ("runtime_signals", "PassThroughRuntime", ()),
+    "reference": ("runtime_signals", "ReferenceRuntime", ()),
+}
+#: What every python-backend FMU ships (files below the package root).
+_COMMON_FILES = ("controller_fmu/__init__.py", "controller_fmu/variables.py", "controller_fmu/fmu/__init__.py",
+                 "controller_fmu/fmu/runtime.py", "controller_fmu/fmu/hyperstable_slave.py")
+_SLAVE_SCRIPT = '''"""The Fmi2Slave of this {kind} FMU, written by hyperstable's export."""
+from controller_fmu.fmu.hyperstable_slave import HyperstableSlaveBase
+from controller_fmu.fmu.{runtime} import {cls}
+
+
+class HyperstableSlave(HyperstableSlaveBase):
+    runtime_class = {cls}
+'''
 
 __all__ = ["build_fmu", "cached_fmu", "export_library", "python_runtime", "settings_key"]
 
 
 def settings_key(settings: dict) -> str:
-    """A stable hash of export settings plus the code that shapes the FMU."""
+    """A stable hash of export settings plus the code the FMU of their kind ships."""
     h = hashlib.sha256(json.dumps(settings, sort_keys=True).encode())
-    for path in sorted(_package_files()):
+    for path in [EXPORT_SOURCE, BRIDGE] + [PACKAGE_ROOT / f for f in shipped_files(settings["kind"])]:
         h.update(path.read_bytes())
     return h.hexdigest()
 
 
-def _package_files():
-    for pkg in ("controller_fmu", "plants"):
-        root = PACKAGE_ROOT / pkg
-        yield from (p for p in root.rglob("*") if p.is_file() and "__pycache__" not in p.parts
-                    and p.suffix in (".py", ".c"))
+def shipped_files(kind: str) -> list[str]:
+    """The project's files (relative to the package root) a python-backend FMU of ``kind`` ships."""
+    runtime, _, folders = RUNTIMES[kind]
+    files = list(_COMMON_FILES) + [f"controller_fmu/fmu/{runtime}.py"]
+    for folder in folders:
+        files += sorted(str(p.relative_to(PACKAGE_ROOT)) for p in (PACKAGE_ROOT / folder).rglob("*.py")
+                        if "__pycache__" not in p.parts)
+    return files
 
 
 def _cache_dir() -> Path:
@@ -70,7 +98,6 @@ def _cache_dir() -> Path:
 
 
 def _fmi_headers() -> Path:
-    import fmpy
     return Path(fmpy.__file__).resolve().parent / "c-code"
 
 
@@ -113,19 +140,18 @@ def python_runtime() -> dict:
             "path": dirs}
 
 
-def _copy_packages(res: Path) -> None:
-    import pythonfmu
-    for pkg, root in (("controller_fmu", PACKAGE_ROOT / "controller_fmu"), ("plants", PACKAGE_ROOT / "plants"),
-                      ("pythonfmu", Path(pythonfmu.__file__).parent)):
-        for p in root.rglob("*.py"):
-            if "__pycache__" in p.parts or "tests" in p.relative_to(root).parts:
-                continue
-            dest = res / pkg / p.relative_to(root)
-            dest.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(p, dest)
+def _copy_packages(res: Path, kind: str) -> None:
+    root = Path(pythonfmu.__file__).parent
+    files = [(PACKAGE_ROOT / f, res / f) for f in shipped_files(kind)]
+    files += [(p, res / "pythonfmu" / p.relative_to(root)) for p in root.rglob("*.py")
+              if "__pycache__" not in p.parts and "tests" not in p.relative_to(root).parts]
+    for src, dest in files:
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(src, dest)
 
 
 def _model_description(res: Path, module: str, settings: dict) -> bytes:
+    # the slave as the FMU will run it, on this installation's code (the same files)
     spec = importlib.util.spec_from_file_location(f"_hyperstable_export_{module}", res / f"{module}.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
@@ -195,17 +221,19 @@ def build_fmu(kind: str, settings: dict, out: Path | str, model_identifier: str)
                          f"C/Python identifier (letters, digits, _; not starting with a digit)")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    module = MODULE_NAMES[kind]
+    module = f"hyperstable_{kind}_slave"
     settings = dict(settings, kind=kind, module=module, **{"class": "HyperstableSlave"},
                     model_identifier=model_identifier)
+    settings["variables"] = [asdict(v) for v in table_for(settings)]
     settings["guid"] = "{" + str(uuid.UUID(settings_key(settings)[:32])) + "}"
     lib = export_library()
     with tempfile.TemporaryDirectory(prefix="hyperstable_fmu_") as tmp:
         res = Path(tmp) / "resources"
         res.mkdir()
-        shutil.copy2(SLAVE, res / f"{module}.py")
+        runtime, cls, _ = RUNTIMES[kind]
+        (res / f"{module}.py").write_text(_SLAVE_SCRIPT.format(kind=kind, runtime=runtime, cls=cls))
         shutil.copy2(BRIDGE, res / BRIDGE.name)
-        _copy_packages(res)
+        _copy_packages(res, kind)
         (res / "hyperstable_fmu.json").write_text(json.dumps(settings, indent=1))
         rt = python_runtime()
         if not rt["lib"]:
@@ -224,7 +252,6 @@ def build_fmu(kind: str, settings: dict, out: Path | str, model_identifier: str)
             if lib is not None:
                 z.write(lib, f"binaries/linux64/{model_identifier}.so")
             else:
-                import pythonfmu
                 warnings.warn("no C compiler: using pythonfmu's stock export library; this FMU runs "
                               "only inside Python hosts and a Python exception is fmi2Fatal there")
                 stock = Path(pythonfmu.__file__).parent / "resources" / "binaries"

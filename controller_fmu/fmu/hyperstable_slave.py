@@ -1,21 +1,22 @@
-"""The Fmi2Slave of every hyperstable FMU (a thin adapter).
+"""The Fmi2Slave of every hyperstable FMU of the python backend (a thin adapter).
 
-The export copies this script into the FMU's resources/ under a name unique to
-the FMU kind (``hyperstable_controller_slave.py``, ...); the settings file beside
-it says which runtime to build.  Registration and the sample logic live in
-``controller_fmu.fmu.runtime`` / ``adapters``.
+The export writes a two-line slave script into the FMU's ``resources/`` under a
+name unique to the FMU kind (``hyperstable_controller_slave.py``, ...) that
+subclasses :class:`HyperstableSlaveBase` with the runtime of its kind (see
+``controller_fmu.fmu.build.RUNTIMES``).  Registration and the sample logic live in
+``controller_fmu.fmu.runtime`` and the ``runtime_*`` modules.
 """
 from pythonfmu import Fmi2Slave
 
-from controller_fmu.fmu.adapters import make_runtime
 
-
-class HyperstableSlave(Fmi2Slave):
+class HyperstableSlaveBase(Fmi2Slave):
     author = "hyperstable"
+    #: the Runtime subclass of this FMU's kind
+    runtime_class = None
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.runtime = make_runtime(self)
+        self.runtime = self.runtime_class(self)
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self.runtime.setup_experiment(start_time)

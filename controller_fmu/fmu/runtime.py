@@ -1,9 +1,12 @@
 """What runs inside the FMUs: variable storage, the sample clock and the adapters.
 
 Each FMU's slave script (``hyperstable_*_slave.py``) is a thin ``Fmi2Slave``
-subclass that builds one runtime here and delegates every call to it.  A runtime
-registers the variables of its interface table (:mod:`controller_fmu.interface`),
-builds its core at ``exit_initialization_mode`` from the parameters the importer
+subclass that builds one runtime (this module's :class:`Runtime`, specialised per
+kind in ``runtime_controller``, ``runtime_plant``, ``runtime_pi`` and
+``runtime_signals``) and delegates every call to it.  A runtime registers the
+variables of its interface table, which the export wrote into the settings file
+(so that an FMU needs neither :mod:`controller_fmu.interface` nor the code of
+other kinds), builds its core at ``exit_initialization_mode`` from the parameters the importer
 set, and in ``do_step`` executes the sample instants that fall in the step.
 
 Sampled-data semantics (FMI 2.0 cannot declare a sample time):
@@ -31,6 +34,8 @@ from pathlib import Path
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
+
+from controller_fmu.variables import Var
 
 SETTINGS_FILE = "hyperstable_fmu.json"
 
@@ -96,9 +101,8 @@ class Runtime:
     FAST_INPUTS: tuple = ()
     FAST_OUTPUTS: tuple = ()
 
-    #: subclasses: build the interface table from the settings
-    def table(self, settings: dict) -> list:  # pragma: no cover
-        raise NotImplementedError
+    def setup(self, settings: dict) -> None:
+        """Subclasses: read what the kind needs from the settings (before registration)."""
 
     def __init__(self, slave):
         self.slave = slave
@@ -107,7 +111,8 @@ class Runtime:
         slave.description = self.settings.get("description")
         self.initialized = False
         self._svs: dict = {}        # name -> (interface Var, registered pythonfmu variable)
-        self.vars = self.table(self.settings)
+        self.setup(self.settings)
+        self.vars = [Var(**v) for v in self.settings["variables"]]
         sizes: dict[str, int] = {}
         for var in self.vars:
             sizes[var.key] = max(sizes.get(var.key, 1), var.channel + 1)

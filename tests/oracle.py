@@ -30,11 +30,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .config import ControllerConfig
-from .gains import adapt_gains, control_law, spr_gain
-from .network import forward, init_params, output_range, train
-from .rls import bound_covariance, project, rls_correct
-from .state import checked_state, checked_values
+from controller_fmu.core.config import ControllerConfig
+from controller_fmu.core.gains import adapt_gains, control_law, spr_gain
+from controller_fmu.core.network import forward, init_params, output_range, train
+from controller_fmu.core.rls import bound_covariance, project, rls_correct
+from controller_fmu.core.state import checked_state, checked_values
 
 __all__ = ["ReferenceController"]
 
@@ -207,7 +207,7 @@ class ReferenceController:
             phi_a, e_a = phi, e
         K_new = adapt_gains(K, phi_a, e_a, np.sign(b_hat), self._lam, c.leakage,
                             c.dead_zone, c.k_max, c.normalize, c.sign_projection,
-                            (c.k3_min, c.k3_max), b_hat, c.k_scale if c.k_scale < 1e9 else np.inf) if self.adapt else K
+                            (c.k3_min, c.k3_max), b_hat, c.k_scale) if self.adapt else K
         # 8. control law (eqs. 8-10), limited to [u_min, u_max]
         u = control_law(kp, e_c, K_new, phi)
         if c.anti_windup and self.adapt:

@@ -1,0 +1,88 @@
+"""The runtime of the controller FMU (python backend)."""
+from __future__ import annotations
+
+from pythonfmu.enums import Fmi2Status
+
+from controller_fmu.core import ControllerConfig, HyperstableController
+from controller_fmu.core.config import BOOL_FIELDS, OUTPUT_KINDS, PER_CHANNEL_FIELDS
+
+from .runtime import Runtime, SampleClock
+
+__all__ = ["ControllerRuntime"]
+
+_OUTPUT_NAMES = dict(enumerate(OUTPUT_KINDS))
+
+
+class ControllerRuntime(Runtime):
+    """The hyperstable controller: ``r``, ``y``, ``adapt`` in; ``u`` and diagnostics out."""
+
+    FAST_INPUTS, FAST_OUTPUTS = ("r", "y"), ("u",)
+
+    def setup(self, settings):
+        self.base_config = ControllerConfig.from_dict(settings["config"])
+        self.core = None
+
+    def output_getter(self, var):
+        # outputs read the core's own values (start values until it exists): no copies per step
+        start, key, i = var.start, var.key, var.channel
+        return lambda: start if self.core is None else self.core.value(key, i)
+
+    def exit_initialization_mode(self):
+        Ts = self.check_Ts()
+        if Ts is None:
+            return Fmi2Status.error
+        values = {}
+        for key in self.base_config.to_dict():
+            if key == "n":
+                continue
+            if key in PER_CHANNEL_FIELDS:
+                values[key] = self.per_channel(key, int if key == "sign_b" else float)
+            elif key == "output":
+                code = self.scalar("output", int)
+                if code not in _OUTPUT_NAMES:
+                    self.log(f"output = {code!r} is out of range; allowed: 0 (bipolar), 1 (sigmoid), "
+                             f"2 (linear)", Fmi2Status.error)
+                    return Fmi2Status.error
+                values[key] = _OUTPUT_NAMES[int(code)]
+            elif key in BOOL_FIELDS:
+                values[key] = bool(self.scalar(key))
+            else:
+                default = getattr(self.base_config, key)
+                values[key] = self.scalar(key, type(default))
+        try:
+            config = ControllerConfig(n=self.base_config.n, **values)
+        except ValueError as exc:
+            self.log(f"invalid parameter: {exc}", Fmi2Status.error)
+            return Fmi2Status.error
+        self.core = HyperstableController(config)
+        self.clock = SampleClock(Ts)
+        self.clock.t0 = self.t0
+        self.initialized = True
+        return Fmi2Status.ok
+
+    def do_step(self, t: float, h: float) -> bool:
+        if not self.initialized:
+            return not self.not_ready()
+        clock = self.clock
+        count, next_k = clock.instants(t, h)
+        if not clock.warned:
+            self.warn_step(h)
+        if count:
+            core, v = self.core, self.v
+            core.adapt = v["adapt"][0] != 0.0
+            r, y = v["r"], v["y"]
+            try:
+                for _ in range(count):
+                    core.step_values(r, y)
+            except ValueError as exc:
+                self.log(f"doStep at t = {t!r}: input {exc}; step discarded, state unchanged",
+                         Fmi2Status.discard)
+                return False
+        self.clock.next_k = next_k
+        return True
+
+    def model_state(self):
+        return self.core.get_state()
+
+    def load_model_state(self, state) -> None:
+        self.core.set_state(state)

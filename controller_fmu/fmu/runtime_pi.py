@@ -1,0 +1,68 @@
+"""The runtime of the discrete PI baseline FMU (python backend)."""
+from __future__ import annotations
+
+import numpy as np
+from pythonfmu.enums import Fmi2Status
+
+from controller_fmu.core.pi import DiscretePI
+
+from .runtime import Runtime, SampleClock
+
+__all__ = ["PIRuntime"]
+
+
+class PIRuntime(Runtime):
+    """The discrete PI baseline (:class:`~controller_fmu.core.pi.DiscretePI`) with the
+    controller's interface, for comparisons."""
+
+    FAST_INPUTS, FAST_OUTPUTS = ("r", "y"), ("u",)
+
+    def setup(self, settings):
+        self.n = settings["n"]
+
+    def exit_initialization_mode(self):
+        Ts = self.check_Ts()
+        if Ts is None:
+            return Fmi2Status.error
+        for key in ("kp", "ki", "u_min", "u_max"):
+            bad = ~np.isfinite(np.array(self.v[key]))
+            if bad.any():
+                i = int(np.flatnonzero(bad)[0])
+                self.log(f"{key}[{i + 1}] = {float(self.v[key][i])!r} is out of range; allowed: finite values",
+                         Fmi2Status.error)
+                return Fmi2Status.error
+        low = np.array(self.v["u_min"]) >= np.array(self.v["u_max"])
+        if low.any():
+            i = int(np.flatnonzero(low)[0])
+            self.log(f"u_min[{i + 1}] = {float(self.v['u_min'][i])!r} must be below u_max[{i + 1}]",
+                     Fmi2Status.error)
+            return Fmi2Status.error
+        self.core = DiscretePI(self.v["kp"], self.v["ki"], self.v["u_min"], self.v["u_max"])
+        self.clock = SampleClock(Ts)
+        self.clock.t0 = self.t0
+        self.initialized = True
+        return Fmi2Status.ok
+
+    def do_step(self, t: float, h: float) -> bool:
+        if self.not_ready():
+            return False
+        count, next_k = self.clock.instants(t, h)
+        self.warn_step(h)
+        if count:
+            try:
+                for _ in range(count):
+                    u = self.core.step(self.v["r"], self.v["y"])
+            except ValueError as exc:
+                self.log(f"doStep at t = {t!r}: input {exc}; step discarded, state unchanged",
+                         Fmi2Status.discard)
+                return False
+            self.v["u"][:] = u.tolist()
+            self.v["e"][:] = self.core.e.tolist()
+        self.clock.next_k = next_k
+        return True
+
+    def model_state(self):
+        return self.core.integral.tolist()
+
+    def load_model_state(self, state) -> None:
+        self.core.integral = np.array(state, dtype=float)

@@ -1,0 +1,76 @@
+"""The runtime of the plant FMUs (python backend): any plant of the registry."""
+from __future__ import annotations
+
+from dataclasses import fields
+
+import numpy as np
+from pythonfmu.enums import Fmi2Status
+
+import plants
+from plants.base import PlantError
+
+from .runtime import Runtime, SampleClock
+
+__all__ = ["PlantRuntime"]
+
+
+class PlantRuntime(Runtime):
+    """Any registered plant: ``u`` in, ``y`` out, its parameters."""
+
+    FAST_INPUTS, FAST_OUTPUTS = ("u",), ("y",)
+
+    def setup(self, settings):
+        self.plant_cls = plants.get(settings["plant"])
+        self.params = self.plant_cls.Params(**settings.get("params", {}))
+
+    def exit_initialization_mode(self):
+        Ts = self.check_Ts()
+        if Ts is None:
+            return Fmi2Status.error
+        values = {f.name: self.scalar(f.name) for f in fields(self.params)}
+        try:
+            self.plant = self.plant_cls(**values)
+        except ValueError as exc:
+            self.log(f"invalid parameter: {exc}", Fmi2Status.error)
+            return Fmi2Status.error
+        self.clock = SampleClock(Ts, right_closed=True)
+        self.clock.t0 = self.t0
+        self.initialized = True
+        self.v["y"][:] = self.plant.y.tolist()
+        return Fmi2Status.ok
+
+    def do_step(self, t: float, h: float) -> bool:
+        if self.not_ready():
+            return False
+        plant, u = self.plant, np.array(self.v["u"])
+        if not np.isfinite(u).all():
+            i = int(np.flatnonzero(~np.isfinite(u))[0])
+            self.log(f"doStep at t = {t!r}: input u[{i + 1}] = {float(u[i])!r} is not finite; allowed: finite "
+                     f"values; step discarded, state unchanged", Fmi2Status.discard)
+            return False
+        if plant.discrete:
+            count, next_k = self.clock.instants(t, h)
+            if not self.clock.warned:
+                self.warn_step(h)
+        # one plant step is atomic (it raises before it changes anything); several need a snapshot
+        before = plant.get_state() if plant.discrete and count > 1 else None
+        try:
+            if plant.discrete:
+                for _ in range(count):
+                    plant.step(u)
+                self.clock.next_k = next_k
+            else:
+                plant.step(u, h)
+        except PlantError as exc:
+            if before is not None:
+                plant.set_state(before)
+            self.log(f"doStep at t = {t!r}: {exc}", Fmi2Status.error)
+            return False
+        self.v["y"][:] = plant.y.tolist()
+        return True
+
+    def model_state(self):
+        return self.plant.get_state()
+
+    def load_model_state(self, state) -> None:
+        self.plant.set_state(state)
