@@ -13,27 +13,13 @@ import math
 from dataclasses import fields
 
 import plants
-from controller_fmu.core import HyperstableController
+from controller_fmu.core import DIAGNOSTICS, HyperstableController
 from controller_fmu.core.config import BOOL_FIELDS, OUTPUT_CODES, PER_CHANNEL_FIELDS, ControllerConfig
 from controller_fmu.variables import Var
 
 __all__ = ["Var", "controller_interface", "plant_interface", "pi_interface", "passthrough_interface",
            "reference_interface",
-           "DIAGNOSTICS", "OUTPUT_CODES", "config_parameters", "table_for", "markdown_table"]
-
-#: Diagnostic outputs of the controller: name, type, description.
-DIAGNOSTICS = (
-    ("e", "Real", "tracking error r - y (eq. 7)"),
-    ("a_hat", "Real", "RLS estimate of a (eq. 41)"),
-    ("b_hat", "Real", "RLS estimate of b (eq. 41)"),
-    ("f0_hat", "Real", "network estimate of the next modelling error (eq. 26)"),
-    ("kp", "Real", "proportional gain from the SPR condition (eq. 17)"),
-    ("k1", "Real", "adaptive gain on r(t) (eq. 18)"),
-    ("k2", "Real", "adaptive gain on r(t-1) (eq. 19)"),
-    ("k3", "Real", "adaptive gain on du(t-1) (eq. 20)"),
-    ("k4", "Real", "adaptive gain on f0_hat (eq. 21)"),
-    ("spr_ok", "Boolean", "the SPR condition 1 + b_hat kp > |a_hat| holds"),
-)
+           "config_parameters", "table_for", "markdown_table"]
 
 
 def _chan(name: str, n: int):

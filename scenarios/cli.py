@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from .loop import ResultTable
+from .plots import plot_overlay
 from .runner import VARIANTS, run_scenario, write_outputs
 from .spec import SCENARIO_DIR, find, names
 
@@ -114,7 +115,6 @@ def _worst(run) -> float:
 def _compare(args) -> int:
     if args.all:
         return _compare_all(args)
-    from .plots import plot_overlay
     sc = _scenario(args)
     out = Path(args.out or Path("out") / f"compare-{sc.name}")
     seeds = args.seeds or 1

@@ -5,6 +5,7 @@ import json
 
 import numpy as np
 
+import plants
 from controller_fmu.core import PRESETS, ControllerConfig, HyperstableController
 
 from .loop import run_loop
@@ -27,8 +28,6 @@ def add_parser(sub) -> None:
 
 def evaluate(preset: str, samples: int, seed: int, first: int) -> dict:
     """One run of the paper loop; its per-channel metrics over ``[first, samples)``."""
-    import plants
-
     ctrl = HyperstableController(ControllerConfig.preset(preset, 2, seed=seed))
     res = run_loop(ctrl, plants.create("paper"), paper_reference(samples))
     out = {"preset": preset, "seed": seed, "samples": samples, "window": [first, samples],

@@ -11,12 +11,12 @@ from pathlib import Path
 
 import numpy as np
 
+from controller_fmu.core import DIAGNOSTIC_NAMES
 from plants.base import PlantError
 
 __all__ = ["ResultTable", "run_loop", "DIAGNOSTIC_NAMES"]
 
 #: Diagnostic signals per channel, in the order of the result columns.
-DIAGNOSTIC_NAMES = ("e", "a_hat", "b_hat", "f0_hat", "kp", "k1", "k2", "k3", "k4", "spr_ok")
 
 
 class ResultTable:

@@ -2,7 +2,7 @@
 
 No causal controller can react to a change of ``r`` before the next sample, so
 ``e(t) = r(t) - r(t-1)`` is the floor of tracking; ``rms(e) / rms(r(t) - r(t-1))``
-over a window is 1.0 at that limit (ALGORITHM.md, "Signals and timing").
+over a window is 1.0 at that limit (``docs/algorithm.md``, "Signals and timing").
 """
 from __future__ import annotations
 

@@ -4,6 +4,9 @@ Each generator is a pure function of its settings (random ones of their seed).
 """
 from __future__ import annotations
 
+import csv
+from pathlib import Path
+
 import numpy as np
 
 __all__ = ["square", "paper_reference", "constant", "step", "sine", "random_steps", "from_csv"]
@@ -17,7 +20,7 @@ def square(samples: int, high: float, low: float, period: int, start_high: bool 
 
 
 def paper_reference(samples: int) -> np.ndarray:
-    """The ``paper`` scenario's reference (ALGORITHM.md, section 5).
+    """The ``paper`` scenario's reference (``docs/algorithm.md``, "The paper's experiment").
 
     ``r1`` alternates 1.0 / 0.5 every 100 samples, ``r2`` 0.8 / 0.4 every 150.
     """
@@ -49,8 +52,6 @@ def random_steps(samples: int, low: float, high: float, hold: int, seed: int) ->
 
 def from_csv(path, column: str, samples: int) -> np.ndarray:
     """Column ``column`` of a CSV file with a header row; the last value is held past its end."""
-    import csv
-    from pathlib import Path
     with Path(path).open(newline="") as fh:
         rows = list(csv.reader(fh))
     header = rows[0]

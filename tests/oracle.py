@@ -1,30 +1,17 @@
-"""The controller written as the plain composition of the pure functions.
+"""A test oracle: the controller written as the plain composition of the pure functions.
 
 :class:`ReferenceController` is the readable statement of one sample; the
 production :class:`~controller_fmu.core.controller.HyperstableController` is an
 optimised equivalent (fused, allocation-free updates), and the tests check the
 two against each other over long random runs.
 
-One call of :meth:`ReferenceController.step` is one sample of ALGORITHM.md,
+One call of :meth:`ReferenceController.step` is one sample of ``docs/algorithm.md``,
 in its order: RLS estimate of ``a, b`` (1), projection (2), network training (3),
 network prediction (4), tracking error (5), SPR proportional gain (6), adaptive
 gains (7) and the limited control law (8).
 
-Decisions not covered by ALGORITHM.md:
-
-* **Start-up.** Before the first sample nothing is known of the past: the plant
-  is taken as at rest, ``y(-1) = y(-2) = .. = y(0)``, ``u(-1) = u(-2) = .. = 0`` and
-  ``r(-1) = r(0)``.  Steps 1 and 3 need a previous sample and are skipped at
-  ``t = 0`` (there is no prediction ``f0hat(0)`` to correct and no ``I(-1)``).
-* **Anti-windup** is conditional integration: on a channel whose unlimited
-  ``u`` would leave ``[u_min, u_max]`` the gain step of that sample is undone and
-  ``u`` recomputed with the previous gains before it is limited.  The RLS keeps
-  running on the applied (limited) ``u``, which is what the plant saw.
-* **Network output where used** (RLS error, training target, control law) is
-  clipped to ``[-f_max, f_max]``, which only matters for the ``linear`` unit.
-* **The adapt switch** freezes the RLS, the network training and the gains; the
-  network still predicts and the histories still advance, so adaptation can be
-  switched on again at any sample without a bump.
+It implements the decisions of ``docs/algorithm.md`` (D1-D16) in the most direct
+way the pure functions allow.
 """
 from __future__ import annotations
 

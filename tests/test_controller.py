@@ -1,4 +1,4 @@
-"""The controller: one sample in ALGORITHM.md order, bad input, state, determinism."""
+"""The controller: one sample in docs/algorithm.md order, bad input, state, determinism."""
 import json
 import subprocess
 import sys
@@ -17,7 +17,7 @@ from scenarios import paper_reference
 
 
 def test_second_sample_follows_the_algorithm_in_order():
-    """Recompute sample t = 1 from the pure functions, in ALGORITHM.md order."""
+    """Recompute sample t = 1 from the pure functions, in docs/algorithm.md order."""
     cfg = ControllerConfig.default(2, seed=5)
     c = HyperstableController(cfg)
     r0, y0, r1, y1 = np.array([1.0, 0.8]), np.array([0.1, -0.2]), np.array([1.0, 0.4]), np.array([0.3, 0.1])

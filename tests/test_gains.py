@@ -1,4 +1,4 @@
-"""Proportional gain, adaptive gains and control law (ALGORITHM.md steps 5-8)."""
+"""Proportional gain, adaptive gains and control law (docs/algorithm.md steps 5-8)."""
 import numpy as np
 
 from controller_fmu.core.gains import adapt_gains, control_law, spr_gain

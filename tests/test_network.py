@@ -1,4 +1,4 @@
-"""The back-propagation network (ALGORITHM.md steps 3-4, eqs. 29-38)."""
+"""The back-propagation network (docs/algorithm.md steps 3-4, eqs. 29-38)."""
 import math
 
 import numpy as np

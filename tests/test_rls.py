@@ -1,4 +1,4 @@
-"""RLS (ALGORITHM.md steps 1-2): hand-computed values and a least-squares cross-check."""
+"""RLS (docs/algorithm.md steps 1-2): hand-computed values and a least-squares cross-check."""
 import numpy as np
 
 from controller_fmu.core.rls import (RLSEstimator, bound_covariance, project, rls_correct,

@@ -1,6 +1,6 @@
 """Every setting of the hyperstable controller, validated at construction.
 
-The settings follow ``ALGORITHM.md`` (the project's reading of the paper).  Two
+The settings follow ``docs/algorithm.md`` (the project's account of the algorithm).  Two
 presets make the choice of safeguards visible:
 
 ``ControllerConfig.paper(n)``
@@ -30,55 +30,17 @@ presets make the choice of safeguards visible:
     plants; plants with more than one sample of input delay are outside the
     model (``d = 1``) and end in a limit cycle at the output limits.
 
-Decisions not covered by ``ALGORITHM.md`` (documented here once):
-
-* ``kp_min``/``kp_max`` bound the proportional gain *in the control direction*:
-  ``sign(b_hat) * kp`` is clipped to ``[kp_min, kp_max]``, so the same bounds serve
-  plants with ``sign_b = -1``.
-* ``pole_max`` keeps the proportional gain stabilising: ``|a_hat - b_hat kp| <= pole_max``
-  (the pole of ``y(t+1) = a y(t) + b u(t)`` under ``u = kp e``).  With ``delta = 1`` and
-  ``a_hat >= 0`` that pole is 0 and nothing changes; for ``a_hat < -1/2`` the SPR
-  formula alone would place it at ``2 a_hat``, outside the unit circle (see
-  :func:`~controller_fmu.core.gains.spr_gain`).
-* ``normalize`` divides each adaptive step by ``m^2 = 1 + phi'phi`` (Ioannou & Sun,
-  section 4.3); the paper's law is the unnormalised one (``normalize = False``).
-* ``sign_projection`` keeps ``sign(b) k1 >= 0`` and ``sign(b) k4 <= 0``, the signs of
-  the ideal gains ``1/b`` and ``-1/b`` (see :func:`~controller_fmu.core.gains.adapt_gains`).
-* ``k3_min``/``k3_max`` keep the gain on ``du(t-1)`` where the control law's own
-  recursion in ``u`` is stable (default ``[-0.25, 0.5]``, half of ``(-0.5, 1)``).
-* ``k_scale`` bounds ``|k1|, |k4| <= k_scale / |b_hat|``, around their ideal values
-  ``1/b`` and ``-1/b`` (see :func:`~controller_fmu.core.gains.adapt_gains`).
-* ``causal_adaptation`` (a deliberate departure from step 7, the literal law stays as
-  ``causal_adaptation = False``, the paper preset): the paper derives eqs. 18-21 from
-  an error equation that puts ``u(t)`` into ``y(t)`` (eqs. 6, 11, 13); in the causal
-  loop the gains of sample ``t-1`` set ``u(t-1)``, which shows in ``y(t)``.  So each
-  gain step pairs the regressor ``phi(t-1) = [r(t-1), r(t-2), du(t-2), f0hat(t)]``
-  with ``eps(t) = r(t-1) - y(t)``, the error those gains could have changed: the
-  causal gradient law.  The literal pairing ``phi(t) e(t)`` also adapts on the
-  one-step error ``r(t) - r(t-1)``, which no gain can affect, at every reference
-  step.  Measured (5 seeds, worst channel, ratio to the floor): Narendra 1.66 ->
-  1.42, switching 1.13 -> 1.07, a second-order oscillatory plant 1.31 -> 1.17, the
-  paper plant 1.09 -> 1.12.
-* ``input_delay = d > 1`` (the paper assumes ``d = 1``): the model is
-  ``y(t) = a y(t-1) + b u(t-d) + f0``, the RLS regressor ``[y(t-1), u(t-d)]``, the
-  network predicts ``f0(t+d)`` and learns on ``I(t-d)``, the proportional term acts on
-  ``r(t) - y(t+d-1)`` with ``y(t+d-1)`` predicted from the model and the inputs
-  already applied (a Smith-predictor reading), and the causal gain step pairs
-  ``phi(t-d)`` with ``r(t-d) - y(t)``.  With ``d = 1`` all of this is the algorithm
-  as above.
-* ``k_max`` bounds every adaptive gain ``|k1..k4| <= k_max`` (parameter projection
-  of the gains, Ioannou & Sun section 8.5); leakage alone does not bound them.
-* ``input_max`` is the range the controller accepts for ``r`` and ``y``; values
-  beyond it (and NaN/inf) are refused with ``ValueError`` rather than fed to the
-  estimator, where they would overflow.
-* ``hs_pole`` realises the optional filter ``Hs`` of eq. 44 as the first-order
-  low-pass ``Hs(z) = (1 - c) / (1 - c z^-1)``, so ``Hs(1) = 1``; ``c = 0`` is ``Hs = 1``.
+Each setting beyond the paper's is a design decision of ``docs/algorithm.md``
+(the section "Design decisions", D1-D16), where the failure it prevents is stated
+once.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
+
+import numpy as np
 
 __all__ = ["ControllerConfig", "PER_CHANNEL_FIELDS", "OUTPUT_KINDS", "OUTPUT_CODES", "BOOL_FIELDS", "PRESETS"]
 
@@ -191,7 +153,7 @@ class ControllerConfig:
 
     References
     ----------
-    .. [1] ALGORITHM.md of this project (the reading of the paper).
+    .. [1] ``docs/algorithm.md`` of this project.
     .. [2] P. A. Ioannou, J. Sun, *Robust Adaptive Control*, Prentice Hall, 1996.
     """
 
@@ -313,8 +275,7 @@ class ControllerConfig:
     def _coerce(label: str, value: Any, kind: type, meta: Any) -> Any:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             try:
-                import numpy as _np  # numpy scalars are welcome
-                if isinstance(value, _np.generic) and not isinstance(value, _np.bool_):
+                if isinstance(value, np.generic) and not isinstance(value, np.bool_):  # numpy scalars are welcome
                     value = value.item()
                 else:
                     raise TypeError

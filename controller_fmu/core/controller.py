@@ -1,12 +1,14 @@
 """The hyperstable neural-network adaptive decoupling controller (optimised step).
 
-One call of :meth:`HyperstableController.step` is one sample of ALGORITHM.md,
+One call of :meth:`HyperstableController.step` is one sample of ``docs/algorithm.md``,
 in its order: RLS estimate of ``a, b`` (1), projection (2), network training (3),
 network prediction (4), tracking error (5), SPR proportional gain (6), adaptive
-gains (7) and the limited control law (8).  The maths is that of the pure
-functions in :mod:`.rls`, :mod:`.network` and :mod:`.gains`, composed plainly in
-:class:`~controller_fmu.core.reference.ReferenceController`; this class computes
-the same numbers (to rounding), measured with ``hyperstable bench``:
+gains (7) and the limited control law (8).  Each step is a kernel
+of :mod:`._kernels` (or of :mod:`.halfnet` for the network) named after the pure
+function of :mod:`.rls`, :mod:`.network` or :mod:`.gains` whose numbers it computes;
+the tests check each kernel against its function and the whole step against their
+plain composition (``tests/oracle.py``).  What makes it fast, measured with
+``hyperstable bench``:
 
 * **Per-channel arithmetic in Python floats.**  Each channel's RLS is a 2x2
   update of a dozen multiplications; a numpy call costs about 0.5 us whatever
@@ -24,25 +26,8 @@ the same numbers (to rounding), measured with ``hyperstable bench``:
 * **All bounds on a gain** (``k_max``, the ``k3`` range, the sign projection of
   ``k1``/``k4``) are one pair of limits per gain and channel.
 
-Decisions not covered by ALGORITHM.md:
-
-* **Start-up.** Before the first sample nothing is known of the past: the plant
-  is taken as at rest, ``y(-1) = y(-2) = .. = y(0)``, ``u(-1) = u(-2) = .. = 0`` and
-  ``r(-1) = r(0)``.  Steps 1 and 3 need a previous sample and are skipped at
-  ``t = 0`` (there is no prediction ``f0hat(0)`` to correct and no ``I(-1)``).
-* **Anti-windup** is conditional integration: on a channel whose unlimited
-  ``u`` would leave ``[u_min, u_max]`` the adaptive step of that sample is undone
-  (the leakage kept) and ``u`` recomputed before it is limited.  The RLS keeps
-  running on the applied (limited) ``u``, which is what the plant saw.
-* **Network output where used** (RLS error, training target, control law) is
-  clipped to ``[-f_max, f_max]``, which only matters for the ``linear`` unit.
-* **The adapt switch** freezes the RLS, the network training and the gains; the
-  network still predicts and the histories still advance, so adaptation can be
-  switched on again at any sample without a bump.
-* **Causal adaptation** (``causal_adaptation``, default on; the paper preset keeps
-  the literal law): see :class:`~controller_fmu.core.config.ControllerConfig`.
-* **Bad input** (wrong length, NaN, inf, beyond ``input_max``) raises
-  ``ValueError`` before anything changes.
+The decisions the step implements (start-up, anti-windup, the adapt switch, causal
+adaptation, bad input: D1-D16) are listed once, in ``docs/algorithm.md``.
 """
 from __future__ import annotations
 
@@ -57,9 +42,26 @@ from ._kernels import GainChannel, GainLaw, RLSSettings, SPRSettings, adapt_gain
 from .network import init_params, output_range
 from .state import checked_state, checked_values, in_range
 
-__all__ = ["HyperstableController", "STATE_VERSION"]
+__all__ = ["HyperstableController", "STATE_VERSION", "DIAGNOSTICS", "DIAGNOSTIC_NAMES"]
 
 STATE_VERSION = 2
+
+#: The diagnostics of a sample (what :meth:`HyperstableController.value` and
+#: :meth:`~HyperstableController.diagnostics` give): name, FMI type, description.
+#: The FMU outputs and the recorded result columns are these.
+DIAGNOSTICS = (
+    ("e", "Real", "tracking error r - y (eq. 7)"),
+    ("a_hat", "Real", "RLS estimate of a (eq. 41)"),
+    ("b_hat", "Real", "RLS estimate of b (eq. 41)"),
+    ("f0_hat", "Real", "network estimate of the next modelling error (eq. 26)"),
+    ("kp", "Real", "proportional gain from the SPR condition (eq. 17)"),
+    ("k1", "Real", "adaptive gain on r(t) (eq. 18)"),
+    ("k2", "Real", "adaptive gain on r(t-1) (eq. 19)"),
+    ("k3", "Real", "adaptive gain on du(t-1) (eq. 20)"),
+    ("k4", "Real", "adaptive gain on f0_hat (eq. 21)"),
+    ("spr_ok", "Boolean", "the SPR condition 1 + b_hat kp > |a_hat| holds"),
+)
+DIAGNOSTIC_NAMES = tuple(name for name, _, _ in DIAGNOSTICS)
 
 
 #: per-channel values (lists of n floats)
@@ -71,7 +73,7 @@ _ROW_KEYS = {"uh": lambda c: max(2, c.input_delay), "rh": lambda c: c.input_dela
 
 
 class HyperstableController(HalfWeightNetwork):
-    """The controller of the paper, per ALGORITHM.md.
+    """The controller of the paper, as ``docs/algorithm.md`` describes it.
 
     Parameters
     ----------
@@ -92,7 +94,7 @@ class HyperstableController(HalfWeightNetwork):
 
     References
     ----------
-    .. [1] ALGORITHM.md of this project.
+    .. [1] ``docs/algorithm.md`` of this project.
     """
 
     def __init__(self, config: ControllerConfig | None = None):

@@ -7,7 +7,7 @@ their regressors as ``phi`` of shape ``(4, n)``:
 
 References
 ----------
-.. [1] The paper, eqs. 7-10 and 16-22; ALGORITHM.md steps 5-8.
+.. [1] The paper, eqs. 7-10 and 16-22; ``docs/algorithm.md`` steps 5-8.
 .. [2] P. A. Ioannou, J. Sun, *Robust Adaptive Control*, 1996, section 8.5
    (leakage, dead zone, projection).
 """

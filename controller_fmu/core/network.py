@@ -11,7 +11,7 @@ Parameters are a tuple ``(W1, b1, W2, b2)``: ``W1`` shape ``(m, L)`` (``W_jp``),
 
 References
 ----------
-.. [1] The paper, eqs. 26-38; ALGORITHM.md, "The network".
+.. [1] The paper, eqs. 26-38; ``docs/algorithm.md``, "The network".
 .. [2] D. E. Rumelhart, G. E. Hinton, R. J. Williams, "Learning representations
    by back-propagating errors", *Nature* 323, 1986.
 """

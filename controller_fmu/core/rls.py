@@ -6,7 +6,7 @@ A single channel (shapes ``(2,)``, ``(2, 2)``, ``(2,)``) works as well.
 
 References
 ----------
-.. [1] The paper, eqs. 39-44; ALGORITHM.md step 1 (eq. 42's ``1 + x'Px`` is a
+.. [1] The paper, eqs. 39-44; ``docs/algorithm.md`` step 1 (eq. 42's ``1 + x'Px`` is a
    misprint for ``lam + x'Px``).
 .. [2] L. Ljung, T. Soderstrom, *Theory and Practice of Recursive
    Identification*, MIT Press, 1983, ch. 2.
@@ -109,7 +109,7 @@ def bound_covariance(P: np.ndarray, p_max: float, p0: float) -> np.ndarray:
 
 def project(theta: np.ndarray, a_max: float, b_min: float, b_max: float,
             sign_b: np.ndarray) -> np.ndarray:
-    """Project the estimates into the admissible set (ALGORITHM.md step 2).
+    """Project the estimates into the admissible set (``docs/algorithm.md`` step 2).
 
     ``a_hat`` into ``[-a_max, a_max]``; ``b_hat`` into ``[b_min, b_max]`` on the side
     of the known control direction: ``b_min <= sign_b * b_hat <= b_max``.  This

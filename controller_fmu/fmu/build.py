@@ -190,6 +190,8 @@ def _complete_xml(root: Element, slave, settings: dict) -> bytes:
         var = table[sv.get("name")]
         if var.unit:
             sv[0].set("unit", var.unit)
+        if sv[0].get("start") in ("inf", "-inf"):      # xs:double spells infinity INF
+            sv[0].set("start", sv[0].get("start").upper())
     outputs = root.find("ModelStructure/Outputs")
     if outputs is not None:
         for u in outputs:

@@ -17,6 +17,8 @@ import os
 import site
 import sys
 
+from pythonfmu.variables import Boolean, Integer, Real
+
 OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
 PENDING = 16
 _SITE_DONE = False
@@ -102,7 +104,6 @@ class Instance:
         self._do_step = getattr(runtime, "step", None) or self.slave.do_step
 
     def _tables(self) -> None:
-        from pythonfmu.variables import Boolean, Integer, Real
         n = len(self.slave.vars)
         self.getters = {"Real": [None] * n, "Integer": [None] * n, "Boolean": [None] * n}
         self.setters = {"Real": [None] * n, "Integer": [None] * n, "Boolean": [None] * n}
