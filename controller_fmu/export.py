@@ -1,13 +1,17 @@
 """``hyperstable export`` and the export API: controller, plant and PI baseline FMUs."""
 from __future__ import annotations
 
-from dataclasses import asdict
 import sys
+import zipfile
+from dataclasses import asdict, fields
 from pathlib import Path
+from xml.etree import ElementTree
 
 import plants
 from controller_fmu.core import PRESETS, ControllerConfig
+from controller_fmu.assignments import parse_assignments
 from controller_fmu.fmu.build import build_fmu
+from controller_fmu.interface import table_for
 
 __all__ = ["export_controller", "export_plant", "export_pi", "controller_settings", "plant_settings",
            "pi_settings", "plant_identifier", "add_parser"]
@@ -29,6 +33,10 @@ def plant_settings(plant: str, Ts: float = 1.0, params: dict | None = None) -> d
     """Export settings of a plant FMU (validated)."""
     cls = plants.get(plant)
     _check_Ts(Ts)
+    known = [f.name for f in fields(cls.Params)]
+    unknown = sorted(set(params or {}) - set(known))
+    if unknown:
+        raise ValueError(f"plant {plant}: unknown parameter(s) {', '.join(unknown)}; allowed: {', '.join(known)}")
     p = cls(**(params or {})).params    # validates the parameters
     doc = (sys.modules[cls.__module__].__doc__ or plant).strip().splitlines()[0]
     return {"plant": plant, "params": asdict(p), "Ts": float(Ts), "description": doc}
@@ -104,6 +112,9 @@ def add_parser(sub):
     c.add_argument("--name", default=DEFAULT_CONTROLLER_NAME, help="model identifier / file name")
     c.add_argument("--Ts", type=float, default=1.0, help="sample period in seconds (default 1)")
     c.add_argument("--out", default=".", help="output folder")
+    c.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="start value of a controller setting, e.g. --set eta=0.1 --set lam1=[0.4,0.5] (repeatable)")
+    c.add_argument("--force", action="store_true", help="replace an existing FMU even of another interface")
     c.set_defaults(execute=_export_controller)
     pl = what.add_parser("plant", help="a plant of the registry")
     pl.add_argument("plant", nargs="?", help="plant name (see --list)")
@@ -111,6 +122,9 @@ def add_parser(sub):
     pl.add_argument("--name", default=None, help="model identifier / file name")
     pl.add_argument("--Ts", type=float, default=1.0, help="sample period in seconds (default 1)")
     pl.add_argument("--out", default=".", help="output folder")
+    pl.add_argument("--set", action="append", metavar="NAME=VALUE",
+                    help="start value of a plant parameter, e.g. --set b1=0.4 (repeatable)")
+    pl.add_argument("--force", action="store_true", help="replace an existing FMU even of another interface")
     pl.set_defaults(execute=_export_plant)
     p.set_defaults(execute=lambda args: p.print_help() or 0)
     return what
@@ -119,8 +133,10 @@ def add_parser(sub):
 def _export_controller(args) -> int:
     if not 1 <= args.channels <= 64:
         raise ValueError(f"--channels = {args.channels}: allowed: 1 .. 64")
-    path = export_controller(args.out, args.channels, args.preset, args.name, args.Ts)
-    print(path)
+    settings = controller_settings(args.channels, args.preset, args.Ts, parse_assignments(args.set))
+    target = Path(args.out) / f"{args.name}.fmu"
+    check_overwrite(target, table_for(dict(settings, kind="controller")), args.force)
+    print(export_controller(args.out, args.channels, args.preset, args.name, args.Ts, parse_assignments(args.set)))
     return 0
 
 
@@ -130,5 +146,30 @@ def _export_plant(args) -> int:
             doc = (plants.get(name).__doc__ or "").strip().splitlines()[0]
             print(f"{name:14s} {doc}")
         return 0 if args.list else 2
-    print(export_plant(args.plant, args.out, args.name, args.Ts))
+    params = parse_assignments(args.set)
+    settings = plant_settings(args.plant, args.Ts, params)
+    name = args.name or plant_identifier(args.plant)
+    check_overwrite(Path(args.out) / f"{name}.fmu", table_for(dict(settings, kind="plant")), args.force)
+    print(export_plant(args.plant, args.out, name, args.Ts, params))
     return 0
+
+
+def check_overwrite(target: Path, table: list, force: bool) -> None:
+    """Refuse to replace ``target`` by an FMU of another interface unless ``force``.
+
+    Re-exporting an FMU with the same variables (names and types, in order) replaces
+    it silently; a different interface (another channel count, another plant) would
+    break whatever is wired to the file, so it needs ``--force``.
+    """
+    if force or not target.exists():
+        return
+    try:
+        with zipfile.ZipFile(target) as z:
+            root = ElementTree.fromstring(z.read("modelDescription.xml"))
+        old = [(sv.get("name"), sv[0].tag) for sv in root.find("ModelVariables")]
+    except (OSError, KeyError, zipfile.BadZipFile, ElementTree.ParseError, IndexError, TypeError):
+        old = None
+    if old != [(v.name, v.type) for v in table]:
+        what = "an FMU of another interface" if old is not None else "a file that is not an FMU of this project"
+        raise ValueError(f"{target} exists and is {what}; refusing to replace it (use --force, or another "
+                         f"--name or --out)")

@@ -230,6 +230,10 @@ class ControllerConfig:
         """The preset called ``name`` (``"default"`` or ``"paper"``)."""
         if name not in PRESETS:
             raise ValueError(f"preset = {name!r} is unknown; allowed: {', '.join(PRESETS)}")
+        unknown = sorted(set(overrides) - {f.name for f in fields(cls)} | ({"n"} & set(overrides)))
+        if unknown:
+            raise ValueError(f"unknown controller setting(s): {', '.join(unknown)}; allowed: "
+                             f"{', '.join(f.name for f in fields(cls) if f.name != 'n')}")
         return getattr(cls, name)(n, **overrides)
 
     # --------------------------------------------------------------- validation
