@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 
 from controller_fmu import __version__, export, interface, validate
-from scenarios import bench, cli, cli_loop
+from scenarios import bench, cli, cli_loop, user_plant
 from scenarios.spec import find
 from scenarios.ssp import export_ssp
 
@@ -29,6 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_export_ssp(export.add_parser(sub))
     for module in COMMAND_MODULES:
         module.add_parser(sub)
+    user_plant.add_inspect_parser(sub)
     return parser
 
 

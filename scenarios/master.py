@@ -12,6 +12,11 @@ Fixed communication step ``h``, any number of FMUs and connections, two modes:
     all step.  For the paper loop this adds exactly one sample of delay: the
     plant receives ``u(t-1)`` at step ``t`` (documented and tested).
 
+An FMU may take ``substeps = m`` steps of ``h / m`` per communication step
+(a plant FMU with a continuous-time model inside, see :mod:`scenarios.user_plant`):
+its inputs are set once before the ``m`` steps and held over them (the
+controller samples and holds), its outputs are read after the last one.
+
 Every FMI call's status is checked; a status worse than warning stops the run
 with :class:`MasterError` naming the FMU, the call, the time and the FMU's own
 last log message.  Instances are always terminated and freed, and extracted
@@ -51,11 +56,25 @@ class MasterError(RuntimeError):
 
 @dataclass
 class FMUSpec:
-    """One FMU of a co-simulation: an instance name, the file and parameter values."""
+    """One FMU of a co-simulation.
+
+    Attributes
+    ----------
+    name : str
+        Instance name.
+    path : Path
+        The ``.fmu`` file.
+    parameters : dict
+        ``{variable: value}`` set in initialisation mode (Real, Integer,
+        Enumeration, Boolean or String variables).
+    substeps : int
+        ``m >= 1``: ``fmi2DoStep`` calls of ``h / m`` per communication step ``h``.
+    """
 
     name: str
     path: Path
     parameters: dict = field(default_factory=dict)
+    substeps: int = 1
 
 
 @dataclass(frozen=True)
@@ -122,6 +141,9 @@ class Master:
             raise ValueError(f"mode = {mode!r}; allowed: {', '.join(MODES)}")
         if not step_size > 0:
             raise ValueError(f"step_size = {step_size!r}; allowed: > 0")
+        for f in fmus:
+            if isinstance(f.substeps, bool) or not isinstance(f.substeps, int) or f.substeps < 1:
+                raise ValueError(f"FMU {f.name!r}: substeps = {f.substeps!r}; allowed: a whole number >= 1")
         names = [f.name for f in fmus]
         if len(set(names)) != len(names):
             raise ValueError(f"FMU instance names must be unique: {names}")
@@ -160,8 +182,12 @@ class Master:
             vals.append(value)
         for typ, (vrs, vals) in by_type.items():
             fn = {"Real": inst.slave.setReal, "Integer": inst.slave.setInteger,
-                  "Boolean": inst.slave.setBoolean}[typ]
-            conv = {"Real": float, "Integer": int, "Boolean": bool}[typ]
+                  "Enumeration": inst.slave.setInteger, "Boolean": inst.slave.setBoolean,
+                  "String": inst.slave.setString}.get(typ)
+            if fn is None:
+                raise MasterError(f"FMU {inst.name!r}: cannot set variables of type {typ}")
+            conv = {"Real": float, "Integer": int, "Enumeration": int, "Boolean": bool,
+                    "String": str}[typ]
             self._call(inst, f"fmi2Set{typ}({', '.join(k for k in values)})", t, fn, vrs,
                        [conv(x) for x in vals])
 
@@ -243,6 +269,8 @@ class Master:
                     raise ValueError(f"input {fmu}.{var} has {len(values)} values for {steps} steps")
                 ext[fmu].append((insts[fmu].vr(var), values))
             order = [insts[s.name] for s in self.fmus]
+            # {instance: (m, hs)}: m calls fmi2DoStep(t + j hs, hs), j = 0 .. m - 1, per step
+            stepping = {s.name: (s.substeps, h / s.substeps) for s in self.fmus}
             every = max(1, steps // 100)
             loop_start = time.perf_counter()
             for k in range(steps):
@@ -273,7 +301,13 @@ class Master:
                         given = dict(zip(vrs, vals))
                         row_in = [given[v] for v in rin_vr] if all(v in given for v in rin_vr) else \
                             self._call(inst, "fmi2GetReal", t, inst.slave.getReal, rin_vr)
-                    self._call(inst, "fmi2DoStep", t, inst.slave.doStep, t, h)
+                    m, hs = stepping[inst.name]
+                    if m == 1:
+                        self._call(inst, "fmi2DoStep", t, inst.slave.doStep, t, h)
+                    else:   # the inputs just set are held over the m sub-steps
+                        for j in range(m):
+                            tj = t + j * hs
+                            self._call(inst, "fmi2DoStep", tj, inst.slave.doStep, tj, hs)
                     if inst is rec:
                         out = [0.0] * len(rec_out)
                         if out_real:

@@ -12,6 +12,12 @@ Controller variants (``hyperstable compare``):
     learning rates, so ``f0_hat = 0`` at every sample.
 ``pi``
     The discrete PI baseline with the scenario's ``[baseline]`` gains.
+
+A scenario whose plant is an FMU file (:mod:`scenarios.user_plant`) runs with
+``backend="fmu"`` only: the user's FMU is wired by its own variable names and
+stepped ``plant_fmu.substeps`` times per sample; the result table is the
+controller's (``r[i]``, ``y[i]``, ``u[i]`` and the diagnostics) as for a
+registry plant.
 """
 from __future__ import annotations
 
@@ -26,7 +32,8 @@ from .master import Connection, FMUSpec, Master, MasterError
 from .metrics import channel_metrics
 from .spec import Scenario
 
-__all__ = ["VARIANTS", "run_scenario", "scenario_metrics", "write_outputs", "ScenarioRun"]
+__all__ = ["VARIANTS", "run_scenario", "scenario_metrics", "write_outputs", "ScenarioRun", "controller_config",
+           "loop_connections", "plant_spec"]
 
 VARIANTS = ("default", "paper", "no-network", "pi")
 NO_NETWORK = {"weight_init": 0.0, "eta": 0.0, "rho": 0.0}
@@ -42,7 +49,12 @@ class ScenarioRun:
         self.metrics = scenario_metrics(self)
 
 
-def _controller_config(sc: Scenario, variant: str, seed: int):
+def controller_config(sc: Scenario, variant: str, seed: int):
+    """The ``ControllerConfig`` of controller ``variant`` on scenario ``sc`` with ``seed``.
+
+    ``pi`` takes the default preset's (for its output limits).  Under a Jacobi
+    master ``input_delay`` defaults to 2 (see :mod:`scenarios.system`).
+    """
     from controller_fmu.core import ControllerConfig
     preset = "paper" if variant == "paper" else ("default" if variant in ("default", "no-network") else sc.preset)
     overrides = dict(sc.overrides, seed=seed)
@@ -58,17 +70,33 @@ def _fmus(sc: Scenario, variant: str, seed: int):
     from controller_fmu.export import controller_settings, pi_settings, plant_identifier, plant_settings
     from controller_fmu.fmu.build import cached_fmu
     if variant == "pi":
-        cfg = _controller_config(sc, "default", seed)
+        cfg = controller_config(sc, "default", seed)
         ctrl = cached_fmu("pi", pi_settings(sc.n, sc.baseline["kp"], sc.baseline["ki"], list(cfg.u_min),
                                             list(cfg.u_max), sc.Ts), "DiscretePI")
     else:
-        cfg = _controller_config(sc, variant, seed)
+        cfg = controller_config(sc, variant, seed)
         settings = controller_settings(sc.n, "default", sc.Ts)
         settings["config"] = cfg.to_dict()
         settings["preset"] = variant
         ctrl = cached_fmu("controller", settings, "HyperstableController")
+    if sc.plant_fmu is not None:
+        return ctrl, sc.plant_fmu.path
     plant = cached_fmu("plant", plant_settings(sc.plant, sc.Ts, sc.plant_params), plant_identifier(sc.plant))
     return ctrl, plant
+
+
+def plant_spec(sc: Scenario, path) -> FMUSpec:
+    """The plant of ``sc`` as instance ``plant`` of the master: a user FMU's start values and sub-steps."""
+    if sc.plant_fmu is None:
+        return FMUSpec("plant", path)
+    return FMUSpec("plant", path, dict(sc.plant_fmu.start), sc.plant_fmu.substeps)
+
+
+def loop_connections(sc: Scenario) -> list:
+    """``plant.<output i> -> controller.y[i]`` and ``controller.u[i] -> plant.<input i>``."""
+    out = [Connection("plant", name, "controller", f"y[{i}]") for i, name in enumerate(sc.plant_outputs, 1)]
+    out += [Connection("controller", f"u[{i}]", "plant", name) for i, name in enumerate(sc.plant_inputs, 1)]
+    return out
 
 
 def _progress(label: str):
@@ -113,24 +141,24 @@ def run_scenario(sc: Scenario, variant: str = "default", seed: int = 0, backend:
     R = sc.reference(seed)
     if backend == "inprocess":
         import plants
+        if sc.plant_fmu is not None:
+            raise ValueError(f"backend = 'inprocess': the plant of scenario {sc.name!r} is an FMU "
+                             f"(plant.fmu = {sc.plant!r}); it runs with backend 'fmu' only")
         from controller_fmu.core import HyperstableController
         from controller_fmu.core.pi import DiscretePI
         if variant == "pi":
-            cfg = _controller_config(sc, "default", seed)
+            cfg = controller_config(sc, "default", seed)
             ctrl = DiscretePI(sc.baseline["kp"], sc.baseline["ki"], cfg.u_min, cfg.u_max)
         else:
-            ctrl = HyperstableController(_controller_config(sc, variant, seed))
+            ctrl = HyperstableController(controller_config(sc, variant, seed))
         table = run_loop(ctrl, plants.create(sc.plant, **sc.plant_params), R, Ts=sc.Ts)
         return ScenarioRun(sc, variant, seed, table, table.diverged, table.message)
     if backend != "fmu":
         raise ValueError(f"backend = {backend!r}; allowed: fmu, inprocess")
     ctrl_path, plant_path = _fmus(sc, variant, seed)
-    n = sc.n
-    conns = [Connection("plant", f"y[{i}]", "controller", f"y[{i}]") for i in range(1, n + 1)]
-    conns += [Connection("controller", f"u[{i}]", "plant", f"u[{i}]") for i in range(1, n + 1)]
-    master = Master([FMUSpec("controller", ctrl_path), FMUSpec("plant", plant_path)], conns,
+    master = Master([FMUSpec("controller", ctrl_path), plant_spec(sc, plant_path)], loop_connections(sc),
                     sc.Ts, sc.master)
-    inputs = {("controller", f"r[{i + 1}]"): R[:, i] for i in range(n)}
+    inputs = {("controller", f"r[{i + 1}]"): R[:, i] for i in range(sc.n)}
     cb = _progress(f"{sc.name}/{variant}") if progress else None
     try:
         table = master.run(sc.samples, inputs, record="controller", progress=cb)

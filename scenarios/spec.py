@@ -9,9 +9,16 @@ A scenario file (``scenarios/<name>.toml``)::
     window = [2500, 5000]           # evaluation rows [first, end); default: second half
     master = "gauss-seidel"         # or "jacobi"
 
-    [plant]                         # required
-    name = "paper"                  # a plant of the registry
+    [plant]                         # required: a plant of the registry ...
+    name = "paper"
     params = { b1 = 0.5 }           # optional parameter overrides
+
+    [plant]                         # ... or a plant FMU (scenarios.user_plant)
+    fmu = "plants/MyTank.fmu"       # relative to the scenario file
+    inputs = ["pump1", "pump2"]     # driven by u[1], u[2]; n = len(inputs)
+    outputs = ["h1", "h2"]          # fed back as y[1], y[2]
+    start = { A1 = 28.0 }           # optional parameter (or input) start values
+    step = 0.1                      # optional plant communication step; Ts / step whole
 
     [controller]
     preset = "default"              # or "paper"
@@ -39,6 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from . import reference as refs
+from .user_plant import PlantFMU, PlantFMUError, check_plant_fmu
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -111,10 +119,26 @@ class Scenario:
     references: tuple
     baseline: dict
     path: Path = field(default=Path("."), compare=False)
+    #: the checked plant FMU when ``[plant]`` names one (``plant`` is then its ``fmu`` string)
+    plant_fmu: PlantFMU | None = None
 
     @property
     def n(self) -> int:
         return len(self.references)
+
+    @property
+    def plant_inputs(self) -> tuple:
+        """The plant FMU's variables driven by ``u[1..n]``."""
+        if self.plant_fmu is not None:
+            return self.plant_fmu.inputs
+        return tuple(f"u[{i}]" for i in range(1, self.n + 1))
+
+    @property
+    def plant_outputs(self) -> tuple:
+        """The plant FMU's variables fed back as ``y[1..n]``."""
+        if self.plant_fmu is not None:
+            return self.plant_fmu.outputs
+        return tuple(f"y[{i}]" for i in range(1, self.n + 1))
 
     @property
     def step_like(self) -> bool:
@@ -188,7 +212,6 @@ def load(path) -> Scenario:
     ScenarioError
         Naming the file, the key and the value.
     """
-    import plants
     from controller_fmu.core import PRESETS, ControllerConfig
 
     path = Path(path)
@@ -212,29 +235,21 @@ def load(path) -> Scenario:
     if (len(window) != 2 or not all(isinstance(w, int) and not isinstance(w, bool) for w in window)
             or not 0 <= window[0] < window[1] <= samples):
         raise _err(path, "window", window, f"must be [first, end) rows with 0 <= first < end <= samples = {samples}")
-    plant = _take(path, top["plant"], "plant.", {"name": (str, True, None), "params": (dict, False, None)})
-    if plant["name"] not in plants.names():
-        raise _err(path, "plant.name", plant["name"], f"unknown plant; allowed: {', '.join(plants.names())}")
-    cls = plants.get(plant["name"])
-    params = plant.get("params", {})
-    try:
-        cls(**params)
-    except ValueError as exc:
-        raise ScenarioError(f"{path}: plant.params: {exc}") from None
+    plant_fmu, plant_name, params, n = _plant(path, top["plant"], top["Ts"])
     ctrl = _take(path, top.get("controller", {}), "controller.",
                  {"preset": (str, False, None), "overrides": (dict, False, None)})
     preset = ctrl.get("preset", "default")
     if preset not in PRESETS:
         raise _err(path, "controller.preset", preset, f"allowed: {', '.join(PRESETS)}")
     overrides = ctrl.get("overrides", {})
-    n = cls.n_y
     try:
         ControllerConfig.preset(preset, n, **overrides)
     except (ValueError, TypeError) as exc:
         raise ScenarioError(f"{path}: controller.overrides: {exc}") from None
     if len(top["reference"]) != n:
-        raise _err(path, "reference", f"{len(top['reference'])} tables",
-                   f"plant {plant['name']!r} has {n} output(s): one [[reference]] per channel")
+        what = (f"plant FMU {plant_fmu.path.name} has {n} channel(s) (plant.outputs)" if plant_fmu is not None
+                else f"plant {plant_name!r} has {n} output(s)")
+        raise _err(path, "reference", f"{len(top['reference'])} tables", f"{what}: one [[reference]] per channel")
     references = []
     for i, table in enumerate(top["reference"]):
         prefix = f"reference[{i + 1}]."
@@ -257,9 +272,43 @@ def load(path) -> Scenario:
             raise _err(path, f"baseline.{key}", values, f"must be {n} finite numbers")
         baseline[key] = [float(v) for v in values]
     return Scenario(name=top["name"], description=top.get("description", ""), Ts=top["Ts"],
-                    samples=samples, window=tuple(window), master=master, plant=plant["name"],
+                    samples=samples, window=tuple(window), master=master, plant=plant_name,
                     plant_params=dict(params), preset=preset, overrides=dict(overrides),
-                    references=tuple(references), baseline=baseline, path=path)
+                    references=tuple(references), baseline=baseline, path=path, plant_fmu=plant_fmu)
+
+
+def _plant(path, table: dict, Ts: float):
+    """``[plant]``: a registry plant (``name``, ``params``) or an FMU (``fmu``, ...).
+
+    Returns ``(plant_fmu or None, plant name, params, n)``.
+    """
+    import plants
+    if "fmu" in table and "name" in table:
+        raise _err(path, "plant.name", table["name"], "give plant.name (a plant of the registry) or "
+                   "plant.fmu (an FMU file), not both")
+    if "fmu" in table:
+        p = _take(path, table, "plant.", {"fmu": (str, True, None), "inputs": (list, True, None),
+                                          "outputs": (list, True, None), "start": (dict, False, None),
+                                          "step": (float, False, _POS)})
+        try:
+            fmu = check_plant_fmu(str(path), p["fmu"], path.parent, p["inputs"], p["outputs"], p.get("start"),
+                                  p.get("step"), Ts)
+        except PlantFMUError as exc:
+            raise ScenarioError(str(exc)) from None
+        return fmu, p["fmu"], {}, fmu.n
+    if "name" not in table:
+        raise ScenarioError(f"{path}: plant.name is missing (required: plant.name, a plant of the registry, "
+                            f"or plant.fmu, an FMU file)")
+    plant = _take(path, table, "plant.", {"name": (str, True, None), "params": (dict, False, None)})
+    if plant["name"] not in plants.names():
+        raise _err(path, "plant.name", plant["name"], f"unknown plant; allowed: {', '.join(plants.names())}")
+    cls = plants.get(plant["name"])
+    params = plant.get("params", {})
+    try:
+        cls(**params)
+    except ValueError as exc:
+        raise ScenarioError(f"{path}: plant.params: {exc}") from None
+    return None, plant["name"], params, cls.n_y
 
 
 def names() -> list[str]:

@@ -11,6 +11,10 @@ should, and the plant gets ``u(t-1)``: one sample of extra delay against the
 discrete loop, which the controller's ``input_delay = 2`` accounts for (with the
 paper's ``d = 1`` the paper loop ends in a limit cycle at the output limits).  In Gauss-Seidel order the reference FMU must step last (it
 outputs ``r(t+1)`` after the step that starts at ``t``).
+
+A plant FMU of the user's (:mod:`scenarios.user_plant`) takes the plant's
+place as it is, wired by its own variable names; other tools step it at the
+system step ``Ts`` (a ``plant.step`` below ``Ts`` needs our master).
 """
 from __future__ import annotations
 
@@ -20,7 +24,7 @@ import numpy as np
 
 from .loop import ResultTable
 from .master import Connection
-from .runner import _controller_config
+from .runner import controller_config
 from .spec import Scenario
 
 __all__ = ["system_fmus", "system_connections", "run_libcosim"]
@@ -36,24 +40,39 @@ def system_fmus(sc: Scenario, seed: int = 0, variant: str = "default", input_del
     """
     from controller_fmu.export import controller_settings, plant_identifier, plant_settings
     from controller_fmu.fmu.build import cached_fmu
-    cfg = _controller_config(sc, variant, seed).replace(input_delay=input_delay)
+    cfg = controller_config(sc, variant, seed).replace(input_delay=input_delay)
     settings = controller_settings(sc.n, "default", sc.Ts)
     settings["config"], settings["preset"] = cfg.to_dict(), variant
     R = sc.reference(seed)
     ref_settings = {"table": R.tolist(), "Ts": float(sc.Ts),
                     "description": f"reference signals of scenario {sc.name} (seed {seed})"}
+    plant = sc.plant_fmu.path if sc.plant_fmu is not None else cached_fmu(
+        "plant", plant_settings(sc.plant, sc.Ts, sc.plant_params), plant_identifier(sc.plant))
     return {
         "reference": cached_fmu("reference", ref_settings, "Reference"),
         "controller": cached_fmu("controller", settings, "HyperstableController"),
-        "plant": cached_fmu("plant", plant_settings(sc.plant, sc.Ts, sc.plant_params), plant_identifier(sc.plant)),
+        "plant": plant,
     }
 
 
-def system_connections(n: int) -> list:
-    """``reference.r -> controller.r``, ``plant.y -> controller.y``, ``controller.u -> plant.u``."""
+def system_connections(n: int, plant_inputs=None, plant_outputs=None) -> list:
+    """``reference.r -> controller.r``, ``plant.y -> controller.y``, ``controller.u -> plant.u``.
+
+    Parameters
+    ----------
+    n : int
+        Number of channels.
+    plant_inputs, plant_outputs : sequence of str, optional
+        The plant's variables driven by ``u[i]`` and fed back as ``y[i]``
+        (``Scenario.plant_inputs``/``plant_outputs``); default ``u[i]``, ``y[i]``.
+    """
+    ins = list(plant_inputs) if plant_inputs is not None else [f"u[{i}]" for i in range(1, n + 1)]
+    outs = list(plant_outputs) if plant_outputs is not None else [f"y[{i}]" for i in range(1, n + 1)]
+    if len(ins) != n or len(outs) != n:
+        raise ValueError(f"n = {n} channels but {len(ins)} plant input(s) and {len(outs)} plant output(s)")
     out = [Connection("reference", f"r[{i}]", "controller", f"r[{i}]") for i in range(1, n + 1)]
-    out += [Connection("plant", f"y[{i}]", "controller", f"y[{i}]") for i in range(1, n + 1)]
-    out += [Connection("controller", f"u[{i}]", "plant", f"u[{i}]") for i in range(1, n + 1)]
+    out += [Connection("plant", name, "controller", f"y[{i}]") for i, name in enumerate(outs, 1)]
+    out += [Connection("controller", f"u[{i}]", "plant", name) for i, name in enumerate(ins, 1)]
     return out
 
 
@@ -62,7 +81,9 @@ def run_libcosim(sc: Scenario, seed: int = 0, steps: int | None = None, fmus: di
     """Run the scenario's system in libcosim (directly wired, or from an SSP file).
 
     Returns one row per step: the controller's outputs after the step (``u``
-    and the diagnostics) and the plant's outputs after it.
+    and the diagnostics) and the plant's outputs after it (``plant.<name>``,
+    named as in the plant FMU).  A user plant FMU's ``start`` values are given
+    to libcosim as initial values (an SSP file carries them as bindings).
     """
     from libcosimpy import CosimConstants
     from libcosimpy.CosimExecution import CosimExecution
@@ -79,8 +100,13 @@ def run_libcosim(sc: Scenario, seed: int = 0, steps: int | None = None, fmus: di
         index = {name: ex.add_local_slave(CosimLocalSlave(fmu_path=str(Path(p).resolve()), instance_name=name))
                  for name, p in fmus.items()}
     vrs = {name: {v.name.decode(): v.reference for v in ex.slave_variables(i)} for name, i in index.items()}
+    if sc.plant_fmu is not None and sc.plant_fmu.substeps > 1:
+        raise ValueError(f"{sc.path}: plant.step = {sc.plant_fmu.step!r}: libcosim steps every FMU at "
+                         f"Ts = {sc.Ts:g}; a plant step below Ts runs in `hyperstable simulate` only")
     if ssp is None:
-        for c in system_connections(sc.n):
+        if sc.plant_fmu is not None:
+            _initial_values(ex, index["plant"], sc.plant_fmu)
+        for c in system_connections(sc.n, sc.plant_inputs, sc.plant_outputs):
             status = ex.connect_real_variables(index[c.src_fmu], vrs[c.src_fmu][c.src_var],
                                                index[c.dst_fmu], vrs[c.dst_fmu][c.dst_var])
             if status != CosimConstants.success:
@@ -89,7 +115,7 @@ def run_libcosim(sc: Scenario, seed: int = 0, steps: int | None = None, fmus: di
     ex.add_observer(obs)
     ctrl_names = [n for n in vrs["controller"] if n.split("[")[0] in
                   ("u", "e", "a_hat", "b_hat", "f0_hat", "kp", "k1", "k2", "k3", "k4")]
-    plant_names = [f"y[{i}]" for i in range(1, sc.n + 1)]
+    plant_names = list(sc.plant_outputs)
     rows = []
     for k in range(steps):
         if not ex.step():
@@ -104,3 +130,16 @@ def run_libcosim(sc: Scenario, seed: int = 0, steps: int | None = None, fmus: di
     for j, name in enumerate(plant_names):
         cols[f"plant.{name}"] = data[:, 1 + len(ctrl_names) + j]
     return ResultTable(cols)
+
+
+def _initial_values(ex, index: int, plant) -> None:
+    """A user plant FMU's ``start`` values as libcosim initial values."""
+    from fmpy import read_model_description
+    variables = {v.name: v for v in read_model_description(str(plant.path)).modelVariables}
+    setter = {"Real": ex.real_initial_value, "Integer": ex.integer_initial_value,
+              "Enumeration": ex.integer_initial_value, "Boolean": ex.boolean_initial_value,
+              "String": ex.string_initial_value}
+    for name, value in plant.start.items():
+        v = variables[name]
+        if not setter[v.type](index, v.valueReference, value):
+            raise RuntimeError(f"libcosim refused the initial value {name} = {value!r} of the plant")

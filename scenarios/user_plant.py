@@ -1,0 +1,427 @@
+"""A plant the user brings as an FMU: checking it against a scenario, and ``hyperstable inspect``.
+
+A scenario's ``[plant]`` table may name an FMU file instead of a plant of the
+registry::
+
+    [plant]
+    fmu = "plants/MyTank.fmu"        # relative to the scenario file
+    inputs = ["pump1", "pump2"]      # the plant's inputs driven by u[1], u[2]
+    outputs = ["h1", "h2"]           # the plant's outputs fed back as y[1], y[2]
+    start = { A1 = 28.0 }            # optional start values of parameters (or inputs)
+    step = 0.1                       # optional plant communication step; Ts / step whole
+
+:func:`check_plant_fmu` reads the FMU's ``modelDescription.xml`` (fmpy's
+``read_model_description``, nothing is run) and refuses, with one line naming
+the scenario file, the key and the value and listing the FMU's actual inputs and
+outputs, anything the master could not co-simulate: a missing file, an FMI 1.0
+or 3.0 FMU, a model-exchange-only FMU, an FMU without a binary for this
+platform, a variable it does not have or of the wrong causality or type, a start
+value for a variable that cannot be set, or a ``step`` that does not divide ``Ts``.
+
+The master steps such a plant ``m = Ts / step`` times per controller sample,
+with communication step ``Ts / m``; the controller samples ``y`` and holds ``u``
+over the ``m`` steps (the zero-order hold of eq. 2).
+"""
+from __future__ import annotations
+
+import math
+import os
+import re
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from xml.etree import ElementTree
+
+__all__ = ["PlantFMU", "PlantFMUError", "FMUInterface", "read_interface", "check_plant_fmu", "substeps",
+           "inspect_text", "scenario_skeleton", "add_inspect_parser", "STEP_TOLERANCE"]
+
+#: Relative tolerance of "``step`` divides ``Ts``": ``|m step - Ts| <= 1e-9 Ts``.
+STEP_TOLERANCE = 1e-9
+#: Names listed in an error message before "... (N in all)".
+_LIST_LIMIT = 20
+_SETTABLE = ("parameter", "input")
+_TOML_TYPES = {"Real": (int, float), "Integer": (int,), "Enumeration": (int,), "Boolean": (bool,), "String": (str,)}
+
+
+class PlantFMUError(ValueError):
+    """A plant FMU that a scenario cannot use; the message is one line."""
+
+
+@dataclass(frozen=True)
+class FMUInterface:
+    """What ``modelDescription.xml`` says about a co-simulation FMU.
+
+    Attributes
+    ----------
+    path : Path
+    model_description : fmpy.model_description.ModelDescription
+    inputs, outputs, parameters : tuple of fmpy ModelVariable
+        In the order of the model description.
+    """
+
+    path: Path
+    model_description: object = field(repr=False)
+    inputs: tuple = ()
+    outputs: tuple = ()
+    parameters: tuple = ()
+
+    @property
+    def variables(self) -> dict:
+        return {v.name: v for v in self.model_description.modelVariables}
+
+    def ports(self) -> str:
+        """``its inputs: a, b; its outputs: c, d`` for an error message."""
+        return (f"its inputs: {_names(self.inputs)}; its outputs: {_names(self.outputs)}")
+
+
+@dataclass(frozen=True)
+class PlantFMU:
+    """A checked plant FMU of a scenario.
+
+    Attributes
+    ----------
+    path : Path
+        Absolute path of the ``.fmu`` file.
+    inputs, outputs : tuple of str
+        The FMU's variables driven by ``u[1..n]`` and fed back as ``y[1..n]``.
+    start : dict
+        ``{variable: value}`` set in initialisation mode.
+    step : float or None
+        The plant communication step asked for (None: ``Ts``).
+    substeps : int
+        ``m``: plant steps of ``Ts / m`` per controller sample.
+    model_identifier : str
+    """
+
+    path: Path
+    inputs: tuple
+    outputs: tuple
+    start: dict
+    step: float | None
+    substeps: int
+    model_identifier: str
+
+    @property
+    def n(self) -> int:
+        return len(self.inputs)
+
+
+def _names(variables, limit: int = _LIST_LIMIT) -> str:
+    names = [v if isinstance(v, str) else v.name for v in variables]
+    if not names:
+        return "(none)"
+    shown = ", ".join(names[:limit])
+    return shown if len(names) <= limit else f"{shown}, ... ({len(names)} in all)"
+
+
+def _a(word: str) -> str:
+    return f"{'an' if word[0] in 'aeiou' else 'a'} {word}"
+
+
+def _one_line(text) -> str:
+    return re.sub(r"\s+", " ", str(text)).strip()
+
+
+def read_interface(path, where: str = "", key: str = "fmu", value=None) -> FMUInterface:
+    """Read and check the model description of a plant FMU (nothing is run).
+
+    Parameters
+    ----------
+    path : path
+        The ``.fmu`` file.
+    where, key, value : str
+        Prefix of error messages: ``{where}: {key} = {value!r}: ...`` (by default
+        the path itself).
+
+    Returns
+    -------
+    FMUInterface
+
+    Raises
+    ------
+    PlantFMUError
+        The file is missing or not an FMU; the FMU is not FMI 2.0, not
+        co-simulation, its model description does not validate, or it has no
+        binary for this platform.
+    """
+    from fmpy import platform, read_model_description, sharedLibraryExtension
+    path = Path(path)
+    value = str(path) if value is None else value
+    head = f"{where}: {key} = {value!r}" if where else f"{key} = {value!r}"
+
+    def fail(problem):
+        return PlantFMUError(f"{head}: {problem}")
+    if not path.is_file():
+        raise fail(f"no such file ({path.resolve()})")
+    try:
+        with zipfile.ZipFile(path) as z:
+            names = set(z.namelist())
+            root = ElementTree.fromstring(z.read("modelDescription.xml"))
+    except zipfile.BadZipFile:
+        raise fail("not an FMU (not a zip archive)") from None
+    except KeyError:
+        raise fail("not an FMU (no modelDescription.xml in the archive)") from None
+    except ElementTree.ParseError as exc:
+        raise fail(f"modelDescription.xml is not well-formed XML ({exc})") from None
+    version = root.get("fmiVersion", "?")
+    if not version.startswith("2."):
+        raise fail(f"an FMI {version} FMU; hyperstable co-simulates FMI 2.0 co-simulation FMUs only "
+                   f"(export the plant as FMI 2.0 co-simulation)")
+    cs = root.find("CoSimulation")
+    if cs is None:
+        kinds = "model exchange" if root.find("ModelExchange") is not None else "no interface"
+        raise fail(f"a {kinds} FMU (no <CoSimulation> element); hyperstable co-simulates FMI 2.0 "
+                   f"co-simulation FMUs only (export the plant for co-simulation)")
+    try:
+        md = read_model_description(str(path), validate=True)
+    except Exception as exc:  # noqa: BLE001 - fmpy raises plain exceptions with multi-line messages
+        raise fail(f"modelDescription.xml is not valid FMI 2.0: {_one_line(exc)}") from None
+    ident = md.coSimulation.modelIdentifier
+    binary = f"binaries/{platform}/{ident}{sharedLibraryExtension}"
+    if binary not in names:
+        have = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2})
+        hint = "; it has C sources: compile them with `fmpy compile`" if any(
+            n.startswith("sources/") for n in names) else ""
+        raise fail(f"no binary for this platform ({binary} missing; binaries for: "
+                   f"{', '.join(have) or 'none'}){hint}")
+    variables = md.modelVariables
+    return FMUInterface(
+        path=path, model_description=md,
+        inputs=tuple(v for v in variables if v.causality == "input"),
+        outputs=tuple(v for v in variables if v.causality == "output"),
+        parameters=tuple(v for v in variables if v.causality == "parameter"))
+
+
+def substeps(Ts: float, step: float) -> int | None:
+    """``m = Ts / step`` if it is a whole number within :data:`STEP_TOLERANCE`, else None."""
+    m = round(Ts / step)
+    if m < 1 or abs(m * step - Ts) > STEP_TOLERANCE * Ts:
+        return None
+    return int(m)
+
+
+def _divisors_hint(Ts: float) -> str:
+    return ", ".join(f"{Ts / m:g}" for m in (1, 2, 4, 5, 10))
+
+
+def check_plant_fmu(where: str, fmu: str, base: Path, inputs, outputs, start: dict | None,
+                    step: float | None, Ts: float) -> PlantFMU:
+    """Check a scenario's ``[plant]`` table that names an FMU.
+
+    Parameters
+    ----------
+    where : str
+        The scenario file (first word of every message).
+    fmu : str
+        ``plant.fmu`` as written; relative paths are relative to ``base``.
+    base : Path
+        The scenario file's folder.
+    inputs, outputs : list of str
+        ``plant.inputs`` and ``plant.outputs``: as many inputs as outputs.
+    start : dict or None
+        ``plant.start``: values of parameters (or inputs) set at initialisation.
+    step : float or None
+        ``plant.step``; ``Ts / step`` must be a whole number.
+    Ts : float
+        The controller's sample period.
+
+    Returns
+    -------
+    PlantFMU
+
+    Raises
+    ------
+    PlantFMUError
+        One line: ``{where}: plant.{key} = {value!r}: {problem}``, listing the
+        FMU's inputs and outputs where a variable is concerned.
+    """
+    path = Path(fmu) if Path(fmu).is_absolute() else Path(base) / fmu
+    iface = read_interface(path, where, "plant.fmu", fmu)
+    fname = path.name
+    table = iface.variables
+
+    def fail(key, value, problem):
+        return PlantFMUError(f"{where}: plant.{key} = {value!r}: {problem}")
+    for key, names, causality in (("inputs", inputs, "input"), ("outputs", outputs, "output")):
+        if not isinstance(names, list) or not names or not all(isinstance(x, str) for x in names):
+            raise fail(key, names, f"must be a non-empty array of variable names of {fname}; {iface.ports()}")
+        dup = sorted({x for x in names if names.count(x) > 1})
+        if dup:
+            raise fail(key, dup[0], f"named twice; each {causality} of {fname} drives one channel")
+        for name in names:
+            v = table.get(name)
+            if v is None:
+                raise fail(key, name, f"{fname} has no variable {name!r}; {iface.ports()}")
+            if v.causality != causality:
+                raise fail(key, name, f"{name!r} of {fname} is {_a(v.causality)}, not {_a(causality)}; "
+                                      f"{iface.ports()}")
+            if v.type != "Real":
+                raise fail(key, name, f"{name!r} of {fname} is of type {v.type}; channels must be Real; "
+                                      f"{iface.ports()}")
+    if len(inputs) != len(outputs):
+        raise fail("inputs", inputs, f"{len(inputs)} input(s) but {len(outputs)} output(s) in plant.outputs; "
+                                     f"allowed: as many inputs as outputs (one per channel); {iface.ports()}")
+    start = dict(start or {})
+    for name, value in start.items():
+        v = table.get(name)
+        params = f"its parameters: {_names(iface.parameters)}; {iface.ports()}"
+        if v is None:
+            raise fail(f"start.{name}", value, f"{fname} has no variable {name!r}; {params}")
+        if v.causality not in _SETTABLE:
+            raise fail(f"start.{name}", value, f"{name!r} of {fname} is {_a(v.causality)}; only parameters "
+                                               f"and inputs take start values; {params}")
+        if v.variability == "constant":
+            raise fail(f"start.{name}", value, f"{name!r} of {fname} is a constant; it cannot be set")
+        allowed = _TOML_TYPES.get(v.type, ())
+        bad_bool = isinstance(value, bool) and v.type != "Boolean"
+        if bad_bool or not isinstance(value, allowed) or (isinstance(value, float) and not math.isfinite(value)):
+            raise fail(f"start.{name}", value, f"{name!r} of {fname} is of type {v.type}; "
+                                               f"give a {'finite number' if v.type == 'Real' else v.type} value")
+    m = 1
+    if step is not None:
+        m = substeps(Ts, step)
+        if m is None:
+            raise fail("step", step, f"does not divide Ts = {Ts:g} (Ts / step = {Ts / step:.6g}); allowed: "
+                                     f"Ts / m for a whole number m >= 1, e.g. {_divisors_hint(Ts)}")
+    return PlantFMU(path=path.resolve(), inputs=tuple(inputs), outputs=tuple(outputs), start=start,
+                    step=step, substeps=m, model_identifier=iface.model_description.coSimulation.modelIdentifier)
+
+
+# ------------------------------------------------------------------ inspect
+def _row(v) -> str:
+    unit = v.unit or (v.declaredType.unit if v.declaredType is not None and hasattr(v.declaredType, "unit")
+                      else None)
+    start = "" if v.start is None else f" = {v.start}"
+    parts = [f"  {v.name}{start}", v.type, f"[{unit}]" if unit else "",
+             v.variability or "", f"- {v.description}" if v.description else ""]
+    return "  ".join(p for p in parts if p)
+
+
+def inspect_text(path) -> str:
+    """What ``hyperstable inspect`` prints before the skeleton: the FMU's interface."""
+    iface = read_interface(path, key="fmu")
+    md = iface.model_description
+    de = md.defaultExperiment
+    lines = [f"{Path(path).name}: FMI {md.fmiVersion} co-simulation, model identifier "
+             f"{md.coSimulation.modelIdentifier}" + (f", made by {md.generationTool}" if md.generationTool else "")]
+    if md.description:
+        lines.append(f"  {md.description}")
+    for title, group in (("inputs", iface.inputs), ("outputs", iface.outputs), ("parameters", iface.parameters)):
+        lines.append(f"{title} ({len(group)}):")
+        lines += [_row(v) for v in group] or ["  (none)"]
+    if de is None:
+        lines.append("default experiment: (none)")
+    else:
+        got = [f"{k} {getattr(de, k)}" for k in ("startTime", "stopTime", "stepSize", "tolerance")
+               if getattr(de, k) is not None]
+        lines.append(f"default experiment: {', '.join(got) or '(empty)'}")
+    return "\n".join(lines)
+
+
+def _c(code: str, comment: str) -> str:
+    """A TOML line with a comment in column 33."""
+    return f"{code:<32} # {comment}"
+
+
+def _toml_str(s: str) -> str:
+    return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def _toml_value(v) -> str:
+    if v.type == "Boolean":
+        return "true" if str(v.start).lower() in ("true", "1") else "false"
+    if v.type == "String":
+        return _toml_str(str(v.start))
+    if v.type in ("Integer", "Enumeration"):
+        return str(int(v.start))
+    return repr(float(v.start))
+
+
+def scenario_skeleton(path, fmu_ref: str | None = None) -> str:
+    """A scenario for the FMU at ``path`` that parses and runs as it is.
+
+    Channel ``i`` pairs the FMU's ``i``-th input with its ``i``-th output (for
+    as many channels as the smaller of the two counts); each reference is a
+    unit step from the output's start value.  ``Ts`` is 1 s (the default
+    experiment's ``stepSize`` when that is larger), ``step`` the default
+    experiment's ``stepSize`` when it divides ``Ts``, and ``samples`` covers the
+    default experiment's ``stopTime`` (else 500).
+
+    Parameters
+    ----------
+    path : path
+        The FMU.
+    fmu_ref : str, optional
+        What to write as ``plant.fmu`` (default: the file name, for a scenario
+        saved next to the FMU).
+    """
+    iface = read_interface(path, key="fmu")
+    md = iface.model_description
+    real_in = [v for v in iface.inputs if v.type == "Real"]
+    real_out = [v for v in iface.outputs if v.type == "Real"]
+    n = min(len(real_in), len(real_out))
+    if n == 0:
+        raise PlantFMUError(f"fmu = {str(path)!r}: no Real input/output pair to control; {iface.ports()}")
+    de = md.defaultExperiment
+    h = float(de.stepSize) if de is not None and de.stepSize is not None else None
+    Ts = h if h is not None and h > 1.0 else 1.0
+    step = h if h is not None and h < Ts and substeps(Ts, h) is not None else None
+    stop = float(de.stopTime) if de is not None and de.stopTime is not None else None
+    samples = max(20, int(round((stop - float(de.startTime or 0.0)) / Ts))) if stop is not None else 500
+    name = re.sub(r"[^A-Za-z0-9_-]", "_", Path(path).stem)
+    lines = [f"# Scenario skeleton written by `hyperstable inspect {Path(path).name}`.",
+             "# It runs as it is (`hyperstable simulate THIS_FILE`); edit Ts, samples, the",
+             "# channel pairs and the references for your plant.",
+             f"name = {_toml_str(name)}",
+             f"description = {_toml_str(md.description or 'plant FMU ' + Path(path).name)}",
+             _c(f"Ts = {Ts!r}", "controller sample period [s]"),
+             f"samples = {samples}",
+             _c('master = "gauss-seidel"', 'or "jacobi"'),
+             "",
+             "[plant]",
+             f"fmu = {_toml_str(fmu_ref or Path(path).name)}",
+             _c(f"inputs = [{', '.join(_toml_str(v.name) for v in real_in[:n])}]", f"driven by u[1..{n}]"),
+             _c(f"outputs = [{', '.join(_toml_str(v.name) for v in real_out[:n])}]", f"fed back as y[1..{n}]"),
+             _c(f"step = {step!r}" if step is not None else "# step = 0.1",
+                "plant communication step; Ts / step whole")]
+    settable = [v for v in iface.parameters if v.start is not None and v.variability != "constant"]
+    if settable:
+        shown = ", ".join(f"{v.name if re.fullmatch(r'[A-Za-z0-9_-]+', v.name) else _toml_str(v.name)} = "
+                          f"{_toml_value(v)}" for v in settable[:8])
+        lines.append(_c(f"# start = {{ {shown} }}", "the FMU's own start values"))
+    lines += ["", "[controller]", 'preset = "default"', ""]
+    at = max(1, samples // 10)
+    for v in real_out[:n]:
+        before = float(v.start) if v.start is not None else 0.0
+        lines += [_c("[[reference]]", v.name), 'kind = "step"', f"before = {before!r}",
+                  f"after = {before + 1.0!r}", f"at = {at}", ""]
+    return "\n".join(lines)
+
+
+def add_inspect_parser(sub) -> None:
+    """Register ``hyperstable inspect PLANT.fmu``."""
+    p = sub.add_parser("inspect", help="a plant FMU's inputs, outputs, parameters and a scenario skeleton for it",
+                       description="Read a plant FMU's model description (nothing is run): print its inputs, "
+                                   "outputs, parameters (start, unit) and default experiment, then a scenario "
+                                   "TOML skeleton that runs it under the controller.")
+    p.add_argument("fmu", help="an FMI 2.0 co-simulation FMU")
+    p.add_argument("--scenario", default=None,
+                   help="write the skeleton to this .toml file (plant.fmu relative to it) instead of printing it")
+    p.set_defaults(execute=_inspect)
+
+
+def _inspect(args) -> int:
+    fmu = Path(args.fmu)
+    print(inspect_text(fmu))
+    if args.scenario is None:
+        print("\n# ---- scenario skeleton (save as a .toml file next to the FMU) ----")
+        print(scenario_skeleton(fmu))
+        return 0
+    out = Path(args.scenario)
+    if out.suffix != ".toml":
+        raise ValueError(f"--scenario = {str(out)!r}: the scenario file name must end in .toml")
+    ref = Path(os.path.relpath(fmu.resolve(), out.resolve().parent)).as_posix()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(scenario_skeleton(fmu, ref) + "\n")
+    print(f"wrote {out}")
+    return 0
