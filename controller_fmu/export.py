@@ -1,4 +1,18 @@
-"""``hyperstable export`` and the export API: controller, plant and PI baseline FMUs."""
+"""``hyperstable export`` and the export API: controller, plant and PI baseline FMUs.
+
+Two backends write the same interface (names, value references, start values):
+
+``native`` (the default)
+    Self-contained C: the controller step and the plants compiled for linux64,
+    win64 and darwin64, plus ``sources/``; needs nothing on the target machine
+    (:mod:`controller_fmu.native`).
+``python``
+    The pythonfmu FMU: the Python core running in the Python the FMU was exported
+    with (:mod:`controller_fmu.fmu`).
+
+:func:`build` writes an FMU of either backend, :func:`cached_fmu` takes it from the
+cache of :mod:`controller_fmu.cache`.
+"""
 from __future__ import annotations
 
 import sys
@@ -10,13 +24,48 @@ from xml.etree import ElementTree
 import plants
 from controller_fmu.core import PRESETS, ControllerConfig
 from controller_fmu.assignments import parse_assignments
-from controller_fmu.fmu.build import build_fmu
+from controller_fmu.cache import cached, python_environment
+from controller_fmu.fmu.build import build_fmu, settings_key
 from controller_fmu.interface import table_for
+from controller_fmu.native.build import source_files
+from controller_fmu.native.export import build_native_fmu, native_guid
 
 __all__ = ["export_controller", "export_plant", "export_pi", "controller_settings", "plant_settings",
-           "pi_settings", "plant_identifier", "add_parser"]
+           "pi_settings", "plant_identifier", "add_parser", "build", "cached_fmu", "BACKENDS"]
 
 DEFAULT_CONTROLLER_NAME = "HyperstableController"
+#: The FMU backends, the default first.
+BACKENDS = ("native", "python")
+
+
+def _check_backend(backend: str) -> None:
+    if backend not in BACKENDS:
+        raise ValueError(f"backend = {backend!r} is unknown; allowed: {', '.join(BACKENDS)}")
+
+
+def build(kind: str, settings: dict, out, model_identifier: str, backend: str = "native") -> Path:
+    """Write ``out/<model_identifier>.fmu`` of ``kind`` (controller, plant, pi, reference,
+    passthrough) with the export ``settings``, by ``backend``."""
+    _check_backend(backend)
+    if backend == "native":
+        return build_native_fmu(kind, settings, out, model_identifier)
+    return build_fmu(kind, settings, out, model_identifier)
+
+
+def cached_fmu(kind: str, settings: dict, model_identifier: str, backend: str = "native") -> Path:
+    """The FMU of :func:`build` from the cache (built there first when missing or damaged).
+
+    The key holds the settings, kind, identifier, backend and the digest of the code
+    the FMU is made of; for the python backend also the Python environment.
+    """
+    _check_backend(backend)
+    full = dict(settings, kind=kind, model_identifier=model_identifier)
+    if backend == "native":
+        key = {"backend": "native", "guid": native_guid(kind, settings, model_identifier, source_files())}
+    else:
+        key = {"backend": "python", "code": settings_key(full), "env": python_environment()}
+    return cached(dict(key, settings=full), model_identifier,
+                  lambda folder: build(kind, settings, folder, model_identifier, backend))
 
 
 def controller_settings(channels: int = 2, preset: str = "default", Ts: float = 1.0,
@@ -54,7 +103,7 @@ def pi_settings(channels: int = 2, kp=0.5, ki=0.3, u_min=-5.0, u_max=5.0, Ts: fl
 
 def export_controller(out=".", channels: int = 2, preset: str = "default",
                       name: str = DEFAULT_CONTROLLER_NAME, Ts: float = 1.0,
-                      overrides: dict | None = None) -> Path:
+                      overrides: dict | None = None, backend: str = "native") -> Path:
     """Write the controller FMU; start values of its parameters come from the preset.
 
     Parameters
@@ -71,24 +120,26 @@ def export_controller(out=".", channels: int = 2, preset: str = "default",
         Start value of the sample period (``DefaultExperiment`` step size).
     overrides : dict, optional
         ``ControllerConfig`` fields that replace the preset's values.
+    backend : str
+        ``native`` (default) or ``python``.
 
     Returns
     -------
     Path
     """
-    return build_fmu("controller", controller_settings(channels, preset, Ts, overrides), out, name)
+    return build("controller", controller_settings(channels, preset, Ts, overrides), out, name, backend)
 
 
 def export_plant(plant: str, out=".", name: str | None = None, Ts: float = 1.0,
-                 params: dict | None = None) -> Path:
-    """Write a plant FMU (any plant of the registry) with the generic wrapper."""
-    return build_fmu("plant", plant_settings(plant, Ts, params), out, name or plant_identifier(plant))
+                 params: dict | None = None, backend: str = "native") -> Path:
+    """Write a plant FMU (any plant of the registry)."""
+    return build("plant", plant_settings(plant, Ts, params), out, name or plant_identifier(plant), backend)
 
 
 def export_pi(out=".", channels: int = 2, kp=0.5, ki=0.3, u_min=-5.0, u_max=5.0,
-              name: str = "DiscretePI", Ts: float = 1.0) -> Path:
+              name: str = "DiscretePI", Ts: float = 1.0, backend: str = "native") -> Path:
     """Write the discrete PI baseline FMU (same interface as the controller)."""
-    return build_fmu("pi", pi_settings(channels, kp, ki, u_min, u_max, Ts), out, name)
+    return build("pi", pi_settings(channels, kp, ki, u_min, u_max, Ts), out, name, backend)
 
 
 def _check_Ts(Ts: float) -> None:
@@ -114,6 +165,9 @@ def add_parser(sub):
     c.add_argument("--out", default=".", help="output folder")
     c.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="start value of a controller setting, e.g. --set eta=0.1 --set lam1=[0.4,0.5] (repeatable)")
+    c.add_argument("--backend", choices=BACKENDS, default="native",
+                    help="native: self-contained C for linux64, win64, darwin64 (default); python: the "
+                         "pythonfmu FMU, which needs the exporting Python at run time")
     c.add_argument("--force", action="store_true", help="replace an existing FMU even of another interface")
     c.set_defaults(execute=_export_controller)
     pl = what.add_parser("plant", help="a plant of the registry")
@@ -124,6 +178,9 @@ def add_parser(sub):
     pl.add_argument("--out", default=".", help="output folder")
     pl.add_argument("--set", action="append", metavar="NAME=VALUE",
                     help="start value of a plant parameter, e.g. --set b1=0.4 (repeatable)")
+    pl.add_argument("--backend", choices=BACKENDS, default="native",
+                    help="native: self-contained C for linux64, win64, darwin64 (default); python: the "
+                         "pythonfmu FMU, which needs the exporting Python at run time")
     pl.add_argument("--force", action="store_true", help="replace an existing FMU even of another interface")
     pl.set_defaults(execute=_export_plant)
     p.set_defaults(execute=lambda args: p.print_help() or 0)
@@ -136,7 +193,8 @@ def _export_controller(args) -> int:
     settings = controller_settings(args.channels, args.preset, args.Ts, parse_assignments(args.set))
     target = Path(args.out) / f"{args.name}.fmu"
     check_overwrite(target, table_for(dict(settings, kind="controller")), args.force)
-    print(export_controller(args.out, args.channels, args.preset, args.name, args.Ts, parse_assignments(args.set)))
+    print(export_controller(args.out, args.channels, args.preset, args.name, args.Ts, parse_assignments(args.set),
+                            args.backend))
     return 0
 
 
@@ -150,7 +208,7 @@ def _export_plant(args) -> int:
     settings = plant_settings(args.plant, args.Ts, params)
     name = args.name or plant_identifier(args.plant)
     check_overwrite(Path(args.out) / f"{name}.fmu", table_for(dict(settings, kind="plant")), args.force)
-    print(export_plant(args.plant, args.out, name, args.Ts, params))
+    print(export_plant(args.plant, args.out, name, args.Ts, params, args.backend))
     return 0
 
 

@@ -1,0 +1,113 @@
+"""The cache of exported FMUs, for both backends.
+
+Scenarios, sweeps and the other tools' wiring export the same FMUs again and again;
+the cache keeps one file per *key*: the export settings, the FMU kind and model
+identifier, the backend, a digest of the code the FMU is made of (its sources), and
+for the python backend the Python environment the FMU is recorded against
+(interpreter, prefix, site directories: an FMU recorded against another virtual
+environment is another FMU).
+
+An entry is ``<cache>/hyperstable/fmus/<key>/<id>.fmu`` with ``<id>.fmu.sha256``
+beside it, the SHA-256 of the file's content. An entry is used only when the file's
+content still has that hash; a missing, truncated or damaged entry is rebuilt.
+Entries are written atomically: the FMU is built into a temporary folder inside the
+cache, its hash recorded, and both moved into place with ``os.replace``, so a reader
+sees the old entry, the new one or none, never half of one, and two processes
+building the same entry both end with a valid one.
+
+``<cache>`` is ``$XDG_CACHE_HOME`` or ``~/.cache``; tests point ``XDG_CACHE_HOME`` at
+a temporary folder of their own.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import site
+import sys
+import tempfile
+from pathlib import Path
+from typing import Callable
+
+__all__ = ["cache_dir", "cached", "file_sha256", "python_environment"]
+
+
+def cache_dir() -> Path:
+    """``$XDG_CACHE_HOME/hyperstable`` (default ``~/.cache/hyperstable``), created if missing.
+
+    Raises
+    ------
+    OSError
+        With the folder's path when it cannot be created or written (read-only).
+    """
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    d = Path(base) / "hyperstable"
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OSError(f"the FMU cache folder {d} cannot be created ({exc.strerror}); set XDG_CACHE_HOME "
+                      f"to a writable folder") from None
+    if not os.access(d, os.W_OK):
+        raise OSError(f"the FMU cache folder {d} is not writable; set XDG_CACHE_HOME to a writable folder")
+    return d
+
+
+def python_environment() -> dict:
+    """What a python-backend FMU is recorded against: interpreter version, prefix, site dirs."""
+    return {"version": sys.version, "prefix": sys.prefix, "base_prefix": sys.base_prefix,
+            "site": sorted(site.getsitepackages() + [site.getusersitepackages()])}
+
+
+def file_sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _valid(target: Path, stamp: Path) -> bool:
+    try:
+        return stamp.read_text().strip() == file_sha256(target)
+    except OSError:
+        return False
+
+
+def cached(key_data: dict, model_identifier: str, build: Callable[[Path], Path]) -> Path:
+    """The FMU for ``key_data`` from the cache, built with ``build(folder)`` when missing or damaged.
+
+    Parameters
+    ----------
+    key_data : dict
+        Everything the FMU depends on (JSON-serialisable): settings, kind, backend,
+        code digest, environment.
+    model_identifier : str
+        File name of the FMU (``<id>.fmu``).
+    build : callable
+        ``build(folder) -> path`` writes the FMU into ``folder`` and returns its path.
+
+    Returns
+    -------
+    Path
+        The cached FMU (its content verified against the recorded hash).
+    """
+    key = hashlib.sha256(json.dumps(key_data, sort_keys=True, default=str).encode()).hexdigest()[:32]
+    root = cache_dir()
+    folder = root / "fmus" / key
+    target = folder / f"{model_identifier}.fmu"
+    stamp = folder / f"{model_identifier}.fmu.sha256"
+    for _ in range(5):
+        if target.is_file() and _valid(target, stamp):
+            return target
+        tmp = Path(tempfile.mkdtemp(prefix="export_", dir=root))
+        try:
+            built = Path(build(tmp))
+            (tmp / "stamp").write_text(file_sha256(built) + "\n")
+            folder.mkdir(parents=True, exist_ok=True)
+            os.replace(built, target)
+            os.replace(tmp / "stamp", stamp)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        # another process may have replaced the file between the two moves: check again
+    raise OSError(f"the cache entry {target} keeps changing under concurrent exports; try again")

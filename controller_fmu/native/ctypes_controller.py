@@ -1,0 +1,274 @@
+"""The native controller step (``src/hs_controller.c``) through ctypes.
+
+:class:`NativeController` has the methods of
+:class:`~controller_fmu.core.controller.HyperstableController` that a test or a
+benchmark needs (``step``, ``value``, ``diagnostics``, ``reset``, ``adapt``,
+``network_params``) plus the state as one block of bytes (``block`` /
+``set_block``).  The library is any shared library built from ``hs_controller.c``
+and ``hs_rng.c`` (and ``hs_bench.c`` for :func:`bench_step_us`);
+:func:`compile_shared` builds one with a C compiler.
+
+Examples
+--------
+>>> lib = load_library(compile_shared(tmp / "libhs.so"))        # doctest: +SKIP
+>>> c = NativeController(lib, ControllerConfig.default(2))      # doctest: +SKIP
+>>> u = c.step([1.0, 0.5], [0.0, 0.0])                          # doctest: +SKIP
+"""
+from __future__ import annotations
+
+import ctypes
+import subprocess
+from pathlib import Path
+
+import numpy as np
+
+from controller_fmu.core.config import OUTPUT_KINDS, PER_CHANNEL_FIELDS, ControllerConfig
+
+__all__ = ["SRC_DIR", "SOURCES", "HS_MAX_CHANNELS", "VALUE_CODES", "HsConfig", "config_to_c",
+           "compile_shared", "load_library", "NativeController", "bench_step_us"]
+
+#: The C sources of the controller.
+SRC_DIR = Path(__file__).resolve().parent / "src"
+SOURCES = ("hs_controller.c", "hs_rng.c")
+HS_MAX_CHANNELS = 64
+
+#: hs_controller_value's signal codes, by the names of the core's value().
+VALUE_CODES = {"u": 0, "e": 1, "a_hat": 2, "b_hat": 3, "f0_hat": 4, "kp": 5,
+               "k1": 6, "k2": 7, "k3": 8, "k4": 9, "spr_ok": 10}
+
+_D, _I = ctypes.c_double, ctypes.c_int
+_DA, _IA = _D * HS_MAX_CHANNELS, _I * HS_MAX_CHANNELS
+
+
+class HsConfig(ctypes.Structure):
+    """``hs_config`` of ``hs_controller.h``: every ControllerConfig field, in field order."""
+
+    _fields_ = [
+        ("n", _I), ("y_lags", _I), ("u_lags", _I), ("input_delay", _I), ("hidden", _I),
+        ("eta", _D), ("rho", _D), ("train_passes", _I), ("weight_init", _D), ("output", _I),
+        ("f_max", _D), ("forgetting", _D), ("p0", _D), ("p_max", _D), ("hs_pole", _D),
+        ("a0", _DA), ("b0", _DA), ("a_max", _D), ("b_min", _D), ("b_max", _D), ("sign_b", _IA),
+        ("delta", _D), ("pole_max", _D), ("kp_min", _D), ("kp_max", _D),
+        ("lam1", _DA), ("lam2", _DA), ("lam3", _DA), ("lam4", _DA),
+        ("leakage", _D), ("dead_zone", _D), ("normalize", _I), ("sign_projection", _I),
+        ("k3_min", _D), ("k3_max", _D), ("k_scale", _D), ("k_max", _D),
+        ("u_min", _DA), ("u_max", _DA), ("causal_adaptation", _I), ("anti_windup", _I),
+        ("windup_partial", _I), ("backoff", _D), ("backoff_window", _I), ("backoff_recovery", _D),
+        ("input_max", _D), ("seed", ctypes.c_ulonglong),
+    ]
+
+
+def config_to_c(cfg: ControllerConfig) -> HsConfig:
+    """The ``hs_config`` holding the settings of ``cfg`` (channels beyond ``n`` zero)."""
+    c = HsConfig()
+    for name, _ in HsConfig._fields_:
+        value = getattr(cfg, name)
+        if name in PER_CHANNEL_FIELDS:
+            arr = getattr(c, name)
+            for i, v in enumerate(value):
+                arr[i] = v
+        elif name == "output":
+            c.output = OUTPUT_KINDS.index(value)
+        else:
+            setattr(c, name, int(value) if isinstance(value, bool) else value)
+    return c
+
+
+def compile_shared(out: Path, cc: str = "cc", extra_sources: tuple = (), flags: tuple = ()) -> Path:
+    """Compile ``SOURCES`` (and ``extra_sources``, names in ``SRC_DIR``) into the shared
+    library ``out`` with ``cc -std=c99 -Wall -Wextra -O2 -shared -fPIC``.
+
+    Raises
+    ------
+    RuntimeError
+        With the compiler's output if it fails or warns.
+    """
+    out = Path(out)
+    srcs = [str(SRC_DIR / s) for s in (*SOURCES, *extra_sources)]
+    cmd = [cc, "-std=c99", "-Wall", "-Wextra", "-O2", "-shared", "-fPIC", *flags, *srcs, "-o", str(out), "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0 or proc.stderr.strip():
+        raise RuntimeError(f"{' '.join(cmd)} failed or warned:\n{proc.stdout}{proc.stderr}")
+    return out
+
+
+def load_library(path) -> ctypes.CDLL:
+    """Load a library built from the controller sources, with its functions' signatures."""
+    lib = ctypes.CDLL(str(path))
+    P, S, C = ctypes.c_void_p, ctypes.c_size_t, ctypes.c_char_p
+    PD, PC = ctypes.POINTER(_D), ctypes.POINTER(HsConfig)
+    sig = {
+        "hs_config_default": (None, [PC, _I]),
+        "hs_config_paper": (None, [PC, _I]),
+        "hs_config_check": (_I, [PC, C, S]),
+        "hs_controller_size": (S, [PC]),
+        "hs_controller_init": (_I, [P, S, PC, C, S]),
+        "hs_controller_init_weights": (_I, [P, S, PC, PD, PD, PD, PD, C, S]),
+        "hs_controller_reset": (None, [P]),
+        "hs_controller_step": (_I, [P, PD, PD, PD, C, S]),
+        "hs_controller_set_adapt": (None, [P, _I]),
+        "hs_controller_get_adapt": (_I, [P]),
+        "hs_controller_value": (_D, [P, _I, _I]),
+        "hs_controller_samples": (ctypes.c_longlong, [P]),
+        "hs_controller_network": (None, [P, PD, PD, PD, PD]),
+        "hs_controller_validate_block": (_I, [P, S, PC, C, S]),
+        "hs_controller_state_array": (PD, [P, C, ctypes.POINTER(S)]),
+        "hs_controller_set_samples": (None, [P, ctypes.c_longlong]),
+        "hs_kernel_rls": (None, [PD, PD, _D, _D, PD]),
+        "hs_kernel_project": (None, [PD, _D, _D, _D]),
+        "hs_kernel_spr_gain": (_D, [_D, _D, _D, _D, _D, _D]),
+        "hs_kernel_adapt_gains": (None, [PD, PD, PD, _D, PD]),
+        "hs_kernel_control_law": (_D, [_D, _D, PD, PD, _D, _D]),
+        "hs_kernel_limit_step": (None, [PD, PD, PD, PD, PD]),
+        "hs_kernel_backoff": (None, [PD, _I, PD]),
+        "hs_bench_step_us": (_D, [_I, ctypes.c_long]),
+    }
+    for name, (res, args) in sig.items():
+        fn = getattr(lib, name, None)
+        if fn is None:
+            continue          # hs_bench_step_us lives only in the benchmark's build
+        fn.restype, fn.argtypes = res, args
+    return lib
+
+
+def _dptr(arr: np.ndarray):
+    return arr.ctypes.data_as(ctypes.POINTER(_D))
+
+
+class NativeController:
+    """The C controller on a block owned by this object.
+
+    Parameters
+    ----------
+    lib : ctypes.CDLL
+        From :func:`load_library`.
+    config : ControllerConfig, optional
+        ``ControllerConfig.default(2)`` when omitted.
+    weights : tuple, optional
+        ``(W1, b1, W2, b2)`` initial network (``hs_controller_init_weights``);
+        by default drawn from ``config.seed`` in C.
+
+    Raises
+    ------
+    ValueError
+        With the library's message if it refuses the settings.
+    """
+
+    def __init__(self, lib, config: ControllerConfig | None = None, weights: tuple | None = None):
+        self.lib = lib
+        self.config = config if config is not None else ControllerConfig.default(2)
+        self.c_config = config_to_c(self.config)
+        self.n = self.config.n
+        size = lib.hs_controller_size(ctypes.byref(self.c_config))
+        if size == 0:
+            raise ValueError(self.check_message())
+        self.size = size
+        self._mem = (ctypes.c_double * ((size + 7) // 8))()     # 8-byte aligned
+        self._msg = ctypes.create_string_buffer(512)
+        if weights is None:
+            rc = lib.hs_controller_init(self._mem, size, ctypes.byref(self.c_config), self._msg, 512)
+        else:
+            W1, b1, W2, b2 = (None if w is None else np.ascontiguousarray(w, dtype=float) for w in weights)
+            self._keep = (W1, b1, W2, b2)
+            ptr = [None if w is None else _dptr(w) for w in self._keep]
+            rc = lib.hs_controller_init_weights(self._mem, size, ctypes.byref(self.c_config), *ptr, self._msg, 512)
+        if rc:
+            raise ValueError(self._msg.value.decode())
+        self._u = np.zeros(self.n)
+        self._r = np.zeros(self.n)
+        self._y = np.zeros(self.n)
+
+    def check_message(self) -> str:
+        """hs_config_check's message for this controller's settings ('' if allowed)."""
+        msg = ctypes.create_string_buffer(512)
+        self.lib.hs_config_check(ctypes.byref(self.c_config), msg, 512)
+        return msg.value.decode()
+
+    def step(self, r, y) -> np.ndarray:
+        """One sample; ``ValueError`` with the library's message for bad input."""
+        self._r[:] = r
+        self._y[:] = y
+        rc = self.lib.hs_controller_step(self._mem, _dptr(self._r), _dptr(self._y), _dptr(self._u), self._msg, 512)
+        if rc:
+            raise ValueError(self._msg.value.decode())
+        return self._u.copy()
+
+    def value(self, name: str, i: int):
+        """One signal of channel ``i`` (0-based), as the core's ``value``."""
+        v = self.lib.hs_controller_value(self._mem, VALUE_CODES[name], i)
+        return bool(v) if name == "spr_ok" else v
+
+    def diagnostics(self) -> dict:
+        """As the core's ``diagnostics()`` (``spr_ok`` as bools)."""
+        out = {}
+        for key in ("a_hat", "b_hat", "f0_hat", "kp", "k1", "k2", "k3", "k4", "e", "spr_ok"):
+            vals = [self.lib.hs_controller_value(self._mem, VALUE_CODES[key], i) for i in range(self.n)]
+            out[key] = np.array(vals, dtype=bool) if key == "spr_ok" else np.array(vals)
+        return out
+
+    def reset(self) -> None:
+        self.lib.hs_controller_reset(self._mem)
+
+    @property
+    def adapt(self) -> bool:
+        return bool(self.lib.hs_controller_get_adapt(self._mem))
+
+    @adapt.setter
+    def adapt(self, on: bool) -> None:
+        self.lib.hs_controller_set_adapt(self._mem, 1 if on else 0)
+
+    @property
+    def t(self) -> int:
+        return self.lib.hs_controller_samples(self._mem)
+
+    def network_params(self) -> tuple:
+        """``(W1, b1, W2, b2)`` in the paper's form."""
+        c = self.config
+        W1, b1 = np.zeros((c.hidden, c.inputs)), np.zeros(c.hidden)
+        W2, b2 = np.zeros((c.n, c.hidden)), np.zeros(c.n)
+        self.lib.hs_controller_network(self._mem, _dptr(W1), _dptr(b1), _dptr(W2), _dptr(b2))
+        return W1, b1, W2, b2
+
+    def load_core_state(self, state: dict) -> None:
+        """Write a :meth:`HyperstableController.get_state` dict of the same settings into
+        the block (per-channel lists, histories, half weights, ``t``, ``adapt``), so that
+        the next step starts where the Python controller stands."""
+        if state.get("config") != self.config.to_dict():
+            raise ValueError("state was taken from a controller with other settings (config differs)")
+        for key in ("a", "b", "p11", "p12", "p22", "nu_f", "k1", "k2", "k3", "k4", "y1", "e", "kp", "u",
+                    "g", "side", "left", "uh", "rh", "fh", "qh", "W1h", "W2h", "Ia", "Ih"):
+            vals = np.asarray(state[key], dtype=float).ravel()
+            count = ctypes.c_size_t()
+            ptr = self.lib.hs_controller_state_array(self._mem, key.encode(), ctypes.byref(count))
+            if not ptr or count.value != vals.size:
+                raise ValueError(f"state[{key!r}] has {vals.size} values; the block holds {count.value}")
+            ctypes.memmove(ptr, vals.ctypes.data, vals.size * 8)
+        self.lib.hs_controller_set_samples(self._mem, int(state["t"]))
+        self.adapt = bool(state["adapt"])
+
+    def block(self) -> bytes:
+        """The whole controller block (its complete state)."""
+        return ctypes.string_at(self._mem, self.size)
+
+    def validate(self, data: bytes) -> str:
+        """hs_controller_validate_block's message for ``data`` ('' if it is a block of these settings)."""
+        buf = (ctypes.c_double * ((len(data) + 7) // 8 + 1))()
+        ctypes.memmove(buf, data, len(data))
+        msg = ctypes.create_string_buffer(512)
+        rc = self.lib.hs_controller_validate_block(buf, len(data), ctypes.byref(self.c_config), msg, 512)
+        return msg.value.decode() if rc else ""
+
+    def set_block(self, data: bytes) -> None:
+        """Restore a block from :meth:`block`; ``ValueError`` (nothing changed) if it is not one."""
+        err = self.validate(data)
+        if err:
+            raise ValueError(err)
+        ctypes.memmove(self._mem, data, self.size)
+
+
+def bench_step_us(lib, n: int = 2, samples: int = 20000) -> float:
+    """``hs_bench_step_us``: microseconds per step of the default preset, timed in C."""
+    fn = getattr(lib, "hs_bench_step_us", None)
+    if fn is None:
+        raise RuntimeError("this library has no hs_bench_step_us (build it with hs_bench.c)")
+    return fn(n, samples)

@@ -1,0 +1,342 @@
+"""Write native FMUs: FMI 2.0 co-simulation FMUs that run without Python.
+
+A native FMU holds
+
+* ``modelDescription.xml``, generated with ElementTree from the interface table of
+  its kind (:mod:`controller_fmu.interface`; value reference = index in the table),
+  with what the python backend's ``_complete_xml`` gives: units and
+  ``UnitDefinitions``, ``DefaultExperiment`` (``startTime = 0``, ``stepSize = Ts``),
+  outputs ``initial="exact"`` listed in ``ModelStructure/Outputs`` with
+  ``dependencies=""`` (they change only in ``doStep``; with every output exact,
+  ``InitialUnknowns`` is empty and left out), the capabilities
+  (``canHandleVariableCommunicationStepSize``, ``canGetAndSetFMUstate``,
+  ``canSerializeFMUstate``; ``needsExecutionTool=false``,
+  ``canBeInstantiatedOnlyOncePerProcess=false``), the ``LogCategories`` the C layer
+  logs with, and ``<SourceFiles>`` naming the C files;
+* ``binaries/linux64/<id>.so``, ``binaries/win64/<id>.dll``,
+  ``binaries/darwin64/<id>.dylib``: the ONE generic library of the package
+  (:func:`controller_fmu.native.build.library_paths`; those that exist), the same
+  for every FMU kind;
+* ``sources/``: the library's C sources and headers, which compile with nothing
+  but the FMI 2.0 headers' include path (``cc -shared -fPIC -I<fmi2 headers>
+  sources/*.c -lm``);
+* ``resources/hyperstable_native.txt``: what the library reads at
+  ``fmi2Instantiate`` -- the kind, the GUID and every variable with its start value
+  (format in ``src/hs_fmu_desc.h``, version 1), plus the reference samples or the
+  pass-through sources.
+
+The settings are those of the python backend (:func:`controller_fmu.fmu.build.build_fmu`):
+``controller`` reads ``config`` and ``Ts``; ``plant`` reads ``plant``, ``params`` and
+``Ts``; ``pi`` reads ``n``, ``pi`` (``kp``, ``ki``, ``u_min``, ``u_max``) and ``Ts``;
+``reference`` reads ``table`` (rows of samples) and ``Ts``; ``passthrough`` reads
+``inputs``, ``outputs``, ``source`` and ``Ts``; all take an optional ``description``.
+
+The GUID is derived from the settings, the kind, the model identifier and the
+SHA-256 of the library's sources, so an FMU changes GUID exactly when what it
+does may change.  The FMU is written atomically: into a temporary file in the
+target folder, then ``os.replace``; an interrupted export leaves the previous FMU
+intact and never a half-written one.
+"""
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import json
+import math
+import os
+import sys
+import tempfile
+import time
+import uuid
+import zipfile
+from pathlib import Path
+from xml.dom.minidom import parseString
+from xml.etree.ElementTree import Element, SubElement, tostring
+
+__all__ = ["KINDS", "DESCRIPTION_FILE", "build_native_fmu", "interface_of", "description_text",
+           "model_description", "native_guid", "native_plants"]
+
+KINDS = ("controller", "plant", "pi", "reference", "passthrough")
+DESCRIPTION_FILE = "hyperstable_native.txt"
+FORMAT_VERSION = 1
+#: log categories of the C layer (fmi2_cosim.c), in its order
+LOG_CATEGORIES = (
+    ("logStatusWarning", "warnings (a communication step that is not Ts)"),
+    ("logStatusDiscard", "refused steps (bad input; nothing changed)"),
+    ("logStatusError", "errors (call order, arguments, parameters)"),
+    ("logAll", "everything else"),
+)
+INT32 = (-2**31, 2**31 - 1)
+
+
+def _Ts(settings: dict) -> float:
+    Ts = settings.get("Ts", 1.0)
+    if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not (0 < Ts < math.inf):
+        raise ValueError(f"Ts = {Ts!r} is out of range; allowed: (0, inf) seconds")
+    return float(Ts)
+
+
+def interface_of(kind: str, settings: dict) -> tuple[list, dict]:
+    """The interface table of an FMU kind and what the description file adds.
+
+    Returns
+    -------
+    variables : list of Var
+    extra : dict
+        ``model`` (plant name or ``-``), ``n``, and ``table`` / ``source`` where the
+        kind has them.
+    """
+    from controller_fmu import interface
+    Ts = _Ts(settings)
+    if kind == "controller":
+        from controller_fmu.core import ControllerConfig
+        config = ControllerConfig.from_dict(settings["config"])
+        return interface.controller_interface(config, Ts), {"model": "-", "n": config.n}
+    if kind == "plant":
+        import plants
+        cls = plants.get(settings["plant"])
+        params = cls(**settings.get("params", {})).params     # validates them
+        return interface.plant_interface(cls, params, Ts), {"model": settings["plant"], "n": cls.n_u}
+    if kind == "pi":
+        n = int(settings["n"])
+        return interface.pi_interface(n, settings["pi"], Ts), {"model": "-", "n": n}
+    if kind == "reference":
+        rows = [[float(x) for x in row] for row in settings["table"]]
+        if not rows or not rows[0] or any(len(r) != len(rows[0]) for r in rows):
+            raise ValueError("reference table: needs at least one row, all rows of the same length")
+        if not all(math.isfinite(x) for r in rows for x in r):
+            raise ValueError("reference table: every sample must be a finite number")
+        n = len(rows[0])
+        return interface.reference_interface(n, rows[0], Ts), {"model": "-", "n": n, "table": rows}
+    if kind == "passthrough":
+        inputs, outputs, source = list(settings["inputs"]), list(settings["outputs"]), list(settings["source"])
+        if len(source) != len(outputs) or not all(isinstance(i, int) and 0 <= i < len(inputs) for i in source):
+            raise ValueError(f"passthrough source = {source!r}: one input index in [0, {len(inputs) - 1}] "
+                             f"per output")
+        return (interface.passthrough_interface(inputs, outputs, Ts),
+                {"model": "-", "n": len(inputs), "source": source})
+    raise ValueError(f"kind = {kind!r}; allowed: {', '.join(KINDS)}")
+
+
+class _PlantInfo(ctypes.Structure):
+    # the leading fields of hs_plant_info (src/hs_plants.h)
+    _fields_ = [("name", ctypes.c_char_p), ("n_u", ctypes.c_int), ("n_y", ctypes.c_int),
+                ("discrete", ctypes.c_int), ("n_params", ctypes.c_int),
+                ("param_names", ctypes.POINTER(ctypes.c_char_p))]
+
+
+def _host_platform() -> str | None:
+    if sys.maxsize <= 2**32:
+        return None
+    return {"linux": "linux64", "win32": "win64", "darwin": "darwin64"}.get(sys.platform)
+
+
+def native_plants(libraries: dict | None = None) -> dict | None:
+    """The plants the native library implements: ``{name: (n_u, n_y, discrete, [parameter names])}``.
+
+    Read from the host's library (its plant registry, ``hs_plant_count``/``hs_plant_at``);
+    None when no library for this host is there.
+    """
+    from controller_fmu.native.build import library_paths
+    libraries = library_paths() if libraries is None else libraries
+    lib_path = libraries.get(_host_platform() or "")
+    if lib_path is None:
+        return None
+    lib = ctypes.CDLL(str(lib_path))
+    lib.hs_plant_count.restype = ctypes.c_int
+    lib.hs_plant_at.restype = ctypes.POINTER(_PlantInfo)
+    lib.hs_plant_at.argtypes = [ctypes.c_int]
+    out = {}
+    for i in range(lib.hs_plant_count()):
+        info = lib.hs_plant_at(i).contents
+        out[info.name.decode()] = (info.n_u, info.n_y, bool(info.discrete),
+                                   [info.param_names[j].decode() for j in range(info.n_params)])
+    return out
+
+
+def _check_native_plant(name: str, variables: list, libraries: dict) -> None:
+    known = native_plants(libraries)
+    if known is None:
+        return
+    import plants
+    cls = plants.get(name)
+    if name not in known:
+        raise ValueError(f"plant = {name!r} has no native implementation in this library (native plants: "
+                         f"{', '.join(sorted(known))}); export it with the python backend")
+    params = [v.name for v in variables if v.causality == "parameter" and v.name != "Ts"]
+    n_u, n_y, discrete, names = known[name]
+    if (n_u, n_y, discrete, names) != (cls.n_u, cls.n_y, bool(cls.discrete), params):
+        raise ValueError(f"plant = {name!r}: the native library's model (inputs, outputs, parameters "
+                         f"{names}) differs from the Python one ({params}); rebuild the library")
+
+
+def _start_text(var) -> str:
+    if var.type == "Boolean":
+        return "1" if var.start else "0"
+    if var.type == "Integer":
+        value = int(var.start)
+        if not INT32[0] <= value <= INT32[1]:
+            raise ValueError(f"{var.name} = {value!r} does not fit an FMI Integer; allowed: "
+                             f"[{INT32[0]}, {INT32[1]}]")
+        return str(value)
+    value = float(var.start)
+    if math.isnan(value):
+        raise ValueError(f"{var.name} = nan: a start value must be a number")
+    return repr(value)     # inf and -inf as C's strtod reads them
+
+
+def description_text(kind: str, guid: str, variables: list, extra: dict) -> str:
+    """The content of ``resources/hyperstable_native.txt`` (format: ``src/hs_fmu_desc.h``)."""
+    lines = [f"hyperstable_native {FORMAT_VERSION}", f"guid {guid}", f"kind {kind}", f"model {extra['model']}",
+             f"n {extra['n']}", f"variables {len(variables)}"]
+    for vr, v in enumerate(variables):
+        if " " in v.name:
+            raise ValueError(f"variable name {v.name!r}: FMI names of this FMU have no spaces")
+        lines.append(f"{vr} {v.type} {v.causality} {v.variability} {v.name} {_start_text(v)}")
+    if "table" in extra:
+        rows = extra["table"]
+        lines.append(f"table {len(rows)} {len(rows[0])}")
+        lines += [" ".join(repr(float(x)) for x in row) for row in rows]
+    if "source" in extra:
+        lines.append(" ".join(["source", str(len(extra["source"]))] + [str(i) for i in extra["source"]]))
+    lines.append("end")
+    return "\n".join(lines) + "\n"
+
+
+def native_guid(kind: str, settings: dict, model_identifier: str, sources: list) -> str:
+    """``{uuid}`` from the settings, kind, identifier and the library's sources."""
+    h = hashlib.sha256(json.dumps({"kind": kind, "model_identifier": model_identifier, "settings": settings,
+                                   "format": FORMAT_VERSION}, sort_keys=True).encode())
+    for p in sources:
+        h.update(Path(p).name.encode())
+        h.update(Path(p).read_bytes())
+    return "{" + str(uuid.UUID(h.hexdigest()[:32])) + "}"
+
+
+def _xml_start(var) -> str:
+    if var.type == "Boolean":
+        return "true" if var.start else "false"
+    if var.type == "Integer":
+        return str(int(var.start))
+    value = float(var.start)
+    if math.isinf(value):
+        return "INF" if value > 0 else "-INF"    # xs:double's spelling
+    return repr(value)
+
+
+def model_description(variables: list, model_identifier: str, guid: str, Ts: float, description: str,
+                      c_files: list) -> bytes:
+    """``modelDescription.xml`` for an interface table (pretty-printed UTF-8)."""
+    root = Element("fmiModelDescription", {
+        "fmiVersion": "2.0", "modelName": model_identifier, "guid": guid, "description": description,
+        "generationTool": "hyperstable native backend",
+        "generationDateAndTime": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "variableNamingConvention": "structured", "numberOfEventIndicators": "0"})
+    cs = SubElement(root, "CoSimulation", {
+        "modelIdentifier": model_identifier, "needsExecutionTool": "false",
+        "canHandleVariableCommunicationStepSize": "true", "canInterpolateInputs": "false",
+        "maxOutputDerivativeOrder": "0", "canRunAsynchronuously": "false",
+        "canBeInstantiatedOnlyOncePerProcess": "false", "canNotUseMemoryManagementFunctions": "false",
+        "canGetAndSetFMUstate": "true", "canSerializeFMUstate": "true",
+        "providesDirectionalDerivative": "false"})
+    sf = SubElement(cs, "SourceFiles")
+    for name in c_files:
+        SubElement(sf, "File", name=name)
+    units = sorted({v.unit for v in variables if v.unit})
+    if units:
+        ud = SubElement(root, "UnitDefinitions")
+        for u in units:
+            unit = SubElement(ud, "Unit", name=u)
+            if u == "s":
+                SubElement(unit, "BaseUnit", s="1")
+    lc = SubElement(root, "LogCategories")
+    for name, desc in LOG_CATEGORIES:
+        SubElement(lc, "Category", name=name, description=desc)
+    SubElement(root, "DefaultExperiment", startTime="0.0", stepSize=repr(float(Ts)))
+    mv = SubElement(root, "ModelVariables")
+    outputs = []
+    for vr, v in enumerate(variables):
+        attrs = {"name": v.name, "valueReference": str(vr), "description": v.description,
+                 "causality": v.causality, "variability": v.variability}
+        if v.initial:
+            attrs["initial"] = v.initial
+        sv = SubElement(mv, "ScalarVariable", attrs)
+        typed = {"start": _xml_start(v)}
+        if v.unit and v.type == "Real":
+            typed["unit"] = v.unit
+        SubElement(sv, v.type, typed)
+        if v.causality == "output":
+            outputs.append(vr + 1)
+    ms = SubElement(root, "ModelStructure")
+    if outputs:
+        out = SubElement(ms, "Outputs")
+        for index in outputs:
+            SubElement(out, "Unknown", index=str(index), dependencies="")
+    return parseString(tostring(root, "UTF-8")).toprettyxml(encoding="UTF-8")
+
+
+def build_native_fmu(kind: str, settings: dict, out, model_identifier: str) -> Path:
+    """Write ``out/<model_identifier>.fmu``: a native FMU of ``kind`` with ``settings``.
+
+    Parameters
+    ----------
+    kind : str
+        One of :data:`KINDS`.
+    settings : dict
+        The python backend's settings for that kind (see the module docstring).
+    out : path
+        Folder (created if missing).
+    model_identifier : str
+        FMI model identifier and file name (a C identifier).
+
+    Returns
+    -------
+    Path
+        The FMU written.
+
+    Raises
+    ------
+    ValueError
+        For bad settings or identifier (one line naming the value).
+    controller_fmu.native.build.NativeBuildError
+        When the native library is missing or stale and cannot be built here.
+    """
+    from controller_fmu.native.build import library_paths, source_files
+    if not isinstance(model_identifier, str) or not model_identifier.isidentifier() \
+            or not model_identifier.isascii():
+        raise ValueError(f"name = {model_identifier!r}: an FMU model identifier must be a valid C identifier "
+                         f"(ASCII letters, digits, _; not starting with a digit)")
+    variables, extra = interface_of(kind, settings)
+    sources = source_files()
+    libraries = library_paths()
+    if kind == "plant":
+        _check_native_plant(settings["plant"], variables, libraries)
+    guid = native_guid(kind, settings, model_identifier, sources)
+    text = description_text(kind, guid, variables, extra)
+    description = settings.get("description") or f"hyperstable {kind} FMU (native)"
+    c_files = [p.name for p in sources if p.suffix == ".c"]
+    xml = model_description(variables, model_identifier, guid, _Ts(settings), description, c_files)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    target = out / f"{model_identifier}.fmu"
+    fd, tmp = tempfile.mkstemp(prefix=f".{model_identifier}.", suffix=".fmu.tmp", dir=out)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            with zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED) as z:
+                z.writestr("modelDescription.xml", xml)
+                z.writestr(f"resources/{DESCRIPTION_FILE}", text)
+                for p in sources:
+                    z.write(p, f"sources/{p.name}")
+                suffix = {"linux64": ".so", "win64": ".dll", "darwin64": ".dylib"}
+                for platform, lib in libraries.items():
+                    z.write(lib, f"binaries/{platform}/{model_identifier}{suffix[platform]}")
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, target)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    return target

@@ -1,0 +1,1318 @@
+/* The hyperstable controller step in C99: see hs_controller.h.
+ *
+ * Every expression is written in the order of controller_fmu/core/controller.py
+ * and halfnet.py, so that the results agree with the Python core to rounding
+ * (numpy's BLAS may order the sums of its dot products differently).  Python's
+ * min/max are pmin/pmax here (the same comparisons, the same result for -0.0).
+ */
+#if defined(__clang__)
+#pragma STDC FP_CONTRACT OFF
+#endif
+
+#include "hs_controller.h"
+#include "hs_rng.h"
+
+#include <math.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define HS_MAGIC 0x31435348u /* "HSC1" */
+#define HS_VERSION 1u
+
+/* The arrays of the block: first the initial half weights (kept by reset), then per channel (n): */
+enum {
+    A_W1H0, A_W2H0,
+    A_A, A_B, A_P11, A_P12, A_P22, A_NUF, A_K1, A_K2, A_K3, A_K4, A_Y1, A_E, A_KP, A_U,
+    A_G, A_SIDE, A_LEFT,   /* the limit-cycle guard (D17): kp scale, side and window of the last saturation */
+    /* histories: uh[j] = u(t-1-j) (urows x n), rh[j] = r(t-1-j) (d x n),
+       fh[j] = f0hat(t+j) (d x n), qh[4j + i] = phi_i(t-1-j) (4d x n) */
+    A_UH, A_RH, A_FH, A_QH,
+    /* network: half weights W1h (m x L+1), W2h (n x m+1), input Ia = [I(t), c] (L+1),
+       earlier inputs Ih[j] = I(t-2-j) (d-1 x L+1) */
+    A_W1H, A_W2H, A_IA, A_IH,
+    /* work buffers of one step (h, tanh(h), [O, c], z: the last forward pass) */
+    A_H, A_TANH, A_OA, A_Z, A_ACC, A_EDK, A_EDJ, A_FD, A_F0, A_IPREV, A_NPHI,
+    A_COUNT
+};
+
+typedef struct {
+    uint32_t magic, version;
+    uint64_t size;       /* bytes of the whole block */
+    hs_config cfg;       /* the settings, unused channels and padding zero */
+    int32_t n, m, L, d;  /* channels, hidden units, network inputs, input delay */
+    int32_t urows;       /* rows of uh: max(2, d) */
+    int32_t learn;       /* train_passes > 0 and (eta > 0 or rho > 0) */
+    int32_t seeded;      /* initial weights drawn from cfg.seed */
+    int32_t adapt;       /* the adapt switch */
+    int32_t cache;       /* the work buffers hold the forward pass on Ia (input_delay 1) */
+    int32_t pad_;
+    int64_t t;           /* samples executed */
+    double cb;           /* c = sqrt(rho / eta), the threshold input */
+    uint64_t off[A_COUNT];
+    uint64_t len[A_COUNT];
+} hs_block;
+
+#define ARR(B, k) ((double *)((char *)(B) + (B)->off[k]))
+#define CARR(B, k) ((const double *)((const char *)(B) + (B)->off[k]))
+
+static double pmin(double a, double b) { return b < a ? b : a; } /* Python min(a, b) */
+static double pmax(double a, double b) { return b > a ? b : a; } /* Python max(a, b) */
+static int is_off(double v) { return isinf(v) && v > 0; }   /* pole_max, k_scale: inf is off */
+
+/* ====================================================================== settings */
+
+static void fill_common(hs_config *c, int n)
+{
+    int i;
+    memset(c, 0, sizeof *c);
+    c->n = n;
+    c->y_lags = 2; c->u_lags = 2; c->input_delay = 1; c->hidden = 16;
+    c->eta = 0.15; c->rho = 0.05; c->train_passes = 2; c->weight_init = 0.5;
+    c->output = HS_OUTPUT_BIPOLAR; c->f_max = 1.0; c->forgetting = 0.99; c->p0 = 100.0;
+    c->p_max = 1e4; c->hs_pole = 0.0;
+    c->a_max = 1.5; c->b_min = 0.05; c->b_max = 10.0;
+    c->delta = 1.0; c->pole_max = 0.5; c->kp_min = 0.0; c->kp_max = 10.0;
+    c->leakage = 0.0; c->dead_zone = 0.0; c->normalize = 1; c->sign_projection = 1;
+    c->k3_min = -0.25; c->k3_max = 0.5; c->k_scale = 1.5; c->k_max = 100.0;
+    c->causal_adaptation = 1; c->anti_windup = 1; c->windup_partial = 1;
+    c->backoff = 0.5; c->backoff_window = 40; c->backoff_recovery = 0.001;
+    c->input_max = 1e6; c->seed = 0;
+    for (i = 0; i < HS_MAX_CHANNELS; i++) {
+        c->a0[i] = 0.0; c->b0[i] = 1.0; c->sign_b[i] = 1;
+        c->lam1[i] = 0.415; c->lam2[i] = 0.0055; c->lam3[i] = 0.005; c->lam4[i] = 0.333;
+        c->u_min[i] = -5.0; c->u_max[i] = 5.0;
+    }
+}
+
+void hs_config_default(hs_config *c, int n)
+{
+    if (c) fill_common(c, n);
+}
+
+void hs_config_paper(hs_config *c, int n)
+{
+    int i;
+    if (!c) return;
+    fill_common(c, n);
+    for (i = 0; i < HS_MAX_CHANNELS; i++) {
+        c->lam1[i] = 0.0083; c->lam2[i] = 0.00011; c->lam3[i] = 0.0001; c->lam4[i] = 0.0006666;
+        c->u_min[i] = -1e3; c->u_max[i] = 1e3;
+    }
+    c->hidden = 9; c->eta = 0.0025; c->rho = 0.0025; c->train_passes = 2;
+    c->output = HS_OUTPUT_BIPOLAR; c->f_max = 1.0; c->forgetting = 0.97; c->delta = 1.0;
+    c->kp_min = -1e6; c->kp_max = 1e6; c->leakage = 0.0; c->dead_zone = 0.0; c->k_max = 1e6;
+    c->anti_windup = 0; c->normalize = 0; c->sign_projection = 0; c->k3_min = -1e6;
+    c->k3_max = 1e6; c->pole_max = INFINITY; c->k_scale = INFINITY; c->causal_adaptation = 0;
+    c->windup_partial = 0; c->backoff = 1.0;
+}
+
+/* Python's repr(float): the shortest digits that round-trip, fixed notation for
+ * exponents in [-4, 16), else d.ddde+XX. */
+static void py_repr(double x, char *out, size_t len)
+{
+    char tmp[48], dig[24];
+    int p, nd = 0, ex = 0, neg = 0, k, pos = 0;
+    const char *s;
+    char *buf = out;
+    if (len == 0) return;
+    if (x != x) { snprintf(out, len, "nan"); return; }
+    if (isinf(x)) { snprintf(out, len, x > 0 ? "inf" : "-inf"); return; }
+    for (p = 1; p <= 17; p++) {
+        snprintf(tmp, sizeof tmp, "%.*e", p - 1, x);
+        if (strtod(tmp, NULL) == x) break;
+    }
+    s = tmp;
+    if (*s == '-') { neg = 1; s++; }
+    for (; *s && *s != 'e' && *s != 'E'; s++)   /* digits; skip the decimal point */
+        if (*s >= '0' && *s <= '9' && nd < 20) dig[nd++] = *s;
+    if (*s) ex = atoi(s + 1);
+    while (nd > 1 && dig[nd - 1] == '0') nd--;
+    dig[nd] = '\0';
+    tmp[0] = '\0';
+    {
+        char res[64];
+        if (neg) res[pos++] = '-';
+        if (ex >= -4 && ex < 16) {
+            if (ex >= 0) {
+                for (k = 0; k <= ex; k++) res[pos++] = k < nd ? dig[k] : '0';
+                res[pos++] = '.';
+                if (nd > ex + 1) for (k = ex + 1; k < nd; k++) res[pos++] = dig[k];
+                else res[pos++] = '0';
+            } else {
+                res[pos++] = '0'; res[pos++] = '.';
+                for (k = 0; k < -ex - 1; k++) res[pos++] = '0';
+                for (k = 0; k < nd; k++) res[pos++] = dig[k];
+            }
+            res[pos] = '\0';
+        } else {
+            res[pos++] = dig[0];
+            if (nd > 1) { res[pos++] = '.'; for (k = 1; k < nd; k++) res[pos++] = dig[k]; }
+            res[pos] = '\0';
+            snprintf(res + pos, sizeof res - (size_t)pos, "e%c%02d", ex < 0 ? '-' : '+', ex < 0 ? -ex : ex);
+        }
+        snprintf(buf, len, "%s", res);
+    }
+}
+
+typedef enum { F_INT, F_DBL, F_CH_DBL, F_CH_INT, F_BOOL, F_OUTPUT, F_SEED } field_kind;
+
+/* A field's range: [lo, hi], ends open where flagged; inf_off: no upper bound
+ * and +inf allowed (it switches the bound the setting stands for off). */
+typedef struct {
+    const char *name;
+    field_kind kind;
+    size_t offset;
+    double lo, hi;
+    int lo_open, hi_open, inf_off;
+} field_spec;
+
+#define FS(name, kind, lo, hi, lo_open, hi_open) {#name, kind, offsetof(hs_config, name), lo, hi, lo_open, hi_open, 0}
+#define FS_INF_OFF(name, lo) {#name, F_DBL, offsetof(hs_config, name), lo, 0, 1, 0, 1}
+
+/* ControllerConfig's fields with their ranges (config.py), in field order. */
+static const field_spec FIELDS[] = {
+    FS(n, F_INT, 1, 64, 0, 0),
+    FS(y_lags, F_INT, 1, 8, 0, 0),
+    FS(u_lags, F_INT, 0, 8, 0, 0),
+    FS(input_delay, F_INT, 1, 8, 0, 0),
+    FS(hidden, F_INT, 1, 256, 0, 0),
+    FS(eta, F_DBL, 0, 10, 0, 0),
+    FS(rho, F_DBL, 0, 10, 0, 0),
+    FS(train_passes, F_INT, 0, 100, 0, 0),
+    FS(weight_init, F_DBL, 0, 10, 0, 0),
+    FS(output, F_OUTPUT, 0, 2, 0, 0),
+    FS(f_max, F_DBL, 0, 1e6, 1, 0),
+    FS(forgetting, F_DBL, 0.5, 1.0, 0, 0),
+    FS(p0, F_DBL, 0, 1e12, 1, 0),
+    FS(p_max, F_DBL, 0, 1e15, 1, 0),
+    FS(hs_pole, F_DBL, 0, 1, 0, 1),
+    FS(a0, F_CH_DBL, -1e3, 1e3, 0, 0),
+    FS(b0, F_CH_DBL, -1e6, 1e6, 0, 0),
+    FS(a_max, F_DBL, 0, 1e3, 1, 0),
+    FS(b_min, F_DBL, 0, 1e6, 1, 0),
+    FS(b_max, F_DBL, 0, 1e6, 1, 0),
+    FS(sign_b, F_CH_INT, -1, 1, 0, 0),
+    FS(delta, F_DBL, 0, 100, 1, 0),
+    FS_INF_OFF(pole_max, 0),
+    FS(kp_min, F_DBL, -1e9, 1e9, 0, 0),
+    FS(kp_max, F_DBL, -1e9, 1e9, 0, 0),
+    FS(lam1, F_CH_DBL, 0, 1e3, 0, 0),
+    FS(lam2, F_CH_DBL, 0, 1e3, 0, 0),
+    FS(lam3, F_CH_DBL, 0, 1e3, 0, 0),
+    FS(lam4, F_CH_DBL, 0, 1e3, 0, 0),
+    FS(leakage, F_DBL, 0, 1, 0, 1),
+    FS(dead_zone, F_DBL, 0, 1e6, 0, 0),
+    FS(normalize, F_BOOL, 0, 1, 0, 0),
+    FS(sign_projection, F_BOOL, 0, 1, 0, 0),
+    FS(k3_min, F_DBL, -1e9, 1e9, 0, 0),
+    FS(k3_max, F_DBL, -1e9, 1e9, 0, 0),
+    FS_INF_OFF(k_scale, 0),
+    FS(k_max, F_DBL, 0, 1e9, 1, 0),
+    FS(u_min, F_CH_DBL, -1e9, 1e9, 0, 0),
+    FS(u_max, F_CH_DBL, -1e9, 1e9, 0, 0),
+    FS(causal_adaptation, F_BOOL, 0, 1, 0, 0),
+    FS(anti_windup, F_BOOL, 0, 1, 0, 0),
+    FS(windup_partial, F_BOOL, 0, 1, 0, 0),
+    FS(backoff, F_DBL, 0, 1, 1, 0),
+    FS(backoff_window, F_INT, 1, 100000, 0, 0),
+    FS(backoff_recovery, F_DBL, 0, 1, 0, 1),
+    FS(input_max, F_DBL, 0, 1e12, 1, 0),
+    FS(seed, F_SEED, 0, 9223372036854775807.0, 0, 0),
+};
+#define N_FIELDS (sizeof FIELDS / sizeof FIELDS[0])
+
+/* config.py's _range_text: "[0.5, 1]", "(0, 1e+06]", "(0, inf] (inf: off)" */
+static void range_text(const field_spec *f, char *out, size_t len)
+{
+    if (f->inf_off)
+        snprintf(out, len, "%c%g, inf] (inf: off)", f->lo_open ? '(' : '[', f->lo);
+    else
+        snprintf(out, len, "%c%g, %g%c", f->lo_open ? '(' : '[', f->lo, f->hi, f->hi_open ? ')' : ']');
+}
+
+static int in_field_range(const field_spec *f, double v)
+{
+    int ok = isfinite(v) || (f->inf_off && isinf(v) && v > 0);
+    if (ok) ok = f->lo_open ? v > f->lo : v >= f->lo;
+    if (ok && !f->inf_off) ok = f->hi_open ? v < f->hi : v <= f->hi;
+    return ok;
+}
+
+static int fail(char *msg, size_t len, const char *text)
+{
+    if (msg && len) snprintf(msg, len, "%s", text);
+    return 1;
+}
+
+/* One field's check (ControllerConfig._coerce), the first bad channel named. */
+static int check_field(const hs_config *c, const field_spec *f, char *msg, size_t len)
+{
+    char rng[64], val[40], text[200];
+    const char *base = (const char *)c + f->offset;
+    int i;
+    range_text(f, rng, sizeof rng);
+    switch (f->kind) {
+    case F_INT: {
+        int v = *(const int *)base;
+        if (!in_field_range(f, (double)v)) {
+            snprintf(text, sizeof text, "%s = %d is out of range; allowed: %s", f->name, v, rng);
+            return fail(msg, len, text);
+        }
+        return 0;
+    }
+    case F_DBL: {
+        double v = *(const double *)base;
+        if (!in_field_range(f, v)) {
+            py_repr(v, val, sizeof val);
+            snprintf(text, sizeof text, "%s = %s is out of range; allowed: %s", f->name, val, rng);
+            return fail(msg, len, text);
+        }
+        return 0;
+    }
+    case F_CH_DBL:
+        for (i = 0; i < c->n; i++) {
+            double v = ((const double *)base)[i];
+            if (!in_field_range(f, v)) {
+                py_repr(v, val, sizeof val);
+                snprintf(text, sizeof text, "%s[%d] = %s is out of range; allowed: %s", f->name, i + 1, val, rng);
+                return fail(msg, len, text);
+            }
+        }
+        return 0;
+    case F_CH_INT:
+        for (i = 0; i < c->n; i++) {
+            int v = ((const int *)base)[i];
+            if (!in_field_range(f, (double)v)) {
+                snprintf(text, sizeof text, "%s[%d] = %d is out of range; allowed: %s", f->name, i + 1, v, rng);
+                return fail(msg, len, text);
+            }
+        }
+        return 0;
+    case F_BOOL: {
+        int v = *(const int *)base;
+        if (v != 0 && v != 1) {
+            snprintf(text, sizeof text, "%s = %d: allowed: true or false", f->name, v);
+            return fail(msg, len, text);
+        }
+        return 0;
+    }
+    case F_OUTPUT: {
+        int v = *(const int *)base;
+        if (v < 0 || v > 2) {
+            snprintf(text, sizeof text, "output = %d: allowed: bipolar, sigmoid, linear (0, 1, 2)", v);
+            return fail(msg, len, text);
+        }
+        return 0;
+    }
+    case F_SEED: {
+        unsigned long long v = *(const unsigned long long *)base;
+        if (v > 9223372036854775807ull) {
+            snprintf(text, sizeof text, "seed = %llu is out of range; allowed: %s", v, rng);
+            return fail(msg, len, text);
+        }
+        return 0;
+    }
+    }
+    return 0;
+}
+
+int hs_config_check(const hs_config *c, char *msg, size_t len)
+{
+    char text[240], v1[40], v2[40];
+    size_t k;
+    int i;
+    if (msg && len) msg[0] = '\0';
+    if (!c) return fail(msg, len, "the settings are missing (NULL)");
+    for (k = 0; k < N_FIELDS; k++)
+        if (check_field(c, &FIELDS[k], msg, len)) return 1;
+    /* the relations (ControllerConfig._check_relations), in its order */
+    if (c->b_min >= c->b_max) {
+        py_repr(c->b_min, v1, sizeof v1); py_repr(c->b_max, v2, sizeof v2);
+        snprintf(text, sizeof text, "b_min = %s must be below b_max = %s", v1, v2);
+        return fail(msg, len, text);
+    }
+    if (c->rho > 0 && c->eta == 0) {
+        py_repr(c->rho, v1, sizeof v1);
+        snprintf(text, sizeof text, "rho = %s needs eta > 0: the thresholds learn with the weights "
+                 "(set both to 0 to freeze the network)", v1);
+        return fail(msg, len, text);
+    }
+    if (c->k3_min > c->k3_max) {
+        py_repr(c->k3_min, v1, sizeof v1); py_repr(c->k3_max, v2, sizeof v2);
+        snprintf(text, sizeof text, "k3_min = %s must not exceed k3_max = %s", v1, v2);
+        return fail(msg, len, text);
+    }
+    if (c->kp_min > c->kp_max) {
+        py_repr(c->kp_min, v1, sizeof v1); py_repr(c->kp_max, v2, sizeof v2);
+        snprintf(text, sizeof text, "kp_min = %s must not exceed kp_max = %s", v1, v2);
+        return fail(msg, len, text);
+    }
+    for (i = 0; i < c->n; i++) {
+        double sb, lo, hi;
+        if (c->sign_b[i] != -1 && c->sign_b[i] != 1) {
+            snprintf(text, sizeof text, "sign_b[%d] = %d; allowed: -1 or 1", i + 1, c->sign_b[i]);
+            return fail(msg, len, text);
+        }
+        if (c->u_min[i] >= c->u_max[i]) {
+            py_repr(c->u_min[i], v1, sizeof v1); py_repr(c->u_max[i], v2, sizeof v2);
+            snprintf(text, sizeof text, "u_min[%d] = %s must be below u_max[%d] = %s", i + 1, v1, i + 1, v2);
+            return fail(msg, len, text);
+        }
+        if (fabs(c->a0[i]) > c->a_max) {
+            py_repr(c->a0[i], v1, sizeof v1);
+            snprintf(text, sizeof text, "a0[%d] = %s is outside the projection range; allowed: [%g, %g] (a_max)",
+                     i + 1, v1, -c->a_max, c->a_max);
+            return fail(msg, len, text);
+        }
+        sb = c->sign_b[i] * c->b0[i];
+        if (!(c->b_min <= sb && sb <= c->b_max)) {
+            lo = c->sign_b[i] * c->b_min;
+            hi = c->sign_b[i] * c->b_max;
+            if (hi < lo) { double t = lo; lo = hi; hi = t; }
+            py_repr(c->b0[i], v1, sizeof v1);
+            snprintf(text, sizeof text, "b0[%d] = %s is outside the projection range; allowed: [%g, %g] "
+                     "(b_min, b_max, sign_b)", i + 1, v1, lo, hi);
+            return fail(msg, len, text);
+        }
+    }
+    if (c->p0 > c->p_max) {
+        py_repr(c->p0, v1, sizeof v1); py_repr(c->p_max, v2, sizeof v2);
+        snprintf(text, sizeof text, "p0 = %s must not exceed p_max = %s", v1, v2);
+        return fail(msg, len, text);
+    }
+    return 0;
+}
+
+/* A copy with the unused channels and the padding zero, so that equal settings
+ * are equal bytes (a block's settings are compared with memcmp). */
+static void config_copy(hs_config *dst, const hs_config *src)
+{
+    int i, n = src->n < 0 ? 0 : (src->n > HS_MAX_CHANNELS ? HS_MAX_CHANNELS : src->n);
+    memset(dst, 0, sizeof *dst);
+    dst->n = src->n; dst->y_lags = src->y_lags; dst->u_lags = src->u_lags;
+    dst->input_delay = src->input_delay; dst->hidden = src->hidden;
+    dst->eta = src->eta; dst->rho = src->rho; dst->train_passes = src->train_passes;
+    dst->weight_init = src->weight_init; dst->output = src->output; dst->f_max = src->f_max;
+    dst->forgetting = src->forgetting; dst->p0 = src->p0; dst->p_max = src->p_max;
+    dst->hs_pole = src->hs_pole; dst->a_max = src->a_max; dst->b_min = src->b_min;
+    dst->b_max = src->b_max; dst->delta = src->delta; dst->pole_max = src->pole_max;
+    dst->kp_min = src->kp_min; dst->kp_max = src->kp_max; dst->leakage = src->leakage;
+    dst->dead_zone = src->dead_zone; dst->normalize = src->normalize;
+    dst->sign_projection = src->sign_projection; dst->k3_min = src->k3_min;
+    dst->k3_max = src->k3_max; dst->k_scale = src->k_scale; dst->k_max = src->k_max;
+    dst->causal_adaptation = src->causal_adaptation; dst->anti_windup = src->anti_windup;
+    dst->windup_partial = src->windup_partial; dst->backoff = src->backoff;
+    dst->backoff_window = src->backoff_window; dst->backoff_recovery = src->backoff_recovery;
+    dst->input_max = src->input_max; dst->seed = src->seed;
+    for (i = 0; i < n; i++) {
+        dst->a0[i] = src->a0[i]; dst->b0[i] = src->b0[i]; dst->sign_b[i] = src->sign_b[i];
+        dst->lam1[i] = src->lam1[i]; dst->lam2[i] = src->lam2[i];
+        dst->lam3[i] = src->lam3[i]; dst->lam4[i] = src->lam4[i];
+        dst->u_min[i] = src->u_min[i]; dst->u_max[i] = src->u_max[i];
+    }
+}
+
+/* ======================================================================= layout */
+
+static size_t align64(size_t x) { return (x + 63u) & ~(size_t)63u; }
+
+/* The header of a block for settings c (which must be allowed): sizes, offsets, total size. */
+static void layout(hs_block *h, const hs_config *c)
+{
+    int n = c->n, m = c->hidden, d = c->input_delay;
+    int L = n * (c->y_lags + c->u_lags);
+    uint64_t cnt[A_COUNT];
+    size_t pos;
+    int k;
+    memset(h, 0, sizeof *h);
+    h->magic = HS_MAGIC;
+    h->version = HS_VERSION;
+    config_copy(&h->cfg, c);
+    h->n = n; h->m = m; h->L = L; h->d = d;
+    h->urows = d > 2 ? d : 2;
+    h->learn = c->train_passes > 0 && (c->eta > 0 || c->rho > 0);
+    h->cb = c->eta > 0 ? sqrt(c->rho / c->eta) : 0.0;
+    for (k = A_A; k <= A_LEFT; k++) cnt[k] = (uint64_t)n;
+    cnt[A_UH] = (uint64_t)h->urows * n;
+    cnt[A_RH] = (uint64_t)d * n;
+    cnt[A_FH] = (uint64_t)d * n;
+    cnt[A_QH] = 4u * (uint64_t)d * n;
+    cnt[A_W1H] = cnt[A_W1H0] = (uint64_t)m * (L + 1);
+    cnt[A_W2H] = cnt[A_W2H0] = (uint64_t)n * (m + 1);
+    cnt[A_IA] = (uint64_t)L + 1;
+    cnt[A_IH] = (uint64_t)(d - 1) * (L + 1);
+    cnt[A_H] = cnt[A_TANH] = cnt[A_ACC] = cnt[A_EDJ] = (uint64_t)m;
+    cnt[A_OA] = (uint64_t)m + 1;
+    cnt[A_Z] = cnt[A_EDK] = cnt[A_FD] = cnt[A_F0] = (uint64_t)n;
+    cnt[A_IPREV] = (uint64_t)L + 1;
+    cnt[A_NPHI] = 4u * (uint64_t)n;
+    pos = align64(sizeof(hs_block));
+    for (k = 0; k < A_COUNT; k++) {
+        h->off[k] = pos;
+        h->len[k] = cnt[k];
+        pos += (size_t)cnt[k] * sizeof(double);
+    }
+    h->size = align64(pos);
+}
+
+size_t hs_controller_size(const hs_config *c)
+{
+    hs_block h;
+    if (!c || hs_config_check(c, NULL, 0)) return 0;
+    layout(&h, c);
+    return (size_t)h.size;
+}
+
+/* The initial network from the seed (network.init_params): W1 = uniform(-s, s, (m, L)) / sqrt(L),
+ * then W2 = uniform(-s, s, (n, m)) / sqrt(m), thresholds 0; stored as half weights
+ * W1h = [W1, b1 / c] / 2, W2h = [W2, b2 / c] / 2 (halfnet.py). */
+static void seeded_weights(const hs_block *B, double *W1h, double *W2h)
+{
+    const hs_config *c = &B->cfg;
+    int m = B->m, L = B->L, n = B->n, j, p;
+    double s = c->weight_init, s1 = sqrt((double)(L > 1 ? L : 1)), s2 = sqrt((double)m);
+    hs_pcg64 g;
+    hs_pcg64_seed(&g, c->seed);
+    for (j = 0; j < m; j++) {
+        for (p = 0; p < L; p++) W1h[j * (L + 1) + p] = 0.5 * (hs_pcg64_uniform(&g, -s, s) / s1);
+        W1h[j * (L + 1) + L] = 0.0;
+    }
+    for (j = 0; j < n; j++) {
+        for (p = 0; p < m; p++) W2h[j * (m + 1) + p] = 0.5 * (hs_pcg64_uniform(&g, -s, s) / s2);
+        W2h[j * (m + 1) + m] = 0.0;
+    }
+}
+
+static double spr_gain_of(const hs_config *c, int i, double a, double b);
+
+void hs_controller_reset(void *mem)
+{
+    hs_block *B = (hs_block *)mem;
+    const hs_config *c;
+    int n, m, L, i, j;
+    double cb;
+    if (!B) return;
+    c = &B->cfg;
+    n = B->n; m = B->m; L = B->L; cb = B->cb;
+    /* everything but the initial weights zero, then the initial values */
+    memset((char *)B + B->off[A_A], 0, (size_t)(B->size - B->off[A_A]));
+    memcpy(ARR(B, A_W1H), CARR(B, A_W1H0), (size_t)B->len[A_W1H] * sizeof(double));
+    memcpy(ARR(B, A_W2H), CARR(B, A_W2H0), (size_t)B->len[A_W2H] * sizeof(double));
+    ARR(B, A_IA)[L] = cb;
+    for (j = 0; j < B->d - 1; j++) ARR(B, A_IH)[j * (L + 1) + L] = cb;
+    ARR(B, A_OA)[m] = cb;
+    for (i = 0; i < n; i++) {
+        ARR(B, A_A)[i] = c->a0[i];
+        ARR(B, A_B)[i] = c->b0[i];
+        ARR(B, A_P11)[i] = c->p0;
+        ARR(B, A_P22)[i] = c->p0;
+        ARR(B, A_G)[i] = 1.0;
+        /* the proportional gain of the initial estimates (step 6) */
+        ARR(B, A_KP)[i] = spr_gain_of(c, i, c->a0[i], c->b0[i]);
+    }
+    B->t = 0;
+    B->adapt = 1;
+    B->cache = 0;
+}
+
+static int init_common(void *mem, size_t size, const hs_config *c, char *msg, size_t len, hs_block *h)
+{
+    char text[160];
+    if (msg && len) msg[0] = '\0';
+    if (hs_config_check(c, msg, len)) return 1;
+    if (!mem) return fail(msg, len, "the controller memory is missing (NULL)");
+    if (((uintptr_t)mem) % 8u != 0) return fail(msg, len, "the controller memory is not 8-byte aligned");
+    layout(h, c);
+    if (size < h->size) {
+        snprintf(text, sizeof text, "the controller memory has %lu bytes; allowed: at least %lu (hs_controller_size)",
+                 (unsigned long)size, (unsigned long)h->size);
+        return fail(msg, len, text);
+    }
+    memset(mem, 0, (size_t)h->size);
+    memcpy(mem, h, sizeof *h);
+    return 0;
+}
+
+int hs_controller_init(void *mem, size_t size, const hs_config *c, char *msg, size_t len)
+{
+    hs_block h, *B;
+    if (init_common(mem, size, c, msg, len, &h)) return 1;
+    B = (hs_block *)mem;
+    B->seeded = 1;
+    seeded_weights(B, ARR(B, A_W1H0), ARR(B, A_W2H0));
+    hs_controller_reset(mem);
+    return 0;
+}
+
+int hs_controller_init_weights(void *mem, size_t size, const hs_config *c, const double *W1,
+                               const double *b1, const double *W2, const double *b2,
+                               char *msg, size_t len)
+{
+    hs_block h, *B;
+    int m, L, n, j, p;
+    double cb, *W1h, *W2h;
+    if (init_common(mem, size, c, msg, len, &h)) return 1;
+    if (!W1 || !W2) return fail(msg, len, "the initial weights W1 and W2 are missing (NULL)");
+    B = (hs_block *)mem;
+    m = B->m; L = B->L; n = B->n; cb = B->cb;
+    W1h = ARR(B, A_W1H0);
+    W2h = ARR(B, A_W2H0);
+    for (j = 0; j < m * L; j++)
+        if (!isfinite(W1[j])) return fail(msg, len, "W1 holds non-finite values");
+    for (j = 0; j < n * m; j++)
+        if (!isfinite(W2[j])) return fail(msg, len, "W2 holds non-finite values");
+    for (j = 0; j < m; j++) {
+        double bj = b1 ? b1[j] : 0.0;
+        if (!isfinite(bj) || (bj != 0.0 && cb == 0.0))
+            return fail(msg, len, "b1 holds non-finite values, or non-zero ones with eta = 0");
+        for (p = 0; p < L; p++) W1h[j * (L + 1) + p] = 0.5 * W1[j * L + p];
+        W1h[j * (L + 1) + L] = cb > 0 ? 0.5 * bj / cb : 0.0;
+    }
+    for (j = 0; j < n; j++) {
+        double bj = b2 ? b2[j] : 0.0;
+        if (!isfinite(bj) || (bj != 0.0 && cb == 0.0))
+            return fail(msg, len, "b2 holds non-finite values, or non-zero ones with eta = 0");
+        for (p = 0; p < m; p++) W2h[j * (m + 1) + p] = 0.5 * W2[j * m + p];
+        W2h[j * (m + 1) + m] = cb > 0 ? 0.5 * bj / cb : 0.0;
+    }
+    B->seeded = 0;
+    hs_controller_reset(mem);
+    return 0;
+}
+
+/* ================================================================ the kernels */
+
+/* One channel's estimator: estimates and the distinct entries of its covariance. */
+typedef struct { double a, b, p11, p12, p22, nu_f; } rls_channel;
+typedef struct { double lam, hs, p_max, p0; } rls_settings;
+
+/* Step 1. RLS (eqs. 39-44) on x = [y(t-1), u(t-d)]:
+ *   Px = P x, k = Px / (lam + x'Px), nu = Hs[y - x'theta - f0hat(t)], theta += k nu,
+ *   P = (P - k x'P) / lam (eq. 43 with beta1 = lam, beta2 = 1),
+ * then the bounded covariance: the trace capped at p_max, P reset to p0 I where
+ * rounding made it indefinite. */
+static void step1_rls(rls_channel *s, double x1, double x2, double y, double f0, const rls_settings *k)
+{
+    double p11 = s->p11, p12 = s->p12, p22 = s->p22, a = s->a, b = s->b;
+    double lam = k->lam;
+    double px1 = p11 * x1 + p12 * x2, px2 = p12 * x1 + p22 * x2;
+    double den = (px1 * x1 + px2 * x2) + lam;
+    double nu = y - a * x1 - b * x2 - f0, g, tr;
+    if (k->hs != 0.0)   /* Hs(z) = (1 - c) / (1 - c z^-1)   -- eq. 44's filter (D15) */
+        nu = k->hs * s->nu_f + (1.0 - k->hs) * nu;
+    s->nu_f = nu;       /* the error used, the filter's state */
+    g = nu / den;
+    a += px1 * g;
+    b += px2 * g;
+    p11 = (p11 - px1 * px1 / den) / lam;
+    p12 = (p12 - px2 * px1 / den) / lam;
+    p22 = (p22 - px2 * px2 / den) / lam;
+    tr = p11 + p22;
+    if (tr > k->p_max) {
+        double sc = k->p_max / tr;
+        p11 = p11 * sc; p12 = p12 * sc; p22 = p22 * sc;
+    }
+    if (!(p11 > 0.0 && p11 * p22 - p12 * p12 > 0.0)) {
+        p11 = k->p0; p12 = 0.0; p22 = k->p0;
+    }
+    s->a = a; s->b = b; s->p11 = p11; s->p12 = p12; s->p22 = p22;
+}
+
+/* Step 2. Projection: |a_hat| <= a_max, b_min <= sign_b b_hat <= b_max (as bounds of b_hat). */
+static void step2_project(rls_channel *s, double a_max, double b_lo, double b_hi)
+{
+    s->a = pmin(pmax(s->a, -a_max), a_max);
+    s->b = pmin(pmax(s->b, b_lo), b_hi);
+}
+
+/* Network forward pass (eqs. 29-32) on Ia = [I, c] with the half weights:
+ *   O = sigma(W1 I + b1) = (1 + tanh(W1h Ia)) / 2,  z = W2h [O, c],
+ *   f = f_max tanh(z) (bipolar), f_max (1 + tanh z) / 2 (sigmoid), 2 z (linear).
+ * Leaves h, tanh(h), [O, c] and z in the work buffers; f into f (n values). */
+static void net_forward(hs_block *B, const double *Ia, double *f)
+{
+    int m = B->m, n = B->n, L1 = B->L + 1, j, p;
+    const double *W1h = CARR(B, A_W1H), *W2h = CARR(B, A_W2H);
+    double *h = ARR(B, A_H), *t = ARR(B, A_TANH), *Oa = ARR(B, A_OA), *z = ARR(B, A_Z);
+    double f_max = B->cfg.f_max;
+    for (j = 0; j < m; j++) {
+        const double *w = W1h + (size_t)j * L1;
+        double s = 0.0;
+        for (p = 0; p < L1; p++) s += w[p] * Ia[p];
+        h[j] = s;
+        t[j] = tanh(s);
+        Oa[j] = t[j] * 0.5 + 0.5;
+    }
+    for (j = 0; j < n; j++) {
+        const double *w = W2h + (size_t)j * (m + 1);
+        double s = 0.0;
+        for (p = 0; p <= m; p++) s += w[p] * Oa[p];
+        z[j] = s;
+        if (f) {
+            if (B->cfg.output == HS_OUTPUT_BIPOLAR) f[j] = f_max * tanh(s);
+            else if (B->cfg.output == HS_OUTPUT_SIGMOID) f[j] = f_max * (0.5 + 0.5 * tanh(s));
+            else f[j] = 2.0 * s;
+        }
+    }
+}
+
+/* Step 3. train_passes back-propagation steps (eqs. 33-38) towards target on Ia.
+ * Every pass sees the same input, so the input-to-hidden updates add up: they are
+ * accumulated in acc and applied once, pass s getting its pre-activation as
+ * h0 + acc |Ia|^2.  With input_delay 1 the first pass reuses the last prediction's
+ * forward values (same input, same weights). */
+static void step3_train(hs_block *B, const double *target, const double *Ia, int reuse)
+{
+    const hs_config *c = &B->cfg;
+    int m = B->m, n = B->n, L1 = B->L + 1, s, j, k;
+    double *W1h = ARR(B, A_W1H), *W2h = ARR(B, A_W2H);
+    double *h0 = ARR(B, A_H), *t = ARR(B, A_TANH), *Oa = ARR(B, A_OA), *z = ARR(B, A_Z);
+    double *acc = ARR(B, A_ACC), *edk = ARR(B, A_EDK);
+    double eta_half = 0.5 * c->eta, f_max = c->f_max, gk = eta_half * 0.5 * f_max, ss = 0.0;
+    if (!(reuse && B->cache)) net_forward(B, Ia, NULL);
+    for (s = 0; s < c->train_passes; s++) {
+        if (s) {
+            /* forward (eqs. 29-32) with W1h + acc Ia': h = h0 + acc |Ia|^2 */
+            if (s == 1) {
+                ss = 0.0;
+                for (j = 0; j < L1; j++) ss += Ia[j] * Ia[j];
+            }
+            for (j = 0; j < m; j++) {
+                t[j] = tanh(h0[j] + acc[j] * ss);
+                Oa[j] = t[j] * 0.5 + 0.5;
+            }
+            for (k = 0; k < n; k++) {
+                const double *w = W2h + (size_t)k * (m + 1);
+                double sum = 0.0;
+                for (j = 0; j <= m; j++) sum += w[j] * Oa[j];
+                z[k] = sum;
+            }
+        }
+        /* delta_k = f'(net) (f_kd - f)   -- eq. 37; edk = (eta / 2) delta_k */
+        for (k = 0; k < n; k++) {
+            if (c->output == HS_OUTPUT_BIPOLAR) {
+                /* f = f_max tau, tau = tanh(z): f' = (f_max / 2) (1 - tau^2) */
+                double ta = tanh(z[k]);
+                edk[k] = (1.0 - ta * ta) * (target[k] - f_max * ta) * gk;
+            } else if (c->output == HS_OUTPUT_SIGMOID) {
+                double f = f_max * (0.5 + 0.5 * tanh(z[k]));
+                edk[k] = f * (1.0 - f / f_max) * (target[k] - f);
+                edk[k] *= eta_half;
+            } else {
+                edk[k] = target[k] - 2.0 * z[k];
+                edk[k] *= eta_half;
+            }
+        }
+        /* delta_j = O (1 - O) sum_k delta_k W_kj = (1 - t^2) / 2 (delta_k . W2h)   -- eq. 38,
+           taken before W2h changes; then W_kj += eta delta_k O_j, beta_k += rho delta_k
+           (half weights: eta / 2)   -- eqs. 34, 36 */
+        for (j = 0; j < m; j++) {
+            double sum = 0.0, edj;
+            for (k = 0; k < n; k++) sum += edk[k] * W2h[(size_t)k * (m + 1) + j];
+            edj = (1.0 - t[j] * t[j]) * sum;
+            edj *= 0.5;
+            acc[j] = s ? acc[j] + edj : edj;
+        }
+        for (k = 0; k < n; k++) {
+            double *w = W2h + (size_t)k * (m + 1);
+            for (j = 0; j <= m; j++) w[j] += edk[k] * Oa[j];
+        }
+    }
+    /* W_jp += eta delta_j I_p, beta_j += rho delta_j  (half weights: eta / 2)   -- eqs. 33, 35 */
+    for (j = 0; j < m; j++) {
+        double *w = W1h + (size_t)j * L1;
+        for (k = 0; k < L1; k++) w[k] += acc[j] * Ia[k];
+    }
+    B->cache = 0;
+}
+
+/* Step 4. The network input I(t) = [y(t) .. y(t-y_lags+1), u(t-1) .. u(t-u_lags)]
+ * (eq. 26), shifted in place, and the prediction f0hat(t+d) on it, clipped to
+ * [-f_max, f_max] for the linear unit. */
+static void step4_predict(hs_block *B, const double *y, double *f0)
+{
+    const hs_config *c = &B->cfg;
+    int n = B->n, yl = c->y_lags, ul = c->u_lags, j;
+    double *Ia = ARR(B, A_IA);
+    const double *u1 = CARR(B, A_UH);   /* uh[0] = u(t-1) */
+    size_t row = (size_t)n * sizeof(double);
+    if (yl > 1) memmove(Ia + n, Ia, (size_t)(yl - 1) * row);
+    memcpy(Ia, y, row);
+    if (ul) {
+        if (ul > 1) memmove(Ia + (size_t)(yl + 1) * n, Ia + (size_t)yl * n, (size_t)(ul - 1) * row);
+        memcpy(Ia + (size_t)yl * n, u1, row);
+    }
+    net_forward(B, Ia, f0);
+    B->cache = 1;
+    if (c->output == HS_OUTPUT_LINEAR)
+        for (j = 0; j < n; j++) f0[j] = pmin(pmax(f0[j], -c->f_max), c->f_max);
+}
+
+/* Step 5. Tracking error (eq. 7) e = r - y; with d > 1 the control acts on
+ * ec = r(t) - y(t+d-1), y(t+d-1) predicted by the model from the inputs already
+ * applied (a Smith-predictor reading): y <- a y + b u(t+j-d) + f0hat(t+j). */
+static double step5_error(const hs_block *B, int i, double r, double y, double a, double b)
+{
+    int d = B->d, n = B->n, j;
+    const double *uh = CARR(B, A_UH), *fh = CARR(B, A_FH);
+    double yp = y;
+    if (d == 1) return r - y;
+    for (j = 1; j < d; j++)
+        yp = a * yp + b * uh[(size_t)(d - 1 - j) * n + i] + fh[(size_t)j * n + i];
+    return r - yp;
+}
+
+/* Step 6. Proportional gain from the SPR condition 1 + b kp > |a| (eqs. 16-17):
+ * kp = (|a_hat| + delta - 1) / b_hat, kept stabilising, |a_hat - b_hat kp| <= pole
+ * (pole = 0: off; applied where a_hat < 0 or where |delta - 1| > pole), then
+ * bounded to [kp_lo, kp_hi]. */
+static double step6_spr_gain(double a, double b, double delta1, double pole, int pole_nonneg,
+                             double kp_lo, double kp_hi)
+{
+    double kp = (fabs(a) + delta1) / b;
+    if (pole != 0.0 && (a < 0.0 || pole_nonneg)) {
+        double k1 = (a - pole) / b, k2 = (a + pole) / b;
+        kp = k1 <= k2 ? pmin(pmax(kp, k1), k2) : pmin(pmax(kp, k2), k1);
+    }
+    return pmin(pmax(kp, kp_lo), kp_hi);
+}
+
+/* Step 6 for channel i of settings c. */
+static double spr_gain_of(const hs_config *c, int i, double a, double b)
+{
+    int pos = c->sign_b[i] > 0;
+    double pole = is_off(c->pole_max) ? 0.0 : c->pole_max;
+    int pole_nonneg = pole != 0.0 && fabs(c->delta - 1.0) > pole;
+    return step6_spr_gain(a, b, c->delta - 1.0, pole, pole_nonneg,
+                          pos ? c->kp_min : -c->kp_max, pos ? c->kp_max : -c->kp_min);
+}
+
+/* The settings of one channel's adaptive law. */
+typedef struct {
+    double sign, lam[4], lo[4], hi[4], leakage, dead_zone, kscale, b;
+    int normalize;
+} gain_settings;
+
+/* Step 7. Adaptive gains (eqs. 18-22): k_j = (1 - leakage) k_j + l lam_j q_j ea
+ * (l = sign b, eq. 22), no step while |ea| <= dead_zone, the step divided by
+ * m^2 = 1 + q'q when normalised, every gain kept in [lo_j, hi_j] (k_max, the k3
+ * range, the signs of k1 and k4: D9, D10, D12), and |k1|, |k4| <= k_scale / |b_hat|
+ * (D11).  k: k(t-1) on entry, after leakage on exit (what anti-windup falls
+ * back to, D13); kn: the new gains. */
+static void step7_gains(double *k, const double *q, double ea, const gain_settings *g, double *kn)
+{
+    double k1 = k[0], k2 = k[1], k3 = k[2], k4 = k[3], gain;
+    if (g->leakage != 0.0) {
+        /* sigma-modification: k = (1 - sigma) k before the step */
+        double sl = 1.0 - g->leakage;
+        k1 = sl * k1; k2 = sl * k2; k3 = sl * k3; k4 = sl * k4;
+        k[0] = k1; k[1] = k2; k[2] = k3; k[3] = k4;
+    }
+    gain = fabs(ea) > g->dead_zone ? g->sign * ea : 0.0;
+    if (g->normalize) gain /= 1.0 + (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+    kn[0] = pmin(pmax(k1 + g->lam[0] * q[0] * gain, g->lo[0]), g->hi[0]);
+    kn[1] = pmin(pmax(k2 + g->lam[1] * q[1] * gain, g->lo[1]), g->hi[1]);
+    kn[2] = pmin(pmax(k3 + g->lam[2] * q[2] * gain, g->lo[2]), g->hi[2]);
+    kn[3] = pmin(pmax(k4 + g->lam[3] * q[3] * gain, g->lo[3]), g->hi[3]);
+    if (g->kscale != 0.0 && (fabs(kn[0] * g->b) > g->kscale || fabs(kn[3] * g->b) > g->kscale)) {
+        /* |k1|, |k4| <= k_scale / |b_hat|, around 1/b and -1/b */
+        double bound = g->kscale / fabs(g->b);
+        kn[0] = pmin(pmax(kn[0], -bound), bound);
+        kn[3] = pmin(pmax(kn[3], -bound), bound);
+    }
+}
+
+/* Step 8. Control law (eqs. 8-10): u = kp ec + k1 r + k2 r(t-1) + k3 du(t-1) + k4 f0hat. */
+static double step8_control(double kp, double ec, const double *k, const double *p)
+{
+    return kp * ec + (k[0] * p[0] + k[1] * p[1] + k[2] * p[2] + k[3] * p[3]);
+}
+
+/* Step 8 with anti-windup (D13, D18): with the new gains kn inside the limits u
+ * is applied; else the adaptive step is undone (conditional integration), or
+ * with `partial`, where u with the gains k before the step is inside the limits,
+ * the fraction s = (u_lim - u_k) / (u_new - u_k) of the step kept, which takes u
+ * exactly to the limit it crossed.  kn becomes the gains kept; *u, *uc the
+ * unlimited and limited control; returns sat: +1 (-1) if u with the new gains
+ * lay above (below) the limits, else 0. */
+static int step8_limit(double kp, double ec, const double *k, double *kn, const double *p,
+                       double u_lo, double u_hi, int partial, double *u, double *uc)
+{
+    double uu = step8_control(kp, ec, kn, p), ul = pmin(pmax(uu, u_lo), u_hi), u0, uc0;
+    int sat, j;
+    if (ul == uu) {
+        *u = uu; *uc = ul;
+        return 0;
+    }
+    sat = uu > ul ? 1 : -1;
+    u0 = step8_control(kp, ec, k, p);
+    uc0 = pmin(pmax(u0, u_lo), u_hi);
+    if (partial && u0 == uc0) {
+        /* keep the part of the step that takes u to the limit */
+        double s = (ul - u0) / (uu - u0);
+        for (j = 0; j < 4; j++) kn[j] = k[j] + s * (kn[j] - k[j]);
+        u0 = step8_control(kp, ec, kn, p);
+        uc0 = pmin(pmax(u0, u_lo), u_hi);
+    } else {
+        for (j = 0; j < 4; j++) kn[j] = k[j];
+    }
+    *u = u0; *uc = uc0;
+    return sat;
+}
+
+/* The limit-cycle guard (D17) at the end of step 8: a saturation on the side
+ * opposite to the last one within the window (a reversal: the signature of a
+ * limit cycle at the output limits) multiplies the kp scale g by `factor`; each
+ * sample without saturation moves g towards 1 by recovery (1 - g) and shortens
+ * the window.  s = [g, side, left]. */
+static void backoff_update(double *g, double *side, double *left, int sat, double factor,
+                           double window, double recovery)
+{
+    if (sat) {
+        if ((double)sat == -*side) *g *= factor;
+        *side = (double)sat;
+        *left = window;
+        return;
+    }
+    *g += recovery * (1.0 - *g);
+    if (*left > 0.0) {
+        *left -= 1.0;
+        if (*left <= 0.0) *side = 0.0;
+    }
+}
+
+/* The settings of channel i's adaptive law (the core's _k_lo/_k_hi). */
+static void gains_of(const hs_config *c, int i, double b, gain_settings *g)
+{
+    double km = c->k_max;
+    int pos = c->sign_b[i] > 0, j;
+    g->sign = (double)c->sign_b[i];
+    g->lam[0] = c->lam1[i]; g->lam[1] = c->lam2[i]; g->lam[2] = c->lam3[i]; g->lam[3] = c->lam4[i];
+    for (j = 0; j < 4; j++) { g->lo[j] = -km; g->hi[j] = km; }
+    g->lo[2] = pmax(-km, c->k3_min);
+    g->hi[2] = pmin(km, c->k3_max);
+    if (c->sign_projection) {
+        g->lo[0] = pos ? 0.0 : -km; g->hi[0] = pos ? km : 0.0;
+        g->lo[3] = pos ? -km : 0.0; g->hi[3] = pos ? 0.0 : km;
+    }
+    g->leakage = c->leakage;
+    g->dead_zone = c->dead_zone;
+    g->normalize = c->normalize;
+    g->kscale = is_off(c->k_scale) ? 0.0 : c->k_scale;
+    g->b = b;
+}
+
+/* ==================================================================== the step */
+
+/* in_range (core/state.py): the first channel outside [-lim, lim] or not finite. */
+static int check_input(const double *v, int n, const char *name, double lim, char *msg, size_t len)
+{
+    int i;
+    char val[40], text[200];
+    for (i = 0; i < n; i++) {
+        if (!(-lim <= v[i] && v[i] <= lim)) {
+            py_repr(v[i], val, sizeof val);
+            snprintf(text, sizeof text, "%s[%d] = %s is not allowed; allowed: finite values in [-%g, %g] (input_max)",
+                     name, i + 1, val, lim, lim);
+            return fail(msg, len, text);
+        }
+    }
+    return 0;
+}
+
+int hs_controller_step(void *mem, const double *r, const double *y, double *u, char *msg, size_t len)
+{
+    hs_block *B = (hs_block *)mem;
+    const hs_config *c;
+    int n, d, L, i, j, adapt;
+    size_t row;
+    double *a_l, *b_l, *uh, *rh, *fh, *qh, *y1, *u_l, *e_l, *kp_l, *f0, *Ia, *Ih, *K[4], *Q, *N;
+    const double *ud, *u1, *u2, *rp, *rd;
+    double delta1, pole;
+    int pole_nonneg, causal, first_done, backoff;
+    double *G, *SIDE, *LEFT;
+
+    if (msg && len) msg[0] = '\0';
+    if (!B || !r || !y) return fail(msg, len, "hs_controller_step: mem, r and y must not be NULL") + 1;
+    c = &B->cfg;
+    n = B->n; d = B->d; L = B->L;
+    if (check_input(r, n, "r", c->input_max, msg, len)) return 1;
+    if (check_input(y, n, "y", c->input_max, msg, len)) return 1;
+
+    row = (size_t)n * sizeof(double);
+    a_l = ARR(B, A_A); b_l = ARR(B, A_B); y1 = ARR(B, A_Y1); u_l = ARR(B, A_U);
+    e_l = ARR(B, A_E); kp_l = ARR(B, A_KP); f0 = ARR(B, A_F0);
+    uh = ARR(B, A_UH); rh = ARR(B, A_RH); fh = ARR(B, A_FH); qh = ARR(B, A_QH);
+    Ia = ARR(B, A_IA); Ih = ARR(B, A_IH);
+    K[0] = ARR(B, A_K1); K[1] = ARR(B, A_K2); K[2] = ARR(B, A_K3); K[3] = ARR(B, A_K4);
+
+    if (B->t == 0) {
+        /* start-up: the plant at rest before the first sample, y(-1) = .. = y(0),
+           u(-1) = u(-2) = .. = 0, r(-1) = r(0); so are the earlier network inputs */
+        for (j = 0; j < c->y_lags; j++) memcpy(Ia + (size_t)j * n, y, row);
+        memcpy(y1, y, row);
+        for (j = 0; j < d; j++) memcpy(rh + (size_t)j * n, r, row);
+        for (j = 0; j < d - 1; j++) memcpy(Ih + (size_t)j * (L + 1), Ia, (size_t)(L + 1) * sizeof(double));
+    }
+    adapt = B->adapt;
+    u1 = uh;                          /* u(t-1) */
+    u2 = uh + n;                      /* u(t-2) */
+    ud = uh + (size_t)(d - 1) * n;    /* u(t-d) */
+    if (d > 1) memcpy(ARR(B, A_IPREV), Ia, (size_t)(L + 1) * sizeof(double));   /* I(t-1) */
+
+    if (adapt && B->t > 0) {
+        rls_settings ks;
+        double *fd = ARR(B, A_FD), *p11 = ARR(B, A_P11), *p12 = ARR(B, A_P12), *p22 = ARR(B, A_P22);
+        double *nuf = ARR(B, A_NUF), f_lo, f_hi;
+        const double *f0t = fh;       /* fh[0] = f0hat(t) */
+        ks.lam = c->forgetting; ks.hs = c->hs_pole; ks.p_max = c->p_max; ks.p0 = c->p0;
+        f_lo = c->output == HS_OUTPUT_SIGMOID ? 0.0 : -c->f_max;
+        f_hi = c->f_max;
+        for (i = 0; i < n; i++) {
+            rls_channel s;
+            int pos = c->sign_b[i] > 0;
+            double x1 = y1[i], x2 = ud[i];
+            s.a = a_l[i]; s.b = b_l[i]; s.p11 = p11[i]; s.p12 = p12[i]; s.p22 = p22[i]; s.nu_f = nuf[i];
+            /* 1. RLS (eqs. 39-44) */
+            step1_rls(&s, x1, x2, y[i], f0t[i], &ks);
+            /* 2. projection */
+            step2_project(&s, c->a_max, pos ? c->b_min : -c->b_max, pos ? c->b_max : -c->b_min);
+            a_l[i] = s.a; b_l[i] = s.b; p11[i] = s.p11; p12[i] = s.p12; p22[i] = s.p22; nuf[i] = s.nu_f;
+            /* 3. training target (eqs. 28, 45): fd = y - a_hat y(t-1) - b_hat u(t-d) */
+            fd[i] = pmin(pmax(y[i] - s.a * x1 - s.b * x2, f_lo), f_hi);
+        }
+        if (B->learn) {
+            /* on I(t-d), whose prediction was f0hat(t): for d = 1 still in the input buffer */
+            if (d == 1) step3_train(B, fd, Ia, 1);
+            else step3_train(B, fd, Ih + (size_t)(d - 2) * (L + 1), 0);
+        }
+    }
+
+    /* 4. predict the modelling error of sample t+d (eq. 26) on I(t) */
+    step4_predict(B, y, f0);
+
+    /* 5.-8. per channel: error, SPR gain, adaptive gains, limited control law */
+    delta1 = c->delta - 1.0;
+    pole = is_off(c->pole_max) ? 0.0 : c->pole_max;
+    pole_nonneg = pole != 0.0 && fabs(c->delta - 1.0) > pole;
+    causal = c->causal_adaptation;
+    first_done = B->t > 0;
+    backoff = c->backoff < 1.0;   /* the limit-cycle guard, off for backoff = 1 */
+    G = ARR(B, A_G); SIDE = ARR(B, A_SIDE); LEFT = ARR(B, A_LEFT);
+    rp = rh;                               /* r(t-1) */
+    rd = rh + (size_t)(d - 1) * n;         /* r(t-d) */
+    Q = qh + (size_t)(4 * d - 4) * n;      /* phi(t-d), rows of n */
+    /* phi(t): for d = 1 written over phi(t-1), channel by channel after it is read */
+    N = d == 1 ? Q : ARR(B, A_NPHI);
+    for (i = 0; i < n; i++) {
+        double ri = r[i], yi = y[i], a = a_l[i], b = b_l[i], e, ec, kp, uu, uc;
+        double p[4], k[4], kn[4];
+        int pos = c->sign_b[i] > 0, sat;
+        /* 5. tracking error (eq. 7) */
+        e = ri - yi;
+        ec = step5_error(B, i, ri, yi, a, b);
+        /* 6. proportional gain (eqs. 16-17), bounded */
+        kp = step6_spr_gain(a, b, delta1, pole, pole_nonneg, pos ? c->kp_min : -c->kp_max,
+                            pos ? c->kp_max : -c->kp_min);
+        if (backoff) kp *= G[i];   /* scaled by the limit-cycle guard's g (D17) */
+        /* 7. adaptive gains (eqs. 18-22), phi = [r, r(t-1), du(t-1), f0hat] */
+        p[0] = ri; p[1] = rp[i]; p[2] = u1[i] - u2[i]; p[3] = f0[i];
+        for (j = 0; j < 4; j++) k[j] = K[j][i];
+        if (adapt) {
+            gain_settings g;
+            double q[4], ea;
+            gains_of(c, i, b, &g);
+            if (causal) {
+                /* phi(t-d) with eps(t) = r(t-d) - y(t): the gains of t-d set u(t-d), seen in y(t) */
+                for (j = 0; j < 4; j++) q[j] = Q[(size_t)j * n + i];
+                ea = first_done ? rd[i] - yi : 0.0;
+            } else {
+                for (j = 0; j < 4; j++) q[j] = p[j];
+                ea = e;
+            }
+            step7_gains(k, q, ea, &g, kn);
+        } else {
+            for (j = 0; j < 4; j++) kn[j] = k[j];
+        }
+        /* 8. control law (eqs. 8-10), limited to [u_min, u_max] */
+        if (c->anti_windup && adapt) {
+            /* anti-windup: undo the adaptive step beyond the limit (D13, D18; the leakage kept) */
+            sat = step8_limit(kp, ec, k, kn, p, c->u_min[i], c->u_max[i], c->windup_partial, &uu, &uc);
+        } else {
+            uu = step8_control(kp, ec, kn, p);
+            uc = pmin(pmax(uu, c->u_min[i]), c->u_max[i]);
+            sat = uc == uu ? 0 : (uu > uc ? 1 : -1);
+        }
+        if (backoff && adapt)
+            /* the limit-cycle guard (D17): back off kp at each reversal of the saturation */
+            backoff_update(&G[i], &SIDE[i], &LEFT[i], sat, c->backoff, (double)c->backoff_window,
+                           c->backoff_recovery);
+        for (j = 0; j < 4; j++) {
+            K[j][i] = kn[j];
+            N[(size_t)j * n + i] = p[j];
+        }
+        e_l[i] = e; kp_l[i] = kp; u_l[i] = uc;
+    }
+
+    /* advance the histories */
+    memmove(uh + n, uh, (size_t)(B->urows - 1) * row);
+    memcpy(uh, u_l, row);
+    if (d > 1) memmove(rh + n, rh, (size_t)(d - 1) * row);
+    memcpy(rh, r, row);
+    if (d > 1) memmove(fh, fh + n, (size_t)(d - 1) * row);
+    memcpy(fh + (size_t)(d - 1) * n, f0, row);
+    memcpy(y1, y, row);
+    if (d > 1) {
+        memmove(qh + (size_t)4 * n, qh, (size_t)(4 * d - 4) * row);
+        memcpy(qh, N, 4 * row);
+        if (d > 2) memmove(Ih + (L + 1), Ih, (size_t)(d - 2) * (L + 1) * sizeof(double));
+        memcpy(Ih, ARR(B, A_IPREV), (size_t)(L + 1) * sizeof(double));
+    }
+    B->t += 1;
+    if (u) memcpy(u, u_l, row);
+    return 0;
+}
+
+/* ================================================================== accessors */
+
+void hs_controller_set_adapt(void *mem, int adapt)
+{
+    if (mem) ((hs_block *)mem)->adapt = adapt ? 1 : 0;
+}
+
+int hs_controller_get_adapt(const void *mem)
+{
+    return mem ? ((const hs_block *)mem)->adapt : 0;
+}
+
+double hs_controller_value(const void *mem, int which, int channel)
+{
+    const hs_block *B = (const hs_block *)mem;
+    int i = channel;
+    if (!B || i < 0 || i >= B->n) return NAN;
+    switch (which) {
+    case HS_U: return CARR(B, A_U)[i];
+    case HS_E: return CARR(B, A_E)[i];
+    case HS_A_HAT: return CARR(B, A_A)[i];
+    case HS_B_HAT: return CARR(B, A_B)[i];
+    case HS_F0_HAT: return CARR(B, A_FH)[(size_t)(B->d - 1) * B->n + i];
+    case HS_KP: return CARR(B, A_KP)[i];
+    case HS_K1: return CARR(B, A_K1)[i];
+    case HS_K2: return CARR(B, A_K2)[i];
+    case HS_K3: return CARR(B, A_K3)[i];
+    case HS_K4: return CARR(B, A_K4)[i];
+    case HS_SPR_OK:
+        /* eq. 17 with the gain in use: 1 + b_hat kp > |a_hat| */
+        return 1.0 + CARR(B, A_B)[i] * CARR(B, A_KP)[i] > fabs(CARR(B, A_A)[i]) ? 1.0 : 0.0;
+    default: return NAN;
+    }
+}
+
+long long hs_controller_samples(const void *mem)
+{
+    return mem ? (long long)((const hs_block *)mem)->t : 0;
+}
+
+const hs_config *hs_controller_config(const void *mem)
+{
+    return mem ? &((const hs_block *)mem)->cfg : NULL;
+}
+
+void hs_controller_network(const void *mem, double *W1, double *b1, double *W2, double *b2)
+{
+    const hs_block *B = (const hs_block *)mem;
+    const double *W1h, *W2h;
+    int m, L, n, j, p;
+    double cb;
+    if (!B) return;
+    m = B->m; L = B->L; n = B->n; cb = B->cb;
+    W1h = CARR(B, A_W1H); W2h = CARR(B, A_W2H);
+    for (j = 0; j < m; j++) {
+        if (W1) for (p = 0; p < L; p++) W1[j * L + p] = 2.0 * W1h[j * (L + 1) + p];
+        if (b1) b1[j] = 2.0 * cb * W1h[j * (L + 1) + L];
+    }
+    for (j = 0; j < n; j++) {
+        if (W2) for (p = 0; p < m; p++) W2[j * m + p] = 2.0 * W2h[j * (m + 1) + p];
+        if (b2) b2[j] = 2.0 * cb * W2h[j * (m + 1) + m];
+    }
+}
+
+/* The core's state keys (HyperstableController.get_state) and their arrays. */
+static const struct { const char *key; int arr; } STATE_KEYS[] = {
+    {"a", A_A}, {"b", A_B}, {"p11", A_P11}, {"p12", A_P12}, {"p22", A_P22}, {"nu_f", A_NUF},
+    {"k1", A_K1}, {"k2", A_K2}, {"k3", A_K3}, {"k4", A_K4}, {"y1", A_Y1}, {"e", A_E}, {"kp", A_KP},
+    {"u", A_U}, {"g", A_G}, {"side", A_SIDE}, {"left", A_LEFT}, {"uh", A_UH}, {"rh", A_RH}, {"fh", A_FH}, {"qh", A_QH}, {"W1h", A_W1H}, {"W2h", A_W2H},
+    {"Ia", A_IA}, {"Ih", A_IH},
+};
+
+double *hs_controller_state_array(void *mem, const char *key, size_t *count)
+{
+    hs_block *B = (hs_block *)mem;
+    size_t k;
+    if (count) *count = 0;
+    if (!B || !key) return NULL;
+    for (k = 0; k < sizeof STATE_KEYS / sizeof STATE_KEYS[0]; k++)
+        if (strcmp(STATE_KEYS[k].key, key) == 0) {
+            if (count) *count = (size_t)B->len[STATE_KEYS[k].arr];
+            B->cache = 0;   /* the caller may write: the forward values are recomputed */
+            return ARR(B, STATE_KEYS[k].arr);
+        }
+    return NULL;
+}
+
+void hs_controller_set_samples(void *mem, long long t)
+{
+    if (mem && t >= 0) ((hs_block *)mem)->t = t;
+}
+
+int hs_controller_validate_block(const void *blk, size_t size, const hs_config *expected, char *msg, size_t len)
+{
+    hs_block want, h;
+    hs_pcg64 g;
+    char text[200];
+    const double *W1h0, *W2h0;
+    int k, j, p;
+    if (msg && len) msg[0] = '\0';
+    if (!blk) return fail(msg, len, "the controller state is missing (NULL)");
+    if (hs_config_check(expected, msg, len)) return 1;
+    if (size < sizeof(hs_block)) {
+        snprintf(text, sizeof text, "the controller state has %lu bytes, too few for its header (%lu)",
+                 (unsigned long)size, (unsigned long)sizeof(hs_block));
+        return fail(msg, len, text);
+    }
+    memcpy(&h, blk, sizeof h);   /* the header, whatever the alignment of blk */
+    if (h.magic != HS_MAGIC) return fail(msg, len, "the controller state is not one (wrong magic number)");
+    if (h.version != HS_VERSION) {
+        snprintf(text, sizeof text, "the controller state has version %u; allowed: %u", h.version, HS_VERSION);
+        return fail(msg, len, text);
+    }
+    layout(&want, expected);
+    if (h.size != want.size || size != want.size) {
+        snprintf(text, sizeof text, "the controller state has %lu bytes (header says %lu); allowed: %lu",
+                 (unsigned long)size, (unsigned long)h.size, (unsigned long)want.size);
+        return fail(msg, len, text);
+    }
+    if (memcmp(&h.cfg, &want.cfg, sizeof h.cfg) != 0)
+        return fail(msg, len, "the controller state was taken from a controller with other settings (config differs)");
+    if (h.n != want.n || h.m != want.m || h.L != want.L || h.d != want.d || h.urows != want.urows
+        || h.learn != want.learn || memcmp(&h.cb, &want.cb, sizeof h.cb) != 0
+        || memcmp(h.off, want.off, sizeof h.off) != 0 || memcmp(h.len, want.len, sizeof h.len) != 0
+        || h.pad_ != 0)
+        return fail(msg, len, "the controller state's sizes or offsets do not match its settings");
+    if (h.t < 0) return fail(msg, len, "the controller state has t < 0");
+    {
+        /* the gaps (after the header, after the last array) hold zeros */
+        const unsigned char *bytes = (const unsigned char *)blk;
+        uint64_t q, end = want.off[A_COUNT - 1] + want.len[A_COUNT - 1] * sizeof(double);
+        for (q = sizeof(hs_block); q < want.off[0]; q++)
+            if (bytes[q]) return fail(msg, len, "the controller state has non-zero padding");
+        for (q = end; q < want.size; q++)
+            if (bytes[q]) return fail(msg, len, "the controller state has non-zero padding");
+    }
+    if ((h.adapt != 0 && h.adapt != 1) || (h.cache != 0 && h.cache != 1) || (h.seeded != 0 && h.seeded != 1))
+        return fail(msg, len, "the controller state has a flag (adapt, cache, seeded) other than 0 or 1");
+    if (((uintptr_t)blk) % 8u == 0) {
+        const hs_block *B = (const hs_block *)blk;
+        for (k = 0; k < A_COUNT; k++) {
+            const double *v = CARR(B, k);
+            uint64_t q;
+            for (q = 0; q < h.len[k]; q++)
+                if (!isfinite(v[q])) {
+                    snprintf(text, sizeof text, "the controller state holds non-finite values (array %d, entry %lu)",
+                             k, (unsigned long)q);
+                    return fail(msg, len, text);
+                }
+        }
+        /* the threshold inputs hold c */
+        if (CARR(B, A_IA)[h.L] != h.cb || CARR(B, A_OA)[h.m] != h.cb)
+            return fail(msg, len, "the controller state's threshold inputs differ from sqrt(rho / eta)");
+        for (j = 0; j < h.d - 1; j++)
+            if (CARR(B, A_IH)[(size_t)j * (h.L + 1) + h.L] != h.cb)
+                return fail(msg, len, "the controller state's threshold inputs differ from sqrt(rho / eta)");
+        if (h.seeded) {
+            /* the initial weights are those of the seed */
+            double s = expected->weight_init, s1 = sqrt((double)(h.L > 1 ? h.L : 1)), s2 = sqrt((double)h.m);
+            W1h0 = CARR(B, A_W1H0);
+            W2h0 = CARR(B, A_W2H0);
+            hs_pcg64_seed(&g, expected->seed);
+            for (j = 0; j < h.m; j++) {
+                for (p = 0; p < h.L; p++)
+                    if (W1h0[j * (h.L + 1) + p] != 0.5 * (hs_pcg64_uniform(&g, -s, s) / s1))
+                        return fail(msg, len, "the controller state's initial weights are not those of its seed");
+                if (W1h0[j * (h.L + 1) + h.L] != 0.0)
+                    return fail(msg, len, "the controller state's initial weights are not those of its seed");
+            }
+            for (j = 0; j < h.n; j++) {
+                for (p = 0; p < h.m; p++)
+                    if (W2h0[j * (h.m + 1) + p] != 0.5 * (hs_pcg64_uniform(&g, -s, s) / s2))
+                        return fail(msg, len, "the controller state's initial weights are not those of its seed");
+                if (W2h0[j * (h.m + 1) + h.m] != 0.0)
+                    return fail(msg, len, "the controller state's initial weights are not those of its seed");
+            }
+        }
+    } else {
+        return fail(msg, len, "the controller state is not 8-byte aligned");
+    }
+    return 0;
+}
+
+/* ============================================================ kernels for tests */
+
+void hs_kernel_rls(double *s, const double *x, double y, double f0, const double *set)
+{
+    rls_channel ch;
+    rls_settings k;
+    ch.a = s[0]; ch.b = s[1]; ch.p11 = s[2]; ch.p12 = s[3]; ch.p22 = s[4]; ch.nu_f = s[5];
+    k.lam = set[0]; k.hs = set[1]; k.p_max = set[2]; k.p0 = set[3];
+    step1_rls(&ch, x[0], x[1], y, f0, &k);
+    s[0] = ch.a; s[1] = ch.b; s[2] = ch.p11; s[3] = ch.p12; s[4] = ch.p22; s[5] = ch.nu_f;
+}
+
+void hs_kernel_project(double *theta, double a_max, double b_lo, double b_hi)
+{
+    rls_channel ch;
+    memset(&ch, 0, sizeof ch);
+    ch.a = theta[0]; ch.b = theta[1];
+    step2_project(&ch, a_max, b_lo, b_hi);
+    theta[0] = ch.a; theta[1] = ch.b;
+}
+
+double hs_kernel_spr_gain(double a, double b, double delta, double pole_max, double kp_lo, double kp_hi)
+{
+    double pole = is_off(pole_max) ? 0.0 : pole_max;
+    return step6_spr_gain(a, b, delta - 1.0, pole, pole != 0.0 && fabs(delta - 1.0) > pole, kp_lo, kp_hi);
+}
+
+void hs_kernel_adapt_gains(double *k, double *kn, const double *q, double ea, const double *set)
+{
+    gain_settings g;
+    int j;
+    g.sign = set[0];
+    for (j = 0; j < 4; j++) { g.lam[j] = set[1 + j]; g.lo[j] = set[5 + j]; g.hi[j] = set[9 + j]; }
+    g.leakage = set[13]; g.dead_zone = set[14]; g.normalize = set[15] != 0.0;
+    g.kscale = is_off(set[16]) ? 0.0 : set[16];
+    g.b = set[17];
+    step7_gains(k, q, ea, &g, kn);
+}
+
+double hs_kernel_control_law(double kp, double ec, const double *k, const double *phi, double u_lo, double u_hi)
+{
+    return pmin(pmax(step8_control(kp, ec, k, phi), u_lo), u_hi);
+}
+
+void hs_kernel_limit_step(double *k, const double *kn, const double *phi, const double *set, double *out)
+{
+    double knew[4], u, uc;
+    int j, sat;
+    for (j = 0; j < 4; j++) knew[j] = kn[j];
+    sat = step8_limit(set[0], set[1], k, knew, phi, set[2], set[3], set[4] != 0.0, &u, &uc);
+    for (j = 0; j < 4; j++) k[j] = knew[j];
+    out[0] = u; out[1] = uc; out[2] = (double)sat;
+}
+
+void hs_kernel_backoff(double *s, int sat, const double *set)
+{
+    backoff_update(&s[0], &s[1], &s[2], sat, set[0], set[1], set[2]);
+}

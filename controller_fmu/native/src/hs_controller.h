@@ -1,0 +1,179 @@
+/* The hyperstable neural-network adaptive decoupling controller in C99.
+ *
+ * One call of hs_controller_step() is one sample of ALGORITHM.md, in its order
+ * and with the numbers of controller_fmu/core/controller.py (HyperstableController):
+ *   1. RLS estimate of a, b          (eqs. 39-44)
+ *   2. projection of a_hat, b_hat
+ *   3. network training              (eqs. 33-38, target eqs. 28, 45)
+ *   4. network prediction            (eq. 26, network eqs. 29-32)
+ *   5. tracking error                (eq. 7)
+ *   6. SPR proportional gain         (eqs. 16-17)
+ *   7. adaptive gains                (eqs. 18-22)
+ *   8. limited control law           (eqs. 8-10)
+ * with the core's start-up (t = 0), anti-windup, causal adaptation and
+ * input_delay rules (see the docstrings of controller.py and config.py).
+ *
+ * Memory: the controller is ONE contiguous, relocatable block given by the
+ * caller (hs_controller_size() bytes, 8-byte aligned): a header (a copy of the
+ * settings, sizes, scalars and the byte offsets of the arrays, no pointers)
+ * followed by the arrays.  It can be saved, restored and serialised with
+ * memcpy; hs_controller_validate_block() checks a block from elsewhere before
+ * it is used.  No global state, no heap, libm only.
+ */
+#ifndef HS_CONTROLLER_H
+#define HS_CONTROLLER_H
+
+#include <stddef.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#define HS_MAX_CHANNELS 64
+
+/* Network output kinds (ControllerConfig.output). */
+#define HS_OUTPUT_BIPOLAR 0
+#define HS_OUTPUT_SIGMOID 1
+#define HS_OUTPUT_LINEAR 2
+
+/* Every ControllerConfig field, in dataclass field order.  Per-channel fields
+ * hold n values (entries beyond n are ignored).  pole_max and k_scale are off
+ * when +inf (INFINITY), as in config.py. */
+typedef struct {
+    int n, y_lags, u_lags, input_delay, hidden;
+    double eta, rho;
+    int train_passes;
+    double weight_init;
+    int output; /* 0 bipolar, 1 sigmoid, 2 linear */
+    double f_max, forgetting, p0, p_max, hs_pole;
+    double a0[HS_MAX_CHANNELS], b0[HS_MAX_CHANNELS];
+    double a_max, b_min, b_max;
+    int sign_b[HS_MAX_CHANNELS];
+    double delta, pole_max, kp_min, kp_max;
+    double lam1[HS_MAX_CHANNELS], lam2[HS_MAX_CHANNELS], lam3[HS_MAX_CHANNELS], lam4[HS_MAX_CHANNELS];
+    double leakage, dead_zone;
+    int normalize, sign_projection;
+    double k3_min, k3_max, k_scale, k_max;
+    double u_min[HS_MAX_CHANNELS], u_max[HS_MAX_CHANNELS];
+    int causal_adaptation, anti_windup, windup_partial;
+    double backoff;
+    int backoff_window;
+    double backoff_recovery;
+    double input_max;
+    unsigned long long seed;
+} hs_config;
+
+/* Signals for hs_controller_value() (the core's value(name, i)). */
+enum {
+    HS_U = 0, HS_E, HS_A_HAT, HS_B_HAT, HS_F0_HAT, HS_KP, HS_K1, HS_K2, HS_K3, HS_K4, HS_SPR_OK
+};
+
+/* ControllerConfig.default(n): the tuned default preset, every channel filled. */
+void hs_config_default(hs_config *c, int n);
+
+/* ControllerConfig.paper(n): the paper's section-5 numbers plus the minimum of safeguards. */
+void hs_config_paper(hs_config *c, int n);
+
+/* 0 if every setting is allowed; else 1 and a one-line message (NUL-terminated,
+ * truncated to len) naming the first bad setting in field order (per-channel as
+ * "lam1[2]", 1-based), its value and the allowed range: ControllerConfig's text. */
+int hs_config_check(const hs_config *c, char *msg, size_t len);
+
+/* Bytes of the whole controller block for these settings; 0 if they are not allowed. */
+size_t hs_controller_size(const hs_config *c);
+
+/* Lay out and reset a controller in mem (size bytes, 8-byte aligned), the
+ * initial network weights drawn from c->seed as numpy.random.default_rng(seed)
+ * draws them.  0 ok; 1 with a message for bad settings, a NULL or misaligned
+ * mem or too small a size. */
+int hs_controller_init(void *mem, size_t size, const hs_config *c, char *msg, size_t len);
+
+/* As hs_controller_init, with the initial network given by the caller:
+ * W1 (hidden x L, row-major, L = n (y_lags + u_lags)), W2 (n x hidden), and the
+ * thresholds b1 (hidden), b2 (n), each NULL for zeros.  reset returns to them. */
+int hs_controller_init_weights(void *mem, size_t size, const hs_config *c, const double *W1,
+                               const double *b1, const double *W2, const double *b2,
+                               char *msg, size_t len);
+
+/* Back to the initial state (initial weights, estimates, gains; t = 0, adapt on). */
+void hs_controller_reset(void *mem);
+
+/* One sample: r(t), y(t) (n values each) -> u(t) (n values; u may be NULL, then
+ * read hs_controller_value).  0 ok; 1 bad input (NaN, inf, |x| > input_max):
+ * message "r[2] = nan is not allowed; allowed: finite values in [-1e+06, 1e+06]
+ * (input_max)", and NOTHING is changed; 2 for a NULL mem, r or y. */
+int hs_controller_step(void *mem, const double *r, const double *y, double *u, char *msg, size_t len);
+
+/* The adapt switch: 0 freezes the RLS, the training and the gains (the
+ * histories still advance); anything else switches adaptation on. */
+void hs_controller_set_adapt(void *mem, int adapt);
+int hs_controller_get_adapt(const void *mem);
+
+/* One signal of channel `channel` (0-based) after the last sample; HS_SPR_OK is
+ * 1.0 or 0.0.  NaN for an unknown signal or channel. */
+double hs_controller_value(const void *mem, int which, int channel);
+
+/* Samples executed (t). */
+long long hs_controller_samples(const void *mem);
+
+/* The settings stored in the block. */
+const hs_config *hs_controller_config(const void *mem);
+
+/* The network in the paper's form (eqs. 29-32): W1 (hidden x L), b1 (hidden),
+ * W2 (n x hidden), b2 (n); any pointer may be NULL.  As network_params(). */
+void hs_controller_network(const void *mem, double *W1, double *b1, double *W2, double *b2);
+
+/* The array of the block that holds the core's state key `key` (the names of
+ * HyperstableController.get_state(): "a", "p11", "uh", "W1h", "Ih", ...), row-major,
+ * its length in *count; NULL for an unknown key.  For loading a Python state
+ * into the block (tests, conversions); nothing checks what is written. */
+double *hs_controller_state_array(void *mem, const char *key, size_t *count);
+
+/* Set the sample counter t (>= 0), with hs_controller_state_array. */
+void hs_controller_set_samples(void *mem, long long t);
+
+/* 0 if blk (size bytes, taken from elsewhere) is a controller block for the
+ * settings `expected`: magic, version, size, settings, offsets, every double
+ * finite, t >= 0, flags 0/1, the initial weights those of the seed.  Else 1 and
+ * a message.  Reads blk only. */
+int hs_controller_validate_block(const void *blk, size_t size, const hs_config *expected,
+                                 char *msg, size_t len);
+
+/* ------------------------------------------------------------------------
+ * One kernel per step of the algorithm, on one channel, for tests against the
+ * pure Python functions (the step uses the same code, inlined).
+ * ------------------------------------------------------------------------ */
+
+/* 1. RLS (eqs. 39-44) with the bounded covariance.  s = [a, b, p11, p12, p22, nu_f],
+ * x = [y(t-1), u(t-d)], set = [forgetting, hs_pole, p_max, p0]. */
+void hs_kernel_rls(double *s, const double *x, double y, double f0, const double *set);
+
+/* 2. Projection: theta = [a, b] into |a| <= a_max, b_lo <= b <= b_hi. */
+void hs_kernel_project(double *theta, double a_max, double b_lo, double b_hi);
+
+/* 6. kp = (|a| + delta - 1) / b (eqs. 16-17), |a - b kp| <= pole_max (inf: off),
+ * then clipped to [kp_lo, kp_hi] (the bounds of kp, in the direction of sign b). */
+double hs_kernel_spr_gain(double a, double b, double delta, double pole_max, double kp_lo, double kp_hi);
+
+/* 7. Adaptive gains (eqs. 18-22) on regressor q (4) and error ea: k (4) in,
+ * after leakage out; kn (4) the new gains.  set = [sign_b, lam1..lam4, lo1..lo4,
+ * hi1..hi4, leakage, dead_zone, normalize, k_scale (inf: off), b_hat] (18 values). */
+void hs_kernel_adapt_gains(double *k, double *kn, const double *q, double ea, const double *set);
+
+/* 8. u = kp ec + k'phi (eqs. 8-10), limited to [u_lo, u_hi]. */
+double hs_kernel_control_law(double kp, double ec, const double *k, const double *phi, double u_lo, double u_hi);
+
+/* 8. with anti-windup (D13, D18): k (4) the gains before the adaptive step (after
+ * leakage) in, the gains kept out; kn (4) after the step; set = [kp, ec, u_lo, u_hi,
+ * windup_partial]; out = [u, uc, sat] (sat +1/-1: u with kn above/below the limits). */
+void hs_kernel_limit_step(double *k, const double *kn, const double *phi, const double *set, double *out);
+
+/* The limit-cycle guard (D17): s = [g, side, left] in/out after a sample with
+ * saturation sat (+1, -1, 0); set = [backoff, backoff_window, backoff_recovery]. */
+void hs_kernel_backoff(double *s, int sat, const double *set);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif

@@ -1,0 +1,49 @@
+"""Build hook: compile the native FMU libraries when the package is built or installed.
+
+Everything else is in pyproject.toml.  ``build_py`` is extended so that both
+``pip install .`` (the libraries go into the wheel's ``controller_fmu/native/binaries``)
+and the editable ``pip install -e .`` (they go into the source tree's
+``controller_fmu/native/binaries``) build them, with ``controller_fmu/native/build.py``:
+linux64 with ``cc``, win64 with mingw-w64 or zig, darwin64 with zig (the ``ziglang``
+build requirement).  Without a working linux64 build the installation fails.
+"""
+import importlib.util
+import sys
+from pathlib import Path
+
+from setuptools import setup
+from setuptools.command.build_py import build_py
+
+ROOT = Path(__file__).resolve().parent
+
+
+def _native_build_module():
+    # loaded by path: importing the package would need its dependencies, not yet installed
+    spec = importlib.util.spec_from_file_location("_hyperstable_native_build",
+                                                  ROOT / "controller_fmu" / "native" / "build.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+class BuildPyWithNative(build_py):
+    """``build_py``, then the native libraries (into the build tree, or the source tree
+    when editable)."""
+
+    def run(self):
+        super().run()
+        nb = _native_build_module()
+        if getattr(self, "editable_mode", False):
+            out = nb.BIN_DIR
+        else:
+            out = Path(self.build_lib) / "controller_fmu" / "native" / "binaries"
+        try:
+            built = nb.build_for_install(out, log=lambda m: print(m, file=sys.stderr))
+        except nb.NativeBuildError as exc:
+            raise SystemExit(f"error: hyperstable needs its linux64 native library and cannot build it: "
+                             f"{exc}")
+        for platform, path in built.items():
+            print(f"hyperstable: native {platform} library {path}", file=sys.stderr)
+
+
+setup(cmdclass={"build_py": BuildPyWithNative})

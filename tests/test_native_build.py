@@ -1,0 +1,151 @@
+"""The native libraries (controller_fmu/native/build.py): present, fresh, self-contained.
+
+The package's own libraries (built at install time) are checked for what an FMU
+needs on each platform; the stale detection and rebuild are checked on a copy of
+the sources in tmp_path.
+"""
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from controller_fmu.native import build as nb
+
+
+@pytest.fixture(scope="module")
+def libs():
+    """The package's libraries, all three required (rebuilt first when stale)."""
+    return nb.library_paths(required=nb.PLATFORMS)
+
+
+def test_libraries_exist_and_are_fresh(libs):
+    assert list(libs) == list(nb.PLATFORMS)
+    for platform, path in libs.items():
+        assert path.is_file() and path.stat().st_size > 10_000, platform
+    assert nb.stale_platforms() == {}
+
+
+def test_linux64_needs_only_libc_and_libm(libs):
+    so = libs["linux64"]
+    assert set(nb.elf_needed(so)) <= {"libc.so.6", "libm.so.6"}
+    undefined = subprocess.run(["nm", "-D", "--undefined-only", str(so)], capture_output=True, text=True,
+                               check=True).stdout.split("\n")
+    strong = [ln.split()[-1] for ln in undefined if ln.strip() and ln.split()[0] == "U"]
+    assert strong, "nm found no undefined symbol at all (libc is always needed)"
+    assert all("@GLIBC_" in s for s in strong), strong
+    everything = subprocess.run(["nm", "-D", str(so)], capture_output=True, text=True, check=True).stdout
+    assert not re.search(r"\bPy[A-Z_]\w*", everything), "a Python symbol in the linux64 library"
+    assert "fmi2DoStep" in everything
+
+
+def test_win64_dll_exports_every_fmi2_function(libs):
+    dll = libs["win64"]
+    machine, names = nb.pe_exports(dll)
+    assert machine == 0x8664
+    assert set(nb.FMI2_FUNCTIONS) <= set(names)
+    assert all(re.match(r"(?i)(kernel32|msvcrt|ucrtbase|api-ms-win-[\w-]+)\.dll$", d)
+               for d in nb.pe_imports(dll)), nb.pe_imports(dll)
+    objdump = shutil.which("x86_64-w64-mingw32-objdump")
+    if objdump:   # an independent reading of the export table
+        text = subprocess.run([objdump, "-p", str(dll)], capture_output=True, text=True, check=True).stdout
+        table = text[text.index("[Ordinal/Name Pointer] Table"):]
+        exported = set(re.findall(r"\]\s+(fmi2\w+)", table))
+        assert set(nb.FMI2_FUNCTIONS) <= exported
+        assert "DLL Name: libgcc" not in text   # -static-libgcc: no MinGW runtime DLL needed
+
+
+def test_darwin64_is_an_x86_64_macho_dylib(libs):
+    magic, cpu, filetype = nb.macho_info(libs["darwin64"])
+    assert (magic, cpu, filetype) == (0xFEEDFACF, 0x01000007, 6)   # MH_MAGIC_64, CPU_TYPE_X86_64, MH_DYLIB
+    data = libs["darwin64"].read_bytes()
+    for f in ("fmi2Instantiate", "fmi2DoStep", "fmi2SerializeFMUstate"):
+        assert b"_" + f.encode() + b"\0" in data   # Mach-O symbols carry a leading underscore
+
+
+def test_source_files_are_the_library_sources():
+    files = nb.source_files()
+    names = [p.name for p in files]
+    assert "hs_bench.c" not in names
+    assert {"hs_plants.c", "hs_plants.h", "fmi2_cosim.c"} <= set(names)
+    c = [n for n in names if n.endswith(".c")]
+    assert names[:len(c)] == sorted(c)   # the C files first
+    assert all(p.parent == nb.SRC_DIR for p in files)
+
+
+# ------------------------------------------------------- stale detection
+@pytest.fixture
+def copy(tmp_path):
+    src, inc = tmp_path / "src", tmp_path / "include"
+    shutil.copytree(nb.SRC_DIR, src)
+    shutil.copytree(nb.INCLUDE_DIR, inc)
+    return {"src": src, "inc": inc, "out": tmp_path / "bin"}
+
+
+def test_stale_library_is_detected_and_rebuilt(copy):
+    src, inc, out = copy["src"], copy["inc"], copy["out"]
+    built = nb.build_libraries(out, ["linux64"], src, inc)
+    lib = built["linux64"]
+    assert nb.stale_platforms(out, ["linux64"], src, inc) == {}
+    first = lib.read_bytes()
+    # a developer edits a C file: the library no longer matches its sources
+    c = src / "hs_plants.c"
+    c.write_text(c.read_text() + "\nint hs_edited_by_the_test(void) { return 42; }\n")
+    assert "stale" in nb.stale_platforms(out, ["linux64"], src, inc)["linux64"]
+    with pytest.raises(nb.NativeBuildError) as exc:
+        nb.library_paths(out, required=["linux64"], rebuild=False, src_dir=src, include_dir=inc)
+    msg = str(exc.value)
+    assert "\n" not in msg and "stale" in msg and "-m controller_fmu.native.build" in msg and "linux64" in msg
+    # with a compiler there, the next use rebuilds it
+    paths = nb.library_paths(out, required=["linux64"], rebuild=True, src_dir=src, include_dir=inc)
+    assert paths["linux64"] == lib
+    assert nb.stale_platforms(out, ["linux64"], src, inc) == {}
+    assert lib.read_bytes() != first
+    syms = subprocess.run(["nm", "-D", str(lib)], capture_output=True, text=True, check=True).stdout
+    assert "hs_edited_by_the_test" in syms
+
+
+def test_stale_without_compiler_fails_with_one_line(copy, monkeypatch):
+    src, inc, out = copy["src"], copy["inc"], copy["out"]
+    nb.build_libraries(out, ["linux64"], src, inc)
+    (inc / "fmi2TypesPlatform.h").write_text((inc / "fmi2TypesPlatform.h").read_text() + "\n/* edited */\n")
+    monkeypatch.setattr(nb, "_compiler", lambda platform: None)
+    with pytest.raises(nb.NativeBuildError) as exc:
+        nb.library_paths(out, required=["linux64"], src_dir=src, include_dir=inc)
+    msg = str(exc.value)
+    assert "\n" not in msg and "stale" in msg and "a C compiler (cc)" in msg
+    # a platform that was never built is left out when not required, refused when required
+    with pytest.raises(nb.NativeBuildError, match="darwin64 native library .* is missing"):
+        nb.library_paths(out.parent / "bin2", required=["darwin64"], src_dir=src, include_dir=inc)
+
+
+def test_missing_optional_platform_is_left_out(copy, monkeypatch):
+    src, inc, out = copy["src"], copy["inc"], copy["out"]
+    nb.build_libraries(out, ["linux64"], src, inc)
+    real = nb._compiler
+    monkeypatch.setattr(nb, "_compiler", lambda p: None if p != "linux64" else real(p))
+    paths = nb.library_paths(out, required=["linux64"], src_dir=src, include_dir=inc)
+    assert list(paths) == ["linux64"]
+
+
+def test_install_fails_clearly_without_linux64_compiler(tmp_path, monkeypatch):
+    monkeypatch.setattr(nb, "_compiler", lambda platform: None)
+    monkeypatch.setattr(nb, "BIN_DIR", tmp_path / "none")   # nothing fresh to copy
+    with pytest.raises(nb.NativeBuildError, match=r"cannot build the linux64 native library: no compiler"):
+        nb.build_for_install(tmp_path / "out", log=lambda m: None)
+
+
+def test_compile_error_is_one_line(copy):
+    src, inc, out = copy["src"], copy["inc"], copy["out"]
+    (src / "hs_plants.c").write_text("this is not C;\n")
+    with pytest.raises(nb.NativeBuildError) as exc:
+        nb.build_libraries(out, ["linux64"], src, inc)
+    assert "\n" not in str(exc.value) and "hs_plants.c" in str(exc.value)
+    assert not (out / "linux64" / "hyperstable_native.so").exists()   # nothing half-built left
+
+
+def test_command_line_check(copy, capsys):
+    src, inc, out = copy["src"], copy["inc"], copy["out"]
+    assert nb.main(["--out", str(out), "--check", "--platform", "linux64"]) == 1
+    assert "linux64: missing" in capsys.readouterr().out
