@@ -23,7 +23,7 @@ from controller_fmu.core.pi import DiscretePI
 from plants.base import PlantError
 
 SRC = Path(__file__).resolve().parents[1] / "controller_fmu" / "native" / "src"
-FILES = ("hs_plants.c", "hs_plant_small.c")
+FILES = ("hs_plants.c", "hs_plant_small.c", "hs_plant_zoo.c", "hs_rng.c")
 D = ctypes.POINTER(ctypes.c_double)
 MSG = 512
 
@@ -105,9 +105,8 @@ class CPlant:
 
 # ---------------------------------------------------------------- registry
 def test_registry_matches_python(lib):
-    core = getattr(plants, "CORE", plants.REGISTRY)   # the plants the native library implements
-    assert lib.hs_plant_count() == len(core)
-    for name in core:
+    assert lib.hs_plant_count() == len(plants.REGISTRY)   # the core five and the zoo (hs_plant_zoo.c)
+    for name in plants.REGISTRY:
         cls, info = plants.get(name), lib.hs_plant_find(name.encode()).contents
         assert (info.n_u, info.n_y, bool(info.discrete)) == (cls.n_u, cls.n_y, cls.discrete)
         assert info.class_name.decode() == cls.__name__

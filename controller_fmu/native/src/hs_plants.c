@@ -11,10 +11,15 @@
  *   switching        plants/switching.py       2x2 linear, coefficients switch at k
  *   coupled3         plants/coupled3.py        3x3 analogue of the paper's plant
  *
+ * and, after them in the registry, the plant zoo of issue 14 (hs_plant_zoo.c, behind
+ * hs_plant_zoo.h: its table entries, initial states and transitions; this file keeps
+ * the block, the checks and the commit for them too).
+ *
  * Every instance is one hs_plant_block: numbers only, so memcpy saves and restores
  * it.  A transition is computed into locals and committed only when it succeeded.
  */
 #include "hs_plants.h"
+#include "hs_plant_zoo.h"
 
 #include <math.h>
 #include <stdarg.h>
@@ -28,10 +33,10 @@
 #endif
 
 #define TAG_PLANT 0x48535031u /* "HSP1" */
-#define PLANT_VERSION 1u
+#define PLANT_VERSION 2u /* 2: the zoo's extra words */
 
 /* The state of plants.base.Plant: k, y(t), y(t-1) (y_len = 2), u(t-1) (u_len = 1),
- * and the quadruple tank's levels h. */
+ * a zoo plant's extra state and the quadruple tank's levels h. */
 typedef struct {
     uint32_t tag, version, size;
     int32_t plant;                              /* index into PLANTS */
@@ -40,6 +45,7 @@ typedef struct {
     double p[HS_PLANT_MAX_PARAMS];              /* parameters, dataclass order */
     double yh[2][HS_PLANT_MAX_IO];              /* y(t), y(t-1) */
     double uh[1][HS_PLANT_MAX_IO];              /* u(t-1) */
+    uint64_t zoo[HS_ZOO_WORDS];                 /* a zoo plant's extra state (hs_plant_zoo.c) */
     double h[4];                                /* quadruple tank levels (cm) */
 } hs_plant_block;
 
@@ -197,22 +203,25 @@ static const hs_plant_info PLANTS[P_COUNT] = {
      "Coupled3Plant", "Coupled3Params"},
 };
 
-int hs_plant_count(void) { return P_COUNT; }
+/* the registry: PLANTS, then the zoo (index P_COUNT + z) */
+int hs_plant_count(void) { return P_COUNT + hs_zoo_count(); }
 
-const hs_plant_info *hs_plant_at(int i) { return i >= 0 && i < P_COUNT ? &PLANTS[i] : NULL; }
+const hs_plant_info *hs_plant_at(int i) {
+    return i >= 0 && i < P_COUNT ? &PLANTS[i] : hs_zoo_at(i - P_COUNT);
+}
 
 const hs_plant_info *hs_plant_find(const char *name) {
     int i;
     if (name == NULL) return NULL;
-    for (i = 0; i < P_COUNT; ++i)
-        if (strcmp(PLANTS[i].name, name) == 0) return &PLANTS[i];
+    for (i = 0; i < hs_plant_count(); ++i)
+        if (strcmp(hs_plant_at(i)->name, name) == 0) return hs_plant_at(i);
     return NULL;
 }
 
 static int plant_index(const hs_plant_info *info) {
     int i;
-    for (i = 0; i < P_COUNT; ++i)
-        if (info == &PLANTS[i]) return i;
+    for (i = 0; i < hs_plant_count(); ++i)
+        if (info == hs_plant_at(i)) return i;
     return -1;
 }
 
@@ -337,6 +346,8 @@ int hs_plant_init(void *mem, size_t size, const hs_plant_info *info, const doubl
         qt_equilibrium(b.p, v0, b.h);
         for (i = 0; i < 2; ++i) b.yh[0][i] = b.yh[1][i] = b.p[QT_kc] * b.h[i];
     }
+    if (idx >= P_COUNT && hs_zoo_init(idx - P_COUNT, b.p, b.yh[0], b.yh[1], b.zoo, msg, len) != HS_OK)
+        return HS_FAIL;
     memcpy(mem, &b, sizeof b);
     return HS_OK;
 }
@@ -344,7 +355,7 @@ int hs_plant_init(void *mem, size_t size, const hs_plant_info *info, const doubl
 void hs_plant_output(const void *mem, double *y) {
     const hs_plant_block *b = (const hs_plant_block *)mem;
     int i;
-    for (i = 0; i < PLANTS[b->plant].n_y; ++i) y[i] = b->yh[0][i];
+    for (i = 0; i < hs_plant_at(b->plant)->n_y; ++i) y[i] = b->yh[0][i];
 }
 
 /* ------------------------------------------------------------ step */
@@ -354,13 +365,14 @@ int hs_plant_step(void *mem, const double *u, double dt, char *msg, size_t len) 
     const hs_plant_info *info;
     const double *p;
     double y[HS_PLANT_MAX_IO], h[4];
+    uint64_t zoo[HS_ZOO_WORDS];
     char s1[40], s2[40], lst[160];
     int i;
-    if (b == NULL || u == NULL || b->tag != TAG_PLANT || b->plant < 0 || b->plant >= P_COUNT) {
+    if (b == NULL || u == NULL || b->tag != TAG_PLANT || b->plant < 0 || b->plant >= hs_plant_count()) {
         put(msg, len, "hs_plant_step: not an initialised plant block");
         return HS_FAIL;
     }
-    info = &PLANTS[b->plant];
+    info = hs_plant_at(b->plant);
     p = b->p;
     for (i = 0; i < info->n_u; ++i)
         if (!isfinite(u[i])) {
@@ -430,8 +442,12 @@ int hs_plant_step(void *mem, const double *u, double dt, char *msg, size_t len) 
         y[2] = p[2] * y3 * y3 / D + p[7] * z1 + p[8] * z2 + p[11] * u[2];
         break;
     }
-    default:
-        return HS_FAIL;
+    default:   /* a zoo plant: its transition in hs_plant_zoo.c, on a copy of its extra state */
+        memcpy(zoo, b->zoo, sizeof zoo);
+        if (hs_zoo_step(b->plant - P_COUNT, p, (long long)b->k, b->yh[0], b->yh[1], b->uh[0], u, dt, y, zoo,
+                        msg, len) != HS_OK)
+            return HS_FAIL;
+        break;
     }
     for (i = 0; i < info->n_y; ++i)
         if (!isfinite(y[i])) {
@@ -447,6 +463,7 @@ int hs_plant_step(void *mem, const double *u, double dt, char *msg, size_t len) 
     }
     for (i = 0; i < info->n_u; ++i) b->uh[0][i] = u[i];
     if (b->plant == P_QTANK) memcpy(b->h, h, sizeof h);
+    if (b->plant >= P_COUNT) memcpy(b->zoo, zoo, sizeof zoo);
     b->k += 1;
     return HS_OK;
 }
@@ -478,7 +495,7 @@ int hs_plant_validate_block(const void *blk, size_t size, const hs_plant_info *i
     }
     if (b.plant != idx) {
         put(msg, len, "plant state is of plant %s; expected: %s",
-            b.plant >= 0 && b.plant < P_COUNT ? PLANTS[b.plant].name : "(unknown)", info->name);
+            b.plant >= 0 && b.plant < hs_plant_count() ? hs_plant_at(b.plant)->name : "(unknown)", info->name);
         return HS_FAIL;
     }
     if (b.k < 0) {
@@ -501,5 +518,6 @@ int hs_plant_validate_block(const void *blk, size_t size, const hs_plant_info *i
             put(msg, len, "plant state: level h[%d] is negative or not finite", i + 1);
             return HS_FAIL;
         }
+    if (idx >= P_COUNT) return hs_zoo_validate(idx - P_COUNT, b.p, b.zoo, msg, len);
     return HS_OK;
 }

@@ -70,7 +70,7 @@ void hs_seedseq_generate(unsigned long long seed, uint32_t *out, int n_words)
 static void lcg_step(hs_pcg64 *g)
 {
 #if defined(__SIZEOF_INT128__) && !defined(HS_RNG_NO_INT128)
-    typedef unsigned __int128 u128;
+    __extension__ typedef unsigned __int128 u128;
     u128 st = ((u128)g->state_hi << 64) | g->state_lo;
     u128 mult = ((u128)HS_PCG_MULT_HI << 64) | HS_PCG_MULT_LO;
     u128 inc = ((u128)g->inc_hi << 64) | g->inc_lo;
