@@ -23,7 +23,7 @@ from xml.etree import ElementTree
 
 import plants
 from controller_fmu.core import PRESETS, ControllerConfig
-from controller_fmu.assignments import parse_assignments
+from controller_fmu.assignments import export_overrides
 from controller_fmu.cache import cached, python_environment
 from controller_fmu.fmu.build import build_fmu, settings_key
 from controller_fmu.interface import table_for
@@ -190,11 +190,11 @@ def add_parser(sub):
 def _export_controller(args) -> int:
     if not 1 <= args.channels <= 64:
         raise ValueError(f"--channels = {args.channels}: allowed: 1 .. 64")
-    settings = controller_settings(args.channels, args.preset, args.Ts, parse_assignments(args.set))
+    overrides = export_overrides(args.set, "controller")
+    settings = controller_settings(args.channels, args.preset, args.Ts, overrides)
     target = Path(args.out) / f"{args.name}.fmu"
     check_overwrite(target, table_for(dict(settings, kind="controller")), args.force)
-    print(export_controller(args.out, args.channels, args.preset, args.name, args.Ts, parse_assignments(args.set),
-                            args.backend))
+    print(export_controller(args.out, args.channels, args.preset, args.name, args.Ts, overrides, args.backend))
     return 0
 
 
@@ -204,7 +204,7 @@ def _export_plant(args) -> int:
             doc = (plants.get(name).__doc__ or "").strip().splitlines()[0]
             print(f"{name:14s} {doc}")
         return 0 if args.list else 2
-    params = parse_assignments(args.set)
+    params = export_overrides(args.set, "plant")
     settings = plant_settings(args.plant, args.Ts, params)
     name = args.name or plant_identifier(args.plant)
     check_overwrite(Path(args.out) / f"{name}.fmu", table_for(dict(settings, kind="plant")), args.force)

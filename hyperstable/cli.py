@@ -9,19 +9,48 @@ the scenario layer adds ``ssp`` to it.
 from __future__ import annotations
 
 import argparse
+import os
+import re
 import sys
+import zipfile
 from pathlib import Path
 
 from controller_fmu import __version__, export, interface, validate
-from scenarios import bench, cli, cli_loop, user_plant
+from scenarios import bench, cli, cli_loop, sweep, user_plant
 from scenarios.spec import find
 from scenarios.ssp import export_ssp
 
-COMMAND_MODULES = (validate, interface, cli, cli_loop, bench)
+COMMAND_MODULES = (validate, interface, cli, cli_loop, sweep, bench)
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with a one-line error (``hyperstable: error: ...``, exit 2) and help in plain words.
+
+    Subcommand parsers are made of the same class (argparse's ``parser_class``),
+    so this holds for every subcommand.  Help texts taken from docstrings lose
+    their reStructuredText markup (see :func:`plain_words`).
+    """
+
+    def error(self, message: str):
+        command = self.prog.split(" ", 1)[1] + ": " if " " in self.prog else ""
+        sys.stderr.write(f"hyperstable: error: {command}{message} (see '{self.prog} --help')\n")
+        self.exit(2)
+
+    def format_help(self) -> str:
+        return plain_words(super().format_help())
+
+
+def plain_words(text: str) -> str:
+    """``text`` without reStructuredText markup: roles (:func:, :mod:, ...), double back-quotes,
+    single back-quotes with a link underscore, and the double colon of a literal block."""
+    text = re.sub(r":[a-z]+:`~?([^`]+)`", r"\1", text)
+    text = re.sub(r"``([^`]+)``", r"\1", text)
+    text = re.sub(r"`([^`]+)`_?", r"\1", text)
+    return re.sub(r"::(\s)", r":\1", text)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="hyperstable",
         description="Hyperstable neural-network adaptive decoupling controller as an FMI 2.0 FMU.")
     parser.add_argument("--version", action="version", version=f"hyperstable {__version__}")
@@ -50,7 +79,25 @@ def _export_ssp(args) -> int:
     return 0
 
 
+def error_message(exc: BaseException) -> str:
+    """One line for any exception a command raises: what went wrong and, where known, the path."""
+    if isinstance(exc, zipfile.BadZipFile):
+        return f"not an FMU (an FMU is a zip archive): {exc}"
+    if isinstance(exc, PermissionError):
+        where = f": {exc.filename}" if exc.filename else ""
+        return (f"permission denied{where} (choose a folder you can write: --out DIR for results, "
+                f"XDG_CACHE_HOME for the FMU cache)")
+    if isinstance(exc, OSError) and exc.strerror:
+        where = f": {exc.filename}" if exc.filename else ""
+        return f"{exc.strerror.lower()}{where}"
+    text = " ".join(str(exc).split()) or "(no message)"
+    if isinstance(exc, (ValueError, OSError, KeyError)) or type(exc).__name__ == "MasterError":
+        return text
+    return f"{type(exc).__name__}: {text} (an unexpected error; set HYPERSTABLE_TRACEBACK=1 to see where)"
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run one ``hyperstable`` command; every error is one line on stderr and exit status 2."""
     parser = build_parser()
     args = parser.parse_args(argv)
     if not hasattr(args, "execute"):
@@ -58,8 +105,13 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     try:
         return int(args.execute(args) or 0)
-    except (ValueError, OSError) as exc:
-        print(f"hyperstable: error: {exc}", file=sys.stderr)
+    except KeyboardInterrupt:
+        print("hyperstable: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # noqa: BLE001 - the command line turns every error into one line
+        if os.environ.get("HYPERSTABLE_TRACEBACK"):
+            raise
+        print(f"hyperstable: error: {error_message(exc)}", file=sys.stderr)
         return 2
 
 

@@ -52,6 +52,8 @@ class SwitchingPlant(Plant):
     n_y = 2
     discrete = True
     Params = SwitchingParams
+    #: Known events (sample or parameter name, label): the figures mark them.
+    EVENTS = (("switch_at", "gains and coupling change"),)
     y_len = 2
     u_len = 1
 

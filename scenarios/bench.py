@@ -1,32 +1,61 @@
 """``hyperstable bench``: what a sample costs, measured side by side in one process.
 
-Four costs per sample, each repeated and reported as median (min, max) in us:
+Costs per sample, each repeated and reported as median (min, max) in us:
 
-1. ``core_step_us``: ``HyperstableController.step`` (default preset, n = 2);
-2. ``fmu_step_us``: the controller FMU alone in fmpy (``setReal`` of r and y,
-   ``doStep``, ``getReal`` of u);
-3. ``closed_loop_us``: the ``paper`` loop in the master (controller FMU + plant
-   FMU, Gauss-Seidel, recording the controller's variables);
-4. ``floor_us``: the same master with two pass-through FMUs of the same
-   interfaces: what the master and fmpy cost with no model behind them.
+1. ``core_step_us``: the Python core's ``HyperstableController.step`` (default
+   preset, n = 2);
+2. ``native_step_us``: the C step of the native FMU (the same settings), timed in
+   C around a closed loop with a first-order plant (``hs_bench.c``);
+3. ``fmu_step_us`` and ``native_fmu_step_us``: the controller FMU alone in fmpy
+   (``setReal`` of r and y, ``doStep``, ``getReal`` of u), python and native backend;
+4. ``closed_loop_us``: the ``paper`` loop in the master (native controller FMU and
+   native plant FMU, Gauss-Seidel, recording the plant's inputs and outputs), and
+   ``closed_loop_python_us``, the same with the python backend;
+5. ``floor_us``: the same master with two pass-through FMUs of the same interfaces,
+   recording the same columns: what the master and fmpy cost with no model behind.
 
-The repeats interleave the four measurements, so that a slow spell of the
-machine touches all of them alike.  Then a scaling table of the core step for
-n = 1, 2, 4, 8, 16 and the growth of the resident set over 10^6 core samples.
-Nothing here is asserted: the test suite only checks the structure of the
-output (speed is measured here, never by timed tests).
+The repeats interleave the measurements, so that a slow spell of the machine
+touches all of them alike.  Then a scaling table of the core step for n = 1, 2, 4,
+8, 16, the growth of the resident set over 10^6 core samples and, unless
+``--quick``, the speed-up of a 40-run sweep on two Dask workers against the same
+runs one after another.  Nothing here is asserted: speed is measured here, never
+by timed tests.  ``--write`` records the result in ``docs/bench.json`` and
+regenerates the README's performance block from it (a test keeps the two equal).
 """
 from __future__ import annotations
 
 import json
 import os
 import platform
+import resource
+import sys
+import tempfile
 import time
 from pathlib import Path
 
+import fmpy
 import numpy as np
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
 
-__all__ = ["run_bench", "add_parser"]
+from controller_fmu.core import ControllerConfig, HyperstableController
+from controller_fmu.export import controller_settings, plant_settings
+from controller_fmu.fmu.build import build_fmu
+from controller_fmu.native.ctypes_controller import bench_step_us, compile_shared, load_library
+from controller_fmu.native.export import build_native_fmu
+
+from .files import atomic_write
+from .master import Connection, FMUSpec, Master
+from .reference import paper_reference
+from .sweep import sweep_speedup
+
+__all__ = ["run_bench", "readme_block", "write_results", "add_parser", "BENCH_JSON", "README"]
+
+ROOT = Path(__file__).resolve().parent.parent
+#: Where ``--write`` records the last full run, and the README whose block it regenerates.
+BENCH_JSON = ROOT / "docs" / "bench.json"
+README = ROOT / "README.md"
+MARK_BEGIN, MARK_END = "<!-- bench -->", "<!-- /bench -->"
 
 
 def _rss_mb() -> float:
@@ -36,7 +65,6 @@ def _rss_mb() -> float:
                 return int(line.split()[1]) / 1024.0
     except OSError:
         pass
-    import resource
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
@@ -61,7 +89,6 @@ def _inputs(samples: int, n: int, seed: int = 0):
 
 
 def _time_core(n: int, samples: int) -> float:
-    from controller_fmu.core import ControllerConfig, HyperstableController
     ctrl = HyperstableController(ControllerConfig.default(n))
     R, Y = _inputs(samples + 50, n)
     for k in range(50):                       # warm up (caches, first-sample path)
@@ -73,13 +100,11 @@ def _time_core(n: int, samples: int) -> float:
 
 
 class _FMUAlone:
-    """The controller FMU instantiated once in fmpy; each call times ``samples`` steps."""
+    """A controller FMU instantiated once in fmpy; each call times ``samples`` steps."""
 
     def __init__(self, path: Path, workdir: Path):
-        from fmpy import extract, read_model_description
-        from fmpy.fmi2 import FMU2Slave
         md = read_model_description(str(path))
-        self.slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path), unzipdir=str(workdir / "alone")),
+        self.slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path), unzipdir=str(workdir / path.stem)),
                                modelIdentifier=md.coSimulation.modelIdentifier, instanceName="bench")
         self.slave.instantiate()
         self.slave.setupExperiment(startTime=0.0)
@@ -109,62 +134,77 @@ class _FMUAlone:
         self.slave.freeInstance()
 
 
-def _time_master(ctrl_path: Path, plant_path: Path, samples: int, names) -> float:
-    from .master import Connection, FMUSpec, Master
-    (cy, cu), (py, pu) = names
-    conns = [Connection("plant", f"{py}[{i}]", "controller", f"{cy}[{i}]") for i in (1, 2)]
-    conns += [Connection("controller", f"{cu}[{i}]", "plant", f"{pu}[{i}]") for i in (1, 2)]
-    from .reference import paper_reference
+def _time_master(ctrl_path: Path, plant_path: Path, samples: int) -> float:
+    conns = [Connection("plant", f"y[{i}]", "controller", f"y[{i}]") for i in (1, 2)]
+    conns += [Connection("controller", f"u[{i}]", "plant", f"u[{i}]") for i in (1, 2)]
     R = paper_reference(samples)
     inputs = {("controller", f"r[{i + 1}]"): R[:, i] for i in range(2)}
     master = Master([FMUSpec("controller", ctrl_path), FMUSpec("plant", plant_path)], conns, 1.0)
-    master.run(5, inputs, record="controller")   # warm: extraction, loading and imports are not per sample
-    master.run(samples, inputs, record="controller")
+    # the loop and the floor record the same columns: the plant's inputs u and outputs y
+    master.run(5, inputs, record="plant")   # warm: extraction, loading and imports are not per sample
+    master.run(samples, inputs, record="plant")
     return master.loop_seconds / samples * 1e6   # the stepping loop only, not set-up and tear-down
 
 
 def _fmus(workdir: Path) -> dict:
-    from controller_fmu.export import controller_settings, plant_identifier, plant_settings
-    from controller_fmu.fmu.build import cached_fmu
-    passthrough_c = {"inputs": ["r[1]", "r[2]", "y[1]", "y[2]"], "outputs": ["u[1]", "u[2]"],
-                     "source": [2, 3], "Ts": 1.0, "description": "pass-through (benchmark floor)"}
-    passthrough_p = {"inputs": ["u[1]", "u[2]"], "outputs": ["y[1]", "y[2]"], "source": [0, 1], "Ts": 1.0,
-                     "description": "pass-through (benchmark floor)"}
+    """The FMUs measured, exported into ``workdir`` (no cache: the benchmark leaves nothing behind)."""
+    ctrl = dict(controller_settings(2, "default", 1.0), kind="controller")
+    plant = dict(plant_settings("paper", 1.0), kind="plant")
+    pass_c = {"inputs": ["r[1]", "r[2]", "y[1]", "y[2]"], "outputs": ["u[1]", "u[2]"],
+              "source": [2, 3], "Ts": 1.0, "description": "pass-through (benchmark floor)"}
+    pass_p = {"inputs": ["u[1]", "u[2]"], "outputs": ["y[1]", "y[2]"], "source": [0, 1], "Ts": 1.0,
+              "description": "pass-through (benchmark floor)"}
+    py, nat = workdir / "python", workdir / "native"
     return {
-        "controller": cached_fmu("controller", controller_settings(2, "default", 1.0), "HyperstableController"),
-        "plant": cached_fmu("plant", plant_settings("paper", 1.0), plant_identifier("paper")),
-        "pass_c": cached_fmu("passthrough", passthrough_c, "PassThroughController"),
-        "pass_p": cached_fmu("passthrough", passthrough_p, "PassThroughPlant"),
+        "controller_python": build_fmu("controller", ctrl, py, "HyperstableController"),
+        "plant_python": build_fmu("plant", plant, py, "Plant_Paper"),
+        "controller_native": build_native_fmu("controller", ctrl, nat, "HyperstableController"),
+        "plant_native": build_native_fmu("plant", plant, nat, "Plant_Paper"),
+        "pass_c": build_native_fmu("passthrough", pass_c, nat, "PassThroughController"),
+        "pass_p": build_native_fmu("passthrough", pass_p, nat, "PassThroughPlant"),
     }
 
 
-def run_bench(quick: bool = False, progress=None) -> dict:
-    """Run the benchmark; returns the ``--json`` object."""
-    import tempfile
+def _native_step_lib(workdir: Path):
+    return load_library(compile_shared(workdir / "libhs_bench.so", extra_sources=("hs_bench.c",)))
+
+
+def run_bench(quick: bool = False, progress=None, sweep=None) -> dict:
+    """Run the benchmark; returns the ``--json`` object.
+
+    ``sweep``: a callable returning the sweep speed-up measurement (a dict), run
+    last; None leaves it out.
+    """
     repeats = 3 if quick else 7
-    core_n, fmu_n, loop_n = (300, 200, 200) if quick else (3000, 2000, 2000)
+    core_n, native_n, fmu_n, loop_n = (300, 20_000, 200, 200) if quick else (3000, 200_000, 2000, 2000)
     rss_samples = 20_000 if quick else 1_000_000
     say = progress or (lambda msg: None)
     with tempfile.TemporaryDirectory(prefix="hyperstable_bench_") as tmp:
         tmp = Path(tmp)
         fmus = _fmus(tmp)
-        alone = _FMUAlone(fmus["controller"], tmp)
-        core, fmu, loop, floor = [], [], [], []
+        lib = _native_step_lib(tmp)
+        alone_py = _FMUAlone(fmus["controller_python"], tmp / "alone_python")
+        alone_nat = _FMUAlone(fmus["controller_native"], tmp / "alone_native")
+        m = {k: [] for k in ("core_step_us", "native_step_us", "fmu_step_us", "native_fmu_step_us",
+                             "closed_loop_us", "closed_loop_python_us", "floor_us")}
         try:
             for rep in range(repeats):
                 say(f"repeat {rep + 1}/{repeats}")
-                core.append(_time_core(2, core_n))
-                fmu.append(alone.time(fmu_n))
-                loop.append(_time_master(fmus["controller"], fmus["plant"], loop_n, (("y", "u"), ("y", "u"))))
-                floor.append(_time_master(fmus["pass_c"], fmus["pass_p"], loop_n, (("y", "u"), ("y", "u"))))
+                m["core_step_us"].append(_time_core(2, core_n))
+                m["native_step_us"].append(bench_step_us(lib, 2, native_n))
+                m["fmu_step_us"].append(alone_py.time(fmu_n))
+                m["native_fmu_step_us"].append(alone_nat.time(fmu_n))
+                m["closed_loop_us"].append(_time_master(fmus["controller_native"], fmus["plant_native"], loop_n))
+                m["closed_loop_python_us"].append(_time_master(fmus["controller_python"], fmus["plant_python"],
+                                                               loop_n))
+                m["floor_us"].append(_time_master(fmus["pass_c"], fmus["pass_p"], loop_n))
         finally:
-            alone.close()
+            alone_py.close()
+            alone_nat.close()
         say("scaling")
-        scaling = {}
-        for n in (1, 2, 4, 8, 16):
-            scaling[str(n)] = _stats([_time_core(n, max(core_n // 2, 100)) for _ in range(repeats)])
+        scaling = {str(n): _stats([_time_core(n, max(core_n // 2, 100)) for _ in range(repeats)])
+                   for n in (1, 2, 4, 8, 16)}
         say(f"memory over {rss_samples} core samples")
-        from controller_fmu.core import ControllerConfig, HyperstableController
         ctrl = HyperstableController(ControllerConfig.default(2))
         R, Y = _inputs(1000, 2)
         for k in range(1000):
@@ -173,55 +213,125 @@ def run_bench(quick: bool = False, progress=None) -> dict:
         for k in range(rss_samples):
             ctrl.step(R[k % 1000], Y[k % 1000])
         rss_after = _rss_mb()
-    import fmpy
-    out = {
-        "core_step_us": _stats(core), "fmu_step_us": _stats(fmu),
-        "closed_loop_us": _stats(loop), "floor_us": _stats(floor),
-        "ratios": {"closed_loop_to_floor": float(np.median(loop) / np.median(floor)),
-                   "fmu_to_core": float(np.median(fmu) / np.median(core)),
+    out = {key: _stats(v) for key, v in m.items()}
+    med = {key: float(np.median(v)) for key, v in m.items()}
+    out.update({
+        "ratios": {"core_to_native": med["core_step_us"] / med["native_step_us"],
+                   "fmu_to_core": med["fmu_step_us"] / med["core_step_us"],
+                   "python_fmu_to_native_fmu": med["fmu_step_us"] / med["native_fmu_step_us"],
+                   "closed_loop_to_floor": med["closed_loop_us"] / med["floor_us"],
+                   "closed_loop_python_to_native": med["closed_loop_python_us"] / med["closed_loop_us"],
                    "core_n16_to_n2": scaling["16"]["median"] / scaling["2"]["median"]},
         "scaling": scaling,
         "rss_before_mb": rss_before, "rss_after_mb": rss_after, "rss_samples": rss_samples,
         "rss_growth_mb": rss_after - rss_before,
         "machine": {"cpu": _cpu_model(), "cores": os.cpu_count(), "python": platform.python_version(),
                     "numpy": np.__version__, "fmpy": fmpy.__version__, "platform": platform.platform()},
-        "settings": {"repeats": repeats, "samples": {"core": core_n, "fmu": fmu_n, "loop": loop_n},
+        "settings": {"repeats": repeats, "samples": {"core": core_n, "native": native_n, "fmu": fmu_n,
+                                                      "loop": loop_n},
                      "preset": "default", "quick": quick},
-    }
+    })
+    if sweep is not None:
+        say("sweep on two workers")
+        out["sweep"] = sweep()
     return out
 
 
+_ROWS = (("core_step_us", "1 core step, Python, default preset, n = 2"),
+         ("native_step_us", "2 native step, C (timed in C), same settings"),
+         ("fmu_step_us", "3 controller FMU alone in fmpy, python backend (setReal, doStep, getReal)"),
+         ("native_fmu_step_us", "4 controller FMU alone in fmpy, native backend"),
+         ("closed_loop_us", "5 paper closed loop in the master, native FMUs"),
+         ("closed_loop_python_us", "6 paper closed loop in the master, python-backend FMUs"),
+         ("floor_us", "7 floor: the master with two pass-through FMUs"))
+
+
+def readme_block(res: dict) -> str:
+    """The README's performance block, from a ``run_bench`` result."""
+    mach, r = res["machine"], res["ratios"]
+
+    def cell(st):
+        return f"{st['median']:.2f} ({st['min']:.2f}, {st['max']:.2f})"
+    lines = [f"`hyperstable bench` on this machine ({mach['cpu']}, {mach['cores']} cores, Python "
+             f"{mach['python']}, numpy {mach['numpy']}, fmpy {mach['fmpy']}), medians of "
+             f"{res['settings']['repeats']} interleaved repeats:", "",
+             "| cost per sample | median (min, max) in us |", "|---|---|"]
+    lines += [f"| {label} | {cell(res[key])} |" for key, label in _ROWS]
+    lines += ["", f"Ratios: (1)/(2) = {r['core_to_native']:.1f} (the native step against the Python core), "
+                  f"(3)/(4) = {r['python_fmu_to_native_fmu']:.1f}, (6)/(5) = {r['closed_loop_python_to_native']:.1f}, "
+                  f"(5)/(7) = {r['closed_loop_to_floor']:.2f}. Core step for n = 1, 2, 4, 8, 16 channels: "
+                  + ", ".join(f"{v['median']:.1f}" for v in res["scaling"].values())
+                  + f" us (n = 16 is {r['core_n16_to_n2']:.1f}x n = 2). Resident memory: {res['rss_before_mb']:.1f} MB "
+                  f"before and {res['rss_after_mb']:.1f} MB after {res['rss_samples']:.0e} core samples "
+                  f"(growth {res['rss_growth_mb']:.1f} MB)."]
+    sw = res.get("sweep")
+    if sw:
+        lines += ["", sweep_sentence(sw)]
+    lines += ["", "Command: `hyperstable bench --write` (this block and `docs/bench.json`); `--json` prints the "
+                  "machine-readable object. Medians move by a few percent between runs."]
+    return "\n".join(lines)
+
+
+def sweep_sentence(sw: dict) -> str:
+    """One sentence on the sweep measurement (its keys: ``runs``, ``workers``, ``parallel_s``,
+    ``sequential_s``, ``ratio``)."""
+    return (f"Sweep: {sw['runs']} runs on {sw['workers']} Dask workers took {sw['parallel_s']:.1f} s against "
+            f"{sw['sequential_s']:.1f} s one after another (ratio {sw['ratio']:.2f}).")
+
+
+def write_results(res: dict, readme: Path = README, record: Path = BENCH_JSON) -> None:
+    """Record ``res`` in ``record`` and regenerate the block of ``readme`` between the markers."""
+    text = readme.read_text()
+    if MARK_BEGIN not in text or MARK_END not in text:
+        raise ValueError(f"{readme}: no {MARK_BEGIN} ... {MARK_END} block to regenerate")
+    head, rest = text.split(MARK_BEGIN, 1)
+    _, tail = rest.split(MARK_END, 1)
+    with atomic_write(record) as fh:
+        fh.write(json.dumps(res, indent=2) + "\n")
+    with atomic_write(readme) as fh:
+        fh.write(f"{head}{MARK_BEGIN}\n{readme_block(res)}\n{MARK_END}{tail}")
+
+
 def _table(res: dict) -> str:
-    def row(label, st):
-        return f"{label:<44} {st['median']:9.1f} {st['min']:9.1f} {st['max']:9.1f}"
-    lines = [f"{'cost per sample (us)':<44} {'median':>9} {'min':>9} {'max':>9}",
-             row("1 core step (default preset, n = 2)", res["core_step_us"]),
-             row("2 controller FMU alone in fmpy", res["fmu_step_us"]),
-             row("3 paper closed loop in the master", res["closed_loop_us"]),
-             row("4 floor: master with pass-through FMUs", res["floor_us"]),
-             "",
-             f"ratio (3)/(4) = {res['ratios']['closed_loop_to_floor']:.2f}   "
-             f"(2)/(1) = {res['ratios']['fmu_to_core']:.2f}   "
-             f"core n=16 / n=2 = {res['ratios']['core_n16_to_n2']:.2f}",
-             "",
-             "core step by channels (us):  " + "  ".join(f"n={k}: {v['median']:.1f}" for k, v in res["scaling"].items()),
-             f"RSS {res['rss_before_mb']:.1f} MB -> {res['rss_after_mb']:.1f} MB over {res['rss_samples']} core "
-             f"samples (growth {res['rss_growth_mb']:+.2f} MB)",
-             f"machine: {res['machine']['cpu']}, {res['machine']['cores']} cores, Python {res['machine']['python']}, "
-             f"numpy {res['machine']['numpy']}"]
+    width = max(len(label) for _, label in _ROWS)
+    lines = [f"{'cost per sample (us)':<{width}} {'median':>9} {'min':>9} {'max':>9}"]
+    lines += [f"{label:<{width}} {res[key]['median']:9.2f} {res[key]['min']:9.2f} {res[key]['max']:9.2f}"
+              for key, label in _ROWS]
+    lines += ["", "ratios: " + ", ".join(f"{k} = {v:.2f}" for k, v in res["ratios"].items()),
+              "core step by channels (us):  " + "  ".join(f"n={k}: {v['median']:.1f}"
+                                                         for k, v in res["scaling"].items()),
+              f"RSS {res['rss_before_mb']:.1f} MB -> {res['rss_after_mb']:.1f} MB over {res['rss_samples']} core "
+              f"samples (growth {res['rss_growth_mb']:+.2f} MB)"]
+    if res.get("sweep"):
+        lines.append(sweep_sentence(res["sweep"]))
+    m = res["machine"]
+    lines.append(f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, numpy {m['numpy']}")
     return "\n".join(lines)
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("bench", help="measure the cost per sample (core, FMU, closed loop, floor)",
-                       description=__doc__.split("\n\n")[0])
+    p = sub.add_parser("bench", help="measure the cost per sample (core, native step, FMUs, closed loop, floor)",
+                       description="Measure the cost per sample of the Python core, the native C step, the "
+                                   "controller FMU of each backend in fmpy, the paper loop in the master and "
+                                   "the master's own floor, side by side; medians of interleaved repeats.")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--quick", action="store_true", help="fewer repeats and samples (a smoke run)")
+    p.add_argument("--quick", action="store_true", help="fewer repeats and samples, no sweep (a smoke run)")
+    p.add_argument("--write", action="store_true",
+                   help="record the result in docs/bench.json and regenerate the README's performance block")
     p.set_defaults(execute=_execute)
 
 
 def _execute(args) -> int:
-    import sys
-    res = run_bench(args.quick, progress=None if args.json else (lambda m: print(m, file=sys.stderr)))
+    if args.write and args.quick:
+        raise ValueError("--write records a full run: leave out --quick")
+    res = run_bench(args.quick, progress=None if args.json else (lambda m: print(m, file=sys.stderr)),
+                    sweep=None if args.quick else _sweep_measurement)
     print(json.dumps(res, indent=2) if args.json else _table(res))
+    if args.write:
+        write_results(res)
+        print(f"wrote {BENCH_JSON} and the performance block of {README}", file=sys.stderr)
     return 0
+
+
+def _sweep_measurement() -> dict:
+    return sweep_speedup()

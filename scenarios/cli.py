@@ -1,18 +1,35 @@
-"""``hyperstable simulate``, ``compare`` and ``references``."""
+"""``hyperstable simulate``, ``compare``, ``plot``, ``scenarios`` and ``references``.
+
+``simulate`` and ``compare`` run a scenario (``--set NAME=VALUE`` changes a
+controller setting or plant parameter, :mod:`scenarios.settings`) and write
+``result.csv``, ``metrics.json`` (the runner's metrics completed by
+:func:`run_record`: every figure of :mod:`scenarios.metrics`, the output limits,
+the plant's events, the description, the settings and where ``--samples`` moved
+the window) and the figures of :mod:`scenarios.plots`; ``plot`` redraws the
+figures from those files alone.
+"""
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 
 import numpy as np
 
+import plants
+
 from .loop import ResultTable
-from .plots import plot_overlay
-from .runner import VARIANTS, run_scenario, write_outputs
-from .spec import SCENARIO_DIR, find, names
+from .metrics import plant_events, table_metrics
+from .plots import FORMATS, plot_run
+from .plots_compare import plot_compare
+from .runner import FMU_BACKENDS, VARIANTS, controller_config, run_scenario
+from .settings import apply_settings
+from .spec import SCENARIO_DIR, find, load, names
+from .sweep import compare_all
 
 __all__ = ["add_parser", "REFERENCE_SAMPLES", "REFERENCE_TOLERANCE", "reference_path",
-           "reference_columns", "compare_to_reference"]
+           "reference_columns", "compare_to_reference", "run_record", "output_folder", "source_checkout",
+           "count", "seed_number", "span"]
 
 #: Length of the shortened runs whose results are committed as reference CSVs.
 REFERENCE_SAMPLES = 400
@@ -42,66 +59,208 @@ def compare_to_reference(name: str, table: ResultTable) -> float:
     return worst
 
 
+# ------------------------------------------------------------ argument types
+def _whole(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+
+
+def count(least: int):
+    """An argparse type: a whole number ``>= least``."""
+    def check(text: str) -> int:
+        v = _whole(text)
+        if v < least:
+            raise argparse.ArgumentTypeError(f"{v} is too small; allowed: a whole number >= {least}")
+        return v
+    check.__name__ = "count"
+    return check
+
+
+def seed_number(text: str) -> int:
+    """An argparse type: a seed, a whole number >= 0."""
+    return count(0)(text)
+
+
+def span(text: str) -> tuple[int, int]:
+    """An argparse type: ``FIRST:END`` sample rows, ``0 <= FIRST < END``."""
+    try:
+        first, end = (int(x) for x in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected FIRST:END sample numbers, e.g. 2500:2800") from None
+    if not 0 <= first < end:
+        raise argparse.ArgumentTypeError(f"{text!r}: allowed: 0 <= FIRST < END")
+    return first, end
+
+
+def _common(p) -> None:
+    p.add_argument("scenario", nargs="?", default="paper",
+                   help=f"a shipped scenario ({', '.join(names())}; see 'hyperstable scenarios') or a .toml file")
+    p.add_argument("--samples", type=count(2), default=None,
+                   help="run this many samples instead of the scenario's; the evaluation window is scaled alike "
+                        "(the output and metrics.json say where it moved)")
+    p.add_argument("--set", dest="settings", action="append", default=[], metavar="NAME=VALUE",
+                   help="set a controller setting or plant parameter, checked like the scenario file "
+                        "(repeatable), e.g. --set eta=0.1 --set u_max[2]=8 --set switch_at=2000")
+    p.add_argument("--backend", choices=BACKENDS, default="fmu",
+                   help="fmu: co-simulate the exported FMUs (default); inprocess: the core and the plant "
+                        "model in one loop, no FMU (faster, same numbers)")
+    p.add_argument("--fmu-backend", choices=FMU_BACKENDS, default="native",
+                   help="with --backend fmu: native (self-contained C FMUs, the default) or python "
+                        "(pythonfmu FMUs running the Python core)")
+    p.add_argument("--format", choices=FORMATS, default="png", help="file format of the figures (default png)")
+
+
 def add_parser(sub) -> None:
     s = sub.add_parser("simulate", help="co-simulate a scenario (controller FMU + plant FMU) and plot it",
-                       description="Export the FMUs a scenario needs (cached), co-simulate them in the "
-                                   "master, write result.csv, metrics.json and figures.")
-    s.add_argument("scenario", nargs="?", default="paper", help=f"name ({', '.join(names())}) or a .toml file")
-    s.add_argument("--out", default=None, help="output folder (default out/<scenario>)")
-    s.add_argument("--samples", type=int, default=None, help="shorten or lengthen the run")
-    s.add_argument("--seed", type=int, default=0, help="controller seed (and random-reference offset)")
-    s.add_argument("--controller", choices=VARIANTS, default="default")
-    s.add_argument("--backend", choices=BACKENDS, default="fmu",
-                   help="fmu: co-simulate the exported FMUs (default); inprocess: the core in one loop")
+                       description="Export the FMUs a scenario needs (cached), co-simulate them in the master, "
+                                   "write result.csv, metrics.json and the figures, and print the metrics.")
+    _common(s)
+    s.add_argument("--out", default=None,
+                   help="output folder (default out/<scenario> for the default controller, "
+                        "out/<scenario>-<controller> for the others)")
+    s.add_argument("--seed", type=seed_number, default=0,
+                   help="seed of the controller's network (and offset of random references); default 0")
+    s.add_argument("--controller", choices=VARIANTS, default="default",
+                   help="default or paper preset, no-network (the network switched off) or pi (a discrete PI)")
     s.set_defaults(execute=_simulate)
 
-    c = sub.add_parser("compare", help="one scenario with every controller variant, or --all scenarios",
-                       description="Runs the default preset, the paper preset, the network switched off "
-                                   "and a discrete PI baseline; prints rms(e)/floor per channel.")
-    c.add_argument("scenario", nargs="?", default="paper")
-    c.add_argument("--all", action="store_true", help="every shipped scenario x controller, worst over seeds")
-    c.add_argument("--seeds", type=int, default=None, help="seeds per run (default 1; 5 with --all)")
-    c.add_argument("--samples", type=int, default=None)
-    c.add_argument("--out", default=None, help="output folder (default out/compare[-all])")
-    c.add_argument("--backend", choices=BACKENDS, default="fmu")
+    c = sub.add_parser("compare", help="one scenario with every controller, or --all scenarios",
+                       description="Run the default preset, the paper preset, the network switched off and a "
+                                   "discrete PI baseline; print rms(e)/floor per channel; draw a bar chart of it "
+                                   "and one panel of outputs per controller.")
+    _common(c)
+    c.add_argument("--all", action="store_true", help="every shipped scenario with every controller, "
+                                                      "worst over the seeds (no figures)")
+    c.add_argument("--seeds", type=count(1), default=None,
+                   help="run seeds 0 .. N-1 and report the worst (default 1; 5 with --all)")
+    c.add_argument("--workers", type=count(1), default=None,
+                   help="with --all: Dask worker processes of the local cluster (default: the cores)")
+    c.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="with --all: run on an existing Dask cluster (tcp://host:port) instead")
+    c.add_argument("--span", type=span, default=None, metavar="FIRST:END",
+                   help="samples shown in compare_outputs (default the first 300 of the evaluation window)")
+    c.add_argument("--out", default=None, help="output folder (default out/compare-<scenario>, "
+                                                "out/compare-all with --all)")
     c.set_defaults(execute=_compare)
 
+    p = sub.add_parser("plot", help="redraw the figures of a simulate or compare folder from its files",
+                       description="Read result.csv and metrics.json (a simulate folder) or compare.json and "
+                                   "the controllers' result.csv (a compare folder) and draw the figures again; "
+                                   "nothing is simulated.")
+    p.add_argument("folder", help="a folder written by simulate or compare")
+    p.add_argument("--format", choices=FORMATS, default="png", help="file format of the figures (default png)")
+    p.add_argument("--span", type=span, default=None, metavar="FIRST:END",
+                   help="compare folders: samples shown in compare_outputs")
+    p.set_defaults(execute=_plot)
+
+    ls = sub.add_parser("scenarios", help="list the shipped scenarios with a one-line description",
+                        description="The scenario files shipped in the scenarios folder; give a name to "
+                                    "simulate, compare or export ssp.")
+    ls.set_defaults(execute=_list)
+
     r = sub.add_parser("references", help="regenerate (or --check) the committed reference CSVs",
-                       description=f"Runs every shipped scenario for {REFERENCE_SAMPLES} samples (FMU "
-                                   f"co-simulation, default preset, seed 0) and writes scenarios/data/.")
+                       description=f"Run every shipped scenario for {REFERENCE_SAMPLES} samples (FMU "
+                                   f"co-simulation, default controller, seed 0) and write scenarios/data/; "
+                                   f"only in a source checkout of the project.")
     r.add_argument("--check", action="store_true", help="compare instead of writing; exit 1 on a mismatch")
     r.set_defaults(execute=_references)
 
 
-def _print_metrics(run) -> None:
-    m = run.metrics
+# ------------------------------------------------------------------ helpers
+def output_folder(scenario: str, controller: str) -> Path:
+    """``out/<scenario>`` for the default controller, ``out/<scenario>-<controller>`` for the others."""
+    return Path("out") / (scenario if controller == "default" else f"{scenario}-{controller}")
+
+
+def _scenario(args, presets):
+    original = find(args.scenario)
+    sc = original.shortened(args.samples) if args.samples is not None else original
+    sc, applied = apply_settings(sc, args.settings, presets)
+    return original, sc, applied
+
+
+def _window_note(original, sc) -> dict | None:
+    if sc.samples == original.samples:
+        return None
+    return {"scenario_samples": original.samples, "scenario_window": list(original.window),
+            "samples": sc.samples, "window": list(sc.window),
+            "why": f"--samples {sc.samples}: the scenario's window [{original.window[0]}, {original.window[1]}) "
+                   f"of {original.samples} samples is scaled to [{sc.window[0]}, {sc.window[1]})"}
+
+
+def run_record(run, original=None, applied=None) -> dict:
+    """The ``metrics.json`` content of a run: the runner's metrics with every figure of
+    :func:`scenarios.metrics.channel_metrics`, the output limits, the plant's events, the
+    scenario description, the ``--set`` settings and where ``--samples`` moved the window."""
+    sc = run.scenario
+    m = dict(run.metrics)
+    cfg = controller_config(sc, "default" if run.variant == "pi" else run.variant, run.seed)
+    m.update(description=sc.description, Ts=sc.Ts, u_min=list(cfg.u_min), u_max=list(cfg.u_max),
+             settings=dict(applied or {}), window_moved=_window_note(original or sc, sc), events=[])
+    if sc.plant_fmu is None:
+        m["events"] = plant_events(plants.get(sc.plant), sc.plant_params)
+    first, end = sc.window
+    if not run.diverged and run.table is not None and len(run.table) >= end:
+        m["channels"] = table_metrics(run.table, (first, end), (cfg.u_min, cfg.u_max), bedding_in=first)
+    return m
+
+
+def _write(run, record: dict, out: Path, fmt: str) -> list[Path]:
+    out.mkdir(parents=True, exist_ok=True)
+    files = []
+    if run.table is not None:
+        files.append(run.table.to_csv(out / "result.csv"))
+    (out / "metrics.json").write_text(json.dumps(record, indent=2) + "\n")
+    files.append(out / "metrics.json")
+    if run.table is not None and len(run.table) > 1:
+        files += plot_run(out / "result.csv", out, fmt=fmt)
+    return files
+
+
+def _pct(v) -> str:
+    return "    n/a" if v is None else f"{100 * v:6.1f}%"
+
+
+def _num(v, fmt: str, width: int) -> str:
+    return f"{'n/a':>{width}}" if v is None else f"{v:>{width}{fmt}}"
+
+
+def _print_metrics(m: dict) -> None:
     print(f"scenario {m['scenario']}, controller {m['controller']}, seed {m['seed']}, {m['samples']} samples, "
           f"window [{m['window'][0]}, {m['window'][1]})")
+    if m.get("window_moved"):
+        print(f"note: {m['window_moved']['why']}")
+    for k, v in m.get("settings", {}).items():
+        print(f"set: {k} = {v!r}")
     if m["diverged"]:
         print(f"DIVERGED: {m['message']}")
         return
-    print(f"{'channel':>7}  {'rms(e)':>9}  {'floor':>9}  {'ratio':>7}  {'IAE':>9}  {'max|e| bed-in':>13}")
+    print(f"{'channel':>7}  {'ratio':>7}  {'rms(e)':>8}  {'IAE':>8}  {'rms(u)':>7}  {'at lim':>7}  "
+          f"{'overshoot med/worst':>19}  {'settling med/worst':>18}  {'max|e1| bed-in':>14}")
     for i, ch in enumerate(m["channels"]):
-        ratio = ch["ratio_to_floor"]
-        print(f"{i + 1:>7}  {ch['rms_error']:9.4f}  {ch['floor_rms']:9.4f}  "
-              f"{'   n/a' if ratio is None else f'{ratio:7.3f}'}  {ch['iae']:9.2f}  "
-              f"{ch['max_abs_error_bedding_in']:13.4f}")
+        over = f"{_num(ch['overshoot_pct_median'], '.1f', 0)} / {_num(ch['overshoot_pct_worst'], '.1f', 0)} %"
+        settle = f"{_num(ch['settling_samples_median'], '.0f', 0)} / {_num(ch['settling_samples_worst'], '.0f', 0)}"
+        print(f"{i + 1:>7}  {_num(ch['ratio_to_floor'], '.3f', 7)}  {ch['rms_error']:8.4f}  {ch['iae']:8.2f}  "
+              f"{ch['rms_u']:7.3f}  {_pct(ch['share_at_limits'])}  {over:>19}  {settle:>18}  "
+              f"{ch['max_abs_error_bedding_in']:14.4f}")
+    print("over the window: ratio = rms(e)/rms(r(t) - r(t-1)) (1.0 is the one-step limit); at lim = share of "
+          "samples at the\noutput limits; overshoot in % of the step; settling = samples to stay within 5 % of "
+          "the step;\nmax|e1| bed-in: largest r(t-1) - y(t) before the window (all in metrics.json, defined in "
+          "scenarios/metrics.py)")
 
 
-def _scenario(args):
-    sc = find(args.scenario)
-    if args.samples is not None:
-        sc = sc.shortened(args.samples)
-    return sc
-
-
+# ----------------------------------------------------------------- commands
 def _simulate(args) -> int:
-    sc = _scenario(args)
-    run = run_scenario(sc, args.controller, args.seed, args.backend, progress=True)
-    out = Path(args.out or Path("out") / sc.name)
-    files = write_outputs(run, out)
-    _print_metrics(run)
-    print(f"wrote {files['result']}, {files['metrics']}, " + ", ".join(str(f) for f in files["figures"]))
+    preset = "paper" if args.controller == "paper" else "default"
+    original, sc, applied = _scenario(args, (preset,))
+    run = run_scenario(sc, args.controller, args.seed, args.backend, progress=True, fmu_backend=args.fmu_backend)
+    record = run_record(run, original, applied)
+    out = Path(args.out) if args.out else output_folder(sc.name, args.controller)
+    files = _write(run, record, out, args.format)
+    _print_metrics(record)
+    print("wrote " + ", ".join(str(f) for f in files))
     return 1 if run.diverged else 0
 
 
@@ -115,67 +274,89 @@ def _worst(run) -> float:
 def _compare(args) -> int:
     if args.all:
         return _compare_all(args)
-    sc = _scenario(args)
+    original, sc, applied = _scenario(args, ("default", "paper"))
     out = Path(args.out or Path("out") / f"compare-{sc.name}")
     seeds = args.seeds or 1
+    note = _window_note(original, sc)
+    if note:
+        print(f"note: {note['why']}")
     print(f"scenario {sc.name}: rms(e)/floor per channel over [{sc.window[0]}, {sc.window[1]}), "
           f"worst over {seeds} seed(s)")
     print(f"{'controller':>12}  " + "  ".join(f"{'ch' + str(i + 1):>7}" for i in range(sc.n)))
-    results, summary = {}, {}
+    summary = {}
     for variant in VARIANTS:
         worst = np.zeros(sc.n)
         diverged = False
         for seed in range(seeds):
-            run = run_scenario(sc, variant, seed, args.backend)
+            run = run_scenario(sc, variant, seed, args.backend, fmu_backend=args.fmu_backend)
+            record = run_record(run, original, applied)
             if seed == 0:
-                files = write_outputs(run, out / variant)
-                results[variant] = files["result"]
+                _write(run, record, out / variant, args.format)
             if run.diverged:
                 diverged = True
                 break
-            worst = np.maximum(worst, [c["ratio_to_floor"] or np.nan for c in run.metrics["channels"]])
-        summary[variant] = None if diverged else worst.tolist()
-        cells = "  diverged" if diverged else "  ".join(f"{w:7.3f}" for w in worst)
+            worst = np.maximum(worst, [np.nan if c["ratio_to_floor"] is None else c["ratio_to_floor"]
+                                       for c in record["channels"]])
+        summary[variant] = None if diverged else [None if not np.isfinite(w) else float(w) for w in worst]
+        cells = "  diverged" if diverged else "  ".join(_num(w, ".3f", 7) for w in summary[variant])
         print(f"{variant:>12}  {cells}")
-    plot_overlay(results, out, title=sc.name)
-    (out / "compare.json").write_text(json.dumps({"scenario": sc.name, "seeds": seeds, "ratio_to_floor": summary},
-                                                 indent=2) + "\n")
-    print(f"wrote {out}/compare.json, {out}/compare_outputs.png and one folder per controller")
+    (out / "compare.json").write_text(json.dumps(
+        {"scenario": sc.name, "seeds": seeds, "samples": sc.samples, "window": list(sc.window),
+         "window_moved": note, "settings": applied, "ratio_to_floor": summary}, indent=2) + "\n")
+    figures = plot_compare(out, args.span, args.format)
+    print(f"wrote {out / 'compare.json'}, " + ", ".join(str(f) for f in figures) + " and one folder per controller")
     return 0
 
 
 def _compare_all(args) -> int:
-    seeds = args.seeds or 5
-    out = Path(args.out or Path("out") / "compare-all")
-    out.mkdir(parents=True, exist_ok=True)
-    table = {}
-    print(f"worst rms(e)/floor over all channels and {seeds} seed(s), evaluation window of each scenario")
-    print(f"{'scenario':>16}  {'step-like':>9}  " + "  ".join(f"{v:>10}" for v in VARIANTS))
+    """``compare --all``: a small sweep (every shipped scenario x controller x seed) on Dask."""
+    if args.settings:
+        raise ValueError("--set does not combine with --all; write a sweep file with a [grid] table "
+                         "(see scenarios/sweeps/) and run hyperstable sweep")
+    return compare_all(args.seeds or 5, args.samples, args.out, args.backend, args.workers, args.scheduler)
+
+
+def _plot(args) -> int:
+    folder = Path(args.folder)
+    if (folder / "compare.json").is_file():
+        files = plot_compare(folder, args.span, args.format)
+    elif (folder / "result.csv").is_file():
+        files = plot_run(folder / "result.csv", folder, fmt=args.format)
+    else:
+        raise ValueError(f"{folder}: holds neither result.csv (a simulate folder) nor compare.json "
+                         f"(a compare folder)")
+    print("wrote " + ", ".join(str(f) for f in files))
+    return 0
+
+
+def _first_sentence(text: str) -> str:
+    head = text.split(". ")[0].split("; ")[0].rstrip(".")
+    return head if len(head) <= 90 else head[:87] + "..."
+
+
+def _list(args) -> int:
+    print(f"{'scenario':<16} {'plant':<16} {'ch':>2} {'samples':>7} {'Ts [s]':>6}  description")
     for name in names():
-        sc = find(name)
-        if args.samples is not None:
-            sc = sc.shortened(args.samples)
-        row = {}
-        for variant in VARIANTS:
-            w = 0.0
-            for seed in range(seeds):
-                w = max(w, _worst(run_scenario(sc, variant, seed, args.backend)))
-                if not np.isfinite(w) and not np.isnan(w):
-                    break
-            row[variant] = w
-        table[name] = {"step_like": sc.step_like, **row}
-        cells = "  ".join(f"{'diverged' if np.isinf(v) else ('bounded' if np.isnan(v) else f'{v:.3f}'):>10}"
-                          for v in row.values())
-        print(f"{name:>16}  {'yes' if sc.step_like else 'no':>9}  {cells}")
-    (out / "compare_all.json").write_text(json.dumps(
-        {"seeds": seeds, "table": {k: {kk: (None if isinstance(vv, float) and not np.isfinite(vv) else vv)
-                                         for kk, vv in v.items()} for k, v in table.items()}}, indent=2) + "\n")
-    bad = [n for n, r in table.items() if np.isinf(r["default"])]
-    print(f"wrote {out}/compare_all.json" + (f"; default diverged on {', '.join(bad)}" if bad else ""))
-    return 1 if bad else 0
+        sc = load(SCENARIO_DIR / f"{name}.toml")
+        plant = sc.plant if sc.plant_fmu is None else Path(sc.plant).name
+        print(f"{name:<16} {plant:<16} {sc.n:>2} {sc.samples:>7} {sc.Ts:>6g}  {_first_sentence(sc.description)}")
+    print(f"files in {SCENARIO_DIR}; 'hyperstable simulate NAME' runs one, 'hyperstable compare NAME' "
+          f"compares the controllers on it")
+    return 0
+
+
+def source_checkout(folder: Path = SCENARIO_DIR) -> bool:
+    """True when ``folder`` (the scenarios package) is part of a source checkout, not an installed package."""
+    folder = Path(folder).resolve()
+    installed = any(part in ("site-packages", "dist-packages") for part in folder.parts)
+    return not installed and (folder.parent / "pyproject.toml").is_file()
 
 
 def _references(args) -> int:
+    if not args.check and not source_checkout(SCENARIO_DIR):
+        raise ValueError(f"{SCENARIO_DIR / 'data'} belongs to an installed package, not a source checkout: "
+                         f"'hyperstable references' rewrites it only in a checkout of the project "
+                         f"(git clone, then pip install -e .); 'hyperstable references --check' works here")
     bad = 0
     for name in names():
         sc = find(name).shortened(REFERENCE_SAMPLES)

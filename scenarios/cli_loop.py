@@ -8,6 +8,7 @@ import numpy as np
 import plants
 from controller_fmu.core import PRESETS, ControllerConfig, HyperstableController
 
+from .cli import count
 from .loop import run_loop
 from .metrics import channel_metrics
 from .reference import paper_reference
@@ -17,10 +18,10 @@ def add_parser(sub) -> None:
     p = sub.add_parser("loop", help="run the in-process paper loop (no FMU) and print metrics",
                        description="Closed loop of the core controller and the paper plant, "
                                    "in one process, with the paper reference.")
-    p.add_argument("--preset", choices=PRESETS, default="default")
-    p.add_argument("--samples", type=int, default=5000)
-    p.add_argument("--seeds", type=int, default=1, help="run seeds 0..N-1 and report each")
-    p.add_argument("--window-start", type=int, default=None,
+    p.add_argument("--preset", choices=PRESETS, default="default", help="controller preset (default: default)")
+    p.add_argument("--samples", type=count(2), default=5000, help="samples to run (default 5000)")
+    p.add_argument("--seeds", type=count(1), default=1, help="run seeds 0 .. N-1 and report each (default 1)")
+    p.add_argument("--window-start", type=count(0), default=None,
                    help="first row of the evaluation window (default: half the samples)")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(execute=execute)

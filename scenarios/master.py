@@ -31,8 +31,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 
 from .loop import ResultTable
+from .recorder import MemoryRecorder
 
 __all__ = ["FMUSpec", "Connection", "Master", "MasterError", "MODES"]
 
@@ -89,9 +93,6 @@ class Connection:
 
 class _Instance:
     def __init__(self, spec: FMUSpec, workdir: Path):
-        from fmpy import extract, read_model_description
-        from fmpy.fmi2 import (FMU2Slave, defaultCallbacks, fmi2CallbackFunctions,
-                               fmi2CallbackLoggerTYPE)
         self.name = spec.name
         self.md = read_model_description(str(spec.path))
         self.dir = extract(str(spec.path), unzipdir=str(workdir / spec.name))
@@ -159,7 +160,6 @@ class Master:
 
     # ------------------------------------------------------------------ calls
     def _call(self, inst: _Instance, what: str, t: float, fn, *args):
-        from fmpy.fmi1 import FMICallException
         try:
             return fn(*args)
         except FMICallException as exc:
@@ -193,7 +193,7 @@ class Master:
 
     # -------------------------------------------------------------------- run
     def run(self, steps: int, inputs: dict | None = None, record: str | None = None,
-            start_time: float = 0.0, progress=None) -> ResultTable:
+            start_time: float = 0.0, progress=None, recorder=None) -> ResultTable:
         """Run ``steps`` communication steps.
 
         Parameters
@@ -210,24 +210,34 @@ class Master:
         start_time : float
         progress : callable, optional
             ``progress(done, steps)``, called about a hundred times.
+        recorder : MemoryRecorder or CSVRecorder, optional
+            Where the rows go (:mod:`scenarios.recorder`); default in memory.  A
+            :class:`~scenarios.recorder.CSVRecorder` streams them to disk, so
+            memory stays flat with ``steps``.
 
         Returns
         -------
         ResultTable
-            ``time`` then the recorded variables named as in the FMU.
+            ``time`` then the recorded variables named as in the FMU (the
+            recorder's table: a :class:`~scenarios.loop.CSVTable` for a CSV
+            recorder).
 
         Raises
         ------
         MasterError
-            On any FMI call that fails; ``partial`` holds the rows so far.
+            On any FMI call that fails; ``partial`` holds the rows so far (the
+            recorder's table, finished).  Any other exception aborts the
+            recorder (a CSV recorder leaves its target as it was).
         """
+        if not isinstance(steps, int) or isinstance(steps, bool) or steps < 0:
+            raise ValueError(f"steps = {steps!r}; allowed: a whole number >= 0")
         inputs = inputs or {}
         h = self.step_size
-        workdir = Path(tempfile.mkdtemp(prefix="hyperstable_master_"))
         insts: dict[str, _Instance] = {}
         rec_name = record or self.fmus[0].name
-        rows: list[list[float]] = []
-        columns: list[str] = []
+        recorder = MemoryRecorder() if recorder is None else recorder
+        started = False
+        workdir = Path(tempfile.mkdtemp(prefix="hyperstable_master_"))
         try:
             for spec in self.fmus:
                 inst = _Instance(spec, workdir)
@@ -246,7 +256,8 @@ class Master:
             rec = insts[rec_name]
             rec_in = [n for n, v in rec.vars.items() if v.causality == "input" and v.type == "Real"]
             rec_out = [n for n, v in rec.vars.items() if v.causality == "output"]
-            columns = rec_in + rec_out
+            recorder.start(rec_in + rec_out)
+            started = True
             rin_vr = [rec.vr(n) for n in rec_in]
             out_real = [rec.vr(n) for n in rec_out if rec.vars[n].type == "Real"]
             out_bool = [rec.vr(n) for n in rec_out if rec.vars[n].type == "Boolean"]
@@ -317,30 +328,30 @@ class Master:
                             for i, v in zip(bool_pos, self._call(inst, "fmi2GetBoolean", t,
                                                                  inst.slave.getBoolean, out_bool)):
                                 out[i] = float(v)
-                        rows.append([t] + list(row_in) + out)
+                        recorder.record([t, *row_in, *out])
                 if progress is not None and ((k + 1) % every == 0 or k + 1 == steps):
                     progress(k + 1, steps)
             self.loop_seconds = time.perf_counter() - loop_start
             for inst in order:
                 self._call(inst, "fmi2Terminate", start_time + steps * h, inst.slave.terminate)
         except MasterError as exc:
-            exc.partial = self._table(columns, rows)
+            if not started:
+                recorder.start([])
+            exc.partial = recorder.finish()
+            raise
+        except BaseException:
+            recorder.abort()
             raise
         finally:
             for inst in insts.values():
                 self.warnings += [m for s, m in inst.log if s == 1]
-                if inst.instantiated:
-                    try:
-                        inst.slave.freeInstance()
-                    except Exception:  # noqa: BLE001 - freeing must not mask the first error
-                        pass
+                try:
+                    if inst.instantiated:
+                        inst.slave.freeInstance()      # frees the instance, then unloads the library
+                    else:
+                        inst.slave.freeLibrary()
+                except Exception:  # noqa: BLE001 - freeing must not mask the first error
+                    pass
+            insts.clear()
             shutil.rmtree(workdir, ignore_errors=True)
-        return self._table(columns, rows)
-
-    @staticmethod
-    def _table(columns, rows) -> ResultTable:
-        data = np.array(rows, dtype=float).reshape(len(rows), len(columns) + 1)
-        cols = {"time": data[:, 0]}
-        for j, name in enumerate(columns):
-            cols[name] = data[:, j + 1]
-        return ResultTable(cols)
+        return recorder.finish()

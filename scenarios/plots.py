@@ -1,19 +1,51 @@
 """Figures from result files: plotting reads results and never simulates.
 
-``plot_run`` draws, as the paper's figures 4-6 do, the outputs against the
-references, the estimates ``a_hat`` and ``b_hat``, the control inputs, and the
-network's modelling-error estimate against the one realised, from a
-``result.csv``.  The realised modelling error of sample ``k`` is
-``y(k) - a_hat(k) y(k-1) - b_hat(k) u(k-1)``, the network's estimate of it was
-made at ``k - 1`` (column ``f0_hat`` of row ``k - 1``).
+:func:`plot_run` reads a run folder's ``result.csv`` and, when it is there, the
+``metrics.json`` beside it (scenario name and description, evaluation window,
+output limits, plant events) and writes, in PNG, SVG or PDF:
+
+``outputs``
+    Per channel the reference and the output, the evaluation window shaded,
+    plant events marked, and beside it a zoom on one transient (a plant event,
+    else the first reference step in the window, else the start from rest).
+``error``
+    Per channel the tracking error ``e = r - y`` (eq. 7) with its moving rms
+    and the moving rms of the one-step floor ``r(t) - r(t-1)``.
+``control``
+    Per channel the control ``u`` with its limits drawn and the samples at the
+    limits shaded.
+``estimates``
+    ``a_hat``, ``b_hat`` (eq. 41), ``kp`` (eq. 17) and the SPR margin
+    ``1 + b_hat kp - |a_hat|``, the samples where ``spr_ok`` fails shaded.
+``gains``
+    The adaptive gains ``k1``..``k4`` (eqs. 18-21).
+``modelling_error``
+    The realised modelling error of sample ``k``,
+    ``y(k) - a_hat(k) y(k-1) - b_hat(k) u(k-1)``, against the network's estimate
+    of it made at ``k - 1`` (column ``f0_hat`` of row ``k - 1``, eq. 26), with
+    the same zoom as ``outputs``.
+
+The figures of a controller without diagnostics (the PI baseline) are the first
+three.  Each ``figure_*`` function returns the matplotlib Figure (for tests);
+:mod:`scenarios.plots_compare` draws the figures of ``hyperstable compare``.
 """
 from __future__ import annotations
 
+import json
+import textwrap
 from pathlib import Path
 
-from .loop import ResultTable
+import numpy as np
 
-__all__ = ["plot_run", "plot_overlay"]
+from .loop import ResultTable
+from .metrics import at_limits, reference_steps
+
+__all__ = ["FORMATS", "plot_run", "read_meta", "figure_outputs", "figure_error", "figure_control",
+           "figure_estimates", "figure_gains", "figure_modelling_error", "zoom_span", "save"]
+
+FORMATS = ("png", "svg", "pdf")
+WIDTH = 11.0          # inches: 1100 pixels at the PNG's 100 dpi
+DPI = 100
 
 
 def _plt():
@@ -23,92 +55,331 @@ def _plt():
     return plt
 
 
+def read_meta(result_csv) -> dict:
+    """The ``metrics.json`` beside ``result_csv`` ({} when there is none)."""
+    path = Path(result_csv).with_name("metrics.json")
+    return json.loads(path.read_text()) if path.is_file() else {}
+
+
 def _n(table: ResultTable) -> int:
     return table.channels("y").shape[1]
 
 
-def _axes(rows: int, height: float = 2.6):
-    """A figure of ``rows`` stacked axes sharing the time axis."""
-    fig, axes = _plt().subplots(rows, 1, figsize=(10, height * rows), sharex=True, squeeze=False)
-    return fig, list(axes[:, 0])
+def _dt(table: ResultTable) -> float:
+    t = table["time"]
+    return float(t[1] - t[0]) if len(t) > 1 else 1.0
 
 
-def _finish(fig, axes, title: str, path: Path) -> Path:
-    """Legends, grid, time label and title; write the PNG and close the figure."""
-    for ax in axes:
-        ax.legend(loc="upper right", fontsize=8)
+def _suptitle(fig, meta: dict, what: str, title: str = "") -> None:
+    head = title or " - ".join(x for x in (meta.get("scenario"), meta.get("controller") and
+                                           f"{meta['controller']} controller") if x)
+    text = f"{head}: {what}" if head else what
+    desc = meta.get("description", "")
+    if desc:
+        text += "\n" + "\n".join(textwrap.wrap(desc, 130)[:2])
+    fig.suptitle(text, fontsize=11)
+
+
+def _figure(rows: int, cols: int = 1, height: float = 2.4, width_ratios=None, sharex="col"):
+    fig, axes = _plt().subplots(rows, cols, figsize=(WIDTH, 1.0 + height * rows), squeeze=False,
+                                sharex=sharex, layout="constrained", width_ratios=width_ratios)
+    return fig, axes
+
+
+def _window_shade(ax, t, window) -> None:
+    if window:
+        first, end = window
+        last = t[min(end, len(t)) - 1]
+        ax.axvspan(t[min(first, len(t) - 1)], last, color="0.92", zorder=0, label="evaluation window")
+
+
+def _events(ax, meta: dict, dt: float, label: bool = True) -> None:
+    for j, ev in enumerate(meta.get("events", [])):
+        ax.axvline(ev["sample"] * dt, color="C4", ls="--", lw=1.0,
+                   label=f"plant event: {ev['label']} (t = {ev['sample'] * dt:g} s)" if label else None)
+
+
+def _finish(fig, axes) -> None:
+    """Grid on every axes, time labels on the bottom row, one legend below the panels."""
+    axes = np.atleast_2d(axes)
+    handles, labels = [], []
+    for ax in axes.flat:
         ax.grid(alpha=0.3)
-    axes[-1].set_xlabel("time [s]")
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            if lab not in labels:
+                handles.append(h)
+                labels.append(lab)
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
+    if handles:
+        fig.legend(handles, labels, loc="outside lower center", ncol=min(len(labels), 4), fontsize=9,
+                   frameon=False)
+
+
+def zoom_span(table: ResultTable, meta: dict, channel: int = 0) -> tuple[int, int, str]:
+    """Rows ``[first, end)`` of the zoomed transient of ``channel`` and a short title for it.
+
+    A plant event when the plant has one, else the first reference step in the
+    evaluation window, else the start from rest; about 80 samples.
+    """
+    n, dt = len(table), _dt(table)
+    window = meta.get("window") or (0, n)
+    events = [ev for ev in meta.get("events", []) if 0 <= ev["sample"] < n]
+    if events:
+        k = events[0]["sample"]
+        return max(0, k - 20), min(n, k + 60), f"zoom: plant event, {k * dt:g} s"
+    steps = reference_steps(table[f"r[{channel + 1}]"], window[0], min(window[1], n))
+    if steps:
+        k, stop = steps[0]
+        seg = stop - k
+        return max(0, k - max(3, seg // 5)), min(n, k + min(seg, 80)), f"zoom: step at {k * dt:g} s"
+    return 0, min(n, 80), "zoom: start from rest"
+
+
+def _mark_zoom(ax, t, first: int, end: int) -> None:
+    ax.axvspan(t[first], t[end - 1], facecolor="none", edgecolor="C1", lw=1.5, zorder=3, label="zoomed span")
+
+
+def _zoom_pair(fig_axes_row, table, meta, i):
+    """The main axes and the zoom axes of channel ``i``, and the zoom's rows and title."""
+    ax, zx = fig_axes_row
+    first, end, what = zoom_span(table, meta, i)
+    return ax, zx, slice(first, end), what
+
+
+def figure_outputs(table: ResultTable, meta: dict, title: str = ""):
+    """Reference and output per channel, window shaded, events, a zoom column."""
+    t, n, dt = table["time"], _n(table), _dt(table)
+    fig, axes = _figure(n, 2, width_ratios=(2.7, 1.3), sharex=False)
+    for i in range(n):
+        r, y = table[f"r[{i + 1}]"], table[f"y[{i + 1}]"]
+        ax, zx, zoom, what = _zoom_pair(axes[i], table, meta, i)
+        _window_shade(ax, t, meta.get("window"))
+        for a, sl in ((ax, slice(None)), (zx, zoom)):
+            a.step(t[sl], r[sl], where="post", color="k", lw=1.0, label="reference r")
+            a.plot(t[sl], y[sl], color="C0", lw=1.1, label="output y")
+            _events(a, meta, dt)
+            a.set_xlim(t[sl][0], t[sl][-1])
+        _mark_zoom(ax, t, zoom.start, zoom.stop)
+        ax.set_title(f"channel {i + 1}: reference and output", fontsize=10, loc="left")
+        zx.set_title(what, fontsize=10, loc="left")
+        ax.set_ylabel(f"y{i + 1} [plant units]")
+    _finish(fig, axes)
+    _suptitle(fig, meta, "outputs against the references", title)
+    return fig
+
+
+def _moving_rms(x: np.ndarray, width: int) -> np.ndarray:
+    """``sqrt(mean(x^2))`` over the last ``width`` samples (fewer at the start)."""
+    c = np.concatenate([[0.0], np.cumsum(x ** 2)])
+    k = np.arange(len(x))
+    lo = np.maximum(0, k - width + 1)
+    return np.sqrt(np.maximum(c[k + 1] - c[lo], 0.0) / (k + 1 - lo))
+
+
+def figure_error(table: ResultTable, meta: dict, title: str = ""):
+    """The tracking error per channel with its moving rms against the floor's."""
+    t, n, dt = table["time"], _n(table), _dt(table)
+    width = max(10, len(t) // 50)
+    fig, axes = _figure(n)
+    for i in range(n):
+        ax = axes[i, 0]
+        r, y = table[f"r[{i + 1}]"], table[f"y[{i + 1}]"]
+        e = r - y
+        dr = np.diff(r, prepend=r[:1])
+        _window_shade(ax, t, meta.get("window"))
+        ax.plot(t, e, color="0.6", lw=0.6, label="e = r - y")
+        ax.plot(t, _moving_rms(e, width), color="C3", lw=1.6, label=f"rms(e), moving over {width} samples")
+        ax.plot(t, _moving_rms(dr, width), color="k", lw=1.2, ls="--",
+                label=f"one-step floor rms(r(t) - r(t-1)), moving over {width} samples")
+        _events(ax, meta, dt)
+        ax.set_title(f"channel {i + 1}: tracking error", fontsize=10, loc="left")
+        ax.set_ylabel(f"e{i + 1} [plant units]")
+        ax.set_xlim(t[0], t[-1])
+    _finish(fig, axes)
+    _suptitle(fig, meta, "tracking error and the one-step floor", title)
+    return fig
+
+
+def _shade_mask(ax, t, mask, label: str, color: str) -> None:
+    """Shade the stretches where ``mask`` holds, each at least 0.3 % of the axis wide (one sample
+    of a long run would be thinner than a pixel), as one collection."""
+    mask = np.asarray(mask, dtype=bool)
+    if not mask.any():
+        return
+    dt = float(t[1] - t[0]) if len(t) > 1 else 1.0
+    minw = max(dt, 0.003 * float(t[-1] - t[0] + dt))
+    edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    spans = []
+    for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
+        x0, w = float(t[a]), max(minw, (b - a) * dt)
+        if spans and x0 <= spans[-1][0] + spans[-1][1]:
+            spans[-1] = (spans[-1][0], max(spans[-1][1], x0 + w - spans[-1][0]))
+        else:
+            spans.append((x0, w))
+    ax.broken_barh(spans, (0, 1), transform=ax.get_xaxis_transform(), facecolor=color, alpha=0.35,
+                   lw=0, label=label, zorder=1)
+
+
+def _limits(meta: dict, i: int):
+    lo, hi = meta.get("u_min"), meta.get("u_max")
+    if lo is None or hi is None or i >= len(lo) or i >= len(hi):
+        return None
+    return float(lo[i]), float(hi[i])
+
+
+def figure_control(table: ResultTable, meta: dict, title: str = ""):
+    """The control per channel, its limits and the samples at the limits."""
+    t, n, dt = table["time"], _n(table), _dt(table)
+    fig, axes = _figure(n)
+    for i in range(n):
+        ax = axes[i, 0]
+        u = table[f"u[{i + 1}]"]
+        _window_shade(ax, t, meta.get("window"))
+        ax.plot(t, u, color="C2", lw=0.9, label="control u")
+        lim = _limits(meta, i)
+        text = f"channel {i + 1}: control"
+        if lim is None:
+            text += " (output limits not recorded)"
+        else:
+            mask = at_limits(u, *lim)
+            _shade_mask(ax, t, mask, "at a limit", "C3")
+            ax.axhline(lim[0], color="C3", ls="--", lw=1.0, label="output limits u_min, u_max")
+            ax.axhline(lim[1], color="C3", ls="--", lw=1.0)
+            span = lim[1] - lim[0]
+            ax.set_ylim(min(lim[0], float(np.min(u))) - 0.05 * span, max(lim[1], float(np.max(u))) + 0.05 * span)
+            text += f", limits [{lim[0]:g}, {lim[1]:g}], at a limit {100 * np.mean(mask):.1f} % of the samples"
+        _events(ax, meta, dt)
+        ax.set_title(text, fontsize=10, loc="left")
+        ax.set_ylabel(f"u{i + 1} [plant input units]")
+        ax.set_xlim(t[0], t[-1])
+    _finish(fig, axes)
+    _suptitle(fig, meta, "control and its limits", title)
+    return fig
+
+
+def figure_estimates(table: ResultTable, meta: dict, title: str = ""):
+    """``a_hat``, ``b_hat``, ``kp`` and the SPR margin, ``spr_ok`` failures shaded."""
+    t, n, dt = table["time"], _n(table), _dt(table)
+    fig, axes = _figure(2, 2, height=2.8)
+    panels = [("a_hat", "estimate a_hat of a (eq. 41)", "a_hat [-]"),
+              ("b_hat", "estimate b_hat of b (eq. 41)", "b_hat [output/input units]"),
+              ("kp", "proportional gain kp (eq. 17)", "kp [input/output units]"),
+              ("margin", "SPR margin 1 + b_hat kp - |a_hat|", "margin [-]")]
+    fail = np.zeros(len(t), dtype=bool)
+    for i in range(n):
+        if f"spr_ok[{i + 1}]" in table.names:
+            fail |= table[f"spr_ok[{i + 1}]"] < 0.5
+    for ax, (name, text, ylabel) in zip(axes.flat, panels):
+        for i in range(n):
+            c = f"[{i + 1}]"
+            if name == "margin":
+                v = 1.0 + table["b_hat" + c] * table["kp" + c] - np.abs(table["a_hat" + c])
+            else:
+                v = table[name + c]
+            ax.plot(t, v, color=f"C{i}", lw=1.0, label=f"channel {i + 1}")
+        if name == "margin":
+            ax.axhline(0.0, color="k", lw=0.8)
+        if name in ("kp", "margin"):
+            _shade_mask(ax, t, fail, "spr_ok false (any channel)", "C3")
+        if name == "margin":
+            text += f" (spr_ok false: {int(fail.sum())} samples)"
+        _events(ax, meta, dt)
+        ax.set_title(text, fontsize=10, loc="left")
+        ax.set_ylabel(ylabel)
+        ax.set_xlim(t[0], t[-1])
+    _finish(fig, axes)
+    _suptitle(fig, meta, "estimates and the SPR condition", title)
+    return fig
+
+
+def figure_gains(table: ResultTable, meta: dict, title: str = ""):
+    """The adaptive gains ``k1``..``k4`` per channel."""
+    t, n, dt = table["time"], _n(table), _dt(table)
+    fig, axes = _figure(2, 2, height=2.8)
+    texts = {"k1": "k1, on r(t) (eq. 18)", "k2": "k2, on r(t-1) (eq. 19)", "k3": "k3, on du(t-1) (eq. 20)",
+             "k4": "k4, on f0_hat (eq. 21)"}
+    for ax, (name, text) in zip(axes.flat, texts.items()):
+        for i in range(n):
+            ax.plot(t, table[f"{name}[{i + 1}]"], color=f"C{i}", lw=1.0, label=f"channel {i + 1}")
+        _events(ax, meta, dt)
+        ax.set_title(f"adaptive gain {text}", fontsize=10, loc="left")
+        ax.set_ylabel(f"{name} [-]")
+        ax.set_xlim(t[0], t[-1])
+    _finish(fig, axes)
+    _suptitle(fig, meta, "adaptive gains", title)
+    return fig
+
+
+def figure_modelling_error(table: ResultTable, meta: dict, title: str = ""):
+    """Realised modelling error against the network's estimate, with a zoom column."""
+    t, n, dt = table["time"], _n(table), _dt(table)
+    fig, axes = _figure(n, 2, width_ratios=(2.7, 1.3), sharex=False)
+    for i in range(n):
+        c = f"[{i + 1}]"
+        y, u = table["y" + c], table["u" + c]
+        a, b, f = table["a_hat" + c], table["b_hat" + c], table["f0_hat" + c]
+        # row k >= 1: realised f0(k) = y(k) - a_hat(k) y(k-1) - b_hat(k) u(k-1); estimate f0_hat(k-1)
+        realised = np.full(len(t), np.nan)
+        realised[1:] = y[1:] - a[1:] * y[:-1] - b[1:] * u[:-1]
+        estimate = np.full(len(t), np.nan)
+        estimate[1:] = f[:-1]
+        ax, zx, zoom, what = _zoom_pair(axes[i], table, meta, i)
+        _window_shade(ax, t, meta.get("window"))
+        for x, sl in ((ax, slice(None)), (zx, zoom)):
+            x.plot(t[sl], realised[sl], color="0.45", lw=0.8, label="realised y - a_hat y(t-1) - b_hat u(t-1)")
+            x.plot(t[sl], estimate[sl], color="C3", lw=1.0, label="network estimate f0_hat (made one sample before)")
+            _events(x, meta, dt)
+            x.set_xlim(t[sl][0], t[sl][-1])
+        _mark_zoom(ax, t, zoom.start, zoom.stop)
+        ax.set_title(f"channel {i + 1}: modelling error (eq. 26)", fontsize=10, loc="left")
+        zx.set_title(what, fontsize=10, loc="left")
+        ax.set_ylabel(f"f0 {i + 1} [plant units]")
+    _finish(fig, axes)
+    _suptitle(fig, meta, "modelling error and its network estimate", title)
+    return fig
+
+
+def save(fig, path: Path) -> Path:
+    """Write ``fig`` to ``path`` (format from the suffix) and close it."""
+    fig.savefig(path, dpi=DPI)
     _plt().close(fig)
     return path
 
 
-def _window_shade(ax, table, window):
-    if window:
-        t = table["time"]
-        first = t[min(window[0], len(t) - 1)]
-        ax.axvspan(first, t[-1], color="0.93", zorder=0, label="evaluation window")
+def plot_run(result_csv, out, title: str = "", window=None, fmt: str = "png", meta: dict | None = None) -> list[Path]:
+    """Draw the figures of one run from its ``result.csv``.
 
+    Parameters
+    ----------
+    result_csv : path
+        The run's result table.
+    out : path
+        Folder of the figures.
+    title : str, optional
+        Head of every title; default ``<scenario> - <controller> controller`` from the metadata.
+    window : tuple, optional
+        Evaluation window ``[first, end)`` rows; default the metadata's.
+    fmt : str
+        ``png``, ``svg`` or ``pdf``.
+    meta : dict, optional
+        Run metadata; default the ``metrics.json`` beside ``result_csv``.
 
-def plot_run(result_csv, out, title: str = "", window=None) -> list[Path]:
-    """Write ``outputs.png``, ``estimates.png``, ``control.png`` and (when the
-    result has the diagnostics) ``modelling_error.png`` into ``out``."""
+    Returns
+    -------
+    list of Path
+        The files written, in the order of the module docstring.
+    """
+    if fmt not in FORMATS:
+        raise ValueError(f"format = {fmt!r}; allowed: {', '.join(FORMATS)}")
     table = ResultTable.from_csv(result_csv)
+    meta = dict(read_meta(result_csv) if meta is None else meta)
+    if window is not None:
+        meta["window"] = list(window)
     out = Path(out)
-    t = table["time"]
-    n = _n(table)
-    files = []
-
-    fig, axes = _axes(n)
-    for i, ax in enumerate(axes):
-        _window_shade(ax, table, window)
-        ax.step(t, table[f"r[{i + 1}]"], where="post", color="k", lw=1.0, label=f"reference r{i + 1}")
-        ax.plot(t, table[f"y[{i + 1}]"], color="C0", lw=1.0, label=f"output y{i + 1}")
-        ax.set_ylabel(f"y{i + 1} (plant units)")
-    files.append(_finish(fig, axes, f"{title}: outputs against reference (paper fig. 4)", out / "outputs.png"))
-
-    fig, axes = _axes(1, 3.2)
-    for i in range(n):
-        axes[0].plot(t, table[f"u[{i + 1}]"], lw=0.9, label=f"u{i + 1}")
-    axes[0].set_ylabel("control u (plant input units)")
-    files.append(_finish(fig, axes, f"{title}: control inputs (paper fig. 6)", out / "control.png"))
-
-    if "a_hat[1]" not in table.names:
-        return files
-
-    fig, axes = _axes(2)
-    for i in range(n):
-        axes[0].plot(t, table[f"a_hat[{i + 1}]"], lw=1.0, label=f"a_hat{i + 1}")
-        axes[1].plot(t, table[f"b_hat[{i + 1}]"], lw=1.0, label=f"b_hat{i + 1}")
-    axes[0].set_ylabel("a_hat (-)")
-    axes[1].set_ylabel("b_hat (output/input units)")
-    files.append(_finish(fig, axes, f"{title}: estimated parameters a and b (paper fig. 5)",
-                         out / "estimates.png"))
-
-    fig, axes = _axes(n)
-    for i, ax in enumerate(axes):
-        y, u = table[f"y[{i + 1}]"], table[f"u[{i + 1}]"]
-        a, b, f = table[f"a_hat[{i + 1}]"], table[f"b_hat[{i + 1}]"], table[f"f0_hat[{i + 1}]"]
-        realised = y[1:] - a[1:] * y[:-1] - b[1:] * u[:-1]
-        ax.plot(t[1:], realised, color="0.4", lw=0.8, label="realised y - a_hat y(t-1) - b_hat u(t-1)")
-        ax.plot(t[1:], f[:-1], color="C3", lw=0.8, label="network estimate f0_hat (made one sample before)")
-        ax.set_ylabel(f"modelling error {i + 1}")
-    files.append(_finish(fig, axes, f"{title}: modelling error and its network estimate",
-                         out / "modelling_error.png"))
-    return files
-
-
-def plot_overlay(results: dict, out, title: str = "") -> Path:
-    """Outputs of several runs (``{label: result.csv}``) over each other, one axis per channel."""
-    tables = {k: ResultTable.from_csv(v) for k, v in results.items()}
-    first = next(iter(tables.values()))
-    fig, axes = _axes(_n(first))
-    for i, ax in enumerate(axes):
-        ax.step(first["time"], first[f"r[{i + 1}]"], where="post", color="k", lw=1.0, label="reference")
-        for j, (label, tab) in enumerate(tables.items()):
-            ax.plot(tab["time"], tab[f"y[{i + 1}]"], lw=0.9, color=f"C{j}", label=label)
-        ax.set_ylabel(f"y{i + 1} (plant units)")
-    return _finish(fig, axes, f"{title}: outputs of each controller", Path(out) / "compare_outputs.png")
+    out.mkdir(parents=True, exist_ok=True)
+    makers = [("outputs", figure_outputs), ("error", figure_error), ("control", figure_control)]
+    if all(f"{c}[1]" in table.names for c in ("a_hat", "b_hat", "kp", "k1", "f0_hat")):
+        makers += [("estimates", figure_estimates), ("gains", figure_gains),
+                   ("modelling_error", figure_modelling_error)]
+    return [save(make(table, meta, title), out / f"{name}.{fmt}") for name, make in makers]

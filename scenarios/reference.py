@@ -5,11 +5,15 @@ Each generator is a pure function of its settings (random ones of their seed).
 from __future__ import annotations
 
 import csv
+import math
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["square", "paper_reference", "constant", "step", "sine", "random_steps", "from_csv"]
+__all__ = ["square", "paper_reference", "constant", "step", "sine", "random_steps", "from_csv", "MAX_CSV_BYTES"]
+
+#: Largest CSV reference file read, in bytes (64 MiB: about 3 million rows of three numbers).
+MAX_CSV_BYTES = 64 * 2 ** 20
 
 
 def square(samples: int, high: float, low: float, period: int, start_high: bool = True) -> np.ndarray:
@@ -50,17 +54,89 @@ def random_steps(samples: int, low: float, high: float, hold: int, seed: int) ->
     return np.repeat(levels, hold)[:samples]
 
 
+def ramp(samples: int, levels, rise: int, hold: int) -> np.ndarray:
+    """Piecewise-linear ramps through ``levels``: from ``levels[0]`` each next level is
+    reached linearly over ``rise`` samples and held for ``hold`` samples, cyclically
+    (after the last level the ramp returns to the first)."""
+    levels = [float(v) for v in levels]
+    if len(levels) < 2 or rise < 1 or hold < 0:
+        raise ValueError(f"ramp: levels = {levels!r} (at least 2), rise = {rise!r} (>= 1), "
+                         f"hold = {hold!r} (>= 0)")
+    out, k, cur = [], 0, levels[0]
+    while len(out) < samples:
+        nxt = levels[(k + 1) % len(levels)]
+        out.extend(cur + (nxt - cur) * (np.arange(1, rise + 1) / rise))
+        out.extend([nxt] * hold)
+        cur, k = nxt, k + 1
+    return np.array(out[:samples], dtype=float)
+
+
 def from_csv(path, column: str, samples: int) -> np.ndarray:
-    """Column ``column`` of a CSV file with a header row; the last value is held past its end."""
-    with Path(path).open(newline="") as fh:
-        rows = list(csv.reader(fh))
-    header = rows[0]
-    if column not in header:
-        raise ValueError(f"{path}: no column {column!r}; it has {', '.join(header)}")
-    j = header.index(column)
-    values = np.array([float(r[j]) for r in rows[1:]], dtype=float)
-    if len(values) == 0 or not np.isfinite(values).all():
-        raise ValueError(f"{path}: column {column!r} must hold finite numbers")
+    """Column ``column`` of a CSV file with a header row; the last value is held past its end.
+
+    The file is read only up to ``samples`` data rows, and only if it is a
+    regular file of at most :data:`MAX_CSV_BYTES` bytes.  Blank lines are
+    skipped.  Rows are numbered as lines of the file (the header is row 1).
+
+    Raises
+    ------
+    ValueError
+        One line naming the file and, where it applies, the row and column: an
+        empty file, a header without data rows, a row with another number of
+        cells than the header, a cell that is not a finite number, a file that
+        is not UTF-8 text or too large.  No message repeats the file's content.
+    """
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+        if not path.is_file():
+            raise ValueError(f"{path}: not a regular file; allowed: a CSV file")
+        if size > MAX_CSV_BYTES:
+            raise ValueError(f"{path}: {size} bytes; allowed: at most {MAX_CSV_BYTES} bytes (MAX_CSV_BYTES)")
+        with path.open(newline="", encoding="utf-8") as fh:
+            values = _read_column(path, csv.reader(fh), column, samples)
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot be read ({exc.strerror or type(exc).__name__})") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not UTF-8 text; allowed: a CSV file") from None
     if len(values) < samples:
         values = np.concatenate([values, np.full(samples - len(values), values[-1])])
     return values[:samples]
+
+
+def _read_column(path: Path, reader, column: str, samples: int) -> np.ndarray:
+    where = f"{path}: column {column!r}"
+    try:
+        header = next((row for row in reader if row), None)
+        if header is None:
+            raise ValueError(f"{path}: empty file; allowed: a header row naming the columns, then one row "
+                             f"of numbers per sample")
+        names = [h.strip() for h in header]
+        if column not in names:
+            raise ValueError(f"{path}: the header (row {reader.line_num}) has {len(names)} column(s), none "
+                             f"named {column!r} (names compare exactly)")
+        j, width = names.index(column), len(names)
+        values = np.empty(max(0, samples), dtype=float)
+        count = 0
+        for row in reader:
+            if count >= samples:
+                break
+            if not row or (len(row) == 1 and not row[0].strip()):
+                continue
+            line = reader.line_num
+            if len(row) != width:
+                raise ValueError(f"{path}: row {line} has {len(row)} cell(s), the header {width}; allowed: "
+                                 f"one cell per column")
+            try:
+                v = float(row[j])
+            except ValueError:
+                raise ValueError(f"{where} (column {j + 1}), row {line}: not a number") from None
+            if not math.isfinite(v):
+                raise ValueError(f"{where} (column {j + 1}), row {line}: not a finite number")
+            values[count] = v
+            count += 1
+    except csv.Error:
+        raise ValueError(f"{path}: row {reader.line_num}: not a CSV row (a NUL byte or an unclosed quote)") from None
+    if count == 0:
+        raise ValueError(f"{path}: no data rows after the header; allowed: one row of numbers per sample")
+    return values[:count]

@@ -25,22 +25,38 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
+import plants
+from controller_fmu.core import ControllerConfig, HyperstableController
+from controller_fmu.core.pi import DiscretePI
+from controller_fmu.export import controller_settings, pi_settings, plant_identifier, plant_settings
+from controller_fmu.export import BACKENDS as FMU_BACKENDS
+from controller_fmu.export import cached_fmu
 
-from .loop import ResultTable, run_loop
+from .files import atomic_write
+from .loop import CSVTable, ResultTable, run_loop
 from .master import Connection, FMUSpec, Master, MasterError
-from .metrics import channel_metrics
+from .metrics import table_metrics
+from .plots import plot_run
+from .recorder import CSVRecorder, temporary_recorder
 from .spec import Scenario
 
 __all__ = ["VARIANTS", "run_scenario", "scenario_metrics", "write_outputs", "ScenarioRun", "controller_config",
-           "loop_connections", "plant_spec"]
+           "loop_connections", "plant_spec", "MEMORY_ROWS"]
 
 VARIANTS = ("default", "paper", "no-network", "pi")
 NO_NETWORK = {"weight_init": 0.0, "eta": 0.0, "rho": 0.0}
+#: Runs of more samples stream their rows to a temporary CSV file (memory flat with the samples) when
+#: no ``result`` file is given; shorter ones keep them in memory.
+MEMORY_ROWS = 20_000
 
 
 class ScenarioRun:
-    """A finished run: the result table, its metrics and how it ended."""
+    """A finished run: the result table, its metrics and how it ended.
+
+    ``table`` is a :class:`~scenarios.loop.CSVTable` (columns read from the file
+    on use) when the run streamed its rows to disk; ``write_outputs`` then moves
+    or copies that file instead of writing it again.
+    """
 
     def __init__(self, scenario: Scenario, variant: str, seed: int, table: ResultTable,
                  diverged: bool, message: str = ""):
@@ -55,7 +71,6 @@ def controller_config(sc: Scenario, variant: str, seed: int):
     ``pi`` takes the default preset's (for its output limits).  Under a Jacobi
     master ``input_delay`` defaults to 2 (see :mod:`scenarios.system`).
     """
-    from controller_fmu.core import ControllerConfig
     preset = "paper" if variant == "paper" else ("default" if variant in ("default", "no-network") else sc.preset)
     overrides = dict(sc.overrides, seed=seed)
     if sc.master == "jacobi":
@@ -66,22 +81,21 @@ def controller_config(sc: Scenario, variant: str, seed: int):
     return ControllerConfig.preset(preset, sc.n, **overrides)
 
 
-def _fmus(sc: Scenario, variant: str, seed: int):
-    from controller_fmu.export import controller_settings, pi_settings, plant_identifier, plant_settings
-    from controller_fmu.fmu.build import cached_fmu
+def _fmus(sc: Scenario, variant: str, seed: int, fmu_backend: str):
     if variant == "pi":
         cfg = controller_config(sc, "default", seed)
         ctrl = cached_fmu("pi", pi_settings(sc.n, sc.baseline["kp"], sc.baseline["ki"], list(cfg.u_min),
-                                            list(cfg.u_max), sc.Ts), "DiscretePI")
+                                            list(cfg.u_max), sc.Ts), "DiscretePI", fmu_backend)
     else:
         cfg = controller_config(sc, variant, seed)
         settings = controller_settings(sc.n, "default", sc.Ts)
         settings["config"] = cfg.to_dict()
         settings["preset"] = variant
-        ctrl = cached_fmu("controller", settings, "HyperstableController")
+        ctrl = cached_fmu("controller", settings, "HyperstableController", fmu_backend)
     if sc.plant_fmu is not None:
         return ctrl, sc.plant_fmu.path
-    plant = cached_fmu("plant", plant_settings(sc.plant, sc.Ts, sc.plant_params), plant_identifier(sc.plant))
+    plant = cached_fmu("plant", plant_settings(sc.plant, sc.Ts, sc.plant_params), plant_identifier(sc.plant),
+                       fmu_backend)
     return ctrl, plant
 
 
@@ -114,7 +128,7 @@ def _progress(label: str):
 
 
 def run_scenario(sc: Scenario, variant: str = "default", seed: int = 0, backend: str = "fmu",
-                 progress: bool = False) -> ScenarioRun:
+                 progress: bool = False, result=None, fmu_backend: str = "native") -> ScenarioRun:
     """Run one scenario with one controller variant.
 
     Parameters
@@ -129,6 +143,14 @@ def run_scenario(sc: Scenario, variant: str = "default", seed: int = 0, backend:
         ``fmu`` (co-simulation of exported FMUs) or ``inprocess``.
     progress : bool
         Show a progress bar on a terminal.
+    fmu_backend : str
+        With ``backend="fmu"``: the FMUs' backend, ``native`` (default) or ``python``
+        (see :mod:`controller_fmu.export`).
+    result : path, optional
+        Stream the rows into this CSV file (``backend="fmu"``; published
+        atomically when the run ends, also when it diverged).  Without it a run
+        of more than :data:`MEMORY_ROWS` samples streams into a temporary file
+        that goes with the run (moved into place by :func:`write_outputs`).
 
     Returns
     -------
@@ -140,55 +162,90 @@ def run_scenario(sc: Scenario, variant: str = "default", seed: int = 0, backend:
         raise ValueError(f"controller = {variant!r}; allowed: {', '.join(VARIANTS)}")
     R = sc.reference(seed)
     if backend == "inprocess":
-        import plants
         if sc.plant_fmu is not None:
             raise ValueError(f"backend = 'inprocess': the plant of scenario {sc.name!r} is an FMU "
                              f"(plant.fmu = {sc.plant!r}); it runs with backend 'fmu' only")
-        from controller_fmu.core import HyperstableController
-        from controller_fmu.core.pi import DiscretePI
         if variant == "pi":
             cfg = controller_config(sc, "default", seed)
             ctrl = DiscretePI(sc.baseline["kp"], sc.baseline["ki"], cfg.u_min, cfg.u_max)
         else:
             ctrl = HyperstableController(controller_config(sc, variant, seed))
         table = run_loop(ctrl, plants.create(sc.plant, **sc.plant_params), R, Ts=sc.Ts)
+        if result is not None:
+            table.to_csv(result)
+            table = CSVTable(result, table.diverged, table.message)
         return ScenarioRun(sc, variant, seed, table, table.diverged, table.message)
     if backend != "fmu":
         raise ValueError(f"backend = {backend!r}; allowed: fmu, inprocess")
-    ctrl_path, plant_path = _fmus(sc, variant, seed)
+    if fmu_backend not in FMU_BACKENDS:
+        raise ValueError(f"fmu_backend = {fmu_backend!r}; allowed: {', '.join(FMU_BACKENDS)}")
+    ctrl_path, plant_path = _fmus(sc, variant, seed, fmu_backend)
     master = Master([FMUSpec("controller", ctrl_path), plant_spec(sc, plant_path)], loop_connections(sc),
                     sc.Ts, sc.master)
     inputs = {("controller", f"r[{i + 1}]"): R[:, i] for i in range(sc.n)}
     cb = _progress(f"{sc.name}/{variant}") if progress else None
+    recorder = (CSVRecorder(result) if result is not None
+                else temporary_recorder() if sc.samples > MEMORY_ROWS else None)
     try:
-        table = master.run(sc.samples, inputs, record="controller", progress=cb)
+        table = master.run(sc.samples, inputs, record="controller", progress=cb, recorder=recorder)
         return ScenarioRun(sc, variant, seed, table, False)
     except MasterError as exc:
+        exc.partial.diverged, exc.partial.message = True, str(exc)
         return ScenarioRun(sc, variant, seed, exc.partial, True, str(exc))
 
 
+def output_limits(sc: Scenario, variant: str) -> tuple:
+    """``(u_min, u_max)`` per channel of controller ``variant`` (the PI baseline has the default preset's)."""
+    cfg = controller_config(sc, "default" if variant == "pi" else variant, 0)
+    return list(cfg.u_min), list(cfg.u_max)
+
+
 def scenario_metrics(run: ScenarioRun) -> dict:
-    """The ``metrics.json`` content of a run."""
+    """The ``metrics.json`` content of a run.
+
+    Besides the metrics per channel it holds what the figures draw from the
+    files alone: the scenario's description, the evaluation window and whether
+    ``--samples`` moved it (``window_note``, ``window_moved``), the output limits
+    ``u_min``/``u_max`` per channel, the plant's known events and the ``--set``
+    settings applied.
+    """
     sc, table = run.scenario, run.table
     first, end = sc.window
-    out = {"scenario": sc.name, "controller": run.variant, "seed": run.seed, "samples": sc.samples,
-           "window": [first, end], "diverged": bool(run.diverged), "message": run.message,
-           "step_like": sc.step_like, "channels": []}
+    u_min, u_max = output_limits(sc, run.variant)
+    out = {"scenario": sc.name, "description": sc.description, "controller": run.variant, "seed": run.seed,
+           "samples": sc.samples, "Ts": sc.Ts, "window": [first, end], "window_note": sc.window_note,
+           "window_moved": sc.window_moved, "diverged": bool(run.diverged), "message": run.message,
+           "step_like": sc.step_like, "u_min": u_min, "u_max": u_max, "events": sc.events,
+           "settings": dict(sc.settings), "channels": []}
     if run.diverged or table is None or len(table) < end:
         return out
-    metrics = channel_metrics(table.channels("r"), table.channels("y"), (first, end), bedding_in=first)
-    out["channels"] = [{k: (None if not np.isfinite(v) else v) for k, v in m.items()} for m in metrics]
+    if isinstance(table, CSVTable):   # one pass over the file for every column the metrics read
+        table.load([c for c in table.names if c.split("[")[0] in ("r", "y", "u")])
+    out["channels"] = table_metrics(table, (first, end), (u_min, u_max), bedding_in=first)
+    if isinstance(table, CSVTable):
+        table.drop_cache()
     return out
 
 
-def write_outputs(run: ScenarioRun, out: Path) -> dict:
-    """Write ``result.csv``, ``metrics.json`` and the figures into ``out``."""
-    from .plots import plot_run
+def write_outputs(run: ScenarioRun, out: Path, fmt: str = "png") -> dict:
+    """Write ``result.csv``, ``metrics.json`` and the figures into ``out``, each file atomically.
+
+    A streamed table's file is moved into place (a temporary one) or copied
+    (from the snapshot the table holds open), never parsed again; the figures
+    then read ``result.csv`` and ``metrics.json`` as any later reader would.
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    if run.table is not None:
-        run.table.to_csv(out / "result.csv")
-    (out / "metrics.json").write_text(json.dumps(run.metrics, indent=2) + "\n")
-    figures = plot_run(out / "result.csv", out, title=f"{run.scenario.name} ({run.variant})",
-                       window=run.scenario.window) if run.table is not None and len(run.table) else []
-    return {"result": out / "result.csv", "metrics": out / "metrics.json", "figures": figures}
+    result = out / "result.csv"
+    table = run.table
+    if isinstance(table, CSVTable):
+        if table.owned:
+            table.adopt(result)
+        elif table.path.resolve() != result.resolve():
+            table.copy_to(result)
+    elif table is not None:
+        table.to_csv(result)
+    with atomic_write(out / "metrics.json") as fh:
+        fh.write(json.dumps(run.metrics, indent=2) + "\n")
+    figures = plot_run(result, out, fmt=fmt) if table is not None and len(table) else []
+    return {"result": result, "metrics": out / "metrics.json", "figures": figures}

@@ -8,13 +8,14 @@ A scenario file (``scenarios/<name>.toml``)::
     samples = 5000                  # required
     window = [2500, 5000]           # evaluation rows [first, end); default: second half
     master = "gauss-seidel"         # or "jacobi"
+    data_dir = "data"               # optional: the folder CSV references are read from
 
     [plant]                         # required: a plant of the registry ...
     name = "paper"
     params = { b1 = 0.5 }           # optional parameter overrides
 
     [plant]                         # ... or a plant FMU (scenarios.user_plant)
-    fmu = "plants/MyTank.fmu"       # relative to the scenario file
+    fmu = "models/MyTank.fmu"       # relative to the scenario file
     inputs = ["pump1", "pump2"]     # driven by u[1], u[2]; n = len(inputs)
     outputs = ["h1", "h2"]          # fed back as y[1], y[2]
     start = { A1 = 28.0 }           # optional parameter (or input) start values
@@ -34,18 +35,41 @@ A scenario file (``scenarios/<name>.toml``)::
     low = 0.5
     period = 100
 
+    [[reference]]                   # a column of a CSV file: header row, one row per sample
+    kind = "csv"
+    file = "steps.csv"              # relative to data_dir
+    column = "r1"
+
 Every error names the file, the key and the value.
+
+Bounds
+------
+``samples`` is at most :data:`MAX_SAMPLES` (10^7: the references are held in
+memory, 8 bytes per sample and channel; the master streams its rows to disk).
+A ``csv`` reference is read only from inside ``data_dir``: the scenario file's
+own folder unless the file names another one (``data_dir``, relative to the
+scenario file or absolute: the author's explicit choice).  Its ``file`` must
+resolve, symbolic links followed, to a regular file inside that folder (no
+``/etc/passwd``, no ``../../``) of at most
+:data:`scenarios.reference.MAX_CSV_BYTES` bytes; it is checked when the
+scenario is loaded, with one-line errors that name the file, the row and the
+column but never repeat the file's content.
 """
 from __future__ import annotations
 
 import math
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
+import plants
+from controller_fmu.core import PRESETS, ControllerConfig
+
 from . import reference as refs
+from .master import MODES
+from .metrics import plant_events
 from .user_plant import PlantFMU, PlantFMUError, check_plant_fmu
 
 if sys.version_info >= (3, 11):
@@ -53,10 +77,14 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["Scenario", "ReferenceSpec", "ScenarioError", "load", "find", "names", "SCENARIO_DIR"]
+__all__ = ["Scenario", "ReferenceSpec", "ScenarioError", "load", "find", "names", "SCENARIO_DIR", "MAX_SAMPLES"]
 
 SCENARIO_DIR = Path(__file__).resolve().parent
-MASTER_MODES = ("gauss-seidel", "jacobi")
+#: Largest ``samples`` of a scenario (and of ``--samples``).
+MAX_SAMPLES = 10 ** 7
+#: Largest scenario file read, in bytes.
+MAX_SCENARIO_BYTES = 2 ** 20
+#: Controller settings a scenario may override (every ``ControllerConfig`` field but ``n``).
 
 # kind -> {key: (type, required, check)}
 _POS = (lambda v: v > 0, "> 0")
@@ -87,7 +115,10 @@ class ReferenceSpec:
     params: dict
 
     def generate(self, samples: int, seed: int, base: Path) -> np.ndarray:
-        """The reference for ``samples`` samples; random steps are offset by ``seed``."""
+        """The reference for ``samples`` samples; random steps are offset by ``seed``.
+
+        ``base`` is the folder a ``csv`` reference's ``file`` is relative to.
+        """
         p = self.params
         if self.kind == "constant":
             return refs.constant(samples, p["value"])
@@ -121,6 +152,12 @@ class Scenario:
     path: Path = field(default=Path("."), compare=False)
     #: the checked plant FMU when ``[plant]`` names one (``plant`` is then its ``fmu`` string)
     plant_fmu: PlantFMU | None = None
+    #: the folder ``csv`` references are read from (None: the scenario file's folder)
+    data_dir: Path | None = None
+    #: ``(samples, window)`` of the scenario file when :meth:`shortened` changed them, else None
+    shortened_from: tuple | None = None
+    #: the ``NAME: value`` settings applied by ``--set`` (:func:`scenarios.settings.apply_settings`), in order
+    settings: dict = field(default_factory=dict)
 
     @property
     def n(self) -> int:
@@ -145,21 +182,63 @@ class Scenario:
         """Every channel's reference steps (the floor metric is meaningful)."""
         return all(r.kind in STEP_LIKE for r in self.references)
 
-    def shortened(self, samples: int) -> "Scenario":
-        """The same scenario over ``samples`` samples, the window scaled alike."""
-        if samples < 2:
-            raise ScenarioError(f"samples = {samples}: allowed: >= 2")
+    @property
+    def data_folder(self) -> Path:
+        """The folder ``csv`` references are read from (and must lie in)."""
+        return self.data_dir if self.data_dir is not None else self.path.parent
+
+    @property
+    def events(self) -> list:
+        """The plant's known events within the run: ``[{"sample": k, "label": text}, ...]``.
+
+        From the plant class's ``EVENTS`` attribute (:func:`scenarios.metrics.plant_events`:
+        a sample or the name of the parameter that holds it, and a label); a
+        plant FMU has none.
+        """
+        if self.plant_fmu is not None:
+            return []
+        return [ev for ev in plant_events(plants.get(self.plant), self.plant_params)
+                if 0 <= ev["sample"] < self.samples]
+
+    @property
+    def window_moved(self) -> bool:
+        """``--samples`` moved the evaluation window away from the scenario file's."""
+        return self.shortened_from is not None and tuple(self.shortened_from[1]) != tuple(self.window)
+
+    @property
+    def window_note(self) -> str:
+        """One line on the evaluation window, for the command line and ``metrics.json``."""
         first, end = self.window
-        scale = samples / self.samples
+        text = f"evaluation window: samples [{first}, {end}) of {self.samples}"
+        if self.shortened_from is None:
+            return text + " (as in the scenario file)"
+        samples, (f0, e0) = self.shortened_from
+        if not self.window_moved:
+            return text + (" (as in the scenario file)" if samples == self.samples else
+                           f" (as in the scenario file, which runs {samples} samples)")
+        return text + (f" (moved by --samples {self.samples}: the scenario file's window is [{f0}, {e0}) "
+                       f"of {samples} samples, scaled alike)")
+
+    def shortened(self, samples: int) -> "Scenario":
+        """The same scenario over ``samples`` samples, the window scaled alike.
+
+        :attr:`shortened_from` keeps the scenario file's samples and window, and
+        :attr:`window_note` says whether the window moved.
+        """
+        if isinstance(samples, bool) or not isinstance(samples, int) or not 2 <= samples <= MAX_SAMPLES:
+            raise ScenarioError(f"samples = {samples!r}: allowed: a whole number in [2, {MAX_SAMPLES}] "
+                                f"(MAX_SAMPLES)")
+        base = self.shortened_from or (self.samples, self.window)
+        full, (first, end) = base
+        scale = samples / full
         first = min(int(first * scale), samples - 1)
-        end = samples if end >= self.samples else max(first + 1, min(int(end * scale), samples))
-        from dataclasses import replace
-        return replace(self, samples=samples, window=(first, end))
+        end = samples if end >= full else max(first + 1, min(int(end * scale), samples))
+        return replace(self, samples=samples, window=(first, end), shortened_from=(full, tuple(base[1])))
 
     def reference(self, seed: int = 0, samples: int | None = None) -> np.ndarray:
         """``(samples, n)`` array of the references."""
         samples = self.samples if samples is None else samples
-        return np.stack([r.generate(samples, seed, self.path.parent) for r in self.references], axis=1)
+        return np.stack([r.generate(samples, seed, self.data_folder) for r in self.references], axis=1)
 
 
 def _err(path, key, value, problem) -> ScenarioError:
@@ -212,25 +291,39 @@ def load(path) -> Scenario:
     ScenarioError
         Naming the file, the key and the value.
     """
-    from controller_fmu.core import PRESETS, ControllerConfig
-
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text())
+        if not path.exists():
+            raise ScenarioError(f"{path}: cannot be read (no such file)")
+        if not path.is_file():
+            raise ScenarioError(f"{path}: not a regular file; allowed: a scenario .toml file")
+        size = path.stat().st_size
+        if size > MAX_SCENARIO_BYTES:
+            raise ScenarioError(f"{path}: {size} bytes; allowed: at most {MAX_SCENARIO_BYTES} bytes for a "
+                                f"scenario file (MAX_SCENARIO_BYTES)")
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
     except OSError as exc:
-        raise ScenarioError(f"{path}: cannot be read: {exc}") from None
+        raise ScenarioError(f"{path}: cannot be read ({exc.strerror or type(exc).__name__})") from None
+    except UnicodeDecodeError:
+        raise ScenarioError(f"{path}: not UTF-8 text; allowed: a scenario .toml file") from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
     top = _take(path, data, "", {
         "name": (str, True, None), "description": (str, False, None), "Ts": (float, True, _POS),
-        "samples": (int, True, (lambda v: v >= 2, ">= 2")), "window": (list, False, None),
-        "master": (str, False, None), "plant": (dict, True, None), "controller": (dict, False, None),
+        "samples": (int, True, (lambda v: 2 <= v <= MAX_SAMPLES, f"[2, {MAX_SAMPLES}] (MAX_SAMPLES)")),
+        "window": (list, False, None), "master": (str, False, None), "data_dir": (str, False, None),
+        "plant": (dict, True, None), "controller": (dict, False, None),
         "baseline": (dict, False, None), "reference": (list, True, None),
     })
     samples = top["samples"]
     master = top.get("master", "gauss-seidel")
-    if master not in MASTER_MODES:
-        raise _err(path, "master", master, f"allowed: {', '.join(MASTER_MODES)}")
+    if master not in MODES:
+        raise _err(path, "master", master, f"allowed: {', '.join(MODES)}")
+    data_dir = None
+    if "data_dir" in top:
+        data_dir = (path.parent / top["data_dir"]).resolve()
+        if not data_dir.is_dir():
+            raise _err(path, "data_dir", top["data_dir"], "no such folder (relative to the scenario file)")
     window = top.get("window", [samples // 2, samples])
     if (len(window) != 2 or not all(isinstance(w, int) and not isinstance(w, bool) for w in window)
             or not 0 <= window[0] < window[1] <= samples):
@@ -259,8 +352,8 @@ def load(path) -> Scenario:
         if kind not in _REF_KEYS:
             raise _err(path, f"{prefix}kind", kind, f"allowed: {', '.join(_REF_KEYS)}")
         p = _take(path, {k: v for k, v in table.items() if k != "kind"}, prefix, _REF_KEYS[kind])
-        if kind == "csv" and not (path.parent / p["file"]).is_file():
-            raise _err(path, f"{prefix}file", p["file"], "no such file (relative to the scenario file)")
+        if kind == "csv":
+            _check_csv(path, prefix, p, data_dir, samples)
         references.append(ReferenceSpec(kind, p))
     base = _take(path, top.get("baseline", {}), "baseline.",
                  {"kp": (list, False, None), "ki": (list, False, None)})
@@ -274,7 +367,24 @@ def load(path) -> Scenario:
     return Scenario(name=top["name"], description=top.get("description", ""), Ts=top["Ts"],
                     samples=samples, window=tuple(window), master=master, plant=plant_name,
                     plant_params=dict(params), preset=preset, overrides=dict(overrides),
-                    references=tuple(references), baseline=baseline, path=path, plant_fmu=plant_fmu)
+                    references=tuple(references), baseline=baseline, path=path, plant_fmu=plant_fmu,
+                    data_dir=data_dir)
+
+
+def _check_csv(path: Path, prefix: str, p: dict, data_dir: Path | None, samples: int) -> None:
+    """A ``csv`` reference: a regular file inside the data folder whose column reads cleanly."""
+    folder = (data_dir or path.parent).resolve()
+    where = "data_dir" if data_dir is not None else "the scenario file's folder"
+    target = (folder / p["file"]).resolve()
+    if not target.is_relative_to(folder):
+        raise _err(path, f"{prefix}file", p["file"], f"outside {where} ({folder}); allowed: a CSV file "
+                                                     f"inside it (or name another folder with data_dir)")
+    if not target.is_file():
+        raise _err(path, f"{prefix}file", p["file"], f"no such file in {where} ({folder})")
+    try:
+        refs.from_csv(target, p["column"], samples)
+    except ValueError as exc:
+        raise ScenarioError(f"{path}: {prefix}file = {p['file']!r}: {exc}") from None
 
 
 def _plant(path, table: dict, Ts: float):
@@ -282,7 +392,6 @@ def _plant(path, table: dict, Ts: float):
 
     Returns ``(plant_fmu or None, plant name, params, n)``.
     """
-    import plants
     if "fmu" in table and "name" in table:
         raise _err(path, "plant.name", table["name"], "give plant.name (a plant of the registry) or "
                    "plant.fmu (an FMU file), not both")

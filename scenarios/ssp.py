@@ -26,6 +26,9 @@ from pathlib import Path
 from xml.dom.minidom import parseString
 from xml.etree.ElementTree import Element, SubElement, tostring
 
+from fmpy import read_model_description
+
+from .files import atomic_write
 from .spec import Scenario
 from .system import system_connections, system_fmus
 
@@ -54,8 +57,7 @@ def _parameters(md) -> list:
 
 
 def export_ssp(sc: Scenario, out: Path, seed: int = 0) -> Path:
-    """Write the SSP archive of scenario ``sc`` to ``out`` (a ``.ssp`` file)."""
-    from fmpy import read_model_description
+    """Write the SSP archive of scenario ``sc`` to ``out`` (a ``.ssp`` file), atomically."""
     out = Path(out)
     if out.suffix != ".ssp":
         raise ValueError(f"--out = {str(out)!r}: the SSP file name must end in .ssp")
@@ -94,8 +96,7 @@ def export_ssp(sc: Scenario, out: Path, seed: int = 0) -> Path:
                    endElement=c.dst_fmu, endConnector=c.dst_var)
     SubElement(root, _q("ssd", "DefaultExperiment"), startTime="0.0", stopTime=repr(sc.samples * sc.Ts))
     xml = parseString(tostring(root, "UTF-8")).toprettyxml(encoding="UTF-8")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as z:
+    with atomic_write(out, "wb") as fh, zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED) as z:
         z.writestr("SystemStructure.ssd", xml)
         for name, path in fmus.items():
             z.write(path, sources[name])

@@ -21,6 +21,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from fmpy import read_model_description
+
+from controller_fmu.core import DIAGNOSTIC_NAMES
+from controller_fmu.export import controller_settings, plant_identifier, plant_settings
+from controller_fmu.export import cached_fmu
 
 from .loop import ResultTable
 from .master import Connection
@@ -29,17 +34,14 @@ from .spec import Scenario
 
 __all__ = ["system_fmus", "system_connections", "run_libcosim"]
 
-
-
-def system_fmus(sc: Scenario, seed: int = 0, variant: str = "default", input_delay: int = 2) -> dict:
+def system_fmus(sc: Scenario, seed: int = 0, variant: str = "default", input_delay: int = 2,
+                fmu_backend: str = "native") -> dict:
     """Paths of the three FMUs (from the export cache) of scenario ``sc``.
 
     The controller is exported with ``input_delay = 2`` by default: the tools this
     system is for (libcosim, fmpy's ``simulate_ssp``) are Jacobi masters, which add
     one sample between ``u`` and the plant.
     """
-    from controller_fmu.export import controller_settings, plant_identifier, plant_settings
-    from controller_fmu.fmu.build import cached_fmu
     cfg = controller_config(sc, variant, seed).replace(input_delay=input_delay)
     settings = controller_settings(sc.n, "default", sc.Ts)
     settings["config"], settings["preset"] = cfg.to_dict(), variant
@@ -47,10 +49,10 @@ def system_fmus(sc: Scenario, seed: int = 0, variant: str = "default", input_del
     ref_settings = {"table": R.tolist(), "Ts": float(sc.Ts),
                     "description": f"reference signals of scenario {sc.name} (seed {seed})"}
     plant = sc.plant_fmu.path if sc.plant_fmu is not None else cached_fmu(
-        "plant", plant_settings(sc.plant, sc.Ts, sc.plant_params), plant_identifier(sc.plant))
+        "plant", plant_settings(sc.plant, sc.Ts, sc.plant_params), plant_identifier(sc.plant), fmu_backend)
     return {
-        "reference": cached_fmu("reference", ref_settings, "Reference"),
-        "controller": cached_fmu("controller", settings, "HyperstableController"),
+        "reference": cached_fmu("reference", ref_settings, "Reference", fmu_backend),
+        "controller": cached_fmu("controller", settings, "HyperstableController", fmu_backend),
         "plant": plant,
     }
 
@@ -86,6 +88,7 @@ def run_libcosim(sc: Scenario, seed: int = 0, steps: int | None = None, fmus: di
     to libcosim as initial values (an SSP file carries them as bindings).
     """
     from libcosimpy import CosimConstants
+    from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimObserver import CosimObserver
     from libcosimpy.CosimSlave import CosimLocalSlave
@@ -99,7 +102,8 @@ def run_libcosim(sc: Scenario, seed: int = 0, steps: int | None = None, fmus: di
         ex = CosimExecution.from_step_size(step_size=step_ns)
         index = {name: ex.add_local_slave(CosimLocalSlave(fmu_path=str(Path(p).resolve()), instance_name=name))
                  for name, p in fmus.items()}
-    vrs = {name: {v.name.decode(): v.reference for v in ex.slave_variables(i)} for name, i in index.items()}
+    described = {name: ex.slave_variables(i) for name, i in index.items()}
+    vrs = {name: {v.name.decode(): v.reference for v in vs} for name, vs in described.items()}
     if sc.plant_fmu is not None and sc.plant_fmu.substeps > 1:
         raise ValueError(f"{sc.path}: plant.step = {sc.plant_fmu.step!r}: libcosim steps every FMU at "
                          f"Ts = {sc.Ts:g}; a plant step below Ts runs in `hyperstable simulate` only")
@@ -113,8 +117,9 @@ def run_libcosim(sc: Scenario, seed: int = 0, steps: int | None = None, fmus: di
                 raise RuntimeError(f"libcosim refused the connection {c}")
     obs = CosimObserver.create_last_value()
     ex.add_observer(obs)
-    ctrl_names = [n for n in vrs["controller"] if n.split("[")[0] in
-                  ("u", "e", "a_hat", "b_hat", "f0_hat", "kp", "k1", "k2", "k3", "k4")]
+    real = CosimVariableType.REAL.value
+    ctrl_names = [v.name.decode() for v in described["controller"]     # u and the Real diagnostics
+                  if v.name.decode().split("[")[0] in ("u", *DIAGNOSTIC_NAMES) and v.type == real]
     plant_names = list(sc.plant_outputs)
     rows = []
     for k in range(steps):
@@ -134,7 +139,6 @@ def run_libcosim(sc: Scenario, seed: int = 0, steps: int | None = None, fmus: di
 
 def _initial_values(ex, index: int, plant) -> None:
     """A user plant FMU's ``start`` values as libcosim initial values."""
-    from fmpy import read_model_description
     variables = {v.name: v for v in read_model_description(str(plant.path)).modelVariables}
     setter = {"Real": ex.real_initial_value, "Integer": ex.integer_initial_value,
               "Enumeration": ex.integer_initial_value, "Boolean": ex.boolean_initial_value,

@@ -4,7 +4,7 @@ A scenario's ``[plant]`` table may name an FMU file instead of a plant of the
 registry::
 
     [plant]
-    fmu = "plants/MyTank.fmu"        # relative to the scenario file
+    fmu = "models/MyTank.fmu"        # relative to the scenario file
     inputs = ["pump1", "pump2"]      # the plant's inputs driven by u[1], u[2]
     outputs = ["h1", "h2"]           # the plant's outputs fed back as y[1], y[2]
     start = { A1 = 28.0 }            # optional start values of parameters (or inputs)
@@ -31,6 +31,10 @@ import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from xml.etree import ElementTree
+
+from fmpy import platform, read_model_description, sharedLibraryExtension
+
+from .files import atomic_write
 
 __all__ = ["PlantFMU", "PlantFMUError", "FMUInterface", "read_interface", "check_plant_fmu", "substeps",
            "inspect_text", "scenario_skeleton", "add_inspect_parser", "STEP_TOLERANCE"]
@@ -144,7 +148,6 @@ def read_interface(path, where: str = "", key: str = "fmu", value=None) -> FMUIn
         co-simulation, its model description does not validate, or it has no
         binary for this platform.
     """
-    from fmpy import platform, read_model_description, sharedLibraryExtension
     path = Path(path)
     value = str(path) if value is None else value
     head = f"{where}: {key} = {value!r}" if where else f"{key} = {value!r}"
@@ -421,7 +424,7 @@ def _inspect(args) -> int:
     if out.suffix != ".toml":
         raise ValueError(f"--scenario = {str(out)!r}: the scenario file name must end in .toml")
     ref = Path(os.path.relpath(fmu.resolve(), out.resolve().parent)).as_posix()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(scenario_skeleton(fmu, ref) + "\n")
+    with atomic_write(out) as fh:
+        fh.write(scenario_skeleton(fmu, ref) + "\n")
     print(f"wrote {out}")
     return 0

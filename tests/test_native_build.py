@@ -7,7 +7,6 @@ the sources in tmp_path.
 import re
 import shutil
 import subprocess
-from pathlib import Path
 
 import pytest
 
@@ -146,6 +145,6 @@ def test_compile_error_is_one_line(copy):
 
 
 def test_command_line_check(copy, capsys):
-    src, inc, out = copy["src"], copy["inc"], copy["out"]
+    out = copy["out"]
     assert nb.main(["--out", str(out), "--check", "--platform", "linux64"]) == 1
     assert "linux64: missing" in capsys.readouterr().out

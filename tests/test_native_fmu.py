@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import ctypes
 import math
-import os
 import time
 import zipfile
 from pathlib import Path
@@ -446,7 +445,7 @@ def test_crafted_state_is_refused_and_nothing_changes(ctrl_fmu, space):
         if not blob:
             continue
         try:
-            st = s.s.deSerializeFMUstate(blob)
+            s.s.deSerializeFMUstate(blob)
         except FMICallException as exc:
             assert exc.status == ERROR
         else:

@@ -223,7 +223,7 @@ def test_simulate_cli_writes_every_file(tmp_path):
     m = json.loads((out / "metrics.json").read_text())
     assert m["scenario"] == "paper" and m["samples"] == 300 and m["window"] == [150, 300]
     assert m["diverged"] is False and len(m["channels"]) == 2
-    assert set(m["channels"][0]) == {"rms_error", "floor_rms", "ratio_to_floor", "iae",
+    assert set(m["channels"][0]) >= {"rms_error", "floor_rms", "ratio_to_floor", "iae",
                                      "max_abs_error_bedding_in"}
     assert "ratio" in proc.stdout
 

@@ -29,7 +29,7 @@ __all__ = ["SRC_DIR", "SOURCES", "HS_MAX_CHANNELS", "VALUE_CODES", "HsConfig", "
 
 #: The C sources of the controller.
 SRC_DIR = Path(__file__).resolve().parent / "src"
-SOURCES = ("hs_controller.c", "hs_rng.c")
+SOURCES = ("hs_controller.c", "hs_math.c", "hs_rng.c")
 HS_MAX_CHANNELS = 64
 
 #: hs_controller_value's signal codes, by the names of the core's value().
@@ -53,8 +53,9 @@ class HsConfig(ctypes.Structure):
         ("leakage", _D), ("dead_zone", _D), ("normalize", _I), ("sign_projection", _I),
         ("k3_min", _D), ("k3_max", _D), ("k_scale", _D), ("k_max", _D),
         ("u_min", _DA), ("u_max", _DA), ("causal_adaptation", _I), ("anti_windup", _I),
-        ("windup_partial", _I), ("backoff", _D), ("backoff_window", _I), ("backoff_recovery", _D),
         ("input_max", _D), ("seed", ctypes.c_ulonglong),
+        ("windup_partial", _I), ("backoff", _D), ("backoff_window", _I), ("backoff_recovery", _D),
+        ("ref_predict", _I), ("ref_forgetting", _D),
     ]
 
 
@@ -121,6 +122,7 @@ def load_library(path) -> ctypes.CDLL:
         "hs_kernel_control_law": (_D, [_D, _D, PD, PD, _D, _D]),
         "hs_kernel_limit_step": (None, [PD, PD, PD, PD, PD]),
         "hs_kernel_backoff": (None, [PD, _I, PD]),
+        "hs_kernel_reference": (_D, [PD, PD, _D, _I]),
         "hs_bench_step_us": (_D, [_I, ctypes.c_long]),
     }
     for name, (res, args) in sig.items():
@@ -236,7 +238,7 @@ class NativeController:
         if state.get("config") != self.config.to_dict():
             raise ValueError("state was taken from a controller with other settings (config differs)")
         for key in ("a", "b", "p11", "p12", "p22", "nu_f", "k1", "k2", "k3", "k4", "y1", "e", "kp", "u",
-                    "g", "side", "left", "uh", "rh", "fh", "qh", "W1h", "W2h", "Ia", "Ih"):
+                    "g", "side", "left", "rx1", "rx2", "rnum", "rden", "uh", "rh", "fh", "qh", "W1h", "W2h", "Ia", "Ih"):
             vals = np.asarray(state[key], dtype=float).ravel()
             count = ctypes.c_size_t()
             ptr = self.lib.hs_controller_state_array(self._mem, key.encode(), ctypes.byref(count))

@@ -3,9 +3,11 @@
  * hs_bench_step_us(n, samples) runs the default preset for n channels in closed
  * loop with the first-order plant y(t+1) = 0.6 y(t) + 0.8 u(t) + 0.1 u_other(t)
  * (each channel coupled to the next) on a square-wave reference, and returns
- * the microseconds per sample, timed around the whole loop with a monotonic
- * clock (clock_gettime or QueryPerformanceCounter); the plant's few
- * multiplications are part of it, reading the clock per step would cost more.  The block lives
+ * the microseconds per sample, timed with a monotonic clock (clock_gettime or
+ * QueryPerformanceCounter) around blocks of a tenth of the samples: the fastest
+ * block counts (as timeit's minimum: on a shared machine the others include
+ * time the thread was descheduled).  The plant's few multiplications are part
+ * of it; reading the clock per step would cost more.  The block lives
  * on the stack: no heap.  Returns a negative number if the settings are refused
  * or the block does not fit (n too large).
  */
@@ -42,10 +44,10 @@ double hs_bench_step_us(int n, long samples)
 {
     double mem[HS_BENCH_BYTES / sizeof(double)];
     double r[HS_MAX_CHANNELS], y[HS_MAX_CHANNELS], u[HS_MAX_CHANNELS], yn[HS_MAX_CHANNELS];
-    double elapsed, t0;
+    double best = -1.0, t0, per;
     hs_config c;
     size_t size;
-    long k;
+    long k, block = samples >= 10 ? samples / 10 : 1, in_block = 0;
     int i;
     if (n < 1 || n > HS_MAX_CHANNELS || samples < 1) return -1.0;
     hs_config_default(&c, n);
@@ -60,7 +62,12 @@ double hs_bench_step_us(int n, long samples)
         if (hs_controller_step(mem, r, y, u, NULL, 0)) return -1.0;
         for (i = 0; i < n; i++) yn[i] = 0.6 * y[i] + 0.8 * u[i] + 0.1 * u[(i + 1) % n];
         memcpy(y, yn, (size_t)n * sizeof(double));
+        if (++in_block == block || k == samples - 1) {
+            per = (now_s() - t0) / (double)in_block;
+            if (best < 0.0 || per < best) best = per;
+            in_block = 0;
+            t0 = now_s();
+        }
     }
-    elapsed = now_s() - t0;
-    return 1e6 * elapsed / (double)samples;
+    return 1e6 * best;
 }

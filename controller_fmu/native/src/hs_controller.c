@@ -10,6 +10,7 @@
 #endif
 
 #include "hs_controller.h"
+#include "hs_math.h"
 #include "hs_rng.h"
 
 #include <math.h>
@@ -19,13 +20,14 @@
 #include <string.h>
 
 #define HS_MAGIC 0x31435348u /* "HSC1" */
-#define HS_VERSION 1u
+#define HS_VERSION 2u   /* 2: the settings and state of D17-D19 */
 
 /* The arrays of the block: first the initial half weights (kept by reset), then per channel (n): */
 enum {
     A_W1H0, A_W2H0,
     A_A, A_B, A_P11, A_P12, A_P22, A_NUF, A_K1, A_K2, A_K3, A_K4, A_Y1, A_E, A_KP, A_U,
     A_G, A_SIDE, A_LEFT,   /* the limit-cycle guard (D17): kp scale, side and window of the last saturation */
+    A_RX1, A_RX2, A_RNUM, A_RDEN,   /* the reference prediction (D19): r(t-1), r(t-2) as given, its sums */
     /* histories: uh[j] = u(t-1-j) (urows x n), rh[j] = r(t-1-j) (d x n),
        fh[j] = f0hat(t+j) (d x n), qh[4j + i] = phi_i(t-1-j) (4d x n) */
     A_UH, A_RH, A_FH, A_QH,
@@ -33,7 +35,7 @@ enum {
        earlier inputs Ih[j] = I(t-2-j) (d-1 x L+1) */
     A_W1H, A_W2H, A_IA, A_IH,
     /* work buffers of one step (h, tanh(h), [O, c], z: the last forward pass) */
-    A_H, A_TANH, A_OA, A_Z, A_ACC, A_EDK, A_EDJ, A_FD, A_F0, A_IPREV, A_NPHI,
+    A_H, A_TANH, A_OA, A_Z, A_ACC, A_EDK, A_EDJ, A_FD, A_F0, A_IPREV, A_NPHI, A_RHAT,
     A_COUNT
 };
 
@@ -77,11 +79,12 @@ static void fill_common(hs_config *c, int n)
     c->leakage = 0.0; c->dead_zone = 0.0; c->normalize = 1; c->sign_projection = 1;
     c->k3_min = -0.25; c->k3_max = 0.5; c->k_scale = 1.5; c->k_max = 100.0;
     c->causal_adaptation = 1; c->anti_windup = 1; c->windup_partial = 1;
-    c->backoff = 0.5; c->backoff_window = 40; c->backoff_recovery = 0.001;
+    c->backoff = 0.5; c->backoff_window = 40; c->backoff_recovery = 0.0002;
+    c->ref_predict = 1; c->ref_forgetting = 0.98;
     c->input_max = 1e6; c->seed = 0;
     for (i = 0; i < HS_MAX_CHANNELS; i++) {
         c->a0[i] = 0.0; c->b0[i] = 1.0; c->sign_b[i] = 1;
-        c->lam1[i] = 0.415; c->lam2[i] = 0.0055; c->lam3[i] = 0.005; c->lam4[i] = 0.333;
+        c->lam1[i] = 0.415; c->lam2[i] = 0.0055; c->lam3[i] = 0.005; c->lam4[i] = 1.0;
         c->u_min[i] = -5.0; c->u_max[i] = 5.0;
     }
 }
@@ -105,7 +108,7 @@ void hs_config_paper(hs_config *c, int n)
     c->kp_min = -1e6; c->kp_max = 1e6; c->leakage = 0.0; c->dead_zone = 0.0; c->k_max = 1e6;
     c->anti_windup = 0; c->normalize = 0; c->sign_projection = 0; c->k3_min = -1e6;
     c->k3_max = 1e6; c->pole_max = INFINITY; c->k_scale = INFINITY; c->causal_adaptation = 0;
-    c->windup_partial = 0; c->backoff = 1.0;
+    c->windup_partial = 0; c->backoff = 1.0; c->ref_predict = 0;
 }
 
 /* Python's repr(float): the shortest digits that round-trip, fixed notation for
@@ -214,12 +217,14 @@ static const field_spec FIELDS[] = {
     FS(u_max, F_CH_DBL, -1e9, 1e9, 0, 0),
     FS(causal_adaptation, F_BOOL, 0, 1, 0, 0),
     FS(anti_windup, F_BOOL, 0, 1, 0, 0),
+    FS(input_max, F_DBL, 0, 1e12, 1, 0),
+    FS(seed, F_SEED, 0, 9223372036854775807.0, 0, 0),
     FS(windup_partial, F_BOOL, 0, 1, 0, 0),
     FS(backoff, F_DBL, 0, 1, 1, 0),
     FS(backoff_window, F_INT, 1, 100000, 0, 0),
     FS(backoff_recovery, F_DBL, 0, 1, 0, 1),
-    FS(input_max, F_DBL, 0, 1e12, 1, 0),
-    FS(seed, F_SEED, 0, 9223372036854775807.0, 0, 0),
+    FS(ref_predict, F_BOOL, 0, 1, 0, 0),
+    FS(ref_forgetting, F_DBL, 0.5, 1.0, 0, 0),
 };
 #define N_FIELDS (sizeof FIELDS / sizeof FIELDS[0])
 
@@ -405,6 +410,7 @@ static void config_copy(hs_config *dst, const hs_config *src)
     dst->causal_adaptation = src->causal_adaptation; dst->anti_windup = src->anti_windup;
     dst->windup_partial = src->windup_partial; dst->backoff = src->backoff;
     dst->backoff_window = src->backoff_window; dst->backoff_recovery = src->backoff_recovery;
+    dst->ref_predict = src->ref_predict; dst->ref_forgetting = src->ref_forgetting;
     dst->input_max = src->input_max; dst->seed = src->seed;
     for (i = 0; i < n; i++) {
         dst->a0[i] = src->a0[i]; dst->b0[i] = src->b0[i]; dst->sign_b[i] = src->sign_b[i];
@@ -434,7 +440,7 @@ static void layout(hs_block *h, const hs_config *c)
     h->urows = d > 2 ? d : 2;
     h->learn = c->train_passes > 0 && (c->eta > 0 || c->rho > 0);
     h->cb = c->eta > 0 ? sqrt(c->rho / c->eta) : 0.0;
-    for (k = A_A; k <= A_LEFT; k++) cnt[k] = (uint64_t)n;
+    for (k = A_A; k <= A_RDEN; k++) cnt[k] = (uint64_t)n;
     cnt[A_UH] = (uint64_t)h->urows * n;
     cnt[A_RH] = (uint64_t)d * n;
     cnt[A_FH] = (uint64_t)d * n;
@@ -448,6 +454,7 @@ static void layout(hs_block *h, const hs_config *c)
     cnt[A_Z] = cnt[A_EDK] = cnt[A_FD] = cnt[A_F0] = (uint64_t)n;
     cnt[A_IPREV] = (uint64_t)L + 1;
     cnt[A_NPHI] = 4u * (uint64_t)n;
+    cnt[A_RHAT] = (uint64_t)n;
     pos = align64(sizeof(hs_block));
     for (k = 0; k < A_COUNT; k++) {
         h->off[k] = pos;
@@ -628,7 +635,7 @@ static void step2_project(rls_channel *s, double a_max, double b_lo, double b_hi
 }
 
 /* Network forward pass (eqs. 29-32) on Ia = [I, c] with the half weights:
- *   O = sigma(W1 I + b1) = (1 + tanh(W1h Ia)) / 2,  z = W2h [O, c],
+ *   O = sigma(W1 I + b1) = (1 + tanh(W1h Ia)) / 2,  z = W2h [O, c]  (tanh: hs_tanh, portable),
  *   f = f_max tanh(z) (bipolar), f_max (1 + tanh z) / 2 (sigmoid), 2 z (linear).
  * Leaves h, tanh(h), [O, c] and z in the work buffers; f into f (n values). */
 static void net_forward(hs_block *B, const double *Ia, double *f)
@@ -642,7 +649,7 @@ static void net_forward(hs_block *B, const double *Ia, double *f)
         double s = 0.0;
         for (p = 0; p < L1; p++) s += w[p] * Ia[p];
         h[j] = s;
-        t[j] = tanh(s);
+        t[j] = hs_tanh(s);
         Oa[j] = t[j] * 0.5 + 0.5;
     }
     for (j = 0; j < n; j++) {
@@ -651,8 +658,8 @@ static void net_forward(hs_block *B, const double *Ia, double *f)
         for (p = 0; p <= m; p++) s += w[p] * Oa[p];
         z[j] = s;
         if (f) {
-            if (B->cfg.output == HS_OUTPUT_BIPOLAR) f[j] = f_max * tanh(s);
-            else if (B->cfg.output == HS_OUTPUT_SIGMOID) f[j] = f_max * (0.5 + 0.5 * tanh(s));
+            if (B->cfg.output == HS_OUTPUT_BIPOLAR) f[j] = f_max * hs_tanh(s);
+            else if (B->cfg.output == HS_OUTPUT_SIGMOID) f[j] = f_max * (0.5 + 0.5 * hs_tanh(s));
             else f[j] = 2.0 * s;
         }
     }
@@ -680,7 +687,7 @@ static void step3_train(hs_block *B, const double *target, const double *Ia, int
                 for (j = 0; j < L1; j++) ss += Ia[j] * Ia[j];
             }
             for (j = 0; j < m; j++) {
-                t[j] = tanh(h0[j] + acc[j] * ss);
+                t[j] = hs_tanh(h0[j] + acc[j] * ss);
                 Oa[j] = t[j] * 0.5 + 0.5;
             }
             for (k = 0; k < n; k++) {
@@ -694,10 +701,10 @@ static void step3_train(hs_block *B, const double *target, const double *Ia, int
         for (k = 0; k < n; k++) {
             if (c->output == HS_OUTPUT_BIPOLAR) {
                 /* f = f_max tau, tau = tanh(z): f' = (f_max / 2) (1 - tau^2) */
-                double ta = tanh(z[k]);
+                double ta = hs_tanh(z[k]);
                 edk[k] = (1.0 - ta * ta) * (target[k] - f_max * ta) * gk;
             } else if (c->output == HS_OUTPUT_SIGMOID) {
-                double f = f_max * (0.5 + 0.5 * tanh(z[k]));
+                double f = f_max * (0.5 + 0.5 * hs_tanh(z[k]));
                 edk[k] = f * (1.0 - f / f_max) * (target[k] - f);
                 edk[k] *= eta_half;
             } else {
@@ -748,6 +755,20 @@ static void step4_predict(hs_block *B, const double *y, double *f0)
     B->cache = 1;
     if (c->output == HS_OUTPUT_LINEAR)
         for (j = 0; j < n; j++) f0[j] = pmin(pmax(f0[j], -c->f_max), c->f_max);
+}
+
+/* Step 5 (first part). The set-point the control aims at (D19): the reference's
+ * increments dr(t) = r(t) - r(t-1) fitted by dr(t) = c dr(t-1) with forgetting lam
+ * (scalar RLS: num = lam num + dr dr(t-1), den = lam den + dr(t-1)^2, c = num / den
+ * in [0, 1], 0 while den = 0), r_hat = r + d c dr: steps give c = 0, smooth
+ * references c near 1, a linear extrapolation over the d samples of delay. */
+static double step5_reference(double r, double r1, double r2, double *num, double *den, double lam, int d)
+{
+    double dr = r - r1, dr1 = r1 - r2, cf;
+    *num = lam * *num + dr * dr1;
+    *den = lam * *den + dr1 * dr1;
+    cf = *den > 0.0 ? pmin(pmax(*num / *den, 0.0), 1.0) : 0.0;
+    return r + (double)d * cf * dr;
 }
 
 /* Step 5. Tracking error (eq. 7) e = r - y; with d > 1 the control acts on
@@ -929,7 +950,7 @@ int hs_controller_step(void *mem, const double *r, const double *y, double *u, c
     int n, d, L, i, j, adapt;
     size_t row;
     double *a_l, *b_l, *uh, *rh, *fh, *qh, *y1, *u_l, *e_l, *kp_l, *f0, *Ia, *Ih, *K[4], *Q, *N;
-    const double *ud, *u1, *u2, *rp, *rd;
+    const double *ud, *u1, *u2, *rp, *rd, *rr;
     double delta1, pole;
     int pole_nonneg, causal, first_done, backoff;
     double *G, *SIDE, *LEFT;
@@ -955,6 +976,19 @@ int hs_controller_step(void *mem, const double *r, const double *y, double *u, c
         memcpy(y1, y, row);
         for (j = 0; j < d; j++) memcpy(rh + (size_t)j * n, r, row);
         for (j = 0; j < d - 1; j++) memcpy(Ih + (size_t)j * (L + 1), Ia, (size_t)(L + 1) * sizeof(double));
+        memcpy(ARR(B, A_RX1), r, row);
+        memcpy(ARR(B, A_RX2), r, row);
+    }
+    rr = r;
+    if (c->ref_predict) {
+        /* 5 (first part). the set-point the control aims at: r extrapolated by d samples (D19) */
+        double *rx1 = ARR(B, A_RX1), *rx2 = ARR(B, A_RX2), *rnum = ARR(B, A_RNUM), *rden = ARR(B, A_RDEN);
+        double *rhat = ARR(B, A_RHAT);
+        for (i = 0; i < n; i++)
+            rhat[i] = step5_reference(r[i], rx1[i], rx2[i], &rnum[i], &rden[i], c->ref_forgetting, d);
+        memcpy(rx2, rx1, row);
+        memcpy(rx1, r, row);
+        rr = rhat;
     }
     adapt = B->adapt;
     u1 = uh;                          /* u(t-1) */
@@ -1007,11 +1041,11 @@ int hs_controller_step(void *mem, const double *r, const double *y, double *u, c
     /* phi(t): for d = 1 written over phi(t-1), channel by channel after it is read */
     N = d == 1 ? Q : ARR(B, A_NPHI);
     for (i = 0; i < n; i++) {
-        double ri = r[i], yi = y[i], a = a_l[i], b = b_l[i], e, ec, kp, uu, uc;
+        double ri = rr[i], yi = y[i], a = a_l[i], b = b_l[i], e, ec, kp, uu, uc;
         double p[4], k[4], kn[4];
         int pos = c->sign_b[i] > 0, sat;
-        /* 5. tracking error (eq. 7) */
-        e = ri - yi;
+        /* 5. tracking error (eq. 7) of the reference given; the control acts on that of r_hat */
+        e = r[i] - yi;
         ec = step5_error(B, i, ri, yi, a, b);
         /* 6. proportional gain (eqs. 16-17), bounded */
         kp = step6_spr_gain(a, b, delta1, pole, pole_nonneg, pos ? c->kp_min : -c->kp_max,
@@ -1030,7 +1064,7 @@ int hs_controller_step(void *mem, const double *r, const double *y, double *u, c
                 ea = first_done ? rd[i] - yi : 0.0;
             } else {
                 for (j = 0; j < 4; j++) q[j] = p[j];
-                ea = e;
+                ea = ri - yi;
             }
             step7_gains(k, q, ea, &g, kn);
         } else {
@@ -1060,7 +1094,7 @@ int hs_controller_step(void *mem, const double *r, const double *y, double *u, c
     memmove(uh + n, uh, (size_t)(B->urows - 1) * row);
     memcpy(uh, u_l, row);
     if (d > 1) memmove(rh + n, rh, (size_t)(d - 1) * row);
-    memcpy(rh, r, row);
+    memcpy(rh, rr, row);
     if (d > 1) memmove(fh, fh + n, (size_t)(d - 1) * row);
     memcpy(fh + (size_t)(d - 1) * n, f0, row);
     memcpy(y1, y, row);
@@ -1143,7 +1177,8 @@ void hs_controller_network(const void *mem, double *W1, double *b1, double *W2, 
 static const struct { const char *key; int arr; } STATE_KEYS[] = {
     {"a", A_A}, {"b", A_B}, {"p11", A_P11}, {"p12", A_P12}, {"p22", A_P22}, {"nu_f", A_NUF},
     {"k1", A_K1}, {"k2", A_K2}, {"k3", A_K3}, {"k4", A_K4}, {"y1", A_Y1}, {"e", A_E}, {"kp", A_KP},
-    {"u", A_U}, {"g", A_G}, {"side", A_SIDE}, {"left", A_LEFT}, {"uh", A_UH}, {"rh", A_RH}, {"fh", A_FH}, {"qh", A_QH}, {"W1h", A_W1H}, {"W2h", A_W2H},
+    {"u", A_U}, {"g", A_G}, {"side", A_SIDE}, {"left", A_LEFT}, {"rx1", A_RX1}, {"rx2", A_RX2},
+    {"rnum", A_RNUM}, {"rden", A_RDEN}, {"uh", A_UH}, {"rh", A_RH}, {"fh", A_FH}, {"qh", A_QH}, {"W1h", A_W1H}, {"W2h", A_W2H},
     {"Ia", A_IA}, {"Ih", A_IH},
 };
 
@@ -1315,4 +1350,9 @@ void hs_kernel_limit_step(double *k, const double *kn, const double *phi, const 
 void hs_kernel_backoff(double *s, int sat, const double *set)
 {
     backoff_update(&s[0], &s[1], &s[2], sat, set[0], set[1], set[2]);
+}
+
+double hs_kernel_reference(double *s, const double *rr, double lam, int d)
+{
+    return step5_reference(rr[0], rr[1], rr[2], &s[0], &s[1], lam, d);
 }

@@ -1,17 +1,18 @@
 /* The hyperstable neural-network adaptive decoupling controller in C99.
  *
- * One call of hs_controller_step() is one sample of ALGORITHM.md, in its order
+ * One call of hs_controller_step() is one sample of docs/algorithm.md, in its order
  * and with the numbers of controller_fmu/core/controller.py (HyperstableController):
  *   1. RLS estimate of a, b          (eqs. 39-44)
  *   2. projection of a_hat, b_hat
  *   3. network training              (eqs. 33-38, target eqs. 28, 45)
  *   4. network prediction            (eq. 26, network eqs. 29-32)
- *   5. tracking error                (eq. 7)
+ *   5. tracking error                (eq. 7; the reference extrapolated, D19)
  *   6. SPR proportional gain         (eqs. 16-17)
  *   7. adaptive gains                (eqs. 18-22)
- *   8. limited control law           (eqs. 8-10)
- * with the core's start-up (t = 0), anti-windup, causal adaptation and
- * input_delay rules (see the docstrings of controller.py and config.py).
+ *   8. limited control law           (eqs. 8-10; anti-windup D13, D18; the
+ *                                     limit-cycle guard D17)
+ * with the core's start-up (t = 0, D3), causal adaptation (D1), input_delay (D2)
+ * and the other design decisions of docs/algorithm.md (D1-D19).
  *
  * Memory: the controller is ONE contiguous, relocatable block given by the
  * caller (hs_controller_size() bytes, 8-byte aligned): a header (a copy of the
@@ -55,12 +56,16 @@ typedef struct {
     int normalize, sign_projection;
     double k3_min, k3_max, k_scale, k_max;
     double u_min[HS_MAX_CHANNELS], u_max[HS_MAX_CHANNELS];
-    int causal_adaptation, anti_windup, windup_partial;
+    int causal_adaptation, anti_windup;
+    double input_max;
+    unsigned long long seed;
+    /* issue 14's safeguards (D17-D19), last as in config.py */
+    int windup_partial;
     double backoff;
     int backoff_window;
     double backoff_recovery;
-    double input_max;
-    unsigned long long seed;
+    int ref_predict;
+    double ref_forgetting;
 } hs_config;
 
 /* Signals for hs_controller_value() (the core's value(name, i)). */
@@ -167,6 +172,10 @@ double hs_kernel_control_law(double kp, double ec, const double *k, const double
  * leakage) in, the gains kept out; kn (4) after the step; set = [kp, ec, u_lo, u_hi,
  * windup_partial]; out = [u, uc, sat] (sat +1/-1: u with kn above/below the limits). */
 void hs_kernel_limit_step(double *k, const double *kn, const double *phi, const double *set, double *out);
+
+/* 5. The reference prediction (D19): s = [num, den] in/out, rr = [r(t), r(t-1), r(t-2)]
+ * (as given); returns the set-point r_hat = r + d c (r - r(t-1)), c = num / den in [0, 1]. */
+double hs_kernel_reference(double *s, const double *rr, double lam, int d);
 
 /* The limit-cycle guard (D17): s = [g, side, left] in/out after a sample with
  * saturation sat (+1, -1, 0); set = [backoff, backoff_window, backoff_recovery]. */
