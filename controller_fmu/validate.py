@@ -6,11 +6,21 @@ match the interface table rebuilt from the export settings (names and order,
 types, causality, variability, start values, units), ``DefaultExperiment``
 ``stepSize`` equals ``Ts``, every output declares ``dependencies=""``, the
 binary for this platform is present, and every unit used is defined.
+
+On Linux it also runs the FMU as a non-Python host would: a small C program
+(``controller_fmu/fmu/hyperstable_probe.c``) in a clean subprocess (``env -i``,
+nothing but ``PATH``) loads the binary, instantiates, initialises and makes one
+``doStep`` of the default step size; what it needs that is missing there (a
+libpython, a Python home, a package) comes back as a problem line with the
+FMU's own message.
 """
 from __future__ import annotations
 
 import json
 import math
+import subprocess
+import sys
+import tempfile
 import zipfile
 from pathlib import Path
 
@@ -29,6 +39,34 @@ def _same(a, b) -> bool:
         return math.isclose(float(a), float(b), rel_tol=1e-15, abs_tol=0.0) or float(a) == float(b)
     except (TypeError, ValueError):
         return str(a) == str(b)
+
+
+def clean_host_problems(path, md) -> list[str]:
+    """Instantiate and step the FMU in a clean subprocess, as a plain C host does."""
+    from controller_fmu.fmu.build import probe_program
+    cs = md.coSimulation
+    probe = probe_program() if sys.platform.startswith("linux") else None
+    if probe is None or cs is None:
+        return []
+    step = md.defaultExperiment.stepSize if md.defaultExperiment and md.defaultExperiment.stepSize else "1.0"
+    with tempfile.TemporaryDirectory(prefix="hyperstable_validate_") as tmp:
+        with zipfile.ZipFile(path) as z:
+            z.extractall(tmp)
+        lib = Path(tmp) / "binaries" / "linux64" / f"{cs.modelIdentifier}.so"
+        if not lib.is_file():
+            return []
+        try:
+            proc = subprocess.run(["env", "-i", "PATH=/usr/bin:/bin", str(probe), str(lib),
+                                   (Path(tmp) / "resources").as_uri(), md.guid, str(step)],
+                                  capture_output=True, text=True, timeout=120, cwd=tmp)
+        except subprocess.TimeoutExpired:
+            return ["in a clean process (a plain C host, empty environment) the FMU did not finish "
+                    "instantiate, initialise and one doStep within 120 s"]
+    if proc.returncode == 0:
+        return []
+    lines = [l for l in proc.stdout.splitlines() if l.strip()]
+    what = "; ".join(lines[-4:]) or f"exit status {proc.returncode}"
+    return [f"in a clean process (a plain C host, empty environment) the FMU fails: {what}"]
 
 
 def validate_fmu(path) -> list[str]:
@@ -50,6 +88,7 @@ def validate_fmu(path) -> list[str]:
             problems.append(f"binaries/linux64/{cs.modelIdentifier}.so is missing")
         settings = json.loads(z.read("resources/hyperstable_fmu.json")) \
             if "resources/hyperstable_fmu.json" in names else None
+    problems += clean_host_problems(path, md)
     defined = {u.name for u in md.unitDefinitions}
     for v in md.modelVariables:
         if v.unit and v.unit not in defined:

@@ -9,6 +9,12 @@ docstring, and a class with
   ``dt`` seconds (continuous plants) and return the new output;
 * ``reset()``, ``get_state()`` / ``set_state()`` (JSON-safe).
 
+Inputs are bounded: ``|u| <= input_max`` (1e6 unless a plant says otherwise).
+A larger finite input (1e300, say) would drive the state to values from which
+no later input recovers it; ``step`` refuses it with ``ValueError`` and changes
+nothing, as it does for a non-finite input.  A step whose output is not finite
+raises ``PlantError`` and changes nothing either.
+
 The generic FMU wrapper and the co-simulation master rely on nothing else.
 """
 from __future__ import annotations
@@ -62,6 +68,8 @@ class Plant:
     #: history lengths kept: outputs y(t), y(t-1), ...; inputs u(t-1), ...
     y_len = 2
     u_len = 1
+    #: accepted range of the inputs, ``|u| <= input_max``
+    input_max = 1e6
 
     def __init__(self, params=None, **kwargs):
         if params is None:
@@ -106,8 +114,13 @@ class Plant:
         if not np.isfinite(u).all():
             i = int(np.flatnonzero(~np.isfinite(u))[0])
             raise ValueError(f"u[{i + 1}] = {float(u[i])!r} is not finite")
+        if not (np.abs(u) <= self.input_max).all():
+            i = int(np.flatnonzero(~(np.abs(u) <= self.input_max))[0])
+            raise ValueError(f"u[{i + 1}] = {float(u[i])!r} is out of range; allowed: |u| <= {self.input_max:g}")
+        extra = self._extra_state()
         y = np.asarray(self._advance(u, dt), dtype=float)
         if not np.isfinite(y).all():
+            self._set_extra(extra)        # _advance may have moved the extra state: put it back
             raise PlantError(f"{type(self).__name__}: output became non-finite at sample "
                              f"{self.k + 1}: y = {y.tolist()}")
         self._yh = np.concatenate([y[None], self._yh[:-1]])

@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .loop import ResultTable
+from .loop import ResultTable, envelope
 from .metrics import at_limits, reference_steps
 
 __all__ = ["FORMATS", "plot_run", "read_meta", "figure_outputs", "figure_error", "figure_control",
@@ -84,6 +84,14 @@ def _figure(rows: int, cols: int = 1, height: float = 2.4, width_ratios=None, sh
     fig, axes = _plt().subplots(rows, cols, figsize=(WIDTH, 1.0 + height * rows), squeeze=False,
                                 sharex=sharex, layout="constrained", width_ratios=width_ratios)
     return fig, axes
+
+
+def _line(ax, t, v, where: str | None = None, **kw):
+    """``ax.plot`` (``ax.step`` with ``where``) of a record thinned to what a figure can show: a long
+    record keeps each block's minimum and maximum (:func:`scenarios.loop.envelope`), so that a
+    million samples cost a few thousand points and no spike disappears."""
+    t, v = envelope(t, v)
+    return ax.step(t, v, where=where, **kw) if where else ax.plot(t, v, **kw)
 
 
 def _window_shade(ax, t, window) -> None:
@@ -156,8 +164,8 @@ def figure_outputs(table: ResultTable, meta: dict, title: str = ""):
         ax, zx, zoom, what = _zoom_pair(axes[i], table, meta, i)
         _window_shade(ax, t, meta.get("window"))
         for a, sl in ((ax, slice(None)), (zx, zoom)):
-            a.step(t[sl], r[sl], where="post", color="k", lw=1.0, label="reference r")
-            a.plot(t[sl], y[sl], color="C0", lw=1.1, label="output y")
+            _line(a, t[sl], r[sl], where="post", color="k", lw=1.0, label="reference r")
+            _line(a, t[sl], y[sl], color="C0", lw=1.1, label="output y")
             _events(a, meta, dt)
             a.set_xlim(t[sl][0], t[sl][-1])
         _mark_zoom(ax, t, zoom.start, zoom.stop)
@@ -188,9 +196,9 @@ def figure_error(table: ResultTable, meta: dict, title: str = ""):
         e = r - y
         dr = np.diff(r, prepend=r[:1])
         _window_shade(ax, t, meta.get("window"))
-        ax.plot(t, e, color="0.6", lw=0.6, label="e = r - y")
-        ax.plot(t, _moving_rms(e, width), color="C3", lw=1.6, label=f"rms(e), moving over {width} samples")
-        ax.plot(t, _moving_rms(dr, width), color="k", lw=1.2, ls="--",
+        _line(ax, t, e, color="0.6", lw=0.6, label="e = r - y")
+        _line(ax, t, _moving_rms(e, width), color="C3", lw=1.6, label=f"rms(e), moving over {width} samples")
+        _line(ax, t, _moving_rms(dr, width), color="k", lw=1.2, ls="--",
                 label=f"one-step floor rms(r(t) - r(t-1)), moving over {width} samples")
         _events(ax, meta, dt)
         ax.set_title(f"channel {i + 1}: tracking error", fontsize=10, loc="left")
@@ -236,7 +244,7 @@ def figure_control(table: ResultTable, meta: dict, title: str = ""):
         ax = axes[i, 0]
         u = table[f"u[{i + 1}]"]
         _window_shade(ax, t, meta.get("window"))
-        ax.plot(t, u, color="C2", lw=0.9, label="control u")
+        _line(ax, t, u, color="C2", lw=0.9, label="control u")
         lim = _limits(meta, i)
         text = f"channel {i + 1}: control"
         if lim is None:
@@ -277,7 +285,7 @@ def figure_estimates(table: ResultTable, meta: dict, title: str = ""):
                 v = 1.0 + table["b_hat" + c] * table["kp" + c] - np.abs(table["a_hat" + c])
             else:
                 v = table[name + c]
-            ax.plot(t, v, color=f"C{i}", lw=1.0, label=f"channel {i + 1}")
+            _line(ax, t, v, color=f"C{i}", lw=1.0, label=f"channel {i + 1}")
         if name == "margin":
             ax.axhline(0.0, color="k", lw=0.8)
         if name in ("kp", "margin"):
@@ -301,7 +309,7 @@ def figure_gains(table: ResultTable, meta: dict, title: str = ""):
              "k4": "k4, on f0_hat (eq. 21)"}
     for ax, (name, text) in zip(axes.flat, texts.items()):
         for i in range(n):
-            ax.plot(t, table[f"{name}[{i + 1}]"], color=f"C{i}", lw=1.0, label=f"channel {i + 1}")
+            _line(ax, t, table[f"{name}[{i + 1}]"], color=f"C{i}", lw=1.0, label=f"channel {i + 1}")
         _events(ax, meta, dt)
         ax.set_title(f"adaptive gain {text}", fontsize=10, loc="left")
         ax.set_ylabel(f"{name} [-]")
@@ -327,8 +335,8 @@ def figure_modelling_error(table: ResultTable, meta: dict, title: str = ""):
         ax, zx, zoom, what = _zoom_pair(axes[i], table, meta, i)
         _window_shade(ax, t, meta.get("window"))
         for x, sl in ((ax, slice(None)), (zx, zoom)):
-            x.plot(t[sl], realised[sl], color="0.45", lw=0.8, label="realised y - a_hat y(t-1) - b_hat u(t-1)")
-            x.plot(t[sl], estimate[sl], color="C3", lw=1.0, label="network estimate f0_hat (made one sample before)")
+            _line(x, t[sl], realised[sl], color="0.45", lw=0.8, label="realised y - a_hat y(t-1) - b_hat u(t-1)")
+            _line(x, t[sl], estimate[sl], color="C3", lw=1.0, label="network estimate f0_hat (made one sample before)")
             _events(x, meta, dt)
             x.set_xlim(t[sl][0], t[sl][-1])
         _mark_zoom(ax, t, zoom.start, zoom.stop)

@@ -1,5 +1,7 @@
 import os
+import shutil
 import sys
+import tempfile
 from pathlib import Path
 
 
@@ -7,3 +9,24 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
+
+#: one temporary folder per test session: the FMU cache (XDG_CACHE_HOME, inherited by
+#: subprocesses) and every temporary file or folder made with ``tempfile`` (fmpy's
+#: ``extract`` without ``unzipdir``, say) go below it, and it is removed at the end, so
+#: the tests never write into the user's ~/.cache and leave nothing in /tmp.
+_SESSION_TMP = tempfile.mkdtemp(prefix="hyperstable_tests_")
+
+
+def pytest_configure(config):
+    cache = os.path.join(_SESSION_TMP, "xdg_cache")
+    tmp = os.path.join(_SESSION_TMP, "tmp")
+    os.makedirs(cache, exist_ok=True)
+    os.makedirs(tmp, exist_ok=True)
+    os.environ["XDG_CACHE_HOME"] = cache
+    os.environ["TMPDIR"] = tmp
+    tempfile.tempdir = tmp
+
+
+def pytest_unconfigure(config):
+    tempfile.tempdir = None
+    shutil.rmtree(_SESSION_TMP, ignore_errors=True)

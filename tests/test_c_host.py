@@ -25,7 +25,8 @@ def setup(tmp_path_factory):
     host = tmp / "host"
     subprocess.run([cc, "-O1", "-Wall", f"-I{_fmi_headers()}", "-o", str(host), str(HOST_SOURCE), "-ldl"],
                    check=True, capture_output=True)
-    fmus = {"controller": export_controller(tmp / "fmus"), "plant": export_plant("paper", tmp / "fmus")}
+    fmus = {"controller": export_controller(tmp / "fmus", backend="python"),
+            "plant": export_plant("paper", tmp / "fmus", backend="python")}
     dirs = {}
     for key, path in fmus.items():
         d = tmp / f"x_{key}"

@@ -1,4 +1,7 @@
-"""The controller and plant FMUs, built with the export command and run in fmpy."""
+"""The python-backend FMUs (pythonfmu, the Python core inside), built with the export API and run in fmpy.
+
+The native backend has its own tests (tests/test_native_fmu.py); the command line exports native FMUs
+by default, which the CLI tests here check too."""
 import subprocess
 import sys
 import zipfile
@@ -10,24 +13,24 @@ from fmpy.validation import validate_fmu as fmpy_validate
 import plants
 from controller_fmu.core import ControllerConfig, HyperstableController
 from controller_fmu.export import export_controller, export_pi, export_plant
+from controller_fmu.fmu.build import build_fmu
 from controller_fmu.validate import validate_fmu
 from fmi_helpers import FMICallException, Instance
+from scenarios.spec import find
+from scenarios.system import system_fmus
 
 
 @pytest.fixture(scope="module")
 def fmus(tmp_path_factory):
     out = tmp_path_factory.mktemp("fmus")
-    paths = {f"c{n}": export_controller(out, n, name=f"Controller{n}") for n in (1, 2, 5)}
-    paths["paper"] = export_controller(out, 2, "paper", name="PaperController")
+    paths = {f"c{n}": export_controller(out, n, name=f"Controller{n}", backend="python") for n in (1, 2, 5)}
+    paths["paper"] = export_controller(out, 2, "paper", name="PaperController", backend="python")
     for name in plants.names():
-        paths[f"plant_{name}"] = export_plant(name, out)
-    paths["pi"] = export_pi(out, 2)
-    from scenarios.bench import _fmus
-    from scenarios.spec import find
-    from scenarios.system import system_fmus
-    paths["reference"] = system_fmus(find("coupled3").shortened(20))["reference"]
-    bench = _fmus(out)
-    paths["pass_c"], paths["pass_p"] = bench["pass_c"], bench["pass_p"]
+        paths[f"plant_{name}"] = export_plant(name, out, backend="python")
+    paths["pi"] = export_pi(out, 2, backend="python")
+    paths["reference"] = system_fmus(find("coupled3").shortened(20), fmu_backend="python")["reference"]
+    paths["pass_c"] = build_fmu("passthrough", {"inputs": ["r[1]", "y[1]"], "outputs": ["u[1]"], "source": [1],
+                                                "Ts": 1.0, "description": "pass-through"}, out, "PassC")
     return paths
 
 

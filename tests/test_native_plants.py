@@ -191,7 +191,6 @@ def _py_error(plant, u_seq):
 
 @pytest.mark.parametrize("name, u_seq", [
     ("paper", [[2.0, -1.0 / 0.38], [0.0, 0.0]]),                  # D = 1 + y1 y2 = 0 at sample 2
-    ("narendra", [[1e308], [1e308], [0.0], [0.0]]),                  # y(t-1) y(t-2) overflows: NaN
     ("coupled3", [[1.0 / 0.6, -2.0, 0.0], [0.0, 0.0, 0.0]]),           # D = 1 + y1 y2 = 0
 ])
 def test_plant_error_same_message_state_untouched(lib, name, u_seq):

@@ -258,10 +258,8 @@ def test_noisy_noise_is_standard_normal():
 
 # --------------------------------------------------------------- failures
 @pytest.mark.parametrize("name, params, u_seq", [
-    ("unstable1", {}, [[1.7e308]] * 3),                          # 1.15 y + 0.5 u overflows at sample 2
-    ("lead_zero", {}, [[1.7e308]] * 3),                          # a y + b0 u = inf, minus b1 u stays inf
-    ("input_coupled", {}, [[1.7e308, 1.7e308]] * 3),             # a1 y1 + b11 u1 + b12 u2 overflows
-    ("noisy", {"a": 1.0, "b": 1.0}, [[1e308], [1e308], [0.0]]),   # x overflows: x and the noise kept
+    # inputs are bounded (|u| <= 1e6): a plant leaves its domain by its own growth
+    ("unstable1", {"a": 100.0}, [[1e6]] * 200),                  # 100^k 1e6 overflows near k = 151
 ])
 def test_plant_error_same_message_state_untouched(lib, name, params, u_seq):
     py, cp = plants.create(name, **params), CPlant(lib, name, params)
@@ -278,10 +276,17 @@ def test_plant_error_same_message_state_untouched(lib, name, params, u_seq):
         assert cp.step(u) == (0, cp.msg.value.decode())
     else:
         pytest.fail("the Python plant did not fail")
-    if name == "noisy":     # x = 1e308 stays; both go on alike: neither drew noise for the failed step
-        for u in np.random.default_rng(2).uniform(-1, 1, (20, 1)):
-            assert cp.step(u)[0] == 0
-            assert list(cp.y) == list(py.step(u))
+
+
+@pytest.mark.parametrize("name", ["unstable1", "lead_zero", "input_coupled"])
+def test_an_input_beyond_the_bound_is_refused_like_the_python_plant(lib, name):
+    py, cp = plants.create(name), CPlant(lib, name)
+    u = [1.7e308] * py.n_u
+    before = bytes(cp.mem.raw)
+    with pytest.raises(ValueError) as exc:
+        py.step(u)
+    rc, msg = cp.step(u)
+    assert rc == 2 and msg == str(exc.value) and bytes(cp.mem.raw) == before
 
 
 def test_non_finite_input_refused(lib):

@@ -17,6 +17,15 @@ An exported FMU holds
   ``hyperstable_fmu.json`` (the settings, with the interface table) and
   ``python_runtime.txt`` (the Python the FMU was exported with:
   ``libpython``, its home and site directories).
+
+Every file is written atomically (a temporary file in the target folder, then
+``os.replace``): an interrupted export leaves the previous FMU intact, and two
+exports to the same target leave one of the two, complete.  The cache
+(``$XDG_CACHE_HOME/hyperstable``) holds the compiled export library and exported
+FMUs; each entry has a ``.sha256`` file with the SHA-256 of its content, checked
+on every use (a damaged or truncated entry is rebuilt), and the key of an FMU
+includes the Python environment (:func:`python_environment`), so an FMU recorded
+against another interpreter or virtual environment is never handed out.
 """
 from __future__ import annotations
 
@@ -47,6 +56,7 @@ HERE = Path(__file__).resolve().parent
 PACKAGE_ROOT = HERE.parent.parent
 EXPORT_SOURCE = HERE / "hyperstable_export.c"
 BRIDGE = HERE / "hyperstable_fmi_bridge.py"
+PROBE_SOURCE = HERE / "hyperstable_probe.c"
 
 #: Per FMU kind: the runtime (module of ``controller_fmu.fmu``, class) and the
 #: project's code the FMU ships beside the runtime (folders below the package root).
@@ -69,7 +79,7 @@ class HyperstableSlave(HyperstableSlaveBase):
     runtime_class = {cls}
 '''
 
-__all__ = ["build_fmu", "cached_fmu", "export_library", "python_runtime", "settings_key"]
+__all__ = ["build_fmu", "cached_fmu", "export_library", "probe_program", "python_environment", "python_runtime", "settings_key"]
 
 
 def settings_key(settings: dict) -> str:
@@ -101,27 +111,95 @@ def _fmi_headers() -> Path:
     return Path(fmpy.__file__).resolve().parent / "c-code"
 
 
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _entry_ok(path: Path) -> bool:
+    """Whether a cache entry exists and its content has the SHA-256 recorded beside it."""
+    record = path.with_name(path.name + ".sha256")
+    try:
+        return path.is_file() and record.read_text().strip() == _sha256(path)
+    except OSError:
+        return False
+
+
+def _replace_atomically(tmp: Path, target: Path) -> None:
+    """Move ``tmp`` to ``target`` and record its hash (both by rename: never half written)."""
+    digest = _sha256(tmp)
+    fd, rec = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".sha256.tmp", dir=target.parent)
+    with os.fdopen(fd, "w") as fh:
+        fh.write(digest + "\n")
+    os.replace(tmp, target)
+    os.replace(rec, target.with_name(target.name + ".sha256"))
+
+
 def export_library() -> Path | None:
-    """Path of the compiled export library (built and cached on first use), or None."""
+    """Path of the compiled export library (built and cached on first use), or None.
+
+    The entry is checked against its recorded SHA-256 on every use and rebuilt when
+    it is missing, damaged or truncated.
+    """
     if not sys.platform.startswith("linux"):
         return None
     digest = hashlib.sha256(EXPORT_SOURCE.read_bytes()).hexdigest()[:16]
     target = _cache_dir() / f"hyperstable_export-{digest}.so"
-    if target.exists():
+    if _entry_ok(target):
         return target
     cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
     if not cc:
         return None
-    tmp = target.with_suffix(f".{os.getpid()}.tmp")
-    cmd = [cc, "-shared", "-fPIC", "-O2", "-Wall", "-Werror=implicit-function-declaration",
-           f"-I{_fmi_headers()}", "-o", str(tmp),
-           str(EXPORT_SOURCE), "-ldl"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        warnings.warn(f"compiling the FMU export library failed ({' '.join(cmd)}):\n{proc.stderr}")
-        return None
-    os.replace(tmp, target)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    os.close(fd)
+    cmd = [cc, "-shared", "-fPIC", "-O2", "-Wall", "-Werror=implicit-function-declaration", "-pthread",
+           f"-I{_fmi_headers()}", "-o", tmp, str(EXPORT_SOURCE), "-ldl"]
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            warnings.warn(f"compiling the FMU export library failed ({' '.join(cmd)}):\n{proc.stderr}")
+            return None
+        _replace_atomically(Path(tmp), target)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
     return target
+
+
+def probe_program() -> Path | None:
+    """The compiled ``hyperstable_probe`` (a plain C host for ``hyperstable validate``), or None."""
+    if not sys.platform.startswith("linux"):
+        return None
+    digest = hashlib.sha256(PROBE_SOURCE.read_bytes()).hexdigest()[:16]
+    target = _cache_dir() / f"hyperstable_probe-{digest}"
+    if _entry_ok(target):
+        return target
+    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if not cc:
+        return None
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    os.close(fd)
+    try:
+        proc = subprocess.run([cc, "-O1", f"-I{_fmi_headers()}", "-o", tmp, str(PROBE_SOURCE), "-ldl"],
+                              capture_output=True, text=True)
+        if proc.returncode != 0:
+            return None
+        os.chmod(tmp, 0o755)
+        _replace_atomically(Path(tmp), target)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return target
+
+
+def python_environment() -> dict:
+    """What an FMU of the python backend depends on in the exporting interpreter."""
+    rt = python_runtime()
+    return {"prefix": sys.prefix, "base_prefix": sys.base_prefix, "version": sys.version,
+            "executable": sys.executable, "lib": rt["lib"], "site": rt["path"]}
 
 
 def python_runtime() -> dict:
@@ -246,40 +324,57 @@ def build_fmu(kind: str, settings: dict, out: Path | str, model_identifier: str)
         (res / "python_runtime.txt").write_text("\n".join(lines) + "\n")
         xml = _model_description(res, module, settings)
         target = out / f"{model_identifier}.fmu"
-        with zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as z:
-            z.writestr("modelDescription.xml", xml)
-            for p in sorted(res.rglob("*")):
-                if p.is_file() and "__pycache__" not in p.parts:
-                    z.write(p, str(Path("resources") / p.relative_to(res)))
-            if lib is not None:
-                z.write(lib, f"binaries/linux64/{model_identifier}.so")
-            else:
-                warnings.warn("no C compiler: using pythonfmu's stock export library; this FMU runs "
-                              "only inside Python hosts and a Python exception is fmi2Fatal there")
-                stock = Path(pythonfmu.__file__).parent / "resources" / "binaries"
-                for f in stock.rglob("*"):
-                    if f.suffix in (".so", ".dll", ".dylib"):
-                        z.write(f, f"binaries/{f.parent.name}/{model_identifier}{f.suffix}")
-                z.writestr("resources/slavemodule.txt", module)
+        fd, tmp_name = tempfile.mkstemp(prefix=f".{model_identifier}.", suffix=".fmu.tmp", dir=out)
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                _write_zip(fh, xml, res, lib, model_identifier, module)
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.replace(tmp_name, target)
+        except BaseException:
+            if os.path.exists(tmp_name):
+                os.unlink(tmp_name)
+            raise
     return target
+
+
+def _write_zip(fh, xml: bytes, res: Path, lib: Path | None, model_identifier: str, module: str) -> None:
+    with zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("modelDescription.xml", xml)
+        for p in sorted(res.rglob("*")):
+            if p.is_file() and "__pycache__" not in p.parts:
+                z.write(p, str(Path("resources") / p.relative_to(res)))
+        if lib is not None:
+            z.write(lib, f"binaries/linux64/{model_identifier}.so")
+        else:
+            warnings.warn("no C compiler: using pythonfmu's stock export library; this FMU runs "
+                          "only inside Python hosts and a Python exception is fmi2Fatal there")
+            stock = Path(pythonfmu.__file__).parent / "resources" / "binaries"
+            for f in stock.rglob("*"):
+                if f.suffix in (".so", ".dll", ".dylib"):
+                    z.write(f, f"binaries/{f.parent.name}/{model_identifier}{f.suffix}")
+            z.writestr("resources/slavemodule.txt", module)
 
 
 def cached_fmu(kind: str, settings: dict, model_identifier: str) -> Path:
     """The FMU for these settings from the cache, exported first if it is not there.
 
-    The cache key is the hash of the settings and of the package's code, so an
-    FMU is re-exported exactly when either changes.
+    The cache key is the hash of the settings, of the package's code and of the
+    Python environment (:func:`python_environment`), so an FMU is re-exported
+    exactly when one of them changes.  The entry's content is checked against its
+    recorded SHA-256 on every use; a damaged entry is exported again.
     """
-    key = settings_key(dict(settings, kind=kind, model_identifier=model_identifier))[:24]
+    key = hashlib.sha256((settings_key(dict(settings, kind=kind, model_identifier=model_identifier))
+                          + json.dumps(python_environment(), sort_keys=True)).encode()).hexdigest()[:24]
     folder = _cache_dir() / "fmus" / key
     target = folder / f"{model_identifier}.fmu"
-    if target.exists():
+    if _entry_ok(target):
         return target
-    tmp = Path(tempfile.mkdtemp(prefix="export_", dir=_cache_dir()))
+    folder.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".export_", dir=folder))
     try:
         built = build_fmu(kind, settings, tmp, model_identifier)
-        folder.mkdir(parents=True, exist_ok=True)
-        os.replace(built, target)
+        _replace_atomically(built, target)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return target

@@ -16,6 +16,23 @@
  *     and a slave may return any fmi2Status (e.g. fmi2Error from
  *     exit_initialization_mode for an invalid parameter).
  *
+ * Start-up and isolation:
+ *  - Python is started at most once per process, under a mutex of this library and
+ *    an flock on the libpython file (several FMU libraries in one process, each its
+ *    own copy of this code, share that file): 8 threads making their first
+ *    fmi2Instantiate at once start it once.  The lock is never held while waiting
+ *    for the GIL (GIL discipline: mutex, then GIL; never the reverse).
+ *  - The bridge is loaded from the FMU's own resources/ by importlib (one module
+ *    object per resource folder, never entered in sys.modules, sys.path
+ *    untouched); it loads the FMU's code privately (see hyperstable_fmi_bridge).
+ *  - A NULL or empty fmuResourceLocation, NULL callbacks or a GUID that is not the
+ *    FMU's fail fmi2Instantiate with a logged message.
+ *  - Every function checks its component and pointer arguments (fmi2Error, logged);
+ *    an fmi2FMUstate must be one this instance issued.
+ *  - Statuses (FMI 2.0 section 4.2.3): fmi2GetBooleanStatus(fmi2Terminated) is OK
+ *    and false, fmi2GetRealStatus(fmi2LastSuccessfulTime) the end of the last step
+ *    that completed; every status this FMU cannot give is fmi2Discard.
+ *
  * All logic lives in the Python module hyperstable_fmi_bridge (in resources/),
  * whose Instance methods return an int: the fmi2Status, plus 16 when log messages
  * are waiting; this file only marshals arguments and forwards the log.  Messages
@@ -24,10 +41,13 @@
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
+#include <fcntl.h>
+#include <pthread.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/file.h>
 #include <unistd.h>
 
 #include "fmi2Functions.h"
@@ -50,6 +70,7 @@ static void (*p_ErrFetch)(PyObject **, PyObject **, PyObject **);
 static PyObject *(*p_Str)(PyObject *);
 static const char *(*p_AsUTF8)(PyObject *);
 static long (*p_AsLong)(PyObject *);
+static double (*p_AsDouble)(PyObject *);
 static PyObject *(*p_MemView)(char *, Py_ssize_t_, int);
 static char *(*p_BytesAsString)(PyObject *);
 static Py_ssize_t_ (*p_BytesSize)(PyObject *);
@@ -64,8 +85,14 @@ static void (*p_IncRef)(PyObject *);
 #define VIEW(ptr, count, size, flags) p_MemView((char *)(ptr), (Py_ssize_t_)((count) * (size)), flags)
 
 static int g_ready = 0;
+static int g_started = 0;          /* this library started Python (a plain C host) */
 static void *g_lib = NULL;
-static PyObject *g_bridge = NULL;
+/* guards the start of Python; taken before the GIL, never while holding it */
+static pthread_mutex_t g_start_lock = PTHREAD_MUTEX_INITIALIZER;
+
+/* one bridge module per resource folder (touched only while holding the GIL) */
+typedef struct Bridge { char *resources; PyObject *mod; struct Bridge *next; } Bridge;
+static Bridge *g_bridges = NULL;
 
 enum { M_GET_REAL, M_GET_INTEGER, M_GET_BOOLEAN, M_SET_REAL, M_SET_INTEGER, M_SET_BOOLEAN, M_DO_STEP, M_COUNT };
 static const char *METHOD_NAMES[M_COUNT] = {"get_real", "get_integer", "get_boolean", "set_real",
@@ -80,8 +107,9 @@ typedef struct {
     fmi2CallbackFunctions cb;
     char *name;
     int logging_on;
-    double last_time;
     PyObject *strings;             /* keeps the strings of the last fmi2GetString alive */
+    void **states;                 /* the fmi2FMUstates this instance issued and not yet freed */
+    size_t nstates, capstates;
 } Inst;
 
 /* ---- logging ----------------------------------------------------------------- */
@@ -200,9 +228,27 @@ static int read_runtime(const char *resources, char *lib, char *home, size_t len
 #define RESOLVE(var, name) \
     do { *(void **)(&var) = dlsym(h, name); if (!var) { missing = name; goto fail; } } while (0)
 
-static int start_python(const char *resources, char *err, size_t errlen)
+/* Initialise the interpreter unless someone did.  Several copies of this library
+ * (one per FMU) may race here from different threads: an flock on the libpython
+ * file serialises them (flock locks of separate open()s conflict within a process
+ * too).  Called with g_start_lock held. */
+static void initialize_locked(void)
 {
-    if (g_ready) return 1;
+    Dl_info info;
+    int fd = -1;
+    if (dladdr(*(void **)&p_IsInitialized, &info) && info.dli_fname)
+        fd = open(info.dli_fname, O_RDONLY | O_CLOEXEC);
+    if (fd >= 0) flock(fd, LOCK_EX);
+    if (!p_IsInitialized()) {
+        p_InitializeEx(0);      /* no signal handlers: the host owns them */
+        p_SaveThread();         /* release the GIL; every call takes it again */
+        g_started = 1;          /* never finalised: nothing of Python runs at process exit */
+    }
+    if (fd >= 0) { flock(fd, LOCK_UN); close(fd); }
+}
+
+static int start_python_locked(const char *resources, char *err, size_t errlen)
+{
     void *h = RTLD_DEFAULT;
     const char *missing = NULL;
     if (!dlsym(RTLD_DEFAULT, "Py_IsInitialized")) {
@@ -251,6 +297,7 @@ static int start_python(const char *resources, char *err, size_t errlen)
     RESOLVE(p_Str, "PyObject_Str");
     RESOLVE(p_AsUTF8, "PyUnicode_AsUTF8");
     RESOLVE(p_AsLong, "PyLong_AsLong");
+    RESOLVE(p_AsDouble, "PyFloat_AsDouble");
     RESOLVE(p_MemView, "PyMemoryView_FromMemory");
     RESOLVE(p_BytesAsString, "PyBytes_AsString");
     RESOLVE(p_BytesSize, "PyBytes_Size");
@@ -258,16 +305,20 @@ static int start_python(const char *resources, char *err, size_t errlen)
     RESOLVE(p_TupleSize, "PyTuple_Size");
     RESOLVE(p_DecRef, "Py_DecRef");
     RESOLVE(p_IncRef, "Py_IncRef");
-    if (!p_IsInitialized()) {
-        p_InitializeEx(0);      /* no signal handlers: the host owns them */
-        p_SaveThread();         /* release the GIL; every call takes it again */
-        /* never finalised: nothing of Python runs at process exit */
-    }
+    if (!p_IsInitialized()) initialize_locked();
     g_ready = 1;
     return 1;
 fail:
     snprintf(err, errlen, "the Python runtime lacks '%s' (not a CPython 3 libpython?)", missing);
     return 0;
+}
+
+static int start_python(const char *resources, char *err, size_t errlen)
+{
+    pthread_mutex_lock(&g_start_lock);
+    int ok = g_ready || start_python_locked(resources, err, errlen);
+    pthread_mutex_unlock(&g_start_lock);
+    return ok;
 }
 
 static PyObject *build(const char *fmt, ...)
@@ -316,6 +367,38 @@ static void uri_to_path(const char *uri, char *out, size_t len)
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 const char *fmi2GetVersion(void) { return fmi2Version; }
 
+/* The bridge module of a resource folder, loaded from its file by importlib (not via
+ * sys.path, not entered in sys.modules).  Called with the GIL held; a new reference. */
+static PyObject *bridge_for(const char *resources)
+{
+    for (Bridge *b = g_bridges; b; b = b->next)
+        if (!strcmp(b->resources, resources)) { p_IncRef(b->mod); return b->mod; }
+    char path[4200];
+    snprintf(path, sizeof path, "%s/hyperstable_fmi_bridge.py", resources);
+    PyObject *util = p_Import("importlib.util");
+    PyObject *spec = util ? call_attr(util, "spec_from_file_location",
+                                      build("(ss)", "_hyperstable_fmi_bridge", path)) : NULL;
+    PyObject *mod = spec ? call_attr(util, "module_from_spec", build("(O)", spec)) : NULL;
+    PyObject *loader = (spec && mod) ? p_GetAttr(spec, "loader") : NULL;
+    PyObject *r = loader ? call_attr(loader, "exec_module", build("(O)", mod)) : NULL;
+    if (r) p_DecRef(r);
+    if (loader) p_DecRef(loader);
+    if (spec) p_DecRef(spec);
+    if (util) p_DecRef(util);
+    if (!r) { if (mod) p_DecRef(mod); return NULL; }
+    /* loading released the GIL now and then: another thread may have loaded it meanwhile */
+    for (Bridge *b = g_bridges; b; b = b->next)
+        if (!strcmp(b->resources, resources)) { p_DecRef(mod); p_IncRef(b->mod); return b->mod; }
+    Bridge *b = calloc(1, sizeof *b);
+    if (!b) return mod;
+    b->resources = strdup(resources);
+    b->mod = mod;
+    p_IncRef(mod);
+    b->next = g_bridges;
+    g_bridges = b;
+    return mod;
+}
+
 fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
                               fmi2String fmuResourceLocation,
                               const fmi2CallbackFunctions *functions, fmi2Boolean visible,
@@ -324,35 +407,44 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     (void)visible;
     char resources[4096], err[4096];
     const char *name = instanceName ? instanceName : "";
+    if (!functions) {
+        log_c(NULL, name, fmi2Error, "logStatusError", "fmi2Instantiate: functions (the callbacks) is NULL");
+        return NULL;
+    }
     if (fmuType != fmi2CoSimulation) {
         log_c(functions, name, fmi2Error, "logStatusError",
               "this FMU supports co-simulation only (fmuType = %d)", (int)fmuType);
         return NULL;
     }
+    if (!fmuResourceLocation || !*fmuResourceLocation) {
+        log_c(functions, name, fmi2Error, "logStatusError",
+              "fmi2Instantiate: fmuResourceLocation is %s; this FMU needs the URI of its resources folder "
+              "(file:///.../resources)", fmuResourceLocation ? "empty" : "NULL");
+        return NULL;
+    }
     uri_to_path(fmuResourceLocation, resources, sizeof resources);
+    if (resources[0] != '/' || access(resources, R_OK) != 0) {
+        log_c(functions, name, fmi2Error, "logStatusError",
+              "fmi2Instantiate: fmuResourceLocation = '%s' is not the URI of a readable folder (file:///...)",
+              fmuResourceLocation);
+        return NULL;
+    }
     if (!start_python(resources, err, sizeof err)) {
         log_c(functions, name, fmi2Error, "logStatusError", "fmi2Instantiate: %s", err);
         return NULL;
     }
     Inst *in = calloc(1, sizeof *in);
     if (!in) return NULL;
-    if (functions) in->cb = *functions;
+    in->cb = *functions;
     in->name = strdup(name);
     in->logging_on = loggingOn ? 1 : 0;
     int gil = p_GILEnsure();
-    if (!g_bridge) {
-        PyObject *sys = p_Import("sys");
-        PyObject *path = sys ? p_GetAttr(sys, "path") : NULL;
-        PyObject *r = path ? call_attr(path, "insert", build("(is)", 0, resources)) : NULL;
-        if (r) p_DecRef(r);
-        if (path) p_DecRef(path);
-        if (sys) p_DecRef(sys);
-        g_bridge = r ? p_Import("hyperstable_fmi_bridge") : NULL;
-    }
-    PyObject *res = g_bridge ? call_attr(g_bridge, "instantiate",
-                                         build("(sssi)", resources, name,
-                                               fmuGUID ? fmuGUID : "", in->logging_on))
-                             : NULL;
+    PyObject *bridge = bridge_for(resources);
+    PyObject *res = bridge ? call_attr(bridge, "instantiate",
+                                       build("(sssii)", resources, name, fmuGUID ? fmuGUID : "",
+                                             in->logging_on, g_started))
+                           : NULL;
+    if (bridge) p_DecRef(bridge);
     int ok = 0;
     if (!res) {
         log_exception(in, "fmi2Instantiate");
@@ -387,13 +479,13 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
             PyObject *table = call_attr(in->obj, "fast_table", NULL);
             if (table) {
                 PyObject *kinds = p_TupleGet(table, 0);
-                Py_ssize_t_ n = kinds ? p_BytesSize(kinds) : 0;
-                if (n > 0) {
-                    in->nfast = (size_t)n;
-                    in->fast = calloc((size_t)n, sizeof(double));
-                    in->fast_kind = malloc((size_t)n);
-                    memcpy(in->fast_kind, p_BytesAsString(kinds), (size_t)n);
-                    PyObject *view = VIEW(in->fast, n, sizeof(double), PyBUF_WRITE);
+                Py_ssize_t_ nk = kinds ? p_BytesSize(kinds) : 0;
+                if (nk > 0) {
+                    in->nfast = (size_t)nk;
+                    in->fast = calloc((size_t)nk, sizeof(double));
+                    in->fast_kind = malloc((size_t)nk);
+                    memcpy(in->fast_kind, p_BytesAsString(kinds), (size_t)nk);
+                    PyObject *view = VIEW(in->fast, nk, sizeof(double), PyBUF_WRITE);
                     PyObject *r = view ? call_attr(in->obj, "attach", build("(N)", view)) : NULL;
                     if (!r) {
                         log_exception(in, "fmi2Instantiate (attach)");
@@ -419,6 +511,41 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     return in;
 }
 
+/* ---- argument checks -------------------------------------------------------------------- */
+#define CHECK_C(fn) Inst *in = (Inst *)c; if (!in) return fmi2Error
+#define NOT_NULL(fn, p) do { if (!(p)) { log_c(&in->cb, in->name, fmi2Error, "logStatusError", \
+    "%s: argument %s is NULL", fn, #p); return fmi2Error; } } while (0)
+#define ARRAY(fn, p, n) do { if ((n) > 0 && !(p)) { log_c(&in->cb, in->name, fmi2Error, "logStatusError", \
+    "%s: argument %s is NULL with nvr = %zu", fn, #p, (size_t)(n)); return fmi2Error; } } while (0)
+
+static int issued(Inst *in, void *s)
+{
+    for (size_t i = 0; i < in->nstates; i++) if (in->states[i] == s) return 1;
+    return 0;
+}
+
+static int remember(Inst *in, void *s)
+{
+    if (in->nstates == in->capstates) {
+        size_t cap = in->capstates ? 2 * in->capstates : 8;
+        void **p = realloc(in->states, cap * sizeof *p);
+        if (!p) return 0;
+        in->states = p;
+        in->capstates = cap;
+    }
+    in->states[in->nstates++] = s;
+    return 1;
+}
+
+static void forget(Inst *in, void *s)
+{
+    for (size_t i = 0; i < in->nstates; i++)
+        if (in->states[i] == s) { in->states[i] = in->states[--in->nstates]; return; }
+}
+
+#define KNOWN_STATE(fn, s) do { if (!issued(in, (s))) { log_c(&in->cb, in->name, fmi2Error, "logStatusError", \
+    "%s: the FMU state was not made by this instance (or was freed)", fn); return fmi2Error; } } while (0)
+
 void fmi2FreeInstance(fmi2Component c)
 {
     Inst *in = (Inst *)c;
@@ -426,9 +553,11 @@ void fmi2FreeInstance(fmi2Component c)
     call(in, "free", NULL, NULL);
     int gil = p_GILEnsure();
     if (in->strings) p_DecRef(in->strings);
+    for (size_t i = 0; i < in->nstates; i++) p_DecRef((PyObject *)in->states[i]);
     for (int m = 0; m < M_COUNT; m++) if (in->methods[m]) p_DecRef(in->methods[m]);
     p_DecRef(in->obj);
     p_GILRelease(gil);
+    free(in->states);
     free(in->fast);
     free(in->fast_kind);
     free(in->name);
@@ -438,8 +567,9 @@ void fmi2FreeInstance(fmi2Component c)
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
                                const fmi2String categories[])
 {
-    (void)nCategories; (void)categories;
-    Inst *in = (Inst *)c;
+    (void)categories;
+    CHECK_C("fmi2SetDebugLogging");
+    ARRAY("fmi2SetDebugLogging", categories, nCategories);
     in->logging_on = loggingOn ? 1 : 0;
     return call(in, "set_debug_logging", NULL, "(i)", in->logging_on);
 }
@@ -448,15 +578,16 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
                                fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime)
 {
     (void)toleranceDefined; (void)tolerance;
-    return call((Inst *)c, "setup_experiment", NULL, "(did)", startTime, (int)stopTimeDefined, stopTime);
+    CHECK_C("fmi2SetupExperiment");
+    return call(in, "setup_experiment", NULL, "(did)", startTime, (int)stopTimeDefined, stopTime);
 }
 
 fmi2Status fmi2EnterInitializationMode(fmi2Component c)
-{ return call((Inst *)c, "enter_initialization_mode", NULL, NULL); }
+{ CHECK_C("fmi2EnterInitializationMode"); return call(in, "enter_initialization_mode", NULL, NULL); }
 fmi2Status fmi2ExitInitializationMode(fmi2Component c)
-{ return call((Inst *)c, "exit_initialization_mode", NULL, NULL); }
-fmi2Status fmi2Terminate(fmi2Component c) { return call((Inst *)c, "terminate", NULL, NULL); }
-fmi2Status fmi2Reset(fmi2Component c) { return call((Inst *)c, "reset", NULL, NULL); }
+{ CHECK_C("fmi2ExitInitializationMode"); return call(in, "exit_initialization_mode", NULL, NULL); }
+fmi2Status fmi2Terminate(fmi2Component c) { CHECK_C("fmi2Terminate"); return call(in, "terminate", NULL, NULL); }
+fmi2Status fmi2Reset(fmi2Component c) { CHECK_C("fmi2Reset"); return call(in, "reset", NULL, NULL); }
 
 
 /* Call in->obj.<method>(view of vr, view of values) in one hold of the GIL. */
@@ -485,19 +616,7 @@ static fmi2Status call_views(Inst *in, int method, const fmi2ValueReference vr[]
     return st;
 }
 
-static fmi2Status get_values(Inst *in, int method, const fmi2ValueReference vr[],
-                             size_t nvr, void *values, size_t size)
-{
-    return call_views(in, method, vr, nvr, values, size, PyBUF_WRITE);
-}
-
-static fmi2Status set_values(Inst *in, int method, const fmi2ValueReference vr[],
-                             size_t nvr, const void *values, size_t size)
-{
-    return call_views(in, method, vr, nvr, values, size, PyBUF_READ);
-}
-
-/* all value references fast (kind >= min_kind)? */
+/* all value references fast (kind in [min_kind, max_kind])? */
 static int all_fast(const Inst *in, const fmi2ValueReference vr[], size_t nvr, unsigned char min_kind,
                      unsigned char max_kind)
 {
@@ -507,95 +626,115 @@ static int all_fast(const Inst *in, const fmi2ValueReference vr[], size_t nvr, u
     return 1;
 }
 
+#define GETTER(fn, method, type)                                                              \
+    fmi2Status fn(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, type value[])   \
+    {                                                                                         \
+        CHECK_C(#fn); ARRAY(#fn, vr, nvr); ARRAY(#fn, value, nvr);                            \
+        return call_views(in, method, vr, nvr, value, sizeof(type), PyBUF_WRITE);             \
+    }
+#define SETTER(fn, method, type)                                                                  \
+    fmi2Status fn(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const type value[]) \
+    {                                                                                             \
+        CHECK_C(#fn); ARRAY(#fn, vr, nvr); ARRAY(#fn, value, nvr);                                \
+        return call_views(in, method, vr, nvr, value, sizeof(type), PyBUF_READ);                 \
+    }
+
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
 {
-    Inst *in = (Inst *)c;
+    CHECK_C("fmi2GetReal"); ARRAY("fmi2GetReal", vr, nvr); ARRAY("fmi2GetReal", value, nvr);
     if (all_fast(in, vr, nvr, 1, 2)) {
         for (size_t i = 0; i < nvr; i++) value[i] = in->fast[vr[i]];
         return fmi2OK;
     }
-    return get_values(in, M_GET_REAL, vr, nvr, value, sizeof(fmi2Real));
+    return call_views(in, M_GET_REAL, vr, nvr, value, sizeof(fmi2Real), PyBUF_WRITE);
 }
-fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[])
-{ return get_values((Inst *)c, M_GET_INTEGER, vr, nvr, value, sizeof(fmi2Integer)); }
-fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[])
-{ return get_values((Inst *)c, M_GET_BOOLEAN, vr, nvr, value, sizeof(fmi2Boolean)); }
+GETTER(fmi2GetInteger, M_GET_INTEGER, fmi2Integer)
+GETTER(fmi2GetBoolean, M_GET_BOOLEAN, fmi2Boolean)
+
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
 {
-    Inst *in = (Inst *)c;
+    CHECK_C("fmi2SetReal"); ARRAY("fmi2SetReal", vr, nvr); ARRAY("fmi2SetReal", value, nvr);
     if (all_fast(in, vr, nvr, 1, 1)) {          /* inputs only: store, Python reads them in doStep */
         for (size_t i = 0; i < nvr; i++) in->fast[vr[i]] = value[i];
         return fmi2OK;
     }
-    return set_values(in, M_SET_REAL, vr, nvr, value, sizeof(fmi2Real));
+    return call_views(in, M_SET_REAL, vr, nvr, value, sizeof(fmi2Real), PyBUF_READ);
 }
-fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[])
-{ return set_values((Inst *)c, M_SET_INTEGER, vr, nvr, value, sizeof(fmi2Integer)); }
-fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[])
-{ return set_values((Inst *)c, M_SET_BOOLEAN, vr, nvr, value, sizeof(fmi2Boolean)); }
+SETTER(fmi2SetInteger, M_SET_INTEGER, fmi2Integer)
+SETTER(fmi2SetBoolean, M_SET_BOOLEAN, fmi2Boolean)
 
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[])
 {
-    Inst *in = (Inst *)c;
+    CHECK_C("fmi2GetString"); ARRAY("fmi2GetString", vr, nvr); ARRAY("fmi2GetString", value, nvr);
     if (nvr == 0) return fmi2OK;
-    int gil = p_GILEnsure();
-    PyObject *a = VIEW(vr, nvr, sizeof(fmi2ValueReference), PyBUF_READ);
-    p_GILRelease(gil);
-    PyObject *strs = NULL;
-    fmi2Status st = call(in, "get_string", &strs, "(N)", a);
-    if (st > fmi2Warning || !strs) { if (strs) { gil = p_GILEnsure(); p_DecRef(strs); p_GILRelease(gil); } return st > fmi2Warning ? st : fmi2Error; }
-    gil = p_GILEnsure();
-    for (size_t i = 0; i < nvr; i++) value[i] = p_AsUTF8(p_TupleGet(strs, (Py_ssize_t_)i));
-    if (in->strings) p_DecRef(in->strings);
-    in->strings = strs;             /* the pointers stay valid until the next call */
-    p_GILRelease(gil);
-    return st;
+    log_c(&in->cb, in->name, fmi2Error, "logStatusError", "fmi2GetString: this FMU has no String variables");
+    return fmi2Error;
 }
 
 fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[])
 {
-    (void)vr; (void)value;
-    Inst *in = (Inst *)c;
+    CHECK_C("fmi2SetString"); ARRAY("fmi2SetString", vr, nvr); ARRAY("fmi2SetString", value, nvr);
     if (nvr == 0) return fmi2OK;
     log_c(&in->cb, in->name, fmi2Error, "logStatusError", "fmi2SetString: this FMU has no String variables");
     return fmi2Error;
 }
 
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state)
+/* ---- FMU state: a Python object this instance issued (remembered until freed) ----------- */
+static fmi2Status adopt_state(Inst *in, PyObject *s, fmi2FMUstate *state)
 {
-    Inst *in = (Inst *)c;
-    PyObject *s = NULL;
-    fmi2Status st = call(in, "get_fmu_state", &s, NULL);
-    if (st > fmi2Warning || !s) { return st > fmi2Warning ? st : fmi2Error; }
     int gil = p_GILEnsure();
-    if (*state) p_DecRef((PyObject *)*state);
+    if (*state && issued(in, *state)) {          /* fmi2GetFMUstate may reuse a state it issued */
+        forget(in, *state);
+        p_DecRef((PyObject *)*state);
+    }
+    if (!remember(in, s)) { p_DecRef(s); p_GILRelease(gil); return fmi2Error; }
     p_GILRelease(gil);
     *state = s;
-    return st;
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state)
+{
+    CHECK_C("fmi2GetFMUstate");
+    NOT_NULL("fmi2GetFMUstate", state);
+    PyObject *s = NULL;
+    fmi2Status st = call(in, "get_fmu_state", &s, NULL);
+    if (st > fmi2Warning || !s) {
+        if (s) { int gil = p_GILEnsure(); p_DecRef(s); p_GILRelease(gil); }
+        return st > fmi2Warning ? st : fmi2Error;
+    }
+    return adopt_state(in, s, state) == fmi2OK ? st : fmi2Error;
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state)
 {
-    if (!state) return fmi2Error;
-    return call((Inst *)c, "set_fmu_state", NULL, "(O)", (PyObject *)state);
+    CHECK_C("fmi2SetFMUstate");
+    NOT_NULL("fmi2SetFMUstate", state);
+    KNOWN_STATE("fmi2SetFMUstate", state);
+    return call(in, "set_fmu_state", NULL, "(O)", (PyObject *)state);
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state)
 {
-    (void)c;
-    if (state && *state) {
-        int gil = p_GILEnsure();
-        p_DecRef((PyObject *)*state);
-        p_GILRelease(gil);
-        *state = NULL;
-    }
+    CHECK_C("fmi2FreeFMUstate");
+    if (!state || !*state) return fmi2OK;        /* nothing to free */
+    KNOWN_STATE("fmi2FreeFMUstate", *state);
+    int gil = p_GILEnsure();
+    forget(in, *state);
+    p_DecRef((PyObject *)*state);
+    p_GILRelease(gil);
+    *state = NULL;
     return fmi2OK;
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size)
 {
+    CHECK_C("fmi2SerializedFMUstateSize");
+    NOT_NULL("fmi2SerializedFMUstateSize", state);
+    NOT_NULL("fmi2SerializedFMUstateSize", size);
+    KNOWN_STATE("fmi2SerializedFMUstateSize", state);
     PyObject *b = NULL;
-    fmi2Status st = call((Inst *)c, "serialize_fmu_state", &b, "(O)", (PyObject *)state);
+    fmi2Status st = call(in, "serialize_fmu_state", &b, "(O)", (PyObject *)state);
     if (st > fmi2Warning || !b) return st > fmi2Warning ? st : fmi2Error;
     int gil = p_GILEnsure();
     *size = (size_t)p_BytesSize(b);
@@ -606,15 +745,18 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte bytes[], size_t size)
 {
+    CHECK_C("fmi2SerializeFMUstate");
+    NOT_NULL("fmi2SerializeFMUstate", state);
+    NOT_NULL("fmi2SerializeFMUstate", bytes);
+    KNOWN_STATE("fmi2SerializeFMUstate", state);
     PyObject *b = NULL;
-    fmi2Status st = call((Inst *)c, "serialize_fmu_state", &b, "(O)", (PyObject *)state);
+    fmi2Status st = call(in, "serialize_fmu_state", &b, "(O)", (PyObject *)state);
     if (st > fmi2Warning || !b) return st > fmi2Warning ? st : fmi2Error;
     int gil = p_GILEnsure();
     size_t n = (size_t)p_BytesSize(b);
     if (n > size) {
         p_DecRef(b);
         p_GILRelease(gil);
-        Inst *in = (Inst *)c;
         log_c(&in->cb, in->name, fmi2Error, "logStatusError",
               "fmi2SerializeFMUstate: buffer of %zu bytes, %zu needed", size, n);
         return fmi2Error;
@@ -628,23 +770,24 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte b
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size,
                                    fmi2FMUstate *state)
 {
-    Inst *in = (Inst *)c;
+    CHECK_C("fmi2DeSerializeFMUstate");
+    NOT_NULL("fmi2DeSerializeFMUstate", serializedState);
+    NOT_NULL("fmi2DeSerializeFMUstate", state);
     int gil = p_GILEnsure();
     PyObject *view = VIEW(serializedState, size, 1, PyBUF_READ);
     p_GILRelease(gil);
+    if (!view) return fmi2Error;
     PyObject *s = NULL;
     fmi2Status st = call(in, "deserialize_fmu_state", &s, "(N)", view);
-    if (st > fmi2Warning || !s) return st > fmi2Warning ? st : fmi2Error;
-    gil = p_GILEnsure();
-    if (*state) p_DecRef((PyObject *)*state);
-    p_GILRelease(gil);
-    *state = s;
-    return st;
+    if (st > fmi2Warning || !s) {
+        if (s) { gil = p_GILEnsure(); p_DecRef(s); p_GILRelease(gil); }
+        return st > fmi2Warning ? st : fmi2Error;
+    }
+    return adopt_state(in, s, state) == fmi2OK ? st : fmi2Error;
 }
 
-static fmi2Status unsupported(fmi2Component c, const char *what)
+static fmi2Status unsupported(Inst *in, const char *what)
 {
-    Inst *in = (Inst *)c;
     log_c(&in->cb, in->name, fmi2Error, "logStatusError", "%s is not supported by this FMU", what);
     return fmi2Error;
 }
@@ -654,28 +797,31 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
                                         size_t nKnown, const fmi2Real dvKnown[], fmi2Real dvUnknown[])
 {
     (void)vUnknown_ref; (void)nUnknown; (void)vKnown_ref; (void)nKnown; (void)dvKnown; (void)dvUnknown;
-    return unsupported(c, "fmi2GetDirectionalDerivative");
+    CHECK_C("fmi2GetDirectionalDerivative");
+    return unsupported(in, "fmi2GetDirectionalDerivative");
 }
 
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                        const fmi2Integer order[], const fmi2Real value[])
 {
     (void)vr; (void)nvr; (void)order; (void)value;
-    return unsupported(c, "fmi2SetRealInputDerivatives");
+    CHECK_C("fmi2SetRealInputDerivatives");
+    return unsupported(in, "fmi2SetRealInputDerivatives");
 }
 
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                         const fmi2Integer order[], fmi2Real value[])
 {
     (void)vr; (void)nvr; (void)order; (void)value;
-    return unsupported(c, "fmi2GetRealOutputDerivatives");
+    CHECK_C("fmi2GetRealOutputDerivatives");
+    return unsupported(in, "fmi2GetRealOutputDerivatives");
 }
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
                       fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint)
 {
     (void)noSetFMUStatePriorToCurrentPoint;
-    Inst *in = (Inst *)c;
+    CHECK_C("fmi2DoStep");
     int gil = p_GILEnsure();
     fmi2Status st = fmi2Error;
     PyObject *args = build("(dd)", currentCommunicationPoint, communicationStepSize);
@@ -690,40 +836,63 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
         p_DecRef(res);
     }
     p_GILRelease(gil);
-    in->last_time = st <= fmi2Warning ? currentCommunicationPoint + communicationStepSize
-                                      : currentCommunicationPoint;
     return st;
 }
 
-fmi2Status fmi2CancelStep(fmi2Component c) { return unsupported(c, "fmi2CancelStep"); }
+fmi2Status fmi2CancelStep(fmi2Component c) { CHECK_C("fmi2CancelStep"); return unsupported(in, "fmi2CancelStep"); }
+
+/* FMI 2.0 section 4.2.3: "fmi2Discard is returned also if the slave is not able to
+   return the required status information" */
+static fmi2Status no_status(Inst *in, const char *fn, int kind)
+{
+    if (in->logging_on)
+        log_c(&in->cb, in->name, fmi2Discard, "logStatusDiscard",
+              "%s: status kind %d is not available from this FMU", fn, kind);
+    return fmi2Discard;
+}
 
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value)
 {
-    (void)s; (void)value;
-    return unsupported(c, "fmi2GetStatus");
+    CHECK_C("fmi2GetStatus");
+    NOT_NULL("fmi2GetStatus", value);
+    return no_status(in, "fmi2GetStatus", (int)s);   /* doStep never returns fmi2Pending */
 }
 
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value)
 {
-    Inst *in = (Inst *)c;
-    if (s == fmi2LastSuccessfulTime) { *value = in->last_time; return fmi2OK; }
-    return unsupported(c, "fmi2GetRealStatus for this status kind");
+    CHECK_C("fmi2GetRealStatus");
+    NOT_NULL("fmi2GetRealStatus", value);
+    if (s != fmi2LastSuccessfulTime) return no_status(in, "fmi2GetRealStatus", (int)s);
+    PyObject *t = NULL;
+    fmi2Status st = call(in, "last_successful_time", &t, NULL);
+    if (!t) return st > fmi2Warning ? st : fmi2Error;
+    int gil = p_GILEnsure();
+    double v = p_AsDouble(t);
+    p_DecRef(t);
+    p_GILRelease(gil);
+    if (st <= fmi2Warning) *value = v;
+    return st;
 }
 
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value)
 {
-    (void)s; (void)value;
-    return unsupported(c, "fmi2GetIntegerStatus");
+    CHECK_C("fmi2GetIntegerStatus");
+    NOT_NULL("fmi2GetIntegerStatus", value);
+    return no_status(in, "fmi2GetIntegerStatus", (int)s);
 }
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value)
 {
-    (void)s; (void)value;
-    return unsupported(c, "fmi2GetBooleanStatus");
+    CHECK_C("fmi2GetBooleanStatus");
+    NOT_NULL("fmi2GetBooleanStatus", value);
+    if (s != fmi2Terminated) return no_status(in, "fmi2GetBooleanStatus", (int)s);
+    *value = fmi2False;            /* this FMU never asks the master to end the simulation */
+    return fmi2OK;
 }
 
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value)
 {
-    (void)s; (void)value;
-    return unsupported(c, "fmi2GetStringStatus");
+    CHECK_C("fmi2GetStringStatus");
+    NOT_NULL("fmi2GetStringStatus", value);
+    return no_status(in, "fmi2GetStringStatus", (int)s);   /* nothing is ever pending */
 }

@@ -86,6 +86,30 @@ class SampleClock:
     def set_state(self, s: dict) -> None:
         self.t0, self.next_k, self.warned = float(s["t0"]), int(s["next_k"]), bool(s["warned"])
 
+    def expected_next_k(self, time: float) -> int:
+        """``next_k`` after contiguous steps from ``t0`` up to ``time``."""
+        if time <= self.t0:
+            return 0
+        probe = SampleClock(self.Ts, self.right_closed)
+        probe.t0 = self.t0
+        return probe.instants(self.t0, time - self.t0)[1]
+
+    def checked(self, s, time: float | None) -> dict:
+        """``s`` if it is a valid clock state at FMU time ``time`` (None: not checked)."""
+        if not isinstance(s, dict) or set(s) != {"t0", "next_k", "warned"}:
+            raise ValueError(f"clock {s!r}: keys t0, next_k, warned expected")
+        t0, k, warned = s["t0"], s["next_k"], s["warned"]
+        if isinstance(t0, bool) or not isinstance(t0, (int, float)) or t0 != self.t0:
+            raise ValueError(f"clock.t0 = {t0!r}; the start time is {self.t0!r}")
+        if isinstance(k, bool) or not isinstance(k, int) or k < 0:
+            raise ValueError(f"clock.next_k = {k!r}; allowed: an integer >= 0")
+        if not isinstance(warned, bool):
+            raise ValueError(f"clock.warned = {warned!r}; allowed: true or false")
+        if time is not None and k != self.expected_next_k(time):
+            raise ValueError(f"clock.next_k = {k} does not match the time {time!r} (expected "
+                             f"{self.expected_next_k(time)})")
+        return s
+
 
 class Runtime:
     """Variable store and registration shared by all FMU adapters.
@@ -100,6 +124,8 @@ class Runtime:
     #: (fast Real inputs and outputs; see :meth:`attach`)
     FAST_INPUTS: tuple = ()
     FAST_OUTPUTS: tuple = ()
+    #: whether do_step advances the sample clock (so that clock and time must agree)
+    CLOCKED = True
 
     def setup(self, settings: dict) -> None:
         """Subclasses: read what the kind needs from the settings (before registration)."""
@@ -238,28 +264,63 @@ class Runtime:
         s["model"] = self.model_state() if self.initialized else None
         return s
 
-    def set_state(self, state: dict) -> None:
-        """Restore :meth:`get_state` (initialising first if this instance was not)."""
-        if state.get("model") is not None:
-            if not self.initialized:
-                self.exit_initialization_mode()
-            self.load_model_state(state["model"])
-        self.restore_base(state)
+    def set_state(self, state: dict, time: float | None = None) -> None:
+        """Restore :meth:`get_state` into this runtime, which must be new (only constructed,
+        and :meth:`setup_experiment` called with the state's start time).
+
+        Everything is checked: the variable groups and their lengths, numbers (finite
+        except inputs), the parameters (by initialising from them, so the model is
+        built from the parameter values the state reports), the model's state against
+        those parameters, and the clock against the FMU time ``time``.
+
+        Raises
+        ------
+        ValueError
+            Naming what is wrong.  The FMU layer applies states to a new twin of the
+            instance, so a refused state changes nothing.
+        """
+        if not isinstance(state, dict) or set(state) != {"v", "initialized", "clock", "model"}:
+            raise ValueError("runtime state: keys v, initialized, clock, model expected")
+        v, initialized = state["v"], state["initialized"]
+        if not isinstance(initialized, bool):
+            raise ValueError(f"initialized = {initialized!r}; allowed: true or false")
+        if not isinstance(v, dict) or set(v) != set(self.v):
+            raise ValueError(f"variables: groups {sorted(self.v)} expected")
+        inputs = {var.key for var in self.vars if var.causality == "input"}
+        values = {}
+        for k, a in v.items():
+            if not isinstance(a, list) or len(a) != len(self.v[k]):
+                raise ValueError(f"variables {k}: a list of {len(self.v[k])} numbers expected")
+            for i, x in enumerate(a):
+                if isinstance(x, bool) or not isinstance(x, (int, float)) or (k not in inputs and
+                                                                              not math.isfinite(x)):
+                    raise ValueError(f"variables {k}[{i + 1}] = {x!r}; allowed: a finite number")
+            values[k] = [float(x) for x in a]
+        for k, a in values.items():
+            self.v[k][:] = a
+        if not initialized:
+            if state["model"] is not None or state["clock"] is not None:
+                raise ValueError("a state before initialisation has no model and no clock")
+            return
+        if state["clock"] is None:
+            raise ValueError("an initialised state needs its clock")
+        before = len(self.slave.log_queue)
+        if int(self.exit_initialization_mode()) > int(Fmi2Status.warning):
+            msgs = [m.msg for m in list(self.slave.log_queue)[before:]]
+            raise ValueError(f"its parameters are refused: {'; '.join(msgs) or 'invalid'}")
+        self.load_model_state(state["model"])
+        self.clock.set_state(self.clock.checked(state["clock"], time if self.CLOCKED else None))
+        for k, a in values.items():      # initialising set some outputs: the state's values win
+            self.v[k][:] = a
+        self.check_outputs()
+
+    def check_outputs(self) -> None:
+        """Subclasses: raise ValueError if restored outputs contradict the model."""
 
     def base_state(self) -> dict:
         self.sync_inputs()
         return {"v": {k: list(a) for k, a in self.v.items()}, "initialized": self.initialized,
                 "clock": self.clock.get_state() if self.initialized else None}
-
-    def restore_base(self, state: dict) -> None:
-        for k, a in state["v"].items():
-            self.v[k][:] = [float(x) for x in a]
-        self.initialized = bool(state["initialized"])
-        if state["clock"] is not None:
-            self.clock.set_state(state["clock"])
-        if self.buf is not None:
-            for lst, i, vr in self._fin:
-                self.buf[vr] = lst[i]
 
     def setup_experiment(self, start_time: float) -> None:
         self.t0 = float(start_time)

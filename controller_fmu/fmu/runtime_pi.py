@@ -16,6 +16,8 @@ class PIRuntime(Runtime):
     controller's interface, for comparisons."""
 
     FAST_INPUTS, FAST_OUTPUTS = ("r", "y"), ("u",)
+    #: accepted range of |r| and |y| (the controller's default ``input_max``)
+    INPUT_MAX = 1e6
 
     def setup(self, settings):
         self.n = settings["n"]
@@ -46,6 +48,13 @@ class PIRuntime(Runtime):
     def do_step(self, t: float, h: float) -> bool:
         if self.not_ready():
             return False
+        for key in ("r", "y"):
+            bad = next((i for i, x in enumerate(self.v[key]) if not abs(x) <= self.INPUT_MAX), None)
+            if bad is not None:
+                self.log(f"doStep at t = {t!r}: input {key}[{bad + 1}] = {float(self.v[key][bad])!r} is out of "
+                         f"range; allowed: |{key}| <= {self.INPUT_MAX:g}; step discarded, state unchanged",
+                         Fmi2Status.discard)
+                return False
         count, next_k = self.clock.instants(t, h)
         self.warn_step(h)
         if count:
@@ -65,4 +74,7 @@ class PIRuntime(Runtime):
         return self.core.integral.tolist()
 
     def load_model_state(self, state) -> None:
-        self.core.integral = np.array(state, dtype=float)
+        integral = np.array(state, dtype=float) if isinstance(state, list) else None
+        if integral is None or integral.shape != (self.n,) or not np.isfinite(integral).all():
+            raise ValueError(f"PI state {state!r}: a list of {self.n} finite numbers expected")
+        self.core.integral = integral

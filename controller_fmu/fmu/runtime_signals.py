@@ -13,6 +13,7 @@ class PassThroughRuntime(Runtime):
     """Output ``j`` copies input ``source[j]`` at every step: the benchmark's floor."""
 
     FAST_INPUTS, FAST_OUTPUTS = ("in",), ("out",)
+    CLOCKED = False
 
     def setup(self, settings):
         self.source = settings["source"]

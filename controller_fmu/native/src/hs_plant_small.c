@@ -129,11 +129,19 @@ int hs_pi_step(void *mem, const double *r, const double *y, double *u, char *msg
             hs_repr_double(v, sizeof v, r[i]);
             put(msg, len, "r[%d] = %s is not finite; allowed: finite values", i + 1, v);
             return HS_BAD_INPUT;
+        } else if (fabs(r[i]) > HS_INPUT_MAX) {
+            hs_repr_double(v, sizeof v, r[i]);
+            put(msg, len, "r[%d] = %s is out of range; allowed: |r| <= 1e+06", i + 1, v);
+            return HS_BAD_INPUT;
         }
     for (i = 0; i < n; ++i)
         if (!isfinite(y[i])) {
             hs_repr_double(v, sizeof v, y[i]);
             put(msg, len, "y[%d] = %s is not finite; allowed: finite values", i + 1, v);
+            return HS_BAD_INPUT;
+        } else if (fabs(y[i]) > HS_INPUT_MAX) {
+            hs_repr_double(v, sizeof v, y[i]);
+            put(msg, len, "y[%d] = %s is out of range; allowed: |y| <= 1e+06", i + 1, v);
             return HS_BAD_INPUT;
         }
     kp = pi_row(mem, PI_KP); ki = pi_row(mem, PI_KI);

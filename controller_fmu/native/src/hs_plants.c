@@ -379,6 +379,11 @@ int hs_plant_step(void *mem, const double *u, double dt, char *msg, size_t len) 
             hs_repr_double(s1, sizeof s1, u[i]);
             put(msg, len, "u[%d] = %s is not finite; allowed: finite values", i + 1, s1);
             return HS_BAD_INPUT;
+        } else if (fabs(u[i]) > HS_INPUT_MAX) {
+            /* the bound and words of plants.base.Plant.input_max */
+            hs_repr_double(s1, sizeof s1, u[i]);
+            put(msg, len, "u[%d] = %s is out of range; allowed: |u| <= 1e+06", i + 1, s1);
+            return HS_BAD_INPUT;
         }
     switch (b->plant) {
     case P_PAPER: {

@@ -20,6 +20,9 @@
 #ifndef HS_PLANTS_H
 #define HS_PLANTS_H
 
+/* accepted range of plant (and PI) inputs, |u| <= HS_INPUT_MAX: plants.base.Plant.input_max */
+#define HS_INPUT_MAX 1e6
+
 #include <stddef.h>
 
 #ifdef __cplusplus
