@@ -22,9 +22,9 @@ from pathlib import Path
 from xml.etree import ElementTree
 
 import plants
-from controller_fmu.core import PRESETS, ControllerConfig
 from controller_fmu.assignments import export_overrides
 from controller_fmu.cache import cached, python_environment
+from controller_fmu.core import PRESETS, ControllerConfig
 from controller_fmu.fmu.build import build_fmu, settings_key
 from controller_fmu.interface import table_for
 from controller_fmu.native.build import source_files

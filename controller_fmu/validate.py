@@ -27,6 +27,7 @@ from pathlib import Path
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu as fmpy_validate
 
+from controller_fmu.fmu.build import probe_program
 from controller_fmu.interface import table_for
 
 __all__ = ["validate_fmu", "add_parser"]
@@ -43,7 +44,6 @@ def _same(a, b) -> bool:
 
 def clean_host_problems(path, md) -> list[str]:
     """Instantiate and step the FMU in a clean subprocess, as a plain C host does."""
-    from controller_fmu.fmu.build import probe_program
     cs = md.coSimulation
     probe = probe_program() if sys.platform.startswith("linux") else None
     if probe is None or cs is None:

@@ -28,9 +28,8 @@ from pathlib import Path
 import plants
 from controller_fmu.core import ControllerConfig, HyperstableController
 from controller_fmu.core.pi import DiscretePI
-from controller_fmu.export import controller_settings, pi_settings, plant_identifier, plant_settings
 from controller_fmu.export import BACKENDS as FMU_BACKENDS
-from controller_fmu.export import cached_fmu
+from controller_fmu.export import cached_fmu, controller_settings, pi_settings, plant_identifier, plant_settings
 
 from .files import atomic_write
 from .loop import CSVTable, ResultTable, run_loop

@@ -21,7 +21,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from .runner import VARIANTS
+from .runner import VARIANTS, run_scenario
 from .spec import names
 from .sweep_exec import dask_client, pending, run_sweep
 from .sweep_results import format_summary, plot_sweep, summarize, write_summary
@@ -148,7 +148,6 @@ def sweep_speedup(runs: int = 40, workers: int = 2, samples: int = 10000, scenar
         (starting the cluster alone, measured separately) and
         ``metrics_equal`` (every run's ratio equal in both).
     """
-    from .runner import run_scenario
     spec = make_sweep({"name": "speedup", "scenarios": [scenario], "controllers": ["default"],
                        "seeds": {"start": 0, "stop": runs}, "samples": samples}, "sweep_speedup")
     plan = spec.runs()

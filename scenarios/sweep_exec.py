@@ -26,6 +26,7 @@ import traceback
 from contextlib import contextmanager
 from dataclasses import dataclass
 
+from .runner import run_scenario
 from .sweep_results import RowStore, failed_row, row_from_metrics
 from .sweep_spec import RunSpec, SweepSpec
 
@@ -62,7 +63,6 @@ def execute_run(run: RunSpec) -> dict:
         The row: the run's key columns, ``status``, ``message``, ``wall_s``,
         ``worker`` and the metrics of ``metrics.json``, one column per channel.
     """
-    from .runner import run_scenario
     box: dict = {}
 
     def target() -> None:

@@ -33,6 +33,9 @@ import sys
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
+import plants
+from controller_fmu.core import ControllerConfig
+
 from .runner import VARIANTS
 from .spec import Scenario, ScenarioError, find
 
@@ -200,7 +203,6 @@ def _grid_values(path, label, values) -> list:
 
 
 def _controller_grid(path, grid, scenarios, controllers) -> dict:
-    from controller_fmu.core import ControllerConfig
     allowed = [f.name for f in fields(ControllerConfig) if f.name not in _NOT_GRID]
     out = {}
     for key, values in grid.items():
@@ -221,7 +223,6 @@ def _controller_grid(path, grid, scenarios, controllers) -> dict:
 
 
 def _plant_grid(path, grid, scenarios) -> dict:
-    import plants
     out = {}
     for key, values in grid.items():
         label = f"plant_grid.{key}"

@@ -24,8 +24,7 @@ import numpy as np
 from fmpy import read_model_description
 
 from controller_fmu.core import DIAGNOSTIC_NAMES
-from controller_fmu.export import controller_settings, plant_identifier, plant_settings
-from controller_fmu.export import cached_fmu
+from controller_fmu.export import cached_fmu, controller_settings, plant_identifier, plant_settings
 
 from .loop import ResultTable
 from .master import Connection

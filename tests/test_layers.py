@@ -102,6 +102,8 @@ def test_every_path_the_readme_docs_and_docstrings_cite_exists_in_the_repository
     for path, text in _texts():
         for m in _PATH.finditer(text):
             ref = m.group(1)
+            if ref.endswith(".fmu") and not ref.startswith("../"):
+                continue            # an FMU is what a command writes (git ignores them), not a file we ship
             if ref.startswith("../") or not (ROOT / ref).exists():
                 missing.append(f"{path.relative_to(ROOT)}: {ref}")
     assert not missing, "\n".join(missing)

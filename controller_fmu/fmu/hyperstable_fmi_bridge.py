@@ -31,7 +31,9 @@ parameters, clock, model, time) was accepted.
 """
 from __future__ import annotations
 
+import _imp
 import hashlib
+import importlib
 import json
 import math
 import os
@@ -106,8 +108,6 @@ def load_code(resources: str, module: str) -> dict:
     digest = code_digest(resources)
     if digest in _CODE:
         return _CODE[digest]
-    import _imp
-    import importlib
     tops = _top_names(resources)
 
     def ours(name):

@@ -31,7 +31,6 @@ import json
 import math
 from pathlib import Path
 
-
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 

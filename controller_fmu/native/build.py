@@ -37,6 +37,7 @@ import hashlib
 import importlib.util
 import json
 import os
+import platform as _pf
 import re
 import shutil
 import struct
@@ -143,7 +144,6 @@ def _zig() -> list[str] | None:
 
 def _compiler(platform: str) -> list[str] | None:
     """The command that compiles for ``platform`` here, None when there is none."""
-    import platform as _pf
     if platform == "linux64":
         if sys.platform.startswith("linux") and _pf.machine() in ("x86_64", "AMD64"):
             cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")

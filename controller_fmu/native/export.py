@@ -53,6 +53,11 @@ from pathlib import Path
 from xml.dom.minidom import parseString
 from xml.etree.ElementTree import Element, SubElement, tostring
 
+import plants
+from controller_fmu import interface
+from controller_fmu.core import ControllerConfig
+from controller_fmu.native.build import library_paths, source_files
+
 __all__ = ["KINDS", "DESCRIPTION_FILE", "build_native_fmu", "interface_of", "description_text",
            "model_description", "native_guid", "native_plants"]
 
@@ -86,14 +91,11 @@ def interface_of(kind: str, settings: dict) -> tuple[list, dict]:
         ``model`` (plant name or ``-``), ``n``, and ``table`` / ``source`` where the
         kind has them.
     """
-    from controller_fmu import interface
     Ts = _Ts(settings)
     if kind == "controller":
-        from controller_fmu.core import ControllerConfig
         config = ControllerConfig.from_dict(settings["config"])
         return interface.controller_interface(config, Ts), {"model": "-", "n": config.n}
     if kind == "plant":
-        import plants
         cls = plants.get(settings["plant"])
         params = cls(**settings.get("params", {})).params     # validates them
         return interface.plant_interface(cls, params, Ts), {"model": settings["plant"], "n": cls.n_u}
@@ -137,7 +139,6 @@ def native_plants(libraries: dict | None = None) -> dict | None:
     Read from the host's library (its plant registry, ``hs_plant_count``/``hs_plant_at``);
     None when no library for this host is there.
     """
-    from controller_fmu.native.build import library_paths
     libraries = library_paths() if libraries is None else libraries
     lib_path = libraries.get(_host_platform() or "")
     if lib_path is None:
@@ -158,7 +159,6 @@ def _check_native_plant(name: str, variables: list, libraries: dict) -> None:
     known = native_plants(libraries)
     if known is None:
         return
-    import plants
     cls = plants.get(name)
     if name not in known:
         raise ValueError(f"plant = {name!r} has no native implementation in this library (native plants: "
@@ -301,7 +301,6 @@ def build_native_fmu(kind: str, settings: dict, out, model_identifier: str) -> P
     controller_fmu.native.build.NativeBuildError
         When the native library is missing or stale and cannot be built here.
     """
-    from controller_fmu.native.build import library_paths, source_files
     if not isinstance(model_identifier, str) or not model_identifier.isidentifier() \
             or not model_identifier.isascii():
         raise ValueError(f"name = {model_identifier!r}: an FMU model identifier must be a valid C identifier "

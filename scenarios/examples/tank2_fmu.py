@@ -23,6 +23,8 @@ import tempfile
 import zipfile
 from pathlib import Path
 
+import fmpy
+
 __all__ = ["build_tank2", "SOURCE_DIR", "START"]
 
 SOURCE_DIR = Path(__file__).resolve().parent / "tank2"
@@ -44,7 +46,6 @@ def build_tank2(out, cc: str | None = None) -> Path:
     -------
     Path
     """
-    import fmpy
     out = Path(out)
     if out.suffix != ".fmu":
         raise ValueError(f"out = {str(out)!r}: the FMU file name must end in .fmu")
