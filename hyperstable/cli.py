@@ -16,11 +16,11 @@ import zipfile
 from pathlib import Path
 
 from controller_fmu import __version__, export, interface, validate
-from scenarios import bench, cli, cli_loop, sweep, user_plant
+from scenarios import bench, cli, cli_loop, sweep, user_plant, zoo
 from scenarios.spec import find
 from scenarios.ssp import export_ssp
 
-COMMAND_MODULES = (validate, interface, cli, cli_loop, sweep, bench)
+COMMAND_MODULES = (validate, interface, cli, cli_loop, sweep, zoo, bench)
 
 
 class Parser(argparse.ArgumentParser):

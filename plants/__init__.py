@@ -1,25 +1,60 @@
 """Plant models, each a plain model with its equations in its docstring.
 
 ``names()`` lists the registered plants and ``create(name, **params)`` builds one.
+The registry holds the five plants of the scenarios (:data:`CORE`) and the zoo of
+issue 14 (:data:`ZOO`): plants beyond the paper's, chosen to break the
+controller (higher-order dynamics, input coupling, static nonlinearities,
+instability, time variation, noise, physical units, unreachable set-points).
 """
 from __future__ import annotations
 
 from .base import Plant, PlantError, check_params
 from .coupled3 import Coupled3Plant
+from .drifting_gain import DriftingGainPlant
+from .heater import HeaterPlant
+from .input_coupled import InputCoupledPlant
+from .lead_zero import LeadZeroPlant
 from .narendra import NarendraPlant
+from .noisy import NoisyPlant
+from .nonmonotone import NonMonotonePlant
 from .paper import PaperPlant
 from .quadruple_tank import QuadrupleTank
+from .real_poles import RealPolesPlant
+from .resonant import ResonantPlant
 from .switching import SwitchingPlant
+from .tanh_actuator import TanhActuatorPlant
+from .unstable1 import Unstable1Plant
+from .unstable2 import Unstable2Plant
+from .weak_actuator import WeakActuatorPlant
 
-__all__ = ["Plant", "PlantError", "check_params", "names", "create", "get", "REGISTRY"]
+__all__ = ["Plant", "PlantError", "check_params", "names", "create", "get", "REGISTRY", "CORE", "ZOO"]
 
-REGISTRY: dict[str, type] = {
+#: The plants of the shipped scenarios (the native plant library implements these).
+CORE: dict[str, type] = {
     "paper": PaperPlant,
     "narendra": NarendraPlant,
     "quadruple_tank": QuadrupleTank,
     "switching": SwitchingPlant,
     "coupled3": Coupled3Plant,
 }
+
+#: The plant zoo of issue 14 (``hyperstable zoo``).
+ZOO: dict[str, type] = {
+    "resonant": ResonantPlant,
+    "real_poles": RealPolesPlant,
+    "lead_zero": LeadZeroPlant,
+    "input_coupled": InputCoupledPlant,
+    "tanh_actuator": TanhActuatorPlant,
+    "nonmonotone": NonMonotonePlant,
+    "unstable1": Unstable1Plant,
+    "unstable2": Unstable2Plant,
+    "drifting_gain": DriftingGainPlant,
+    "noisy": NoisyPlant,
+    "heater": HeaterPlant,
+    "weak_actuator": WeakActuatorPlant,
+}
+
+REGISTRY: dict[str, type] = {**CORE, **ZOO}
 
 
 def names() -> list[str]:

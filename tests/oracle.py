@@ -18,14 +18,14 @@ from __future__ import annotations
 import numpy as np
 
 from controller_fmu.core.config import ControllerConfig
-from controller_fmu.core.gains import adapt_gains, control_law, spr_gain
+from controller_fmu.core.gains import adapt_gains, backoff_update, control_law, guarded_gain, limit_step, predict_reference, spr_gain
 from controller_fmu.core.network import forward, init_params, output_range, train
 from controller_fmu.core.rls import bound_covariance, project, rls_correct
 from controller_fmu.core.state import checked_state, checked_values
 
 __all__ = ["ReferenceController"]
 
-STATE_VERSION = 1
+STATE_VERSION = 2
 
 # arrays of the state, with their shapes as functions of the config
 _STATE_ARRAYS = {
@@ -47,6 +47,11 @@ _STATE_ARRAYS = {
     "spr_ok": lambda c: (c.n,),
     "u": lambda c: (c.n,),
     "phi_hist": lambda c: (c.input_delay, 4, c.n),
+    "g": lambda c: (c.n,),
+    "side": lambda c: (c.n,),
+    "left": lambda c: (c.n,),
+    "r_raw": lambda c: (2, c.n),
+    "r_fit": lambda c: (2, c.n),
 }
 
 
@@ -92,6 +97,8 @@ class ReferenceController:
             "spr_ok": np.zeros(n),
             "u": np.zeros(n),
             "phi_hist": np.zeros((c.input_delay, 4, n)),
+            "g": np.ones(n), "side": np.zeros(n), "left": np.zeros(n),
+            "r_raw": np.zeros((2, n)), "r_fit": np.zeros((2, n)),
         }
         kp, ok = spr_gain(self._s["theta"][:, 0], self._s["theta"][:, 1], c.delta, c.kp_min, c.kp_max, c.pole_max)
         self._s["kp"], self._s["spr_ok"] = kp, ok.astype(float)
@@ -147,7 +154,14 @@ class ReferenceController:
             # plant taken as at rest before the first sample (so are the earlier network inputs)
             s["y_hist"][:] = y
             s["r_hist"][:] = r
+            s["r_raw"][:] = r
             s["I_hist"][:] = np.concatenate([y, s["y_hist"][:c.y_lags - 1].ravel(), s["u_hist"][:c.u_lags].ravel()])
+        r_in = r
+        if c.ref_predict:
+            # the set-point the control aims at: r extrapolated by d samples (D19)
+            r, num, den = predict_reference(r_in, s["r_raw"][0], s["r_raw"][1], s["r_fit"][0], s["r_fit"][1],
+                                            c.ref_forgetting, d)
+            s["r_fit"], s["r_raw"] = np.stack([num, den]), np.stack([r_in, s["r_raw"][0]])
         y1, u1, u2, ud = s["y_hist"][0], s["u_hist"][0], s["u_hist"][1], s["u_hist"][d - 1]
         theta, P, K = s["theta"], s["P"], s["K"]
         W = (s["W1"], s["b1"], s["W2"], s["b2"])
@@ -177,7 +191,7 @@ class ReferenceController:
 
         # 5. tracking error (eq. 7), and with d > 1 the error the control can still act on:
         #    y(t+d-1) predicted by the model with the inputs already applied
-        e = r - y
+        e, e_aim = r_in - y, r - y
         a_hat, b_hat = theta[:, 0], theta[:, 1]
         y_pred = y
         for j in range(1, d):
@@ -185,26 +199,34 @@ class ReferenceController:
         e_c = r - y_pred
         # 6. proportional gain from the SPR condition (eqs. 16-17)
         kp, spr_ok = spr_gain(a_hat, b_hat, c.delta, c.kp_min, c.kp_max, c.pole_max)
+        if c.backoff < 1.0:
+            # scaled by the limit-cycle guard (D17)
+            kp = guarded_gain(kp, a_hat, b_hat, s["g"], c.kp_min, c.kp_max)
+            spr_ok = 1.0 + b_hat * kp > np.abs(a_hat)
         # 7. adaptive gains (eqs. 18-22), l = sign(b_hat)
         phi = np.stack([r, s["r_hist"][0], u1 - u2, f0_next])
         if c.causal_adaptation:
             # phi(t-d) with eps(t) = r(t-d) - y(t) (none at t = 0)
             phi_a, e_a = s["phi_hist"][d - 1], (s["r_hist"][d - 1] - y) if self.t > 0 else np.zeros(c.n)
         else:
-            phi_a, e_a = phi, e
+            phi_a, e_a = phi, e_aim
         K_new = adapt_gains(K, phi_a, e_a, np.sign(b_hat), self._lam, c.leakage,
                             c.dead_zone, c.k_max, c.normalize, c.sign_projection,
                             (c.k3_min, c.k3_max), b_hat, c.k_scale) if self.adapt else K
         # 8. control law (eqs. 8-10), limited to [u_min, u_max]
-        u = control_law(kp, e_c, K_new, phi)
         if c.anti_windup and self.adapt:
-            limited = (u > self._u_max) | (u < self._u_min)
-            if limited.any():
-                # conditional integration: undo this sample's adaptive step where
-                # limited, but keep the leakage (so a limit cycle cannot freeze the gains)
-                K_new = np.where(limited, (1.0 - c.leakage) * K, K_new)
-                u = control_law(kp, e_c, K_new, phi)
-        u = np.clip(u, self._u_min, self._u_max)
+            # anti-windup (D13, D18): the adaptive step undone beyond the limits (the leakage
+            # kept, so a limit cycle cannot freeze the gains), or the part reaching the limit kept
+            K_old = (1.0 - c.leakage) * K
+            K_new, u, sat = limit_step(kp, e_c, K_old, K_new, phi, self._u_min, self._u_max, c.windup_partial)
+        else:
+            u_free = control_law(kp, e_c, K_new, phi)
+            u = np.clip(u_free, self._u_min, self._u_max)
+            sat = np.sign(u_free - u)
+        if c.backoff < 1.0 and self.adapt:
+            # the limit-cycle guard (D17): back off kp at each reversal of the saturation
+            s["g"], s["side"], s["left"] = backoff_update(s["g"], s["side"], s["left"], sat, c.backoff,
+                                                          c.backoff_window, c.backoff_recovery)
 
         # advance the histories
         s["y_hist"] = np.concatenate([y[None], s["y_hist"][:-1]])

@@ -226,6 +226,10 @@ CONFIGS = [
     dict(n=6),
     dict(input_delay=2, loop=False),
     dict(input_delay=3, causal_adaptation=False, u_lags=1, loop=False),
+    # tight limits: the anti-windup's partial step (D18) and the limit-cycle guard (D17) at work
+    dict(u_min=-0.6, u_max=0.7, backoff=0.6, backoff_window=6, backoff_recovery=0.05),
+    dict(u_min=-0.6, u_max=0.7, windup_partial=False, anti_windup=True, leakage=0.01),
+    dict(u_min=-0.6, u_max=0.7, anti_windup=False, backoff=0.8, loop=False),
 ]
 
 
@@ -305,3 +309,73 @@ def test_input_delay_two_controls_the_jacobi_loop():
     worst_good = floor_ratio(good.channels("r"), good.channels("y"), (2500, 5000)).max()
     # with two samples of delay the floor itself is about sqrt(2) = 1.41 of the one-step floor
     assert worst_good < 1.6 and worst_bad > 10.0, (worst_good, worst_bad)
+
+
+# ------------------------------------------------- the kernels of D17-D19 against their pure functions
+def test_limit_step_kernel_equals_the_pure_anti_windup():
+    from controller_fmu.core import _kernels as K
+    from controller_fmu.core.gains import limit_step
+    rng = np.random.default_rng(11)
+    seen = set()
+    for _ in range(300):
+        kp, e = rng.normal(size=2)
+        k, new, p = rng.normal(size=4), rng.normal(size=4) * 2, rng.normal(size=4) * 2
+        for partial in (True, False):
+            gains, u, uc, sat = K.limit_step(kp, e, tuple(k), tuple(new), tuple(p), -1.0, 1.5, partial)
+            Kw, uw, satw = limit_step(np.array([kp]), np.array([e]), k[:, None], new[:, None], p[:, None],
+                                      np.array([-1.0]), np.array([1.5]), partial)
+            np.testing.assert_allclose(gains, Kw[:, 0], rtol=1e-12, atol=1e-13)
+            assert uc == pytest.approx(uw[0], rel=1e-12, abs=1e-13) and sat == satw[0]
+            assert -1.0 <= uc <= 1.5
+            seen.add((partial, sat != 0, abs(uc - 1.5) < 1e-12 or abs(uc + 1.0) < 1e-12))
+    assert (True, True, True) in seen and (False, True, False) in seen   # both branches exercised
+
+
+def test_guard_kernels_equal_the_pure_functions():
+    from controller_fmu.core import _kernels as K
+    from controller_fmu.core.gains import backoff_update, guarded_gain
+    rng = np.random.default_rng(12)
+    bo = K.Backoff(0.5, 3.0, 0.01)
+    g, side, left = 1.0, 0.0, 0.0
+    ga, sa, la = np.ones(1), np.zeros(1), np.zeros(1)
+    for sat in [1, 1, 0, -1, 0, 0, 0, 0, 1, -1, 0, 1]:
+        g, side, left = K.backoff_update(g, side, left, sat, bo)
+        ga, sa, la = backoff_update(ga, sa, la, np.array([float(sat)]), 0.5, 3, 0.01)
+        assert (g, side, left) == pytest.approx((ga[0], sa[0], la[0]), rel=1e-15)
+    # by hand: reversals at samples 4, 10 and 12 halve g; the saturation at 9 comes after the
+    # window expired at 7 (no reversal); each sample without saturation recovers 1 % of 1 - g
+    want = 0.5
+    for _ in range(4):
+        want += 0.01 * (1 - want)
+    want *= 0.5
+    want += 0.01 * (1 - want)
+    assert g == pytest.approx(0.5 * want, rel=1e-14) and side == 1.0 and left == 3.0
+    for _ in range(200):
+        a, b, kp, gg = rng.uniform(-2, 2), rng.choice([-1, 1]) * rng.uniform(0.05, 2), rng.normal() * 3, rng.uniform()
+        lo, hi = (0.0, 10.0) if b > 0 else (-10.0, 0.0)
+        want = guarded_gain(np.array([kp]), np.array([a]), np.array([b]), np.array([gg]), 0.0, 10.0)[0]
+        assert K.guarded_gain(kp, a, b, gg, lo, hi) == pytest.approx(want, rel=1e-13, abs=1e-14)
+    # an unstable model keeps a stabilising gain however far the guard backs off
+    kp = K.guarded_gain(2.0, 1.3, 0.5, 0.0, 0.0, 10.0)
+    assert abs(1.3 - 0.5 * kp) <= 1.0 + 1e-12
+
+
+def test_reference_prediction_kernel_equals_the_pure_function_and_ignores_steps():
+    from controller_fmu.core import _kernels as K
+    from controller_fmu.core.gains import predict_reference
+    r = np.concatenate([np.sin(np.arange(60) * 0.1), np.repeat([1.0, 0.2, 0.7], 20)])
+    num = den = 0.0
+    na, da = np.zeros(1), np.zeros(1)
+    for t in range(2, len(r)):
+        rh, num, den = K.predict_reference(r[t], r[t - 1], r[t - 2], num, den, 0.98, 1)
+        rw, na, da = predict_reference(r[t:t + 1], r[t - 1:t], r[t - 2:t - 1], na, da, 0.98, 1)
+        assert (rh, num, den) == pytest.approx((rw[0], na[0], da[0]), rel=1e-13, abs=1e-15)
+        if t == 59:   # on the sine: close to the linear extrapolation
+            assert abs(rh - (2 * r[t] - r[t - 1])) < 0.01
+    s = 0.0
+    num = den = 0.0
+    for t in range(2, 60):    # a square wave alone: c = 0, r_hat = r
+        q = np.repeat([1.0, 0.0], 10)[t % 20], np.repeat([1.0, 0.0], 10)[(t - 1) % 20], np.repeat([1.0, 0.0], 10)[(t - 2) % 20]
+        rh, num, den = K.predict_reference(*q, num, den, 0.98, 1)
+        s = max(s, abs(rh - q[0]))
+    assert s == 0.0

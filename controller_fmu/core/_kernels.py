@@ -6,7 +6,10 @@ these dozen multiplications): :func:`rls_update` (:func:`.rls.rls_correct` and
 :func:`.rls.bound_covariance`), :func:`project` (:func:`.rls.project`),
 :func:`spr_gain` (:func:`.gains.spr_gain`), :func:`adapt_gains`
 (:func:`.gains.adapt_gains`) and :func:`control_law` (:func:`.gains.control_law`
-with the output limits and anti-windup).  ``tests/test_kernels.py`` checks each
+with the output limits), :func:`limit_step` (:func:`.gains.limit_step`, the
+anti-windup) and :func:`backoff_update` (:func:`.gains.backoff_update`, the
+limit-cycle guard) and :func:`predict_reference` (:func:`.gains.predict_reference`).
+``tests/test_kernels.py`` checks each
 against its pure function.  The network steps (training and prediction) are in
 :mod:`.halfnet`.  Equation numbers are the paper's; see ``docs/algorithm.md``.
 """
@@ -14,8 +17,9 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-__all__ = ["RLSSettings", "SPRSettings", "GainLaw", "GainChannel", "rls_update", "project", "spr_gain",
-           "adapt_gains", "control_law"]
+__all__ = ["RLSSettings", "SPRSettings", "GainLaw", "GainChannel", "Backoff", "rls_update", "project",
+           "spr_gain", "adapt_gains", "control_law", "limit_step", "guarded_gain", "backoff_update",
+           "predict_reference"]
 
 
 class RLSSettings(NamedTuple):
@@ -193,3 +197,112 @@ def control_law(kp: float, e: float, k: tuple, p: tuple, u_lo: float, u_hi: floa
     """
     u = kp * e + (k[0] * p[0] + k[1] * p[1] + k[2] * p[2] + k[3] * p[3])
     return u, min(max(u, u_lo), u_hi)
+
+
+def limit_step(kp: float, e: float, k: tuple, new: tuple, p: tuple, u_lo: float, u_hi: float,
+               partial: bool) -> tuple:
+    """Step 8 with anti-windup (D13, D18) for one channel.
+
+    ``new`` are the gains after the adaptive step, ``k`` those before it (after the
+    leakage).  If ``u`` with ``new`` lies within the limits it is applied.  If not,
+    the step is undone (D13, conditional integration), unless ``partial`` and ``u``
+    with ``k`` lies within the limits: then the fraction
+    ``s = (u_lim - u_k) / (u_new - u_k)`` of the step is kept (D18), which takes
+    ``u`` exactly to the limit it crossed.
+
+    Returns
+    -------
+    gains : tuple
+        The gains kept.
+    u, uc : float
+        The unlimited and the limited control with them.
+    sat : int
+        ``+1`` (``-1``) if ``u`` with ``new`` lay above (below) the limits, else 0:
+        the input of :func:`backoff_update`.
+    """
+    u, uc = control_law(kp, e, new, p, u_lo, u_hi)
+    if uc == u:
+        return new, u, uc, 0
+    sat = 1 if u > uc else -1
+    u0, uc0 = control_law(kp, e, k, p, u_lo, u_hi)
+    if partial and u0 == uc0:
+        # keep the part of the step that takes u to the limit
+        s = (uc - u0) / (u - u0)
+        k = (k[0] + s * (new[0] - k[0]), k[1] + s * (new[1] - k[1]),
+             k[2] + s * (new[2] - k[2]), k[3] + s * (new[3] - k[3]))
+        u0, uc0 = control_law(kp, e, k, p, u_lo, u_hi)
+    return k, u0, uc0, sat
+
+
+class Backoff(NamedTuple):
+    """Settings of the limit-cycle guard (D17): the factor applied to the gain scale at
+    each reversal, the window (samples) in which a saturation on the other side
+    counts as one, and the recovery rate per sample."""
+
+    factor: float
+    window: float
+    recovery: float
+
+
+def guarded_gain(kp: float, a: float, b: float, g: float, kp_lo: float, kp_hi: float) -> float:
+    """Step 6's gain under the guard (D17): ``kp_s + g (kp - kp_s)``, bounded.
+
+    ``kp_s = sign(a_hat) max(0, |a_hat| - 1) / b_hat`` is the gain of least magnitude
+    that keeps the model's closed-loop pole ``a_hat - b_hat kp`` within the unit circle
+    (0 for a stable model), so backing off never leaves the model unstable.
+    """
+    ks = 0.0
+    if a > 1.0:
+        ks = (a - 1.0) / b
+    elif a < -1.0:
+        ks = (a + 1.0) / b
+    return min(max(ks + g * (kp - ks), kp_lo), kp_hi)
+
+
+def backoff_update(g: float, side: float, left: float, sat: int, bo: Backoff) -> tuple:
+    """The limit-cycle guard (D17) for one channel, at the end of step 8.
+
+    ``g`` scales ``kp`` (step 6, :func:`guarded_gain`); ``side`` is the side of the last
+    saturation (+1, -1, or 0 when none within the window), ``left`` the samples left
+    of the window.  A saturation on the side opposite to the last one (a reversal:
+    the signature of a limit cycle at the output limits) multiplies ``g`` by
+    ``factor``; each sample without saturation moves ``g`` towards 1 by
+    ``recovery (1 - g)`` and shortens the window.
+
+    Returns
+    -------
+    g, side, left : float
+    """
+    if sat:
+        if sat == -side:
+            g *= bo.factor
+        return g, float(sat), bo.window
+    g += bo.recovery * (1.0 - g)
+    if left > 0.0:
+        left -= 1.0
+        if left <= 0.0:
+            side = 0.0
+    return g, side, left
+
+
+def predict_reference(r: float, r1: float, r2: float, num: float, den: float, lam: float, d: int) -> tuple:
+    """Step 5's reference prediction (D19) for one channel.
+
+    The reference's increments ``dr(t) = r(t) - r(t-1)`` are fitted by
+    ``dr(t) = c dr(t-1)`` with exponential forgetting ``lam`` (a scalar recursive least
+    squares: ``num = lam num + dr(t) dr(t-1)``, ``den = lam den + dr(t-1)^2``,
+    ``c = num / den`` clipped to ``[0, 1]``; ``c = 0`` while ``den = 0``), and the set-point
+    the control aims at is ``r_hat = r(t) + d c dr(t)``.  Steps give ``c = 0``
+    (``dr(t) dr(t-1) = 0``: no change to a step response); a smooth reference
+    (sine, ramp) gives ``c`` near 1, a linear extrapolation over the ``d`` samples
+    before ``u(t)`` shows in ``y``.
+
+    Returns
+    -------
+    r_hat, num, den : float
+    """
+    dr, dr1 = r - r1, r1 - r2
+    num = lam * num + dr * dr1
+    den = lam * den + dr1 * dr1
+    c = min(max(num / den, 0.0), 1.0) if den > 0.0 else 0.0
+    return r + d * c * dr, num, den

@@ -18,7 +18,7 @@ presets make the choice of safeguards visible:
     *normalised* adaptive law (steps divided by ``1 + |phi|^2``, so that large
     signals cannot drive the gains away: without it the Narendra benchmark
     falls into a limit cycle at the output limits, and the quadruple tank
-    sits at three times the floor), ``lam4`` five hundred times the paper's (so
+    sits at three times the floor), ``lam4`` 1500 times the paper's (so
     that ``k4`` reaches ``-1/b`` and the network's estimate is used); projection
     of ``k1``/``k4`` onto their known signs and of ``k3`` into the range where the
     control law's own recursion in ``u`` is stable; 16 hidden units learning at
@@ -140,7 +140,34 @@ class ControllerConfig:
     u_min, u_max : tuple of float
         Output limits per channel.
     anti_windup : bool
-        Freeze the gains of a channel whose output would be limited.
+        Freeze the gains of a channel whose output would be limited (D13).
+    windup_partial : bool
+        With ``anti_windup``: keep the part of the adaptive step that takes ``u`` to
+        the limit instead of undoing all of it (D18).  Prevents ``u`` staying at 0
+        for ever on a set-point out of reach from the start (the first step from
+        zero would already be limited, so every step was undone).
+    backoff : float
+        Limit-cycle guard (D17): factor applied to the scale ``g`` of ``kp`` each time
+        the output saturates on the side opposite to the last saturation within
+        ``backoff_window`` samples (1: off).  Prevents the lock of estimator and
+        gain into a limit cycle at the output limits on plants the first-order
+        model does not describe (on a lightly damped second-order plant the
+        dead-beat ``kp = |a_hat| / b_hat`` is destabilising whatever ``b_hat``).
+    backoff_window : int
+        Samples after a saturation within which one on the other side counts as a
+        reversal.
+    backoff_recovery : float
+        Per sample without saturation ``g += backoff_recovery (1 - g)``.  The guard
+        moves ``kp`` towards the least gain that keeps the model's pole inside the
+        unit circle (``sign(a_hat) max(0, |a_hat| - 1) / b_hat``), never beyond.
+    ref_predict : bool
+        Aim the control at the reference extrapolated by ``d`` samples with an
+        adaptive factor (D19): ``r_hat = r + d c (r - r(t-1))``, ``c`` in ``[0, 1]``
+        fitted to the reference's own increments (0 for steps).  Without it the
+        error on a sine is the one-step floor ``r(t) - r(t-1)`` at best, 2 to 4 times
+        a tuned PI's.
+    ref_forgetting : float
+        Forgetting factor of the fit of ``c``.
     input_max : float
         Accepted range ``|r|, |y| <= input_max``.
     seed : int
@@ -185,7 +212,7 @@ class ControllerConfig:
     lam1: tuple = field(default=0.415, metadata=_meta("adaptation rate of k1", "", 0, 1e3))
     lam2: tuple = field(default=0.0055, metadata=_meta("adaptation rate of k2", "", 0, 1e3))
     lam3: tuple = field(default=0.005, metadata=_meta("adaptation rate of k3", "", 0, 1e3))
-    lam4: tuple = field(default=0.333, metadata=_meta("adaptation rate of k4", "", 0, 1e3))
+    lam4: tuple = field(default=1.0, metadata=_meta("adaptation rate of k4", "", 0, 1e3))
     leakage: float = field(default=0.0, metadata=_meta("sigma-modification leakage of the gains", "", 0, 1, high_open=True))
     dead_zone: float = field(default=0.0, metadata=_meta("adaptation dead zone on |e|", "", 0, 1e6))
     normalize: bool = field(default=True, metadata=_meta("normalise the adaptive steps by 1 + |phi|^2"))
@@ -200,6 +227,13 @@ class ControllerConfig:
     anti_windup: bool = field(default=True, metadata=_meta("freeze the gains while the output is limited"))
     input_max: float = field(default=1e6, metadata=_meta("accepted range of |r| and |y|", "", 0, 1e12, low_open=True))
     seed: int = field(default=0, metadata=_meta("seed of the initial network weights", "", 0, 2**63 - 1))
+    # issue 14's safeguards (D17-D19), last: the FMU value references of the others stay
+    windup_partial: bool = field(default=True, metadata=_meta("anti-windup keeps the part of the step that reaches the limit"))
+    backoff: float = field(default=0.5, metadata=_meta("limit-cycle guard: factor on the kp scale at each reversal of the saturation (1: off)", "", 0, 1, low_open=True))
+    backoff_window: int = field(default=40, metadata=_meta("samples within which saturations on both sides count as a reversal", "", 1, 100000))
+    backoff_recovery: float = field(default=0.0002, metadata=_meta("per-sample recovery of the kp scale towards 1", "", 0, 1, high_open=True))
+    ref_predict: bool = field(default=True, metadata=_meta("aim at the reference extrapolated by d samples (adaptive factor)"))
+    ref_forgetting: float = field(default=0.98, metadata=_meta("forgetting factor of the reference prediction", "", 0.5, 1.0))
 
     # ------------------------------------------------------------------ presets
     @classmethod
@@ -220,7 +254,7 @@ class ControllerConfig:
             f_max=1.0, forgetting=0.97, delta=1.0, kp_min=-1e6, kp_max=1e6,
             leakage=0.0, dead_zone=0.0, k_max=1e6, anti_windup=False, normalize=False,
             sign_projection=False, k3_min=-1e6, k3_max=1e6, pole_max=math.inf, k_scale=math.inf,
-            causal_adaptation=False,
+            causal_adaptation=False, windup_partial=False, backoff=1.0, ref_predict=False,
         ))
         values.update(overrides)
         return cls(n=n, **values)

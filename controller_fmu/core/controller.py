@@ -35,16 +35,30 @@ import math
 
 import numpy as np
 
+from ._kernels import (
+    Backoff,
+    GainChannel,
+    GainLaw,
+    RLSSettings,
+    SPRSettings,
+    adapt_gains,
+    backoff_update,
+    control_law,
+    guarded_gain,
+    limit_step,
+    predict_reference,
+    project,
+    rls_update,
+    spr_gain,
+)
 from .config import ControllerConfig
 from .halfnet import HalfWeightNetwork
-from ._kernels import GainChannel, GainLaw, RLSSettings, SPRSettings, adapt_gains, control_law, project, \
-    rls_update, spr_gain
 from .network import init_params, output_range
 from .state import checked_state, checked_values, in_range
 
 __all__ = ["HyperstableController", "STATE_VERSION", "DIAGNOSTICS", "DIAGNOSTIC_NAMES"]
 
-STATE_VERSION = 2
+STATE_VERSION = 3
 
 #: The diagnostics of a sample (what :meth:`HyperstableController.value` and
 #: :meth:`~HyperstableController.diagnostics` give): name, FMI type, description.
@@ -65,7 +79,10 @@ DIAGNOSTIC_NAMES = tuple(name for name, _, _ in DIAGNOSTICS)
 
 
 #: per-channel values (lists of n floats)
-_LIST_KEYS = ("a", "b", "p11", "p12", "p22", "nu_f", "k1", "k2", "k3", "k4", "y1", "e", "kp", "u")
+#: g, side, left: the limit-cycle guard (D17)
+_LIST_KEYS = ("a", "b", "p11", "p12", "p22", "nu_f", "k1", "k2", "k3", "k4", "y1", "e", "kp", "u",
+              "g", "side", "left", "rx1", "rx2", "rnum", "rden")
+#: rx1, rx2 = r(t-1), r(t-2) as given, rnum, rden: the reference prediction (D19)
 #: histories (lists of rows of n floats), rows as functions of the config:
 #: uh[j] = u(t-1-j), rh[j] = r(t-1-j), fh[j] = f0hat(t+j), qh[4j + m] = phi_m(t-1-j)
 _ROW_KEYS = {"uh": lambda c: max(2, c.input_delay), "rh": lambda c: c.input_delay,
@@ -126,6 +143,8 @@ class HyperstableController(HalfWeightNetwork):
             lam = (c.lam1[i], c.lam2[i], c.lam3[i], c.lam4[i])
             self._chan.append(GainChannel(float(c.sign_b[i]), lam, tuple(lo), tuple(hi)))
         self._u_lo, self._u_hi = list(c.u_min), list(c.u_max)
+        # step 8: the limit-cycle guard (D17), off for backoff = 1
+        self._bo = Backoff(c.backoff, float(c.backoff_window), c.backoff_recovery) if c.backoff < 1.0 else None
         self._f_lo, self._f_hi = output_range(c.output, c.f_max)
         self._learn = c.train_passes > 0 and (c.eta > 0 or c.rho > 0)
         self._cb = math.sqrt(c.rho / c.eta) if c.eta > 0 else 0.0
@@ -156,6 +175,7 @@ class HyperstableController(HalfWeightNetwork):
             v[k] = [list(zeros) for _ in range(rows(c))]
         v["a"], v["b"] = list(c.a0), list(c.b0)
         v["p11"], v["p22"] = [c.p0] * n, [c.p0] * n
+        v["g"] = [1.0] * n
         v["kp"] = [spr_gain(a, b, self._spr, lo, hi)
                    for a, b, lo, hi in zip(v["a"], v["b"], self._kp_lo, self._kp_hi)]
         self._v = v
@@ -273,7 +293,16 @@ class HyperstableController(HalfWeightNetwork):
             # plant taken as at rest before the first sample (so are the earlier network inputs)
             H[:yl] = y
             v["y1"], v["rh"] = list(y), [list(r) for _ in range(d)]
+            v["rx1"], v["rx2"] = list(r), list(r)
             self._Ih[:] = self._Ia
+        r_in = r
+        if c.ref_predict:
+            # 5 (first part). the set-point the control aims at: r extrapolated by d samples (D19)
+            rx1, rx2, rnum, rden, lam_r = v["rx1"], v["rx2"], v["rnum"], v["rden"], c.ref_forgetting
+            r = [0.0] * n
+            for i in range(n):
+                r[i], rnum[i], rden[i] = predict_reference(r_in[i], rx1[i], rx2[i], rnum[i], rden[i], lam_r, d)
+            v["rx2"], v["rx1"] = rx1, list(r_in)
         adapt = self.adapt
         a_l, b_l = v["a"], v["b"]
         uh, rh, fh, qh = v["uh"], v["rh"], v["fh"], v["qh"]
@@ -313,7 +342,8 @@ class HyperstableController(HalfWeightNetwork):
         f0 = self._forward()
 
         # 5.-8. per channel: error, SPR gain, adaptive gains, limited control law
-        spr, law, chan, aw = self._spr, self._law, self._chan, c.anti_windup
+        spr, law, chan, aw, bo, part = self._spr, self._law, self._chan, c.anti_windup, self._bo, c.windup_partial
+        g_l, side_l, left_l = v["g"], v["side"], v["left"]
         kp_lo, kp_hi, u_lo, u_hi = self._kp_lo, self._kp_hi, self._u_lo, self._u_hi
         rp_l, rd_l, e_l, kp_l, u_l = rh[0], rh[d - 1], v["e"], v["kp"], v["u"]
         K1, K2, K3, K4 = v["k1"], v["k2"], v["k3"], v["k4"]
@@ -327,16 +357,19 @@ class HyperstableController(HalfWeightNetwork):
             ri, yi, a, b = r[i], y[i], a_l[i], b_l[i]
             # 5. tracking error (eq. 7); with d > 1 the control acts on r(t) - y(t+d-1),
             #    y(t+d-1) predicted by the model from the inputs already applied
-            e = ri - yi
+            e = r_in[i] - yi
             if d > 1:
                 yp = yi
                 for j in range(1, d):
                     yp = a * yp + b * uh[d - 1 - j][i] + fh[j][i]
                 ec = ri - yp
             else:
-                ec = e
-            # 6. proportional gain from the SPR condition (eqs. 16-17), bounded
+                ec = ri - yi
+            # 6. proportional gain from the SPR condition (eqs. 16-17), bounded,
+            #    scaled by the limit-cycle guard's g (D17)
             kp = spr_gain(a, b, spr, kp_lo[i], kp_hi[i])
+            if bo is not None:
+                kp = guarded_gain(kp, a, b, g_l[i], kp_lo[i], kp_hi[i])
             # 7. adaptive gains (eqs. 18-22) on phi = [r, r(t-1), du(t-1), f0hat]
             p = (ri, rp_l[i], u1_l[i] - u2_l[i], f0[i])
             k = (K1[i], K2[i], K3[i], K4[i])
@@ -345,16 +378,20 @@ class HyperstableController(HalfWeightNetwork):
                     # phi(t-d) with eps(t) = r(t-d) - y(t): the gains of t-d set u(t-d), seen in y(t)
                     q, ea = (Q1[i], Q2[i], Q3[i], Q4[i]), (rd_l[i] - yi) if first_done else 0.0
                 else:
-                    q, ea = p, e
+                    q, ea = p, ri - yi
                 k, new = adapt_gains(k, q, ea, b, law, chan[i])
             else:
                 new = k
             # 8. control law (eqs. 8-10), limited to [u_min, u_max]
-            u, uc = control_law(kp, ec, new, p, u_lo[i], u_hi[i])
-            if aw and adapt and uc != u:
-                # conditional integration: undo this sample's adaptive step (keep the leakage)
-                new = k
+            if aw and adapt:
+                # anti-windup: undo the adaptive step beyond the limit (D13, D18; the leakage kept)
+                new, u, uc, sat = limit_step(kp, ec, k, new, p, u_lo[i], u_hi[i], part)
+            else:
                 u, uc = control_law(kp, ec, new, p, u_lo[i], u_hi[i])
+                sat = 0 if uc == u else (1 if u > uc else -1)
+            if bo is not None and adapt:
+                # the limit-cycle guard (D17): back off kp at each reversal of the saturation
+                g_l[i], side_l[i], left_l[i] = backoff_update(g_l[i], side_l[i], left_l[i], sat, bo)
             K1[i], K2[i], K3[i], K4[i] = new
             N1[i], N2[i], N3[i], N4[i] = p
             e_l[i], kp_l[i], u_l[i] = e, kp, uc

@@ -15,7 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["spr_gain", "adapt_gains", "control_law"]
+__all__ = ["spr_gain", "adapt_gains", "control_law", "limit_step", "guarded_gain", "backoff_update",
+           "predict_reference"]
 
 
 def spr_gain(a_hat: np.ndarray, b_hat: np.ndarray, delta: float, kp_min: float,
@@ -127,3 +128,85 @@ def control_law(kp: np.ndarray, e: np.ndarray, K: np.ndarray,
                 phi: np.ndarray) -> np.ndarray:
     """Unlimited control ``u = kp e + k1 r + k2 r(t-1) + k3 du(t-1) + k4 f0hat`` (eqs. 8-10)."""
     return kp * e + (K * phi).sum(0)
+
+
+def limit_step(kp: np.ndarray, e: np.ndarray, K_old: np.ndarray, K_new: np.ndarray, phi: np.ndarray,
+               u_min: np.ndarray, u_max: np.ndarray, partial: bool) -> tuple:
+    """The limited control law with anti-windup (``docs/algorithm.md`` D13, D18).
+
+    Where ``u`` with the stepped gains ``K_new`` leaves ``[u_min, u_max]`` the step is
+    undone (back to ``K_old``, the gains after leakage), unless ``partial`` and ``u``
+    with ``K_old`` lies within the limits: then ``K_old + s (K_new - K_old)`` with
+    ``s = (u_lim - u_old) / (u_new - u_old)``, the part of the step that takes ``u``
+    to the limit it crossed.
+
+    Returns
+    -------
+    K : ndarray, shape (4, n)
+        The gains kept.
+    u : ndarray, shape (n,)
+        The control with them, limited.
+    sat : ndarray, shape (n,)
+        +1 (-1) where ``u`` with ``K_new`` lay above (below) the limits, else 0.
+    """
+    u_new = control_law(kp, e, K_new, phi)
+    lim_new = np.clip(u_new, u_min, u_max)
+    sat = np.sign(u_new - lim_new)
+    u_old = control_law(kp, e, K_old, phi)
+    inside = (u_old >= u_min) & (u_old <= u_max)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.where(partial & inside & (sat != 0), (lim_new - u_old) / (u_new - u_old), 0.0)
+    K = np.where(sat != 0, K_old + s * (K_new - K_old), K_new)
+    return K, np.clip(control_law(kp, e, K, phi), u_min, u_max), sat
+
+
+def guarded_gain(kp: np.ndarray, a_hat: np.ndarray, b_hat: np.ndarray, g: np.ndarray, kp_min: float,
+                 kp_max: float) -> np.ndarray:
+    """The proportional gain under the limit-cycle guard (``docs/algorithm.md`` D17).
+
+    ``kp_s + g (kp - kp_s)`` with ``kp_s = sign(a_hat) max(0, |a_hat| - 1) / b_hat``, the
+    gain of least magnitude that keeps the model's pole ``a_hat - b_hat kp`` inside the
+    unit circle; then ``sign(b_hat) kp`` bounded to ``[kp_min, kp_max]``.
+    """
+    ks = np.sign(a_hat) * np.maximum(np.abs(a_hat) - 1.0, 0.0) / b_hat
+    l = np.sign(b_hat)
+    return l * np.clip(l * (ks + g * (kp - ks)), kp_min, kp_max)
+
+
+def backoff_update(g: np.ndarray, side: np.ndarray, left: np.ndarray, sat: np.ndarray, factor: float,
+                   window: int, recovery: float) -> tuple:
+    """The limit-cycle guard (``docs/algorithm.md`` D17).
+
+    ``g`` (per channel) scales ``kp``.  A saturation (``sat`` = +-1) on the side
+    opposite to ``side``, the side of the last saturation within ``window`` samples,
+    is a reversal, the signature of a limit cycle at the output limits:
+    ``g *= factor``; a saturation sets ``side = sat`` and ``left = window``.  A sample
+    without saturation moves ``g`` towards 1, ``g += recovery (1 - g)``, and counts
+    ``left`` down; at 0 ``side`` is forgotten.
+
+    Returns
+    -------
+    g, side, left : ndarray, shape (n,)
+    """
+    hit = sat != 0
+    g = np.where(hit, np.where(sat == -side, g * factor, g), g + recovery * (1.0 - g))
+    left_next = np.where(left > 0, left - 1.0, left)
+    side = np.where(hit, sat, np.where((left > 0) & (left_next <= 0), 0.0, side))
+    left = np.where(hit, float(window), left_next)
+    return g, side, left
+
+
+def predict_reference(r: np.ndarray, r1: np.ndarray, r2: np.ndarray, num: np.ndarray, den: np.ndarray,
+                      lam: float, d: int) -> tuple:
+    """The reference prediction of ``docs/algorithm.md`` D19, per channel.
+
+    ``dr(t) = c dr(t-1)`` fitted with forgetting ``lam``: ``num = lam num + dr(t) dr(t-1)``,
+    ``den = lam den + dr(t-1)^2``, ``c = clip(num / den, 0, 1)`` (0 while ``den = 0``);
+    returns ``(r + d c dr(t), num, den)``.
+    """
+    dr, dr1 = r - r1, r1 - r2
+    num = lam * num + dr * dr1
+    den = lam * den + dr1 * dr1
+    with np.errstate(divide="ignore", invalid="ignore"):
+        c = np.where(den > 0.0, np.clip(num / den, 0.0, 1.0), 0.0)
+    return r + d * c * dr, num, den

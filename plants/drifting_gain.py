@@ -1,0 +1,54 @@
+"""A first-order plant whose pole and input gain vary continuously in time.
+
+::
+
+    y(t) = a(t) y(t-1) + b(t) u(t-1)
+    a(t) = a0 + a1 sin(2 pi t / T)
+    b(t) = b0 + b1 cos(2 pi t / T)
+
+with ``a0 = 0.6``, ``a1 = 0.25``, ``b0 = 0.6``, ``b1 = 0.4``, ``T = 1000`` samples: the
+input gain sweeps between 0.2 and 1.0 and the pole between 0.35 and 0.85, slowly
+enough to track, fast enough that a forgetting-free estimate would lag.
+
+Source: the slowly time-varying plant of adaptive control (P. A. Ioannou,
+J. Sun, *Robust Adaptive Control*, 1996, section 9.6); numbers for the zoo of
+issue 14.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .base import Plant
+
+__all__ = ["DriftingGainPlant", "DriftingGainParams"]
+
+
+@dataclass(frozen=True)
+class DriftingGainParams:
+    """Means and amplitudes of the pole and the gain, and the period."""
+
+    a0: float = field(default=0.6, metadata={"description": "mean pole"})
+    a1: float = field(default=0.25, metadata={"description": "amplitude of the pole"})
+    b0: float = field(default=0.6, metadata={"description": "mean input gain"})
+    b1: float = field(default=0.4, metadata={"description": "amplitude of the input gain"})
+    T: float = field(default=1000.0, metadata={"description": "period [samples]", "low": 1.0})
+
+
+class DriftingGainPlant(Plant):
+    """First-order SISO plant with a time-varying pole and gain."""
+
+    n_u = 1
+    n_y = 1
+    discrete = True
+    Params = DriftingGainParams
+    y_len = 2
+    u_len = 1
+
+    def _advance(self, u: np.ndarray, dt: float | None) -> np.ndarray:
+        p = self.params
+        w = 2.0 * math.pi * self.k / p.T          # t - 1 = k: the coefficients of this sample
+        a, b = p.a0 + p.a1 * math.sin(w), p.b0 + p.b1 * math.cos(w)
+        return np.array([a * float(self._yh[0][0]) + b * float(u[0])])

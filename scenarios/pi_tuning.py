@@ -1,0 +1,149 @@
+"""The tuned-PI baseline: the discrete PI's gains found by a search on one seed.
+
+A PI with hand-picked gains is a weak yardstick; issue 14 asks that the
+hyperstable controller be compared against a PI *tuned* on each scenario.  The
+search minimises the scenario's figure of merit (the worst channel's ratio to the
+floor over the evaluation window for step-like references, its ``rms(e)`` for the
+others and where the set-point is constant over the window, :func:`figure_key`; a run that diverges costs ``inf``) over one pair ``(kp, ki)`` shared by
+every channel, in two stages:
+
+1. a coarse grid, logarithmic in both gains: ``kp`` in ``10^[-2, 2]`` (9 values) and
+   ``ki`` in ``10^[-3, 1.5]`` (10 values);
+2. a local refinement from the best grid point: a compass search in
+   ``(log10 kp, log10 ki)`` with a step of half a decade, halved whenever no
+   neighbour improves, down to 1/32 of a decade, within a decade beyond the grid
+   (:data:`BOX`).
+
+The PI is :class:`controller_fmu.core.pi.DiscretePI` with the scenario's output
+limits and conditional integration; the plant is stepped in process.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+import plants
+from controller_fmu.core import ControllerConfig
+from controller_fmu.core.pi import DiscretePI
+from plants.base import PlantError
+
+from .metrics import channel_metrics
+from .spec import Scenario
+
+__all__ = ["TunedPI", "simulate", "make_plant", "output_limits", "figure_key", "pi_cost", "tune_pi", "KP_GRID",
+           "KI_GRID"]
+
+#: The coarse grid of stage 1.
+KP_GRID = tuple(10.0 ** np.linspace(-2.0, 2.0, 9))
+KI_GRID = tuple(10.0 ** np.linspace(-3.0, 1.5, 10))
+#: The box of the search, ``log10`` of ``(kp_low, kp_high, ki_low, ki_high)``: a decade beyond the grid.
+BOX = (-3.0, 3.0, -4.0, 2.5)
+#: Initial and final step of the compass search, in decades.
+STEP_START, STEP_END = 0.5, 1.0 / 32.0
+
+
+@dataclass(frozen=True)
+class TunedPI:
+    """The result of :func:`tune_pi`: the gains, their cost and how many runs it took."""
+
+    kp: float
+    ki: float
+    cost: float
+    runs: int
+
+
+def make_plant(sc: Scenario, seed: int):
+    """The scenario's plant; a plant with a ``seed`` parameter (measurement noise) gets ``seed``."""
+    cls = plants.get(sc.plant)
+    params = dict(sc.plant_params)
+    if "seed" in {f for f in cls.Params.__dataclass_fields__}:
+        params["seed"] = float(seed)
+    return cls(**params)
+
+
+def output_limits(sc: Scenario) -> tuple:
+    """``(u_min, u_max)`` of the scenario's controller settings (lists per channel)."""
+    cfg = ControllerConfig.preset(sc.preset, sc.n, **sc.overrides)
+    return list(cfg.u_min), list(cfg.u_max)
+
+
+def simulate(ctrl, plant, R: np.ndarray, Ts: float = 1.0) -> tuple:
+    """The closed loop of :func:`scenarios.loop.run_loop` without the diagnostics.
+
+    Returns
+    -------
+    r, y, u : ndarray, shape (rows, n)
+        Up to the sample where the run stopped.
+    diverged : bool
+        The plant left its domain or its output passed ``1e12``.
+    """
+    samples, n = R.shape
+    Y, U = np.zeros((samples, n)), np.zeros((samples, n))
+    for k in range(samples):
+        y = plant.y
+        u = ctrl.step(R[k], y)
+        Y[k], U[k] = y, u
+        try:
+            y_next = plant.step(u, Ts)
+        except PlantError:
+            return R[:k + 1], Y[:k + 1], U[:k + 1], True
+        if not np.all(np.abs(y_next) < 1e12):
+            return R[:k + 1], Y[:k + 1], U[:k + 1], True
+    return R, Y, U, False
+
+
+def figure_key(sc: Scenario) -> str:
+    """``ratio`` (to the floor) for step-like references that step within the window, else ``rms``
+    (a smooth reference, or a set-point constant over the window, where the floor is 0)."""
+    first, end = sc.window
+    r = sc.reference(0)[max(first - 1, 0):end]
+    return "ratio" if sc.step_like and bool(np.all(np.any(np.diff(r, axis=0) != 0, axis=0))) else "rms"
+
+
+def pi_cost(sc: Scenario, kp: float, ki: float, seed: int = 0) -> float:
+    """The figure of merit of the PI ``(kp, ki)`` on ``sc`` (see the module docstring)."""
+    lo, hi = output_limits(sc)
+    ctrl = DiscretePI([kp] * sc.n, [ki] * sc.n, lo, hi)
+    r, y, _, diverged = simulate(ctrl, make_plant(sc, seed), sc.reference(seed), sc.Ts)
+    if diverged or not np.isfinite(y).all():
+        return math.inf
+    m = channel_metrics(r, y, sc.window)
+    key = "ratio_to_floor" if figure_key(sc) == "ratio" else "rms_error"
+    return max(c[key] for c in m)
+
+
+def tune_pi(sc: Scenario, seed: int = 0) -> TunedPI:
+    """Tune the PI's ``(kp, ki)`` on ``sc`` with ``seed``: coarse log grid, then compass search.
+
+    Returns
+    -------
+    TunedPI
+        The best gains found, their cost and the number of closed-loop runs.
+    """
+    cache: dict = {}
+
+    def cost(lkp: float, lki: float) -> float:
+        key = (round(lkp, 9), round(lki, 9))
+        if key not in cache:
+            cache[key] = pi_cost(sc, 10.0 ** lkp, 10.0 ** lki, seed)
+        return cache[key]
+
+    grid = [(math.log10(kp), math.log10(ki)) for kp in KP_GRID for ki in KI_GRID]
+    best = min(grid, key=lambda p: cost(*p))
+    best_cost = cost(*best)
+    step = STEP_START
+    while step >= STEP_END - 1e-12:
+        moved = False
+        for dk, di in ((step, 0.0), (-step, 0.0), (0.0, step), (0.0, -step)):
+            cand = (best[0] + dk, best[1] + di)
+            if not (BOX[0] <= cand[0] <= BOX[1] and BOX[2] <= cand[1] <= BOX[3]):
+                continue
+            c = cost(*cand)
+            if c < best_cost:
+                best, best_cost, moved = cand, c, True
+                break
+        if not moved:
+            step /= 2.0
+    return TunedPI(10.0 ** best[0], 10.0 ** best[1], best_cost, len(cache))
