@@ -12,14 +12,17 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 import plants
 
+from .files import atomic_write
 from .loop import ResultTable
 from .metrics import plant_events, table_metrics
+from .pi_tuning import tune_pi
 from .plots import FORMATS, plot_run
 from .plots_compare import plot_compare
 from .runner import FMU_BACKENDS, VARIANTS, controller_config, run_scenario
@@ -271,6 +274,18 @@ def _worst(run) -> float:
     return float("nan") if any(r is None for r in ratios) else max(ratios)
 
 
+def _tuned_baseline(sc) -> dict:
+    """The PI baseline of ``compare``: tuned on ``sc`` (seed 0, :func:`scenarios.pi_tuning.tune_pi`) for a
+    plant of the registry; a plant FMU keeps the scenario's ``[baseline]`` gains."""
+    if sc.plant_fmu is not None:
+        print(f"PI baseline: the scenario's [baseline] gains kp = {sc.baseline['kp']}, ki = {sc.baseline['ki']} "
+              f"(a plant FMU is not tuned here)")
+        return {"tuned": False, "gains": dict(sc.baseline)}
+    t = tune_pi(sc)
+    print(f"PI baseline tuned on seed 0 ({t.runs} runs): kp = {t.kp:.4g}, ki = {t.ki:.4g} (cost {t.cost:.4g})")
+    return {"tuned": True, "gains": {"kp": [t.kp] * sc.n, "ki": [t.ki] * sc.n}, "cost": t.cost, "runs": t.runs}
+
+
 def _compare(args) -> int:
     if args.all:
         return _compare_all(args)
@@ -282,13 +297,16 @@ def _compare(args) -> int:
         print(f"note: {note['why']}")
     print(f"scenario {sc.name}: rms(e)/floor per channel over [{sc.window[0]}, {sc.window[1]}), "
           f"worst over {seeds} seed(s)")
+    baseline = _tuned_baseline(sc)
+    scenarios = {v: (replace(sc, baseline=baseline["gains"]) if v == "pi" and baseline["tuned"] else sc)
+                 for v in VARIANTS}
     print(f"{'controller':>12}  " + "  ".join(f"{'ch' + str(i + 1):>7}" for i in range(sc.n)))
     summary = {}
     for variant in VARIANTS:
         worst = np.zeros(sc.n)
         diverged = False
         for seed in range(seeds):
-            run = run_scenario(sc, variant, seed, args.backend, fmu_backend=args.fmu_backend)
+            run = run_scenario(scenarios[variant], variant, seed, args.backend, fmu_backend=args.fmu_backend)
             record = run_record(run, original, applied)
             if seed == 0:
                 _write(run, record, out / variant, args.format)
@@ -300,9 +318,10 @@ def _compare(args) -> int:
         summary[variant] = None if diverged else [None if not np.isfinite(w) else float(w) for w in worst]
         cells = "  diverged" if diverged else "  ".join(_num(w, ".3f", 7) for w in summary[variant])
         print(f"{variant:>12}  {cells}")
-    (out / "compare.json").write_text(json.dumps(
-        {"scenario": sc.name, "seeds": seeds, "samples": sc.samples, "window": list(sc.window),
-         "window_moved": note, "settings": applied, "ratio_to_floor": summary}, indent=2) + "\n")
+    with atomic_write(out / "compare.json") as fh:
+        fh.write(json.dumps({"scenario": sc.name, "seeds": seeds, "samples": sc.samples, "window": list(sc.window),
+                             "window_moved": note, "settings": applied, "pi_baseline": baseline,
+                             "ratio_to_floor": summary}, indent=2) + "\n")
     figures = plot_compare(out, args.span, args.format)
     print(f"wrote {out / 'compare.json'}, " + ", ".join(str(f) for f in figures) + " and one folder per controller")
     return 0

@@ -237,6 +237,11 @@ def test_compare_runs_every_variant(tmp_path):
     assert (tmp_path / "compare_outputs.png").is_file()
     for v in VARIANTS:
         assert v in proc.stdout and (tmp_path / v / "result.csv").is_file()
+    # the PI baseline is tuned on the scenario, its gains reported and used
+    tuned = data["pi_baseline"]
+    assert tuned["tuned"] and tuned["runs"] > 50 and "PI baseline tuned" in proc.stdout
+    # the co-simulated PI run is the one the search scored (its cost: the worst channel's ratio)
+    assert max(data["ratio_to_floor"]["pi"]) == pytest.approx(tuned["cost"], rel=1e-9)
 
 
 def test_no_network_variant_has_zero_network_output():
