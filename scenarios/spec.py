@@ -30,7 +30,7 @@ A scenario file (``scenarios/<name>.toml``)::
     ki = [0.35, 0.35]
 
     [[reference]]                   # one table per channel
-    kind = "square"                 # constant, step, square, sine, random_steps, csv
+    kind = "square"                 # constant, step, square, sine, random_steps, ramp, csv
     high = 1.0
     low = 0.5
     period = 100
@@ -77,7 +77,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["Scenario", "ReferenceSpec", "ScenarioError", "load", "find", "names", "SCENARIO_DIR", "MAX_SAMPLES"]
+__all__ = ["Scenario", "ReferenceSpec", "ScenarioError", "load", "read_toml", "find", "names", "SCENARIO_DIR", "MAX_SAMPLES"]
 
 SCENARIO_DIR = Path(__file__).resolve().parent
 #: Largest ``samples`` of a scenario (and of ``--samples``).
@@ -98,6 +98,10 @@ _REF_KEYS = {
              "phase": (float, False, _ANY)},
     "random_steps": {"low": (float, True, _ANY), "high": (float, True, _ANY), "hold": (int, True, _INT1),
                      "seed": (int, False, (lambda v: v >= 0, ">= 0"))},
+    "ramp": {"levels": (list, True, (lambda v: len(v) >= 2 and all(
+                 isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v),
+                 "a list of at least 2 finite numbers")),
+             "rise": (int, True, _INT1), "hold": (int, True, (lambda v: v >= 0, ">= 0"))},
     "csv": {"file": (str, True, None), "column": (str, True, None)},
 }
 STEP_LIKE = ("step", "square", "random_steps")
@@ -130,6 +134,8 @@ class ReferenceSpec:
             return refs.sine(samples, p["offset"], p["amplitude"], p["period"], p.get("phase", 0.0))
         if self.kind == "random_steps":
             return refs.random_steps(samples, p["low"], p["high"], p["hold"], p.get("seed", 0) + seed)
+        if self.kind == "ramp":
+            return refs.ramp(samples, p["levels"], p["rise"], p["hold"])
         return refs.from_csv(base / p["file"], p["column"], samples)
 
 
@@ -275,12 +281,40 @@ def _take(path, table: dict, prefix: str, allowed: dict) -> dict:
         elif typ is list:
             if not isinstance(v, list):
                 raise _err(path, label, v, "must be an array")
-        if check is not None and typ in (float, int):
+        if check is not None and typ in (float, int, list):
             ok, text = check
             if not ok(v):
                 raise _err(path, label, v, f"out of range; allowed: {text}")
         out[key] = v
     return out
+
+
+def read_toml(path, what: str = "scenario", error: type[ScenarioError] = ScenarioError) -> dict:
+    """The table of the TOML file ``path`` (a scenario or a sweep file: ``what``).
+
+    Raises
+    ------
+    ScenarioError
+        (``error``) One line naming the file: missing, not a regular file, over
+        :data:`MAX_SCENARIO_BYTES`, unreadable, not UTF-8 text or not valid TOML.
+    """
+    path = Path(path)
+    try:
+        if not path.exists():
+            raise error(f"{path}: cannot be read (no such file)")
+        if not path.is_file():
+            raise error(f"{path}: not a regular file; allowed: a {what} .toml file")
+        size = path.stat().st_size
+        if size > MAX_SCENARIO_BYTES:
+            raise error(f"{path}: {size} bytes; allowed: at most {MAX_SCENARIO_BYTES} bytes for a "
+                        f"{what} file (MAX_SCENARIO_BYTES)")
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise error(f"{path}: cannot be read ({exc.strerror or type(exc).__name__})") from None
+    except UnicodeDecodeError:
+        raise error(f"{path}: not UTF-8 text; allowed: a {what} .toml file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{path}: not valid TOML: {exc}") from None
 
 
 def load(path) -> Scenario:
@@ -292,22 +326,7 @@ def load(path) -> Scenario:
         Naming the file, the key and the value.
     """
     path = Path(path)
-    try:
-        if not path.exists():
-            raise ScenarioError(f"{path}: cannot be read (no such file)")
-        if not path.is_file():
-            raise ScenarioError(f"{path}: not a regular file; allowed: a scenario .toml file")
-        size = path.stat().st_size
-        if size > MAX_SCENARIO_BYTES:
-            raise ScenarioError(f"{path}: {size} bytes; allowed: at most {MAX_SCENARIO_BYTES} bytes for a "
-                                f"scenario file (MAX_SCENARIO_BYTES)")
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ScenarioError(f"{path}: cannot be read ({exc.strerror or type(exc).__name__})") from None
-    except UnicodeDecodeError:
-        raise ScenarioError(f"{path}: not UTF-8 text; allowed: a scenario .toml file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    data = read_toml(path)
     top = _take(path, data, "", {
         "name": (str, True, None), "description": (str, False, None), "Ts": (float, True, _POS),
         "samples": (int, True, (lambda v: 2 <= v <= MAX_SAMPLES, f"[2, {MAX_SAMPLES}] (MAX_SAMPLES)")),

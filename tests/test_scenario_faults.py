@@ -171,3 +171,16 @@ def test_the_envelope_of_a_long_record_keeps_every_extreme_in_few_points():
     assert ey.max() == 50.0 and ey.min() == -9.0 and 123_457.0 in ex and 777.0 in ex and ey[-1] == 3.0
     short = np.arange(10.0)
     assert envelope(short, short)[1] is short
+
+
+def test_a_ramp_reference_is_a_kind_of_its_own(tmp_path):
+    from scenarios import reference as refs
+    from scenarios.spec import load
+    body = ('name = "r"\nTs = 1.0\nsamples = 100\n[plant]\nname = "narendra"\n'
+            '[[reference]]\nkind = "ramp"\nlevels = [0.0, 1.0]\nrise = 10\nhold = 5\n')
+    (tmp_path / "r.toml").write_text(body)
+    sc = load(tmp_path / "r.toml")
+    np.testing.assert_array_equal(sc.reference(0)[:, 0], refs.ramp(100, [0.0, 1.0], 10, 5))
+    (tmp_path / "bad.toml").write_text(body.replace("levels = [0.0, 1.0]", "levels = [1.0]"))
+    with pytest.raises(ValueError, match=r"reference\[1\]\.levels = \[1\.0\]: out of range; allowed: a list of at"):
+        load(tmp_path / "bad.toml")
