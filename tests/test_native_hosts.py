@@ -230,15 +230,10 @@ def wine(setup):
         subprocess.run([server, "-k"], env=env, capture_output=True, timeout=60)
 
 
-LIBM_TANH = pytest.mark.xfail(
-    strict=True,
-    reason="hs_controller.c calls libm's tanh, which differs from glibc's by an ulp on about 10 % of "
-           "arguments in msvcrt (wine); the paper plant's closed loop amplifies that to 1e-8 within 400 "
-           "samples. A tanh of basic IEEE operations in the controller makes win64 equal linux64")
-
-
-@pytest.mark.parametrize("plant_fmu", [False, pytest.param(True, marks=LIBM_TANH)],
-                         ids=["host_plant", "plant_fmu"])
+# the closed loop with the paper plant's FMU amplifies any difference of rounding (to 1e-8
+# within 400 samples with libm's tanh, which differs by an ulp between msvcrt and glibc): it
+# holds because the controller's tanh is hs_tanh (hs_math.c), the same bits on every platform
+@pytest.mark.parametrize("plant_fmu", [False, True], ids=["host_plant", "plant_fmu"])
 def test_win64_under_wine_equals_linux64(setup, wine, plant_fmu):
     tmp = setup["tmp"]
     keys = ["controller"] + (["plant"] if plant_fmu else [])

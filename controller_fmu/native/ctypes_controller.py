@@ -24,8 +24,9 @@ import numpy as np
 
 from controller_fmu.core.config import OUTPUT_KINDS, PER_CHANNEL_FIELDS, ControllerConfig
 
-__all__ = ["SRC_DIR", "SOURCES", "HS_MAX_CHANNELS", "VALUE_CODES", "HsConfig", "config_to_c",
-           "compile_shared", "load_library", "NativeController", "bench_step_us"]
+__all__ = ["SRC_DIR", "SOURCES", "HS_MAX_CHANNELS", "VALUE_CODES", "STATE_KEYS", "HsConfig", "FIELD_KINDS",
+           "HsConfigField", "config_fields", "config_to_c", "compile_shared", "load_library", "NativeController",
+           "bench_step_us"]
 
 #: The C sources of the controller.
 SRC_DIR = Path(__file__).resolve().parent / "src"
@@ -35,6 +36,10 @@ HS_MAX_CHANNELS = 64
 #: hs_controller_value's signal codes, by the names of the core's value().
 VALUE_CODES = {"u": 0, "e": 1, "a_hat": 2, "b_hat": 3, "f0_hat": 4, "kp": 5,
                "k1": 6, "k2": 7, "k3": 8, "k4": 9, "spr_ok": 10}
+
+#: The arrays of the block by the core's state keys (hs_controller_state_array).
+STATE_KEYS = ("a", "b", "p11", "p12", "p22", "nu_f", "k1", "k2", "k3", "k4", "y1", "e", "kp", "u",
+              "g", "side", "left", "rx1", "rx2", "rnum", "rden", "uh", "rh", "fh", "qh", "W1h", "W2h", "Ia", "Ih")
 
 _D, _I = ctypes.c_double, ctypes.c_int
 _DA, _IA = _D * HS_MAX_CHANNELS, _I * HS_MAX_CHANNELS
@@ -57,6 +62,26 @@ class HsConfig(ctypes.Structure):
         ("windup_partial", _I), ("backoff", _D), ("backoff_window", _I), ("backoff_recovery", _D),
         ("ref_predict", _I), ("ref_forgetting", _D),
     ]
+
+
+#: hs_config_field's kinds (HS_FIELD_* of hs_controller.h)
+FIELD_KINDS = ("int", "real", "bool", "output", "seed")
+
+
+class HsConfigField(ctypes.Structure):
+    """``hs_config_field`` of ``hs_controller.h``: one row of the table of the settings."""
+
+    _fields_ = [("name", ctypes.c_char_p), ("kind", _I), ("per_channel", _I), ("offset", ctypes.c_size_t),
+                ("lo", _D), ("hi", _D), ("lo_open", _I), ("hi_open", _I), ("inf_off", _I)]
+
+
+def config_fields(lib) -> list[dict]:
+    """The library's ``hs_config_fields`` table as dicts (``kind`` as a name of :data:`FIELD_KINDS`)."""
+    count = _I.in_dll(lib, "hs_config_field_count").value
+    table = (HsConfigField * count).in_dll(lib, "hs_config_fields")
+    return [{"name": f.name.decode(), "kind": FIELD_KINDS[f.kind], "per_channel": bool(f.per_channel),
+             "offset": f.offset, "lo": f.lo, "hi": f.hi, "lo_open": bool(f.lo_open), "hi_open": bool(f.hi_open),
+             "inf_off": bool(f.inf_off)} for f in table]
 
 
 def config_to_c(cfg: ControllerConfig) -> HsConfig:
@@ -118,6 +143,7 @@ def load_library(path) -> ctypes.CDLL:
         "hs_kernel_rls": (None, [PD, PD, _D, _D, PD]),
         "hs_kernel_project": (None, [PD, _D, _D, _D]),
         "hs_kernel_spr_gain": (_D, [_D, _D, _D, _D, _D, _D]),
+        "hs_kernel_guarded_gain": (_D, [_D, _D, _D, _D, _D, _D]),
         "hs_kernel_adapt_gains": (None, [PD, PD, PD, _D, PD]),
         "hs_kernel_control_law": (_D, [_D, _D, PD, PD, _D, _D]),
         "hs_kernel_limit_step": (None, [PD, PD, PD, PD, PD]),
@@ -237,8 +263,7 @@ class NativeController:
         the next step starts where the Python controller stands."""
         if state.get("config") != self.config.to_dict():
             raise ValueError("state was taken from a controller with other settings (config differs)")
-        for key in ("a", "b", "p11", "p12", "p22", "nu_f", "k1", "k2", "k3", "k4", "y1", "e", "kp", "u",
-                    "g", "side", "left", "rx1", "rx2", "rnum", "rden", "uh", "rh", "fh", "qh", "W1h", "W2h", "Ia", "Ih"):
+        for key in STATE_KEYS:
             vals = np.asarray(state[key], dtype=float).ravel()
             count = ctypes.c_size_t()
             ptr = self.lib.hs_controller_state_array(self._mem, key.encode(), ctypes.byref(count))

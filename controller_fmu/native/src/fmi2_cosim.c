@@ -123,28 +123,11 @@ enum {
     R_PASS_IN, R_PASS_OUT
 };
 
-/* controller configuration fields: interface key -> hs_config member */
-enum { CF_INT, CF_DOUBLE, CF_BOOL, CF_OUTPUT, CF_SEED, CF_DARR, CF_IARR };
-typedef struct {
-    const char *key;
-    int kind;
-    size_t off;
-} cfg_field;
-#define CF(name, kind) {#name, kind, offsetof(hs_config, name)}
-static const cfg_field CFG_FIELDS[] = {
-    CF(y_lags, CF_INT), CF(u_lags, CF_INT), CF(input_delay, CF_INT), CF(hidden, CF_INT),
-    CF(eta, CF_DOUBLE), CF(rho, CF_DOUBLE), CF(train_passes, CF_INT), CF(weight_init, CF_DOUBLE),
-    CF(output, CF_OUTPUT), CF(f_max, CF_DOUBLE), CF(forgetting, CF_DOUBLE), CF(p0, CF_DOUBLE),
-    CF(p_max, CF_DOUBLE), CF(hs_pole, CF_DOUBLE), CF(a0, CF_DARR), CF(b0, CF_DARR), CF(a_max, CF_DOUBLE),
-    CF(b_min, CF_DOUBLE), CF(b_max, CF_DOUBLE), CF(sign_b, CF_IARR), CF(delta, CF_DOUBLE),
-    CF(pole_max, CF_DOUBLE), CF(kp_min, CF_DOUBLE), CF(kp_max, CF_DOUBLE), CF(lam1, CF_DARR),
-    CF(lam2, CF_DARR), CF(lam3, CF_DARR), CF(lam4, CF_DARR), CF(leakage, CF_DOUBLE),
-    CF(dead_zone, CF_DOUBLE), CF(normalize, CF_BOOL), CF(sign_projection, CF_BOOL), CF(k3_min, CF_DOUBLE),
-    CF(k3_max, CF_DOUBLE), CF(k_scale, CF_DOUBLE), CF(k_max, CF_DOUBLE), CF(u_min, CF_DARR),
-    CF(u_max, CF_DARR), CF(causal_adaptation, CF_BOOL), CF(anti_windup, CF_BOOL), CF(input_max, CF_DOUBLE),
-    CF(seed, CF_SEED),
-};
-#define N_CFG_FIELDS ((int)(sizeof CFG_FIELDS / sizeof CFG_FIELDS[0]))
+/* controller parameters: interface key -> hs_config member, by hs_controller.h's table
+ * hs_config_fields (the one declaration of the settings) */
+static int field_type(const hs_config_field *f) {
+    return f->kind == HS_FIELD_REAL ? HS_T_REAL : (f->kind == HS_FIELD_BOOL ? HS_T_BOOLEAN : HS_T_INTEGER);
+}
 
 /* controller diagnostic outputs: interface key -> hs_controller_value code */
 static const struct { const char *key; int which; } OUT_CODES[] = {
@@ -334,16 +317,21 @@ static int assign_roles(Instance *S, char *msg, size_t len) {
                     j = find_key(v->key, PI_KEYS, 4);
                     if (j >= 0 && real && ch >= 0 && ch < n) { ro->role = R_PARAM; ro->index = j; }
                 } else {
-                    for (j = 0; j < N_CFG_FIELDS; j++) {
-                        const cfg_field *f = &CFG_FIELDS[j];
-                        int per = f->kind == CF_DARR || f->kind == CF_IARR;
-                        int want = (f->kind == CF_DOUBLE || f->kind == CF_DARR) ? HS_T_REAL
-                                 : (f->kind == CF_BOOL ? HS_T_BOOLEAN : HS_T_INTEGER);
-                        if (!strcmp(v->key, f->key) && v->type == want && (per ? (ch >= 0 && ch < n) : ch < 0)) {
+                    for (j = 0; j < hs_config_field_count; j++) {
+                        const hs_config_field *f = &hs_config_fields[j];
+                        if (!strcmp(v->key, f->name) && v->type == field_type(f)
+                            && (f->per_channel ? (ch >= 0 && ch < n) : ch < 0)) {
                             ro->role = R_PARAM;
                             ro->index = j;
                         }
                     }
+                    for (j = 0; ro->role == R_PARAM && j < i; j++)
+                        if (S->roles[j].role == R_PARAM && S->roles[j].index == ro->index
+                            && d->vars[j].channel == ch) {
+                            snprintf(msg, len, "variable %s (value reference %d) sets the setting of %s again",
+                                     v->name, i, d->vars[j].name);
+                            return 1;
+                        }
                 }
             }
             break;
@@ -396,6 +384,18 @@ static int assign_roles(Instance *S, char *msg, size_t len) {
         snprintf(msg, len, "the description needs %d inputs", n);
         return 1;
     }
+    if (d->kind == HS_KIND_CONTROLLER) {   /* every setting (of every channel), once */
+        for (j = 0; j < hs_config_field_count; j++) {
+            const hs_config_field *f = &hs_config_fields[j];
+            int count = 0;
+            for (i = 0; i < d->nvars; i++) count += S->roles[i].role == R_PARAM && S->roles[i].index == j;
+            if (count != (f->per_channel ? n : 1)) {
+                snprintf(msg, len, "the description lacks the controller parameter %s%s (it has %d of %d)",
+                         f->name, f->per_channel ? "[..]" : "", count, f->per_channel ? n : 1);
+                return 1;
+            }
+        }
+    }
     if (d->kind == HS_KIND_PLANT) {   /* every parameter of the plant, once */
         int count = 0;
         for (i = 0; i < d->nvars; i++) count += S->roles[i].role == R_PARAM;
@@ -417,30 +417,36 @@ static int build_config(const Instance *S, const double *r, const long long *iv,
     memset(cfg, 0, sizeof *cfg);
     cfg->n = S->d.n;
     for (i = 0; i < S->d.nvars; i++) {
-        const cfg_field *f;
+        const hs_config_field *f;
         char *base = (char *)cfg;
         int ch = S->d.vars[i].channel;
         if (S->roles[i].role != R_PARAM) continue;
-        f = &CFG_FIELDS[S->roles[i].index];
+        f = &hs_config_fields[S->roles[i].index];
         switch (f->kind) {
-        case CF_INT: case CF_BOOL: *(int *)(base + f->off) = (int)iv[i]; break;
-        case CF_OUTPUT:
+        case HS_FIELD_INT:
+            if (f->per_channel) ((int *)(base + f->offset))[ch] = (int)iv[i];
+            else *(int *)(base + f->offset) = (int)iv[i];
+            break;
+        case HS_FIELD_BOOL: *(int *)(base + f->offset) = (int)iv[i]; break;
+        case HS_FIELD_OUTPUT:
             if (iv[i] < 0 || iv[i] > 2) {
-                snprintf(msg, len, "output = %lld is out of range; allowed: 0 (bipolar), 1 (sigmoid), 2 (linear)", iv[i]);
+                snprintf(msg, len, "invalid parameter: output = %lld is out of range; allowed: 0 (bipolar), 1 (sigmoid), 2 (linear)",
+                         iv[i]);
                 return 1;
             }
-            *(int *)(base + f->off) = (int)iv[i];
+            *(int *)(base + f->offset) = (int)iv[i];
             break;
-        case CF_SEED:
+        case HS_FIELD_SEED:
             if (iv[i] < 0) {
                 snprintf(msg, len, "invalid parameter: seed = %lld is out of range; allowed: [0, 9.22337e+18]", iv[i]);
                 return 1;
             }
-            *(unsigned long long *)(base + f->off) = (unsigned long long)iv[i];
+            *(unsigned long long *)(base + f->offset) = (unsigned long long)iv[i];
             break;
-        case CF_DOUBLE: *(double *)(base + f->off) = r[i]; break;
-        case CF_DARR: ((double *)(base + f->off))[ch] = r[i]; break;
-        case CF_IARR: ((int *)(base + f->off))[ch] = (int)iv[i]; break;
+        case HS_FIELD_REAL:
+            if (f->per_channel) ((double *)(base + f->offset))[ch] = r[i];
+            else *(double *)(base + f->offset) = r[i];
+            break;
         }
     }
     if (hs_config_check(cfg, msg, len) != 0) {

@@ -159,77 +159,70 @@ static void py_repr(double x, char *out, size_t len)
     }
 }
 
-typedef enum { F_INT, F_DBL, F_CH_DBL, F_CH_INT, F_BOOL, F_OUTPUT, F_SEED } field_kind;
+#define FS(name, kind, lo, hi, lo_open, hi_open) {#name, kind, 0, offsetof(hs_config, name), lo, hi, lo_open, hi_open, 0}
+#define FS_CH(name, kind, lo, hi) {#name, kind, 1, offsetof(hs_config, name), lo, hi, 0, 0, 0}
+#define FS_INF_OFF(name, lo) {#name, HS_FIELD_REAL, 0, offsetof(hs_config, name), lo, INFINITY, 1, 0, 1}
+#define FS_FLAG(name) {#name, HS_FIELD_BOOL, 0, offsetof(hs_config, name), 0, 1, 0, 0, 0}
 
-/* A field's range: [lo, hi], ends open where flagged; inf_off: no upper bound
- * and +inf allowed (it switches the bound the setting stands for off). */
-typedef struct {
-    const char *name;
-    field_kind kind;
-    size_t offset;
-    double lo, hi;
-    int lo_open, hi_open, inf_off;
-} field_spec;
+/* n, checked first (it is not a parameter: the export fixes it). */
+static const hs_config_field FIELD_N = FS(n, HS_FIELD_INT, 1, 64, 0, 0);
 
-#define FS(name, kind, lo, hi, lo_open, hi_open) {#name, kind, offsetof(hs_config, name), lo, hi, lo_open, hi_open, 0}
-#define FS_INF_OFF(name, lo) {#name, F_DBL, offsetof(hs_config, name), lo, 0, 1, 0, 1}
-
-/* ControllerConfig's fields with their ranges (config.py), in field order. */
-static const field_spec FIELDS[] = {
-    FS(n, F_INT, 1, 64, 0, 0),
-    FS(y_lags, F_INT, 1, 8, 0, 0),
-    FS(u_lags, F_INT, 0, 8, 0, 0),
-    FS(input_delay, F_INT, 1, 8, 0, 0),
-    FS(hidden, F_INT, 1, 256, 0, 0),
-    FS(eta, F_DBL, 0, 10, 0, 0),
-    FS(rho, F_DBL, 0, 10, 0, 0),
-    FS(train_passes, F_INT, 0, 100, 0, 0),
-    FS(weight_init, F_DBL, 0, 10, 0, 0),
-    FS(output, F_OUTPUT, 0, 2, 0, 0),
-    FS(f_max, F_DBL, 0, 1e6, 1, 0),
-    FS(forgetting, F_DBL, 0.5, 1.0, 0, 0),
-    FS(p0, F_DBL, 0, 1e12, 1, 0),
-    FS(p_max, F_DBL, 0, 1e15, 1, 0),
-    FS(hs_pole, F_DBL, 0, 1, 0, 1),
-    FS(a0, F_CH_DBL, -1e3, 1e3, 0, 0),
-    FS(b0, F_CH_DBL, -1e6, 1e6, 0, 0),
-    FS(a_max, F_DBL, 0, 1e3, 1, 0),
-    FS(b_min, F_DBL, 0, 1e6, 1, 0),
-    FS(b_max, F_DBL, 0, 1e6, 1, 0),
-    FS(sign_b, F_CH_INT, -1, 1, 0, 0),
-    FS(delta, F_DBL, 0, 100, 1, 0),
+/* ControllerConfig's fields but n with their ranges (config.py), in field order: the one
+ * table of the settings, for hs_config_check, config_copy and the FMI layer (fmi2_cosim.c). */
+const hs_config_field hs_config_fields[] = {
+    FS(y_lags, HS_FIELD_INT, 1, 8, 0, 0),
+    FS(u_lags, HS_FIELD_INT, 0, 8, 0, 0),
+    FS(input_delay, HS_FIELD_INT, 1, 8, 0, 0),
+    FS(hidden, HS_FIELD_INT, 1, 256, 0, 0),
+    FS(eta, HS_FIELD_REAL, 0, 10, 0, 0),
+    FS(rho, HS_FIELD_REAL, 0, 10, 0, 0),
+    FS(train_passes, HS_FIELD_INT, 0, 100, 0, 0),
+    FS(weight_init, HS_FIELD_REAL, 0, 10, 0, 0),
+    FS(output, HS_FIELD_OUTPUT, 0, 2, 0, 0),
+    FS(f_max, HS_FIELD_REAL, 0, 1e6, 1, 0),
+    FS(forgetting, HS_FIELD_REAL, 0.5, 1.0, 0, 0),
+    FS(p0, HS_FIELD_REAL, 0, 1e12, 1, 0),
+    FS(p_max, HS_FIELD_REAL, 0, 1e15, 1, 0),
+    FS(hs_pole, HS_FIELD_REAL, 0, 1, 0, 1),
+    FS_CH(a0, HS_FIELD_REAL, -1e3, 1e3),
+    FS_CH(b0, HS_FIELD_REAL, -1e6, 1e6),
+    FS(a_max, HS_FIELD_REAL, 0, 1e3, 1, 0),
+    FS(b_min, HS_FIELD_REAL, 0, 1e6, 1, 0),
+    FS(b_max, HS_FIELD_REAL, 0, 1e6, 1, 0),
+    FS_CH(sign_b, HS_FIELD_INT, -1, 1),
+    FS(delta, HS_FIELD_REAL, 0, 100, 1, 0),
     FS_INF_OFF(pole_max, 0),
-    FS(kp_min, F_DBL, -1e9, 1e9, 0, 0),
-    FS(kp_max, F_DBL, -1e9, 1e9, 0, 0),
-    FS(lam1, F_CH_DBL, 0, 1e3, 0, 0),
-    FS(lam2, F_CH_DBL, 0, 1e3, 0, 0),
-    FS(lam3, F_CH_DBL, 0, 1e3, 0, 0),
-    FS(lam4, F_CH_DBL, 0, 1e3, 0, 0),
-    FS(leakage, F_DBL, 0, 1, 0, 1),
-    FS(dead_zone, F_DBL, 0, 1e6, 0, 0),
-    FS(normalize, F_BOOL, 0, 1, 0, 0),
-    FS(sign_projection, F_BOOL, 0, 1, 0, 0),
-    FS(k3_min, F_DBL, -1e9, 1e9, 0, 0),
-    FS(k3_max, F_DBL, -1e9, 1e9, 0, 0),
+    FS(kp_min, HS_FIELD_REAL, -1e9, 1e9, 0, 0),
+    FS(kp_max, HS_FIELD_REAL, -1e9, 1e9, 0, 0),
+    FS_CH(lam1, HS_FIELD_REAL, 0, 1e3),
+    FS_CH(lam2, HS_FIELD_REAL, 0, 1e3),
+    FS_CH(lam3, HS_FIELD_REAL, 0, 1e3),
+    FS_CH(lam4, HS_FIELD_REAL, 0, 1e3),
+    FS(leakage, HS_FIELD_REAL, 0, 1, 0, 1),
+    FS(dead_zone, HS_FIELD_REAL, 0, 1e6, 0, 0),
+    FS_FLAG(normalize),
+    FS_FLAG(sign_projection),
+    FS(k3_min, HS_FIELD_REAL, -1e9, 1e9, 0, 0),
+    FS(k3_max, HS_FIELD_REAL, -1e9, 1e9, 0, 0),
     FS_INF_OFF(k_scale, 0),
-    FS(k_max, F_DBL, 0, 1e9, 1, 0),
-    FS(u_min, F_CH_DBL, -1e9, 1e9, 0, 0),
-    FS(u_max, F_CH_DBL, -1e9, 1e9, 0, 0),
-    FS(causal_adaptation, F_BOOL, 0, 1, 0, 0),
-    FS(anti_windup, F_BOOL, 0, 1, 0, 0),
-    FS(input_max, F_DBL, 0, 1e12, 1, 0),
-    FS(seed, F_SEED, 0, 9223372036854775807.0, 0, 0),
-    FS(windup_partial, F_BOOL, 0, 1, 0, 0),
-    FS(backoff, F_DBL, 0, 1, 1, 0),
-    FS(backoff_window, F_INT, 1, 100000, 0, 0),
-    FS(backoff_recovery, F_DBL, 0, 1, 0, 1),
-    FS(ref_predict, F_BOOL, 0, 1, 0, 0),
-    FS(ref_forgetting, F_DBL, 0.5, 1.0, 0, 0),
+    FS(k_max, HS_FIELD_REAL, 0, 1e9, 1, 0),
+    FS_CH(u_min, HS_FIELD_REAL, -1e9, 1e9),
+    FS_CH(u_max, HS_FIELD_REAL, -1e9, 1e9),
+    FS_FLAG(causal_adaptation),
+    FS_FLAG(anti_windup),
+    FS(input_max, HS_FIELD_REAL, 0, 1e12, 1, 0),
+    FS(seed, HS_FIELD_SEED, 0, 9223372036854775807.0, 0, 0),
+    FS_FLAG(windup_partial),
+    FS(backoff, HS_FIELD_REAL, 0, 1, 1, 0),
+    FS(backoff_window, HS_FIELD_INT, 1, 100000, 0, 0),
+    FS(backoff_recovery, HS_FIELD_REAL, 0, 1, 0, 1),
+    FS_FLAG(ref_predict),
+    FS(ref_forgetting, HS_FIELD_REAL, 0.5, 1.0, 0, 0),
 };
-#define N_FIELDS (sizeof FIELDS / sizeof FIELDS[0])
+const int hs_config_field_count = (int)(sizeof hs_config_fields / sizeof hs_config_fields[0]);
 
 /* config.py's _range_text: "[0.5, 1]", "(0, 1e+06]", "(0, inf] (inf: off)" */
-static void range_text(const field_spec *f, char *out, size_t len)
+static void range_text(const hs_config_field *f, char *out, size_t len)
 {
     if (f->inf_off)
         snprintf(out, len, "%c%g, inf] (inf: off)", f->lo_open ? '(' : '[', f->lo);
@@ -237,7 +230,7 @@ static void range_text(const field_spec *f, char *out, size_t len)
         snprintf(out, len, "%c%g, %g%c", f->lo_open ? '(' : '[', f->lo, f->hi, f->hi_open ? ')' : ']');
 }
 
-static int in_field_range(const field_spec *f, double v)
+static int in_field_range(const hs_config_field *f, double v)
 {
     int ok = isfinite(v) || (f->inf_off && isinf(v) && v > 0);
     if (ok) ok = f->lo_open ? v > f->lo : v >= f->lo;
@@ -252,14 +245,30 @@ static int fail(char *msg, size_t len, const char *text)
 }
 
 /* One field's check (ControllerConfig._coerce), the first bad channel named. */
-static int check_field(const hs_config *c, const field_spec *f, char *msg, size_t len)
+static int check_field(const hs_config *c, const hs_config_field *f, char *msg, size_t len)
 {
     char rng[64], val[40], text[200];
     const char *base = (const char *)c + f->offset;
     int i;
     range_text(f, rng, sizeof rng);
+    if (f->per_channel) {
+        for (i = 0; i < c->n; i++) {
+            if (f->kind == HS_FIELD_INT) {
+                int v = ((const int *)base)[i];
+                if (in_field_range(f, (double)v)) continue;
+                snprintf(text, sizeof text, "%s[%d] = %d is out of range; allowed: %s", f->name, i + 1, v, rng);
+            } else {
+                double v = ((const double *)base)[i];
+                if (in_field_range(f, v)) continue;
+                py_repr(v, val, sizeof val);
+                snprintf(text, sizeof text, "%s[%d] = %s is out of range; allowed: %s", f->name, i + 1, val, rng);
+            }
+            return fail(msg, len, text);
+        }
+        return 0;
+    }
     switch (f->kind) {
-    case F_INT: {
+    case HS_FIELD_INT: {
         int v = *(const int *)base;
         if (!in_field_range(f, (double)v)) {
             snprintf(text, sizeof text, "%s = %d is out of range; allowed: %s", f->name, v, rng);
@@ -267,7 +276,7 @@ static int check_field(const hs_config *c, const field_spec *f, char *msg, size_
         }
         return 0;
     }
-    case F_DBL: {
+    case HS_FIELD_REAL: {
         double v = *(const double *)base;
         if (!in_field_range(f, v)) {
             py_repr(v, val, sizeof val);
@@ -276,26 +285,7 @@ static int check_field(const hs_config *c, const field_spec *f, char *msg, size_
         }
         return 0;
     }
-    case F_CH_DBL:
-        for (i = 0; i < c->n; i++) {
-            double v = ((const double *)base)[i];
-            if (!in_field_range(f, v)) {
-                py_repr(v, val, sizeof val);
-                snprintf(text, sizeof text, "%s[%d] = %s is out of range; allowed: %s", f->name, i + 1, val, rng);
-                return fail(msg, len, text);
-            }
-        }
-        return 0;
-    case F_CH_INT:
-        for (i = 0; i < c->n; i++) {
-            int v = ((const int *)base)[i];
-            if (!in_field_range(f, (double)v)) {
-                snprintf(text, sizeof text, "%s[%d] = %d is out of range; allowed: %s", f->name, i + 1, v, rng);
-                return fail(msg, len, text);
-            }
-        }
-        return 0;
-    case F_BOOL: {
+    case HS_FIELD_BOOL: {
         int v = *(const int *)base;
         if (v != 0 && v != 1) {
             snprintf(text, sizeof text, "%s = %d: allowed: true or false", f->name, v);
@@ -303,7 +293,7 @@ static int check_field(const hs_config *c, const field_spec *f, char *msg, size_
         }
         return 0;
     }
-    case F_OUTPUT: {
+    case HS_FIELD_OUTPUT: {
         int v = *(const int *)base;
         if (v < 0 || v > 2) {
             snprintf(text, sizeof text, "output = %d: allowed: bipolar, sigmoid, linear (0, 1, 2)", v);
@@ -311,7 +301,7 @@ static int check_field(const hs_config *c, const field_spec *f, char *msg, size_
         }
         return 0;
     }
-    case F_SEED: {
+    case HS_FIELD_SEED: {
         unsigned long long v = *(const unsigned long long *)base;
         if (v > 9223372036854775807ull) {
             snprintf(text, sizeof text, "seed = %llu is out of range; allowed: %s", v, rng);
@@ -326,12 +316,12 @@ static int check_field(const hs_config *c, const field_spec *f, char *msg, size_
 int hs_config_check(const hs_config *c, char *msg, size_t len)
 {
     char text[240], v1[40], v2[40];
-    size_t k;
-    int i;
+    int i, k;
     if (msg && len) msg[0] = '\0';
     if (!c) return fail(msg, len, "the settings are missing (NULL)");
-    for (k = 0; k < N_FIELDS; k++)
-        if (check_field(c, &FIELDS[k], msg, len)) return 1;
+    if (check_field(c, &FIELD_N, msg, len)) return 1;
+    for (k = 0; k < hs_config_field_count; k++)
+        if (check_field(c, &hs_config_fields[k], msg, len)) return 1;
     /* the relations (ControllerConfig._check_relations), in its order */
     if (c->b_min >= c->b_max) {
         py_repr(c->b_min, v1, sizeof v1); py_repr(c->b_max, v2, sizeof v2);
@@ -394,29 +384,14 @@ int hs_config_check(const hs_config *c, char *msg, size_t len)
  * are equal bytes (a block's settings are compared with memcmp). */
 static void config_copy(hs_config *dst, const hs_config *src)
 {
-    int i, n = src->n < 0 ? 0 : (src->n > HS_MAX_CHANNELS ? HS_MAX_CHANNELS : src->n);
+    int n = src->n < 0 ? 0 : (src->n > HS_MAX_CHANNELS ? HS_MAX_CHANNELS : src->n), k;
     memset(dst, 0, sizeof *dst);
-    dst->n = src->n; dst->y_lags = src->y_lags; dst->u_lags = src->u_lags;
-    dst->input_delay = src->input_delay; dst->hidden = src->hidden;
-    dst->eta = src->eta; dst->rho = src->rho; dst->train_passes = src->train_passes;
-    dst->weight_init = src->weight_init; dst->output = src->output; dst->f_max = src->f_max;
-    dst->forgetting = src->forgetting; dst->p0 = src->p0; dst->p_max = src->p_max;
-    dst->hs_pole = src->hs_pole; dst->a_max = src->a_max; dst->b_min = src->b_min;
-    dst->b_max = src->b_max; dst->delta = src->delta; dst->pole_max = src->pole_max;
-    dst->kp_min = src->kp_min; dst->kp_max = src->kp_max; dst->leakage = src->leakage;
-    dst->dead_zone = src->dead_zone; dst->normalize = src->normalize;
-    dst->sign_projection = src->sign_projection; dst->k3_min = src->k3_min;
-    dst->k3_max = src->k3_max; dst->k_scale = src->k_scale; dst->k_max = src->k_max;
-    dst->causal_adaptation = src->causal_adaptation; dst->anti_windup = src->anti_windup;
-    dst->windup_partial = src->windup_partial; dst->backoff = src->backoff;
-    dst->backoff_window = src->backoff_window; dst->backoff_recovery = src->backoff_recovery;
-    dst->ref_predict = src->ref_predict; dst->ref_forgetting = src->ref_forgetting;
-    dst->input_max = src->input_max; dst->seed = src->seed;
-    for (i = 0; i < n; i++) {
-        dst->a0[i] = src->a0[i]; dst->b0[i] = src->b0[i]; dst->sign_b[i] = src->sign_b[i];
-        dst->lam1[i] = src->lam1[i]; dst->lam2[i] = src->lam2[i];
-        dst->lam3[i] = src->lam3[i]; dst->lam4[i] = src->lam4[i];
-        dst->u_min[i] = src->u_min[i]; dst->u_max[i] = src->u_max[i];
+    dst->n = src->n;
+    for (k = 0; k < hs_config_field_count; k++) {
+        const hs_config_field *f = &hs_config_fields[k];
+        size_t item = f->kind == HS_FIELD_REAL ? sizeof(double)
+                    : (f->kind == HS_FIELD_SEED ? sizeof(unsigned long long) : sizeof(int));
+        memcpy((char *)dst + f->offset, (const char *)src + f->offset, f->per_channel ? (size_t)n * item : item);
     }
 }
 
@@ -800,6 +775,18 @@ static double step6_spr_gain(double a, double b, double delta1, double pole, int
     return pmin(pmax(kp, kp_lo), kp_hi);
 }
 
+/* Step 6 under the limit-cycle guard (D17): kp = kp_s + g (kp - kp_s), bounded again
+ * to [kp_lo, kp_hi]; kp_s = (a_hat - 1) / b_hat for a_hat > 1, (a_hat + 1) / b_hat for
+ * a_hat < -1, else 0: the gain of least magnitude that keeps the model's pole
+ * a_hat - b_hat kp inside the unit circle, so backing off never leaves the model unstable. */
+static double step6_guarded_gain(double kp, double a, double b, double g, double kp_lo, double kp_hi)
+{
+    double ks = 0.0;
+    if (a > 1.0) ks = (a - 1.0) / b;
+    else if (a < -1.0) ks = (a + 1.0) / b;
+    return pmin(pmax(ks + g * (kp - ks), kp_lo), kp_hi);
+}
+
 /* Step 6 for channel i of settings c. */
 static double spr_gain_of(const hs_config *c, int i, double a, double b)
 {
@@ -1041,16 +1028,18 @@ int hs_controller_step(void *mem, const double *r, const double *y, double *u, c
     /* phi(t): for d = 1 written over phi(t-1), channel by channel after it is read */
     N = d == 1 ? Q : ARR(B, A_NPHI);
     for (i = 0; i < n; i++) {
-        double ri = rr[i], yi = y[i], a = a_l[i], b = b_l[i], e, ec, kp, uu, uc;
+        double ri = rr[i], yi = y[i], a = a_l[i], b = b_l[i], e, ec, kp, kp_lo, kp_hi, uu, uc;
         double p[4], k[4], kn[4];
         int pos = c->sign_b[i] > 0, sat;
         /* 5. tracking error (eq. 7) of the reference given; the control acts on that of r_hat */
         e = r[i] - yi;
         ec = step5_error(B, i, ri, yi, a, b);
         /* 6. proportional gain (eqs. 16-17), bounded */
-        kp = step6_spr_gain(a, b, delta1, pole, pole_nonneg, pos ? c->kp_min : -c->kp_max,
-                            pos ? c->kp_max : -c->kp_min);
-        if (backoff) kp *= G[i];   /* scaled by the limit-cycle guard's g (D17) */
+        kp_lo = pos ? c->kp_min : -c->kp_max;
+        kp_hi = pos ? c->kp_max : -c->kp_min;
+        kp = step6_spr_gain(a, b, delta1, pole, pole_nonneg, kp_lo, kp_hi);
+        /* scaled by the limit-cycle guard's g towards the least stabilising gain (D17) */
+        if (backoff) kp = step6_guarded_gain(kp, a, b, G[i], kp_lo, kp_hi);
         /* 7. adaptive gains (eqs. 18-22), phi = [r, r(t-1), du(t-1), f0hat] */
         p[0] = ri; p[1] = rp[i]; p[2] = u1[i] - u2[i]; p[3] = f0[i];
         for (j = 0; j < 4; j++) k[j] = K[j][i];
@@ -1318,6 +1307,11 @@ double hs_kernel_spr_gain(double a, double b, double delta, double pole_max, dou
 {
     double pole = is_off(pole_max) ? 0.0 : pole_max;
     return step6_spr_gain(a, b, delta - 1.0, pole, pole != 0.0 && fabs(delta - 1.0) > pole, kp_lo, kp_hi);
+}
+
+double hs_kernel_guarded_gain(double kp, double a, double b, double g, double kp_lo, double kp_hi)
+{
+    return step6_guarded_gain(kp, a, b, g, kp_lo, kp_hi);
 }
 
 void hs_kernel_adapt_gains(double *k, double *kn, const double *q, double ea, const double *set)

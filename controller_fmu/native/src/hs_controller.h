@@ -7,7 +7,7 @@
  *   3. network training              (eqs. 33-38, target eqs. 28, 45)
  *   4. network prediction            (eq. 26, network eqs. 29-32)
  *   5. tracking error                (eq. 7; the reference extrapolated, D19)
- *   6. SPR proportional gain         (eqs. 16-17)
+ *   6. SPR proportional gain         (eqs. 16-17; scaled by the limit-cycle guard, D17)
  *   7. adaptive gains                (eqs. 18-22)
  *   8. limited control law           (eqs. 8-10; anti-windup D13, D18; the
  *                                     limit-cycle guard D17)
@@ -67,6 +67,31 @@ typedef struct {
     int ref_predict;
     double ref_forgetting;
 } hs_config;
+
+/* The kinds of a setting, by the type of its FMU parameter: Integer (int; per channel
+ * int[HS_MAX_CHANNELS]), Real (double; per channel double[HS_MAX_CHANNELS]), Boolean
+ * (int 0/1), the output kind (Integer, int: HS_OUTPUT_*) and the seed (Integer,
+ * unsigned long long). */
+enum { HS_FIELD_INT = 0, HS_FIELD_REAL, HS_FIELD_BOOL, HS_FIELD_OUTPUT, HS_FIELD_SEED };
+
+/* One setting of hs_config: its ControllerConfig name, kind (HS_FIELD_*), whether it
+ * holds one value per channel, its offset in hs_config and its allowed range
+ * [lo, hi] (ends open where flagged; inf_off: hi is +inf and +inf itself is allowed,
+ * switching the bound the setting stands for off; Booleans and the output kind have
+ * their own checks). */
+typedef struct {
+    const char *name;
+    int kind;
+    int per_channel;
+    size_t offset;
+    double lo, hi;
+    int lo_open, hi_open, inf_off;
+} hs_config_field;
+
+/* Every ControllerConfig field but n, in field order: THE table of the settings, used by
+ * hs_config_check (its messages) and by the FMI layer (parameter name -> hs_config). */
+extern const hs_config_field hs_config_fields[];
+extern const int hs_config_field_count;
 
 /* Signals for hs_controller_value() (the core's value(name, i)). */
 enum {
@@ -159,6 +184,10 @@ void hs_kernel_project(double *theta, double a_max, double b_lo, double b_hi);
 /* 6. kp = (|a| + delta - 1) / b (eqs. 16-17), |a - b kp| <= pole_max (inf: off),
  * then clipped to [kp_lo, kp_hi] (the bounds of kp, in the direction of sign b). */
 double hs_kernel_spr_gain(double a, double b, double delta, double pole_max, double kp_lo, double kp_hi);
+
+/* 6. under the limit-cycle guard (D17): kp_s + g (kp - kp_s), clipped to [kp_lo, kp_hi];
+ * kp_s = (a - 1) / b for a > 1, (a + 1) / b for a < -1, else 0. */
+double hs_kernel_guarded_gain(double kp, double a, double b, double g, double kp_lo, double kp_hi);
 
 /* 7. Adaptive gains (eqs. 18-22) on regressor q (4) and error ea: k (4) in,
  * after leakage out; kn (4) the new gains.  set = [sign_b, lam1..lam4, lo1..lo4,

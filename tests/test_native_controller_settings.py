@@ -1,0 +1,328 @@
+"""The native controller's settings (hs_config, hs_config_fields, hs_config_check) and the
+controller FMU's parameters equal the core's ControllerConfig.
+
+The presets, every refused value with the core's message, the one table of the settings
+(``hs_config_fields``: names, kinds, offsets and ranges those of ControllerConfig and of
+the ctypes mirror), and a native controller FMU in fmpy: it runs with every parameter at
+its start value as the core does, and each parameter reaches its setting.
+"""
+import ctypes
+import math
+
+import numpy as np
+import pytest
+
+from controller_fmu.core import ControllerConfig
+from controller_fmu.native.ctypes_controller import HsConfig, config_to_c, compile_shared, load_library
+
+
+@pytest.fixture(scope="module")
+def lib(tmp_path_factory):
+    """The controller, its generator and the benchmark as one shared library (fails on any warning)."""
+    out = tmp_path_factory.mktemp("native") / "libhs_controller.so"
+    return load_library(compile_shared(out, extra_sources=("hs_bench.c",)))
+
+# ---------------------------------------------------------------- settings
+def test_presets_equal_the_cores(lib):
+    for name, fn in (("default", lib.hs_config_default), ("paper", lib.hs_config_paper)):
+        for n in (1, 2, 5):
+            got = HsConfig()
+            fn(ctypes.byref(got), n)
+            want = config_to_c(ControllerConfig.preset(name, n))
+            for field, _ in HsConfig._fields_:
+                g, w = getattr(got, field), getattr(want, field)
+                if hasattr(g, "_length_"):
+                    g, w = list(g)[:n], list(w)[:n]
+                assert g == w, (name, n, field)
+            assert lib.hs_config_check(ctypes.byref(got), None, 0) == 0
+
+
+BAD = [
+    ("n", [0, 65]), ("y_lags", [0, 9]), ("u_lags", [-1, 9]), ("input_delay", [0, 9]), ("hidden", [0, 257]),
+    ("eta", [-0.1, 10.5, math.nan, math.inf]), ("rho", [-1.0, 11.0]), ("train_passes", [-1, 101]),
+    ("weight_init", [-0.5, 10.1]), ("f_max", [0.0, -1.0, 2e6, math.nan]), ("forgetting", [0.4, 1.2, 1e-300]),
+    ("p0", [0.0, 2e12]), ("p_max", [0.0, 1e16]), ("hs_pole", [-0.1, 1.0]),
+    ("a0", [1001.0, -2000.0, 1.6]), ("b0", [2e6, 20.0, -1.0, 0.04]), ("a_max", [0.0, 1001.0]),
+    ("b_min", [0.0, 20.0, 1e7]), ("b_max", [2e6, 0.01]), ("sign_b", [0, 2, -2]), ("delta", [0.0, 101.0]),
+    ("pole_max", [0.0, -1.0, -math.inf, math.nan]), ("kp_min", [-2e9, 20.0]), ("kp_max", [2e9, -1.0]),
+    ("lam1", [-1.0, 1001.0]), ("lam2", [-1e-9]), ("lam3", [1e4]), ("lam4", [math.inf]),
+    ("leakage", [1.0, -0.1]), ("dead_zone", [-1.0, 2e6]), ("normalize", [2, -1]), ("sign_projection", [3]),
+    ("k3_min", [-2e9, 1.0]), ("k3_max", [2e9, -1.0]), ("k_scale", [0.0, -math.inf, math.nan]),
+    ("k_max", [0.0, 2e9]), ("u_min", [6.0, -2e9]), ("u_max", [2e9, -6.0]), ("causal_adaptation", [2]),
+    ("anti_windup", [5]), ("windup_partial", [2]), ("backoff", [0.0, 1.5, math.nan]),
+    ("backoff_window", [0, 100001]), ("ref_predict", [2]), ("ref_forgetting", [0.4, 1.01]),
+    ("backoff_recovery", [1.0, -0.1]),
+    ("input_max", [0.0, 2e12]), ("seed", [2**63, 2**64 - 1]),
+]
+PER_CHANNEL = ("a0", "b0", "sign_b", "lam1", "lam2", "lam3", "lam4", "u_min", "u_max")
+
+
+def test_the_c_settings_are_the_cores_fields_in_order_and_all_are_checked():
+    from dataclasses import fields
+    names = [f.name for f in fields(ControllerConfig)]
+    assert [name for name, _ in HsConfig._fields_] == names
+    assert {name for name, _ in BAD} == set(names) - {"output"}
+
+
+def _bad_cases():
+    for field, values in BAD:
+        for v in values:
+            yield field, v
+    yield "eta", 0.0          # rho > 0 needs eta > 0
+    yield "p0", 2e4           # p0 > p_max
+
+
+@pytest.mark.parametrize("field,value", list(_bad_cases()))
+def test_check_refuses_what_the_core_refuses_with_its_message(lib, field, value):
+    good = ControllerConfig.default(2)
+    c = config_to_c(good)
+    if field in PER_CHANNEL:
+        getattr(c, field)[1] = value                      # the second channel
+        override = {field: (getattr(good, field)[0], value)}
+    else:
+        setattr(c, field, value)
+        override = {field: value}
+    with pytest.raises(ValueError) as want:
+        ControllerConfig(**override) if field == "n" else ControllerConfig.default(2, **override)
+    msg = ctypes.create_string_buffer(400)
+    assert lib.hs_config_check(ctypes.byref(c), msg, 400) == 1
+    assert msg.value.decode() == str(want.value)
+    assert lib.hs_controller_size(ctypes.byref(c)) == 0
+    mem = (ctypes.c_double * 4096)()
+    assert lib.hs_controller_init(mem, ctypes.sizeof(mem), ctypes.byref(c), msg, 400) == 1
+
+
+def test_check_refuses_an_unknown_output_kind_naming_the_kinds(lib):
+    c = config_to_c(ControllerConfig.default(2))
+    c.output = 3
+    msg = ctypes.create_string_buffer(400)
+    assert lib.hs_config_check(ctypes.byref(c), msg, 400) == 1
+    assert msg.value.decode().startswith("output = 3: allowed: bipolar, sigmoid, linear")
+
+
+def test_check_accepts_the_edges_the_core_accepts(lib):
+    for kw in (dict(pole_max=math.inf, k_scale=math.inf), dict(forgetting=0.5, hs_pole=0.0, leakage=0.0),
+               dict(forgetting=1.0, p0=1e4, seed=2**63 - 1, k_max=1e9, input_max=1e12),
+               dict(eta=0.0, rho=0.0, train_passes=0, u_lags=0, y_lags=8, hidden=256)):
+        c = config_to_c(ControllerConfig.default(3, **kw))
+        msg = ctypes.create_string_buffer(400)
+        assert lib.hs_config_check(ctypes.byref(c), msg, 400) == 0, (kw, msg.value)
+
+
+def test_init_refuses_too_small_or_misaligned_memory(lib):
+    c = config_to_c(ControllerConfig.default(2))
+    size = lib.hs_controller_size(ctypes.byref(c))
+    mem = (ctypes.c_double * (size // 8 + 2))()
+    msg = ctypes.create_string_buffer(300)
+    assert lib.hs_controller_init(mem, size - 8, ctypes.byref(c), msg, 300) == 1
+    assert b"allowed: at least" in msg.value
+    assert lib.hs_controller_init(ctypes.addressof(mem) + 4, size, ctypes.byref(c), msg, 300) == 1
+    assert b"aligned" in msg.value
+    assert lib.hs_controller_init(mem, size, ctypes.byref(c), msg, 300) == 0
+
+
+# ------------------------------------------------------- the table of the settings
+def test_the_field_table_is_the_cores_fields_but_n_in_order_with_their_kinds_and_ranges(lib):
+    """hs_config_fields (the one table the check and the FMI layer read) against ControllerConfig
+    and the ctypes mirror of hs_config."""
+    from dataclasses import fields
+    from controller_fmu.core.config import BOOL_FIELDS, PER_CHANNEL_FIELDS
+    from controller_fmu.native.ctypes_controller import config_fields
+    table = config_fields(lib)
+    assert [f["name"] for f in table] == [f.name for f in fields(ControllerConfig) if f.name != "n"]
+    defaults = {f.name: f.default for f in fields(ControllerConfig)}
+    for f in table:
+        name = f["name"]
+        assert f["offset"] == getattr(HsConfig, name).offset, name
+        assert f["per_channel"] == (name in PER_CHANNEL_FIELDS), name
+        kind = ("bool" if name in BOOL_FIELDS else "output" if name == "output" else "seed" if name == "seed"
+                else "int" if name == "sign_b" or type(defaults[name]) is int else "real")
+        assert f["kind"] == kind, name
+        if kind in ("bool", "output"):
+            continue
+        meta = ControllerConfig.describe(name)
+        assert (f["lo"], f["lo_open"], f["hi_open"], f["inf_off"]) == \
+            (meta["low"], meta["low_open"], meta["high_open"], meta["inf_off"]), name
+        assert f["hi"] == (math.inf if meta["high"] is None else float(meta["high"])), name
+
+
+# -------------------------------------------------------- the controller FMU
+OK, ERROR = 0, 3
+
+
+@pytest.fixture(scope="module")
+def fmu(tmp_path_factory):
+    """The native controller FMU of controller_settings(2), unpacked: (model description, folder)."""
+    fmpy = pytest.importorskip("fmpy")
+    from controller_fmu.export import controller_settings
+    from controller_fmu.native.export import build_native_fmu
+    root = tmp_path_factory.mktemp("fmu")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("XDG_CACHE_HOME", str(root / "cache"))
+        path = build_native_fmu("controller", controller_settings(2), root / "out", "C")
+    return fmpy.read_model_description(str(path)), fmpy.extract(str(path), unzipdir=str(root / "x"))
+
+
+class _Instance:
+    """One instance of the FMU in fmpy (unpacked in ``folder``, by default the fixture's), in
+    initialisation mode, logging into ``log``."""
+
+    def __init__(self, fmu, log=None, folder=None):
+        from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+        self.md = fmu[0]
+        self.vars = {v.name: v for v in self.md.modelVariables}
+        self.log = [] if log is None else log
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(lambda env, inst, status, cat, msg: self.log.append((status, msg.decode())))
+        cb.allocateMemory, cb.freeMemory = defaultCallbacks.allocateMemory, defaultCallbacks.freeMemory
+        self._cb = cb
+        self.s = FMU2Slave(guid=self.md.guid, unzipDirectory=folder or fmu[1],
+                           modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName="c")
+        self.s.instantiate(callbacks=cb, loggingOn=False)
+        self.s.setupExperiment(startTime=0.0)
+        self.s.enterInitializationMode()
+
+    def set(self, name, value):
+        v = self.vars[name]
+        fn = {"Real": self.s.setReal, "Integer": self.s.setInteger, "Boolean": self.s.setBoolean}[v.type]
+        fn([v.valueReference], [value])
+
+    def exit_init(self):
+        from fmpy.fmi1 import FMICallException
+        try:
+            self.s.exitInitializationMode()
+            return OK
+        except FMICallException as exc:
+            return exc.status
+
+    def run(self, signals):
+        """u and the diagnostics after each sample of ``signals`` ((r, y) pairs), Ts = 1."""
+        vr = self.vars
+        ins = [vr[f"{k}[{i + 1}]"].valueReference for k in "ry" for i in range(2)]
+        outs = [vr[f"{k}[{i + 1}]"].valueReference for k in ("u", "a_hat", "b_hat", "kp", "k1", "k4", "f0_hat")
+                for i in range(2)]
+        rows = []
+        for t, (r, y) in enumerate(signals):
+            self.s.setReal(ins, [*r, *y])
+            self.s.doStep(float(t), 1.0)
+            rows.append(self.s.getReal(outs))
+        return np.array(rows)
+
+    def free(self):
+        self.s.freeInstance()
+
+
+def _signals(samples=50):
+    rng = np.random.default_rng(21)
+    return [(rng.uniform(-4, 4, 2), rng.uniform(-3, 3, 2)) for _ in range(samples)]
+
+
+def _core_run(cfg, signals):
+    from controller_fmu.core import HyperstableController
+    c, rows = HyperstableController(cfg), []
+    for r, y in signals:
+        u = c.step(r, y)
+        d = c.diagnostics()
+        rows.append([*u, *(x for k in ("a_hat", "b_hat", "kp", "k1", "k4", "f0_hat") for x in d[k])])
+    return np.array(rows)
+
+
+def _start(v):
+    return {"Real": float, "Integer": int, "Boolean": lambda s: s == "true"}[v.type](v.start)
+
+
+def _parameters(md):
+    return [v for v in md.modelVariables if v.causality == "parameter" and v.name != "Ts"]
+
+
+def test_the_fmu_runs_with_every_parameter_set_to_its_start_value_as_the_core(fmu):
+    s = _Instance(fmu)
+    params = _parameters(s.md)
+    assert {v.name.split("[")[0] for v in params} == {f["name"] for f in _table_names()}
+    for v in params:
+        s.set(v.name, _start(v))
+    assert s.exit_init() == OK, s.log
+    got, sig = s.run(_signals()), _signals()
+    s.free()
+    np.testing.assert_allclose(got, _core_run(ControllerConfig.default(2), sig), rtol=1e-12, atol=1e-12)
+
+
+def _table_names():
+    from dataclasses import fields
+    return [{"name": f.name} for f in fields(ControllerConfig) if f.name != "n"]
+
+
+def _invalid(v):
+    """An out-of-range value of parameter v and the core's message for it."""
+    name, ch = v.name.split("[")[0], (int(v.name[:-1].split("[")[1]) - 1 if "[" in v.name else None)
+    if name == "output":
+        return 3, "invalid parameter: output = 3 is out of range"
+    meta = ControllerConfig.describe(name)
+    value = (int if v.type == "Integer" else float)(meta["low"] - 1)
+    good = ControllerConfig.default(2)
+    setting = value if ch is None else tuple(value if i == ch else x for i, x in enumerate(getattr(good, name)))
+    with pytest.raises(ValueError) as exc:
+        ControllerConfig.default(2, **{name: setting})
+    return value, "invalid parameter: " + str(exc.value)
+
+
+def test_each_parameter_reaches_its_setting(fmu):
+    """Each non-Boolean parameter set out of range is refused at exitInitializationMode with the
+    core's message for that setting (the instance stays in initialisation mode); each Boolean,
+    flipped, gives the core's run with that setting flipped (and not the default run)."""
+    md = fmu[0]
+    sig = _signals()
+    default = _core_run(ControllerConfig.default(2), sig)
+    for v in _parameters(md):
+        s = _Instance(fmu)
+        if v.type == "Boolean":
+            flipped = not _start(v)
+            s.set(v.name, flipped)
+            assert s.exit_init() == OK, (v.name, s.log)
+            want = _core_run(ControllerConfig.default(2, **{v.name: flipped}), sig)
+            got = s.run(sig)
+            np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12, err_msg=v.name)
+            assert np.max(np.abs(got - default)) > 1e-6, f"{v.name}: flipping it changes nothing here"
+        else:
+            value, message = _invalid(v)
+            s.set(v.name, value)
+            assert s.exit_init() == ERROR, v.name
+            assert any(message in m for st, m in s.log if st == ERROR), (v.name, message, s.log)
+            s.set(v.name, _start(v))           # corrected, the instance initialises
+            assert s.exit_init() == OK, (v.name, s.log)
+        s.free()
+
+
+def _edited_description(fmu, tmp_path, edit):
+    """A copy of the unpacked FMU whose resources/hyperstable_native.txt has its variable
+    lines replaced by edit(lines), renumbered: the folder."""
+    import shutil
+    from pathlib import Path
+    from controller_fmu.native.export import DESCRIPTION_FILE
+    folder = tmp_path / "edited"
+    shutil.copytree(fmu[1], folder)
+    path = Path(folder) / "resources" / DESCRIPTION_FILE
+    lines = path.read_text().splitlines()
+    at = next(i for i, ln in enumerate(lines) if ln.startswith("variables "))
+    count = int(lines[at].split()[1])
+    rows = edit([ln.split(" ", 1)[1] for ln in lines[at + 1:at + 1 + count]])
+    out = lines[:at] + [f"variables {len(rows)}"] + [f"{k} {row}" for k, row in enumerate(rows)] + \
+        lines[at + 1 + count:]
+    path.write_text("\n".join(out) + "\n")
+    return str(folder)
+
+
+@pytest.mark.parametrize("what,edit,message", [
+    ("missing", lambda rows: [r for r in rows if r.split()[3] != "backoff"],
+     "the description lacks the controller parameter backoff (it has 0 of 1)"),
+    ("missing channel", lambda rows: [r for r in rows if r.split()[3] != "lam4[2]"],
+     "the description lacks the controller parameter lam4[..] (it has 1 of 2)"),
+    ("twice", lambda rows: rows + [next(r for r in rows if r.split()[3] == "ref_forgetting")],
+     "sets the setting of ref_forgetting again"),
+])
+def test_a_description_without_a_setting_or_with_one_twice_is_refused_at_instantiation(fmu, tmp_path, what,
+                                                                                         edit, message):
+    log = []
+    with pytest.raises(Exception):
+        _Instance(fmu, log, _edited_description(fmu, tmp_path, edit))
+    assert any(message in m for st, m in log if st == ERROR), (what, log)
