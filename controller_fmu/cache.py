@@ -15,6 +15,9 @@ cache, its hash recorded, and both moved into place with ``os.replace``, so a re
 sees the old entry, the new one or none, never half of one, and two processes
 building the same entry both end with a valid one.
 
+:func:`cached_file` keeps any other file the same way (the python backend's compiled
+export library and probe, ``<cache>/hyperstable/hyperstable_export-<digest>.so``).
+
 ``<cache>`` is ``$XDG_CACHE_HOME`` or ``~/.cache``; tests point ``XDG_CACHE_HOME`` at
 a temporary folder of their own.
 """
@@ -30,7 +33,7 @@ import tempfile
 from pathlib import Path
 from typing import Callable
 
-__all__ = ["cache_dir", "cached", "file_sha256", "python_environment"]
+__all__ = ["cache_dir", "cached", "cached_file", "file_sha256", "python_environment"]
 
 
 def cache_dir() -> Path:
@@ -93,10 +96,30 @@ def cached(key_data: dict, model_identifier: str, build: Callable[[Path], Path])
         The cached FMU (its content verified against the recorded hash).
     """
     key = hashlib.sha256(json.dumps(key_data, sort_keys=True, default=str).encode()).hexdigest()[:32]
+    return cached_file(Path("fmus") / key / f"{model_identifier}.fmu", build)
+
+
+def cached_file(entry, build: Callable[[Path], Path]) -> Path:
+    """The cache entry ``<cache>/hyperstable/<entry>``, built with ``build(folder)`` when missing or damaged.
+
+    Parameters
+    ----------
+    entry : str or Path
+        The entry's path below :func:`cache_dir` (an FMU, the export library, the probe).
+    build : callable
+        ``build(folder) -> path`` writes the file into the empty temporary ``folder``
+        (inside the cache) and returns its path; what it raises propagates, the
+        entry untouched.
+
+    Returns
+    -------
+    Path
+        The entry, its content verified against the SHA-256 recorded beside it
+        (``<entry>.sha256``).
+    """
     root = cache_dir()
-    folder = root / "fmus" / key
-    target = folder / f"{model_identifier}.fmu"
-    stamp = folder / f"{model_identifier}.fmu.sha256"
+    target = root / entry
+    stamp = target.with_name(target.name + ".sha256")
     for _ in range(5):
         if target.is_file() and _valid(target, stamp):
             return target
@@ -104,7 +127,7 @@ def cached(key_data: dict, model_identifier: str, build: Callable[[Path], Path])
         try:
             built = Path(build(tmp))
             (tmp / "stamp").write_text(file_sha256(built) + "\n")
-            folder.mkdir(parents=True, exist_ok=True)
+            target.parent.mkdir(parents=True, exist_ok=True)
             os.replace(built, target)
             os.replace(tmp / "stamp", stamp)
         finally:

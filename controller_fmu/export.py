@@ -160,31 +160,29 @@ def add_parser(sub):
     c = what.add_parser("controller", help="the hyperstable controller FMU")
     c.add_argument("--channels", type=int, default=2, help="number of channels N (default 2)")
     c.add_argument("--preset", choices=PRESETS, default="default")
-    c.add_argument("--name", default=DEFAULT_CONTROLLER_NAME, help="model identifier / file name")
-    c.add_argument("--Ts", type=float, default=1.0, help="sample period in seconds (default 1)")
-    c.add_argument("--out", default=".", help="output folder")
-    c.add_argument("--set", action="append", metavar="NAME=VALUE",
-                   help="start value of a controller setting, e.g. --set eta=0.1 --set lam1=[0.4,0.5] (repeatable)")
-    c.add_argument("--backend", choices=BACKENDS, default="native",
-                    help="native: self-contained C for linux64, win64, darwin64 (default); python: the "
-                         "pythonfmu FMU, which needs the exporting Python at run time")
-    c.add_argument("--force", action="store_true", help="replace an existing FMU even of another interface")
+    _add_export_options(c, DEFAULT_CONTROLLER_NAME,
+                        "start value of a controller setting, e.g. --set eta=0.1 --set lam1=[0.4,0.5] (repeatable)")
     c.set_defaults(execute=_export_controller)
     pl = what.add_parser("plant", help="a plant of the registry")
     pl.add_argument("plant", nargs="?", help="plant name (see --list)")
     pl.add_argument("--list", action="store_true", help="list the plants")
-    pl.add_argument("--name", default=None, help="model identifier / file name")
-    pl.add_argument("--Ts", type=float, default=1.0, help="sample period in seconds (default 1)")
-    pl.add_argument("--out", default=".", help="output folder")
-    pl.add_argument("--set", action="append", metavar="NAME=VALUE",
-                    help="start value of a plant parameter, e.g. --set b1=0.4 (repeatable)")
-    pl.add_argument("--backend", choices=BACKENDS, default="native",
-                    help="native: self-contained C for linux64, win64, darwin64 (default); python: the "
-                         "pythonfmu FMU, which needs the exporting Python at run time")
-    pl.add_argument("--force", action="store_true", help="replace an existing FMU even of another interface")
+    _add_export_options(pl, None, "start value of a plant parameter, e.g. --set b1=0.4 (repeatable)")
     pl.set_defaults(execute=_export_plant)
     p.set_defaults(execute=lambda args: p.print_help() or 0)
     return what
+
+
+def _add_export_options(parser, name_default: str | None, set_help: str) -> None:
+    """The options ``export controller`` and ``export plant`` share: --name, --Ts, --out, --set,
+    --backend, --force."""
+    parser.add_argument("--name", default=name_default, help="model identifier / file name")
+    parser.add_argument("--Ts", type=float, default=1.0, help="sample period in seconds (default 1)")
+    parser.add_argument("--out", default=".", help="output folder")
+    parser.add_argument("--set", action="append", metavar="NAME=VALUE", help=set_help)
+    parser.add_argument("--backend", choices=BACKENDS, default="native",
+                        help="native: self-contained C for linux64, win64, darwin64 (default); python: the "
+                             "pythonfmu FMU, which needs the exporting Python at run time")
+    parser.add_argument("--force", action="store_true", help="replace an existing FMU even of another interface")
 
 
 def _export_controller(args) -> int:

@@ -134,15 +134,22 @@ class _FMUAlone:
         self.slave.freeInstance()
 
 
-def _time_master(ctrl_path: Path, plant_path: Path, samples: int) -> float:
+#: The instance whose variables the loop and the floor record: the plant's inputs u and outputs y,
+#: the same columns for both (the controller would record 22 columns, the pass-through 2).
+RECORDED = "plant"
+
+
+def _connections() -> list:
     conns = [Connection("plant", f"y[{i}]", "controller", f"y[{i}]") for i in (1, 2)]
-    conns += [Connection("controller", f"u[{i}]", "plant", f"u[{i}]") for i in (1, 2)]
+    return conns + [Connection("controller", f"u[{i}]", "plant", f"u[{i}]") for i in (1, 2)]
+
+
+def _time_master(ctrl_path: Path, plant_path: Path, samples: int) -> float:
     R = paper_reference(samples)
     inputs = {("controller", f"r[{i + 1}]"): R[:, i] for i in range(2)}
-    master = Master([FMUSpec("controller", ctrl_path), FMUSpec("plant", plant_path)], conns, 1.0)
-    # the loop and the floor record the same columns: the plant's inputs u and outputs y
-    master.run(5, inputs, record="plant")   # warm: extraction, loading and imports are not per sample
-    master.run(samples, inputs, record="plant")
+    master = Master([FMUSpec("controller", ctrl_path), FMUSpec("plant", plant_path)], _connections(), 1.0)
+    master.run(5, inputs, record=RECORDED)   # warm: extraction, loading and imports are not per sample
+    master.run(samples, inputs, record=RECORDED)
     return master.loop_seconds / samples * 1e6   # the stepping loop only, not set-up and tear-down
 
 
@@ -273,10 +280,11 @@ def readme_block(res: dict) -> str:
 
 
 def sweep_sentence(sw: dict) -> str:
-    """One sentence on the sweep measurement (its keys: ``runs``, ``workers``, ``parallel_s``,
-    ``sequential_s``, ``ratio``)."""
-    return (f"Sweep: {sw['runs']} runs on {sw['workers']} Dask workers took {sw['parallel_s']:.1f} s against "
-            f"{sw['sequential_s']:.1f} s one after another (ratio {sw['ratio']:.2f}).")
+    """One sentence on the sweep measurement of :func:`scenarios.sweep.sweep_speedup`."""
+    return (f"Sweep: {sw['runs']} runs of the `{sw['scenario']}` scenario ({sw['samples']} samples each, native "
+            f"FMUs) on {sw['workers']} local Dask workers took {sw['sweep_s']:.1f} s, starting and stopping the "
+            f"cluster included ({sw['cluster_start_s']:.1f} s to start one), against {sw['serial_s']:.1f} s one "
+            f"after another: ratio {sw['ratio']:.2f}; every run's metrics equal: {sw['metrics_equal']}.")
 
 
 def write_results(res: dict, readme: Path = README, record: Path = BENCH_JSON) -> None:
@@ -333,5 +341,10 @@ def _execute(args) -> int:
     return 0
 
 
+#: Samples of each run of the sweep measurement: a run of about 1.5 s with native FMUs, so that the
+#: measurement is of the runs rather than of starting the cluster (3 to 6 s here).
+SWEEP_SAMPLES = 60_000
+
+
 def _sweep_measurement() -> dict:
-    return sweep_speedup()
+    return sweep_speedup(runs=40, workers=2, samples=SWEEP_SAMPLES)

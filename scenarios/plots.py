@@ -107,8 +107,17 @@ def _events(ax, meta: dict, dt: float, label: bool = True) -> None:
                    label=f"plant event: {ev['label']} (t = {ev['sample'] * dt:g} s)" if label else None)
 
 
-def _finish(fig, axes) -> None:
-    """Grid on every axes, time labels on the bottom row, one legend below the panels."""
+def _finish_panel(ax, t, meta: dict, dt: float, title: str, ylabel: str) -> None:
+    """Plant events, the title and y label of one panel over the whole record."""
+    _events(ax, meta, dt)
+    ax.set_title(title, fontsize=10, loc="left")
+    ax.set_ylabel(ylabel)
+    ax.set_xlim(t[0], t[-1])
+
+
+def _finish(fig, axes, meta: dict, what: str, title: str = ""):
+    """Grid on every axes, time labels on the bottom row, one legend below the panels, the title
+    (:func:`_suptitle`); returns ``fig``."""
     axes = np.atleast_2d(axes)
     handles, labels = [], []
     for ax in axes.flat:
@@ -122,6 +131,8 @@ def _finish(fig, axes) -> None:
     if handles:
         fig.legend(handles, labels, loc="outside lower center", ncol=min(len(labels), 4), fontsize=9,
                    frameon=False)
+    _suptitle(fig, meta, what, title)
+    return fig
 
 
 def zoom_span(table: ResultTable, meta: dict, channel: int = 0) -> tuple[int, int, str]:
@@ -148,33 +159,38 @@ def _mark_zoom(ax, t, first: int, end: int) -> None:
     ax.axvspan(t[first], t[end - 1], facecolor="none", edgecolor="C1", lw=1.5, zorder=3, label="zoomed span")
 
 
-def _zoom_pair(fig_axes_row, table, meta, i):
-    """The main axes and the zoom axes of channel ``i``, and the zoom's rows and title."""
+def _zoomed_channel(fig_axes_row, table, meta, i, curves, title: str, ylabel: str) -> None:
+    """Draw ``curves`` of channel ``i`` on its main axes (window shaded) and on its zoom axes.
+
+    ``curves`` is a sequence of ``(values, line keywords)``, drawn in order with
+    :func:`_line` over the whole record and over the zoomed rows; plant events
+    are marked on both, the zoomed span on the main axes.
+    """
     ax, zx = fig_axes_row
+    t, dt = table["time"], _dt(table)
     first, end, what = zoom_span(table, meta, i)
-    return ax, zx, slice(first, end), what
+    _window_shade(ax, t, meta.get("window"))
+    for a, sl in ((ax, slice(None)), (zx, slice(first, end))):
+        for values, kw in curves:
+            _line(a, t[sl], values[sl], **kw)
+        _events(a, meta, dt)
+        a.set_xlim(t[sl][0], t[sl][-1])
+    _mark_zoom(ax, t, first, end)
+    ax.set_title(title, fontsize=10, loc="left")
+    zx.set_title(what, fontsize=10, loc="left")
+    ax.set_ylabel(ylabel)
 
 
 def figure_outputs(table: ResultTable, meta: dict, title: str = ""):
     """Reference and output per channel, window shaded, events, a zoom column."""
-    t, n, dt = table["time"], _n(table), _dt(table)
+    n = _n(table)
     fig, axes = _figure(n, 2, width_ratios=(2.7, 1.3), sharex=False)
     for i in range(n):
-        r, y = table[f"r[{i + 1}]"], table[f"y[{i + 1}]"]
-        ax, zx, zoom, what = _zoom_pair(axes[i], table, meta, i)
-        _window_shade(ax, t, meta.get("window"))
-        for a, sl in ((ax, slice(None)), (zx, zoom)):
-            _line(a, t[sl], r[sl], where="post", color="k", lw=1.0, label="reference r")
-            _line(a, t[sl], y[sl], color="C0", lw=1.1, label="output y")
-            _events(a, meta, dt)
-            a.set_xlim(t[sl][0], t[sl][-1])
-        _mark_zoom(ax, t, zoom.start, zoom.stop)
-        ax.set_title(f"channel {i + 1}: reference and output", fontsize=10, loc="left")
-        zx.set_title(what, fontsize=10, loc="left")
-        ax.set_ylabel(f"y{i + 1} [plant units]")
-    _finish(fig, axes)
-    _suptitle(fig, meta, "outputs against the references", title)
-    return fig
+        curves = ((table[f"r[{i + 1}]"], dict(where="post", color="k", lw=1.0, label="reference r")),
+                  (table[f"y[{i + 1}]"], dict(color="C0", lw=1.1, label="output y")))
+        _zoomed_channel(axes[i], table, meta, i, curves,
+                        f"channel {i + 1}: reference and output", f"y{i + 1} [plant units]")
+    return _finish(fig, axes, meta, "outputs against the references", title)
 
 
 def _moving_rms(x: np.ndarray, width: int) -> np.ndarray:
@@ -200,13 +216,8 @@ def figure_error(table: ResultTable, meta: dict, title: str = ""):
         _line(ax, t, _moving_rms(e, width), color="C3", lw=1.6, label=f"rms(e), moving over {width} samples")
         _line(ax, t, _moving_rms(dr, width), color="k", lw=1.2, ls="--",
                 label=f"one-step floor rms(r(t) - r(t-1)), moving over {width} samples")
-        _events(ax, meta, dt)
-        ax.set_title(f"channel {i + 1}: tracking error", fontsize=10, loc="left")
-        ax.set_ylabel(f"e{i + 1} [plant units]")
-        ax.set_xlim(t[0], t[-1])
-    _finish(fig, axes)
-    _suptitle(fig, meta, "tracking error and the one-step floor", title)
-    return fig
+        _finish_panel(ax, t, meta, dt, f"channel {i + 1}: tracking error", f"e{i + 1} [plant units]")
+    return _finish(fig, axes, meta, "tracking error and the one-step floor", title)
 
 
 def _shade_mask(ax, t, mask, label: str, color: str) -> None:
@@ -257,13 +268,8 @@ def figure_control(table: ResultTable, meta: dict, title: str = ""):
             span = lim[1] - lim[0]
             ax.set_ylim(min(lim[0], float(np.min(u))) - 0.05 * span, max(lim[1], float(np.max(u))) + 0.05 * span)
             text += f", limits [{lim[0]:g}, {lim[1]:g}], at a limit {100 * np.mean(mask):.1f} % of the samples"
-        _events(ax, meta, dt)
-        ax.set_title(text, fontsize=10, loc="left")
-        ax.set_ylabel(f"u{i + 1} [plant input units]")
-        ax.set_xlim(t[0], t[-1])
-    _finish(fig, axes)
-    _suptitle(fig, meta, "control and its limits", title)
-    return fig
+        _finish_panel(ax, t, meta, dt, text, f"u{i + 1} [plant input units]")
+    return _finish(fig, axes, meta, "control and its limits", title)
 
 
 def figure_estimates(table: ResultTable, meta: dict, title: str = ""):
@@ -292,13 +298,8 @@ def figure_estimates(table: ResultTable, meta: dict, title: str = ""):
             _shade_mask(ax, t, fail, "spr_ok false (any channel)", "C3")
         if name == "margin":
             text += f" (spr_ok false: {int(fail.sum())} samples)"
-        _events(ax, meta, dt)
-        ax.set_title(text, fontsize=10, loc="left")
-        ax.set_ylabel(ylabel)
-        ax.set_xlim(t[0], t[-1])
-    _finish(fig, axes)
-    _suptitle(fig, meta, "estimates and the SPR condition", title)
-    return fig
+        _finish_panel(ax, t, meta, dt, text, ylabel)
+    return _finish(fig, axes, meta, "estimates and the SPR condition", title)
 
 
 def figure_gains(table: ResultTable, meta: dict, title: str = ""):
@@ -310,18 +311,13 @@ def figure_gains(table: ResultTable, meta: dict, title: str = ""):
     for ax, (name, text) in zip(axes.flat, texts.items()):
         for i in range(n):
             _line(ax, t, table[f"{name}[{i + 1}]"], color=f"C{i}", lw=1.0, label=f"channel {i + 1}")
-        _events(ax, meta, dt)
-        ax.set_title(f"adaptive gain {text}", fontsize=10, loc="left")
-        ax.set_ylabel(f"{name} [-]")
-        ax.set_xlim(t[0], t[-1])
-    _finish(fig, axes)
-    _suptitle(fig, meta, "adaptive gains", title)
-    return fig
+        _finish_panel(ax, t, meta, dt, f"adaptive gain {text}", f"{name} [-]")
+    return _finish(fig, axes, meta, "adaptive gains", title)
 
 
 def figure_modelling_error(table: ResultTable, meta: dict, title: str = ""):
     """Realised modelling error against the network's estimate, with a zoom column."""
-    t, n, dt = table["time"], _n(table), _dt(table)
+    t, n = table["time"], _n(table)
     fig, axes = _figure(n, 2, width_ratios=(2.7, 1.3), sharex=False)
     for i in range(n):
         c = f"[{i + 1}]"
@@ -332,20 +328,11 @@ def figure_modelling_error(table: ResultTable, meta: dict, title: str = ""):
         realised[1:] = y[1:] - a[1:] * y[:-1] - b[1:] * u[:-1]
         estimate = np.full(len(t), np.nan)
         estimate[1:] = f[:-1]
-        ax, zx, zoom, what = _zoom_pair(axes[i], table, meta, i)
-        _window_shade(ax, t, meta.get("window"))
-        for x, sl in ((ax, slice(None)), (zx, zoom)):
-            _line(x, t[sl], realised[sl], color="0.45", lw=0.8, label="realised y - a_hat y(t-1) - b_hat u(t-1)")
-            _line(x, t[sl], estimate[sl], color="C3", lw=1.0, label="network estimate f0_hat (made one sample before)")
-            _events(x, meta, dt)
-            x.set_xlim(t[sl][0], t[sl][-1])
-        _mark_zoom(ax, t, zoom.start, zoom.stop)
-        ax.set_title(f"channel {i + 1}: modelling error (eq. 26)", fontsize=10, loc="left")
-        zx.set_title(what, fontsize=10, loc="left")
-        ax.set_ylabel(f"f0 {i + 1} [plant units]")
-    _finish(fig, axes)
-    _suptitle(fig, meta, "modelling error and its network estimate", title)
-    return fig
+        curves = ((realised, dict(color="0.45", lw=0.8, label="realised y - a_hat y(t-1) - b_hat u(t-1)")),
+                  (estimate, dict(color="C3", lw=1.0, label="network estimate f0_hat (made one sample before)")))
+        _zoomed_channel(axes[i], table, meta, i, curves,
+                        f"channel {i + 1}: modelling error (eq. 26)", f"f0 {i + 1} [plant units]")
+    return _finish(fig, axes, meta, "modelling error and its network estimate", title)
 
 
 def save(fig, path: Path) -> Path:

@@ -29,7 +29,6 @@ import hashlib
 import itertools
 import json
 import math
-import sys
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
@@ -37,12 +36,7 @@ import plants
 from controller_fmu.core import ControllerConfig
 
 from .runner import VARIANTS
-from .spec import Scenario, ScenarioError, find
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
+from .spec import Scenario, ScenarioError, find, read_toml
 
 __all__ = ["SweepError", "SweepSpec", "RunSpec", "load_sweep", "make_sweep", "run_id",
            "DEFAULT_TIMEOUT", "BACKENDS", "PLANT_PREFIX"]
@@ -303,16 +297,13 @@ def make_sweep(data: dict, path: Path | str = "<sweep>") -> SweepSpec:
 def load_sweep(path) -> SweepSpec:
     """Parse and validate a sweep file (see the module docstring).
 
+    The file is read as a scenario file is (:func:`scenarios.spec.read_toml`: the
+    same size limit and the same errors, as SweepError); :func:`make_sweep`
+    checks its keys.
+
     Raises
     ------
     SweepError
         Naming the file, the key and the value.
     """
-    path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except OSError as exc:
-        raise SweepError(f"{path}: cannot be read: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError(f"{path}: not valid TOML: {exc}") from None
-    return make_sweep(data, path)
+    return make_sweep(read_toml(path, "sweep", SweepError), path)

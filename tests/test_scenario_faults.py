@@ -1,6 +1,6 @@
 """The scenario layer's declarations and what it hands the command line and the figures.
 
-``--set NAME=VALUE`` as ``Scenario.with_settings``, the evaluation window note of
+``--set NAME=VALUE`` recorded on the scenario, the evaluation window note of
 ``--samples``, the output limits and plant events in ``metrics.json``, one
 declaration per fact, and imports at the top of the scenario layer's modules.
 (The fault cases of scenario and result files are in ``tests/faults/test_scenario_files.py``.)
@@ -11,6 +11,7 @@ import ast
 import inspect
 import json
 import textwrap
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -22,8 +23,8 @@ import scenarios.runner as runner
 import scenarios.spec as spec
 import scenarios.system as system
 from controller_fmu.core import DIAGNOSTIC_NAMES, ControllerConfig
-from scenarios.examples.tank2_fmu import build_tank2
 from scenarios.loop import envelope
+from scenarios.settings import apply_settings
 from scenarios.spec import ScenarioError, find, load
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -40,53 +41,18 @@ def cache(tmp_path_factory):
 
 
 # ------------------------------------------------------------------ --set
-def test_with_settings_splits_controller_settings_and_plant_parameters():
-    sc = find("paper")
-    got = sc.with_settings({"eta": 0.1, "lam1": [0.4, 0.5], "b1": 0.4})
-    assert got.overrides == {"eta": 0.1, "lam1": [0.4, 0.5]} and got.plant_params == {"b1": 0.4}
-    assert got.settings == {"eta": 0.1, "lam1": [0.4, 0.5], "b1": 0.4}
-    assert sc.overrides == {} and sc.plant_params == {}                    # the scenario itself is untouched
-    cfg = runner.controller_config(got, "default", 0)
-    assert cfg.eta == 0.1 and cfg.lam1 == (0.4, 0.5)
-    assert got.with_settings({"plant.b1": 0.45, "controller.eta": 0.2}).plant_params == {"b1": 0.45}
+def test_settings_are_recorded_on_the_scenario():
+    sc, applied = apply_settings(find("paper"), ["eta=0.1", "lam1=[0.4, 0.5]", "b1=0.4"])
+    assert sc.overrides == {"eta": 0.1, "lam1": [0.4, 0.5]} and sc.plant_params == {"b1": 0.4}
+    assert sc.settings == applied == {"controller.eta": 0.1, "controller.lam1": [0.4, 0.5], "plant.b1": 0.4}
 
 
-@pytest.mark.parametrize("values, fragments", [
-    ({"etaa": 0.1}, ["etaa = 0.1: unknown setting", "controller settings y_lags", "eta,",
-                     "parameters of plant 'paper' c11", "b1", "d_eps"]),
-    ({"plant.eta": 0.1}, ["plant.eta = 0.1: unknown setting"]),
-    ({"controller.b1": 0.1}, ["controller.b1 = 0.1: unknown setting"]),
-    ({"n": 3}, ["n = 3: unknown setting"]),
-    ({"eta": -1.0}, ["scenario paper: eta = -1.0 is out of range; allowed: [0, 10]"]),
-    ({"lam1": [0.4]}, ["lam1 = (0.4,): needs one value per channel"]),
-    ({"b1": "big"}, ["scenario paper: plant paper:", "b1 = 'big': must be a finite number"]),
-])
-def test_with_settings_refuses_in_one_line_naming_the_setting_and_the_allowed(values, fragments):
-    with pytest.raises(ScenarioError) as exc:
-        find("paper").with_settings(values)
-    msg = str(exc.value)
-    assert "\n" not in msg
-    for fragment in fragments:
-        assert fragment in msg, (fragment, msg)
+def test_a_plant_fmu_takes_its_start_values_in_the_scenario_file_not_from_set():
+    sc = replace(find("paper"), plant_fmu=object(), plant="x.fmu")
+    with pytest.raises(ValueError, match=r"is an FMU; set its start values in the scenario file"):
+        apply_settings(sc, ["plant.A1=5"])
 
 
-def test_with_settings_of_a_plant_fmu_sets_its_start_values_checked_against_the_fmu(tmp_path):
-    build_tank2(tmp_path / "Tank2.fmu")
-    text = (ROOT / "scenarios" / "examples" / "tank2.toml").read_text()
-    (tmp_path / "tank2.toml").write_text(text)
-    sc = load(tmp_path / "tank2.toml")
-    got = sc.with_settings({"A1": 5.0, "eta": 0.2})
-    assert got.plant_fmu.start == {"A1": 5.0, "c": 0.25} and got.overrides == {"eta": 0.2}
-    assert sc.plant_fmu.start == {"A1": 4.0, "c": 0.25}
-    with pytest.raises(ScenarioError) as exc:
-        sc.with_settings({"h1": 1.0})                     # an output of the FMU
-    assert "h1 = 1.0: unknown setting" in str(exc.value) and "parameters of plant FMU Tank2.fmu" in str(exc.value)
-    assert "A1" in str(exc.value)
-    with pytest.raises(ScenarioError, match=r"plant.start.A1 = 'x': 'A1' of Tank2.fmu is of type Real"):
-        sc.with_settings({"A1": "x"})
-
-
-# ------------------------------------------------------------------ the evaluation window of --samples
 def test_the_window_note_says_whether_samples_moved_the_window():
     sc = find("paper")
     assert not sc.window_moved and sc.window_note.endswith("[2500, 5000) of 5000 (as in the scenario file)")
@@ -103,7 +69,7 @@ def test_metrics_json_holds_the_output_limits_the_plant_events_and_the_window(tm
     monkeypatch.setattr(plants.get("switching"), "EVENTS", [("switch_at", "gain change"), (40, "fixed")],
                         raising=False)
     monkeypatch.setattr(runner, "plot_run", lambda *a, **k: [])
-    sc = find("switching").shortened(300).with_settings({"switch_at": 120, "u_max": [4.0, 6.0]})
+    sc, _ = apply_settings(find("switching").shortened(300), ["switch_at=120", "u_max=[4.0, 6.0]"])
     assert sc.events == [{"sample": 40, "label": "fixed"}, {"sample": 120, "label": "gain change"}]
     assert find("switching").shortened(300).events == [{"sample": 40, "label": "fixed"}]   # 1500 is past the end
     run = runner.run_scenario(sc, "default", backend="inprocess")
@@ -112,7 +78,7 @@ def test_metrics_json_holds_the_output_limits_the_plant_events_and_the_window(tm
     assert meta["u_min"] == [-5.0, -5.0] and meta["u_max"] == [4.0, 6.0]
     assert meta["events"] == [{"sample": 40, "label": "fixed"}, {"sample": 120, "label": "gain change"}]
     assert meta["window"] == [150, 300] and meta["window_moved"] is True and "moved by" in meta["window_note"]
-    assert meta["settings"] == {"switch_at": 120, "u_max": [4.0, 6.0]}
+    assert meta["settings"] == {"plant.switch_at": 120, "controller.u_max": [4.0, 6.0]}
     assert meta["channels"][1]["share_at_limits"] is not None
     pi = runner.scenario_metrics(runner.run_scenario(sc, "pi", backend="inprocess"))
     assert pi["u_max"] == [4.0, 6.0]                       # the baseline runs within the same limits
@@ -175,7 +141,6 @@ def test_the_envelope_of_a_long_record_keeps_every_extreme_in_few_points():
 
 def test_a_ramp_reference_is_a_kind_of_its_own(tmp_path):
     from scenarios import reference as refs
-    from scenarios.spec import load
     body = ('name = "r"\nTs = 1.0\nsamples = 100\n[plant]\nname = "narendra"\n'
             '[[reference]]\nkind = "ramp"\nlevels = [0.0, 1.0]\nrise = 10\nhold = 5\n')
     (tmp_path / "r.toml").write_text(body)

@@ -61,7 +61,9 @@ def test_jacobi_adds_exactly_one_sample_of_delay(paper_fmus):
         600, {("controller", "r[1]"): R[:, 0], ("controller", "r[2]"): R[:, 1]}, record="controller")
     delayed = run_loop(HyperstableController(), _DelayedInput(plants.create("paper")), R)
     for col in ("y[1]", "y[2]", "u[1]", "u[2]", "a_hat[1]"):
-        np.testing.assert_allclose(res[col], delayed[col], rtol=0, atol=1e-12, err_msg=col)
+        # the native FMU against the Python core: equal but for rounding (their tanh differ in the last bit),
+        # which the adaptive loop carries to a few 1e-13 relative over 600 samples
+        np.testing.assert_allclose(res[col], delayed[col], rtol=1e-11, atol=1e-12, err_msg=col)
     plain = run_loop(HyperstableController(), plants.create("paper"), R)
     assert np.max(np.abs(res["y[1]"] - plain["y[1]"])) > 1e-3
 

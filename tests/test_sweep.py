@@ -232,16 +232,17 @@ def test_grid_of_controller_settings_and_plant_parameters(cluster, tmp_path):
 
 
 def test_a_run_that_raises_or_times_out_is_a_failed_row(cluster, tmp_path):
-    (tmp_path / "ref.csv").write_text("r1,r2\n1.0,0.5\nnot-a-number,0.5\n")
+    (tmp_path / "ref.csv").write_text("r1,r2\n1.0,0.5\n0.8,0.5\n")      # valid when the sweep file is read ..
     text = find("paper").path.read_text().replace('name = "paper"', 'name = "badcsv"', 1)
     head, _sep, _refs = text.partition("[[reference]]")
     (tmp_path / "badcsv.toml").write_text(head + '[[reference]]\nkind = "csv"\nfile = "ref.csv"\ncolumn = "r1"\n\n'
                                                  '[[reference]]\nkind = "csv"\nfile = "ref.csv"\ncolumn = "r2"\n')
     spec = make_sweep({"scenarios": ["badcsv.toml", "paper"], "seeds": [0], "samples": 400}, tmp_path / "s.toml")
+    (tmp_path / "ref.csv").unlink()                                      # .. gone when the run reads it
     outcome, summary, _f = sweep_mod.sweep(spec, tmp_path / "out", scheduler=cluster.address, progress=False)
     by = {r["scenario"]: r for r in outcome.rows}
     assert by["badcsv"]["status"] == "failed"
-    assert "ValueError" in by["badcsv"]["message"] and "not-a-number" in by["badcsv"]["message"]
+    assert "ref.csv" in by["badcsv"]["message"] and "Error" in by["badcsv"]["message"]
     assert by["paper"]["status"] == "ok"
     assert [s["failed"] for s in summary] == [1, 0]
     slow = make_sweep({"scenarios": ["paper"], "seeds": [0], "samples": 20000, "timeout": 0.3}, tmp_path / "t.toml")

@@ -50,6 +50,7 @@ from xml.etree.ElementTree import Element, SubElement, tostring
 import fmpy
 import pythonfmu
 
+from controller_fmu.cache import cached, cached_file
 from controller_fmu.interface import table_for
 
 HERE = Path(__file__).resolve().parent
@@ -100,42 +101,42 @@ def shipped_files(kind: str) -> list[str]:
     return files
 
 
-def _cache_dir() -> Path:
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    d = Path(base) / "hyperstable"
-    d.mkdir(parents=True, exist_ok=True)
-    return d
-
-
 def _fmi_headers() -> Path:
     return Path(fmpy.__file__).resolve().parent / "c-code"
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
+class _NotCompiled(Exception):
+    """No C compiler here, or it failed: the caller falls back (see :func:`_compiled`)."""
 
 
-def _entry_ok(path: Path) -> bool:
-    """Whether a cache entry exists and its content has the SHA-256 recorded beside it."""
-    record = path.with_name(path.name + ".sha256")
+def _compiled(source: Path, stem: str, suffix: str, flags: list[str], what: str | None) -> Path | None:
+    """``source`` compiled by the system C compiler (``$CC``, ``cc`` or ``gcc``) with ``flags``,
+    cached once per source version as ``<stem>-<digest><suffix>`` (:func:`controller_fmu.cache.cached_file`:
+    checked against its recorded SHA-256 on every use, rebuilt when missing, damaged or
+    truncated); None off Linux, without a compiler, or when it fails (with a warning naming
+    ``what`` unless ``what`` is None)."""
+    if not sys.platform.startswith("linux"):
+        return None
+    digest = hashlib.sha256(source.read_bytes()).hexdigest()[:16]
+
+    def compile_into(folder: Path) -> Path:
+        cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+        if not cc:
+            raise _NotCompiled
+        out = folder / f"{stem}{suffix}"
+        cmd = [cc, *flags, f"-I{_fmi_headers()}", "-o", str(out), str(source), "-ldl"]
+        proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        if proc.returncode != 0:
+            if what is not None:
+                warnings.warn(f"compiling {what} failed ({' '.join(cmd)}):\n{proc.stderr}")
+            raise _NotCompiled
+        os.chmod(out, 0o755)
+        return out
+
     try:
-        return path.is_file() and record.read_text().strip() == _sha256(path)
-    except OSError:
-        return False
-
-
-def _replace_atomically(tmp: Path, target: Path) -> None:
-    """Move ``tmp`` to ``target`` and record its hash (both by rename: never half written)."""
-    digest = _sha256(tmp)
-    fd, rec = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".sha256.tmp", dir=target.parent)
-    with os.fdopen(fd, "w") as fh:
-        fh.write(digest + "\n")
-    os.replace(tmp, target)
-    os.replace(rec, target.with_name(target.name + ".sha256"))
+        return cached_file(f"{stem}-{digest}{suffix}", compile_into)
+    except _NotCompiled:
+        return None
 
 
 def export_library() -> Path | None:
@@ -144,55 +145,14 @@ def export_library() -> Path | None:
     The entry is checked against its recorded SHA-256 on every use and rebuilt when
     it is missing, damaged or truncated.
     """
-    if not sys.platform.startswith("linux"):
-        return None
-    digest = hashlib.sha256(EXPORT_SOURCE.read_bytes()).hexdigest()[:16]
-    target = _cache_dir() / f"hyperstable_export-{digest}.so"
-    if _entry_ok(target):
-        return target
-    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-    if not cc:
-        return None
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    os.close(fd)
-    cmd = [cc, "-shared", "-fPIC", "-O2", "-Wall", "-Werror=implicit-function-declaration", "-pthread",
-           f"-I{_fmi_headers()}", "-o", tmp, str(EXPORT_SOURCE), "-ldl"]
-    try:
-        proc = subprocess.run(cmd, capture_output=True, text=True)
-        if proc.returncode != 0:
-            warnings.warn(f"compiling the FMU export library failed ({' '.join(cmd)}):\n{proc.stderr}")
-            return None
-        _replace_atomically(Path(tmp), target)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return target
+    return _compiled(EXPORT_SOURCE, "hyperstable_export", ".so",
+                     ["-shared", "-fPIC", "-O2", "-Wall", "-Werror=implicit-function-declaration", "-pthread"],
+                     "the FMU export library")
 
 
 def probe_program() -> Path | None:
     """The compiled ``hyperstable_probe`` (a plain C host for ``hyperstable validate``), or None."""
-    if not sys.platform.startswith("linux"):
-        return None
-    digest = hashlib.sha256(PROBE_SOURCE.read_bytes()).hexdigest()[:16]
-    target = _cache_dir() / f"hyperstable_probe-{digest}"
-    if _entry_ok(target):
-        return target
-    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-    if not cc:
-        return None
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    os.close(fd)
-    try:
-        proc = subprocess.run([cc, "-O1", f"-I{_fmi_headers()}", "-o", tmp, str(PROBE_SOURCE), "-ldl"],
-                              capture_output=True, text=True)
-        if proc.returncode != 0:
-            return None
-        os.chmod(tmp, 0o755)
-        _replace_atomically(Path(tmp), target)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return target
+    return _compiled(PROBE_SOURCE, "hyperstable_probe", "", ["-O1"], None)
 
 
 def python_environment() -> dict:
@@ -362,19 +322,9 @@ def cached_fmu(kind: str, settings: dict, model_identifier: str) -> Path:
     The cache key is the hash of the settings, of the package's code and of the
     Python environment (:func:`python_environment`), so an FMU is re-exported
     exactly when one of them changes.  The entry's content is checked against its
-    recorded SHA-256 on every use; a damaged entry is exported again.
+    recorded SHA-256 on every use; a damaged entry is exported again
+    (:func:`controller_fmu.cache.cached`).
     """
-    key = hashlib.sha256((settings_key(dict(settings, kind=kind, model_identifier=model_identifier))
-                          + json.dumps(python_environment(), sort_keys=True)).encode()).hexdigest()[:24]
-    folder = _cache_dir() / "fmus" / key
-    target = folder / f"{model_identifier}.fmu"
-    if _entry_ok(target):
-        return target
-    folder.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=".export_", dir=folder))
-    try:
-        built = build_fmu(kind, settings, tmp, model_identifier)
-        _replace_atomically(built, target)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    return target
+    full = dict(settings, kind=kind, model_identifier=model_identifier)
+    key = {"backend": "python", "code": settings_key(full), "env": python_environment()}
+    return cached(key, model_identifier, lambda folder: build_fmu(kind, settings, folder, model_identifier))

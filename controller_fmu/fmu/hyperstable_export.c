@@ -172,6 +172,21 @@ static void flush_log(Inst *in)
     p_DecRef(msgs);
 }
 
+/* The fmi2Status of res, the code a bridge method returned (a new reference, released here),
+ * with the messages the bridge queued forwarded; NULL: the method raised, the exception is
+ * logged as from `where` and the status is fmi2Error.  Called with the GIL held. */
+static fmi2Status code_status(Inst *in, PyObject *res, const char *where)
+{
+    if (!res) {
+        log_exception(in, where);
+        return fmi2Error;
+    }
+    long c = p_AsLong(res);
+    if (c & 16) flush_log(in);
+    p_DecRef(res);
+    return (fmi2Status)(c & 15);
+}
+
 /* Call in->obj.<method>(*args built from fmt) and return the fmi2Status it gives.
  * If out is not NULL the method returns (code, object) and *out gets a new
  * reference to the object. */
@@ -596,7 +611,6 @@ static fmi2Status call_views(Inst *in, int method, const fmi2ValueReference vr[]
 {
     if (nvr == 0) return fmi2OK;
     int gil = p_GILEnsure();
-    fmi2Status st = fmi2Error;
     PyObject *a = VIEW(vr, nvr, sizeof(fmi2ValueReference), PyBUF_READ);
     PyObject *b = VIEW(values, nvr, size, flags);
     PyObject *args = (a && b) ? build("(OO)", a, b) : NULL;
@@ -604,14 +618,7 @@ static fmi2Status call_views(Inst *in, int method, const fmi2ValueReference vr[]
     if (args) p_DecRef(args);
     if (a) p_DecRef(a);
     if (b) p_DecRef(b);
-    if (!res) {
-        log_exception(in, METHOD_NAMES[method]);
-    } else {
-        long c = p_AsLong(res);
-        st = (fmi2Status)(c & 15);
-        if (c & 16) flush_log(in);
-        p_DecRef(res);
-    }
+    fmi2Status st = code_status(in, res, METHOD_NAMES[method]);
     p_GILRelease(gil);
     return st;
 }
@@ -693,17 +700,50 @@ static fmi2Status adopt_state(Inst *in, PyObject *s, fmi2FMUstate *state)
     return fmi2OK;
 }
 
+/* The state `s` a bridge method returned with status `st` (a new reference or NULL) made the
+ * FMU state *state (adopt_state); on a failed call, or no state, it is released and the
+ * status is the call's error, else fmi2Error. */
+static fmi2Status adopt_result(Inst *in, fmi2Status st, PyObject *s, fmi2FMUstate *state)
+{
+    if (st > fmi2Warning || !s) {
+        if (s) { int gil = p_GILEnsure(); p_DecRef(s); p_GILRelease(gil); }
+        return st > fmi2Warning ? st : fmi2Error;
+    }
+    return adopt_state(in, s, state) == fmi2OK ? st : fmi2Error;
+}
+
+/* The bridge's serialization of `state`: its length into *length (when length is not NULL), or
+ * its bytes into bytes[0 .. size-1] (fmi2Error, logged, when they do not fit). */
+static fmi2Status serialize(Inst *in, fmi2FMUstate state, fmi2Byte bytes[], size_t size, size_t *length)
+{
+    PyObject *b = NULL;
+    fmi2Status st = call(in, "serialize_fmu_state", &b, "(O)", (PyObject *)state);
+    if (st > fmi2Warning || !b) return st > fmi2Warning ? st : fmi2Error;
+    int gil = p_GILEnsure();
+    size_t n = (size_t)p_BytesSize(b);
+    if (length) {
+        *length = n;
+    } else if (n > size) {
+        p_DecRef(b);
+        p_GILRelease(gil);
+        log_c(&in->cb, in->name, fmi2Error, "logStatusError",
+              "fmi2SerializeFMUstate: buffer of %zu bytes, %zu needed", size, n);
+        return fmi2Error;
+    } else {
+        memcpy(bytes, p_BytesAsString(b), n);
+    }
+    p_DecRef(b);
+    p_GILRelease(gil);
+    return st;
+}
+
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state)
 {
     CHECK_C("fmi2GetFMUstate");
     NOT_NULL("fmi2GetFMUstate", state);
     PyObject *s = NULL;
     fmi2Status st = call(in, "get_fmu_state", &s, NULL);
-    if (st > fmi2Warning || !s) {
-        if (s) { int gil = p_GILEnsure(); p_DecRef(s); p_GILRelease(gil); }
-        return st > fmi2Warning ? st : fmi2Error;
-    }
-    return adopt_state(in, s, state) == fmi2OK ? st : fmi2Error;
+    return adopt_result(in, st, s, state);
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state)
@@ -733,14 +773,7 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_
     NOT_NULL("fmi2SerializedFMUstateSize", state);
     NOT_NULL("fmi2SerializedFMUstateSize", size);
     KNOWN_STATE("fmi2SerializedFMUstateSize", state);
-    PyObject *b = NULL;
-    fmi2Status st = call(in, "serialize_fmu_state", &b, "(O)", (PyObject *)state);
-    if (st > fmi2Warning || !b) return st > fmi2Warning ? st : fmi2Error;
-    int gil = p_GILEnsure();
-    *size = (size_t)p_BytesSize(b);
-    p_DecRef(b);
-    p_GILRelease(gil);
-    return st;
+    return serialize(in, state, NULL, 0, size);
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte bytes[], size_t size)
@@ -749,22 +782,7 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte b
     NOT_NULL("fmi2SerializeFMUstate", state);
     NOT_NULL("fmi2SerializeFMUstate", bytes);
     KNOWN_STATE("fmi2SerializeFMUstate", state);
-    PyObject *b = NULL;
-    fmi2Status st = call(in, "serialize_fmu_state", &b, "(O)", (PyObject *)state);
-    if (st > fmi2Warning || !b) return st > fmi2Warning ? st : fmi2Error;
-    int gil = p_GILEnsure();
-    size_t n = (size_t)p_BytesSize(b);
-    if (n > size) {
-        p_DecRef(b);
-        p_GILRelease(gil);
-        log_c(&in->cb, in->name, fmi2Error, "logStatusError",
-              "fmi2SerializeFMUstate: buffer of %zu bytes, %zu needed", size, n);
-        return fmi2Error;
-    }
-    memcpy(bytes, p_BytesAsString(b), n);
-    p_DecRef(b);
-    p_GILRelease(gil);
-    return st;
+    return serialize(in, state, bytes, size, NULL);
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size,
@@ -779,11 +797,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
     if (!view) return fmi2Error;
     PyObject *s = NULL;
     fmi2Status st = call(in, "deserialize_fmu_state", &s, "(N)", view);
-    if (st > fmi2Warning || !s) {
-        if (s) { gil = p_GILEnsure(); p_DecRef(s); p_GILRelease(gil); }
-        return st > fmi2Warning ? st : fmi2Error;
-    }
-    return adopt_state(in, s, state) == fmi2OK ? st : fmi2Error;
+    return adopt_result(in, st, s, state);
 }
 
 static fmi2Status unsupported(Inst *in, const char *what)
@@ -823,18 +837,10 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     (void)noSetFMUStatePriorToCurrentPoint;
     CHECK_C("fmi2DoStep");
     int gil = p_GILEnsure();
-    fmi2Status st = fmi2Error;
     PyObject *args = build("(dd)", currentCommunicationPoint, communicationStepSize);
     PyObject *res = args ? p_CallObject(in->methods[M_DO_STEP], args) : NULL;
     if (args) p_DecRef(args);
-    if (!res) {
-        log_exception(in, "do_step");
-    } else {
-        long code = p_AsLong(res);
-        st = (fmi2Status)(code & 15);
-        if (code & 16) flush_log(in);
-        p_DecRef(res);
-    }
+    fmi2Status st = code_status(in, res, "do_step");
     p_GILRelease(gil);
     return st;
 }

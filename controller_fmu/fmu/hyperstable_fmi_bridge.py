@@ -250,53 +250,46 @@ class Instance:
             return self._code(default)
         return self._code(int(result))
 
-    def setup_experiment(self, start: float, stop_defined: int, stop: float) -> int:
-        refused = self._out_of_phase("fmi2SetupExperiment", INSTANTIATED)
+    def _call_slave(self, fn: str, phase: str, call) -> tuple[int, bool]:
+        """``call()`` of the slave for the FMI function ``fn``, allowed only in ``phase``.
+
+        Returns the status and whether the slave returned (False: refused out of
+        phase, or it raised; the error is queued and the status is fmi2Error).
+        """
+        refused = self._out_of_phase(fn, phase)
         if refused is not None:
-            return refused
-        if not math.isfinite(start):
-            return self._refuse(f"fmi2SetupExperiment: startTime = {start!r}; allowed: a finite time")
+            return refused, False
         try:
-            status = self._status(self.slave.setup_experiment(start, stop if stop_defined else None, None))
+            return self._status(call()), True
         except BaseException as exc:  # noqa: BLE001
-            return self._fail("fmi2SetupExperiment", exc)
+            return self._fail(fn, exc), False
+
+    def setup_experiment(self, start: float, stop_defined: int, stop: float) -> int:
+        if self.phase == INSTANTIATED and not math.isfinite(start):
+            return self._refuse(f"fmi2SetupExperiment: startTime = {start!r}; allowed: a finite time")
+        status, _ = self._call_slave("fmi2SetupExperiment", INSTANTIATED,
+                                     lambda: self.slave.setup_experiment(start, stop if stop_defined else None, None))
         if status & 15 <= WARNING:
             self.start = self.time = float(start)
         return status
 
     def enter_initialization_mode(self) -> int:
-        refused = self._out_of_phase("fmi2EnterInitializationMode", INSTANTIATED)
-        if refused is not None:
-            return refused
-        try:
-            status = self._status(self.slave.enter_initialization_mode())
-        except BaseException as exc:  # noqa: BLE001
-            return self._fail("fmi2EnterInitializationMode", exc)
+        status, _ = self._call_slave("fmi2EnterInitializationMode", INSTANTIATED,
+                                     lambda: self.slave.enter_initialization_mode())
         if status & 15 <= WARNING:
             self.phase = INIT
         return status
 
     def exit_initialization_mode(self) -> int:
-        refused = self._out_of_phase("fmi2ExitInitializationMode", INIT)
-        if refused is not None:
-            return refused
-        try:
-            status = self._status(self.slave.exit_initialization_mode())
-        except BaseException as exc:  # noqa: BLE001
-            return self._fail("fmi2ExitInitializationMode", exc)
+        status, _ = self._call_slave("fmi2ExitInitializationMode", INIT, lambda: self.slave.exit_initialization_mode())
         if status & 15 <= WARNING:       # a refused parameter leaves it in initialisation mode
             self.phase, self.time = STEPPING, self.start
         return status
 
     def terminate(self) -> int:
-        refused = self._out_of_phase("fmi2Terminate", STEPPING)
-        if refused is not None:
-            return refused
-        try:
-            status = self._status(self.slave.terminate())
-        except BaseException as exc:  # noqa: BLE001
-            return self._fail("fmi2Terminate", exc)
-        self.phase = TERMINATED
+        status, returned = self._call_slave("fmi2Terminate", STEPPING, lambda: self.slave.terminate())
+        if returned:
+            self.phase = TERMINATED
         return status
 
     def reset(self) -> int:

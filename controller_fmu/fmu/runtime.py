@@ -125,6 +125,8 @@ class Runtime:
     FAST_OUTPUTS: tuple = ()
     #: whether do_step advances the sample clock (so that clock and time must agree)
     CLOCKED = True
+    #: the sample clock's instants: ``t0 + (k+1) Ts`` in ``(t, t + h]`` (plant, reference), else in ``[t, t + h)``
+    RIGHT_CLOSED = False
 
     def setup(self, settings: dict) -> None:
         """Subclasses: read what the kind needs from the settings (before registration)."""
@@ -248,6 +250,22 @@ class Runtime:
             self.log(f"Ts = {Ts!r} is out of range; allowed: (0, inf) seconds", Fmi2Status.error)
             return None
         return Ts
+
+    def build_model(self) -> bool:
+        """Build what the runtime runs from the parameters the importer set; False after
+        logging a bad parameter (the runtime stays in initialisation mode)."""
+        return True
+
+    def exit_initialization_mode(self) -> Fmi2Status:
+        """Check ``Ts``, :meth:`build_model`, then start the sample clock of period ``Ts``
+        at the start time (:class:`SampleClock`, right-closed where :attr:`RIGHT_CLOSED`)."""
+        Ts = self.check_Ts()
+        if Ts is None or not self.build_model():
+            return Fmi2Status.error
+        self.clock = SampleClock(Ts, right_closed=self.RIGHT_CLOSED)
+        self.clock.t0 = self.t0
+        self.initialized = True
+        return Fmi2Status.ok
 
     # ---------------------------------------------------------------- state
     def model_state(self):

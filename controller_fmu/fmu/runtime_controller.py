@@ -6,7 +6,7 @@ from pythonfmu.enums import Fmi2Status
 from controller_fmu.core import ControllerConfig, HyperstableController
 from controller_fmu.core.config import BOOL_FIELDS, OUTPUT_KINDS, PER_CHANNEL_FIELDS
 
-from .runtime import Runtime, SampleClock
+from .runtime import Runtime
 
 __all__ = ["ControllerRuntime"]
 
@@ -27,10 +27,7 @@ class ControllerRuntime(Runtime):
         start, key, i = var.start, var.key, var.channel
         return lambda: start if self.core is None else self.core.value(key, i)
 
-    def exit_initialization_mode(self):
-        Ts = self.check_Ts()
-        if Ts is None:
-            return Fmi2Status.error
+    def build_model(self) -> bool:
         values = {}
         for key in self.base_config.to_dict():
             if key == "n":
@@ -42,7 +39,7 @@ class ControllerRuntime(Runtime):
                 if code not in _OUTPUT_NAMES:
                     self.log(f"output = {code!r} is out of range; allowed: 0 (bipolar), 1 (sigmoid), "
                              f"2 (linear)", Fmi2Status.error)
-                    return Fmi2Status.error
+                    return False
                 values[key] = _OUTPUT_NAMES[int(code)]
             elif key in BOOL_FIELDS:
                 values[key] = bool(self.scalar(key))
@@ -53,12 +50,9 @@ class ControllerRuntime(Runtime):
             config = ControllerConfig(n=self.base_config.n, **values)
         except ValueError as exc:
             self.log(f"invalid parameter: {exc}", Fmi2Status.error)
-            return Fmi2Status.error
+            return False
         self.core = HyperstableController(config)
-        self.clock = SampleClock(Ts)
-        self.clock.t0 = self.t0
-        self.initialized = True
-        return Fmi2Status.ok
+        return True
 
     def do_step(self, t: float, h: float) -> bool:
         if not self.initialized:

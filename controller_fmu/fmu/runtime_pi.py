@@ -6,7 +6,7 @@ from pythonfmu.enums import Fmi2Status
 
 from controller_fmu.core.pi import DiscretePI
 
-from .runtime import Runtime, SampleClock
+from .runtime import Runtime
 
 __all__ = ["PIRuntime"]
 
@@ -22,28 +22,22 @@ class PIRuntime(Runtime):
     def setup(self, settings):
         self.n = settings["n"]
 
-    def exit_initialization_mode(self):
-        Ts = self.check_Ts()
-        if Ts is None:
-            return Fmi2Status.error
+    def build_model(self) -> bool:
         for key in ("kp", "ki", "u_min", "u_max"):
             bad = ~np.isfinite(np.array(self.v[key]))
             if bad.any():
                 i = int(np.flatnonzero(bad)[0])
                 self.log(f"{key}[{i + 1}] = {float(self.v[key][i])!r} is out of range; allowed: finite values",
                          Fmi2Status.error)
-                return Fmi2Status.error
+                return False
         low = np.array(self.v["u_min"]) >= np.array(self.v["u_max"])
         if low.any():
             i = int(np.flatnonzero(low)[0])
             self.log(f"u_min[{i + 1}] = {float(self.v['u_min'][i])!r} must be below u_max[{i + 1}]",
                      Fmi2Status.error)
-            return Fmi2Status.error
+            return False
         self.core = DiscretePI(self.v["kp"], self.v["ki"], self.v["u_min"], self.v["u_max"])
-        self.clock = SampleClock(Ts)
-        self.clock.t0 = self.t0
-        self.initialized = True
-        return Fmi2Status.ok
+        return True
 
     def do_step(self, t: float, h: float) -> bool:
         if self.not_ready():

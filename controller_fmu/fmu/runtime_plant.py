@@ -10,7 +10,7 @@ from pythonfmu.enums import Fmi2Status
 import plants
 from plants.base import PlantError
 
-from .runtime import Runtime, SampleClock
+from .runtime import Runtime
 
 __all__ = ["PlantRuntime"]
 
@@ -19,6 +19,7 @@ class PlantRuntime(Runtime):
     """Any registered plant: ``u`` in, ``y`` out, its parameters."""
 
     FAST_INPUTS, FAST_OUTPUTS = ("u",), ("y",)
+    RIGHT_CLOSED = True
 
     @property
     def CLOCKED(self):
@@ -29,21 +30,15 @@ class PlantRuntime(Runtime):
         self.plant_cls = plants.get(settings["plant"])
         self.params = self.plant_cls.Params(**settings.get("params", {}))
 
-    def exit_initialization_mode(self):
-        Ts = self.check_Ts()
-        if Ts is None:
-            return Fmi2Status.error
+    def build_model(self) -> bool:
         values = {f.name: self.scalar(f.name) for f in fields(self.params)}
         try:
             self.plant = self.plant_cls(**values)
         except ValueError as exc:
             self.log(f"invalid parameter: {exc}", Fmi2Status.error)
-            return Fmi2Status.error
-        self.clock = SampleClock(Ts, right_closed=True)
-        self.clock.t0 = self.t0
-        self.initialized = True
+            return False
         self.v["y"][:] = self.plant.y.tolist()
-        return Fmi2Status.ok
+        return True
 
     def do_step(self, t: float, h: float) -> bool:
         if self.not_ready():

@@ -2,9 +2,7 @@
 benchmark's pass-through."""
 from __future__ import annotations
 
-from pythonfmu.enums import Fmi2Status
-
-from .runtime import Runtime, SampleClock
+from .runtime import Runtime
 
 __all__ = ["PassThroughRuntime", "ReferenceRuntime"]
 
@@ -18,14 +16,6 @@ class PassThroughRuntime(Runtime):
     def setup(self, settings):
         self.source = settings["source"]
 
-    def exit_initialization_mode(self):
-        Ts = self.check_Ts()
-        if Ts is None:
-            return Fmi2Status.error
-        self.clock = SampleClock(Ts)
-        self.initialized = True
-        return Fmi2Status.ok
-
     def do_step(self, t: float, h: float) -> bool:
         src, out = self.v["in"], self.v["out"]
         for j, i in enumerate(self.source):
@@ -38,18 +28,14 @@ class ReferenceRuntime(Runtime):
     after the last sample).  Lets a whole scenario run in tools without a signal
     generator (SSP, libcosim)."""
 
+    RIGHT_CLOSED = True
+
     def setup(self, settings):
         self.samples = [list(map(float, row)) for row in settings["table"]]
 
-    def exit_initialization_mode(self):
-        Ts = self.check_Ts()
-        if Ts is None:
-            return Fmi2Status.error
-        self.clock = SampleClock(Ts, right_closed=True)
-        self.clock.t0 = self.t0
-        self.initialized = True
+    def build_model(self) -> bool:
         self.v["r"][:] = self.samples[0]
-        return Fmi2Status.ok
+        return True
 
     def do_step(self, t: float, h: float) -> bool:
         if not self.initialized:

@@ -1163,7 +1163,7 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
     BEGIN("fmi2FreeFMUstate", MASK_FreeFMUstate);
-    NOT_NULL("fmi2FreeFMUstate", FMUstate);
+    if (FMUstate == NULL) return fmi2OK;     /* FMI 2.0: a null pointer is provided: the call is ignored */
     if (*FMUstate) S->cb.freeMemory(*FMUstate);
     *FMUstate = NULL;
     return fmi2OK;

@@ -11,9 +11,7 @@
 #include "hs_plants.h"
 
 #include <math.h>
-#include <stdarg.h>
 #include <stdint.h>
-#include <stdio.h>
 #include <string.h>
 
 #if defined(__clang__)
@@ -25,17 +23,6 @@
 #define TAG_PASS 0x48535054u /* "HSPT" */
 #define SMALL_VERSION 1u
 
-#if defined(__GNUC__)
-static void put(char *msg, size_t len, const char *fmt, ...) __attribute__((format(printf, 3, 4)));
-#endif
-
-static void put(char *msg, size_t len, const char *fmt, ...) {
-    va_list ap;
-    if (msg == NULL || len == 0) return;
-    va_start(ap, fmt);
-    vsnprintf(msg, len, fmt, ap);
-    va_end(ap);
-}
 
 /* ================================================================== PI */
 
@@ -73,14 +60,14 @@ static int pi_check(int n, const double *const rows[4], char *msg, size_t len) {
         for (i = 0; i < n; ++i)
             if (!isfinite(rows[r][i])) {
                 hs_repr_double(v, sizeof v, rows[r][i]);
-                put(msg, len, "%s[%d] = %s is out of range; allowed: finite values", names[r], i + 1, v);
+                hs_put(msg, len, "%s[%d] = %s is out of range; allowed: finite values", names[r], i + 1, v);
                 return HS_FAIL;
             }
     for (i = 0; i < n; ++i)
         if (rows[2][i] >= rows[3][i]) {
             hs_repr_double(v, sizeof v, rows[2][i]);
             hs_repr_double(w, sizeof w, rows[3][i]);
-            put(msg, len, "u_min[%d] = %s must be below u_max[%d]", i + 1, v, i + 1);
+            hs_put(msg, len, "u_min[%d] = %s must be below u_max[%d]", i + 1, v, i + 1);
             return HS_FAIL;
         }
     return HS_OK;
@@ -93,11 +80,11 @@ int hs_pi_init(void *mem, size_t size, int n, const double *kp, const double *ki
     size_t need = hs_pi_size(n);
     int r;
     if (need == 0) {
-        put(msg, len, "n = %d is out of range; allowed: 1 .. %d channels", n, PI_MAX_N);
+        hs_put(msg, len, "n = %d is out of range; allowed: 1 .. %d channels", n, PI_MAX_N);
         return HS_FAIL;
     }
     if (mem == NULL || kp == NULL || ki == NULL || u_min == NULL || u_max == NULL || size < need) {
-        put(msg, len, "hs_pi_init: a NULL argument or a block of %lu bytes; needed: %lu",
+        hs_put(msg, len, "hs_pi_init: a NULL argument or a block of %lu bytes; needed: %lu",
             (unsigned long)size, (unsigned long)need);
         return HS_FAIL;
     }
@@ -117,33 +104,14 @@ int hs_pi_step(void *mem, const double *r, const double *y, double *u, char *msg
     pi_head *hd = (pi_head *)mem;
     const double *kp, *ki, *lo, *hi;
     double *integral, *e, *uo;
-    char v[40];
     int i, n;
     if (hd == NULL || r == NULL || y == NULL || hd->tag != TAG_PI) {
-        put(msg, len, "hs_pi_step: not an initialised PI block or a NULL input");
+        hs_put(msg, len, "hs_pi_step: not an initialised PI block or a NULL input");
         return HS_FAIL;
     }
     n = hd->n;
-    for (i = 0; i < n; ++i)
-        if (!isfinite(r[i])) {
-            hs_repr_double(v, sizeof v, r[i]);
-            put(msg, len, "r[%d] = %s is not finite; allowed: finite values", i + 1, v);
-            return HS_BAD_INPUT;
-        } else if (fabs(r[i]) > HS_INPUT_MAX) {
-            hs_repr_double(v, sizeof v, r[i]);
-            put(msg, len, "r[%d] = %s is out of range; allowed: |r| <= 1e+06", i + 1, v);
-            return HS_BAD_INPUT;
-        }
-    for (i = 0; i < n; ++i)
-        if (!isfinite(y[i])) {
-            hs_repr_double(v, sizeof v, y[i]);
-            put(msg, len, "y[%d] = %s is not finite; allowed: finite values", i + 1, v);
-            return HS_BAD_INPUT;
-        } else if (fabs(y[i]) > HS_INPUT_MAX) {
-            hs_repr_double(v, sizeof v, y[i]);
-            put(msg, len, "y[%d] = %s is out of range; allowed: |y| <= 1e+06", i + 1, v);
-            return HS_BAD_INPUT;
-        }
+    if (hs_check_inputs("r", r, n, msg, len) != HS_OK || hs_check_inputs("y", y, n, msg, len) != HS_OK)
+        return HS_BAD_INPUT;
     kp = pi_row(mem, PI_KP); ki = pi_row(mem, PI_KI);
     lo = pi_row(mem, PI_UMIN); hi = pi_row(mem, PI_UMAX);
     integral = pi_row(mem, PI_INT); e = pi_row(mem, PI_E); uo = pi_row(mem, PI_U);
@@ -180,22 +148,22 @@ int hs_pi_validate_block(const void *blk, size_t size, int n, char *msg, size_t 
     size_t need = hs_pi_size(n), k;
     int i, r;
     if (blk == NULL || need == 0 || size != need) {
-        put(msg, len, "PI state has %lu bytes; expected: %lu", (unsigned long)size, (unsigned long)need);
+        hs_put(msg, len, "PI state has %lu bytes; expected: %lu", (unsigned long)size, (unsigned long)need);
         return HS_FAIL;
     }
     memcpy(&hd, blk, sizeof hd);
     if (hd.tag != TAG_PI || hd.size != need || hd.n != n) {
-        put(msg, len, "PI state: not a PI state of %d channels of this library", n);
+        hs_put(msg, len, "PI state: not a PI state of %d channels of this library", n);
         return HS_FAIL;
     }
     if (hd.version != SMALL_VERSION) {
-        put(msg, len, "PI state version %lu; supported: %u", (unsigned long)hd.version, SMALL_VERSION);
+        hs_put(msg, len, "PI state version %lu; supported: %u", (unsigned long)hd.version, SMALL_VERSION);
         return HS_FAIL;
     }
     for (k = 0; k < (size_t)PI_ROWS * (size_t)n; ++k) {
         memcpy(&x, data + k * sizeof(double), sizeof x);
         if (!isfinite(x)) {
-            put(msg, len, "PI state holds a non-finite value");
+            hs_put(msg, len, "PI state holds a non-finite value");
             return HS_FAIL;
         }
     }
@@ -206,6 +174,18 @@ int hs_pi_validate_block(const void *blk, size_t size, int n, char *msg, size_t 
         }
         if (pi_check(1, pr, msg, len) != HS_OK) return HS_FAIL;
     }
+    return HS_OK;
+}
+
+/* The header of a saved reference or pass-through block (hd_size bytes, copied into hd):
+ * HS_OK, or HS_FAIL with "<what> state has N bytes; too short" when blk is NULL or shorter. */
+static int copy_head(void *hd, size_t hd_size, const void *blk, size_t size, const char *what, char *msg,
+                     size_t len) {
+    if (blk == NULL || size < hd_size) {
+        hs_put(msg, len, "%s state has %lu bytes; too short", what, (unsigned long)size);
+        return HS_FAIL;
+    }
+    memcpy(hd, blk, hd_size);
     return HS_OK;
 }
 
@@ -230,18 +210,18 @@ int hs_ref_init(void *mem, size_t size, int n, long long rows, const double *tab
     size_t need = hs_ref_size(n, rows), k;
     char v[40];
     if (need == 0) {
-        put(msg, len, "reference table of %lld rows x %d channels; allowed: at least 1 x 1", rows, n);
+        hs_put(msg, len, "reference table of %lld rows x %d channels; allowed: at least 1 x 1", rows, n);
         return HS_FAIL;
     }
     if (mem == NULL || table == NULL || size < need) {
-        put(msg, len, "hs_ref_init: a NULL argument or a block of %lu bytes; needed: %lu",
+        hs_put(msg, len, "hs_ref_init: a NULL argument or a block of %lu bytes; needed: %lu",
             (unsigned long)size, (unsigned long)need);
         return HS_FAIL;
     }
     for (k = 0; k < (size_t)n * (size_t)rows; ++k)
         if (!isfinite(table[k])) {
             hs_repr_double(v, sizeof v, table[k]);
-            put(msg, len, "reference table row %lu, r[%d] = %s is not finite; allowed: finite values",
+            hs_put(msg, len, "reference table row %lu, r[%d] = %s is not finite; allowed: finite values",
                 (unsigned long)(k / (size_t)n) + 1, (int)(k % (size_t)n) + 1, v);
             return HS_FAIL;
         }
@@ -273,20 +253,16 @@ int hs_ref_validate_block(const void *blk, size_t size, char *msg, size_t len) {
     ref_head hd;
     size_t k;
     double x;
-    if (blk == NULL || size < sizeof hd) {
-        put(msg, len, "reference state has %lu bytes; too short", (unsigned long)size);
-        return HS_FAIL;
-    }
-    memcpy(&hd, blk, sizeof hd);
+    if (copy_head(&hd, sizeof hd, blk, size, "reference", msg, len) != HS_OK) return HS_FAIL;
     if (hd.tag != TAG_REF || hd.version != SMALL_VERSION || hs_ref_size(hd.n, hd.rows) != size ||
         hd.size != (uint64_t)size) {
-        put(msg, len, "reference state: not a reference-table state of this library");
+        hs_put(msg, len, "reference state: not a reference-table state of this library");
         return HS_FAIL;
     }
     for (k = 0; k < (size_t)hd.n * (size_t)hd.rows; ++k) {
         memcpy(&x, (const char *)blk + sizeof hd + k * sizeof(double), sizeof x);
         if (!isfinite(x)) {
-            put(msg, len, "reference state holds a non-finite value");
+            hs_put(msg, len, "reference state holds a non-finite value");
             return HS_FAIL;
         }
     }
@@ -312,13 +288,13 @@ int hs_pass_init(void *mem, size_t size, int n_in, int n_out, const int *source,
     size_t need = hs_pass_size(n_out);
     int j;
     if (need == 0 || n_in < 0 || mem == NULL || (n_out > 0 && source == NULL) || size < need) {
-        put(msg, len, "hs_pass_init: %d inputs, %d outputs, block of %lu bytes: invalid", n_in, n_out,
+        hs_put(msg, len, "hs_pass_init: %d inputs, %d outputs, block of %lu bytes: invalid", n_in, n_out,
             (unsigned long)size);
         return HS_FAIL;
     }
     for (j = 0; j < n_out; ++j)
         if (source[j] < 0 || source[j] >= n_in) {
-            put(msg, len, "source[%d] = %d is out of range; allowed: 0 .. %d", j + 1, source[j], n_in - 1);
+            hs_put(msg, len, "source[%d] = %d is out of range; allowed: 0 .. %d", j + 1, source[j], n_in - 1);
             return HS_FAIL;
         }
     hd.tag = TAG_PASS;
@@ -345,21 +321,17 @@ void hs_pass_output(const void *mem, const double *in, double *out) {
 int hs_pass_validate_block(const void *blk, size_t size, char *msg, size_t len) {
     pass_head hd;
     int j;
-    if (blk == NULL || size < sizeof hd) {
-        put(msg, len, "pass-through state has %lu bytes; too short", (unsigned long)size);
-        return HS_FAIL;
-    }
-    memcpy(&hd, blk, sizeof hd);
+    if (copy_head(&hd, sizeof hd, blk, size, "pass-through", msg, len) != HS_OK) return HS_FAIL;
     if (hd.tag != TAG_PASS || hd.version != SMALL_VERSION || hd.n_in < 0 ||
         hs_pass_size(hd.n_out) != size || hd.size != size) {
-        put(msg, len, "pass-through state: not a pass-through state of this library");
+        hs_put(msg, len, "pass-through state: not a pass-through state of this library");
         return HS_FAIL;
     }
     for (j = 0; j < hd.n_out; ++j) {
         int32_t s;
         memcpy(&s, (const char *)blk + sizeof hd + (size_t)j * sizeof s, sizeof s);
         if (s < 0 || s >= hd.n_in) {
-            put(msg, len, "pass-through state: source[%d] = %ld is out of range", j + 1, (long)s);
+            hs_put(msg, len, "pass-through state: source[%d] = %ld is out of range", j + 1, (long)s);
             return HS_FAIL;
         }
     }

@@ -25,8 +25,6 @@
 #include "hs_plant_zoo.h"
 
 #include <math.h>
-#include <stdarg.h>
-#include <stdio.h>
 #include <string.h>
 
 #include "hs_rng.h"
@@ -39,17 +37,6 @@
 #define PI 3.141592653589793 /* math.pi, the double nearest pi */
 #define N_OF(a) ((int)(sizeof(a) / sizeof((a)[0])))
 
-#if defined(__GNUC__)
-static void put(char *msg, size_t len, const char *fmt, ...) __attribute__((format(printf, 3, 4)));
-#endif
-
-static void put(char *msg, size_t len, const char *fmt, ...) {
-    va_list ap;
-    if (msg == NULL || len == 0) return;
-    va_start(ap, fmt);
-    vsnprintf(msg, len, fmt, ap);
-    va_end(ap);
-}
 
 /* ------------------------------------------------------------- registry */
 
@@ -65,38 +52,26 @@ static const double RP_HIGH[] = {0.999, 0.999, INF, INF};
 static const double RP_DEF[] = {0.9, 0.6, 0.05, 0.03};
 
 static const char *const LZ_NAMES[] = {"a", "b0", "b1"};
-static const double LZ_LOW[] = {-INF, -INF, -INF};
-static const double LZ_HIGH[] = {INF, INF, INF};
 static const double LZ_DEF[] = {0.8, 0.6, -0.4};
 
 static const char *const IC_NAMES[] = {"a1", "a2", "b11", "b12", "b21", "b22"};
-static const double IC_LOW[] = {-INF, -INF, -INF, -INF, -INF, -INF};
-static const double IC_HIGH[] = {INF, INF, INF, INF, INF, INF};
 static const double IC_DEF[] = {0.7, 0.5, 0.5, 0.25, 0.2, 0.6};
 
 static const char *const TA_NAMES[] = {"a", "k", "s"};
 static const double TA_LOW[] = {-INF, -INF, 1e-9};
-static const double TA_HIGH[] = {INF, INF, INF};
 static const double TA_DEF[] = {0.6, 1.0, 2.0};
 
 static const char *const NM_NAMES[] = {"a", "c1", "c2"};
-static const double NM_LOW[] = {-INF, -INF, -INF};
-static const double NM_HIGH[] = {INF, INF, INF};
 static const double NM_DEF[] = {0.5, 0.5, 0.6};
 
 static const char *const U1_NAMES[] = {"a", "c", "b"};
-static const double U1_LOW[] = {-INF, -INF, -INF};
-static const double U1_HIGH[] = {INF, INF, INF};
 static const double U1_DEF[] = {1.15, 0.1, 0.5};
 
 static const char *const U2_NAMES[] = {"p1", "p2", "b"};
-static const double U2_LOW[] = {-INF, -INF, -INF};
-static const double U2_HIGH[] = {INF, INF, INF};
 static const double U2_DEF[] = {1.05, 0.5, 0.4};
 
 static const char *const DG_NAMES[] = {"a0", "a1", "b0", "b1", "T"};
 static const double DG_LOW[] = {-INF, -INF, -INF, -INF, 1.0};
-static const double DG_HIGH[] = {INF, INF, INF, INF, INF};
 static const double DG_DEF[] = {0.6, 0.25, 0.6, 0.4, 1000.0};
 
 static const char *const NO_NAMES[] = {"a", "b", "sigma", "seed"};
@@ -106,36 +81,33 @@ static const double NO_DEF[] = {0.7, 0.5, 0.05, 0.0};
 
 static const char *const HT_NAMES[] = {"tau", "K", "T_amb", "u_max"};
 static const double HT_LOW[] = {1e-6, 0.0, -INF, 0.0};
-static const double HT_HIGH[] = {INF, INF, INF, INF};
 static const double HT_DEF[] = {12.0, 0.8, 20.0, 100.0};
 
 static const char *const WA_NAMES[] = {"a", "b"};
-static const double WA_LOW[] = {-INF, -INF};
-static const double WA_HIGH[] = {INF, INF};
 static const double WA_DEF[] = {0.6, 0.08};
 
 enum { Z_RESONANT, Z_REAL_POLES, Z_LEAD_ZERO, Z_INPUT_COUPLED, Z_TANH, Z_NONMONOTONE, Z_UNSTABLE1,
        Z_UNSTABLE2, Z_DRIFTING, Z_NOISY, Z_HEATER, Z_WEAK, Z_COUNT };
 
-/* a table entry; the class is "<stem>Plant", its parameters "<stem>Params" */
-#define ENTRY(name, nu, ny, disc, P, stem)                                                    \
-    {name, nu, ny, disc, N_OF(P##_NAMES), P##_NAMES, P##_LOW, P##_HIGH, P##_DEF, stem "Plant", \
-     stem "Params"}
+/* a table entry; the class is "<stem>Plant", its parameters "<stem>Params"; LO and HI are the
+ * bounds: P##_LOW and P##_HIGH, or hs_unbounded_low/high where the parameters have none */
+#define ENTRY(name, nu, ny, disc, P, LO, HI, stem) \
+    {name, nu, ny, disc, N_OF(P##_NAMES), P##_NAMES, LO, HI, P##_DEF, stem "Plant", stem "Params"}
 
 /* in the order of plants.ZOO */
 static const hs_plant_info ZOO[Z_COUNT] = {
-    ENTRY("resonant", 1, 1, 1, RES, "Resonant"),
-    ENTRY("real_poles", 1, 1, 1, RP, "RealPoles"),
-    ENTRY("lead_zero", 1, 1, 1, LZ, "LeadZero"),
-    ENTRY("input_coupled", 2, 2, 1, IC, "InputCoupled"),
-    ENTRY("tanh_actuator", 1, 1, 1, TA, "TanhActuator"),
-    ENTRY("nonmonotone", 1, 1, 1, NM, "NonMonotone"),
-    ENTRY("unstable1", 1, 1, 1, U1, "Unstable1"),
-    ENTRY("unstable2", 1, 1, 1, U2, "Unstable2"),
-    ENTRY("drifting_gain", 1, 1, 1, DG, "DriftingGain"),
-    ENTRY("noisy", 1, 1, 1, NO, "Noisy"),
-    ENTRY("heater", 1, 1, 0, HT, "Heater"),
-    ENTRY("weak_actuator", 1, 1, 1, WA, "WeakActuator"),
+    ENTRY("resonant", 1, 1, 1, RES, RES_LOW, RES_HIGH, "Resonant"),
+    ENTRY("real_poles", 1, 1, 1, RP, RP_LOW, RP_HIGH, "RealPoles"),
+    ENTRY("lead_zero", 1, 1, 1, LZ, hs_unbounded_low, hs_unbounded_high, "LeadZero"),
+    ENTRY("input_coupled", 2, 2, 1, IC, hs_unbounded_low, hs_unbounded_high, "InputCoupled"),
+    ENTRY("tanh_actuator", 1, 1, 1, TA, TA_LOW, hs_unbounded_high, "TanhActuator"),
+    ENTRY("nonmonotone", 1, 1, 1, NM, hs_unbounded_low, hs_unbounded_high, "NonMonotone"),
+    ENTRY("unstable1", 1, 1, 1, U1, hs_unbounded_low, hs_unbounded_high, "Unstable1"),
+    ENTRY("unstable2", 1, 1, 1, U2, hs_unbounded_low, hs_unbounded_high, "Unstable2"),
+    ENTRY("drifting_gain", 1, 1, 1, DG, DG_LOW, hs_unbounded_high, "DriftingGain"),
+    ENTRY("noisy", 1, 1, 1, NO, NO_LOW, NO_HIGH, "Noisy"),
+    ENTRY("heater", 1, 1, 0, HT, HT_LOW, hs_unbounded_high, "Heater"),
+    ENTRY("weak_actuator", 1, 1, 1, WA, hs_unbounded_low, hs_unbounded_high, "WeakActuator"),
 };
 
 int hs_zoo_count(void) { return Z_COUNT; }
@@ -167,7 +139,7 @@ int hs_zoo_init(int z, const double *p, double *y0, double *y1, uint64_t *extra,
         if (p[NO_seed] != floor(p[NO_seed])) {
             char v[40];
             hs_repr_double(v, sizeof v, p[NO_seed]);
-            put(msg, len, "NoisyParams.seed = %s is not a whole number; allowed: 0, 1, 2, ...", v);
+            hs_put(msg, len, "NoisyParams.seed = %s is not a whole number; allowed: 0, 1, 2, ...", v);
             return HS_FAIL;
         }
         memset(&s, 0, sizeof s);
@@ -243,7 +215,7 @@ int hs_zoo_step(int z, const double *p, long long k, const double *yt, const dou
         if (!(isfinite(dt) && dt > 0)) {
             char s[40];
             hs_repr_double(s, sizeof s, dt);
-            put(msg, len, "dt = %s is out of range; allowed: (0, inf) seconds", s);
+            hs_put(msg, len, "dt = %s is out of range; allowed: (0, inf) seconds", s);
             return HS_FAIL;
         }
         v = p[3] < v ? p[3] : v;
@@ -255,7 +227,7 @@ int hs_zoo_step(int z, const double *p, long long k, const double *yt, const dou
         y[0] = p[0] * yt[0] + p[1] * u[0];
         break;
     default:
-        put(msg, len, "hs_zoo_step: zoo plant %d is unknown", z);
+        hs_put(msg, len, "hs_zoo_step: zoo plant %d is unknown", z);
         return HS_FAIL;
     }
     return HS_OK;
@@ -265,22 +237,22 @@ int hs_zoo_step(int z, const double *p, long long k, const double *yt, const dou
 
 int hs_zoo_validate(int z, const double *p, const uint64_t *extra, char *msg, size_t len) {
     if (z < 0 || z >= Z_COUNT) {
-        put(msg, len, "plant state: zoo plant %d is unknown", z);
+        hs_put(msg, len, "plant state: zoo plant %d is unknown", z);
         return HS_FAIL;
     }
     if (z == Z_NOISY) {
         noisy_state s;
         memcpy(&s, extra, sizeof s);
         if (p[NO_seed] != floor(p[NO_seed])) {
-            put(msg, len, "plant state: the noisy plant's seed is not a whole number");
+            hs_put(msg, len, "plant state: the noisy plant's seed is not a whole number");
             return HS_FAIL;
         }
         if (!isfinite(s.x)) {
-            put(msg, len, "plant state: the noisy plant's x is not finite");
+            hs_put(msg, len, "plant state: the noisy plant's x is not finite");
             return HS_FAIL;
         }
         if ((s.g.inc_lo & 1u) == 0) {   /* PCG64's increment is odd */
-            put(msg, len, "plant state: the noisy plant's generator has an even increment");
+            hs_put(msg, len, "plant state: the noisy plant's generator has an even increment");
             return HS_FAIL;
         }
     }

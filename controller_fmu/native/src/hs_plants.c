@@ -51,16 +51,29 @@ typedef struct {
 
 /* ------------------------------------------------------------ formatting */
 
-#if defined(__GNUC__)
-static void put(char *msg, size_t len, const char *fmt, ...) __attribute__((format(printf, 3, 4)));
-#endif
-
-static void put(char *msg, size_t len, const char *fmt, ...) {
+void hs_put(char *msg, size_t len, const char *fmt, ...) {
     va_list ap;
     if (msg == NULL || len == 0) return;
     va_start(ap, fmt);
     vsnprintf(msg, len, fmt, ap);
     va_end(ap);
+}
+
+int hs_check_inputs(const char *name, const double *x, int n, char *msg, size_t len) {
+    char v[40];
+    int i;
+    for (i = 0; i < n; ++i)
+        if (!isfinite(x[i])) {
+            hs_repr_double(v, sizeof v, x[i]);
+            hs_put(msg, len, "%s[%d] = %s is not finite; allowed: finite values", name, i + 1, v);
+            return HS_BAD_INPUT;
+        } else if (fabs(x[i]) > HS_INPUT_MAX) {
+            /* the bound and words of plants.base.Plant.input_max */
+            hs_repr_double(v, sizeof v, x[i]);
+            hs_put(msg, len, "%s[%d] = %s is out of range; allowed: |%s| <= 1e+06", name, i + 1, v, name);
+            return HS_BAD_INPUT;
+        }
+    return HS_OK;
 }
 
 /* Digits and decimal exponent of v with `sig` significant digits (sig = 0: the
@@ -149,14 +162,16 @@ static void repr_list(char *buf, size_t len, const double *v, int n) {
 
 #define INF HUGE_VAL
 
+const double hs_unbounded_low[HS_PLANT_MAX_PARAMS] = {-INF, -INF, -INF, -INF, -INF, -INF, -INF, -INF,
+                                                      -INF, -INF, -INF, -INF, -INF, -INF, -INF, -INF};
+const double hs_unbounded_high[HS_PLANT_MAX_PARAMS] = {INF, INF, INF, INF, INF, INF, INF, INF,
+                                                       INF, INF, INF, INF, INF, INF, INF, INF};
+
 static const char *const PAPER_NAMES[] = {"c11", "c12", "b1", "c22", "c21", "b2", "d_eps"};
 static const double PAPER_LOW[] = {-INF, -INF, -INF, -INF, -INF, -INF, 0.0};
-static const double PAPER_HIGH[] = {INF, INF, INF, INF, INF, INF, INF};
 static const double PAPER_DEF[] = {0.5, 0.2, 0.5, 0.27, 0.1, 0.38, 1e-9};
 
 static const char *const NAR_NAMES[] = {"b", "c"};
-static const double NAR_LOW[] = {-INF, -INF};
-static const double NAR_HIGH[] = {INF, INF};
 static const double NAR_DEF[] = {1.0, 2.5};
 
 static const char *const QT_NAMES[] = {"A1", "A2", "A3", "A4", "a1", "a2", "a3", "a4", "k1", "k2",
@@ -174,7 +189,6 @@ static const char *const SW_NAMES[] = {"switch_at", "a1_0", "a2_0", "b1_0", "b2_
                                        "a1_1", "a2_1", "b1_1", "b2_1", "c12_1", "c21_1"};
 static const double SW_LOW[] = {0.0, -INF, -INF, -INF, -INF, -INF, -INF,
                                 -INF, -INF, -INF, -INF, -INF, -INF};
-static const double SW_HIGH[] = {INF, INF, INF, INF, INF, INF, INF, INF, INF, INF, INF, INF, INF};
 static const double SW_DEF[] = {1500.0, 0.6, 0.5, 0.8, 0.6, 0.15, 0.1,
                                 0.85, 0.3, 0.35, 1.1, -0.1, 0.2};
 
@@ -182,7 +196,6 @@ static const char *const C3_NAMES[] = {"c1", "c2", "c3", "g12", "g13", "g23", "g
                                        "b1", "b2", "b3", "d_eps"};
 static const double C3_LOW[] = {-INF, -INF, -INF, -INF, -INF, -INF, -INF, -INF, -INF,
                                 -INF, -INF, -INF, 0.0};
-static const double C3_HIGH[] = {INF, INF, INF, INF, INF, INF, INF, INF, INF, INF, INF, INF, INF};
 static const double C3_DEF[] = {0.4, 0.3, 0.2, 0.15, 0.05, 0.10, 0.10, 0.10, 0.10,
                                 0.6, 0.5, 0.4, 1e-9};
 
@@ -191,15 +204,15 @@ enum { P_PAPER, P_NARENDRA, P_QTANK, P_SWITCHING, P_COUPLED3, P_COUNT };
 #define N_OF(a) ((int)(sizeof(a) / sizeof((a)[0])))
 
 static const hs_plant_info PLANTS[P_COUNT] = {
-    {"paper", 2, 2, 1, N_OF(PAPER_NAMES), PAPER_NAMES, PAPER_LOW, PAPER_HIGH, PAPER_DEF,
+    {"paper", 2, 2, 1, N_OF(PAPER_NAMES), PAPER_NAMES, PAPER_LOW, hs_unbounded_high, PAPER_DEF,
      "PaperPlant", "PaperPlantParams"},
-    {"narendra", 1, 1, 1, N_OF(NAR_NAMES), NAR_NAMES, NAR_LOW, NAR_HIGH, NAR_DEF,
+    {"narendra", 1, 1, 1, N_OF(NAR_NAMES), NAR_NAMES, hs_unbounded_low, hs_unbounded_high, NAR_DEF,
      "NarendraPlant", "NarendraParams"},
     {"quadruple_tank", 2, 2, 0, N_OF(QT_NAMES), QT_NAMES, QT_LOW, QT_HIGH, QT_DEF,
      "QuadrupleTank", "QuadrupleTankParams"},
-    {"switching", 2, 2, 1, N_OF(SW_NAMES), SW_NAMES, SW_LOW, SW_HIGH, SW_DEF,
+    {"switching", 2, 2, 1, N_OF(SW_NAMES), SW_NAMES, SW_LOW, hs_unbounded_high, SW_DEF,
      "SwitchingPlant", "SwitchingParams"},
-    {"coupled3", 3, 3, 1, N_OF(C3_NAMES), C3_NAMES, C3_LOW, C3_HIGH, C3_DEF,
+    {"coupled3", 3, 3, 1, N_OF(C3_NAMES), C3_NAMES, C3_LOW, hs_unbounded_high, C3_DEF,
      "Coupled3Plant", "Coupled3Params"},
 };
 
@@ -239,14 +252,14 @@ static int check_params(const hs_plant_info *info, const double *p, char *msg, s
         char v[40], lo[40], hi[40];
         hs_repr_double(v, sizeof v, p[i]);
         if (!isfinite(p[i])) {
-            put(msg, len, "%s.%s = %s: must be a finite number", info->params_class,
+            hs_put(msg, len, "%s.%s = %s: must be a finite number", info->params_class,
                 info->param_names[i], v);
             return HS_FAIL;
         }
         if (p[i] < info->param_low[i] || p[i] > info->param_high[i]) {
             fmt_g(lo, sizeof lo, info->param_low[i]);
             fmt_g(hi, sizeof hi, info->param_high[i]);
-            put(msg, len, "%s.%s = %s is out of range; allowed: [%s, %s]", info->params_class,
+            hs_put(msg, len, "%s.%s = %s is out of range; allowed: [%s, %s]", info->params_class,
                 info->param_names[i], v, lo, hi);
             return HS_FAIL;
         }
@@ -317,18 +330,18 @@ int hs_plant_init(void *mem, size_t size, const hs_plant_info *info, const doubl
     int idx = plant_index(info), i;
     char v[40];
     if (idx < 0 || mem == NULL || params == NULL) {
-        put(msg, len, "hs_plant_init: %s is NULL or not a registered plant",
+        hs_put(msg, len, "hs_plant_init: %s is NULL or not a registered plant",
             mem == NULL ? "mem" : (params == NULL ? "params" : "info"));
         return HS_FAIL;
     }
     if (size < sizeof b) {
-        put(msg, len, "hs_plant_init: block of %lu bytes; needed: %lu", (unsigned long)size,
+        hs_put(msg, len, "hs_plant_init: block of %lu bytes; needed: %lu", (unsigned long)size,
             (unsigned long)sizeof b);
         return HS_FAIL;
     }
     if (!(isfinite(Ts) && Ts > 0)) {
         hs_repr_double(v, sizeof v, Ts);
-        put(msg, len, "Ts = %s is out of range; allowed: (0, inf) seconds", v);
+        hs_put(msg, len, "Ts = %s is out of range; allowed: (0, inf) seconds", v);
         return HS_FAIL;
     }
     if (check_params(info, params, msg, len) != HS_OK) return HS_FAIL;
@@ -369,22 +382,12 @@ int hs_plant_step(void *mem, const double *u, double dt, char *msg, size_t len) 
     char s1[40], s2[40], lst[160];
     int i;
     if (b == NULL || u == NULL || b->tag != TAG_PLANT || b->plant < 0 || b->plant >= hs_plant_count()) {
-        put(msg, len, "hs_plant_step: not an initialised plant block");
+        hs_put(msg, len, "hs_plant_step: not an initialised plant block");
         return HS_FAIL;
     }
     info = hs_plant_at(b->plant);
     p = b->p;
-    for (i = 0; i < info->n_u; ++i)
-        if (!isfinite(u[i])) {
-            hs_repr_double(s1, sizeof s1, u[i]);
-            put(msg, len, "u[%d] = %s is not finite; allowed: finite values", i + 1, s1);
-            return HS_BAD_INPUT;
-        } else if (fabs(u[i]) > HS_INPUT_MAX) {
-            /* the bound and words of plants.base.Plant.input_max */
-            hs_repr_double(s1, sizeof s1, u[i]);
-            put(msg, len, "u[%d] = %s is out of range; allowed: |u| <= 1e+06", i + 1, s1);
-            return HS_BAD_INPUT;
-        }
+    if (hs_check_inputs("u", u, info->n_u, msg, len) != HS_OK) return HS_BAD_INPUT;
     switch (b->plant) {
     case P_PAPER: {
         /* D(t) = 1 + y1(t-1) y2(t-1) + y1(t-2) y2(t-2) */
@@ -397,7 +400,7 @@ int hs_plant_step(void *mem, const double *u, double dt, char *msg, size_t len) 
             {
                 char l2[80];
                 repr_list(l2, sizeof l2, b->yh[1], 2);
-                put(msg, len, "PaperPlant: denominator D = %s within %s of zero at sample %lld; "
+                hs_put(msg, len, "PaperPlant: denominator D = %s within %s of zero at sample %lld; "
                     "y(t-1) = %s, y(t-2) = %s", s1, s2, (long long)b->k + 1, lst, l2);
             }
             return HS_FAIL;
@@ -416,7 +419,7 @@ int hs_plant_step(void *mem, const double *u, double dt, char *msg, size_t len) 
     case P_QTANK:
         if (!(isfinite(dt) && dt > 0)) {
             hs_repr_double(s1, sizeof s1, dt);
-            put(msg, len, "dt = %s is out of range; allowed: (0, inf) seconds", s1);
+            hs_put(msg, len, "dt = %s is out of range; allowed: (0, inf) seconds", s1);
             return HS_FAIL;
         }
         qt_advance(b, u, dt, h, y);
@@ -438,7 +441,7 @@ int hs_plant_step(void *mem, const double *u, double dt, char *msg, size_t len) 
             hs_repr_double(s1, sizeof s1, D);
             fmt_g(s2, sizeof s2, p[12]);
             repr_list(lst, sizeof lst, b->yh[0], 3);
-            put(msg, len, "Coupled3Plant: denominator D = %s within %s of zero at sample %lld; "
+            hs_put(msg, len, "Coupled3Plant: denominator D = %s within %s of zero at sample %lld; "
                 "y(t-1) = %s", s1, s2, (long long)b->k + 1, lst);
             return HS_FAIL;
         }
@@ -457,7 +460,7 @@ int hs_plant_step(void *mem, const double *u, double dt, char *msg, size_t len) 
     for (i = 0; i < info->n_y; ++i)
         if (!isfinite(y[i])) {
             repr_list(lst, sizeof lst, y, info->n_y);
-            put(msg, len, "%s: output became non-finite at sample %lld: y = %s", info->class_name,
+            hs_put(msg, len, "%s: output became non-finite at sample %lld: y = %s", info->class_name,
                 (long long)b->k + 1, lst);
             return HS_FAIL;
         }
@@ -480,47 +483,47 @@ int hs_plant_validate_block(const void *blk, size_t size, const hs_plant_info *i
     hs_plant_block b;
     int idx = plant_index(info), i, j;
     if (blk == NULL || idx < 0) {
-        put(msg, len, "plant state: %s", blk == NULL ? "no data" : "unknown plant");
+        hs_put(msg, len, "plant state: %s", blk == NULL ? "no data" : "unknown plant");
         return HS_FAIL;
     }
     if (size != sizeof b) {
-        put(msg, len, "plant state has %lu bytes; expected: %lu", (unsigned long)size,
+        hs_put(msg, len, "plant state has %lu bytes; expected: %lu", (unsigned long)size,
             (unsigned long)sizeof b);
         return HS_FAIL;
     }
     memcpy(&b, blk, sizeof b);   /* blk may be unaligned (a serialised buffer) */
     if (b.tag != TAG_PLANT || b.size != sizeof b) {
-        put(msg, len, "plant state: not a plant state of this library");
+        hs_put(msg, len, "plant state: not a plant state of this library");
         return HS_FAIL;
     }
     if (b.version != PLANT_VERSION) {
-        put(msg, len, "plant state version %lu; supported: %u", (unsigned long)b.version,
+        hs_put(msg, len, "plant state version %lu; supported: %u", (unsigned long)b.version,
             PLANT_VERSION);
         return HS_FAIL;
     }
     if (b.plant != idx) {
-        put(msg, len, "plant state is of plant %s; expected: %s",
+        hs_put(msg, len, "plant state is of plant %s; expected: %s",
             b.plant >= 0 && b.plant < hs_plant_count() ? hs_plant_at(b.plant)->name : "(unknown)", info->name);
         return HS_FAIL;
     }
     if (b.k < 0) {
-        put(msg, len, "plant state: sample counter k = %lld is negative", (long long)b.k);
+        hs_put(msg, len, "plant state: sample counter k = %lld is negative", (long long)b.k);
         return HS_FAIL;
     }
     if (!(isfinite(b.Ts) && b.Ts > 0)) {
-        put(msg, len, "plant state: Ts is not a positive finite number");
+        hs_put(msg, len, "plant state: Ts is not a positive finite number");
         return HS_FAIL;
     }
     if (check_params(info, b.p, msg, len) != HS_OK) return HS_FAIL;
     for (i = 0; i < 2; ++i)
         for (j = 0; j < HS_PLANT_MAX_IO; ++j)
             if (!isfinite(b.yh[i][j]) || (i == 0 && !isfinite(b.uh[0][j]))) {
-                put(msg, len, "plant state: history holds a non-finite value");
+                hs_put(msg, len, "plant state: history holds a non-finite value");
                 return HS_FAIL;
             }
     for (i = 0; i < 4; ++i)
         if (!(isfinite(b.h[i]) && b.h[i] >= 0.0)) {
-            put(msg, len, "plant state: level h[%d] is negative or not finite", i + 1);
+            hs_put(msg, len, "plant state: level h[%d] is negative or not finite", i + 1);
             return HS_FAIL;
         }
     if (idx >= P_COUNT) return hs_zoo_validate(idx - P_COUNT, b.p, b.zoo, msg, len);

@@ -37,6 +37,12 @@ extern "C" {
 #define HS_PLANT_MAX_IO 3
 #define HS_PLANT_MAX_PARAMS 16
 
+/* The bounds of a parameter without bounds, -inf and +inf, HS_PLANT_MAX_PARAMS times: the
+ * param_low or param_high of the registry entries (hs_plants.c, hs_plant_zoo.c) whose
+ * parameters have no lower or no upper bound. */
+extern const double hs_unbounded_low[HS_PLANT_MAX_PARAMS];
+extern const double hs_unbounded_high[HS_PLANT_MAX_PARAMS];
+
 /* ------------------------------------------------------------------ plants */
 
 /* A registered plant.  The first eight fields are the interface H2 codes against;
@@ -133,6 +139,17 @@ int hs_pass_validate_block(const void *blk, size_t size, char *msg, size_t len);
 
 /* v as Python's repr(float) writes it ("0.1", "1e-09", "3.0", "nan", "inf", "-inf"). */
 void hs_repr_double(char *buf, size_t len, double v);
+
+/* HS_OK when x[0 .. n-1] (the input called name) are finite and within |x| <= HS_INPUT_MAX,
+ * else HS_BAD_INPUT with "name[i] = v is not finite ..." or "... is out of range ...". */
+int hs_check_inputs(const char *name, const double *x, int n, char *msg, size_t len);
+
+/* The message of a failure: vsnprintf(msg, len, fmt, ...), nothing when msg is NULL or len 0. */
+#if defined(__GNUC__)
+void hs_put(char *msg, size_t len, const char *fmt, ...) __attribute__((format(printf, 3, 4)));
+#else
+void hs_put(char *msg, size_t len, const char *fmt, ...);
+#endif
 
 #ifdef __cplusplus
 }

@@ -51,6 +51,20 @@ static int allowed(Tank *t, int modes, const char *fn) {
     return 0;
 }
 
+/* A call that moves the instance from one of `modes` to `to`; fmi2Error, logged, in any other mode. */
+static fmi2Status move(fmi2Component c, int modes, int to, const char *fn) {
+    Tank *t = c;
+    if (!allowed(t, modes, fn)) return fmi2Error;
+    t->mode = to;
+    return fmi2OK;
+}
+
+/* fmi2OK when the status query `s` is the one `kind` answered (value not NULL): the caller writes it. */
+static fmi2Status status_query(fmi2Component c, const void *value, fmi2StatusKind s, fmi2StatusKind kind) {
+    if (!c || !value) return fmi2Error;
+    return s == kind ? fmi2OK : fmi2Discard;
+}
+
 /* ------------------------------------------------------------ the model */
 static void model_step(Tank *t, double h) {
     double *v = t->v;
@@ -111,12 +125,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDefined, fmi2Real
     return fmi2OK;
 }
 
-fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
-    Tank *t = c;
-    if (!allowed(t, INSTANTIATED, "fmi2EnterInitializationMode")) return fmi2Error;
-    t->mode = INIT_MODE;
-    return fmi2OK;
-}
+fmi2Status fmi2EnterInitializationMode(fmi2Component c) { return move(c, INSTANTIATED, INIT_MODE, "fmi2EnterInitializationMode"); }
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     Tank *t = c;
@@ -131,12 +140,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     return fmi2OK;
 }
 
-fmi2Status fmi2Terminate(fmi2Component c) {
-    Tank *t = c;
-    if (!allowed(t, STEP_MODE, "fmi2Terminate")) return fmi2Error;
-    t->mode = TERMINATED;
-    return fmi2OK;
-}
+fmi2Status fmi2Terminate(fmi2Component c) { return move(c, STEP_MODE, TERMINATED, "fmi2Terminate"); }
 
 fmi2Status fmi2Reset(fmi2Component c) {
     Tank *t = c;
@@ -198,19 +202,15 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real now, fmi2Real h, fmi2Boolean noP
 }
 
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
-    Tank *t = c;
-    if (!t || !value) return fmi2Error;
-    if (s != fmi2LastSuccessfulTime) return fmi2Discard;
-    *value = t->time;
-    return fmi2OK;
+    fmi2Status st = status_query(c, value, s, fmi2LastSuccessfulTime);
+    if (st == fmi2OK) *value = ((Tank *)c)->time;
+    return st;
 }
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
-    Tank *t = c;
-    if (!t || !value) return fmi2Error;
-    if (s != fmi2Terminated) return fmi2Discard;
-    *value = fmi2False;
-    return fmi2OK;
+    fmi2Status st = status_query(c, value, s, fmi2Terminated);
+    if (st == fmi2OK) *value = fmi2False;
+    return st;
 }
 
 /* nothing of these: no Integer/Boolean/String variables, no FMU state, no derivatives */
