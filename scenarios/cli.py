@@ -214,7 +214,9 @@ def _write(run, record: dict, out: Path, fmt: str) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     files = []
     if run.table is not None:
-        files.append(run.table.to_csv(out / "result.csv"))
+        target = out / "result.csv"
+        streamed = getattr(run.table, "path", None)
+        files.append(target if streamed is not None and Path(streamed) == target else run.table.to_csv(target))
     (out / "metrics.json").write_text(json.dumps(record, indent=2) + "\n")
     files.append(out / "metrics.json")
     if run.table is not None and len(run.table) > 1:
@@ -258,9 +260,12 @@ def _print_metrics(m: dict) -> None:
 def _simulate(args) -> int:
     preset = "paper" if args.controller == "paper" else "default"
     original, sc, applied = _scenario(args, (preset,))
-    run = run_scenario(sc, args.controller, args.seed, args.backend, progress=True, fmu_backend=args.fmu_backend)
-    record = run_record(run, original, applied)
     out = Path(args.out) if args.out else output_folder(sc.name, args.controller)
+    out.mkdir(parents=True, exist_ok=True)
+    # the rows stream straight into result.csv (published when the run ends): memory stays flat
+    run = run_scenario(sc, args.controller, args.seed, args.backend, progress=True, result=out / "result.csv",
+                       fmu_backend=args.fmu_backend)
+    record = run_record(run, original, applied)
     files = _write(run, record, out, args.format)
     _print_metrics(record)
     print("wrote " + ", ".join(str(f) for f in files))
