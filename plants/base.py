@@ -1,7 +1,7 @@
 """What every plant model provides, and the error a plant raises.
 
-A plant is a plain model: a parameters dataclass, the equations in the module
-docstring, and a class with
+A plant is a plain model: a parameters class (a :class:`PlantParams`, declared
+with :func:`param`), the equations in the module docstring, and a class with
 
 * ``n_u``, ``n_y``: numbers of inputs and outputs;
 * ``y``: the current output ``y(t)`` (a copy);
@@ -20,15 +20,36 @@ The generic FMU wrapper and the co-simulation master rely on nothing else.
 from __future__ import annotations
 
 import math
-from dataclasses import fields
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-__all__ = ["PlantError", "Plant", "check_params"]
+__all__ = ["PlantError", "Plant", "PlantParams", "param", "check_params"]
 
 
 class PlantError(RuntimeError):
     """The plant left its domain of definition (a denominator reached zero, ...)."""
+
+
+def param(default: float, description: str, unit: str = "", low: float | None = None,
+          high: float | None = None):
+    """A parameter field: its default, description, unit and inclusive range.
+
+    ``low``/``high`` of ``None`` leave that side open; :func:`check_params`,
+    the interface tables and the native plants read this metadata.
+    """
+    return field(default=default, metadata={"description": description, "unit": unit, "low": low, "high": high})
+
+
+class PlantParams:
+    """Base of the plants' parameter sets: every subclass is a frozen dataclass.
+
+    Declare the fields with :func:`param` (or a plain default).
+    """
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        dataclass(frozen=True)(cls)
 
 
 def check_params(params) -> None:
@@ -56,9 +77,14 @@ def check_params(params) -> None:
 class Plant:
     """Base class: holds the output history and the state plumbing.
 
-    Subclasses set ``n_u``, ``n_y``, ``discrete``, ``Params`` and implement
-    ``_advance(u, dt) -> y`` and, if they have more state than the output
-    history, ``_extra_state``.
+    Subclasses declare their parameters and shape as class keywords, e.g.
+    ``class NarendraPlant(Plant, params=NarendraParams):`` or
+    ``class PaperPlant(Plant, params=PaperPlantParams, n_u=2, n_y=2):``; the
+    keywords ``n_u``, ``n_y``, ``discrete``, ``y_len``, ``u_len`` and ``input_max``
+    default to the values below and stay readable as class attributes
+    (``Params`` holds ``params``).  They implement ``_advance(p, u, dt) -> y``
+    (``p`` the parameters) and, if they have more state than the output
+    history, ``_extra_state`` / ``_set_extra`` / ``_init_extra``.
     """
 
     n_u = 1
@@ -70,6 +96,18 @@ class Plant:
     u_len = 1
     #: accepted range of the inputs, ``|u| <= input_max``
     input_max = 1e6
+    _SHAPE = ("n_u", "n_y", "discrete", "y_len", "u_len", "input_max")
+
+    def __init_subclass__(cls, params=None, **shape):
+        unknown = sorted(set(shape) - set(Plant._SHAPE))
+        if unknown:
+            raise TypeError(f"unknown keyword(s) of a Plant subclass: {', '.join(unknown)}; "
+                            f"allowed: params, {', '.join(Plant._SHAPE)}")
+        super().__init_subclass__()
+        if params is not None:
+            cls.Params = params
+        for name, value in shape.items():
+            setattr(cls, name, value)
 
     def __init__(self, params=None, **kwargs):
         if params is None:
@@ -118,7 +156,7 @@ class Plant:
             i = int(np.flatnonzero(~(np.abs(u) <= self.input_max))[0])
             raise ValueError(f"u[{i + 1}] = {float(u[i])!r} is out of range; allowed: |u| <= {self.input_max:g}")
         extra = self._extra_state()
-        y = np.asarray(self._advance(u, dt), dtype=float)
+        y = np.asarray(self._advance(self.params, u, dt), dtype=float)
         if not np.isfinite(y).all():
             self._set_extra(extra)        # _advance may have moved the extra state: put it back
             raise PlantError(f"{type(self).__name__}: output became non-finite at sample "
@@ -148,5 +186,5 @@ class Plant:
     def _set_extra(self, extra) -> None:
         pass
 
-    def _advance(self, u: np.ndarray, dt: float | None) -> np.ndarray:  # pragma: no cover
+    def _advance(self, p, u: np.ndarray, dt: float | None) -> np.ndarray:  # pragma: no cover
         raise NotImplementedError

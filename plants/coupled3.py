@@ -13,17 +13,14 @@ Source: constructed for this project after the paper's section-5 plant.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 
-from .base import Plant, PlantError
+from .base import Plant, PlantError, PlantParams, param
 
 __all__ = ["Coupled3Plant", "Coupled3Params"]
 
 
-@dataclass(frozen=True)
-class Coupled3Params:
+class Coupled3Params(PlantParams):
     """Self terms ``c``, couplings ``g`` and input gains ``b``."""
 
     c1: float = 0.4
@@ -38,21 +35,13 @@ class Coupled3Params:
     b1: float = 0.6
     b2: float = 0.5
     b3: float = 0.4
-    d_eps: float = field(default=1e-9, metadata={"description": "smallest admissible |D|", "low": 0.0})
+    d_eps: float = param(1e-9, "smallest admissible |D|", low=0.0)
 
 
-class Coupled3Plant(Plant):
+class Coupled3Plant(Plant, params=Coupled3Params, n_u=3, n_y=3):
     """3x3 nonlinear coupled plant."""
 
-    n_u = 3
-    n_y = 3
-    discrete = True
-    Params = Coupled3Params
-    y_len = 2
-    u_len = 1
-
-    def _advance(self, u: np.ndarray, dt: float | None) -> np.ndarray:
-        p = self.params
+    def _advance(self, p, u: np.ndarray, dt: float | None) -> np.ndarray:
         (y1, y2, y3), (z1, z2, z3) = self._yh[0].tolist(), self._yh[1].tolist()
         D = 1.0 + y1 * y2 + y2 * y3 + y3 * y1
         if abs(D) < p.d_eps:

@@ -17,38 +17,28 @@ issue 14.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from .base import Plant
+from .base import Plant, PlantParams, param
 
 __all__ = ["DriftingGainPlant", "DriftingGainParams"]
 
 
-@dataclass(frozen=True)
-class DriftingGainParams:
+class DriftingGainParams(PlantParams):
     """Means and amplitudes of the pole and the gain, and the period."""
 
-    a0: float = field(default=0.6, metadata={"description": "mean pole"})
-    a1: float = field(default=0.25, metadata={"description": "amplitude of the pole"})
-    b0: float = field(default=0.6, metadata={"description": "mean input gain"})
-    b1: float = field(default=0.4, metadata={"description": "amplitude of the input gain"})
-    T: float = field(default=1000.0, metadata={"description": "period [samples]", "low": 1.0})
+    a0: float = param(0.6, "mean pole")
+    a1: float = param(0.25, "amplitude of the pole")
+    b0: float = param(0.6, "mean input gain")
+    b1: float = param(0.4, "amplitude of the input gain")
+    T: float = param(1000.0, "period [samples]", low=1.0)
 
 
-class DriftingGainPlant(Plant):
+class DriftingGainPlant(Plant, params=DriftingGainParams):
     """First-order SISO plant with a time-varying pole and gain."""
 
-    n_u = 1
-    n_y = 1
-    discrete = True
-    Params = DriftingGainParams
-    y_len = 2
-    u_len = 1
-
-    def _advance(self, u: np.ndarray, dt: float | None) -> np.ndarray:
-        p = self.params
+    def _advance(self, p, u: np.ndarray, dt: float | None) -> np.ndarray:
         w = 2.0 * math.pi * self.k / p.T          # t - 1 = k: the coefficients of this sample
         a, b = p.a0 + p.a1 * math.sin(w), p.b0 + p.b1 * math.cos(w)
         return np.array([a * float(self._yh[0][0]) + b * float(u[0])])

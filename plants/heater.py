@@ -22,40 +22,30 @@ numbers for the zoo of issue 14.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from .base import Plant
+from .base import Plant, PlantParams, param
 
 __all__ = ["HeaterPlant", "HeaterParams"]
 
 
-@dataclass(frozen=True)
-class HeaterParams:
+class HeaterParams(PlantParams):
     """Time constant, gain, ambient temperature and the power range."""
 
-    tau: float = field(default=12.0, metadata={"description": "thermal time constant", "unit": "s", "low": 1e-6})
-    K: float = field(default=0.8, metadata={"description": "static gain", "unit": "degC/%", "low": 0.0})
-    T_amb: float = field(default=20.0, metadata={"description": "ambient temperature", "unit": "degC"})
-    u_max: float = field(default=100.0, metadata={"description": "rated power", "unit": "%", "low": 0.0})
+    tau: float = param(12.0, "thermal time constant", unit="s", low=1e-6)
+    K: float = param(0.8, "static gain", unit="degC/%", low=0.0)
+    T_amb: float = param(20.0, "ambient temperature", unit="degC")
+    u_max: float = param(100.0, "rated power", unit="%", low=0.0)
 
 
-class HeaterPlant(Plant):
+class HeaterPlant(Plant, params=HeaterParams, discrete=False):
     """Heater with a one-sided actuator; output the temperature in degC."""
-
-    n_u = 1
-    n_y = 1
-    discrete = False
-    Params = HeaterParams
-    y_len = 2
-    u_len = 1
 
     def _init_extra(self) -> None:
         self._yh[:] = self.params.T_amb
 
-    def _advance(self, u: np.ndarray, dt: float | None) -> np.ndarray:
-        p = self.params
+    def _advance(self, p, u: np.ndarray, dt: float | None) -> np.ndarray:
         dt = 1.0 if dt is None else float(dt)
         T_inf = p.T_amb + p.K * min(max(float(u[0]), 0.0), p.u_max)
         return np.array([T_inf + (float(self._yh[0][0]) - T_inf) * math.exp(-dt / p.tau)])

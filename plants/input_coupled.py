@@ -16,39 +16,28 @@ Control*, 2nd ed., 2005, section 3.3, the interaction of inputs).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 
-from .base import Plant
+from .base import Plant, PlantParams, param
 
 __all__ = ["InputCoupledPlant", "InputCoupledParams"]
 
 
-@dataclass(frozen=True)
-class InputCoupledParams:
+class InputCoupledParams(PlantParams):
     """Poles and the input matrix."""
 
-    a1: float = field(default=0.7, metadata={"description": "pole of channel 1"})
-    a2: float = field(default=0.5, metadata={"description": "pole of channel 2"})
-    b11: float = field(default=0.5, metadata={"description": "u1 into y1"})
-    b12: float = field(default=0.25, metadata={"description": "u2 into y1"})
-    b21: float = field(default=0.2, metadata={"description": "u1 into y2"})
-    b22: float = field(default=0.6, metadata={"description": "u2 into y2"})
+    a1: float = param(0.7, "pole of channel 1")
+    a2: float = param(0.5, "pole of channel 2")
+    b11: float = param(0.5, "u1 into y1")
+    b12: float = param(0.25, "u2 into y1")
+    b21: float = param(0.2, "u1 into y2")
+    b22: float = param(0.6, "u2 into y2")
 
 
-class InputCoupledPlant(Plant):
+class InputCoupledPlant(Plant, params=InputCoupledParams, n_u=2, n_y=2):
     """Linear 2x2 plant with input coupling."""
 
-    n_u = 2
-    n_y = 2
-    discrete = True
-    Params = InputCoupledParams
-    y_len = 2
-    u_len = 1
-
-    def _advance(self, u: np.ndarray, dt: float | None) -> np.ndarray:
-        p = self.params
+    def _advance(self, p, u: np.ndarray, dt: float | None) -> np.ndarray:
         y1, y2 = self._yh[0].tolist()
         u1, u2 = float(u[0]), float(u[1])
         return np.array([p.a1 * y1 + p.b11 * u1 + p.b12 * u2, p.a2 * y2 + p.b21 * u1 + p.b22 * u2])

@@ -14,35 +14,24 @@ Source: constructed for the zoo of issue 14 (a lead-lag network, K. Ogata,
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 
-from .base import Plant
+from .base import Plant, PlantParams, param
 
 __all__ = ["LeadZeroPlant", "LeadZeroParams"]
 
 
-@dataclass(frozen=True)
-class LeadZeroParams:
+class LeadZeroParams(PlantParams):
     """Pole and numerator coefficients."""
 
-    a: float = field(default=0.8, metadata={"description": "pole"})
-    b0: float = field(default=0.6, metadata={"description": "coefficient of u(t-1)"})
-    b1: float = field(default=-0.4, metadata={"description": "coefficient of u(t-2)"})
+    a: float = param(0.8, "pole")
+    b0: float = param(0.6, "coefficient of u(t-1)")
+    b1: float = param(-0.4, "coefficient of u(t-2)")
 
 
-class LeadZeroPlant(Plant):
+class LeadZeroPlant(Plant, params=LeadZeroParams):
     """First-order SISO plant with a zero."""
 
-    n_u = 1
-    n_y = 1
-    discrete = True
-    Params = LeadZeroParams
-    y_len = 2
-    u_len = 1
-
-    def _advance(self, u: np.ndarray, dt: float | None) -> np.ndarray:
-        p = self.params
+    def _advance(self, p, u: np.ndarray, dt: float | None) -> np.ndarray:
         ya, ub = float(self._yh[0][0]), float(self._uh[0][0])
         return np.array([p.a * ya + p.b0 * float(u[0]) + p.b1 * ub])

@@ -14,34 +14,23 @@ dynamical systems using neural networks", *IEEE Trans. Neural Networks* 1(1),
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 
-from .base import Plant
+from .base import Plant, PlantParams, param
 
 __all__ = ["NarendraPlant", "NarendraParams"]
 
 
-@dataclass(frozen=True)
-class NarendraParams:
+class NarendraParams(PlantParams):
     """Input gain and the constant of the numerator."""
 
-    b: float = field(default=1.0, metadata={"description": "input gain b"})
-    c: float = field(default=2.5, metadata={"description": "constant c in (y(t-1) + c)"})
+    b: float = param(1.0, "input gain b")
+    c: float = param(2.5, "constant c in (y(t-1) + c)")
 
 
-class NarendraPlant(Plant):
+class NarendraPlant(Plant, params=NarendraParams):
     """Narendra & Parthasarathy example 2 (SISO)."""
 
-    n_u = 1
-    n_y = 1
-    discrete = True
-    Params = NarendraParams
-    y_len = 2
-    u_len = 1
-
-    def _advance(self, u: np.ndarray, dt: float | None) -> np.ndarray:
-        p = self.params
+    def _advance(self, p, u: np.ndarray, dt: float | None) -> np.ndarray:
         ya, yb = float(self._yh[0][0]), float(self._yh[1][0])
         return np.array([ya * yb * (ya + p.c) / (1.0 + ya * ya + yb * yb) + p.b * float(u[0])])

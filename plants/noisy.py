@@ -32,24 +32,21 @@ G. E. P. Box, M. E. Muller, "A note on the generation of random normal deviates"
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from .base import Plant
+from .base import Plant, PlantParams, param
 
 __all__ = ["NoisyPlant", "NoisyParams"]
 
 
-@dataclass(frozen=True)
-class NoisyParams:
+class NoisyParams(PlantParams):
     """Pole, gain, noise level and the seed of the noise."""
 
-    a: float = field(default=0.7, metadata={"description": "pole"})
-    b: float = field(default=0.5, metadata={"description": "input gain"})
-    sigma: float = field(default=0.05, metadata={"description": "noise standard deviation", "low": 0.0})
-    seed: float = field(default=0.0, metadata={"description": "seed of the noise (a whole number)",
-                                               "low": 0.0, "high": 1e15})
+    a: float = param(0.7, "pole")
+    b: float = param(0.5, "input gain")
+    sigma: float = param(0.05, "noise standard deviation", low=0.0)
+    seed: float = param(0.0, "seed of the noise (a whole number)", low=0.0, high=1e15)
 
 
 def box_muller(r1: float, r2: float) -> float:
@@ -57,15 +54,8 @@ def box_muller(r1: float, r2: float) -> float:
     return math.sqrt(-2.0 * math.log(1.0 - r1)) * math.cos(2.0 * math.pi * r2)
 
 
-class NoisyPlant(Plant):
+class NoisyPlant(Plant, params=NoisyParams):
     """First-order SISO plant with measurement noise."""
-
-    n_u = 1
-    n_y = 1
-    discrete = True
-    Params = NoisyParams
-    y_len = 2
-    u_len = 1
 
     def _init_extra(self) -> None:
         seed = self.params.seed
@@ -74,8 +64,7 @@ class NoisyPlant(Plant):
         self._rng = np.random.default_rng(int(seed))
         self.x = 0.0
 
-    def _advance(self, u: np.ndarray, dt: float | None) -> np.ndarray:
-        p = self.params
+    def _advance(self, p, u: np.ndarray, dt: float | None) -> np.ndarray:
         before = self._rng.bit_generator.state
         x = p.a * self.x + p.b * float(u[0])
         r1, r2 = float(self._rng.random()), float(self._rng.random())

@@ -18,35 +18,25 @@ actuator terms).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from .base import Plant
+from .base import Plant, PlantParams, param
 
 __all__ = ["NonMonotonePlant", "NonMonotoneParams"]
 
 
-@dataclass(frozen=True)
-class NonMonotoneParams:
+class NonMonotoneParams(PlantParams):
     """Pole and the actuator's coefficients."""
 
-    a: float = field(default=0.5, metadata={"description": "pole"})
-    c1: float = field(default=0.5, metadata={"description": "linear actuator coefficient"})
-    c2: float = field(default=0.6, metadata={"description": "sine actuator coefficient"})
+    a: float = param(0.5, "pole")
+    c1: float = param(0.5, "linear actuator coefficient")
+    c2: float = param(0.6, "sine actuator coefficient")
 
 
-class NonMonotonePlant(Plant):
+class NonMonotonePlant(Plant, params=NonMonotoneParams):
     """First-order SISO plant with a non-monotone actuator."""
 
-    n_u = 1
-    n_y = 1
-    discrete = True
-    Params = NonMonotoneParams
-    y_len = 2
-    u_len = 1
-
-    def _advance(self, u: np.ndarray, dt: float | None) -> np.ndarray:
-        p = self.params
+    def _advance(self, p, u: np.ndarray, dt: float | None) -> np.ndarray:
         v = float(u[0])
         return np.array([p.a * float(self._yh[0][0]) + p.c1 * v + p.c2 * math.sin(v)])

@@ -13,40 +13,29 @@ Source: the paper, section 5 (the printed double minus sign cancels).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 
-from .base import Plant, PlantError
+from .base import Plant, PlantError, PlantParams, param
 
 __all__ = ["PaperPlant", "PaperPlantParams"]
 
 
-@dataclass(frozen=True)
-class PaperPlantParams:
+class PaperPlantParams(PlantParams):
     """Coefficients of the section-5 plant."""
 
-    c11: float = field(default=0.5, metadata={"description": "y1(t-1)^2/D coefficient"})
-    c12: float = field(default=0.2, metadata={"description": "coupling y2(t-2) into y1"})
-    b1: float = field(default=0.5, metadata={"description": "input gain of channel 1"})
-    c22: float = field(default=0.27, metadata={"description": "y2(t-1)^2/D coefficient"})
-    c21: float = field(default=0.1, metadata={"description": "coupling y1(t-2) into y2"})
-    b2: float = field(default=0.38, metadata={"description": "input gain of channel 2"})
-    d_eps: float = field(default=1e-9, metadata={"description": "smallest admissible |D|", "low": 0.0})
+    c11: float = param(0.5, "y1(t-1)^2/D coefficient")
+    c12: float = param(0.2, "coupling y2(t-2) into y1")
+    b1: float = param(0.5, "input gain of channel 1")
+    c22: float = param(0.27, "y2(t-1)^2/D coefficient")
+    c21: float = param(0.1, "coupling y1(t-2) into y2")
+    b2: float = param(0.38, "input gain of channel 2")
+    d_eps: float = param(1e-9, "smallest admissible |D|", low=0.0)
 
 
-class PaperPlant(Plant):
+class PaperPlant(Plant, params=PaperPlantParams, n_u=2, n_y=2):
     """The section-5 plant; ``y`` starts at zero with zero history."""
 
-    n_u = 2
-    n_y = 2
-    discrete = True
-    Params = PaperPlantParams
-    y_len = 2
-    u_len = 1
-
-    def _advance(self, u: np.ndarray, dt: float | None) -> np.ndarray:
-        p = self.params
+    def _advance(self, p, u: np.ndarray, dt: float | None) -> np.ndarray:
         (y1a, y2a), (y1b, y2b) = self._yh[0].tolist(), self._yh[1].tolist()  # y(t-1), y(t-2)
         D = 1.0 + y1a * y2a + y1b * y2b
         if abs(D) < p.d_eps:

@@ -24,50 +24,38 @@ process with an adjustable zero", *IEEE Trans. Control Systems Technology* 8(3),
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from .base import Plant
+from .base import Plant, PlantParams, param
 
 __all__ = ["QuadrupleTank", "QuadrupleTankParams"]
 
 
-def _m(desc, unit="", low=None, high=None):
-    return {"description": desc, "unit": unit, "low": low, "high": high}
 
-
-@dataclass(frozen=True)
-class QuadrupleTankParams:
+class QuadrupleTankParams(PlantParams):
     """Johansson (2000), minimum-phase setting P-."""
 
-    A1: float = field(default=28.0, metadata=_m("cross-section of tank 1", "cm2", 1e-6))
-    A2: float = field(default=32.0, metadata=_m("cross-section of tank 2", "cm2", 1e-6))
-    A3: float = field(default=28.0, metadata=_m("cross-section of tank 3", "cm2", 1e-6))
-    A4: float = field(default=32.0, metadata=_m("cross-section of tank 4", "cm2", 1e-6))
-    a1: float = field(default=0.071, metadata=_m("outlet of tank 1", "cm2", 0.0))
-    a2: float = field(default=0.057, metadata=_m("outlet of tank 2", "cm2", 0.0))
-    a3: float = field(default=0.071, metadata=_m("outlet of tank 3", "cm2", 0.0))
-    a4: float = field(default=0.057, metadata=_m("outlet of tank 4", "cm2", 0.0))
-    k1: float = field(default=3.33, metadata=_m("pump 1 gain", "cm3/(V.s)", 0.0))
-    k2: float = field(default=3.35, metadata=_m("pump 2 gain", "cm3/(V.s)", 0.0))
-    gamma1: float = field(default=0.70, metadata=_m("flow split of valve 1", "", 0.0, 1.0))
-    gamma2: float = field(default=0.60, metadata=_m("flow split of valve 2", "", 0.0, 1.0))
-    kc: float = field(default=0.50, metadata=_m("level sensor gain", "V/cm", 1e-6))
-    g: float = field(default=981.0, metadata=_m("gravity", "cm/s2", 1e-6))
-    v_max: float = field(default=10.0, metadata=_m("largest pump voltage", "V", 0.0))
-    max_step: float = field(default=0.5, metadata=_m("largest integration step", "s", 1e-6))
+    A1: float = param(28.0, "cross-section of tank 1", "cm2", 1e-6)
+    A2: float = param(32.0, "cross-section of tank 2", "cm2", 1e-6)
+    A3: float = param(28.0, "cross-section of tank 3", "cm2", 1e-6)
+    A4: float = param(32.0, "cross-section of tank 4", "cm2", 1e-6)
+    a1: float = param(0.071, "outlet of tank 1", "cm2", 0.0)
+    a2: float = param(0.057, "outlet of tank 2", "cm2", 0.0)
+    a3: float = param(0.071, "outlet of tank 3", "cm2", 0.0)
+    a4: float = param(0.057, "outlet of tank 4", "cm2", 0.0)
+    k1: float = param(3.33, "pump 1 gain", "cm3/(V.s)", 0.0)
+    k2: float = param(3.35, "pump 2 gain", "cm3/(V.s)", 0.0)
+    gamma1: float = param(0.70, "flow split of valve 1", "", 0.0, 1.0)
+    gamma2: float = param(0.60, "flow split of valve 2", "", 0.0, 1.0)
+    kc: float = param(0.50, "level sensor gain", "V/cm", 1e-6)
+    g: float = param(981.0, "gravity", "cm/s2", 1e-6)
+    v_max: float = param(10.0, "largest pump voltage", "V", 0.0)
+    max_step: float = param(0.5, "largest integration step", "s", 1e-6)
 
 
-class QuadrupleTank(Plant):
+class QuadrupleTank(Plant, params=QuadrupleTankParams, n_u=2, n_y=2, discrete=False):
     """Johansson's quadruple-tank process; outputs ``kc h1``, ``kc h2`` (V)."""
-
-    n_u = 2
-    n_y = 2
-    discrete = False
-    Params = QuadrupleTankParams
-    y_len = 2
-    u_len = 1
 
     def _init_extra(self) -> None:
         self.h = self.equilibrium(np.array([3.0, 3.0]))
@@ -94,8 +82,7 @@ class QuadrupleTank(Plant):
             (-p.a4 * s[3] + (1 - p.gamma1) * p.k1 * v[0]) / p.A4,
         ])
 
-    def _advance(self, u: np.ndarray, dt: float | None) -> np.ndarray:
-        p = self.params
+    def _advance(self, p, u: np.ndarray, dt: float | None) -> np.ndarray:
         dt = 1.0 if dt is None else float(dt)
         v = np.clip(u, 0.0, p.v_max)
         steps = max(1, math.ceil(dt / p.max_step - 1e-9))

@@ -14,36 +14,25 @@ numbers); constructed for the zoo of issue 14.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 
-from .base import Plant
+from .base import Plant, PlantParams, param
 
 __all__ = ["RealPolesPlant", "RealPolesParams"]
 
 
-@dataclass(frozen=True)
-class RealPolesParams:
+class RealPolesParams(PlantParams):
     """Poles and numerator coefficients."""
 
-    p1: float = field(default=0.9, metadata={"description": "slow pole", "low": -0.999, "high": 0.999})
-    p2: float = field(default=0.6, metadata={"description": "fast pole", "low": -0.999, "high": 0.999})
-    b0: float = field(default=0.05, metadata={"description": "coefficient of u(t-1)"})
-    b1: float = field(default=0.03, metadata={"description": "coefficient of u(t-2)"})
+    p1: float = param(0.9, "slow pole", low=-0.999, high=0.999)
+    p2: float = param(0.6, "fast pole", low=-0.999, high=0.999)
+    b0: float = param(0.05, "coefficient of u(t-1)")
+    b1: float = param(0.03, "coefficient of u(t-2)")
 
 
-class RealPolesPlant(Plant):
+class RealPolesPlant(Plant, params=RealPolesParams):
     """Second-order SISO plant with real poles and a zero."""
 
-    n_u = 1
-    n_y = 1
-    discrete = True
-    Params = RealPolesParams
-    y_len = 2
-    u_len = 1
-
-    def _advance(self, u: np.ndarray, dt: float | None) -> np.ndarray:
-        p = self.params
+    def _advance(self, p, u: np.ndarray, dt: float | None) -> np.ndarray:
         ya, yb, ub = float(self._yh[0][0]), float(self._yh[1][0]), float(self._uh[0][0])
         return np.array([(p.p1 + p.p2) * ya - p.p1 * p.p2 * yb + p.b0 * float(u[0]) + p.b1 * ub])

@@ -18,37 +18,27 @@ oscillator); the numbers are those of issue 14.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from .base import Plant
+from .base import Plant, PlantParams, param
 
 __all__ = ["ResonantPlant", "ResonantParams"]
 
 
-@dataclass(frozen=True)
-class ResonantParams:
+class ResonantParams(PlantParams):
     """Pole radius and angle, numerator coefficients."""
 
-    rho: float = field(default=0.9, metadata={"description": "pole radius", "low": 0.0, "high": 0.999})
-    w: float = field(default=0.3, metadata={"description": "pole angle [rad/sample]", "low": 0.0, "high": math.pi})
-    b0: float = field(default=0.1, metadata={"description": "coefficient of u(t-1)"})
-    b1: float = field(default=0.05, metadata={"description": "coefficient of u(t-2)"})
+    rho: float = param(0.9, "pole radius", low=0.0, high=0.999)
+    w: float = param(0.3, "pole angle [rad/sample]", low=0.0, high=math.pi)
+    b0: float = param(0.1, "coefficient of u(t-1)")
+    b1: float = param(0.05, "coefficient of u(t-2)")
 
 
-class ResonantPlant(Plant):
+class ResonantPlant(Plant, params=ResonantParams):
     """Lightly damped second-order SISO plant with a zero."""
 
-    n_u = 1
-    n_y = 1
-    discrete = True
-    Params = ResonantParams
-    y_len = 2
-    u_len = 1
-
-    def _advance(self, u: np.ndarray, dt: float | None) -> np.ndarray:
-        p = self.params
+    def _advance(self, p, u: np.ndarray, dt: float | None) -> np.ndarray:
         a1, a2 = 2.0 * p.rho * math.cos(p.w), -p.rho * p.rho
         ya, yb, ub = float(self._yh[0][0]), float(self._yh[1][0]), float(self._uh[0][0])
         return np.array([a1 * ya + a2 * yb + p.b0 * float(u[0]) + p.b1 * ub])

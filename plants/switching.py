@@ -17,20 +17,17 @@ ch. 1).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 
-from .base import Plant
+from .base import Plant, PlantParams, param
 
 __all__ = ["SwitchingPlant", "SwitchingParams"]
 
 
-@dataclass(frozen=True)
-class SwitchingParams:
+class SwitchingParams(PlantParams):
     """Coefficients before (``*_0``) and after (``*_1``) the switch."""
 
-    switch_at: float = field(default=1500.0, metadata={"description": "sample of the switch", "low": 0.0})
+    switch_at: float = param(1500.0, "sample of the switch", low=0.0)
     a1_0: float = 0.6
     a2_0: float = 0.5
     b1_0: float = 0.8
@@ -45,20 +42,13 @@ class SwitchingParams:
     c21_1: float = 0.2
 
 
-class SwitchingPlant(Plant):
+class SwitchingPlant(Plant, params=SwitchingParams, n_u=2, n_y=2):
     """Linear coupled 2x2 plant with an abrupt change of its coefficients."""
 
-    n_u = 2
-    n_y = 2
-    discrete = True
-    Params = SwitchingParams
     #: Known events (sample or parameter name, label): the figures mark them.
     EVENTS = (("switch_at", "gains and coupling change"),)
-    y_len = 2
-    u_len = 1
 
-    def _advance(self, u: np.ndarray, dt: float | None) -> np.ndarray:
-        p = self.params
+    def _advance(self, p, u: np.ndarray, dt: float | None) -> np.ndarray:
         s = "1" if self.k + 1 >= p.switch_at else "0"
         g = {k: getattr(p, f"{k}_{s}") for k in ("a1", "a2", "b1", "b2", "c12", "c21")}
         y1, y2 = self._yh[0]

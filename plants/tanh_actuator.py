@@ -15,34 +15,24 @@ identification of nonlinear systems", *AIChE Journal* 37(2), 1991.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from .base import Plant
+from .base import Plant, PlantParams, param
 
 __all__ = ["TanhActuatorPlant", "TanhActuatorParams"]
 
 
-@dataclass(frozen=True)
-class TanhActuatorParams:
+class TanhActuatorParams(PlantParams):
     """Pole, actuator gain and scale."""
 
-    a: float = field(default=0.6, metadata={"description": "pole"})
-    k: float = field(default=1.0, metadata={"description": "actuator gain"})
-    s: float = field(default=2.0, metadata={"description": "actuator input scale", "low": 1e-9})
+    a: float = param(0.6, "pole")
+    k: float = param(1.0, "actuator gain")
+    s: float = param(2.0, "actuator input scale", low=1e-9)
 
 
-class TanhActuatorPlant(Plant):
+class TanhActuatorPlant(Plant, params=TanhActuatorParams):
     """First-order SISO plant with a tanh actuator."""
 
-    n_u = 1
-    n_y = 1
-    discrete = True
-    Params = TanhActuatorParams
-    y_len = 2
-    u_len = 1
-
-    def _advance(self, u: np.ndarray, dt: float | None) -> np.ndarray:
-        p = self.params
+    def _advance(self, p, u: np.ndarray, dt: float | None) -> np.ndarray:
         return np.array([p.a * float(self._yh[0][0]) + p.k * math.tanh(float(u[0]) / p.s)])

@@ -14,35 +14,25 @@ bounded nonlinearity, cf. P. A. Ioannou, J. Sun, *Robust Adaptive Control*,
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from .base import Plant
+from .base import Plant, PlantParams, param
 
 __all__ = ["Unstable1Plant", "Unstable1Params"]
 
 
-@dataclass(frozen=True)
-class Unstable1Params:
+class Unstable1Params(PlantParams):
     """Pole, amplitude of the drift and input gain."""
 
-    a: float = field(default=1.15, metadata={"description": "linear pole"})
-    c: float = field(default=0.1, metadata={"description": "amplitude of sin(y(t-1))"})
-    b: float = field(default=0.5, metadata={"description": "input gain"})
+    a: float = param(1.15, "linear pole")
+    c: float = param(0.1, "amplitude of sin(y(t-1))")
+    b: float = param(0.5, "input gain")
 
 
-class Unstable1Plant(Plant):
+class Unstable1Plant(Plant, params=Unstable1Params):
     """Open-loop unstable first-order SISO plant."""
 
-    n_u = 1
-    n_y = 1
-    discrete = True
-    Params = Unstable1Params
-    y_len = 2
-    u_len = 1
-
-    def _advance(self, u: np.ndarray, dt: float | None) -> np.ndarray:
-        p = self.params
+    def _advance(self, p, u: np.ndarray, dt: float | None) -> np.ndarray:
         ya = float(self._yh[0][0])
         return np.array([p.a * ya + p.c * math.sin(ya) + p.b * float(u[0])])

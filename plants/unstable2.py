@@ -15,35 +15,24 @@ section 5.8).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 
-from .base import Plant
+from .base import Plant, PlantParams, param
 
 __all__ = ["Unstable2Plant", "Unstable2Params"]
 
 
-@dataclass(frozen=True)
-class Unstable2Params:
+class Unstable2Params(PlantParams):
     """Poles and input gain."""
 
-    p1: float = field(default=1.05, metadata={"description": "unstable pole"})
-    p2: float = field(default=0.5, metadata={"description": "stable pole"})
-    b: float = field(default=0.4, metadata={"description": "input gain"})
+    p1: float = param(1.05, "unstable pole")
+    p2: float = param(0.5, "stable pole")
+    b: float = param(0.4, "input gain")
 
 
-class Unstable2Plant(Plant):
+class Unstable2Plant(Plant, params=Unstable2Params):
     """Open-loop unstable second-order SISO plant."""
 
-    n_u = 1
-    n_y = 1
-    discrete = True
-    Params = Unstable2Params
-    y_len = 2
-    u_len = 1
-
-    def _advance(self, u: np.ndarray, dt: float | None) -> np.ndarray:
-        p = self.params
+    def _advance(self, p, u: np.ndarray, dt: float | None) -> np.ndarray:
         ya, yb = float(self._yh[0][0]), float(self._yh[1][0])
         return np.array([(p.p1 + p.p2) * ya - p.p1 * p.p2 * yb + p.b * float(u[0])])

@@ -16,33 +16,22 @@ integrator windup).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 
-from .base import Plant
+from .base import Plant, PlantParams, param
 
 __all__ = ["WeakActuatorPlant", "WeakActuatorParams"]
 
 
-@dataclass(frozen=True)
-class WeakActuatorParams:
+class WeakActuatorParams(PlantParams):
     """Pole and the (small) input gain."""
 
-    a: float = field(default=0.6, metadata={"description": "pole"})
-    b: float = field(default=0.08, metadata={"description": "input gain"})
+    a: float = param(0.6, "pole")
+    b: float = param(0.08, "input gain")
 
 
-class WeakActuatorPlant(Plant):
+class WeakActuatorPlant(Plant, params=WeakActuatorParams):
     """First-order SISO plant with a weak actuator."""
 
-    n_u = 1
-    n_y = 1
-    discrete = True
-    Params = WeakActuatorParams
-    y_len = 2
-    u_len = 1
-
-    def _advance(self, u: np.ndarray, dt: float | None) -> np.ndarray:
-        p = self.params
+    def _advance(self, p, u: np.ndarray, dt: float | None) -> np.ndarray:
         return np.array([p.a * float(self._yh[0][0]) + p.b * float(u[0])])

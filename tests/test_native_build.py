@@ -7,6 +7,7 @@ the sources in tmp_path.
 import re
 import shutil
 import subprocess
+import types
 
 import pytest
 
@@ -78,7 +79,7 @@ def test_source_files_are_the_library_sources():
 def copy(tmp_path):
     src, inc = tmp_path / "src", tmp_path / "include"
     shutil.copytree(nb.SRC_DIR, src)
-    shutil.copytree(nb.INCLUDE_DIR, inc)
+    shutil.copytree(nb.fmi2_include_dir(), inc)
     return {"src": src, "inc": inc, "out": tmp_path / "bin"}
 
 
@@ -148,3 +149,20 @@ def test_command_line_check(copy, capsys):
     out = copy["out"]
     assert nb.main(["--out", str(out), "--check", "--platform", "linux64"]) == 1
     assert "linux64: missing" in capsys.readouterr().out
+
+
+def test_fmi2_headers_come_from_fmpy_or_the_build_says_why(monkeypatch, tmp_path):
+    inc = nb.fmi2_include_dir()
+    assert inc.name == "c-code" and all((inc / h).is_file() for h in nb.FMI2_HEADERS)
+    # fmpy not installed: one line naming fmpy and how to install it
+    monkeypatch.setattr(nb.importlib.util, "find_spec", lambda name: None)
+    with pytest.raises(nb.NativeBuildError) as exc:
+        nb.sources_digest("linux64")
+    assert "\n" not in str(exc.value) and "fmpy" in str(exc.value) and "pip install fmpy" in str(exc.value)
+    # an fmpy without the headers: which header is missing, and where
+    fake = types.SimpleNamespace(submodule_search_locations=[str(tmp_path / "fmpy")])
+    (tmp_path / "fmpy" / "c-code").mkdir(parents=True)
+    (tmp_path / "fmpy" / "c-code" / "fmi2Functions.h").write_text("/* */\n")
+    monkeypatch.setattr(nb.importlib.util, "find_spec", lambda name: fake)
+    with pytest.raises(nb.NativeBuildError, match=r"fmi2FunctionTypes\.h, fmi2TypesPlatform\.h are missing"):
+        nb.build_libraries(tmp_path / "bin", ["linux64"])

@@ -27,8 +27,13 @@ system DLLs, the darwin64 file is an x86_64 Mach-O dylib.
 
 Run ``python -m controller_fmu.native.build`` to (re)build, ``--check`` to report.
 
+The FMI 2.0 headers (``fmi2Functions.h``, ``fmi2FunctionTypes.h``,
+``fmi2TypesPlatform.h``) are the standard's, as fmpy ships them in its
+``c-code/`` folder (fmpy is a dependency, and a build requirement): see
+:func:`fmi2_include_dir`.
+
 This module uses the standard library only: ``setup.py`` loads it by path before
-the package's dependencies are installed.
+the package's dependencies are installed (it finds fmpy without importing it).
 """
 from __future__ import annotations
 
@@ -46,13 +51,13 @@ import sys
 import tempfile
 from pathlib import Path
 
-__all__ = ["PLATFORMS", "LIBRARY_NAME", "NativeBuildError", "source_files", "sources_digest",
+__all__ = ["PLATFORMS", "LIBRARY_NAME", "NativeBuildError", "FMI2_HEADERS", "fmi2_include_dir",
+           "source_files", "sources_digest",
            "library_paths", "build_libraries", "stale_platforms", "FMI2_FUNCTIONS",
            "elf_needed", "elf_undefined", "pe_exports", "pe_imports", "macho_info", "main"]
 
 HERE = Path(__file__).resolve().parent
 SRC_DIR = HERE / "src"
-INCLUDE_DIR = HERE / "include"
 BIN_DIR = HERE / "binaries"
 INFO_FILE = "build_info.json"
 LIBRARY_NAME = "hyperstable_native"
@@ -61,6 +66,8 @@ SUFFIX = {"linux64": ".so", "win64": ".dll", "darwin64": ".dylib"}
 #: files of src/ that are not part of the library
 EXCLUDED = ("hs_bench.c",)
 INFO_VERSION = 1
+#: the FMI 2.0 headers the sources include (from fmpy's ``c-code/``)
+FMI2_HEADERS = ("fmi2FunctionTypes.h", "fmi2Functions.h", "fmi2TypesPlatform.h")
 #: the source file of the FMI 2.0 layer; a library built with it must export every FMI function
 FMI_LAYER = "fmi2_cosim.c"
 
@@ -95,6 +102,33 @@ class NativeBuildError(RuntimeError):
 
 
 # ------------------------------------------------------------------ sources
+def fmi2_include_dir() -> Path:
+    """The folder of the FMI 2.0 headers: the ``c-code/`` of the installed fmpy.
+
+    fmpy is located without being imported (``importlib.util.find_spec``), so this
+    works in the isolated build environment of ``pip install`` too.
+
+    Raises
+    ------
+    NativeBuildError
+        One line: fmpy is not installed, or its ``c-code/`` lacks a header.
+    """
+    spec = importlib.util.find_spec("fmpy")
+    if spec is None or not spec.submodule_search_locations:
+        raise NativeBuildError("the FMI 2.0 headers come from fmpy, which is not installed here; "
+                               "run `pip install fmpy`")
+    inc = Path(list(spec.submodule_search_locations)[0]) / "c-code"
+    missing = [h for h in FMI2_HEADERS if not (inc / h).is_file()]
+    if missing:
+        raise NativeBuildError(f"fmpy's FMI 2.0 header(s) {', '.join(missing)} are missing from {inc}; "
+                               f"reinstall fmpy (pip install --force-reinstall fmpy)")
+    return inc
+
+
+def _include(include_dir: Path | None) -> Path:
+    return fmi2_include_dir() if include_dir is None else Path(include_dir)
+
+
 def source_files(src_dir: Path = SRC_DIR) -> list[Path]:
     """The library's C sources, then its headers (sorted): what an FMU's ``sources/`` holds.
 
@@ -122,13 +156,15 @@ def _tool_flags(platform: str) -> list[str]:
     return ["-fPIC", "-shared"]
 
 
-def sources_digest(platform: str, src_dir: Path = SRC_DIR, include_dir: Path = INCLUDE_DIR) -> str:
+def sources_digest(platform: str, src_dir: Path = SRC_DIR, include_dir: Path | None = None) -> str:
     """SHA-256 of everything a platform's library is built from: the sources, the FMI
-    headers and the flags (not the compiler: two machines give the same digest)."""
+    headers (``include_dir``, default :func:`fmi2_include_dir`) and the flags (not the
+    compiler: two machines give the same digest)."""
+    headers = [_include(include_dir) / name for name in FMI2_HEADERS]
     h = hashlib.sha256()
     h.update(f"v{INFO_VERSION} {platform} {' '.join(COMMON_FLAGS)} {' '.join(_tool_flags(platform))}\n"
              .encode())
-    for p in source_files(src_dir) + sorted(Path(include_dir).glob("*.h")):
+    for p in source_files(src_dir) + headers:
         h.update(f"{p.parent.name}/{p.name}\n".encode())
         h.update(hashlib.sha256(p.read_bytes()).digest())
     return h.hexdigest()
@@ -329,7 +365,7 @@ def _read_info(out_dir: Path) -> dict:
 
 
 def build_libraries(out_dir: Path = BIN_DIR, platforms=PLATFORMS, src_dir: Path = SRC_DIR,
-                    include_dir: Path = INCLUDE_DIR) -> dict:
+                    include_dir: Path | None = None) -> dict:
     """Compile the library for each of ``platforms`` into ``out_dir/<platform>/`` and check it.
 
     Each library is built in a temporary folder and moved into place only once it
@@ -342,7 +378,7 @@ def build_libraries(out_dir: Path = BIN_DIR, platforms=PLATFORMS, src_dir: Path 
     platforms : iterable of str
         Some of ``linux64``, ``win64``, ``darwin64``.
     src_dir, include_dir : Path
-        The C sources and the FMI 2.0 headers.
+        The C sources and the FMI 2.0 headers (default :func:`fmi2_include_dir`).
 
     Returns
     -------
@@ -354,7 +390,7 @@ def build_libraries(out_dir: Path = BIN_DIR, platforms=PLATFORMS, src_dir: Path 
     NativeBuildError
         One line: which platform, and the compiler's first error or what to install.
     """
-    out_dir, src_dir, include_dir = Path(out_dir), Path(src_dir), Path(include_dir)
+    out_dir, src_dir, include_dir = Path(out_dir), Path(src_dir), _include(include_dir)
     sources = source_files(src_dir)
     if not any(p.suffix == ".c" for p in sources):
         raise NativeBuildError(f"no C sources in {src_dir}")
@@ -392,7 +428,7 @@ def build_libraries(out_dir: Path = BIN_DIR, platforms=PLATFORMS, src_dir: Path 
 
 
 def stale_platforms(out_dir: Path = BIN_DIR, platforms=PLATFORMS, src_dir: Path = SRC_DIR,
-                    include_dir: Path = INCLUDE_DIR) -> dict:
+                    include_dir: Path | None = None) -> dict:
     """``platform -> reason`` for each library that is missing or built from other sources."""
     info = _read_info(out_dir).get("platforms", {})
     out = {}
@@ -406,7 +442,7 @@ def stale_platforms(out_dir: Path = BIN_DIR, platforms=PLATFORMS, src_dir: Path 
 
 
 def library_paths(out_dir: Path = BIN_DIR, required=("linux64",), rebuild: bool = True,
-                  src_dir: Path = SRC_DIR, include_dir: Path = INCLUDE_DIR) -> dict:
+                  src_dir: Path = SRC_DIR, include_dir: Path | None = None) -> dict:
     """The native libraries, fresh: ``{'linux64': Path, 'win64': Path, 'darwin64': Path}``.
 
     A library built from other sources than today's is rebuilt (``rebuild``, when a

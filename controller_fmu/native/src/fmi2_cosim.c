@@ -834,37 +834,41 @@ static int check_settable(Instance *S, const char *fn, const fmi2ValueReference 
     return 1;
 }
 
-fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
+/* fmi2Get/Set{Real,Integer,Boolean}: the state allows the call (a get under MASK_Get, a set under
+   MASK_Set), the arguments are not NULL, every vr names a variable of `type` and, for a set, one that
+   may be set now; then copy the values (`value` is the caller's fmi2Real/fmi2Integer/fmi2Boolean
+   array, only read for a set).  A Boolean is stored as 0/1 and read back as fmi2True/fmi2False. */
+static fmi2Status access_values(fmi2Component c, const char *fn, int set, int type,
+                                const fmi2ValueReference vr[], size_t nvr, void *value) {
     size_t i;
-    BEGIN("fmi2GetReal", MASK_Get);
+    BEGIN(fn, set ? MASK_Set : MASK_Get);
     if (nvr == 0) return fmi2OK;
-    NOT_NULL("fmi2GetReal", vr);
-    NOT_NULL("fmi2GetReal", value);
-    if (!check_vrs(S, "fmi2GetReal", vr, nvr, HS_T_REAL)) return fmi2Error;
-    for (i = 0; i < nvr; i++) value[i] = S->r[vr[i]];
+    NOT_NULL(fn, vr);
+    NOT_NULL(fn, value);
+    if (!check_vrs(S, fn, vr, nvr, type) || (set && !check_settable(S, fn, vr, nvr))) return fmi2Error;
+    for (i = 0; i < nvr; i++) {
+        double *r = &S->r[vr[i]];
+        long long *iv = &S->iv[vr[i]];
+        if (type == HS_T_REAL && set) *r = ((const fmi2Real *)value)[i];
+        else if (type == HS_T_REAL) ((fmi2Real *)value)[i] = *r;
+        else if (type == HS_T_INTEGER && set) *iv = ((const fmi2Integer *)value)[i];
+        else if (type == HS_T_INTEGER) ((fmi2Integer *)value)[i] = (fmi2Integer)*iv;
+        else if (set) *iv = ((const fmi2Boolean *)value)[i] != fmi2False;
+        else ((fmi2Boolean *)value)[i] = *iv ? fmi2True : fmi2False;
+    }
     return fmi2OK;
+}
+
+fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
+    return access_values(c, "fmi2GetReal", 0, HS_T_REAL, vr, nvr, value);
 }
 
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[]) {
-    size_t i;
-    BEGIN("fmi2GetInteger", MASK_Get);
-    if (nvr == 0) return fmi2OK;
-    NOT_NULL("fmi2GetInteger", vr);
-    NOT_NULL("fmi2GetInteger", value);
-    if (!check_vrs(S, "fmi2GetInteger", vr, nvr, HS_T_INTEGER)) return fmi2Error;
-    for (i = 0; i < nvr; i++) value[i] = (fmi2Integer)S->iv[vr[i]];
-    return fmi2OK;
+    return access_values(c, "fmi2GetInteger", 0, HS_T_INTEGER, vr, nvr, value);
 }
 
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[]) {
-    size_t i;
-    BEGIN("fmi2GetBoolean", MASK_Get);
-    if (nvr == 0) return fmi2OK;
-    NOT_NULL("fmi2GetBoolean", vr);
-    NOT_NULL("fmi2GetBoolean", value);
-    if (!check_vrs(S, "fmi2GetBoolean", vr, nvr, HS_T_BOOLEAN)) return fmi2Error;
-    for (i = 0; i < nvr; i++) value[i] = S->iv[vr[i]] ? fmi2True : fmi2False;
-    return fmi2OK;
+    return access_values(c, "fmi2GetBoolean", 0, HS_T_BOOLEAN, vr, nvr, value);
 }
 
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[]) {
@@ -875,40 +879,17 @@ fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     return fmi2Error;
 }
 
+/* the setters pass their const array as `value`: access_values only reads it when `set` is 1 */
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]) {
-    size_t i;
-    BEGIN("fmi2SetReal", MASK_Set);
-    if (nvr == 0) return fmi2OK;
-    NOT_NULL("fmi2SetReal", vr);
-    NOT_NULL("fmi2SetReal", value);
-    if (!check_vrs(S, "fmi2SetReal", vr, nvr, HS_T_REAL) || !check_settable(S, "fmi2SetReal", vr, nvr))
-        return fmi2Error;
-    for (i = 0; i < nvr; i++) S->r[vr[i]] = value[i];
-    return fmi2OK;
+    return access_values(c, "fmi2SetReal", 1, HS_T_REAL, vr, nvr, (void *)value);
 }
 
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[]) {
-    size_t i;
-    BEGIN("fmi2SetInteger", MASK_Set);
-    if (nvr == 0) return fmi2OK;
-    NOT_NULL("fmi2SetInteger", vr);
-    NOT_NULL("fmi2SetInteger", value);
-    if (!check_vrs(S, "fmi2SetInteger", vr, nvr, HS_T_INTEGER) || !check_settable(S, "fmi2SetInteger", vr, nvr))
-        return fmi2Error;
-    for (i = 0; i < nvr; i++) S->iv[vr[i]] = value[i];
-    return fmi2OK;
+    return access_values(c, "fmi2SetInteger", 1, HS_T_INTEGER, vr, nvr, (void *)value);
 }
 
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[]) {
-    size_t i;
-    BEGIN("fmi2SetBoolean", MASK_Set);
-    if (nvr == 0) return fmi2OK;
-    NOT_NULL("fmi2SetBoolean", vr);
-    NOT_NULL("fmi2SetBoolean", value);
-    if (!check_vrs(S, "fmi2SetBoolean", vr, nvr, HS_T_BOOLEAN) || !check_settable(S, "fmi2SetBoolean", vr, nvr))
-        return fmi2Error;
-    for (i = 0; i < nvr; i++) S->iv[vr[i]] = value[i] != fmi2False;
-    return fmi2OK;
+    return access_values(c, "fmi2SetBoolean", 1, HS_T_BOOLEAN, vr, nvr, (void *)value);
 }
 
 fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[]) {
@@ -1433,45 +1414,38 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
     return fmi2OK;
 }
 
+/* The fmi2Get*Status functions: the call checks, then the one status kind each can give.
+ * FMI 2.0: a status the FMU cannot give is answered with fmi2Discard.  Answered:
+ * fmi2LastSuccessfulTime (Real: the end of the last completed step) and fmi2Terminated
+ * (Boolean: false, the FMU never asks to end the simulation).  doStep never returns
+ * fmi2Pending, so fmi2DoStepStatus and fmi2PendingStatus are not given either. */
+static fmi2Status status_of(fmi2Component c, const char *fn, fmi2StatusKind s, int type, void *value) {
+    BEGIN(fn, MASK_GetStatus);
+    NOT_NULL(fn, value);
+    if (type == HS_T_REAL && s == fmi2LastSuccessfulTime) *(fmi2Real *)value = S->time;
+    else if (type == HS_T_BOOLEAN && s == fmi2Terminated) *(fmi2Boolean *)value = fmi2False;
+    else return fmi2Discard;
+    return fmi2OK;
+}
+
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
-    BEGIN("fmi2GetStatus", MASK_GetStatus);
-    NOT_NULL("fmi2GetStatus", value);
-    (void)s;
-    return fmi2Discard;   /* fmi2DoStepStatus: doStep never returns fmi2Pending */
+    return status_of(c, "fmi2GetStatus", s, -1, value);
 }
 
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
-    BEGIN("fmi2GetRealStatus", MASK_GetStatus);
-    NOT_NULL("fmi2GetRealStatus", value);
-    if (s == fmi2LastSuccessfulTime) {
-        *value = S->time;
-        return fmi2OK;
-    }
-    return fmi2Discard;
+    return status_of(c, "fmi2GetRealStatus", s, HS_T_REAL, value);
 }
 
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
-    BEGIN("fmi2GetIntegerStatus", MASK_GetStatus);
-    NOT_NULL("fmi2GetIntegerStatus", value);
-    (void)s;
-    return fmi2Discard;
+    return status_of(c, "fmi2GetIntegerStatus", s, HS_T_INTEGER, value);
 }
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
-    BEGIN("fmi2GetBooleanStatus", MASK_GetStatus);
-    NOT_NULL("fmi2GetBooleanStatus", value);
-    if (s == fmi2Terminated) {
-        *value = fmi2False;   /* the FMU never asks to end the simulation */
-        return fmi2OK;
-    }
-    return fmi2Discard;
+    return status_of(c, "fmi2GetBooleanStatus", s, HS_T_BOOLEAN, value);
 }
 
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
-    BEGIN("fmi2GetStringStatus", MASK_GetStatus);
-    NOT_NULL("fmi2GetStringStatus", value);
-    (void)s;
-    return fmi2Discard;   /* fmi2PendingStatus: nothing is ever pending */
+    return status_of(c, "fmi2GetStringStatus", s, -1, (void *)value);
 }
 
 /* ----------------------------------------------- model exchange: not supported */

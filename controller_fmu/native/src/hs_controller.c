@@ -527,13 +527,42 @@ int hs_controller_init(void *mem, size_t size, const hs_config *c, char *msg, si
     hs_controller_reset(mem);
     return 0;
 }
+/* Half weights with the thresholds folded in: Wh = [W, b / cb] / 2, rows x (cols + 1)
+ * (b NULL: zero thresholds; cb = sqrt(rho / eta), 0 when eta = 0). */
+static void to_half_weights(double *Wh, const double *W, const double *b, int rows, int cols, double cb)
+{
+    int j, p;
+    for (j = 0; j < rows; j++) {
+        double bj = b ? b[j] : 0.0;
+        for (p = 0; p < cols; p++) Wh[j * (cols + 1) + p] = 0.5 * W[j * cols + p];
+        Wh[j * (cols + 1) + cols] = cb > 0 ? 0.5 * bj / cb : 0.0;
+    }
+}
+
+static int all_finite(const double *x, int count)
+{
+    int j;
+    for (j = 0; j < count; j++)
+        if (!isfinite(x[j])) return 0;
+    return 1;
+}
+
+/* thresholds finite, and zero where they cannot be folded in (eta = 0 gives cb = 0) */
+static int thresholds_ok(const double *b, int count, double cb)
+{
+    int j;
+    for (j = 0; b && j < count; j++)
+        if (!isfinite(b[j]) || (b[j] != 0.0 && cb == 0.0)) return 0;
+    return 1;
+}
+
 
 int hs_controller_init_weights(void *mem, size_t size, const hs_config *c, const double *W1,
                                const double *b1, const double *W2, const double *b2,
                                char *msg, size_t len)
 {
     hs_block h, *B;
-    int m, L, n, j, p;
+    int m, L, n;
     double cb, *W1h, *W2h;
     if (init_common(mem, size, c, msg, len, &h)) return 1;
     if (!W1 || !W2) return fail(msg, len, "the initial weights W1 and W2 are missing (NULL)");
@@ -541,24 +570,15 @@ int hs_controller_init_weights(void *mem, size_t size, const hs_config *c, const
     m = B->m; L = B->L; n = B->n; cb = B->cb;
     W1h = ARR(B, A_W1H0);
     W2h = ARR(B, A_W2H0);
-    for (j = 0; j < m * L; j++)
-        if (!isfinite(W1[j])) return fail(msg, len, "W1 holds non-finite values");
-    for (j = 0; j < n * m; j++)
-        if (!isfinite(W2[j])) return fail(msg, len, "W2 holds non-finite values");
-    for (j = 0; j < m; j++) {
-        double bj = b1 ? b1[j] : 0.0;
-        if (!isfinite(bj) || (bj != 0.0 && cb == 0.0))
-            return fail(msg, len, "b1 holds non-finite values, or non-zero ones with eta = 0");
-        for (p = 0; p < L; p++) W1h[j * (L + 1) + p] = 0.5 * W1[j * L + p];
-        W1h[j * (L + 1) + L] = cb > 0 ? 0.5 * bj / cb : 0.0;
-    }
-    for (j = 0; j < n; j++) {
-        double bj = b2 ? b2[j] : 0.0;
-        if (!isfinite(bj) || (bj != 0.0 && cb == 0.0))
-            return fail(msg, len, "b2 holds non-finite values, or non-zero ones with eta = 0");
-        for (p = 0; p < m; p++) W2h[j * (m + 1) + p] = 0.5 * W2[j * m + p];
-        W2h[j * (m + 1) + m] = cb > 0 ? 0.5 * bj / cb : 0.0;
-    }
+    /* every check before anything is written: a refusal leaves the block as it was */
+    if (!all_finite(W1, m * L)) return fail(msg, len, "W1 holds non-finite values");
+    if (!all_finite(W2, n * m)) return fail(msg, len, "W2 holds non-finite values");
+    if (!thresholds_ok(b1, m, cb))
+        return fail(msg, len, "b1 holds non-finite values, or non-zero ones with eta = 0");
+    if (!thresholds_ok(b2, n, cb))
+        return fail(msg, len, "b2 holds non-finite values, or non-zero ones with eta = 0");
+    to_half_weights(W1h, W1, b1, m, L, cb);
+    to_half_weights(W2h, W2, b2, n, m, cb);
     B->seeded = 0;
     hs_controller_reset(mem);
     return 0;
@@ -609,6 +629,18 @@ static void step2_project(rls_channel *s, double a_max, double b_lo, double b_hi
     s->b = pmin(pmax(s->b, b_lo), b_hi);
 }
 
+/* Output layer (eq. 31): z = W2h [O, c], W2h n x (m + 1) row-major, Oa = [O, c] (m + 1 values). */
+static void output_layer(const double *W2h, const double *Oa, int m, int n, double *z)
+{
+    int j, p;
+    for (j = 0; j < n; j++) {
+        const double *w = W2h + (size_t)j * (m + 1);
+        double s = 0.0;
+        for (p = 0; p <= m; p++) s += w[p] * Oa[p];
+        z[j] = s;
+    }
+}
+
 /* Network forward pass (eqs. 29-32) on Ia = [I, c] with the half weights:
  *   O = sigma(W1 I + b1) = (1 + tanh(W1h Ia)) / 2,  z = W2h [O, c]  (tanh: hs_tanh, portable),
  *   f = f_max tanh(z) (bipolar), f_max (1 + tanh z) / 2 (sigmoid), 2 z (linear).
@@ -627,16 +659,11 @@ static void net_forward(hs_block *B, const double *Ia, double *f)
         t[j] = hs_tanh(s);
         Oa[j] = t[j] * 0.5 + 0.5;
     }
-    for (j = 0; j < n; j++) {
-        const double *w = W2h + (size_t)j * (m + 1);
-        double s = 0.0;
-        for (p = 0; p <= m; p++) s += w[p] * Oa[p];
-        z[j] = s;
-        if (f) {
-            if (B->cfg.output == HS_OUTPUT_BIPOLAR) f[j] = f_max * hs_tanh(s);
-            else if (B->cfg.output == HS_OUTPUT_SIGMOID) f[j] = f_max * (0.5 + 0.5 * hs_tanh(s));
-            else f[j] = 2.0 * s;
-        }
+    output_layer(W2h, Oa, m, n, z);
+    for (j = 0; f && j < n; j++) {
+        if (B->cfg.output == HS_OUTPUT_BIPOLAR) f[j] = f_max * hs_tanh(z[j]);
+        else if (B->cfg.output == HS_OUTPUT_SIGMOID) f[j] = f_max * (0.5 + 0.5 * hs_tanh(z[j]));
+        else f[j] = 2.0 * z[j];
     }
 }
 
@@ -665,12 +692,7 @@ static void step3_train(hs_block *B, const double *target, const double *Ia, int
                 t[j] = hs_tanh(h0[j] + acc[j] * ss);
                 Oa[j] = t[j] * 0.5 + 0.5;
             }
-            for (k = 0; k < n; k++) {
-                const double *w = W2h + (size_t)k * (m + 1);
-                double sum = 0.0;
-                for (j = 0; j <= m; j++) sum += w[j] * Oa[j];
-                z[k] = sum;
-            }
+            output_layer(W2h, Oa, m, n, z);
         }
         /* delta_k = f'(net) (f_kd - f)   -- eq. 37; edk = (eta / 2) delta_k */
         for (k = 0; k < n; k++) {
@@ -1190,6 +1212,19 @@ void hs_controller_set_samples(void *mem, long long t)
 {
     if (mem && t >= 0) ((hs_block *)mem)->t = t;
 }
+/* Whether Wh0 (rows x (cols + 1), half weights) holds the seeded draws of init_params:
+ * uniform(-s, s) / scale, halved, zero thresholds; draws from g in row order. */
+static int seeded_half_weights(const double *Wh0, hs_pcg64 *g, int rows, int cols, double s, double scale)
+{
+    int j, p;
+    for (j = 0; j < rows; j++) {
+        for (p = 0; p < cols; p++)
+            if (Wh0[j * (cols + 1) + p] != 0.5 * (hs_pcg64_uniform(g, -s, s) / scale)) return 0;
+        if (Wh0[j * (cols + 1) + cols] != 0.0) return 0;
+    }
+    return 1;
+}
+
 
 int hs_controller_validate_block(const void *blk, size_t size, const hs_config *expected, char *msg, size_t len)
 {
@@ -1197,7 +1232,7 @@ int hs_controller_validate_block(const void *blk, size_t size, const hs_config *
     hs_pcg64 g;
     char text[200];
     const double *W1h0, *W2h0;
-    int k, j, p;
+    int k, j;
     if (msg && len) msg[0] = '\0';
     if (!blk) return fail(msg, len, "the controller state is missing (NULL)");
     if (hs_config_check(expected, msg, len)) return 1;
@@ -1261,20 +1296,9 @@ int hs_controller_validate_block(const void *blk, size_t size, const hs_config *
             W1h0 = CARR(B, A_W1H0);
             W2h0 = CARR(B, A_W2H0);
             hs_pcg64_seed(&g, expected->seed);
-            for (j = 0; j < h.m; j++) {
-                for (p = 0; p < h.L; p++)
-                    if (W1h0[j * (h.L + 1) + p] != 0.5 * (hs_pcg64_uniform(&g, -s, s) / s1))
-                        return fail(msg, len, "the controller state's initial weights are not those of its seed");
-                if (W1h0[j * (h.L + 1) + h.L] != 0.0)
-                    return fail(msg, len, "the controller state's initial weights are not those of its seed");
-            }
-            for (j = 0; j < h.n; j++) {
-                for (p = 0; p < h.m; p++)
-                    if (W2h0[j * (h.m + 1) + p] != 0.5 * (hs_pcg64_uniform(&g, -s, s) / s2))
-                        return fail(msg, len, "the controller state's initial weights are not those of its seed");
-                if (W2h0[j * (h.m + 1) + h.m] != 0.0)
-                    return fail(msg, len, "the controller state's initial weights are not those of its seed");
-            }
+            /* W1 then W2, in the generator's order (network.init_params) */
+            if (!seeded_half_weights(W1h0, &g, h.m, h.L, s, s1) || !seeded_half_weights(W2h0, &g, h.n, h.m, s, s2))
+                return fail(msg, len, "the controller state's initial weights are not those of its seed");
         }
     } else {
         return fail(msg, len, "the controller state is not 8-byte aligned");
