@@ -197,11 +197,13 @@ def _export_controller(args) -> int:
 
 
 def _export_plant(args) -> int:
-    if args.list or not args.plant:
+    if args.list:
         for name in plants.names():
             doc = (plants.get(name).__doc__ or "").strip().splitlines()[0]
             print(f"{name:14s} {doc}")
-        return 0 if args.list else 2
+        return 0
+    if not args.plant:
+        raise ValueError(f"export plant: NAME is missing; allowed: {', '.join(plants.names())} (--list describes them)")
     params = export_overrides(args.set, "plant")
     settings = plant_settings(args.plant, args.Ts, params)
     name = args.name or plant_identifier(args.plant)

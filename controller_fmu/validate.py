@@ -135,7 +135,10 @@ def add_parser(sub) -> None:
 def execute(args) -> int:
     bad = 0
     for f in args.fmus:
-        problems = validate_fmu(f)
+        try:
+            problems = validate_fmu(f)
+        except zipfile.BadZipFile:
+            problems = ["not an FMU (an FMU is a zip archive)"]
         if problems:
             bad += 1
             print(f"{f}: {len(problems)} problem(s)")

@@ -12,6 +12,7 @@ import argparse
 import os
 import re
 import sys
+import warnings
 import zipfile
 from pathlib import Path
 
@@ -75,7 +76,12 @@ def _export_ssp(args) -> int:
     sc = find(args.scenario)
     if args.samples is not None:
         sc = sc.shortened(args.samples)
-    print(export_ssp(sc, Path(args.out), args.seed))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        path = export_ssp(sc, Path(args.out), args.seed)
+    for w in caught:
+        print(f"hyperstable: warning: {' '.join(str(w.message).split())}", file=sys.stderr)
+    print(path)
     return 0
 
 

@@ -393,7 +393,7 @@ def scenario_skeleton(path, fmu_ref: str | None = None) -> str:
                           f"{_toml_value(v)}" for v in settable[:8])
         lines.append(_c(f"# start = {{ {shown} }}", "the FMU's own start values"))
     lines += ["", "[controller]", 'preset = "default"', ""]
-    at = max(1, samples // 10)
+    at = max(1, (3 * samples) // 4)      # inside the default window (the second half): the metrics see the step
     for v in real_out[:n]:
         before = float(v.start) if v.start is not None else 0.0
         lines += [_c("[[reference]]", v.name), 'kind = "step"', f"before = {before!r}",

@@ -224,7 +224,11 @@ def test_references_refuses_to_write_inside_an_installed_package(tmp_path, monke
 def test_a_non_zip_fmu_is_one_line(tmp_path, capsys):
     bad = tmp_path / "bad.fmu"
     bad.write_text("not a zip")
-    _one_line_error(capsys, ["validate", str(bad)], "not an FMU (an FMU is a zip archive)")
+    # validate reports it as that file's problem (and goes on with the other files): exit 1, no traceback
+    assert main(["validate", str(bad)]) == 1
+    out = capsys.readouterr()
+    assert f"{bad}: 1 problem(s)" in out.out and "not an FMU (an FMU is a zip archive)" in out.out
+    assert "Traceback" not in out.out + out.err
 
 
 def test_an_output_folder_that_cannot_be_made_names_the_path(in_tmp, capsys):

@@ -666,3 +666,15 @@ def test_sources_compile_into_an_equal_library(ctrl_fmu, space):
         assert np.allclose(shipped.u(), rebuilt.u(), rtol=0, atol=1e-12)
     shipped.free()
     rebuilt.free()
+
+
+def test_a_description_beyond_the_channel_arrays_is_refused_at_instantiate(tmp_path):
+    """A pass-through with more inputs than the FMI layer's per-channel arrays (64) is refused, not overrun."""
+    inputs = [f"x[{i}]" for i in range(1, 66)]
+    settings = {"inputs": inputs, "outputs": ["y"], "source": [64], "Ts": 1.0, "description": "too wide"}
+    path = build_native_fmu("passthrough", settings, tmp_path, "Wide")
+    md = read_model_description(str(path))
+    slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path), unzipdir=str(tmp_path / "x")),
+                      modelIdentifier="Wide", instanceName="wide")
+    with pytest.raises(Exception):
+        slave.instantiate()

@@ -334,10 +334,11 @@ def test_inspect_lists_the_interface_and_its_skeleton_runs(tank2_fmu, tmp_path, 
     assert rc == 0 and f"wrote {target}" in out
     sc = load(target)
     assert sc.plant_fmu.path == tank2_fmu.resolve() and sc.plant_outputs == ("h1", "h2")
-    run = run_scenario(sc.shortened(100))
-    assert not run.diverged and len(run.table) == 100
-    np.testing.assert_array_equal(run.table["r[1]"][:40], 0.0)   # a unit step at samples // 10 = 40
-    np.testing.assert_array_equal(run.table["r[1]"][40:], 1.0)
+    run = run_scenario(sc)
+    assert not run.diverged and len(run.table) == sc.samples == 400
+    np.testing.assert_array_equal(run.table["r[1]"][:300], 0.0)   # a unit step at 3/4 of the run: in the window
+    np.testing.assert_array_equal(run.table["r[1]"][300:], 1.0)
+    assert all(ch["ratio_to_floor"] is not None for ch in run.metrics["channels"])
 
 
 def test_inspect_refuses_a_wrong_kind_in_one_line(tank2_fmu, tmp_path, capsys):

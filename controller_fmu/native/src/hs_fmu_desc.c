@@ -9,6 +9,7 @@
  * instance.
  */
 #include "hs_fmu_desc.h"
+#include "hs_controller.h"   /* HS_MAX_CHANNELS: the FMI layer's per-channel arrays */
 
 #include <ctype.h>
 #include <errno.h>
@@ -179,7 +180,7 @@ int hs_desc_parse(hs_desc *d, const char *text, size_t len, hs_alloc_fn alloc, h
     if (!v || strlen(v) >= sizeof d->model) BAD("expected 'model NAME'");
     strcpy(d->model, v);
     v = keyed(&r, "n");
-    if (!v || parse_ll(v, 1, 4096, &x)) BAD("expected 'n N' with 1 <= N <= 4096");
+    if (!v || parse_ll(v, 1, HS_MAX_CHANNELS, &x)) BAD("expected 'n N' with 1 <= N <= %d", HS_MAX_CHANNELS);
     d->n = (int)x;
     v = keyed(&r, "variables");
     if (!v || parse_ll(v, 1, HS_DESC_MAX_VARS, &x)) BAD("expected 'variables M' with 1 <= M <= %d", HS_DESC_MAX_VARS);
@@ -231,7 +232,8 @@ int hs_desc_parse(hs_desc *d, const char *text, size_t len, hs_alloc_fn alloc, h
         long long cnt, j, s;
         if (next_line(&r) != 1) BAD("expected 'source K I1 .. IK'");
         k = token(&r);
-        if (!k || strcmp(k, "source") || parse_ll(token(&r), 1, 4096, &cnt)) BAD("expected 'source K I1 .. IK'");
+        if (!k || strcmp(k, "source") || parse_ll(token(&r), 1, HS_MAX_CHANNELS, &cnt))
+            BAD("expected 'source K I1 .. IK' with 1 <= K <= %d", HS_MAX_CHANNELS);
         d->n_source = (int)cnt;
         d->source = alloc((size_t)cnt, sizeof(int));
         if (!d->source) BAD("out of memory for the sources");
