@@ -9,69 +9,21 @@ pass-through do what their Python runtimes do.
 """
 import ctypes
 import math
-import shutil
 import struct
-import subprocess
 from dataclasses import fields
-from pathlib import Path
 
 import numpy as np
 import pytest
+from native_plants_lib import MSG, plant_library
 
 import plants
 from controller_fmu.core.pi import DiscretePI
 from plants.base import PlantError
 
-SRC = Path(__file__).resolve().parents[1] / "controller_fmu" / "native" / "src"
-FILES = ("hs_plants.c", "hs_plant_small.c", "hs_plant_zoo.c", "hs_rng.c")
-D = ctypes.POINTER(ctypes.c_double)
-MSG = 512
-
-
-class Info(ctypes.Structure):
-    _fields_ = [("name", ctypes.c_char_p), ("n_u", ctypes.c_int), ("n_y", ctypes.c_int),
-                ("discrete", ctypes.c_int), ("n_params", ctypes.c_int),
-                ("param_names", ctypes.POINTER(ctypes.c_char_p)), ("param_low", D), ("param_high", D),
-                ("param_default", D), ("class_name", ctypes.c_char_p), ("params_class", ctypes.c_char_p)]
-
 
 @pytest.fixture(scope="module")
 def lib(tmp_path_factory):
-    cc = shutil.which("cc") or shutil.which("gcc")
-    out = tmp_path_factory.mktemp("native_plants") / "libhsplants.so"
-    subprocess.run([cc, "-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra", "-pedantic", "-Werror",
-                    "-fPIC", "-shared", "-o", str(out)] + [str(SRC / f) for f in FILES] + ["-lm"],
-                   check=True, capture_output=True)
-    L = ctypes.CDLL(str(out))
-    P, S, C = ctypes.c_void_p, ctypes.c_size_t, ctypes.c_char_p
-    sig = {
-        "hs_plant_find": (ctypes.POINTER(Info), [C]),
-        "hs_plant_count": (ctypes.c_int, []),
-        "hs_plant_size": (S, [P]),
-        "hs_plant_init": (ctypes.c_int, [P, S, P, D, ctypes.c_double, C, S]),
-        "hs_plant_output": (None, [P, D]),
-        "hs_plant_step": (ctypes.c_int, [P, D, ctypes.c_double, C, S]),
-        "hs_plant_samples": (ctypes.c_longlong, [P]),
-        "hs_plant_validate_block": (ctypes.c_int, [P, S, P, C, S]),
-        "hs_pi_size": (S, [ctypes.c_int]),
-        "hs_pi_init": (ctypes.c_int, [P, S, ctypes.c_int, D, D, D, D, C, S]),
-        "hs_pi_step": (ctypes.c_int, [P, D, D, D, C, S]),
-        "hs_pi_output": (None, [P, D, D]),
-        "hs_pi_validate_block": (ctypes.c_int, [P, S, ctypes.c_int, C, S]),
-        "hs_ref_size": (S, [ctypes.c_int, ctypes.c_longlong]),
-        "hs_ref_init": (ctypes.c_int, [P, S, ctypes.c_int, ctypes.c_longlong, D, C, S]),
-        "hs_ref_output": (None, [P, ctypes.c_longlong, D]),
-        "hs_ref_validate_block": (ctypes.c_int, [P, S, C, S]),
-        "hs_pass_size": (S, [ctypes.c_int]),
-        "hs_pass_init": (ctypes.c_int, [P, S, ctypes.c_int, ctypes.c_int, ctypes.POINTER(ctypes.c_int), C, S]),
-        "hs_pass_output": (None, [P, D, D]),
-        "hs_pass_validate_block": (ctypes.c_int, [P, S, C, S]),
-        "hs_repr_double": (None, [C, S, ctypes.c_double]),
-    }
-    for name, (res, args) in sig.items():
-        f = getattr(L, name)
-        f.restype, f.argtypes = res, args
-    return L
+    return plant_library(tmp_path_factory.mktemp("native_plants"))
 
 
 def arr(values):

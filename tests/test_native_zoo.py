@@ -15,68 +15,24 @@ from __future__ import annotations
 
 import ctypes
 import math
-import shutil
 import struct
-import subprocess
 from dataclasses import fields
-from pathlib import Path
 
 import numpy as np
 import pytest
+from native_plants_lib import MSG, plant_library
 
 import plants
 from plants.base import PlantError
 
-SRC = Path(__file__).resolve().parents[1] / "controller_fmu" / "native" / "src"
-#: compiled with -pedantic; hs_rng.c (its 128-bit multiply is a GNU extension) without
-PEDANTIC = ("hs_plants.c", "hs_plant_small.c", "hs_plant_zoo.c")
 ZOO = list(getattr(plants, "ZOO", {}))
-D = ctypes.POINTER(ctypes.c_double)
-MSG = 512
 HS_ZOO_WORDS = 8     # hs_plant_zoo.h
 QT_LEVELS = 4        # the block ends with the quadruple tank's four levels, after the zoo's words
 
 
-class Info(ctypes.Structure):
-    _fields_ = [("name", ctypes.c_char_p), ("n_u", ctypes.c_int), ("n_y", ctypes.c_int),
-                ("discrete", ctypes.c_int), ("n_params", ctypes.c_int),
-                ("param_names", ctypes.POINTER(ctypes.c_char_p)), ("param_low", D), ("param_high", D),
-                ("param_default", D), ("class_name", ctypes.c_char_p), ("params_class", ctypes.c_char_p)]
-
-
 @pytest.fixture(scope="module")
 def lib(tmp_path_factory):
-    cc = shutil.which("cc") or shutil.which("gcc")
-    if cc is None:
-        pytest.skip("no C compiler")
-    out = tmp_path_factory.mktemp("native_zoo")
-    flags = ["-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra", "-Werror", "-fPIC"]
-    objs = []
-    for name in PEDANTIC + ("hs_rng.c",):
-        obj = out / (name[:-2] + ".o")
-        extra = ["-pedantic"] if name in PEDANTIC else []
-        subprocess.run([cc, *flags, *extra, "-c", "-o", str(obj), str(SRC / name)], check=True,
-                       capture_output=True)
-        objs.append(str(obj))
-    so = out / "libhszoo.so"
-    subprocess.run([cc, "-shared", "-o", str(so), *objs, "-lm"], check=True, capture_output=True)
-    L = ctypes.CDLL(str(so))
-    P, S, C = ctypes.c_void_p, ctypes.c_size_t, ctypes.c_char_p
-    sig = {
-        "hs_plant_find": (ctypes.POINTER(Info), [C]),
-        "hs_plant_at": (ctypes.POINTER(Info), [ctypes.c_int]),
-        "hs_plant_count": (ctypes.c_int, []),
-        "hs_plant_size": (S, [P]),
-        "hs_plant_init": (ctypes.c_int, [P, S, P, D, ctypes.c_double, C, S]),
-        "hs_plant_output": (None, [P, D]),
-        "hs_plant_step": (ctypes.c_int, [P, D, ctypes.c_double, C, S]),
-        "hs_plant_samples": (ctypes.c_longlong, [P]),
-        "hs_plant_validate_block": (ctypes.c_int, [P, S, P, C, S]),
-    }
-    for name, (res, args) in sig.items():
-        f = getattr(L, name)
-        f.restype, f.argtypes = res, args
-    return L
+    return plant_library(tmp_path_factory.mktemp("native_zoo"))
 
 
 def arr(values):

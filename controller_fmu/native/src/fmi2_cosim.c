@@ -726,10 +726,15 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
     return fmi2OK;
 }
 
-fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
-    BEGIN("fmi2EnterInitializationMode", MASK_EnterInitializationMode);
-    S->state = ST_INIT;
+/* A call that only moves the instance to another state (after the call-sequence check). */
+static fmi2Status move_to(fmi2Component c, const char *fn, int mask, int state) {
+    BEGIN(fn, mask);
+    S->state = state;
     return fmi2OK;
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
+    return move_to(c, "fmi2EnterInitializationMode", MASK_EnterInitializationMode, ST_INIT);
 }
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
@@ -778,9 +783,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
 }
 
 fmi2Status fmi2Terminate(fmi2Component c) {
-    BEGIN("fmi2Terminate", MASK_Terminate);
-    S->state = ST_TERMINATED;
-    return fmi2OK;
+    return move_to(c, "fmi2Terminate", MASK_Terminate, ST_TERMINATED);
 }
 
 fmi2Status fmi2Reset(fmi2Component c) {

@@ -1,0 +1,68 @@
+"""The native plant sources compiled into one test library and declared for ctypes.
+
+Shared by tests/test_native_plants.py and tests/test_native_zoo.py: the plant sources
+(``hs_plants.c``, ``hs_plant_small.c``, ``hs_plant_zoo.c`` and the generator
+``hs_rng.c`` the noisy plant draws from) are compiled with ``-pedantic -Werror`` into
+one shared library, whose functions get their signatures here.
+"""
+import ctypes
+import shutil
+import subprocess
+from pathlib import Path
+
+SRC = Path(__file__).resolve().parents[1] / "controller_fmu" / "native" / "src"
+FILES = ("hs_plants.c", "hs_plant_small.c", "hs_plant_zoo.c", "hs_rng.c")
+D = ctypes.POINTER(ctypes.c_double)
+MSG = 512
+
+
+class Info(ctypes.Structure):
+    """``hs_plant_info`` of hs_plants.h."""
+
+    _fields_ = [("name", ctypes.c_char_p), ("n_u", ctypes.c_int), ("n_y", ctypes.c_int),
+                ("discrete", ctypes.c_int), ("n_params", ctypes.c_int),
+                ("param_names", ctypes.POINTER(ctypes.c_char_p)), ("param_low", D), ("param_high", D),
+                ("param_default", D), ("class_name", ctypes.c_char_p), ("params_class", ctypes.c_char_p)]
+
+
+def _signatures() -> dict:
+    P, S, C, I, LL = ctypes.c_void_p, ctypes.c_size_t, ctypes.c_char_p, ctypes.c_int, ctypes.c_longlong
+    return {
+        "hs_plant_find": (ctypes.POINTER(Info), [C]),
+        "hs_plant_at": (ctypes.POINTER(Info), [I]),
+        "hs_plant_count": (I, []),
+        "hs_plant_size": (S, [P]),
+        "hs_plant_init": (I, [P, S, P, D, ctypes.c_double, C, S]),
+        "hs_plant_output": (None, [P, D]),
+        "hs_plant_step": (I, [P, D, ctypes.c_double, C, S]),
+        "hs_plant_samples": (LL, [P]),
+        "hs_plant_validate_block": (I, [P, S, P, C, S]),
+        "hs_pi_size": (S, [I]),
+        "hs_pi_init": (I, [P, S, I, D, D, D, D, C, S]),
+        "hs_pi_step": (I, [P, D, D, D, C, S]),
+        "hs_pi_output": (None, [P, D, D]),
+        "hs_pi_validate_block": (I, [P, S, I, C, S]),
+        "hs_ref_size": (S, [I, LL]),
+        "hs_ref_init": (I, [P, S, I, LL, D, C, S]),
+        "hs_ref_output": (None, [P, LL, D]),
+        "hs_ref_validate_block": (I, [P, S, C, S]),
+        "hs_pass_size": (S, [I]),
+        "hs_pass_init": (I, [P, S, I, I, ctypes.POINTER(I), C, S]),
+        "hs_pass_output": (None, [P, D, D]),
+        "hs_pass_validate_block": (I, [P, S, C, S]),
+        "hs_repr_double": (None, [C, S, ctypes.c_double]),
+    }
+
+
+def plant_library(folder: Path) -> ctypes.CDLL:
+    """Compile the plant sources into ``folder/libhsplants.so`` (any warning fails) and load it."""
+    cc = shutil.which("cc") or shutil.which("gcc")
+    out = Path(folder) / "libhsplants.so"
+    subprocess.run([cc, "-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra", "-pedantic", "-Werror",
+                    "-fPIC", "-shared", "-o", str(out)] + [str(SRC / f) for f in FILES] + ["-lm"],
+                   check=True, capture_output=True)
+    lib = ctypes.CDLL(str(out))
+    for name, (res, args) in _signatures().items():
+        f = getattr(lib, name)
+        f.restype, f.argtypes = res, args
+    return lib
