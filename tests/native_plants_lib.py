@@ -10,6 +10,8 @@ import shutil
 import subprocess
 from pathlib import Path
 
+import numpy as np
+
 SRC = Path(__file__).resolve().parents[1] / "controller_fmu" / "native" / "src"
 FILES = ("hs_plants.c", "hs_plant_small.c", "hs_plant_zoo.c", "hs_rng.c")
 D = ctypes.POINTER(ctypes.c_double)
@@ -23,6 +25,51 @@ class Info(ctypes.Structure):
                 ("discrete", ctypes.c_int), ("n_params", ctypes.c_int),
                 ("param_names", ctypes.POINTER(ctypes.c_char_p)), ("param_low", D), ("param_high", D),
                 ("param_default", D), ("class_name", ctypes.c_char_p), ("params_class", ctypes.c_char_p)]
+
+
+def arr(values):
+    """``values`` as a ctypes array of doubles (at least one element)."""
+    values = [float(v) for v in values]
+    return (ctypes.c_double * max(len(values), 1))(*values)
+
+
+class CPlant:
+    """A C plant block driven like a plants.base.Plant.
+
+    ``params``: a list in the plant's parameter order, or a dict of some parameters
+    (the others keep their defaults), or None for the defaults.
+    """
+
+    def __init__(self, lib, name, params=None, Ts=1.0):
+        self.lib, self.info = lib, lib.hs_plant_find(name.encode())
+        assert self.info, name
+        info = self.info.contents
+        self.n_y = info.n_y
+        self.mem = ctypes.create_string_buffer(lib.hs_plant_size(self.info))
+        self.msg = ctypes.create_string_buffer(MSG)
+        values = {info.param_names[i].decode(): info.param_default[i] for i in range(info.n_params)}
+        if isinstance(params, dict):
+            unknown = set(params) - set(values)
+            assert not unknown, unknown
+            values.update(params)
+        elif params is not None:
+            values = dict(zip(values, params))
+        self.rc = lib.hs_plant_init(self.mem, len(self.mem), self.info, arr(values.values()), Ts, self.msg, MSG)
+
+    @property
+    def y(self):
+        y = arr([0.0] * self.n_y)
+        self.lib.hs_plant_output(self.mem, y)
+        return np.array(y[:self.n_y])
+
+    def step(self, u, dt=1.0):
+        rc = self.lib.hs_plant_step(self.mem, arr(u), dt, self.msg, MSG)
+        return rc, self.msg.value.decode()
+
+    def validate(self, raw=None):
+        buf = self.mem if raw is None else ctypes.create_string_buffer(bytes(raw), len(raw))
+        rc = self.lib.hs_plant_validate_block(buf, len(self.mem), self.info, self.msg, MSG)
+        return rc, self.msg.value.decode()
 
 
 def _signatures() -> dict:

@@ -14,7 +14,7 @@ from dataclasses import fields
 
 import numpy as np
 import pytest
-from native_plants_lib import MSG, plant_library
+from native_plants_lib import MSG, CPlant, arr, plant_library
 
 import plants
 from controller_fmu.core.pi import DiscretePI
@@ -24,35 +24,6 @@ from plants.base import PlantError
 @pytest.fixture(scope="module")
 def lib(tmp_path_factory):
     return plant_library(tmp_path_factory.mktemp("native_plants"))
-
-
-def arr(values):
-    values = [float(v) for v in values]
-    return (ctypes.c_double * max(len(values), 1))(*values)
-
-
-class CPlant:
-    """A C plant block driven like a plants.base.Plant."""
-
-    def __init__(self, lib, name, params=None, Ts=1.0):
-        self.lib, self.info = lib, lib.hs_plant_find(name.encode())
-        assert self.info
-        self.n_y = self.info.contents.n_y
-        self.mem = ctypes.create_string_buffer(lib.hs_plant_size(self.info))
-        self.msg = ctypes.create_string_buffer(MSG)
-        defaults = [self.info.contents.param_default[i] for i in range(self.info.contents.n_params)]
-        self.rc = lib.hs_plant_init(self.mem, len(self.mem), self.info, arr(params or defaults), Ts,
-                                    self.msg, MSG)
-
-    @property
-    def y(self):
-        y = arr([0.0] * self.n_y)
-        self.lib.hs_plant_output(self.mem, y)
-        return np.array(y[:self.n_y])
-
-    def step(self, u, dt=1.0):
-        rc = self.lib.hs_plant_step(self.mem, arr(u), dt, self.msg, MSG)
-        return rc, self.msg.value.decode()
 
 
 # ---------------------------------------------------------------- registry

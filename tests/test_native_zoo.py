@@ -18,9 +18,10 @@ import math
 import struct
 from dataclasses import fields
 
+import native_plants_lib
 import numpy as np
 import pytest
-from native_plants_lib import MSG, plant_library
+from native_plants_lib import plant_library
 
 import plants
 from plants.base import PlantError
@@ -35,41 +36,12 @@ def lib(tmp_path_factory):
     return plant_library(tmp_path_factory.mktemp("native_zoo"))
 
 
-def arr(values):
-    values = [float(v) for v in values]
-    return (ctypes.c_double * max(len(values), 1))(*values)
-
-
 def defaults(name):
     return {f.name: f.default for f in fields(plants.get(name).Params)}
 
 
-class CPlant:
-    """A C plant block driven like a plants.base.Plant."""
-
-    def __init__(self, lib, name, params=None, Ts=1.0):
-        self.lib, self.info = lib, lib.hs_plant_find(name.encode())
-        assert self.info, name
-        self.n_y = self.info.contents.n_y
-        self.mem = ctypes.create_string_buffer(lib.hs_plant_size(self.info))
-        self.msg = ctypes.create_string_buffer(MSG)
-        values = dict(defaults(name), **(params or {}))
-        self.rc = lib.hs_plant_init(self.mem, len(self.mem), self.info, arr(values.values()), Ts, self.msg, MSG)
-
-    @property
-    def y(self):
-        y = arr([0.0] * self.n_y)
-        self.lib.hs_plant_output(self.mem, y)
-        return np.array(y[:self.n_y])
-
-    def step(self, u, dt=1.0):
-        rc = self.lib.hs_plant_step(self.mem, arr(u), dt, self.msg, MSG)
-        return rc, self.msg.value.decode()
-
-    def validate(self, raw=None):
-        buf = self.mem if raw is None else ctypes.create_string_buffer(bytes(raw), len(raw))
-        rc = self.lib.hs_plant_validate_block(buf, len(self.mem), self.info, self.msg, MSG)
-        return rc, self.msg.value.decode()
+class CPlant(native_plants_lib.CPlant):
+    """The shared C plant driver with the zoo's block layout."""
 
     def zoo_offset(self):
         """Byte offset of the zoo's extra words in the block."""
