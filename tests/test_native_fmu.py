@@ -18,14 +18,14 @@ import pytest
 fmpy = pytest.importorskip("fmpy")
 from fmpy import extract, read_model_description  # noqa: E402
 from fmpy.fmi1 import FMICallException  # noqa: E402
-from fmpy.fmi2 import (FMU2Slave, defaultCallbacks, fmi2Boolean, fmi2CallbackFunctions,  # noqa: E402
-                       fmi2CallbackLoggerTYPE, fmi2Real)
+from fmpy.fmi2 import (FMU2Slave, fmi2Boolean, fmi2Real)
 from fmpy.validation import validate_fmu  # noqa: E402
 
 import plants  # noqa: E402
 from controller_fmu.core import ControllerConfig  # noqa: E402
 from controller_fmu.export import controller_settings, pi_settings, plant_identifier, plant_settings  # noqa: E402
 from controller_fmu.native.export import DESCRIPTION_FILE, build_native_fmu  # noqa: E402
+from fmi_helpers import Instance  # noqa: E402
 from scenarios import paper_reference  # noqa: E402
 from scenarios.master import Connection, FMUSpec, Master  # noqa: E402
 
@@ -53,7 +53,7 @@ def plant_fmu(space):
     return build_native_fmu("plant", plant_settings("paper", 1.0), space / "plant", "Plant_Paper")
 
 
-class Slave:
+class Slave(Instance):
     """One FMU instance in fmpy with its log; ``call`` returns the status instead of raising."""
 
     counter = 0
@@ -61,27 +61,7 @@ class Slave:
     def __init__(self, path, workdir, logging=True, name=None):
         Slave.counter += 1
         self.name = name or f"inst{Slave.counter}"
-        self.md = read_model_description(str(path))
-        self.dir = extract(str(path), unzipdir=str(Path(workdir) / f"x{Slave.counter}"))
-        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.log: list[tuple[int, str, str]] = []
-
-        def logger(env, instance, status, category, message):
-            self.log.append((status, (category or b"").decode(), (message or b"").decode()))
-        self.cb = fmi2CallbackFunctions()
-        self.cb.logger = fmi2CallbackLoggerTYPE(logger)
-        self.cb.allocateMemory = defaultCallbacks.allocateMemory
-        self.cb.freeMemory = defaultCallbacks.freeMemory
-        self.s = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
-                           modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=self.name)
-        self.s.instantiate(callbacks=self.cb, loggingOn=logging)
-
-    def call(self, fn, *args):
-        try:
-            getattr(self.s, fn)(*args)
-            return OK
-        except FMICallException as exc:
-            return exc.status
+        super().__init__(path, self.name, logging, str(Path(workdir) / f"x{Slave.counter}"))
 
     def init(self, real=None, integer=None, boolean=None, start=0.0):
         self.s.setupExperiment(startTime=start)
@@ -90,9 +70,6 @@ class Slave:
             if values:
                 fn([self.vr[k] for k in values], list(values.values()))
         return self.call("exitInitializationMode")
-
-    def get(self, *names):
-        return self.s.getReal([self.vr[n] for n in names])
 
     def set(self, **values):
         self.s.setReal([self.vr[k.replace("_", "[") + "]"] for k in values], list(values.values()))
@@ -106,14 +83,7 @@ class Slave:
     def u(self, n=2):
         return self.get(*[f"u[{i + 1}]" for i in range(n)])
 
-    def state(self) -> bytes:
-        st = self.s.getFMUstate()
-        raw = self.s.serializeFMUstate(st)
-        self.s.freeFMUstate(st)
-        return raw
-
-    def messages(self, status=None):
-        return [m for s, _, m in self.log if status is None or s == status]
+    state = Instance.state_bytes
 
     def free(self):
         self.s.freeInstance()

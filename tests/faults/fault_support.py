@@ -16,9 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description
-from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+from fmi_helpers import Instance
 
 from controller_fmu.export import controller_settings, pi_settings, plant_identifier, plant_settings
 from controller_fmu.fmu.build import build_fmu
@@ -81,67 +79,21 @@ def backend(request):
     return request.param
 
 
-class Slave:
-    """One FMU instance driven through fmpy; :meth:`call` returns the fmi2Status."""
+class Slave(Instance):
+    """One FMU instance driven through fmpy; :meth:`call` returns the fmi2Status. Extracted into a
+    folder of its own (below ``workdir`` when given), removed by :meth:`free` when it made it."""
 
     def __init__(self, path, name="inst", logging_on=True, guid=None, workdir=None, instantiate=True):
-        self.md = read_model_description(str(path))
         self._own = workdir is None
-        self.dir = extract(str(path), unzipdir=tempfile.mkdtemp(prefix="fault_", dir=workdir))
-        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.var = {v.name: v for v in self.md.modelVariables}
-        self.log: list[tuple[int, str, str]] = []
-
-        def logger(env, instance, status, category, message):
-            self.log.append((status, (category or b"").decode(), (message or b"").decode()))
-        self.cb = fmi2CallbackFunctions()
-        self.cb.logger = fmi2CallbackLoggerTYPE(logger)
-        self.cb.allocateMemory = defaultCallbacks.allocateMemory
-        self.cb.freeMemory = defaultCallbacks.freeMemory
-        self.s = FMU2Slave(guid=self.md.guid if guid is None else guid, unzipDirectory=self.dir,
-                           modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
-        if instantiate:
-            self.s.instantiate(callbacks=self.cb, loggingOn=logging_on)
-
-    def call(self, fn, *args):
-        try:
-            getattr(self.s, fn)(*args)
-            return OK
-        except FMICallException as exc:
-            return exc.status
+        super().__init__(path, name, logging_on, tempfile.mkdtemp(prefix="fault_", dir=workdir), guid, instantiate)
 
     def init(self, start=0.0, params=None):
-        self.s.setupExperiment(startTime=start)
-        self.s.enterInitializationMode()
-        for k, v in (params or {}).items():
-            self.set(k, v)
-        self.s.exitInitializationMode()
-        return self
-
-    def set(self, name, value):
-        fn = {"Real": self.s.setReal, "Integer": self.s.setInteger, "Boolean": self.s.setBoolean}[
-            self.var[name].type]
-        fn([self.vr[name]], [value])
-
-    def set_many(self, names, values):
-        self.s.setReal([self.vr[n] for n in names], [float(v) for v in values])
-
-    def get(self, *names):
-        return self.s.getReal([self.vr[n] for n in names])
+        return super().init(params, start)
 
     def outputs(self):
         """Every Real output and the values of every Real variable (the observable state)."""
         names = [n for n, v in self.var.items() if v.type == "Real"]
         return dict(zip(names, self.get(*names)))
-
-    def state_bytes(self) -> bytes:
-        st = self.s.getFMUstate()
-        raw = bytes(self.s.serializeFMUstate(st))
-        self.s.freeFMUstate(st)
-        return raw
-
-    def messages(self, status=None):
-        return [m for s, _, m in self.log if status is None or s == status]
 
     def free(self):
         try:

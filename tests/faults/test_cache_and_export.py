@@ -10,7 +10,6 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from fault_support import Slave, drive
 
 from controller_fmu.export import controller_settings
@@ -66,9 +65,9 @@ def test_damaged_export_library_is_rebuilt(cache, tmp_path, damage):
     lib.write_bytes(good[:4096] if damage == "truncate" else b"\x7fELF" + b"\0" * 100)
     out = build.build_fmu("controller", controller_settings(2), tmp_path / "out", "HyperstableController")
     assert hashlib.sha256(build.export_library().read_bytes()).hexdigest() == hashlib.sha256(good).hexdigest()
-    code = ("import sys; sys.path.insert(0, %r); sys.path.insert(0, %r); from fault_support import Slave, drive; "
-            "s = Slave(%r, 'x').init(); drive(s, 0, 3); s.free()") % (str(ROOT), str(Path(__file__).parent),
-                                                                        str(out))
+    code = ("import sys; sys.path[:0] = %r; from fault_support import Slave, drive; "
+            "s = Slave(%r, 'x').init(); drive(s, 0, 3); s.free()") % (
+        [str(ROOT), str(Path(__file__).parent), str(Path(__file__).parent.parent)], str(out))
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr       # no SIGBUS, no traceback: the run exits 0
 
