@@ -89,6 +89,11 @@ static int g_started = 0;          /* this library started Python (a plain C hos
 static void *g_lib = NULL;
 /* guards the start of Python; taken before the GIL, never while holding it */
 static pthread_mutex_t g_start_lock = PTHREAD_MUTEX_INITIALIZER;
+/* Serialises the Python part of fmi2Instantiate (taken before the GIL, like g_start_lock):
+ * the bridge imports an FMU's code under the global import lock, and two threads importing
+ * at once could each wait for a lock the other holds (the import lock against a module
+ * lock); seen as a hang in 1 of about 100 runs of 8 threads instantiating at once. */
+static pthread_mutex_t g_instantiate_lock = PTHREAD_MUTEX_INITIALIZER;
 
 /* one bridge module per resource folder (touched only while holding the GIL) */
 typedef struct Bridge { char *resources; PyObject *mod; struct Bridge *next; } Bridge;
@@ -453,6 +458,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     in->cb = *functions;
     in->name = strdup(name);
     in->logging_on = loggingOn ? 1 : 0;
+    pthread_mutex_lock(&g_instantiate_lock);
     int gil = p_GILEnsure();
     PyObject *bridge = bridge_for(resources);
     PyObject *res = bridge ? call_attr(bridge, "instantiate",
@@ -518,6 +524,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         p_DecRef(res);
     }
     p_GILRelease(gil);
+    pthread_mutex_unlock(&g_instantiate_lock);
     if (!ok) {
         free(in->name);
         free(in);
