@@ -8,7 +8,7 @@ instability, time variation, noise, physical units, unreachable set-points).
 """
 from __future__ import annotations
 
-from .base import Plant, PlantError, check_params
+from .base import Plant, PlantError, check_params, declarations
 from .coupled3 import Coupled3Plant
 from .drifting_gain import DriftingGainPlant
 from .heater import HeaterPlant
@@ -29,32 +29,19 @@ from .weak_actuator import WeakActuatorPlant
 
 __all__ = ["Plant", "PlantError", "check_params", "names", "create", "get", "REGISTRY", "CORE", "ZOO"]
 
-#: The plants of the shipped scenarios (the native plant library implements these).
-CORE: dict[str, type] = {
-    "paper": PaperPlant,
-    "narendra": NarendraPlant,
-    "quadruple_tank": QuadrupleTank,
-    "switching": SwitchingPlant,
-    "coupled3": Coupled3Plant,
-}
+_CLASSES = {cls.table: cls for cls in (
+    Coupled3Plant, DriftingGainPlant, HeaterPlant, InputCoupledPlant, LeadZeroPlant, NarendraPlant, NoisyPlant,
+    NonMonotonePlant, PaperPlant, QuadrupleTank, RealPolesPlant, ResonantPlant, SwitchingPlant, TanhActuatorPlant,
+    Unstable1Plant, Unstable2Plant, WeakActuatorPlant)}
 
-#: The plant zoo of issue 14 (``hyperstable zoo``).
-ZOO: dict[str, type] = {
-    "resonant": ResonantPlant,
-    "real_poles": RealPolesPlant,
-    "lead_zero": LeadZeroPlant,
-    "input_coupled": InputCoupledPlant,
-    "tanh_actuator": TanhActuatorPlant,
-    "nonmonotone": NonMonotonePlant,
-    "unstable1": Unstable1Plant,
-    "unstable2": Unstable2Plant,
-    "drifting_gain": DriftingGainPlant,
-    "noisy": NoisyPlant,
-    "heater": HeaterPlant,
-    "weak_actuator": WeakActuatorPlant,
-}
+#: Every plant, in the order of plants/plants.toml (the native registry's order too).
+REGISTRY: dict[str, type] = {name: _CLASSES[name] for name in declarations()}
 
-REGISTRY: dict[str, type] = {**CORE, **ZOO}
+#: The plants of the shipped scenarios.
+CORE: dict[str, type] = {n: c for n, c in REGISTRY.items() if not declarations()[n].get("zoo", False)}
+
+#: The plant zoo of issue 14 (``hyperstable zoo``; ``zoo = true`` in plants.toml).
+ZOO: dict[str, type] = {n: c for n, c in REGISTRY.items() if declarations()[n].get("zoo", False)}
 
 
 def names() -> list[str]:

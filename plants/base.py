@@ -1,7 +1,8 @@
 """What every plant model provides, and the error a plant raises.
 
-A plant is a plain model: a parameters class (a :class:`PlantParams`, declared
-with :func:`param`), the equations in the module docstring, and a class with
+A plant is a plain model: its entry in ``plants/plants.toml`` (shape and
+parameters, declared once for the Python and the native plants), the equations
+in the module docstring, and a class with
 
 * ``n_u``, ``n_y``: numbers of inputs and outputs;
 * ``y``: the current output ``y(t)`` (a copy);
@@ -19,12 +20,22 @@ The generic FMU wrapper and the co-simulation master rely on nothing else.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field, fields
+from pathlib import Path
 
 import numpy as np
 
-__all__ = ["PlantError", "Plant", "PlantParams", "param", "check_params"]
+try:
+    import tomllib
+except ModuleNotFoundError:          # Python 3.10
+    import tomli as tomllib
+
+__all__ = ["PlantError", "Plant", "PlantParams", "param", "check_params", "DECLARATIONS_FILE", "declarations"]
+
+#: The plants' shapes and parameters (also read by ``controller_fmu/native/build.py``).
+DECLARATIONS_FILE = Path(__file__).with_name("plants.toml")
 
 
 class PlantError(RuntimeError):
@@ -52,6 +63,23 @@ class PlantParams:
         dataclass(frozen=True)(cls)
 
 
+@functools.lru_cache(maxsize=1)
+def declarations() -> dict:
+    """``plants/plants.toml``: per plant (in the registry's order) ``class``, ``params_class``,
+    ``doc``, ``n_u``, ``n_y``, ``discrete`` and ``params`` (name -> ``default``, ``text`` and
+    optionally ``unit``, ``low``, ``high``, in the fields' order)."""
+    return tomllib.loads(DECLARATIONS_FILE.read_text(encoding="utf-8"))
+
+
+def _params_class(entry: dict, module: str) -> type:
+    """The frozen parameters dataclass a plants.toml entry declares, as if written in ``module``."""
+    ns = {"__module__": module, "__qualname__": entry["params_class"], "__doc__": entry["doc"],
+          "__annotations__": {name: float for name in entry["params"]}}
+    for name, spec in entry["params"].items():
+        ns[name] = param(spec["default"], spec["text"], spec.get("unit", ""), spec.get("low"), spec.get("high"))
+    return type(entry["params_class"], (PlantParams,), ns)
+
+
 def check_params(params) -> None:
     """Every field of a parameters dataclass must be a finite number in its range.
 
@@ -77,35 +105,41 @@ def check_params(params) -> None:
 class Plant:
     """Base class: holds the output history and the state plumbing.
 
-    Subclasses declare their parameters and shape as class keywords, e.g.
-    ``class NarendraPlant(Plant, params=NarendraParams):`` or
-    ``class PaperPlant(Plant, params=PaperPlantParams, n_u=2, n_y=2):``; the
-    keywords ``n_u``, ``n_y``, ``discrete``, ``y_len``, ``u_len`` and ``input_max``
-    default to the values below and stay readable as class attributes
-    (``Params`` holds ``params``).  They implement ``_advance(p, u, dt) -> y``
-    (``p`` the parameters) and, if they have more state than the output
-    history, ``_extra_state`` / ``_set_extra`` / ``_init_extra``.
+    A subclass names its entry in ``plants/plants.toml``, e.g.
+    ``class PaperPlant(Plant, table="paper"):``; the entry gives ``Params`` (the
+    parameters dataclass, also bound in the plant's module under its declared name),
+    ``n_u``, ``n_y`` and ``discrete``.  The keywords ``y_len``, ``u_len`` and
+    ``input_max`` default to the values below; all stay readable as class
+    attributes.  Subclasses implement ``_advance(p, u, dt) -> y`` (``p`` the
+    parameters) and, if they have more state than the output history,
+    ``_extra_state`` / ``_set_extra`` / ``_init_extra``.
     """
 
     n_u = 1
     n_y = 1
     discrete = True
     Params = None
+    #: the plant's entry in plants/plants.toml
+    table = None
     #: history lengths kept: outputs y(t), y(t-1), ...; inputs u(t-1), ...
     y_len = 2
     u_len = 1
     #: accepted range of the inputs, ``|u| <= input_max``
     input_max = 1e6
-    _SHAPE = ("n_u", "n_y", "discrete", "y_len", "u_len", "input_max")
+    _SHAPE = ("y_len", "u_len", "input_max")
 
-    def __init_subclass__(cls, params=None, **shape):
+    def __init_subclass__(cls, table=None, **shape):
         unknown = sorted(set(shape) - set(Plant._SHAPE))
         if unknown:
             raise TypeError(f"unknown keyword(s) of a Plant subclass: {', '.join(unknown)}; "
-                            f"allowed: params, {', '.join(Plant._SHAPE)}")
+                            f"allowed: table, {', '.join(Plant._SHAPE)}")
         super().__init_subclass__()
-        if params is not None:
-            cls.Params = params
+        if table is not None:
+            entry = declarations()[table]
+            if entry["class"] != cls.__name__:
+                raise TypeError(f"plants.toml [{table}] declares class {entry['class']!r}, not {cls.__name__!r}")
+            cls.table, cls.n_u, cls.n_y, cls.discrete = table, entry["n_u"], entry["n_y"], entry["discrete"]
+            cls.Params = _params_class(entry, cls.__module__)
         for name, value in shape.items():
             setattr(cls, name, value)
 

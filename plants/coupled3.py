@@ -15,30 +15,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Plant, PlantError, PlantParams, param
+from .base import Plant, PlantError
 
 __all__ = ["Coupled3Plant", "Coupled3Params"]
 
 
-class Coupled3Params(PlantParams):
-    """Self terms ``c``, couplings ``g`` and input gains ``b``."""
-
-    c1: float = 0.4
-    c2: float = 0.3
-    c3: float = 0.2
-    g12: float = 0.15
-    g13: float = 0.05
-    g23: float = 0.10
-    g21: float = 0.10
-    g31: float = 0.10
-    g32: float = 0.10
-    b1: float = 0.6
-    b2: float = 0.5
-    b3: float = 0.4
-    d_eps: float = param(1e-9, "smallest admissible |D|", low=0.0)
-
-
-class Coupled3Plant(Plant, params=Coupled3Params, n_u=3, n_y=3):
+class Coupled3Plant(Plant, table="coupled3"):
     """3x3 nonlinear coupled plant."""
 
     def _advance(self, p, u: np.ndarray, dt: float | None) -> np.ndarray:
@@ -52,3 +34,6 @@ class Coupled3Plant(Plant, params=Coupled3Params, n_u=3, n_y=3):
             p.c2 * y2 * y2 / D + p.g23 * z3 + p.g21 * z1 + p.b2 * u[1],
             p.c3 * y3 * y3 / D + p.g31 * z1 + p.g32 * z2 + p.b3 * u[2],
         ])
+
+
+Coupled3Params = Coupled3Plant.Params

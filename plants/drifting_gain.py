@@ -20,25 +20,18 @@ import math
 
 import numpy as np
 
-from .base import Plant, PlantParams, param
+from .base import Plant
 
 __all__ = ["DriftingGainPlant", "DriftingGainParams"]
 
 
-class DriftingGainParams(PlantParams):
-    """Means and amplitudes of the pole and the gain, and the period."""
-
-    a0: float = param(0.6, "mean pole")
-    a1: float = param(0.25, "amplitude of the pole")
-    b0: float = param(0.6, "mean input gain")
-    b1: float = param(0.4, "amplitude of the input gain")
-    T: float = param(1000.0, "period [samples]", low=1.0)
-
-
-class DriftingGainPlant(Plant, params=DriftingGainParams):
+class DriftingGainPlant(Plant, table="drifting_gain"):
     """First-order SISO plant with a time-varying pole and gain."""
 
     def _advance(self, p, u: np.ndarray, dt: float | None) -> np.ndarray:
         w = 2.0 * math.pi * self.k / p.T          # t - 1 = k: the coefficients of this sample
         a, b = p.a0 + p.a1 * math.sin(w), p.b0 + p.b1 * math.cos(w)
         return np.array([a * float(self._yh[0][0]) + b * float(u[0])])
+
+
+DriftingGainParams = DriftingGainPlant.Params

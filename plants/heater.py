@@ -25,21 +25,12 @@ import math
 
 import numpy as np
 
-from .base import Plant, PlantParams, param
+from .base import Plant
 
 __all__ = ["HeaterPlant", "HeaterParams"]
 
 
-class HeaterParams(PlantParams):
-    """Time constant, gain, ambient temperature and the power range."""
-
-    tau: float = param(12.0, "thermal time constant", unit="s", low=1e-6)
-    K: float = param(0.8, "static gain", unit="degC/%", low=0.0)
-    T_amb: float = param(20.0, "ambient temperature", unit="degC")
-    u_max: float = param(100.0, "rated power", unit="%", low=0.0)
-
-
-class HeaterPlant(Plant, params=HeaterParams, discrete=False):
+class HeaterPlant(Plant, table="heater"):
     """Heater with a one-sided actuator; output the temperature in degC."""
 
     def _init_extra(self) -> None:
@@ -49,3 +40,6 @@ class HeaterPlant(Plant, params=HeaterParams, discrete=False):
         dt = 1.0 if dt is None else float(dt)
         T_inf = p.T_amb + p.K * min(max(float(u[0]), 0.0), p.u_max)
         return np.array([T_inf + (float(self._yh[0][0]) - T_inf) * math.exp(-dt / p.tau)])
+
+
+HeaterParams = HeaterPlant.Params

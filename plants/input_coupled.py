@@ -18,26 +18,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Plant, PlantParams, param
+from .base import Plant
 
 __all__ = ["InputCoupledPlant", "InputCoupledParams"]
 
 
-class InputCoupledParams(PlantParams):
-    """Poles and the input matrix."""
-
-    a1: float = param(0.7, "pole of channel 1")
-    a2: float = param(0.5, "pole of channel 2")
-    b11: float = param(0.5, "u1 into y1")
-    b12: float = param(0.25, "u2 into y1")
-    b21: float = param(0.2, "u1 into y2")
-    b22: float = param(0.6, "u2 into y2")
-
-
-class InputCoupledPlant(Plant, params=InputCoupledParams, n_u=2, n_y=2):
+class InputCoupledPlant(Plant, table="input_coupled"):
     """Linear 2x2 plant with input coupling."""
 
     def _advance(self, p, u: np.ndarray, dt: float | None) -> np.ndarray:
         y1, y2 = self._yh[0].tolist()
         u1, u2 = float(u[0]), float(u[1])
         return np.array([p.a1 * y1 + p.b11 * u1 + p.b12 * u2, p.a2 * y2 + p.b21 * u1 + p.b22 * u2])
+
+
+InputCoupledParams = InputCoupledPlant.Params

@@ -16,22 +16,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Plant, PlantParams, param
+from .base import Plant
 
 __all__ = ["LeadZeroPlant", "LeadZeroParams"]
 
 
-class LeadZeroParams(PlantParams):
-    """Pole and numerator coefficients."""
-
-    a: float = param(0.8, "pole")
-    b0: float = param(0.6, "coefficient of u(t-1)")
-    b1: float = param(-0.4, "coefficient of u(t-2)")
-
-
-class LeadZeroPlant(Plant, params=LeadZeroParams):
+class LeadZeroPlant(Plant, table="lead_zero"):
     """First-order SISO plant with a zero."""
 
     def _advance(self, p, u: np.ndarray, dt: float | None) -> np.ndarray:
         ya, ub = float(self._yh[0][0]), float(self._uh[0][0])
         return np.array([p.a * ya + p.b0 * float(u[0]) + p.b1 * ub])
+
+
+LeadZeroParams = LeadZeroPlant.Params

@@ -16,21 +16,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Plant, PlantParams, param
+from .base import Plant
 
 __all__ = ["NarendraPlant", "NarendraParams"]
 
 
-class NarendraParams(PlantParams):
-    """Input gain and the constant of the numerator."""
-
-    b: float = param(1.0, "input gain b")
-    c: float = param(2.5, "constant c in (y(t-1) + c)")
-
-
-class NarendraPlant(Plant, params=NarendraParams):
+class NarendraPlant(Plant, table="narendra"):
     """Narendra & Parthasarathy example 2 (SISO)."""
 
     def _advance(self, p, u: np.ndarray, dt: float | None) -> np.ndarray:
         ya, yb = float(self._yh[0][0]), float(self._yh[1][0])
         return np.array([ya * yb * (ya + p.c) / (1.0 + ya * ya + yb * yb) + p.b * float(u[0])])
+
+
+NarendraParams = NarendraPlant.Params

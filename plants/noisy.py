@@ -35,18 +35,9 @@ import math
 
 import numpy as np
 
-from .base import Plant, PlantParams, param
+from .base import Plant
 
 __all__ = ["NoisyPlant", "NoisyParams"]
-
-
-class NoisyParams(PlantParams):
-    """Pole, gain, noise level and the seed of the noise."""
-
-    a: float = param(0.7, "pole")
-    b: float = param(0.5, "input gain")
-    sigma: float = param(0.05, "noise standard deviation", low=0.0)
-    seed: float = param(0.0, "seed of the noise (a whole number)", low=0.0, high=1e15)
 
 
 def box_muller(r1: float, r2: float) -> float:
@@ -54,7 +45,7 @@ def box_muller(r1: float, r2: float) -> float:
     return math.sqrt(-2.0 * math.log(1.0 - r1)) * math.cos(2.0 * math.pi * r2)
 
 
-class NoisyPlant(Plant, params=NoisyParams):
+class NoisyPlant(Plant, table="noisy"):
     """First-order SISO plant with measurement noise."""
 
     def _init_extra(self) -> None:
@@ -82,3 +73,6 @@ class NoisyPlant(Plant, params=NoisyParams):
         if extra is not None:
             self.x = float(extra["x"])
             self._rng.bit_generator.state = extra["rng"]
+
+
+NoisyParams = NoisyPlant.Params

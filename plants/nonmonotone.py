@@ -21,22 +21,17 @@ import math
 
 import numpy as np
 
-from .base import Plant, PlantParams, param
+from .base import Plant
 
 __all__ = ["NonMonotonePlant", "NonMonotoneParams"]
 
 
-class NonMonotoneParams(PlantParams):
-    """Pole and the actuator's coefficients."""
-
-    a: float = param(0.5, "pole")
-    c1: float = param(0.5, "linear actuator coefficient")
-    c2: float = param(0.6, "sine actuator coefficient")
-
-
-class NonMonotonePlant(Plant, params=NonMonotoneParams):
+class NonMonotonePlant(Plant, table="nonmonotone"):
     """First-order SISO plant with a non-monotone actuator."""
 
     def _advance(self, p, u: np.ndarray, dt: float | None) -> np.ndarray:
         v = float(u[0])
         return np.array([p.a * float(self._yh[0][0]) + p.c1 * v + p.c2 * math.sin(v)])
+
+
+NonMonotoneParams = NonMonotonePlant.Params

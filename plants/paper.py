@@ -15,24 +15,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Plant, PlantError, PlantParams, param
+from .base import Plant, PlantError
 
 __all__ = ["PaperPlant", "PaperPlantParams"]
 
 
-class PaperPlantParams(PlantParams):
-    """Coefficients of the section-5 plant."""
-
-    c11: float = param(0.5, "y1(t-1)^2/D coefficient")
-    c12: float = param(0.2, "coupling y2(t-2) into y1")
-    b1: float = param(0.5, "input gain of channel 1")
-    c22: float = param(0.27, "y2(t-1)^2/D coefficient")
-    c21: float = param(0.1, "coupling y1(t-2) into y2")
-    b2: float = param(0.38, "input gain of channel 2")
-    d_eps: float = param(1e-9, "smallest admissible |D|", low=0.0)
-
-
-class PaperPlant(Plant, params=PaperPlantParams, n_u=2, n_y=2):
+class PaperPlant(Plant, table="paper"):
     """The section-5 plant; ``y`` starts at zero with zero history."""
 
     def _advance(self, p, u: np.ndarray, dt: float | None) -> np.ndarray:
@@ -45,3 +33,6 @@ class PaperPlant(Plant, params=PaperPlantParams, n_u=2, n_y=2):
         y1 = p.c11 * y1a * y1a / D + p.c12 * y2b + p.b1 * u[0]
         y2 = p.c22 * y2a * y2a / D + p.c21 * y1b + p.b2 * u[1]
         return np.array([y1, y2])
+
+
+PaperPlantParams = PaperPlant.Params

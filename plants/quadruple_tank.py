@@ -27,34 +27,12 @@ import math
 
 import numpy as np
 
-from .base import Plant, PlantParams, param
+from .base import Plant
 
 __all__ = ["QuadrupleTank", "QuadrupleTankParams"]
 
 
-
-class QuadrupleTankParams(PlantParams):
-    """Johansson (2000), minimum-phase setting P-."""
-
-    A1: float = param(28.0, "cross-section of tank 1", "cm2", 1e-6)
-    A2: float = param(32.0, "cross-section of tank 2", "cm2", 1e-6)
-    A3: float = param(28.0, "cross-section of tank 3", "cm2", 1e-6)
-    A4: float = param(32.0, "cross-section of tank 4", "cm2", 1e-6)
-    a1: float = param(0.071, "outlet of tank 1", "cm2", 0.0)
-    a2: float = param(0.057, "outlet of tank 2", "cm2", 0.0)
-    a3: float = param(0.071, "outlet of tank 3", "cm2", 0.0)
-    a4: float = param(0.057, "outlet of tank 4", "cm2", 0.0)
-    k1: float = param(3.33, "pump 1 gain", "cm3/(V.s)", 0.0)
-    k2: float = param(3.35, "pump 2 gain", "cm3/(V.s)", 0.0)
-    gamma1: float = param(0.70, "flow split of valve 1", "", 0.0, 1.0)
-    gamma2: float = param(0.60, "flow split of valve 2", "", 0.0, 1.0)
-    kc: float = param(0.50, "level sensor gain", "V/cm", 1e-6)
-    g: float = param(981.0, "gravity", "cm/s2", 1e-6)
-    v_max: float = param(10.0, "largest pump voltage", "V", 0.0)
-    max_step: float = param(0.5, "largest integration step", "s", 1e-6)
-
-
-class QuadrupleTank(Plant, params=QuadrupleTankParams, n_u=2, n_y=2, discrete=False):
+class QuadrupleTank(Plant, table="quadruple_tank"):
     """Johansson's quadruple-tank process; outputs ``kc h1``, ``kc h2`` (V)."""
 
     def _init_extra(self) -> None:
@@ -103,3 +81,6 @@ class QuadrupleTank(Plant, params=QuadrupleTankParams, n_u=2, n_y=2, discrete=Fa
     def _set_extra(self, extra) -> None:
         if extra is not None:
             self.h = np.array(extra, dtype=float)
+
+
+QuadrupleTankParams = QuadrupleTank.Params

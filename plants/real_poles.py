@@ -16,23 +16,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Plant, PlantParams, param
+from .base import Plant
 
 __all__ = ["RealPolesPlant", "RealPolesParams"]
 
 
-class RealPolesParams(PlantParams):
-    """Poles and numerator coefficients."""
-
-    p1: float = param(0.9, "slow pole", low=-0.999, high=0.999)
-    p2: float = param(0.6, "fast pole", low=-0.999, high=0.999)
-    b0: float = param(0.05, "coefficient of u(t-1)")
-    b1: float = param(0.03, "coefficient of u(t-2)")
-
-
-class RealPolesPlant(Plant, params=RealPolesParams):
+class RealPolesPlant(Plant, table="real_poles"):
     """Second-order SISO plant with real poles and a zero."""
 
     def _advance(self, p, u: np.ndarray, dt: float | None) -> np.ndarray:
         ya, yb, ub = float(self._yh[0][0]), float(self._yh[1][0]), float(self._uh[0][0])
         return np.array([(p.p1 + p.p2) * ya - p.p1 * p.p2 * yb + p.b0 * float(u[0]) + p.b1 * ub])
+
+
+RealPolesParams = RealPolesPlant.Params

@@ -21,24 +21,18 @@ import math
 
 import numpy as np
 
-from .base import Plant, PlantParams, param
+from .base import Plant
 
 __all__ = ["ResonantPlant", "ResonantParams"]
 
 
-class ResonantParams(PlantParams):
-    """Pole radius and angle, numerator coefficients."""
-
-    rho: float = param(0.9, "pole radius", low=0.0, high=0.999)
-    w: float = param(0.3, "pole angle [rad/sample]", low=0.0, high=math.pi)
-    b0: float = param(0.1, "coefficient of u(t-1)")
-    b1: float = param(0.05, "coefficient of u(t-2)")
-
-
-class ResonantPlant(Plant, params=ResonantParams):
+class ResonantPlant(Plant, table="resonant"):
     """Lightly damped second-order SISO plant with a zero."""
 
     def _advance(self, p, u: np.ndarray, dt: float | None) -> np.ndarray:
         a1, a2 = 2.0 * p.rho * math.cos(p.w), -p.rho * p.rho
         ya, yb, ub = float(self._yh[0][0]), float(self._yh[1][0]), float(self._uh[0][0])
         return np.array([a1 * ya + a2 * yb + p.b0 * float(u[0]) + p.b1 * ub])
+
+
+ResonantParams = ResonantPlant.Params

@@ -19,30 +19,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Plant, PlantParams, param
+from .base import Plant
 
 __all__ = ["SwitchingPlant", "SwitchingParams"]
 
 
-class SwitchingParams(PlantParams):
-    """Coefficients before (``*_0``) and after (``*_1``) the switch."""
-
-    switch_at: float = param(1500.0, "sample of the switch", low=0.0)
-    a1_0: float = 0.6
-    a2_0: float = 0.5
-    b1_0: float = 0.8
-    b2_0: float = 0.6
-    c12_0: float = 0.15
-    c21_0: float = 0.1
-    a1_1: float = 0.85
-    a2_1: float = 0.3
-    b1_1: float = 0.35
-    b2_1: float = 1.1
-    c12_1: float = -0.1
-    c21_1: float = 0.2
-
-
-class SwitchingPlant(Plant, params=SwitchingParams, n_u=2, n_y=2):
+class SwitchingPlant(Plant, table="switching"):
     """Linear coupled 2x2 plant with an abrupt change of its coefficients."""
 
     #: Known events (sample or parameter name, label): the figures mark them.
@@ -54,3 +36,6 @@ class SwitchingPlant(Plant, params=SwitchingParams, n_u=2, n_y=2):
         y1, y2 = self._yh[0]
         return np.array([g["a1"] * y1 + g["c12"] * y2 + g["b1"] * u[0],
                          g["a2"] * y2 + g["c21"] * y1 + g["b2"] * u[1]])
+
+
+SwitchingParams = SwitchingPlant.Params

@@ -18,21 +18,16 @@ import math
 
 import numpy as np
 
-from .base import Plant, PlantParams, param
+from .base import Plant
 
 __all__ = ["TanhActuatorPlant", "TanhActuatorParams"]
 
 
-class TanhActuatorParams(PlantParams):
-    """Pole, actuator gain and scale."""
-
-    a: float = param(0.6, "pole")
-    k: float = param(1.0, "actuator gain")
-    s: float = param(2.0, "actuator input scale", low=1e-9)
-
-
-class TanhActuatorPlant(Plant, params=TanhActuatorParams):
+class TanhActuatorPlant(Plant, table="tanh_actuator"):
     """First-order SISO plant with a tanh actuator."""
 
     def _advance(self, p, u: np.ndarray, dt: float | None) -> np.ndarray:
         return np.array([p.a * float(self._yh[0][0]) + p.k * math.tanh(float(u[0]) / p.s)])
+
+
+TanhActuatorParams = TanhActuatorPlant.Params

@@ -17,22 +17,17 @@ import math
 
 import numpy as np
 
-from .base import Plant, PlantParams, param
+from .base import Plant
 
 __all__ = ["Unstable1Plant", "Unstable1Params"]
 
 
-class Unstable1Params(PlantParams):
-    """Pole, amplitude of the drift and input gain."""
-
-    a: float = param(1.15, "linear pole")
-    c: float = param(0.1, "amplitude of sin(y(t-1))")
-    b: float = param(0.5, "input gain")
-
-
-class Unstable1Plant(Plant, params=Unstable1Params):
+class Unstable1Plant(Plant, table="unstable1"):
     """Open-loop unstable first-order SISO plant."""
 
     def _advance(self, p, u: np.ndarray, dt: float | None) -> np.ndarray:
         ya = float(self._yh[0][0])
         return np.array([p.a * ya + p.c * math.sin(ya) + p.b * float(u[0])])
+
+
+Unstable1Params = Unstable1Plant.Params

@@ -17,22 +17,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Plant, PlantParams, param
+from .base import Plant
 
 __all__ = ["Unstable2Plant", "Unstable2Params"]
 
 
-class Unstable2Params(PlantParams):
-    """Poles and input gain."""
-
-    p1: float = param(1.05, "unstable pole")
-    p2: float = param(0.5, "stable pole")
-    b: float = param(0.4, "input gain")
-
-
-class Unstable2Plant(Plant, params=Unstable2Params):
+class Unstable2Plant(Plant, table="unstable2"):
     """Open-loop unstable second-order SISO plant."""
 
     def _advance(self, p, u: np.ndarray, dt: float | None) -> np.ndarray:
         ya, yb = float(self._yh[0][0]), float(self._yh[1][0])
         return np.array([(p.p1 + p.p2) * ya - p.p1 * p.p2 * yb + p.b * float(u[0])])
+
+
+Unstable2Params = Unstable2Plant.Params

@@ -18,20 +18,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Plant, PlantParams, param
+from .base import Plant
 
 __all__ = ["WeakActuatorPlant", "WeakActuatorParams"]
 
 
-class WeakActuatorParams(PlantParams):
-    """Pole and the (small) input gain."""
-
-    a: float = param(0.6, "pole")
-    b: float = param(0.08, "input gain")
-
-
-class WeakActuatorPlant(Plant, params=WeakActuatorParams):
+class WeakActuatorPlant(Plant, table="weak_actuator"):
     """First-order SISO plant with a weak actuator."""
 
     def _advance(self, p, u: np.ndarray, dt: float | None) -> np.ndarray:
         return np.array([p.a * float(self._yh[0][0]) + p.b * float(u[0])])
+
+
+WeakActuatorParams = WeakActuatorPlant.Params

@@ -1,4 +1,7 @@
-"""The paper plant and the plant registry."""
+"""The paper plant, the plant registry and its declaration (plants/plants.toml)."""
+import dataclasses
+import pickle
+
 import numpy as np
 import pytest
 
@@ -50,3 +53,32 @@ def test_plant_state_roundtrip():
     b = plants.create("paper")
     b.set_state(a.get_state())
     np.testing.assert_array_equal(a.step([0.2, 0.2]), b.step([0.2, 0.2]))
+
+
+def test_every_plant_is_its_plants_toml_entry():
+    decl = plants.base.declarations()
+    assert list(plants.REGISTRY) == list(decl)                       # one order: the TOML's
+    assert list(plants.ZOO) == [n for n in decl if decl[n].get("zoo")]
+    for name, cls in plants.REGISTRY.items():
+        e = decl[name]
+        assert (cls.__name__, cls.Params.__name__) == (e["class"], e["params_class"])
+        assert (cls.n_u, cls.n_y, cls.discrete) == (e["n_u"], e["n_y"], e["discrete"])
+        # the dataclass is bound in the plant's module under its declared name (pickle finds it)
+        assert getattr(__import__(cls.__module__, fromlist=["_"]), e["params_class"]) is cls.Params
+        fs = dataclasses.fields(cls.Params)
+        assert [f.name for f in fs] == list(e["params"])
+        for f in fs:
+            spec = e["params"][f.name]
+            assert f.default == spec["default"] and f.metadata["description"] == spec["text"]
+            assert (f.metadata["low"], f.metadata["high"]) == (spec.get("low"), spec.get("high"))
+        p = cls.Params()
+        assert pickle.loads(pickle.dumps(p)) == p
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            setattr(p, fs[0].name, 1.0)
+
+
+def test_a_plant_class_must_match_its_entry():
+    with pytest.raises(TypeError, match=r"plants.toml \[paper\] declares class 'PaperPlant', not 'Impostor'"):
+        type("Impostor", (plants.Plant,), {}, table="paper")
+    with pytest.raises(TypeError, match="unknown keyword"):
+        type("PaperPlant", (plants.Plant,), {}, table="paper", n_u=3)   # the shape is the entry's

@@ -96,8 +96,8 @@ def shipped_files(kind: str) -> list[str]:
     runtime, _, folders = RUNTIMES[kind]
     files = list(_COMMON_FILES) + [f"controller_fmu/fmu/{runtime}.py"]
     for folder in folders:
-        files += sorted(str(p.relative_to(PACKAGE_ROOT)) for p in (PACKAGE_ROOT / folder).rglob("*.py")
-                        if "__pycache__" not in p.parts)
+        files += sorted(str(p.relative_to(PACKAGE_ROOT)) for p in (PACKAGE_ROOT / folder).rglob("*")
+                        if p.suffix in (".py", ".toml") and "__pycache__" not in p.parts)
     return files
 
 
