@@ -31,8 +31,12 @@ class BuildPyWithNative(build_py):
     when editable)."""
 
     def run(self):
-        super().run()
         nb = _native_build_module()
+        try:   # first, so that the package data copied below holds the generated plant table
+            nb.write_plant_table()
+        except nb.NativeBuildError as exc:
+            raise SystemExit(f"error: hyperstable cannot generate its native plant table: {exc}")
+        super().run()
         if getattr(self, "editable_mode", False):
             out = nb.BIN_DIR
         else:

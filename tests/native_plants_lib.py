@@ -1,8 +1,9 @@
 """The native plant sources compiled into one test library and declared for ctypes.
 
 Shared by tests/test_native_plants.py and tests/test_native_zoo.py: the plant sources
-(``hs_plants.c``, ``hs_plant_small.c``, ``hs_plant_zoo.c`` and the generator
-``hs_rng.c`` the noisy plant draws from) are compiled with ``-pedantic -Werror`` into
+(``hs_plants.c``, ``hs_plant_small.c``, ``hs_plant_zoo.c``, the generator
+``hs_rng.c`` the noisy plant draws from, and the table hs_plant_table.h generated from
+plants/plants.toml) are compiled with ``-pedantic -Werror`` into
 one shared library, whose functions get their signatures here.
 """
 import ctypes
@@ -11,6 +12,8 @@ import subprocess
 from pathlib import Path
 
 import numpy as np
+
+from controller_fmu.native import build as nb
 
 SRC = Path(__file__).resolve().parents[1] / "controller_fmu" / "native" / "src"
 FILES = ("hs_plants.c", "hs_plant_small.c", "hs_plant_zoo.c", "hs_rng.c")
@@ -102,7 +105,9 @@ def _signatures() -> dict:
 
 
 def plant_library(folder: Path) -> ctypes.CDLL:
-    """Compile the plant sources into ``folder/libhsplants.so`` (any warning fails) and load it."""
+    """Compile the plant sources into ``folder/libhsplants.so`` (any warning fails) and load it;
+    the generated plant table (hs_plant_table.h) is brought up to date first."""
+    nb.write_plant_table(SRC)
     cc = shutil.which("cc") or shutil.which("gcc")
     out = Path(folder) / "libhsplants.so"
     subprocess.run([cc, "-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra", "-pedantic", "-Werror",

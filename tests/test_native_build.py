@@ -166,3 +166,36 @@ def test_fmi2_headers_come_from_fmpy_or_the_build_says_why(monkeypatch, tmp_path
     monkeypatch.setattr(nb.importlib.util, "find_spec", lambda name: fake)
     with pytest.raises(nb.NativeBuildError, match=r"fmi2FunctionTypes\.h, fmi2TypesPlatform\.h are missing"):
         nb.build_libraries(tmp_path / "bin", ["linux64"])
+
+
+# -------------------------------------------------- generated plant table
+def test_the_plant_table_is_generated_from_the_plants_declaration():
+    import plants
+    header = nb.SRC_DIR / nb.PLANT_TABLE
+    assert nb.PLANT_TABLE in [p.name for p in nb.source_files()]
+    assert header.read_text() == nb.plant_table(nb.PLANTS_TOML.read_text())
+    order = re.findall(r"^    HS_PLANT_([A-Z0-9_]+),$", header.read_text(), re.M)
+    assert order == [n.upper() for n in plants.REGISTRY]
+
+
+def test_editing_the_declaration_regenerates_the_table_and_stales_the_library(copy, tmp_path):
+    src, inc = copy["src"], copy["inc"]
+    before = nb.sources_digest("linux64", src, inc)
+    toml = tmp_path / "plants.toml"
+    toml.write_text(nb.PLANTS_TOML.read_text().replace("c11 = { default = 0.5,", "c11 = { default = 0.25,"))
+    nb.write_plant_table(src, toml)
+    assert "static const double hs_default_paper[] = {0.25, 0.2," in (src / nb.PLANT_TABLE).read_text()
+    assert nb.sources_digest("linux64", src, inc) != before
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda t: t.replace("[paper]", "[paper]\nzoo = true", 1), "zoo = true) must follow the others"),
+    (lambda t: t.replace("c11 = {", "c-11 = {", 1), "not a C identifier"),
+    (lambda t: t.replace('class = "PaperPlant"', 'class = "Paper\\"Plant"', 1), "cannot be a C string"),
+    (lambda t: t.replace("c11 = { default = 0.5, ", "c11 = { ", 1), "[paper] lacks or misstates 'default'"),
+    (lambda t: t.replace("[paper.params]", "[paper.params", 1), "not valid TOML"),
+])
+def test_a_bad_declaration_is_refused_in_one_line(edit, message):
+    with pytest.raises(nb.NativeBuildError) as exc:
+        nb.plant_table(edit(nb.PLANTS_TOML.read_text()))
+    assert message in str(exc.value) and "\n" not in str(exc.value)

@@ -12,14 +12,18 @@
  *   coupled3         plants/coupled3.py        3x3 analogue of the paper's plant
  *
  * and, after them in the registry, the plant zoo of issue 14 (hs_plant_zoo.c, behind
- * hs_plant_zoo.h: its table entries, initial states and transitions; this file keeps
- * the block, the checks and the commit for them too).
+ * hs_plant_zoo.h: its initial states and transitions; this file keeps the block, the
+ * checks and the commit for them too).  The registry itself -- names, shapes,
+ * parameter names, ranges and defaults -- is hs_plant_table.h, generated from
+ * plants/plants.toml (the Python plants' declaration) by controller_fmu/native/build.py.
  *
  * Every instance is one hs_plant_block: numbers only, so memcpy saves and restores
  * it.  A transition is computed into locals and committed only when it succeeded.
  */
 #include "hs_plants.h"
 #include "hs_plant_zoo.h"
+#define HS_PLANT_TABLE_DEFINE
+#include "hs_plant_table.h"
 
 #include <math.h>
 #include <stdarg.h>
@@ -39,7 +43,7 @@
  * a zoo plant's extra state and the quadruple tank's levels h. */
 typedef struct {
     uint32_t tag, version, size;
-    int32_t plant;                              /* index into PLANTS */
+    int32_t plant;                              /* index into hs_plant_table */
     int64_t k;                                  /* transitions done (Plant.k) */
     double Ts;
     double p[HS_PLANT_MAX_PARAMS];              /* parameters, dataclass order */
@@ -160,68 +164,12 @@ static void repr_list(char *buf, size_t len, const double *v, int n) {
 
 /* ------------------------------------------------------------- registry */
 
-#define INF HUGE_VAL
+#define QT(name) HS_P_quadruple_tank_##name
 
-const double hs_unbounded_low[HS_PLANT_MAX_PARAMS] = {-INF, -INF, -INF, -INF, -INF, -INF, -INF, -INF,
-                                                      -INF, -INF, -INF, -INF, -INF, -INF, -INF, -INF};
-const double hs_unbounded_high[HS_PLANT_MAX_PARAMS] = {INF, INF, INF, INF, INF, INF, INF, INF,
-                                                       INF, INF, INF, INF, INF, INF, INF, INF};
+/* the registry: hs_plant_table.h (plants.CORE, then plants.ZOO) */
+int hs_plant_count(void) { return HS_PLANT_COUNT; }
 
-static const char *const PAPER_NAMES[] = {"c11", "c12", "b1", "c22", "c21", "b2", "d_eps"};
-static const double PAPER_LOW[] = {-INF, -INF, -INF, -INF, -INF, -INF, 0.0};
-static const double PAPER_DEF[] = {0.5, 0.2, 0.5, 0.27, 0.1, 0.38, 1e-9};
-
-static const char *const NAR_NAMES[] = {"b", "c"};
-static const double NAR_DEF[] = {1.0, 2.5};
-
-static const char *const QT_NAMES[] = {"A1", "A2", "A3", "A4", "a1", "a2", "a3", "a4", "k1", "k2",
-                                       "gamma1", "gamma2", "kc", "g", "v_max", "max_step"};
-static const double QT_LOW[] = {1e-6, 1e-6, 1e-6, 1e-6, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                                0.0, 0.0, 1e-6, 1e-6, 0.0, 1e-6};
-static const double QT_HIGH[] = {INF, INF, INF, INF, INF, INF, INF, INF, INF, INF,
-                                 1.0, 1.0, INF, INF, INF, INF};
-static const double QT_DEF[] = {28.0, 32.0, 28.0, 32.0, 0.071, 0.057, 0.071, 0.057, 3.33, 3.35,
-                                0.70, 0.60, 0.50, 981.0, 10.0, 0.5};
-enum { QT_A1, QT_A2, QT_A3, QT_A4, QT_a1, QT_a2, QT_a3, QT_a4, QT_k1, QT_k2,
-       QT_gamma1, QT_gamma2, QT_kc, QT_g, QT_vmax, QT_maxstep };
-
-static const char *const SW_NAMES[] = {"switch_at", "a1_0", "a2_0", "b1_0", "b2_0", "c12_0", "c21_0",
-                                       "a1_1", "a2_1", "b1_1", "b2_1", "c12_1", "c21_1"};
-static const double SW_LOW[] = {0.0, -INF, -INF, -INF, -INF, -INF, -INF,
-                                -INF, -INF, -INF, -INF, -INF, -INF};
-static const double SW_DEF[] = {1500.0, 0.6, 0.5, 0.8, 0.6, 0.15, 0.1,
-                                0.85, 0.3, 0.35, 1.1, -0.1, 0.2};
-
-static const char *const C3_NAMES[] = {"c1", "c2", "c3", "g12", "g13", "g23", "g21", "g31", "g32",
-                                       "b1", "b2", "b3", "d_eps"};
-static const double C3_LOW[] = {-INF, -INF, -INF, -INF, -INF, -INF, -INF, -INF, -INF,
-                                -INF, -INF, -INF, 0.0};
-static const double C3_DEF[] = {0.4, 0.3, 0.2, 0.15, 0.05, 0.10, 0.10, 0.10, 0.10,
-                                0.6, 0.5, 0.4, 1e-9};
-
-enum { P_PAPER, P_NARENDRA, P_QTANK, P_SWITCHING, P_COUPLED3, P_COUNT };
-
-#define N_OF(a) ((int)(sizeof(a) / sizeof((a)[0])))
-
-static const hs_plant_info PLANTS[P_COUNT] = {
-    {"paper", 2, 2, 1, N_OF(PAPER_NAMES), PAPER_NAMES, PAPER_LOW, hs_unbounded_high, PAPER_DEF,
-     "PaperPlant", "PaperPlantParams"},
-    {"narendra", 1, 1, 1, N_OF(NAR_NAMES), NAR_NAMES, hs_unbounded_low, hs_unbounded_high, NAR_DEF,
-     "NarendraPlant", "NarendraParams"},
-    {"quadruple_tank", 2, 2, 0, N_OF(QT_NAMES), QT_NAMES, QT_LOW, QT_HIGH, QT_DEF,
-     "QuadrupleTank", "QuadrupleTankParams"},
-    {"switching", 2, 2, 1, N_OF(SW_NAMES), SW_NAMES, SW_LOW, hs_unbounded_high, SW_DEF,
-     "SwitchingPlant", "SwitchingParams"},
-    {"coupled3", 3, 3, 1, N_OF(C3_NAMES), C3_NAMES, C3_LOW, hs_unbounded_high, C3_DEF,
-     "Coupled3Plant", "Coupled3Params"},
-};
-
-/* the registry: PLANTS, then the zoo (index P_COUNT + z) */
-int hs_plant_count(void) { return P_COUNT + hs_zoo_count(); }
-
-const hs_plant_info *hs_plant_at(int i) {
-    return i >= 0 && i < P_COUNT ? &PLANTS[i] : hs_zoo_at(i - P_COUNT);
-}
+const hs_plant_info *hs_plant_at(int i) { return i >= 0 && i < HS_PLANT_COUNT ? &hs_plant_table[i] : NULL; }
 
 const hs_plant_info *hs_plant_find(const char *name) {
     int i;
@@ -271,26 +219,26 @@ static int check_params(const hs_plant_info *info, const double *p, char *msg, s
 
 /* QuadrupleTank.equilibrium: steady levels for constant pump voltages v. */
 static void qt_equilibrium(const double *p, const double *v, double *h) {
-    double q3 = (1 - p[QT_gamma2]) * p[QT_k2] * v[1];
-    double q4 = (1 - p[QT_gamma1]) * p[QT_k1] * v[0];
-    double s3 = q3 / p[QT_a3], s4 = q4 / p[QT_a4];
-    double s1 = (p[QT_gamma1] * p[QT_k1] * v[0] + q3) / p[QT_a1];
-    double s2 = (p[QT_gamma2] * p[QT_k2] * v[1] + q4) / p[QT_a2];
-    h[0] = s1 * s1 / (2 * p[QT_g]);
-    h[1] = s2 * s2 / (2 * p[QT_g]);
-    h[2] = s3 * s3 / (2 * p[QT_g]);
-    h[3] = s4 * s4 / (2 * p[QT_g]);
+    double q3 = (1 - p[QT(gamma2)]) * p[QT(k2)] * v[1];
+    double q4 = (1 - p[QT(gamma1)]) * p[QT(k1)] * v[0];
+    double s3 = q3 / p[QT(a3)], s4 = q4 / p[QT(a4)];
+    double s1 = (p[QT(gamma1)] * p[QT(k1)] * v[0] + q3) / p[QT(a1)];
+    double s2 = (p[QT(gamma2)] * p[QT(k2)] * v[1] + q4) / p[QT(a2)];
+    h[0] = s1 * s1 / (2 * p[QT(g)]);
+    h[1] = s2 * s2 / (2 * p[QT(g)]);
+    h[2] = s3 * s3 / (2 * p[QT(g)]);
+    h[3] = s4 * s4 / (2 * p[QT(g)]);
 }
 
 /* dh/dt of Johansson (2000), eq. 1, with the levels taken at or above zero. */
 static void qt_f(const double *p, const double *h, const double *v, double *dh) {
-    double g2 = 2 * p[QT_g], s[4];
+    double g2 = 2 * p[QT(g)], s[4];
     int i;
     for (i = 0; i < 4; ++i) s[i] = sqrt(g2 * (h[i] > 0.0 ? h[i] : 0.0));
-    dh[0] = (-p[QT_a1] * s[0] + p[QT_a3] * s[2] + p[QT_gamma1] * p[QT_k1] * v[0]) / p[QT_A1];
-    dh[1] = (-p[QT_a2] * s[1] + p[QT_a4] * s[3] + p[QT_gamma2] * p[QT_k2] * v[1]) / p[QT_A2];
-    dh[2] = (-p[QT_a3] * s[2] + (1 - p[QT_gamma2]) * p[QT_k2] * v[1]) / p[QT_A3];
-    dh[3] = (-p[QT_a4] * s[3] + (1 - p[QT_gamma1]) * p[QT_k1] * v[0]) / p[QT_A4];
+    dh[0] = (-p[QT(a1)] * s[0] + p[QT(a3)] * s[2] + p[QT(gamma1)] * p[QT(k1)] * v[0]) / p[QT(A1)];
+    dh[1] = (-p[QT(a2)] * s[1] + p[QT(a4)] * s[3] + p[QT(gamma2)] * p[QT(k2)] * v[1]) / p[QT(A2)];
+    dh[2] = (-p[QT(a3)] * s[2] + (1 - p[QT(gamma2)]) * p[QT(k2)] * v[1]) / p[QT(A3)];
+    dh[3] = (-p[QT(a4)] * s[3] + (1 - p[QT(gamma1)]) * p[QT(k1)] * v[0]) / p[QT(A4)];
 }
 
 /* Classical RK4 over dt in ceil(dt / max_step) equal sub-steps, the input held, the
@@ -300,8 +248,8 @@ static void qt_advance(const hs_plant_block *b, const double *u, double dt, doub
     double v[2], k1[4], k2[4], k3[4], k4[4], t[4], hs, c;
     long long steps, s;
     int i;
-    for (i = 0; i < 2; ++i) v[i] = u[i] < 0.0 ? 0.0 : (u[i] > p[QT_vmax] ? p[QT_vmax] : u[i]);
-    c = ceil(dt / p[QT_maxstep] - 1e-9);
+    for (i = 0; i < 2; ++i) v[i] = u[i] < 0.0 ? 0.0 : (u[i] > p[QT(v_max)] ? p[QT(v_max)] : u[i]);
+    c = ceil(dt / p[QT(max_step)] - 1e-9);
     steps = c > 1.0 ? (long long)c : 1;
     hs = dt / (double)steps;
     memcpy(h, b->h, sizeof b->h);
@@ -318,8 +266,8 @@ static void qt_advance(const hs_plant_block *b, const double *u, double dt, doub
             h[i] = hn > 0.0 ? hn : (hn == hn ? 0.0 : hn);   /* np.maximum keeps NaN */
         }
     }
-    y[0] = p[QT_kc] * h[0];
-    y[1] = p[QT_kc] * h[1];
+    y[0] = p[QT(kc)] * h[0];
+    y[1] = p[QT(kc)] * h[1];
 }
 
 /* ------------------------------------------------------------ init */
@@ -353,13 +301,13 @@ int hs_plant_init(void *mem, size_t size, const hs_plant_info *info, const doubl
     b.k = 0;
     b.Ts = Ts;
     for (i = 0; i < info->n_params; ++i) b.p[i] = params[i];
-    if (idx == P_QTANK) {
+    if (idx == HS_PLANT_QUADRUPLE_TANK) {
         /* starts at the operating point of v = (3, 3) V, y = kc [h1, h2] in both rows */
         const double v0[2] = {3.0, 3.0};
         qt_equilibrium(b.p, v0, b.h);
-        for (i = 0; i < 2; ++i) b.yh[0][i] = b.yh[1][i] = b.p[QT_kc] * b.h[i];
+        for (i = 0; i < 2; ++i) b.yh[0][i] = b.yh[1][i] = b.p[QT(kc)] * b.h[i];
     }
-    if (idx >= P_COUNT && hs_zoo_init(idx - P_COUNT, b.p, b.yh[0], b.yh[1], b.zoo, msg, len) != HS_OK)
+    if (idx >= HS_PLANT_ZOO_FIRST && hs_zoo_init(idx, b.p, b.yh[0], b.yh[1], b.zoo, msg, len) != HS_OK)
         return HS_FAIL;
     memcpy(mem, &b, sizeof b);
     return HS_OK;
@@ -389,7 +337,7 @@ int hs_plant_step(void *mem, const double *u, double dt, char *msg, size_t len) 
     p = b->p;
     if (hs_check_inputs("u", u, info->n_u, msg, len) != HS_OK) return HS_BAD_INPUT;
     switch (b->plant) {
-    case P_PAPER: {
+    case HS_PLANT_PAPER: {
         /* D(t) = 1 + y1(t-1) y2(t-1) + y1(t-2) y2(t-2) */
         double y1a = b->yh[0][0], y2a = b->yh[0][1], y1b = b->yh[1][0], y2b = b->yh[1][1];
         double D = 1.0 + y1a * y2a + y1b * y2b;
@@ -410,13 +358,13 @@ int hs_plant_step(void *mem, const double *u, double dt, char *msg, size_t len) 
         y[1] = p[3] * y2a * y2a / D + p[4] * y1b + p[5] * u[1];
         break;
     }
-    case P_NARENDRA: {
+    case HS_PLANT_NARENDRA: {
         /* y(t) = y(t-1) y(t-2) (y(t-1) + c) / (1 + y(t-1)^2 + y(t-2)^2) + b u(t-1) */
         double ya = b->yh[0][0], yb = b->yh[1][0];
         y[0] = ya * yb * (ya + p[1]) / (1.0 + ya * ya + yb * yb) + p[0] * u[0];
         break;
     }
-    case P_QTANK:
+    case HS_PLANT_QUADRUPLE_TANK:
         if (!(isfinite(dt) && dt > 0)) {
             hs_repr_double(s1, sizeof s1, dt);
             hs_put(msg, len, "dt = %s is out of range; allowed: (0, inf) seconds", s1);
@@ -424,7 +372,7 @@ int hs_plant_step(void *mem, const double *u, double dt, char *msg, size_t len) 
         }
         qt_advance(b, u, dt, h, y);
         break;
-    case P_SWITCHING: {
+    case HS_PLANT_SWITCHING: {
         /* coefficients *_0 before sample switch_at, *_1 from then on */
         const double *g = (double)(b->k + 1) >= p[0] ? p + 7 : p + 1;   /* a1 a2 b1 b2 c12 c21 */
         double y1 = b->yh[0][0], y2 = b->yh[0][1];
@@ -432,7 +380,7 @@ int hs_plant_step(void *mem, const double *u, double dt, char *msg, size_t len) 
         y[1] = g[1] * y2 + g[5] * y1 + g[3] * u[1];
         break;
     }
-    case P_COUPLED3: {
+    case HS_PLANT_COUPLED3: {
         /* D(t) = 1 + y1 y2 + y2 y3 + y3 y1, all at t-1 */
         double y1 = b->yh[0][0], y2 = b->yh[0][1], y3 = b->yh[0][2];
         double z1 = b->yh[1][0], z2 = b->yh[1][1], z3 = b->yh[1][2];
@@ -452,7 +400,7 @@ int hs_plant_step(void *mem, const double *u, double dt, char *msg, size_t len) 
     }
     default:   /* a zoo plant: its transition in hs_plant_zoo.c, on a copy of its extra state */
         memcpy(zoo, b->zoo, sizeof zoo);
-        if (hs_zoo_step(b->plant - P_COUNT, p, (long long)b->k, b->yh[0], b->yh[1], b->uh[0], u, dt, y, zoo,
+        if (hs_zoo_step(b->plant, p, (long long)b->k, b->yh[0], b->yh[1], b->uh[0], u, dt, y, zoo,
                         msg, len) != HS_OK)
             return HS_FAIL;
         break;
@@ -470,8 +418,8 @@ int hs_plant_step(void *mem, const double *u, double dt, char *msg, size_t len) 
         b->yh[0][i] = y[i];
     }
     for (i = 0; i < info->n_u; ++i) b->uh[0][i] = u[i];
-    if (b->plant == P_QTANK) memcpy(b->h, h, sizeof h);
-    if (b->plant >= P_COUNT) memcpy(b->zoo, zoo, sizeof zoo);
+    if (b->plant == HS_PLANT_QUADRUPLE_TANK) memcpy(b->h, h, sizeof h);
+    if (b->plant >= HS_PLANT_ZOO_FIRST) memcpy(b->zoo, zoo, sizeof zoo);
     b->k += 1;
     return HS_OK;
 }
@@ -526,6 +474,6 @@ int hs_plant_validate_block(const void *blk, size_t size, const hs_plant_info *i
             hs_put(msg, len, "plant state: level h[%d] is negative or not finite", i + 1);
             return HS_FAIL;
         }
-    if (idx >= P_COUNT) return hs_zoo_validate(idx - P_COUNT, b.p, b.zoo, msg, len);
+    if (idx >= HS_PLANT_ZOO_FIRST) return hs_zoo_validate(idx, b.p, b.zoo, msg, len);
     return HS_OK;
 }

@@ -37,12 +37,6 @@ extern "C" {
 #define HS_PLANT_MAX_IO 3
 #define HS_PLANT_MAX_PARAMS 16
 
-/* The bounds of a parameter without bounds, -inf and +inf, HS_PLANT_MAX_PARAMS times: the
- * param_low or param_high of the registry entries (hs_plants.c, hs_plant_zoo.c) whose
- * parameters have no lower or no upper bound. */
-extern const double hs_unbounded_low[HS_PLANT_MAX_PARAMS];
-extern const double hs_unbounded_high[HS_PLANT_MAX_PARAMS];
-
 /* ------------------------------------------------------------------ plants */
 
 /* A registered plant.  The first eight fields are the interface H2 codes against;
