@@ -2,6 +2,7 @@
 exactly as before: it goes on like its undisturbed twin."""
 from __future__ import annotations
 
+import ctypes
 import json
 
 import pytest
@@ -119,4 +120,24 @@ def test_a_valid_state_still_restores(backend, twins):
     from fault_support import drive
     drive(victim, K, K + 3, seed=9)                           # move on, then restore the twin's state
     assert _restore(victim, blob) == OK
+    assert_same_future(victim, twin, K)
+
+
+def test_a_state_object_damaged_in_memory_is_refused_by_the_native_fmu(twins):
+    """The importer hands back a state object whose first bytes were overwritten: neither its size
+    field nor anything else of it is trusted (fmi2Error naming the bad magic, the instance unchanged)."""
+    victim, twin = twins("native", "controller", steps=K)
+    state = victim.s.getFMUstate()
+    ctypes.memmove(state, b"XXXXXXXX\xff\xff\xff\xff", 12)          # the magic and the version
+    before = len(victim.log)
+    size = ctypes.c_size_t()
+    for call in (lambda: victim.s.setFMUstate(state),
+                 lambda: victim.s.fmi2SerializedFMUstateSize(victim.s.component, state, ctypes.byref(size)),
+                 lambda: victim.s.serializeFMUstate(state)):
+        with pytest.raises(FMICallException) as exc:
+            call()
+        assert exc.value.status == ERROR
+    new = [m for s, _, m in victim.log[before:] if s >= ERROR]
+    assert len(new) >= 3 and all("not a hyperstable FMU state (bad magic)" in m for m in new), new
+    victim.s.freeFMUstate(state)
     assert_same_future(victim, twin, K)

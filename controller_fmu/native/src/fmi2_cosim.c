@@ -1112,10 +1112,12 @@ static unsigned char *new_state(Instance *S, size_t *size) {
     return blob;
 }
 
+/* The size a state object of this library records; 0 when it does not begin with the magic
+ * (not a state fmi2GetFMUstate made: its size field is not to be trusted). */
 static size_t blob_size(const void *blob) {
     hs_state_header h;
     memcpy(&h, blob, sizeof h);
-    return (size_t)h.total_size;
+    return memcmp(h.magic, HS_STATE_MAGIC, 8) == 0 ? (size_t)h.total_size : 0;
 }
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
@@ -1142,7 +1144,9 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
     BEGIN("fmi2SetFMUstate", MASK_SetFMUstate);
     NOT_NULL("fmi2SetFMUstate", FMUstate);
-    return restore(S, (const unsigned char *)FMUstate, blob_size(FMUstate), "fmi2SetFMUstate");
+    /* a state without the magic: check_state reads its header only, and says so */
+    return restore(S, (const unsigned char *)FMUstate,
+                   blob_size(FMUstate) ? blob_size(FMUstate) : sizeof(hs_state_header), "fmi2SetFMUstate");
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
@@ -1157,6 +1161,10 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, si
     BEGIN("fmi2SerializedFMUstateSize", MASK_Serialize);
     NOT_NULL("fmi2SerializedFMUstateSize", FMUstate);
     NOT_NULL("fmi2SerializedFMUstateSize", size);
+    if (blob_size(FMUstate) == 0) {
+        logmsg(S, fmi2Error, "fmi2SerializedFMUstateSize: not a hyperstable FMU state (bad magic)");
+        return fmi2Error;
+    }
     *size = blob_size(FMUstate);
     return fmi2OK;
 }
@@ -1167,6 +1175,10 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byt
     NOT_NULL("fmi2SerializeFMUstate", FMUstate);
     NOT_NULL("fmi2SerializeFMUstate", serializedState);
     need = blob_size(FMUstate);
+    if (need == 0) {
+        logmsg(S, fmi2Error, "fmi2SerializeFMUstate: not a hyperstable FMU state (bad magic)");
+        return fmi2Error;
+    }
     if (size < need) {
         logmsg(S, fmi2Error, "fmi2SerializeFMUstate: the buffer has %lu bytes; the state needs %lu",
                (unsigned long)size, (unsigned long)need);
