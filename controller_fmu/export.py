@@ -24,6 +24,7 @@ from xml.etree import ElementTree
 import plants
 from controller_fmu.assignments import export_overrides
 from controller_fmu.cache import cached, python_environment
+from controller_fmu.commands import add_command
 from controller_fmu.core import PRESETS, ControllerConfig
 from controller_fmu.fmu.build import build_fmu, settings_key
 from controller_fmu.interface import table_for
@@ -157,17 +158,15 @@ def add_parser(sub):
     """Register ``export controller|plant``; returns the group, for the layers above to extend."""
     p = sub.add_parser("export", help="export the controller or a plant as an FMI 2.0 co-simulation FMU")
     what = p.add_subparsers(title="what", metavar="WHAT")
-    c = what.add_parser("controller", help="the hyperstable controller FMU")
+    c = add_command(what, "controller", _export_controller, "the hyperstable controller FMU")
     c.add_argument("--channels", type=int, default=2, help="number of channels N (default 2)")
     c.add_argument("--preset", choices=PRESETS, default="default")
     _add_export_options(c, DEFAULT_CONTROLLER_NAME,
                         "start value of a controller setting, e.g. --set eta=0.1 --set lam1=[0.4,0.5] (repeatable)")
-    c.set_defaults(execute=_export_controller)
-    pl = what.add_parser("plant", help="a plant of the registry")
+    pl = add_command(what, "plant", _export_plant, "a plant of the registry")
     pl.add_argument("plant", nargs="?", help="plant name (see --list)")
     pl.add_argument("--list", action="store_true", help="list the plants")
     _add_export_options(pl, None, "start value of a plant parameter, e.g. --set b1=0.4 (repeatable)")
-    pl.set_defaults(execute=_export_plant)
     p.set_defaults(execute=lambda args: p.print_help() or 0)
     return what
 
@@ -186,6 +185,8 @@ def _add_export_options(parser, name_default: str | None, set_help: str) -> None
 
 
 def _export_controller(args) -> int:
+    """Write the hyperstable controller as an FMI 2.0 co-simulation FMU (inputs r and y, output u),
+    native by default (no Python needed where it runs), or on the python backend."""
     if not 1 <= args.channels <= 64:
         raise ValueError(f"--channels = {args.channels}: allowed: 1 .. 64")
     overrides = export_overrides(args.set, "controller")
@@ -197,6 +198,8 @@ def _export_controller(args) -> int:
 
 
 def _export_plant(args) -> int:
+    """Write a plant of the registry as an FMI 2.0 co-simulation FMU (input u, output y); --list
+    names them."""
     if args.list:
         for name in plants.names():
             doc = (plants.get(name).__doc__ or "").strip().splitlines()[0]

@@ -13,6 +13,7 @@ import math
 from dataclasses import fields
 
 import plants
+from controller_fmu.commands import add_command
 from controller_fmu.core import DIAGNOSTICS, HyperstableController
 from controller_fmu.core.config import BOOL_FIELDS, OUTPUT_CODES, PER_CHANNEL_FIELDS, ControllerConfig
 from controller_fmu.variables import Var
@@ -171,12 +172,13 @@ def markdown_table(variables: list[Var]) -> str:
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("interface", help="print the controller FMU's interface table (Markdown)")
+    p = add_command(sub, "interface", _print_interface, "print the controller FMU's interface table (Markdown)")
     p.add_argument("--channels", type=int, default=2)
     p.add_argument("--preset", default="default")
-    p.set_defaults(execute=_print_interface)
 
 
 def _print_interface(args) -> int:
+    """Print the controller FMU's variables (name, causality, variability, start, unit,
+    description) as the Markdown table the README carries."""
     print(markdown_table(controller_interface(ControllerConfig.preset(args.preset, args.channels))))
     return 0

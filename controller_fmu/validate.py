@@ -27,6 +27,7 @@ from pathlib import Path
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu as fmpy_validate
 
+from controller_fmu.commands import add_command
 from controller_fmu.fmu.build import probe_program
 from controller_fmu.interface import table_for
 
@@ -127,12 +128,15 @@ def validate_fmu(path) -> list[str]:
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("validate", help="validate FMUs (fmpy's checks plus the project's own)")
+    p = add_command(sub, "validate", execute, "validate FMUs (fmpy's checks plus the project's own)")
     p.add_argument("fmus", nargs="+", metavar="FMU")
-    p.set_defaults(execute=execute)
 
 
 def execute(args) -> int:
+    """Check each FMU with fmpy's validation and, for FMUs hyperstable exported, the project's own
+    checks (the variables against the interface table, the default experiment, the outputs'
+    dependencies, this platform's binary, the units; on Linux one run in a clean process);
+    print its problems or "no problems found"; exit 1 when any FMU has a problem."""
     bad = 0
     for f in args.fmus:
         try:

@@ -1,7 +1,8 @@
 """The ``hyperstable`` command: argparse subcommands, each layer adding its own.
 
 Every module in :data:`COMMAND_MODULES` has ``add_parser(subparsers)``, which
-registers its subcommand with ``set_defaults(execute=...)``.  The one command that
+registers its subcommand with :func:`controller_fmu.commands.add_command` (a help line,
+and the docstring of the function that runs it as its description).  The one command that
 spans two layers, ``export ssp`` (an export of a *scenario*), is composed here:
 ``controller_fmu.export.add_parser`` returns the ``export`` subcommand group and
 the scenario layer adds ``ssp`` to it.
@@ -17,6 +18,7 @@ import zipfile
 from pathlib import Path
 
 from controller_fmu import __version__, export, interface, validate
+from controller_fmu.commands import add_command
 from scenarios import bench, cli, cli_loop, sweep, user_plant, zoo
 from scenarios.spec import find
 from scenarios.ssp import export_ssp
@@ -64,15 +66,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _add_export_ssp(what) -> None:
-    sp = what.add_parser("ssp", help="a scenario's FMUs, connections and parameters as an SSP 1.0 archive")
+    sp = add_command(what, "ssp", _export_ssp, "a scenario's FMUs, connections and parameters as an SSP 1.0 archive")
     sp.add_argument("scenario", nargs="?", default="paper", help="scenario name or .toml file")
     sp.add_argument("--out", required=True, help="the .ssp file to write")
     sp.add_argument("--samples", type=int, default=None, help="reference samples to include")
     sp.add_argument("--seed", type=int, default=0)
-    sp.set_defaults(execute=_export_ssp)
 
 
 def _export_ssp(args) -> int:
+    """Write a scenario as an SSP 1.0 archive: its FMUs, their connections and parameters, for
+    an SSP importer (fmpy's simulate_ssp, libcosim, OMSimulator)."""
     sc = find(args.scenario)
     if args.samples is not None:
         sc = sc.shortened(args.samples)

@@ -38,6 +38,7 @@ import numpy as np
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
+from controller_fmu.commands import add_command
 from controller_fmu.core import ControllerConfig, HyperstableController
 from controller_fmu.export import controller_settings, plant_settings
 from controller_fmu.fmu.build import build_fmu
@@ -318,18 +319,18 @@ def _table(res: dict) -> str:
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("bench", help="measure the cost per sample (core, native step, FMUs, closed loop, floor)",
-                       description="Measure the cost per sample of the Python core, the native C step, the "
-                                   "controller FMU of each backend in fmpy, the paper loop in the master and "
-                                   "the master's own floor, side by side; medians of interleaved repeats.")
+    p = add_command(sub, "bench", _execute,
+                    "measure the cost per sample (core, native step, FMUs, closed loop, floor)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--quick", action="store_true", help="fewer repeats and samples, no sweep (a smoke run)")
     p.add_argument("--write", action="store_true",
                    help="record the result in docs/bench.json and regenerate the README's performance block")
-    p.set_defaults(execute=_execute)
 
 
 def _execute(args) -> int:
+    """Measure the cost per sample of the Python core, the native C step, the controller FMU of
+    each backend in fmpy, the paper loop in the master and the master's own floor, side by side;
+    medians of interleaved repeats."""
     if args.write and args.quick:
         raise ValueError("--write records a full run: leave out --quick")
     res = run_bench(args.quick, progress=None if args.json else (lambda m: print(m, file=sys.stderr)),

@@ -6,6 +6,7 @@ import json
 import numpy as np
 
 import plants
+from controller_fmu.commands import add_command
 from controller_fmu.core import PRESETS, ControllerConfig, HyperstableController
 
 from .cli import count
@@ -15,16 +16,13 @@ from .reference import paper_reference
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("loop", help="run the in-process paper loop (no FMU) and print metrics",
-                       description="Closed loop of the core controller and the paper plant, "
-                                   "in one process, with the paper reference.")
+    p = add_command(sub, "loop", execute, "run the in-process paper loop (no FMU) and print metrics")
     p.add_argument("--preset", choices=PRESETS, default="default", help="controller preset (default: default)")
     p.add_argument("--samples", type=count(2), default=5000, help="samples to run (default 5000)")
     p.add_argument("--seeds", type=count(1), default=1, help="run seeds 0 .. N-1 and report each (default 1)")
     p.add_argument("--window-start", type=count(0), default=None,
                    help="first row of the evaluation window (default: half the samples)")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    p.set_defaults(execute=execute)
 
 
 def evaluate(preset: str, samples: int, seed: int, first: int) -> dict:
@@ -40,6 +38,8 @@ def evaluate(preset: str, samples: int, seed: int, first: int) -> dict:
 
 
 def execute(args) -> int:
+    """Closed loop of the core controller and the paper plant, in one process, with the paper
+    reference."""
     if args.samples < 2:
         raise ValueError(f"--samples = {args.samples}: allowed: at least 2")
     first = args.samples // 2 if args.window_start is None else args.window_start

@@ -21,6 +21,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from controller_fmu.commands import add_command
+
 from .runner import VARIANTS, run_scenario
 from .spec import names
 from .sweep_exec import dask_client, pending, run_sweep
@@ -35,12 +37,7 @@ SWEEP_DIR = Path(__file__).resolve().parent / "sweeps"
 
 def add_parser(sub) -> None:
     """Register ``hyperstable sweep``."""
-    s = sub.add_parser(
-        "sweep", help="run a sweep file (scenarios x controllers x seeds x grid) on Dask",
-        description="Runs every run of a sweep file as a Dask task, on a local cluster of --workers "
-                    "processes or on the cluster of --scheduler; writes DIR/runs.parquet (one row a run), "
-                    "DIR/summary.csv and figures. Started again on the same --out it runs only the runs "
-                    "that have no row in DIR/rows/ (delete a row file to redo that run).")
+    s = add_command(sub, "sweep", _execute, "run a sweep file (scenarios x controllers x seeds x grid) on Dask")
     s.add_argument("spec", help="sweep file (.toml); examples in scenarios/sweeps/")
     s.add_argument("--out", default=None, help="results folder (default out/sweep-<name>)")
     s.add_argument("--workers", type=int, default=None,
@@ -49,7 +46,6 @@ def add_parser(sub) -> None:
                    help="run on an existing Dask cluster (tcp://host:port) instead of a local one")
     s.add_argument("--retry-failed", action="store_true", help="also redo the runs whose row is failed")
     s.add_argument("--no-progress", action="store_true", help="no progress line")
-    s.set_defaults(execute=_execute)
 
 
 def sweep(spec: SweepSpec, out, workers: int | None = None, scheduler: str | None = None,
@@ -78,6 +74,10 @@ def sweep(spec: SweepSpec, out, workers: int | None = None, scheduler: str | Non
 
 
 def _execute(args) -> int:
+    """Runs every run of a sweep file as a Dask task, on a local cluster of --workers processes
+    or on the cluster of --scheduler; writes DIR/runs.parquet (one row a run), DIR/summary.csv
+    and figures. Started again on the same --out it runs only the runs that have no row in
+    DIR/rows/ (delete a row file to redo that run)."""
     spec = load_sweep(args.spec)
     out = Path(args.out or Path("out") / f"sweep-{spec.name}")
     total = len(spec.runs())

@@ -34,6 +34,8 @@ from xml.etree import ElementTree
 
 from fmpy import platform, read_model_description, sharedLibraryExtension
 
+from controller_fmu.commands import add_command
+
 from .files import atomic_write
 
 __all__ = ["PlantFMU", "PlantFMUError", "FMUInterface", "read_interface", "check_plant_fmu", "substeps",
@@ -403,17 +405,17 @@ def scenario_skeleton(path, fmu_ref: str | None = None) -> str:
 
 def add_inspect_parser(sub) -> None:
     """Register ``hyperstable inspect PLANT.fmu``."""
-    p = sub.add_parser("inspect", help="a plant FMU's inputs, outputs, parameters and a scenario skeleton for it",
-                       description="Read a plant FMU's model description (nothing is run): print its inputs, "
-                                   "outputs, parameters (start, unit) and default experiment, then a scenario "
-                                   "TOML skeleton that runs it under the controller.")
+    p = add_command(sub, "inspect", _inspect,
+                    "a plant FMU's inputs, outputs, parameters and a scenario skeleton for it")
     p.add_argument("fmu", help="an FMI 2.0 co-simulation FMU")
     p.add_argument("--scenario", default=None,
                    help="write the skeleton to this .toml file (plant.fmu relative to it) instead of printing it")
-    p.set_defaults(execute=_inspect)
 
 
 def _inspect(args) -> int:
+    """Read a plant FMU's model description (nothing is run): print its inputs, outputs,
+    parameters (start, unit) and default experiment, then a scenario TOML skeleton that runs
+    it under the controller."""
     fmu = Path(args.fmu)
     print(inspect_text(fmu))
     if args.scenario is None:

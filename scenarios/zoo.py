@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from controller_fmu.commands import add_command
 from controller_fmu.core import ControllerConfig, HyperstableController
 from controller_fmu.core.pi import DiscretePI
 
@@ -258,11 +259,7 @@ def readme_table(text: str) -> str:
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("zoo", help="the plant zoo: tuned PI against the hyperstable controller (README table)",
-                       description="Tune a PI per zoo scenario (seed 0), run it and the default preset on "
-                                   "N seeds in process, write scenarios/zoo/results.json and print the "
-                                   "README's zoo table; --check compares the README's table with the "
-                                   "stored results instead.")
+    p = add_command(sub, "zoo", execute, "the plant zoo: tuned PI against the hyperstable controller (README table)")
     p.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1 (default 10)")
     p.add_argument("--only", default=None, help="comma-separated scenario names (without zoo_); "
                                                 "results are not written then")
@@ -270,10 +267,12 @@ def add_parser(sub) -> None:
                    help="instead: count the default preset's divergences over seeds 0..N-1 per scenario")
     p.add_argument("--check", action="store_true",
                    help="compare the README's zoo table with the stored results; exit 1 on a difference")
-    p.set_defaults(execute=execute)
 
 
 def execute(args) -> int:
+    """Tune a PI per zoo scenario (seed 0), run it and the default preset on N seeds in process,
+    write scenarios/zoo/results.json and print the README's zoo table; --check compares the
+    README's table with the stored results instead."""
     if args.check:
         data = json.loads(RESULTS.read_text())
         want = render(data["results"], data["seeds"])
