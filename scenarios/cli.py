@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 import plants
+from controller_fmu.commands import add_command
 
 from .files import atomic_write
 from .loop import ResultTable
@@ -116,9 +117,7 @@ def _common(p) -> None:
 
 
 def add_parser(sub) -> None:
-    s = sub.add_parser("simulate", help="co-simulate a scenario (controller FMU + plant FMU) and plot it",
-                       description="Export the FMUs a scenario needs (cached), co-simulate them in the master, "
-                                   "write result.csv, metrics.json and the figures, and print the metrics.")
+    s = add_command(sub, "simulate", _simulate, "co-simulate a scenario (controller FMU + plant FMU) and plot it")
     _common(s)
     s.add_argument("--out", default=None,
                    help="output folder (default out/<scenario> for the default controller, "
@@ -127,12 +126,8 @@ def add_parser(sub) -> None:
                    help="seed of the controller's network (and offset of random references); default 0")
     s.add_argument("--controller", choices=VARIANTS, default="default",
                    help="default or paper preset, no-network (the network switched off) or pi (a discrete PI)")
-    s.set_defaults(execute=_simulate)
 
-    c = sub.add_parser("compare", help="one scenario with every controller, or --all scenarios",
-                       description="Run the default preset, the paper preset, the network switched off and a "
-                                   "discrete PI baseline; print rms(e)/floor per channel; draw a bar chart of it "
-                                   "and one panel of outputs per controller.")
+    c = add_command(sub, "compare", _compare, "one scenario with every controller, or --all scenarios")
     _common(c)
     c.add_argument("--all", action="store_true", help="every shipped scenario with every controller, "
                                                       "worst over the seeds (no figures)")
@@ -146,29 +141,20 @@ def add_parser(sub) -> None:
                    help="samples shown in compare_outputs (default the first 300 of the evaluation window)")
     c.add_argument("--out", default=None, help="output folder (default out/compare-<scenario>, "
                                                 "out/compare-all with --all)")
-    c.set_defaults(execute=_compare)
 
-    p = sub.add_parser("plot", help="redraw the figures of a simulate or compare folder from its files",
-                       description="Read result.csv and metrics.json (a simulate folder) or compare.json and "
-                                   "the controllers' result.csv (a compare folder) and draw the figures again; "
-                                   "nothing is simulated.")
+    p = add_command(sub, "plot", _plot, "redraw the figures of a simulate or compare folder from its files")
     p.add_argument("folder", help="a folder written by simulate or compare")
     p.add_argument("--format", choices=FORMATS, default="png", help="file format of the figures (default png)")
     p.add_argument("--span", type=span, default=None, metavar="FIRST:END",
                    help="compare folders: samples shown in compare_outputs")
-    p.set_defaults(execute=_plot)
 
-    ls = sub.add_parser("scenarios", help="list the shipped scenarios with a one-line description",
-                        description="The scenario files shipped in the scenarios folder; give a name to "
-                                    "simulate, compare or export ssp.")
-    ls.set_defaults(execute=_list)
+    add_command(sub, "scenarios", _list, "list the shipped scenarios with a one-line description")
 
-    r = sub.add_parser("references", help="regenerate (or --check) the committed reference CSVs",
-                       description=f"Run every shipped scenario for {REFERENCE_SAMPLES} samples (FMU "
-                                   f"co-simulation, default controller, seed 0) and write scenarios/data/; "
-                                   f"only in a source checkout of the project.")
+    r = add_command(sub, "references", _references, "regenerate (or --check) the committed reference CSVs",
+                    description=f"Run every shipped scenario for {REFERENCE_SAMPLES} samples (FMU co-simulation, "
+                                f"default controller, seed 0) and write scenarios/data/; only in a source "
+                                f"checkout of the project.")
     r.add_argument("--check", action="store_true", help="compare instead of writing; exit 1 on a mismatch")
-    r.set_defaults(execute=_references)
 
 
 # ------------------------------------------------------------------ helpers
@@ -258,6 +244,8 @@ def _print_metrics(m: dict) -> None:
 
 # ----------------------------------------------------------------- commands
 def _simulate(args) -> int:
+    """Export the FMUs a scenario needs (cached), co-simulate them in the master, write
+    result.csv, metrics.json and the figures, and print the metrics."""
     preset = "paper" if args.controller == "paper" else "default"
     original, sc, applied = _scenario(args, (preset,))
     out = Path(args.out) if args.out else output_folder(sc.name, args.controller)
@@ -292,6 +280,9 @@ def _tuned_baseline(sc) -> dict:
 
 
 def _compare(args) -> int:
+    """Run the default preset, the paper preset, the network switched off and a discrete PI
+    baseline (its gains tuned on seed 0); print rms(e)/floor per channel; draw a bar chart of it
+    and one panel of outputs per controller."""
     if args.all:
         return _compare_all(args)
     original, sc, applied = _scenario(args, ("default", "paper"))
@@ -337,14 +328,22 @@ def _compare_all(args) -> int:
     if args.settings:
         raise ValueError("--set does not combine with --all; write a sweep file with a [grid] table "
                          "(see scenarios/sweeps/) and run hyperstable sweep")
+    if args.span is not None:
+        raise ValueError("--span does not combine with --all (compare --all draws no outputs figure); "
+                         "run compare on one scenario")
     return compare_all(args.seeds or 5, args.samples, args.out, args.backend, args.workers, args.scheduler)
 
 
 def _plot(args) -> int:
+    """Read result.csv and metrics.json (a simulate folder) or compare.json and the controllers'
+    result.csv (a compare folder) and draw the figures again; nothing is simulated."""
     folder = Path(args.folder)
     if (folder / "compare.json").is_file():
         files = plot_compare(folder, args.span, args.format)
     elif (folder / "result.csv").is_file():
+        if args.span is not None:
+            raise ValueError(f"--span applies to compare folders; {folder} is a simulate folder (its figures "
+                             f"show the whole run, with a zoom column)")
         files = plot_run(folder / "result.csv", folder, fmt=args.format)
     else:
         raise ValueError(f"{folder}: holds neither result.csv (a simulate folder) nor compare.json "
@@ -359,6 +358,8 @@ def _first_sentence(text: str) -> str:
 
 
 def _list(args) -> int:
+    """The scenario files shipped in the scenarios folder; give a name to simulate, compare or
+    export ssp."""
     print(f"{'scenario':<16} {'plant':<16} {'ch':>2} {'samples':>7} {'Ts [s]':>6}  description")
     for name in names():
         sc = load(SCENARIO_DIR / f"{name}.toml")

@@ -135,6 +135,14 @@ def test_counts_and_choices_are_refused_in_one_line(capsys, argv, expect):
     _one_line_error(capsys, argv, expect)
 
 
+def test_span_where_nothing_uses_it_is_refused(capsys, in_tmp):
+    _one_line_error(capsys, ["compare", "--all", "--span", "0:100"], "--span does not combine with --all")
+    assert main(["simulate", "--samples", "200", "--backend", "inprocess", "--out", "run"]) == 0
+    capsys.readouterr()
+    _one_line_error(capsys, ["plot", "run", "--span", "0:100"], "--span applies to compare folders; run is a "
+                                                               "simulate folder")
+
+
 def test_scenarios_lists_every_scenario_with_a_description(capsys, in_tmp):
     (in_tmp / "paper").mkdir()               # a folder named like a scenario does not confuse the list
     assert main(["scenarios"]) == 0
