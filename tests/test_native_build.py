@@ -40,6 +40,17 @@ def test_linux64_needs_only_libc_and_libm(libs):
     assert "fmi2DoStep" in everything
 
 
+def test_linux64_loads_on_glibc_2_17(libs):
+    """Built by zig for x86_64-linux-gnu.2.17 (the ziglang build requirement), the library needs
+    no glibc symbol version newer than 2.17 (Debian 12's cc would link exp/log/pow@GLIBC_2.29)."""
+    if not nb._read_info(nb.BIN_DIR)["platforms"]["linux64"]["compiler"].startswith("zig"):
+        pytest.skip("linux64 was built with $CC, not zig")
+    versions = [nb.glibc_version(s) for s in nb.elf_undefined(libs["linux64"]) if "@GLIBC_" in s]
+    assert versions and max(versions) <= nb.LINUX_GLIBC == (2, 17)
+    assert nb.glibc_version("exp@GLIBC_2.29") == (2, 29) and nb.glibc_version("sin@@GLIBC_2.2.5") == (2, 2, 5)
+    assert nb.glibc_version("frob") == ()
+
+
 def test_win64_dll_exports_every_fmi2_function(libs):
     dll = libs["win64"]
     machine, names = nb.pe_exports(dll)

@@ -6,7 +6,8 @@ are compiled into one shared library per FMI platform:
 ========  ==============================================  ===========================
 platform  compiler                                        file
 ========  ==============================================  ===========================
-linux64   ``cc`` (else ``zig cc -target x86_64-linux-gnu``)  ``hyperstable_native.so``
+linux64   ``zig cc -target x86_64-linux-gnu.2.17``        ``hyperstable_native.so``
+          (``$CC`` when set; else ``cc`` without zig)
 win64     ``x86_64-w64-mingw32-gcc -static-libgcc``        ``hyperstable_native.dll``
           (else ``zig cc -target x86_64-windows-gnu``)
 darwin64  ``zig cc -target x86_64-macos``                  ``hyperstable_native.dylib``
@@ -65,7 +66,7 @@ except ModuleNotFoundError:          # Python 3.10
 __all__ = ["PLATFORMS", "LIBRARY_NAME", "NativeBuildError", "FMI2_HEADERS", "fmi2_include_dir",
            "PLANTS_TOML", "PLANT_TABLE", "plant_table", "write_plant_table", "source_files", "sources_digest",
            "library_paths", "build_libraries", "stale_platforms", "FMI2_FUNCTIONS",
-           "elf_needed", "elf_undefined", "pe_exports", "pe_imports", "macho_info", "main"]
+           "elf_needed", "elf_undefined", "glibc_version", "LINUX_GLIBC", "pe_exports", "pe_imports", "macho_info", "main"]
 
 HERE = Path(__file__).resolve().parent
 SRC_DIR = HERE / "src"
@@ -88,7 +89,11 @@ FMI_LAYER = "fmi2_cosim.c"
 
 # -ffp-contract=off: no fused multiply-add anywhere, so every platform rounds as numpy does
 COMMON_FLAGS = ("-std=c99", "-O2", "-ffp-contract=off")
-ZIG_TARGET = {"linux64": "x86_64-linux-gnu", "win64": "x86_64-windows-gnu", "darwin64": "x86_64-macos"}
+# linux64 against glibc 2.17 (2012): the library then loads on any glibc >= 2.17, not only on
+# the build machine's (Debian 12's cc links exp/log/pow of GLIBC_2.29)
+LINUX_GLIBC = (2, 17)
+ZIG_TARGET = {"linux64": "x86_64-linux-gnu.%d.%d" % LINUX_GLIBC, "win64": "x86_64-windows-gnu",
+              "darwin64": "x86_64-macos"}
 
 #: the FMI 2.0 functions a co-simulation FMU exports (fmi2Functions.h)
 FMI2_FUNCTIONS = (
@@ -289,12 +294,14 @@ def _zig() -> list[str] | None:
 def _compiler(platform: str) -> list[str] | None:
     """The command that compiles for ``platform`` here, None when there is none."""
     if platform == "linux64":
-        if sys.platform.startswith("linux") and _pf.machine() in ("x86_64", "AMD64"):
-            cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-            if cc:
-                return [cc]
+        native = sys.platform.startswith("linux") and _pf.machine() in ("x86_64", "AMD64")
+        if native and os.environ.get("CC"):
+            return [os.environ["CC"]]
         zig = _zig()
-        return zig + ["-target", ZIG_TARGET[platform]] if zig else None
+        if zig:
+            return zig + ["-target", ZIG_TARGET[platform]]
+        cc = shutil.which("cc") or shutil.which("gcc")
+        return [cc] if native and cc else None
     if platform == "win64":
         mingw = shutil.which("x86_64-w64-mingw32-gcc")
         if mingw:
@@ -356,16 +363,26 @@ def elf_undefined(path: Path) -> list[str]:
     return syms
 
 
+def glibc_version(symbol: str) -> tuple[int, ...]:
+    """The glibc version a versioned symbol needs: ``exp@GLIBC_2.29`` -> ``(2, 29)``; () if none."""
+    m = re.search(r"@+GLIBC_(\d+(?:\.\d+)*)", symbol)
+    return tuple(int(x) for x in m.group(1).split(".")) if m else ()
+
+
 def _check_linux64(path: Path) -> None:
     needed = elf_needed(path)
     extra = [n for n in needed if n not in LINUX_ALLOWED and not n.startswith("ld-linux")]
     if extra:
         raise NativeBuildError(f"{path.name} needs {', '.join(extra)}; allowed: {', '.join(LINUX_ALLOWED)}")
+    zig = _compiler_name("linux64").startswith("zig")
     for sym in elf_undefined(path):
         if sym.endswith("(weak)"):
             continue
         if sym.startswith("Py") or "@GLIBC_" not in sym:
             raise NativeBuildError(f"{path.name} needs the symbol {sym}, which is not from libc/libm")
+        if zig and glibc_version(sym) > LINUX_GLIBC:
+            raise NativeBuildError(f"{path.name} needs {sym}, newer than the glibc "
+                                   f"{'.'.join(map(str, LINUX_GLIBC))} it is built for")
 
 
 def _pe_sections(data: bytes):
