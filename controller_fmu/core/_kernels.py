@@ -8,7 +8,8 @@ these dozen multiplications): :func:`rls_update` (:func:`.rls.rls_correct` and
 (:func:`.gains.adapt_gains`) and :func:`control_law` (:func:`.gains.control_law`
 with the output limits), :func:`limit_step` (:func:`.gains.limit_step`, the
 anti-windup) and :func:`backoff_update` (:func:`.gains.backoff_update`, the
-limit-cycle guard) and :func:`predict_reference` (:func:`.gains.predict_reference`).
+limit-cycle guard), :func:`predict_reference` (:func:`.gains.predict_reference`) and
+:func:`integral_update` (:func:`.gains.integral_update`, the integral of D21).
 ``tests/test_kernels.py`` checks each
 against its pure function.  The network steps (training and prediction) are in
 :mod:`.halfnet`.  Equation numbers are the paper's; see ``docs/algorithm.md``.
@@ -19,7 +20,7 @@ from typing import NamedTuple
 
 __all__ = ["RLSSettings", "SPRSettings", "GainLaw", "GainChannel", "Backoff", "rls_update", "project",
            "spr_gain", "adapt_gains", "control_law", "limit_step", "guarded_gain", "backoff_update",
-           "predict_reference"]
+           "predict_reference", "integral_update"]
 
 
 class RLSSettings(NamedTuple):
@@ -185,8 +186,11 @@ def adapt_gains(k: tuple, q: tuple, e: float, b: float, law: GainLaw, ch: GainCh
     return (k1, k2, k3, k4), (n1, n2, n3, n4)
 
 
-def control_law(kp: float, e: float, k: tuple, p: tuple, u_lo: float, u_hi: float) -> tuple:
-    """Step 8: ``u = kp e + k1 r + k2 r(t-1) + k3 du(t-1) + k4 f0hat`` (eqs. 8-10), limited.
+def control_law(kp: float, e: float, k: tuple, p: tuple, u_lo: float, u_hi: float, z: float = 0.0) -> tuple:
+    """Step 8: ``u = kp e + k1 r + k2 r(t-1) + k3 du(t-1) + k4 f0hat (+ z)`` (eqs. 8-10), limited.
+
+    ``z`` is the integral of D21, added only when it is nonzero (so that with the
+    integral off, or still at 0, ``u`` is the paper's sum to the bit).
 
     Returns
     -------
@@ -196,12 +200,17 @@ def control_law(kp: float, e: float, k: tuple, p: tuple, u_lo: float, u_hi: floa
         ``u`` limited to ``[u_lo, u_hi]``.
     """
     u = kp * e + (k[0] * p[0] + k[1] * p[1] + k[2] * p[2] + k[3] * p[3])
+    if z != 0.0:
+        u += z
     return u, min(max(u, u_lo), u_hi)
 
 
 def limit_step(kp: float, e: float, k: tuple, new: tuple, p: tuple, u_lo: float, u_hi: float,
-               partial: bool) -> tuple:
+               partial: bool, z: float = 0.0) -> tuple:
     """Step 8 with anti-windup (D13, D18) for one channel.
+
+    ``z`` (the integral of D21) is part of every ``u`` computed here, a fixed term
+    like ``kp e``.
 
     ``new`` are the gains after the adaptive step, ``k`` those before it (after the
     leakage).  If ``u`` with ``new`` lies within the limits it is applied.  If not,
@@ -220,17 +229,17 @@ def limit_step(kp: float, e: float, k: tuple, new: tuple, p: tuple, u_lo: float,
         ``+1`` (``-1``) if ``u`` with ``new`` lay above (below) the limits, else 0:
         the input of :func:`backoff_update`.
     """
-    u, uc = control_law(kp, e, new, p, u_lo, u_hi)
+    u, uc = control_law(kp, e, new, p, u_lo, u_hi, z)
     if uc == u:
         return new, u, uc, 0
     sat = 1 if u > uc else -1
-    u0, uc0 = control_law(kp, e, k, p, u_lo, u_hi)
+    u0, uc0 = control_law(kp, e, k, p, u_lo, u_hi, z)
     if partial and u0 == uc0:
         # keep the part of the step that takes u to the limit
         s = (uc - u0) / (u - u0)
         k = (k[0] + s * (new[0] - k[0]), k[1] + s * (new[1] - k[1]),
              k[2] + s * (new[2] - k[2]), k[3] + s * (new[3] - k[3]))
-        u0, uc0 = control_law(kp, e, k, p, u_lo, u_hi)
+        u0, uc0 = control_law(kp, e, k, p, u_lo, u_hi, z)
     return k, u0, uc0, sat
 
 
@@ -306,3 +315,25 @@ def predict_reference(r: float, r1: float, r2: float, num: float, den: float, la
     den = lam * den + dr1 * dr1
     c = min(max(num / den, 0.0), 1.0) if den > 0.0 else 0.0
     return r + d * c * dr, num, den
+
+
+def integral_update(z: float, ec: float, b: float, g: float, sat: float, gain: float, keep: float,
+                    u_lo: float, u_hi: float, aw: bool) -> float:
+    """The leaky integral of the causal error (D21) for one channel, before step 8's law.
+
+    ``dz = gain g ec / b_hat`` with ``ec = r_aim(t-d) - y(t)`` (0 under perfect dead-beat
+    tracking, so step responses are left alone) and ``g`` the guard's scale (D17: on a
+    plant where the guard backs ``kp`` off, the integral backs off with it).  With
+    anti-windup (``aw``) ``dz = 0`` if the last sample saturated (``sat``, +1 above,
+    -1 below, 0 not: the ``sat`` of :func:`limit_step`) on the side ``dz`` pushes to,
+    ``sat dz > 0``.  ``keep = 1 - integral_leak``.
+
+    Returns
+    -------
+    z : float
+        ``min(max(keep z + dz, u_lo), u_hi)``.
+    """
+    dz = gain * g * ec / b
+    if aw and sat * dz > 0.0:
+        dz = 0.0
+    return min(max(keep * z + dz, u_lo), u_hi)

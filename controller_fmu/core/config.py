@@ -31,7 +31,7 @@ presets make the choice of safeguards visible:
     model (``d = 1``) and end in a limit cycle at the output limits.
 
 Each setting beyond the paper's is a design decision of ``docs/algorithm.md``
-(the section "Design decisions", D1-D16), where the failure it prevents is stated
+(the section "Design decisions", D1-D21), where the failure it prevents is stated
 once.
 """
 from __future__ import annotations
@@ -168,6 +168,17 @@ class ControllerConfig:
         a tuned PI's.
     ref_forgetting : float
         Forgetting factor of the fit of ``c``.
+    integral : float
+        Gain ``gamma`` of the leaky integral of the causal error (D21):
+        ``z = clip((1 - integral_leak) z + gamma g (r_aim(t-d) - y(t)) / b_hat)`` is
+        added to ``u`` (``g`` the guard's scale, D17); frozen while the last ``u`` sat
+        at the limit it would push further into, and bounded by the output limits.
+        0 switches it off.  Removes the offsets a drifting plant leaves (the one-step
+        dead-beat law has no integral action of its own).
+    integral_leak : float
+        Per-sample leakage of the integral (its DC gain is ``integral / integral_leak``
+        in units of ``1 / b_hat``): keeps it from carrying what the adaptive gains
+        carry, which spoilt step responses (paper scenario) with a pure integral.
     input_max : float
         Accepted range ``|r|, |y| <= input_max``.
     seed : int
@@ -234,6 +245,9 @@ class ControllerConfig:
     backoff_recovery: float = field(default=0.0002, metadata=_meta("per-sample recovery of the kp scale towards 1", "", 0, 1, high_open=True))
     ref_predict: bool = field(default=True, metadata=_meta("aim at the reference extrapolated by d samples (adaptive factor)"))
     ref_forgetting: float = field(default=0.98, metadata=_meta("forgetting factor of the reference prediction", "", 0.5, 1.0))
+    # issue 14's integral action (D21), after them for the same reason
+    integral: float = field(default=0.15, metadata=_meta("gain of the leaky integral of the causal error, in units of 1/b_hat (0: off)", "", 0, 1))
+    integral_leak: float = field(default=0.02, metadata=_meta("per-sample leakage of the integral", "", 0, 1, high_open=True))
 
     # ------------------------------------------------------------------ presets
     @classmethod
@@ -255,6 +269,7 @@ class ControllerConfig:
             leakage=0.0, dead_zone=0.0, k_max=1e6, anti_windup=False, normalize=False,
             sign_projection=False, k3_min=-1e6, k3_max=1e6, pole_max=math.inf, k_scale=math.inf,
             causal_adaptation=False, windup_partial=False, backoff=1.0, ref_predict=False,
+            integral=0.0,
         ))
         values.update(overrides)
         return cls(n=n, **values)

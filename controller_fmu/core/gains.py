@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["spr_gain", "adapt_gains", "control_law", "limit_step", "guarded_gain", "backoff_update",
-           "predict_reference"]
+__all__ = ["spr_gain", "adapt_gains", "control_law", "integral_update", "limit_step", "guarded_gain",
+           "backoff_update", "predict_reference"]
 
 
 def spr_gain(a_hat: np.ndarray, b_hat: np.ndarray, delta: float, kp_min: float,
@@ -125,13 +125,31 @@ def adapt_gains(K: np.ndarray, phi: np.ndarray, e: np.ndarray, l: np.ndarray,
 
 
 def control_law(kp: np.ndarray, e: np.ndarray, K: np.ndarray,
-                phi: np.ndarray) -> np.ndarray:
-    """Unlimited control ``u = kp e + k1 r + k2 r(t-1) + k3 du(t-1) + k4 f0hat`` (eqs. 8-10)."""
-    return kp * e + (K * phi).sum(0)
+                phi: np.ndarray, z: np.ndarray | None = None) -> np.ndarray:
+    """Unlimited control ``u = kp e + k1 r + k2 r(t-1) + k3 du(t-1) + k4 f0hat`` (eqs. 8-10),
+    plus the integral ``z`` of D21 where it is given and nonzero."""
+    u = kp * e + (K * phi).sum(0)
+    return u if z is None else np.where(z != 0.0, u + z, u)
+
+
+def integral_update(z: np.ndarray, e_c: np.ndarray, b_hat: np.ndarray, g: np.ndarray, sat: np.ndarray,
+                    gain: float, leak: float, u_min: np.ndarray, u_max: np.ndarray,
+                    anti_windup: bool) -> np.ndarray:
+    """The leaky integral of the causal error (``docs/algorithm.md`` D21), per channel.
+
+    ``dz = gain g e_c / b_hat`` (``e_c = r_aim(t-d) - y(t)``, ``g`` the guard's scale of
+    D17); with ``anti_windup`` ``dz = 0`` where the last sample saturated on the side
+    ``dz`` pushes to (``sat dz > 0``, ``sat`` the last :func:`limit_step`'s); then
+    ``z = clip((1 - leak) z + dz, u_min, u_max)``.
+    """
+    dz = gain * g * e_c / b_hat
+    if anti_windup:
+        dz = np.where(sat * dz > 0.0, 0.0, dz)
+    return np.clip((1.0 - leak) * z + dz, u_min, u_max)
 
 
 def limit_step(kp: np.ndarray, e: np.ndarray, K_old: np.ndarray, K_new: np.ndarray, phi: np.ndarray,
-               u_min: np.ndarray, u_max: np.ndarray, partial: bool) -> tuple:
+               u_min: np.ndarray, u_max: np.ndarray, partial: bool, z: np.ndarray | None = None) -> tuple:
     """The limited control law with anti-windup (``docs/algorithm.md`` D13, D18).
 
     Where ``u`` with the stepped gains ``K_new`` leaves ``[u_min, u_max]`` the step is
@@ -149,15 +167,15 @@ def limit_step(kp: np.ndarray, e: np.ndarray, K_old: np.ndarray, K_new: np.ndarr
     sat : ndarray, shape (n,)
         +1 (-1) where ``u`` with ``K_new`` lay above (below) the limits, else 0.
     """
-    u_new = control_law(kp, e, K_new, phi)
+    u_new = control_law(kp, e, K_new, phi, z)
     lim_new = np.clip(u_new, u_min, u_max)
     sat = np.sign(u_new - lim_new)
-    u_old = control_law(kp, e, K_old, phi)
+    u_old = control_law(kp, e, K_old, phi, z)
     inside = (u_old >= u_min) & (u_old <= u_max)
     with np.errstate(divide="ignore", invalid="ignore"):
         s = np.where(partial & inside & (sat != 0), (lim_new - u_old) / (u_new - u_old), 0.0)
     K = np.where(sat != 0, K_old + s * (K_new - K_old), K_new)
-    return K, np.clip(control_law(kp, e, K, phi), u_min, u_max), sat
+    return K, np.clip(control_law(kp, e, K, phi, z), u_min, u_max), sat
 
 
 def guarded_gain(kp: np.ndarray, a_hat: np.ndarray, b_hat: np.ndarray, g: np.ndarray, kp_min: float,
