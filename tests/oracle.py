@@ -10,7 +10,7 @@ in its order: RLS estimate of ``a, b`` (1), projection (2), network training (3)
 network prediction (4), tracking error (5), SPR proportional gain (6), adaptive
 gains (7) and the limited control law (8).
 
-It implements the decisions of ``docs/algorithm.md`` (D1-D16) in the most direct
+It implements the decisions of ``docs/algorithm.md`` (D1-D21) in the most direct
 way the pure functions allow.
 """
 from __future__ import annotations
@@ -18,14 +18,15 @@ from __future__ import annotations
 import numpy as np
 
 from controller_fmu.core.config import ControllerConfig
-from controller_fmu.core.gains import adapt_gains, backoff_update, control_law, guarded_gain, limit_step, predict_reference, spr_gain
+from controller_fmu.core.gains import (adapt_gains, backoff_update, control_law, guarded_gain, integral_update,
+                                       limit_step, predict_reference, spr_gain)
 from controller_fmu.core.network import forward, init_params, output_range, train
 from controller_fmu.core.rls import bound_covariance, project, rls_correct
 from controller_fmu.core.state import checked_state, checked_values
 
 __all__ = ["ReferenceController"]
 
-STATE_VERSION = 2
+STATE_VERSION = 3
 
 # arrays of the state, with their shapes as functions of the config
 _STATE_ARRAYS = {
@@ -52,6 +53,8 @@ _STATE_ARRAYS = {
     "left": lambda c: (c.n,),
     "r_raw": lambda c: (2, c.n),
     "r_fit": lambda c: (2, c.n),
+    "z": lambda c: (c.n,),
+    "zsat": lambda c: (c.n,),
 }
 
 
@@ -99,6 +102,7 @@ class ReferenceController:
             "phi_hist": np.zeros((c.input_delay, 4, n)),
             "g": np.ones(n), "side": np.zeros(n), "left": np.zeros(n),
             "r_raw": np.zeros((2, n)), "r_fit": np.zeros((2, n)),
+            "z": np.zeros(n), "zsat": np.zeros(n),
         }
         kp, ok = spr_gain(self._s["theta"][:, 0], self._s["theta"][:, 1], c.delta, c.kp_min, c.kp_max, c.pole_max)
         self._s["kp"], self._s["spr_ok"] = kp, ok.astype(float)
@@ -213,14 +217,22 @@ class ReferenceController:
         K_new = adapt_gains(K, phi_a, e_a, np.sign(b_hat), self._lam, c.leakage,
                             c.dead_zone, c.k_max, c.normalize, c.sign_projection,
                             (c.k3_min, c.k3_max), b_hat, c.k_scale) if self.adapt else K
-        # 8. control law (eqs. 8-10), limited to [u_min, u_max]
+        # the leaky integral of the causal error r_aim(t-d) - y(t) (D21; none at t = 0), frozen
+        # while the last sample saturated on the side it pushes to
+        z = None
+        if c.integral:
+            if self.t > 0:
+                s["z"] = integral_update(s["z"], s["r_hist"][d - 1] - y, b_hat, s["g"], s["zsat"], c.integral,
+                                         c.integral_leak, self._u_min, self._u_max, c.anti_windup)
+            z = s["z"]
+        # 8. control law (eqs. 8-10) plus z, limited to [u_min, u_max]
         if c.anti_windup and self.adapt:
             # anti-windup (D13, D18): the adaptive step undone beyond the limits (the leakage
             # kept, so a limit cycle cannot freeze the gains), or the part reaching the limit kept
             K_old = (1.0 - c.leakage) * K
-            K_new, u, sat = limit_step(kp, e_c, K_old, K_new, phi, self._u_min, self._u_max, c.windup_partial)
+            K_new, u, sat = limit_step(kp, e_c, K_old, K_new, phi, self._u_min, self._u_max, c.windup_partial, z)
         else:
-            u_free = control_law(kp, e_c, K_new, phi)
+            u_free = control_law(kp, e_c, K_new, phi, z)
             u = np.clip(u_free, self._u_min, self._u_max)
             sat = np.sign(u_free - u)
         if c.backoff < 1.0 and self.adapt:
@@ -235,7 +247,7 @@ class ReferenceController:
         s["I_hist"] = np.concatenate([I[None], s["I_hist"][:-1]])
         s["f0_buf"] = np.concatenate([s["f0_buf"][1:], f0_next[None]])
         s["phi_hist"] = np.concatenate([phi[None], s["phi_hist"][:-1]])
-        s.update(theta=theta, P=P, K=K_new, e=e, kp=kp, spr_ok=spr_ok.astype(float), u=u)
+        s.update(theta=theta, P=P, K=K_new, e=e, kp=kp, spr_ok=spr_ok.astype(float), u=u, zsat=sat.astype(float))
         s["W1"], s["b1"], s["W2"], s["b2"] = W
         self.t += 1
         return u.copy()

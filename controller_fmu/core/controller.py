@@ -27,7 +27,8 @@ plain composition (``tests/oracle.py``).  What makes it fast, measured with
   ``k1``/``k4``) are one pair of limits per gain and channel.
 
 The decisions the step implements (start-up, anti-windup, the adapt switch, causal
-adaptation, bad input: D1-D16) are listed once, in ``docs/algorithm.md``.
+adaptation, bad input, the guards, the reference prediction and the integral:
+D1-D21) are listed once, in ``docs/algorithm.md``.
 """
 from __future__ import annotations
 
@@ -45,6 +46,7 @@ from ._kernels import (
     backoff_update,
     control_law,
     guarded_gain,
+    integral_update,
     limit_step,
     predict_reference,
     project,
@@ -58,7 +60,7 @@ from .state import checked_state, checked_values, in_range
 
 __all__ = ["HyperstableController", "STATE_VERSION", "DIAGNOSTICS", "DIAGNOSTIC_NAMES"]
 
-STATE_VERSION = 3
+STATE_VERSION = 4
 
 #: The diagnostics of a sample (what :meth:`HyperstableController.value` and
 #: :meth:`~HyperstableController.diagnostics` give): name, FMI type, description.
@@ -81,8 +83,8 @@ DIAGNOSTIC_NAMES = tuple(name for name, _, _ in DIAGNOSTICS)
 #: per-channel values (lists of n floats)
 #: g, side, left: the limit-cycle guard (D17)
 _LIST_KEYS = ("a", "b", "p11", "p12", "p22", "nu_f", "k1", "k2", "k3", "k4", "y1", "e", "kp", "u",
-              "g", "side", "left", "rx1", "rx2", "rnum", "rden")
-#: rx1, rx2 = r(t-1), r(t-2) as given, rnum, rden: the reference prediction (D19)
+              "g", "side", "left", "rx1", "rx2", "rnum", "rden", "z", "zsat")
+#: rx1, rx2 = r(t-1), r(t-2) as given, rnum, rden: the reference prediction (D19); z, zsat: the integral (D21) and the last sample's saturation
 #: histories (lists of rows of n floats), rows as functions of the config:
 #: uh[j] = u(t-1-j), rh[j] = r(t-1-j), fh[j] = f0hat(t+j), qh[4j + m] = phi_m(t-1-j)
 _ROW_KEYS = {"uh": lambda c: max(2, c.input_delay), "rh": lambda c: c.input_delay,
@@ -353,6 +355,7 @@ class HyperstableController(HalfWeightNetwork):
         else:
             N1, N2, N3, N4 = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n   # phi(t)
         causal, first_done = c.causal_adaptation, self.t > 0
+        gi, keep, z_l, zs_l = c.integral, 1.0 - c.integral_leak, v["z"], v["zsat"]
         for i in range(n):
             ri, yi, a, b = r[i], y[i], a_l[i], b_l[i]
             # 5. tracking error (eq. 7); with d > 1 the control acts on r(t) - y(t+d-1),
@@ -382,16 +385,25 @@ class HyperstableController(HalfWeightNetwork):
                 k, new = adapt_gains(k, q, ea, b, law, chan[i])
             else:
                 new = k
-            # 8. control law (eqs. 8-10), limited to [u_min, u_max]
+            # 7b. the leaky integral of the causal error r_aim(t-d) - y(t) (D21; none at t = 0),
+            #     frozen while the last sample saturated on the side it pushes to
+            zi = 0.0
+            if gi:
+                zi = z_l[i]
+                if first_done:
+                    zi = z_l[i] = integral_update(zi, rd_l[i] - yi, b, g_l[i], zs_l[i], gi, keep,
+                                                  u_lo[i], u_hi[i], aw)
+            # 8. control law (eqs. 8-10) plus z, limited to [u_min, u_max]
             if aw and adapt:
                 # anti-windup: undo the adaptive step beyond the limit (D13, D18; the leakage kept)
-                new, u, uc, sat = limit_step(kp, ec, k, new, p, u_lo[i], u_hi[i], part)
+                new, u, uc, sat = limit_step(kp, ec, k, new, p, u_lo[i], u_hi[i], part, zi)
             else:
-                u, uc = control_law(kp, ec, new, p, u_lo[i], u_hi[i])
+                u, uc = control_law(kp, ec, new, p, u_lo[i], u_hi[i], zi)
                 sat = 0 if uc == u else (1 if u > uc else -1)
             if bo is not None and adapt:
                 # the limit-cycle guard (D17): back off kp at each reversal of the saturation
                 g_l[i], side_l[i], left_l[i] = backoff_update(g_l[i], side_l[i], left_l[i], sat, bo)
+            zs_l[i] = float(sat)
             K1[i], K2[i], K3[i], K4[i] = new
             N1[i], N2[i], N3[i], N4[i] = p
             e_l[i], kp_l[i], u_l[i] = e, kp, uc
