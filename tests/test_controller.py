@@ -53,7 +53,9 @@ def test_second_sample_follows_the_algorithm_in_order():
     # causal gradient step: phi(t-1) = phi0 with eps(t) = r(t-1) - y(t)
     K = adapt_gains(K, phi0, r0 - y1, np.sign(theta[:, 1]), lam, 0.0, 0.0, cfg.k_max, cfg.normalize,
                     cfg.sign_projection, (cfg.k3_min, cfg.k3_max), theta[:, 1], cfg.k_scale)
-    u_expect = np.clip(control_law(kp, e1, K, phi1), -5, 5)                          # step 8
+    # the leaky integral of the causal error r(t-1) - y(t) over b_hat (D21; g = 1, u0 inside the limits)
+    z1 = np.clip(cfg.integral * (r0 - y1) / theta[:, 1], -5, 5)
+    u_expect = np.clip(control_law(kp, e1, K, phi1) + z1, -5, 5)                     # step 8
     np.testing.assert_allclose(u1, u_expect, atol=1e-14)
     d = c.diagnostics()
     np.testing.assert_allclose(d["a_hat"], theta[:, 0], atol=1e-15)
@@ -230,6 +232,11 @@ CONFIGS = [
     dict(u_min=-0.6, u_max=0.7, backoff=0.6, backoff_window=6, backoff_recovery=0.05),
     dict(u_min=-0.6, u_max=0.7, windup_partial=False, anti_windup=True, leakage=0.01),
     dict(u_min=-0.6, u_max=0.7, anti_windup=False, backoff=0.8, loop=False),
+    # the integral (D21): off, strong and leaky at tight limits, with the delay and the literal law
+    dict(integral=0.0),
+    dict(u_min=-0.6, u_max=0.7, integral=0.8, integral_leak=0.1, backoff=0.6, backoff_window=6),
+    dict(u_min=-0.6, u_max=0.7, integral=0.5, anti_windup=False, loop=False),
+    dict(input_delay=2, causal_adaptation=False, integral=0.4, integral_leak=0.0, loop=False),
 ]
 
 
@@ -379,3 +386,41 @@ def test_reference_prediction_kernel_equals_the_pure_function_and_ignores_steps(
         rh, num, den = K.predict_reference(*q, num, den, 0.98, 1)
         s = max(s, abs(rh - q[0]))
     assert s == 0.0
+
+
+def test_integral_kernel_equals_the_pure_function_and_respects_the_limits():
+    """D21: the kernel against gains.integral_update, the freeze after a saturation and the bound."""
+    from controller_fmu.core import _kernels as K
+    from controller_fmu.core.gains import integral_update
+    rng = np.random.default_rng(13)
+    lo, hi = -1.0, 1.5
+    frozen = 0
+    for _ in range(400):
+        z, ec, g = rng.uniform(-1.2, 1.7), rng.normal(), rng.uniform()
+        b = rng.choice([-1, 1]) * rng.uniform(0.05, 2)
+        sat = float(rng.choice([-1, 0, 1]))
+        gain, leak = rng.uniform(0, 1), rng.choice([0.0, 0.02, 0.5])
+        for aw in (True, False):
+            got = K.integral_update(z, ec, b, g, sat, gain, 1.0 - leak, lo, hi, aw)
+            want = integral_update(np.array([z]), np.array([ec]), np.array([b]), np.array([g]), np.array([sat]),
+                                   gain, leak, np.array([lo]), np.array([hi]), aw)[0]
+            assert got == want
+            assert lo <= got <= hi
+            if aw and sat * (gain * g * ec / b) > 0:
+                frozen += 1
+                assert got == min(max((1.0 - leak) * z, lo), hi)
+    assert frozen > 50
+    # by hand: z = 0.98 * 0.5 + 0.15 * 0.5 * 0.2 / 0.4; frozen after an upper saturation
+    assert K.integral_update(0.5, 0.2, 0.4, 0.5, 0.0, 0.15, 0.98, -5.0, 5.0, True) == pytest.approx(0.49 + 0.0375)
+    assert K.integral_update(0.5, 0.2, 0.4, 0.5, 1.0, 0.15, 0.98, -5.0, 5.0, True) == pytest.approx(0.49)
+    assert K.integral_update(0.5, 0.2, 0.4, 0.5, -1.0, 0.15, 0.98, -5.0, 5.0, True) == pytest.approx(0.5275)
+
+
+def test_integral_state_is_kept_and_off_in_the_paper_preset():
+    assert ControllerConfig.paper(2).integral == 0.0 and ControllerConfig.default(2).integral > 0.0
+    c = HyperstableController(ControllerConfig.default(2, seed=2))
+    _run(c, 30)
+    assert any(z != 0.0 for z in c.get_state()["z"])
+    off = HyperstableController(ControllerConfig.default(2, seed=2, integral=0.0))
+    _run(off, 30)
+    assert off.get_state()["z"] == [0.0, 0.0]
