@@ -148,8 +148,11 @@ def test_limit_cycle_guard_d17_keeps_the_resonant_plant_off_the_limits():
 
 def test_partial_anti_windup_d18_drives_u_to_the_limit_on_an_unreachable_set_point():
     sc = find(str(zoo.ZOO_DIR / "paper_unreachable_start.toml"))
-    _, _, u, _ = _run(sc, 400, windup_partial=False)
+    _, _, u, _ = _run(sc, 400, windup_partial=False, integral=0.0)
     assert np.all(u[:300] == 0.0)                     # issue 14: u stays at exactly 0
+    # the integral (D21) alone also leaves 0: it is frozen only after a saturation on its side
+    r, y, u, diverged = _run(sc, 400, windup_partial=False)
+    assert not diverged and np.mean(u[20:300] == 5.0) > 0.9
     r, y, u, diverged = _run(sc, 400)
     assert not diverged and np.all(u[20:300] == 5.0)  # at the limit in the right direction
     m = zoo.unreachable_metrics(sc, r, y, u)
