@@ -229,9 +229,11 @@ def test_control_law_kernel_equals_the_pure_law(lib):
         k, p = rng.normal(size=4), rng.normal(size=4) * 3
         _, kpp = _dp(k)
         _, pp = _dp(p)
-        got = lib.hs_kernel_control_law(kp, ec, kpp, pp, -2.0, 2.0)
-        assert got == K.control_law(kp, ec, tuple(k), tuple(p), -2.0, 2.0)[1]
-        want = float(np.clip(control_law(np.array([kp]), np.array([ec]), k[:, None], p[:, None]), -2, 2)[0])
+        z = float(rng.choice([0.0, rng.normal()]))      # the integral of D21, 0 or not
+        got = lib.hs_kernel_control_law(kp, ec, kpp, pp, -2.0, 2.0, z)
+        assert got == K.control_law(kp, ec, tuple(k), tuple(p), -2.0, 2.0, z)[1]
+        want = float(np.clip(control_law(np.array([kp]), np.array([ec]), k[:, None], p[:, None],
+                                         np.array([z])), -2, 2)[0])
         assert got == pytest.approx(want, rel=TOL, abs=TOL)
 
 
@@ -242,16 +244,35 @@ def test_limit_step_kernel_equals_the_cores_kernel(lib, partial):
     for _ in range(300):
         kp, ec = rng.normal(size=2)
         k, new, p = tuple(rng.normal(size=4)), tuple(rng.normal(size=4) * 2), tuple(rng.normal(size=4) * 2)
-        kept, u, uc, sat = K.limit_step(kp, ec, k, new, p, -2.0, 2.0, partial)
+        z = float(rng.choice([0.0, rng.normal()]))
+        kept, u, uc, sat = K.limit_step(kp, ec, k, new, p, -2.0, 2.0, partial, z)
         ka, kpt = _dp(k)
         _, knp = _dp(new)
         _, pp = _dp(p)
-        _, setp = _dp([kp, ec, -2.0, 2.0, float(partial)])
+        _, setp = _dp([kp, ec, -2.0, 2.0, float(partial), z])
         out, outp = _dp(np.zeros(3))
         lib.hs_kernel_limit_step(kpt, knp, pp, setp, outp)
         assert tuple(ka) == kept and tuple(out) == (u, uc, float(sat))
         sats.add(sat)
     assert sats == {-1, 0, 1}
+
+
+@pytest.mark.parametrize("aw", [False, True])
+def test_integral_kernel_equals_the_cores_kernel(lib, aw):
+    rng = np.random.default_rng(9)
+    z, frozen, bounded = 0.0, 0, 0
+    for _ in range(500):
+        ec, b, g = float(rng.normal()), float(rng.uniform(0.05, 2.0)), float(rng.uniform(0.1, 1.0))
+        sat = float(rng.choice([-1.0, 0.0, 0.0, 1.0]))
+        gain, keep = float(rng.choice([0.15, 1.0])), float(rng.choice([0.98, 1.0]))
+        _, setp = _dp([gain, keep, -1.0, 1.5, float(aw)])
+        want = K.integral_update(z, ec, b, g, sat, gain, keep, -1.0, 1.5, aw)
+        got = lib.hs_kernel_integral(z, ec, b, g, sat, setp)
+        assert got == want
+        frozen += aw and sat * ec > 0
+        bounded += want in (-1.0, 1.5)
+        z = want
+    assert bounded > 0 and (frozen > 0) == aw
 
 
 def test_backoff_kernel_equals_the_cores_kernel(lib):

@@ -20,7 +20,7 @@
 #include <string.h>
 
 #define HS_MAGIC 0x31435348u /* "HSC1" */
-#define HS_VERSION 2u   /* 2: the settings and state of D17-D19 */
+#define HS_VERSION 3u   /* 2: the settings and state of D17-D19; 3: the integral of D21 */
 
 /* The arrays of the block: first the initial half weights (kept by reset), then per channel (n): */
 enum {
@@ -28,6 +28,7 @@ enum {
     A_A, A_B, A_P11, A_P12, A_P22, A_NUF, A_K1, A_K2, A_K3, A_K4, A_Y1, A_E, A_KP, A_U,
     A_G, A_SIDE, A_LEFT,   /* the limit-cycle guard (D17): kp scale, side and window of the last saturation */
     A_RX1, A_RX2, A_RNUM, A_RDEN,   /* the reference prediction (D19): r(t-1), r(t-2) as given, its sums */
+    A_ZI, A_ZSAT,   /* the integral (D21) and the saturation (+1/-1/0) of the last sample */
     /* histories: uh[j] = u(t-1-j) (urows x n), rh[j] = r(t-1-j) (d x n),
        fh[j] = f0hat(t+j) (d x n), qh[4j + i] = phi_i(t-1-j) (4d x n) */
     A_UH, A_RH, A_FH, A_QH,
@@ -81,6 +82,7 @@ static void fill_common(hs_config *c, int n)
     c->causal_adaptation = 1; c->anti_windup = 1; c->windup_partial = 1;
     c->backoff = 0.5; c->backoff_window = 40; c->backoff_recovery = 0.0002;
     c->ref_predict = 1; c->ref_forgetting = 0.98;
+    c->integral = 0.15; c->integral_leak = 0.02;
     c->input_max = 1e6; c->seed = 0;
     for (i = 0; i < HS_MAX_CHANNELS; i++) {
         c->a0[i] = 0.0; c->b0[i] = 1.0; c->sign_b[i] = 1;
@@ -108,7 +110,7 @@ void hs_config_paper(hs_config *c, int n)
     c->kp_min = -1e6; c->kp_max = 1e6; c->leakage = 0.0; c->dead_zone = 0.0; c->k_max = 1e6;
     c->anti_windup = 0; c->normalize = 0; c->sign_projection = 0; c->k3_min = -1e6;
     c->k3_max = 1e6; c->pole_max = INFINITY; c->k_scale = INFINITY; c->causal_adaptation = 0;
-    c->windup_partial = 0; c->backoff = 1.0; c->ref_predict = 0;
+    c->windup_partial = 0; c->backoff = 1.0; c->ref_predict = 0; c->integral = 0.0;
 }
 
 /* Python's repr(float): the shortest digits that round-trip, fixed notation for
@@ -218,6 +220,8 @@ const hs_config_field hs_config_fields[] = {
     FS(backoff_recovery, HS_FIELD_REAL, 0, 1, 0, 1),
     FS_FLAG(ref_predict),
     FS(ref_forgetting, HS_FIELD_REAL, 0.5, 1.0, 0, 0),
+    FS(integral, HS_FIELD_REAL, 0, 1, 0, 0),
+    FS(integral_leak, HS_FIELD_REAL, 0, 1, 0, 1),
 };
 const int hs_config_field_count = (int)(sizeof hs_config_fields / sizeof hs_config_fields[0]);
 
@@ -415,7 +419,7 @@ static void layout(hs_block *h, const hs_config *c)
     h->urows = d > 2 ? d : 2;
     h->learn = c->train_passes > 0 && (c->eta > 0 || c->rho > 0);
     h->cb = c->eta > 0 ? sqrt(c->rho / c->eta) : 0.0;
-    for (k = A_A; k <= A_RDEN; k++) cnt[k] = (uint64_t)n;
+    for (k = A_A; k <= A_ZSAT; k++) cnt[k] = (uint64_t)n;
     cnt[A_UH] = (uint64_t)h->urows * n;
     cnt[A_RH] = (uint64_t)d * n;
     cnt[A_FH] = (uint64_t)d * n;
@@ -854,10 +858,26 @@ static void step7_gains(double *k, const double *q, double ea, const gain_settin
     }
 }
 
-/* Step 8. Control law (eqs. 8-10): u = kp ec + k1 r + k2 r(t-1) + k3 du(t-1) + k4 f0hat. */
-static double step8_control(double kp, double ec, const double *k, const double *p)
+/* Step 8. Control law (eqs. 8-10): u = kp ec + k1 r + k2 r(t-1) + k3 du(t-1) + k4 f0hat,
+ * plus the integral z of D21 only when it is nonzero (with the integral off, or still
+ * at 0, u is the paper's sum to the bit). */
+static double step8_control(double kp, double ec, const double *k, const double *p, double z)
 {
-    return kp * ec + (k[0] * p[0] + k[1] * p[1] + k[2] * p[2] + k[3] * p[3]);
+    double u = kp * ec + (k[0] * p[0] + k[1] * p[1] + k[2] * p[2] + k[3] * p[3]);
+    if (z != 0.0) u += z;
+    return u;
+}
+
+/* Step 7b. The leaky integral of the causal error (D21): dz = gain g ec / b (ec =
+ * r_aim(t-d) - y(t), g the guard's scale of D17), none where anti-windup is on and the
+ * last sample saturated on the side dz pushes to (sat dz > 0); returns
+ * min(max(keep z + dz, u_lo), u_hi), keep = 1 - integral_leak. */
+static double step7b_integral(double z, double ec, double b, double g, double sat, double gain, double keep,
+                              double u_lo, double u_hi, int aw)
+{
+    double dz = gain * g * ec / b;
+    if (aw && sat * dz > 0.0) dz = 0.0;
+    return pmin(pmax(keep * z + dz, u_lo), u_hi);
 }
 
 /* Step 8 with anti-windup (D13, D18): with the new gains kn inside the limits u
@@ -868,22 +888,22 @@ static double step8_control(double kp, double ec, const double *k, const double 
  * unlimited and limited control; returns sat: +1 (-1) if u with the new gains
  * lay above (below) the limits, else 0. */
 static int step8_limit(double kp, double ec, const double *k, double *kn, const double *p,
-                       double u_lo, double u_hi, int partial, double *u, double *uc)
+                       double u_lo, double u_hi, int partial, double z, double *u, double *uc)
 {
-    double uu = step8_control(kp, ec, kn, p), ul = pmin(pmax(uu, u_lo), u_hi), u0, uc0;
+    double uu = step8_control(kp, ec, kn, p, z), ul = pmin(pmax(uu, u_lo), u_hi), u0, uc0;
     int sat, j;
     if (ul == uu) {
         *u = uu; *uc = ul;
         return 0;
     }
     sat = uu > ul ? 1 : -1;
-    u0 = step8_control(kp, ec, k, p);
+    u0 = step8_control(kp, ec, k, p, z);
     uc0 = pmin(pmax(u0, u_lo), u_hi);
     if (partial && u0 == uc0) {
         /* keep the part of the step that takes u to the limit */
         double s = (ul - u0) / (uu - u0);
         for (j = 0; j < 4; j++) kn[j] = k[j] + s * (kn[j] - k[j]);
-        u0 = step8_control(kp, ec, kn, p);
+        u0 = step8_control(kp, ec, kn, p, z);
         uc0 = pmin(pmax(u0, u_lo), u_hi);
     } else {
         for (j = 0; j < 4; j++) kn[j] = k[j];
@@ -962,7 +982,7 @@ int hs_controller_step(void *mem, const double *r, const double *y, double *u, c
     const double *ud, *u1, *u2, *rp, *rd, *rr;
     double delta1, pole;
     int pole_nonneg, causal, first_done, backoff;
-    double *G, *SIDE, *LEFT;
+    double *G, *SIDE, *LEFT, *ZI, *ZSAT, keep;
 
     if (msg && len) msg[0] = '\0';
     if (!B || !r || !y) return fail(msg, len, "hs_controller_step: mem, r and y must not be NULL") + 1;
@@ -1044,13 +1064,15 @@ int hs_controller_step(void *mem, const double *r, const double *y, double *u, c
     first_done = B->t > 0;
     backoff = c->backoff < 1.0;   /* the limit-cycle guard, off for backoff = 1 */
     G = ARR(B, A_G); SIDE = ARR(B, A_SIDE); LEFT = ARR(B, A_LEFT);
+    ZI = ARR(B, A_ZI); ZSAT = ARR(B, A_ZSAT);
+    keep = 1.0 - c->integral_leak;
     rp = rh;                               /* r(t-1) */
     rd = rh + (size_t)(d - 1) * n;         /* r(t-d) */
     Q = qh + (size_t)(4 * d - 4) * n;      /* phi(t-d), rows of n */
     /* phi(t): for d = 1 written over phi(t-1), channel by channel after it is read */
     N = d == 1 ? Q : ARR(B, A_NPHI);
     for (i = 0; i < n; i++) {
-        double ri = rr[i], yi = y[i], a = a_l[i], b = b_l[i], e, ec, kp, kp_lo, kp_hi, uu, uc;
+        double ri = rr[i], yi = y[i], a = a_l[i], b = b_l[i], e, ec, kp, kp_lo, kp_hi, uu, uc, zi = 0.0;
         double p[4], k[4], kn[4];
         int pos = c->sign_b[i] > 0, sat;
         /* 5. tracking error (eq. 7) of the reference given; the control acts on that of r_hat */
@@ -1081,12 +1103,20 @@ int hs_controller_step(void *mem, const double *r, const double *y, double *u, c
         } else {
             for (j = 0; j < 4; j++) kn[j] = k[j];
         }
-        /* 8. control law (eqs. 8-10), limited to [u_min, u_max] */
+        /* 7b. the leaky integral of the causal error r_aim(t-d) - y(t) (D21; none at t = 0),
+           frozen while the last sample saturated on the side it pushes to */
+        if (c->integral != 0.0) {
+            zi = ZI[i];
+            if (first_done)
+                zi = ZI[i] = step7b_integral(zi, rd[i] - yi, b, G[i], ZSAT[i], c->integral, keep, c->u_min[i],
+                                             c->u_max[i], c->anti_windup);
+        }
+        /* 8. control law (eqs. 8-10) plus z, limited to [u_min, u_max] */
         if (c->anti_windup && adapt) {
             /* anti-windup: undo the adaptive step beyond the limit (D13, D18; the leakage kept) */
-            sat = step8_limit(kp, ec, k, kn, p, c->u_min[i], c->u_max[i], c->windup_partial, &uu, &uc);
+            sat = step8_limit(kp, ec, k, kn, p, c->u_min[i], c->u_max[i], c->windup_partial, zi, &uu, &uc);
         } else {
-            uu = step8_control(kp, ec, kn, p);
+            uu = step8_control(kp, ec, kn, p, zi);
             uc = pmin(pmax(uu, c->u_min[i]), c->u_max[i]);
             sat = uc == uu ? 0 : (uu > uc ? 1 : -1);
         }
@@ -1094,6 +1124,7 @@ int hs_controller_step(void *mem, const double *r, const double *y, double *u, c
             /* the limit-cycle guard (D17): back off kp at each reversal of the saturation */
             backoff_update(&G[i], &SIDE[i], &LEFT[i], sat, c->backoff, (double)c->backoff_window,
                            c->backoff_recovery);
+        ZSAT[i] = (double)sat;
         for (j = 0; j < 4; j++) {
             K[j][i] = kn[j];
             N[(size_t)j * n + i] = p[j];
@@ -1189,7 +1220,7 @@ static const struct { const char *key; int arr; } STATE_KEYS[] = {
     {"a", A_A}, {"b", A_B}, {"p11", A_P11}, {"p12", A_P12}, {"p22", A_P22}, {"nu_f", A_NUF},
     {"k1", A_K1}, {"k2", A_K2}, {"k3", A_K3}, {"k4", A_K4}, {"y1", A_Y1}, {"e", A_E}, {"kp", A_KP},
     {"u", A_U}, {"g", A_G}, {"side", A_SIDE}, {"left", A_LEFT}, {"rx1", A_RX1}, {"rx2", A_RX2},
-    {"rnum", A_RNUM}, {"rden", A_RDEN}, {"uh", A_UH}, {"rh", A_RH}, {"fh", A_FH}, {"qh", A_QH}, {"W1h", A_W1H}, {"W2h", A_W2H},
+    {"rnum", A_RNUM}, {"rden", A_RDEN}, {"z", A_ZI}, {"zsat", A_ZSAT}, {"uh", A_UH}, {"rh", A_RH}, {"fh", A_FH}, {"qh", A_QH}, {"W1h", A_W1H}, {"W2h", A_W2H},
     {"Ia", A_IA}, {"Ih", A_IH},
 };
 
@@ -1350,9 +1381,15 @@ void hs_kernel_adapt_gains(double *k, double *kn, const double *q, double ea, co
     step7_gains(k, q, ea, &g, kn);
 }
 
-double hs_kernel_control_law(double kp, double ec, const double *k, const double *phi, double u_lo, double u_hi)
+double hs_kernel_control_law(double kp, double ec, const double *k, const double *phi, double u_lo, double u_hi,
+                             double z)
 {
-    return pmin(pmax(step8_control(kp, ec, k, phi), u_lo), u_hi);
+    return pmin(pmax(step8_control(kp, ec, k, phi, z), u_lo), u_hi);
+}
+
+double hs_kernel_integral(double z, double ec, double b, double g, double sat, const double *set)
+{
+    return step7b_integral(z, ec, b, g, sat, set[0], set[1], set[2], set[3], set[4] != 0.0);
 }
 
 void hs_kernel_limit_step(double *k, const double *kn, const double *phi, const double *set, double *out)
@@ -1360,7 +1397,7 @@ void hs_kernel_limit_step(double *k, const double *kn, const double *phi, const 
     double knew[4], u, uc;
     int j, sat;
     for (j = 0; j < 4; j++) knew[j] = kn[j];
-    sat = step8_limit(set[0], set[1], k, knew, phi, set[2], set[3], set[4] != 0.0, &u, &uc);
+    sat = step8_limit(set[0], set[1], k, knew, phi, set[2], set[3], set[4] != 0.0, set[5], &u, &uc);
     for (j = 0; j < 4; j++) k[j] = knew[j];
     out[0] = u; out[1] = uc; out[2] = (double)sat;
 }

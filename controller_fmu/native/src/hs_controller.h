@@ -66,6 +66,8 @@ typedef struct {
     double backoff_recovery;
     int ref_predict;
     double ref_forgetting;
+    /* the integral action (D21), after them as in config.py */
+    double integral, integral_leak;
 } hs_config;
 
 /* The kinds of a setting, by the type of its FMU parameter: Integer (int; per channel
@@ -194,13 +196,20 @@ double hs_kernel_guarded_gain(double kp, double a, double b, double g, double kp
  * hi1..hi4, leakage, dead_zone, normalize, k_scale (inf: off), b_hat] (18 values). */
 void hs_kernel_adapt_gains(double *k, double *kn, const double *q, double ea, const double *set);
 
-/* 8. u = kp ec + k'phi (eqs. 8-10), limited to [u_lo, u_hi]. */
-double hs_kernel_control_law(double kp, double ec, const double *k, const double *phi, double u_lo, double u_hi);
+/* 8. u = kp ec + k'phi (eqs. 8-10) (+ z, the integral of D21, when z != 0), limited to
+ * [u_lo, u_hi]. */
+double hs_kernel_control_law(double kp, double ec, const double *k, const double *phi, double u_lo, double u_hi,
+                             double z);
 
 /* 8. with anti-windup (D13, D18): k (4) the gains before the adaptive step (after
  * leakage) in, the gains kept out; kn (4) after the step; set = [kp, ec, u_lo, u_hi,
- * windup_partial]; out = [u, uc, sat] (sat +1/-1: u with kn above/below the limits). */
+ * windup_partial, z]; out = [u, uc, sat] (sat +1/-1: u with kn above/below the limits). */
 void hs_kernel_limit_step(double *k, const double *kn, const double *phi, const double *set, double *out);
+
+/* 7b. The leaky integral of the causal error (D21): returns the new z from z, ec =
+ * r_aim(t-d) - y(t), b_hat, the guard's scale g and the last sample's saturation sat;
+ * set = [integral, 1 - integral_leak, u_lo, u_hi, anti_windup]. */
+double hs_kernel_integral(double z, double ec, double b, double g, double sat, const double *set);
 
 /* 5. The reference prediction (D19): s = [num, den] in/out, rr = [r(t), r(t-1), r(t-2)]
  * (as given); returns the set-point r_hat = r + d c (r - r(t-1)), c = num / den in [0, 1]. */
