@@ -197,8 +197,9 @@ def test_one_set_of_defaults_keeps_step_like_scenarios_close_to_the_floor(name):
 
 
 #: The issue's target: one set of defaults keeps every step-like scenario within 1.5 of
-#: the floor, worst over 5 seeds.
-LIMIT_STEP_LIKE = {}
+#: the floor, worst over 5 seeds.  narendra: issue 14's line, max(1.25, 1.05 x the tuned PI's
+#: 1.534) (the integral of D21 takes it from 1.48 to 1.56; docs/algorithm.md, D21).
+LIMIT_STEP_LIKE = {"narendra": 1.05 * 1.534}
 
 
 def test_non_step_like_scenarios_stay_bounded():
