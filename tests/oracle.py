@@ -22,7 +22,7 @@ from controller_fmu.core.gains import (adapt_gains, backoff_update, control_law,
                                        limit_step, predict_reference, spr_gain)
 from controller_fmu.core.network import forward, init_params, output_range, train
 from controller_fmu.core.rls import bound_covariance, project, rls_correct
-from controller_fmu.core.state import checked_state, checked_values
+from controller_fmu.core.state import checked_state, checked_values, stamped_state
 
 __all__ = ["ReferenceController"]
 
@@ -111,20 +111,10 @@ class ReferenceController:
 
     def get_state(self) -> dict:
         """The complete state as JSON-serialisable values (floats round-trip exactly)."""
-        state = {k: v.tolist() for k, v in self._s.items()}
-        state.update(version=STATE_VERSION, t=self.t, adapt=bool(self.adapt),
-                     rng=self._rng.bit_generator.state, config=self.config.to_dict())
-        return state
+        return stamped_state({k: v.tolist() for k, v in self._s.items()}, self, STATE_VERSION)
 
     def set_state(self, state: dict) -> None:
-        """Restore a state from :meth:`get_state`.
-
-        Raises
-        ------
-        ValueError
-            If the state is not one of this controller's (version, settings,
-            missing keys, shapes, non-finite values).  Nothing is changed then.
-        """
+        """Restore a state from :meth:`get_state` (``ValueError`` as the core's ``set_state``)."""
         shapes = {k: f(self.config) for k, f in _STATE_ARRAYS.items()}
         new, t, adapt, rng = checked_state(state, self.config, STATE_VERSION, shapes)
         self._s, self.t, self.adapt, self._rng = new, t, adapt, rng

@@ -56,7 +56,7 @@ from ._kernels import (
 from .config import ControllerConfig
 from .halfnet import HalfWeightNetwork
 from .network import init_params, output_range
-from .state import checked_state, checked_values, in_range
+from .state import checked_state, checked_values, in_range, stamped_state
 
 __all__ = ["HyperstableController", "STATE_VERSION", "DIAGNOSTICS", "DIAGNOSTIC_NAMES"]
 
@@ -192,12 +192,10 @@ class HyperstableController(HalfWeightNetwork):
 
     def get_state(self) -> dict:
         """The complete state as JSON-serialisable values (floats round-trip exactly)."""
-        state = {k: list(self._v[k]) for k in _LIST_KEYS}
-        state.update({k: [list(row) for row in self._v[k]] for k in _ROW_KEYS})
-        state.update(W1h=self._W1h.tolist(), W2h=self._W2h.tolist(), Ia=self._Ia.tolist(), Ih=self._Ih.tolist(),
-                     version=STATE_VERSION, t=self.t, adapt=bool(self.adapt),
-                     rng=self._rng.bit_generator.state, config=self.config.to_dict())
-        return state
+        arrays = {k: list(self._v[k]) for k in _LIST_KEYS}
+        arrays.update({k: [list(row) for row in self._v[k]] for k in _ROW_KEYS})
+        arrays.update(W1h=self._W1h.tolist(), W2h=self._W2h.tolist(), Ia=self._Ia.tolist(), Ih=self._Ih.tolist())
+        return stamped_state(arrays, self, STATE_VERSION)
 
     def set_state(self, state: dict) -> None:
         """Restore a state from :meth:`get_state`.

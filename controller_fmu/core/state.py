@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 
-__all__ = ["checked_state", "checked_values", "in_range"]
+__all__ = ["checked_state", "checked_values", "in_range", "stamped_state"]
 
 
 def in_range(vals: list, name: str, lim: float) -> list:
@@ -32,6 +32,14 @@ def checked_values(value, name: str, n: int, lim: float) -> list:
     if arr.shape != (n,):
         raise ValueError(f"{name} has shape {arr.shape}; allowed: ({n},), one value per channel")
     return in_range(arr.tolist(), name, lim)
+
+
+def stamped_state(arrays: dict, controller, version: int) -> dict:
+    """A controller's state as :func:`checked_state` reads it: ``arrays`` (key -> list) plus
+    what every state records, its ``version``, the controller's ``t``, ``adapt``, the state of
+    its generator ``rng`` and its settings ``config``."""
+    return {**arrays, "version": version, "t": controller.t, "adapt": bool(controller.adapt),
+            "rng": controller._rng.bit_generator.state, "config": controller.config.to_dict()}
 
 
 def checked_state(state, config, version: int, shapes: dict) -> tuple:
