@@ -10,7 +10,7 @@ in its order: RLS estimate of ``a, b`` (1), projection (2), network training (3)
 network prediction (4), tracking error (5), SPR proportional gain (6), adaptive
 gains (7) and the limited control law (8).
 
-It implements the decisions of ``docs/algorithm.md`` (D1-D21) in the most direct
+It implements the decisions of ``docs/algorithm.md`` (D1-D22) in the most direct
 way the pure functions allow.
 """
 from __future__ import annotations
@@ -19,14 +19,14 @@ import numpy as np
 
 from controller_fmu.core.config import ControllerConfig
 from controller_fmu.core.gains import (adapt_gains, backoff_update, control_law, guarded_gain, integral_update,
-                                       limit_step, predict_reference, spr_gain)
+                                       limit_step, predict_reference, ring_update, spr_gain)
 from controller_fmu.core.network import forward, init_params, output_range, train
 from controller_fmu.core.rls import bound_covariance, project, rls_correct
 from controller_fmu.core.state import checked_state, checked_values, stamped_state
 
 __all__ = ["ReferenceController"]
 
-STATE_VERSION = 3
+STATE_VERSION = 4
 
 # arrays of the state, with their shapes as functions of the config
 _STATE_ARRAYS = {
@@ -55,6 +55,9 @@ _STATE_ARRAYS = {
     "r_fit": lambda c: (2, c.n),
     "z": lambda c: (c.n,),
     "zsat": lambda c: (c.n,),
+    "rq": lambda c: (c.n,),
+    "rc": lambda c: (3, c.n),
+    "re": lambda c: (2, c.n),
 }
 
 
@@ -103,6 +106,7 @@ class ReferenceController:
             "g": np.ones(n), "side": np.zeros(n), "left": np.zeros(n),
             "r_raw": np.zeros((2, n)), "r_fit": np.zeros((2, n)),
             "z": np.zeros(n), "zsat": np.zeros(n),
+            "rq": np.ones(n), "rc": np.zeros((3, n)), "re": np.zeros((2, n)),
         }
         kp, ok = spr_gain(self._s["theta"][:, 0], self._s["theta"][:, 1], c.delta, c.kp_min, c.kp_max, c.pole_max)
         self._s["kp"], self._s["spr_ok"] = kp, ok.astype(float)
@@ -193,9 +197,16 @@ class ReferenceController:
         e_c = r - y_pred
         # 6. proportional gain from the SPR condition (eqs. 16-17)
         kp, spr_ok = spr_gain(a_hat, b_hat, c.delta, c.kp_min, c.kp_max, c.pole_max)
-        if c.backoff < 1.0:
-            # scaled by the limit-cycle guard (D17)
-            kp = guarded_gain(kp, a_hat, b_hat, s["g"], c.kp_min, c.kp_max)
+        if c.ring_backoff < 1.0 and self.adapt and self.t > 0:
+            # the ringing guard (D22) on the causal error r_aim(t-d) - y(t)
+            rc, re = s["rc"], s["re"]
+            c0, c1, c2, e1, e2, s["rq"] = ring_update(s["r_hist"][d - 1] - y, rc[0], rc[1], rc[2], re[0], re[1],
+                                                      s["rq"], c.ring_backoff, c.ring_recovery)
+            s["rc"], s["re"] = np.stack([c0, c1, c2]), np.stack([e1, e2])
+        if c.backoff < 1.0 or c.ring_backoff < 1.0:
+            # scaled by the limit-cycle guard (D17) and the ringing guard (D22)
+            scale = (s["g"] if c.backoff < 1.0 else 1.0) * (s["rq"] if c.ring_backoff < 1.0 else 1.0)
+            kp = guarded_gain(kp, a_hat, b_hat, scale, c.kp_min, c.kp_max)
             spr_ok = 1.0 + b_hat * kp > np.abs(a_hat)
         # 7. adaptive gains (eqs. 18-22), l = sign(b_hat)
         phi = np.stack([r, s["r_hist"][0], u1 - u2, f0_next])

@@ -237,6 +237,11 @@ CONFIGS = [
     dict(u_min=-0.6, u_max=0.7, integral=0.8, integral_leak=0.1, backoff=0.6, backoff_window=6),
     dict(u_min=-0.6, u_max=0.7, integral=0.5, anti_windup=False, loop=False),
     dict(input_delay=2, causal_adaptation=False, integral=0.4, integral_leak=0.0, loop=False),
+    # the ringing guard (D22): off, without D17, strong with a gain that rings, with the delay
+    dict(ring_backoff=1.0),
+    dict(backoff=1.0, ring_backoff=0.5, ring_recovery=0.05),
+    dict(b0=0.1, a0=0.9, b_min=0.01, forgetting=0.999, ring_backoff=0.3, ring_recovery=0.01),
+    dict(input_delay=2, ring_backoff=0.5, loop=False),
 ]
 
 
@@ -414,6 +419,43 @@ def test_integral_kernel_equals_the_pure_function_and_respects_the_limits():
     assert K.integral_update(0.5, 0.2, 0.4, 0.5, 0.0, 0.15, 0.98, -5.0, 5.0, True) == pytest.approx(0.49 + 0.0375)
     assert K.integral_update(0.5, 0.2, 0.4, 0.5, 1.0, 0.15, 0.98, -5.0, 5.0, True) == pytest.approx(0.49)
     assert K.integral_update(0.5, 0.2, 0.4, 0.5, -1.0, 0.15, 0.98, -5.0, 5.0, True) == pytest.approx(0.5275)
+
+
+def test_ring_kernel_equals_the_pure_function_and_backs_off_on_alternation():
+    """D22: the kernel against gains.ring_update; an alternating error cuts q, noise and smooth errors do not."""
+    from controller_fmu.core import _kernels as K
+    from controller_fmu.core.gains import ring_update
+    rng = np.random.default_rng(17)
+    rg = K.RingGuard(0.8, 0.002)
+    for _ in range(300):
+        st = tuple(rng.normal(size=6)) + (rng.uniform(0.05, 1.0),)
+        st = (abs(st[0]),) + st[1:]
+        got = K.ring_update(*st, rg)
+        want = ring_update(*(np.array([v]) for v in st), 0.8, 0.002)
+        assert got == tuple(float(w[0]) for w in want)
+
+    def run(errors):
+        st = (0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+        for ec in errors:
+            st = K.ring_update(ec, *st[:5], st[5], rg)
+        return st[5]
+    k = np.arange(400)
+    assert run(0.1 * (-1.0) ** k * 0.99 ** k) == K.RING_MIN          # ringing: q at its floor
+    assert run(0.1 * np.sin(2 * np.pi * k / 50)) > 0.5                 # a smooth error: q recovers
+    assert run(rng.normal(size=400)) > 0.3                             # white noise: mostly left alone
+    e = rng.normal(size=401)
+    assert run(e[1:] - 0.8 * e[:-1]) > 0.3                             # noise through a dead-beat loop (MA(1))
+
+
+def test_ring_guard_off_in_the_paper_preset_and_state_is_kept():
+    assert ControllerConfig.paper(2).ring_backoff == 1.0 and ControllerConfig.default(2).ring_backoff < 1.0
+    c = HyperstableController(ControllerConfig.default(1, b0=0.1, a0=0.9, b_min=0.01, forgetting=0.999))
+    for k in range(60):
+        c.step([1.0 if (k // 20) % 2 else 0.0], [0.8 * (-1.0) ** k])
+    st = c.get_state()
+    c2 = HyperstableController(c.config)
+    c2.set_state(st)
+    assert c2.get_state() == st
 
 
 def test_integral_state_is_kept_and_off_in_the_paper_preset():

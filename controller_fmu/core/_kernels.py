@@ -20,7 +20,8 @@ from typing import NamedTuple
 
 __all__ = ["RLSSettings", "SPRSettings", "GainLaw", "GainChannel", "Backoff", "rls_update", "project",
            "spr_gain", "adapt_gains", "control_law", "limit_step", "guarded_gain", "backoff_update",
-           "predict_reference", "integral_update"]
+           "predict_reference", "integral_update", "RingGuard", "RING_FORGETTING", "RING_LAG1", "RING_LAG2",
+           "RING_MIN", "ring_update"]
 
 
 class RLSSettings(NamedTuple):
@@ -337,3 +338,45 @@ def integral_update(z: float, ec: float, b: float, g: float, sat: float, gain: f
     if aw and sat * dz > 0.0:
         dz = 0.0
     return min(max(keep * z + dz, u_lo), u_hi)
+
+
+#: The ringing guard (D22): forgetting of its correlation sums, the thresholds on the lag-1
+#: and lag-2 correlations of the causal error (in units of its energy) and the floor of the scale.
+RING_FORGETTING, RING_LAG1, RING_LAG2, RING_MIN = 0.9, 0.1, 0.5, 0.1
+
+
+class RingGuard(NamedTuple):
+    """Settings of the ringing guard (D22): the factor on the scale ``q`` per ringing sample
+    and its recovery rate per other sample."""
+
+    factor: float
+    recovery: float
+
+
+def ring_update(ec: float, c0: float, c1: float, c2: float, e1: float, e2: float, q: float,
+                rg: RingGuard) -> tuple:
+    """The ringing guard (D22) for one channel, at the start of step 6 (``t > 0``, adapting).
+
+    With ``f = RING_FORGETTING``: ``c1 = f c1 + ec e1``, ``c2 = f c2 + ec e2``,
+    ``c0 = f c0 + (ec^2 + e1^2) / 2`` (``e1``, ``e2`` the causal errors of the two
+    samples before); the error rings (alternates from sample to sample: the signature of a
+    closed-loop pole near -1, a proportional gain too high for the plant) where
+    ``c0 > 0``, ``c1 < -RING_LAG1 c0`` and ``c2 > RING_LAG2 c0``: then
+    ``q = max(RING_MIN, factor q)``, else ``q += recovery (1 - q)``.  The lag-2 test tells
+    ringing from measurement noise, whose causal error has a negative lag-1 but no lag-2
+    correlation.
+
+    Returns
+    -------
+    c0, c1, c2, e1, e2, q : float
+        ``e1, e2`` shifted: ``(ec, e1)``.
+    """
+    f = RING_FORGETTING
+    c1 = f * c1 + ec * e1
+    c2 = f * c2 + ec * e2
+    c0 = f * c0 + 0.5 * (ec * ec + e1 * e1)
+    if c0 > 0.0 and c1 < -RING_LAG1 * c0 and c2 > RING_LAG2 * c0:
+        q = max(RING_MIN, rg.factor * q)
+    else:
+        q += rg.recovery * (1.0 - q)
+    return c0, c1, c2, ec, e1, q

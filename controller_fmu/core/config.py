@@ -179,6 +179,15 @@ class ControllerConfig:
         Per-sample leakage of the integral (its DC gain is ``integral / integral_leak``
         in units of ``1 / b_hat``): keeps it from carrying what the adaptive gains
         carry, which spoilt step responses (paper scenario) with a pure integral.
+    ring_backoff : float
+        The ringing guard (D22): while the causal error ``r_aim(t-d) - y(t)`` alternates
+        from sample to sample (its lag-1 correlation below -0.1 and its lag-2 correlation
+        above 0.5 of its energy, sums with forgetting 0.9), a per-channel scale ``q`` of
+        ``kp`` (with D17's ``g``) is multiplied by ``ring_backoff`` each sample, down to
+        0.1.  A dead-beat gain on a ``b_hat`` that lags the plant's ``b`` puts the loop's
+        pole near -1.  1 switches it off.
+    ring_recovery : float
+        Per sample without ringing ``q += ring_recovery (1 - q)``.
     input_max : float
         Accepted range ``|r|, |y| <= input_max``.
     seed : int
@@ -248,6 +257,9 @@ class ControllerConfig:
     # issue 14's integral action (D21), after them for the same reason
     integral: float = field(default=0.15, metadata=_meta("gain of the leaky integral of the causal error, in units of 1/b_hat (0: off)", "", 0, 1))
     integral_leak: float = field(default=0.02, metadata=_meta("per-sample leakage of the integral", "", 0, 1, high_open=True))
+    # the ringing guard (D22), after them for the same reason
+    ring_backoff: float = field(default=0.8, metadata=_meta("ringing guard: factor on the kp scale per sample of an alternating causal error (1: off)", "", 0, 1, low_open=True))
+    ring_recovery: float = field(default=0.002, metadata=_meta("per-sample recovery of the ringing guard's kp scale towards 1", "", 0, 1, high_open=True))
 
     # ------------------------------------------------------------------ presets
     @classmethod
@@ -269,7 +281,7 @@ class ControllerConfig:
             leakage=0.0, dead_zone=0.0, k_max=1e6, anti_windup=False, normalize=False,
             sign_projection=False, k3_min=-1e6, k3_max=1e6, pole_max=math.inf, k_scale=math.inf,
             causal_adaptation=False, windup_partial=False, backoff=1.0, ref_predict=False,
-            integral=0.0,
+            integral=0.0, ring_backoff=1.0,
         ))
         values.update(overrides)
         return cls(n=n, **values)

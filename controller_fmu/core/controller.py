@@ -28,7 +28,7 @@ plain composition (``tests/oracle.py``).  What makes it fast, measured with
 
 The decisions the step implements (start-up, anti-windup, the adapt switch, causal
 adaptation, bad input, the guards, the reference prediction and the integral:
-D1-D21) are listed once, in ``docs/algorithm.md``.
+D1-D22) are listed once, in ``docs/algorithm.md``.
 """
 from __future__ import annotations
 
@@ -39,6 +39,7 @@ import numpy as np
 from ._kernels import (
     Backoff,
     GainChannel,
+    RingGuard,
     GainLaw,
     RLSSettings,
     SPRSettings,
@@ -50,6 +51,7 @@ from ._kernels import (
     limit_step,
     predict_reference,
     project,
+    ring_update,
     rls_update,
     spr_gain,
 )
@@ -60,7 +62,7 @@ from .state import checked_state, checked_values, in_range, stamped_state
 
 __all__ = ["HyperstableController", "STATE_VERSION", "DIAGNOSTICS", "DIAGNOSTIC_NAMES"]
 
-STATE_VERSION = 4
+STATE_VERSION = 5
 
 #: The diagnostics of a sample (what :meth:`HyperstableController.value` and
 #: :meth:`~HyperstableController.diagnostics` give): name, FMI type, description.
@@ -83,8 +85,10 @@ DIAGNOSTIC_NAMES = tuple(name for name, _, _ in DIAGNOSTICS)
 #: per-channel values (lists of n floats)
 #: g, side, left: the limit-cycle guard (D17)
 _LIST_KEYS = ("a", "b", "p11", "p12", "p22", "nu_f", "k1", "k2", "k3", "k4", "y1", "e", "kp", "u",
-              "g", "side", "left", "rx1", "rx2", "rnum", "rden", "z", "zsat")
+              "g", "side", "left", "rx1", "rx2", "rnum", "rden", "z", "zsat",
+              "rq", "rc0", "rc1", "rc2", "re1", "re2")
 #: rx1, rx2 = r(t-1), r(t-2) as given, rnum, rden: the reference prediction (D19); z, zsat: the integral (D21) and the last sample's saturation
+#: rq, rc0, rc1, rc2, re1, re2: the ringing guard (D22): scale q, correlation sums, e_c(t-1), e_c(t-2)
 #: histories (lists of rows of n floats), rows as functions of the config:
 #: uh[j] = u(t-1-j), rh[j] = r(t-1-j), fh[j] = f0hat(t+j), qh[4j + m] = phi_m(t-1-j)
 _ROW_KEYS = {"uh": lambda c: max(2, c.input_delay), "rh": lambda c: c.input_delay,
@@ -147,6 +151,8 @@ class HyperstableController(HalfWeightNetwork):
         self._u_lo, self._u_hi = list(c.u_min), list(c.u_max)
         # step 8: the limit-cycle guard (D17), off for backoff = 1
         self._bo = Backoff(c.backoff, float(c.backoff_window), c.backoff_recovery) if c.backoff < 1.0 else None
+        # step 6: the ringing guard (D22), off for ring_backoff = 1
+        self._rg = RingGuard(c.ring_backoff, c.ring_recovery) if c.ring_backoff < 1.0 else None
         self._f_lo, self._f_hi = output_range(c.output, c.f_max)
         self._learn = c.train_passes > 0 and (c.eta > 0 or c.rho > 0)
         self._cb = math.sqrt(c.rho / c.eta) if c.eta > 0 else 0.0
@@ -178,6 +184,7 @@ class HyperstableController(HalfWeightNetwork):
         v["a"], v["b"] = list(c.a0), list(c.b0)
         v["p11"], v["p22"] = [c.p0] * n, [c.p0] * n
         v["g"] = [1.0] * n
+        v["rq"] = [1.0] * n
         v["kp"] = [spr_gain(a, b, self._spr, lo, hi)
                    for a, b, lo, hi in zip(v["a"], v["b"], self._kp_lo, self._kp_hi)]
         self._v = v
@@ -344,6 +351,7 @@ class HyperstableController(HalfWeightNetwork):
         # 5.-8. per channel: error, SPR gain, adaptive gains, limited control law
         spr, law, chan, aw, bo, part = self._spr, self._law, self._chan, c.anti_windup, self._bo, c.windup_partial
         g_l, side_l, left_l = v["g"], v["side"], v["left"]
+        rg, rq_l, rc0_l, rc1_l, rc2_l, re1_l, re2_l = self._rg, v["rq"], v["rc0"], v["rc1"], v["rc2"], v["re1"], v["re2"]
         kp_lo, kp_hi, u_lo, u_hi = self._kp_lo, self._kp_hi, self._u_lo, self._u_hi
         rp_l, rd_l, e_l, kp_l, u_l = rh[0], rh[d - 1], v["e"], v["kp"], v["u"]
         K1, K2, K3, K4 = v["k1"], v["k2"], v["k3"], v["k4"]
@@ -369,7 +377,14 @@ class HyperstableController(HalfWeightNetwork):
             # 6. proportional gain from the SPR condition (eqs. 16-17), bounded,
             #    scaled by the limit-cycle guard's g (D17)
             kp = spr_gain(a, b, spr, kp_lo[i], kp_hi[i])
-            if bo is not None:
+            if rg is not None:
+                # the ringing guard (D22) on the causal error r_aim(t-d) - y(t): its scale q
+                # multiplies D17's g in the gain (not in the integral)
+                if adapt and first_done:
+                    rc0_l[i], rc1_l[i], rc2_l[i], re1_l[i], re2_l[i], rq_l[i] = ring_update(
+                        rd_l[i] - yi, rc0_l[i], rc1_l[i], rc2_l[i], re1_l[i], re2_l[i], rq_l[i], rg)
+                kp = guarded_gain(kp, a, b, g_l[i] * rq_l[i] if bo is not None else rq_l[i], kp_lo[i], kp_hi[i])
+            elif bo is not None:
                 kp = guarded_gain(kp, a, b, g_l[i], kp_lo[i], kp_hi[i])
             # 7. adaptive gains (eqs. 18-22) on phi = [r, r(t-1), du(t-1), f0hat]
             p = (ri, rp_l[i], u1_l[i] - u2_l[i], f0[i])

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["spr_gain", "adapt_gains", "control_law", "integral_update", "limit_step", "guarded_gain",
+__all__ = ["spr_gain", "adapt_gains", "control_law", "integral_update", "ring_update", "limit_step", "guarded_gain",
            "backoff_update", "predict_reference"]
 
 
@@ -228,3 +228,25 @@ def predict_reference(r: np.ndarray, r1: np.ndarray, r2: np.ndarray, num: np.nda
     with np.errstate(divide="ignore", invalid="ignore"):
         c = np.where(den > 0.0, np.clip(num / den, 0.0, 1.0), 0.0)
     return r + d * c * dr, num, den
+
+
+def ring_update(e_c: np.ndarray, c0: np.ndarray, c1: np.ndarray, c2: np.ndarray, e1: np.ndarray,
+                e2: np.ndarray, q: np.ndarray, factor: float, recovery: float) -> tuple:
+    """The ringing guard (``docs/algorithm.md`` D22), per channel.
+
+    ``c1 = f c1 + e_c e1``, ``c2 = f c2 + e_c e2``, ``c0 = f c0 + (e_c^2 + e1^2) / 2`` with
+    ``f = 0.9`` (``e1``, ``e2``: the causal errors of the two samples before); where
+    ``c0 > 0``, ``c1 < -0.1 c0`` and ``c2 > 0.5 c0`` (the error alternates from sample to
+    sample) ``q = max(0.1, factor q)``, else ``q += recovery (1 - q)``.
+
+    Returns
+    -------
+    c0, c1, c2, e1, e2, q : ndarray, shape (n,)
+    """
+    f = 0.9
+    c1 = f * c1 + e_c * e1
+    c2 = f * c2 + e_c * e2
+    c0 = f * c0 + 0.5 * (e_c * e_c + e1 * e1)
+    ring = (c0 > 0.0) & (c1 < -0.1 * c0) & (c2 > 0.5 * c0)
+    q = np.where(ring, np.maximum(0.1, factor * q), q + recovery * (1.0 - q))
+    return c0, c1, c2, e_c, e1, q
