@@ -275,6 +275,23 @@ def test_integral_kernel_equals_the_cores_kernel(lib, aw):
     assert bounded > 0 and (frozen > 0) == aw
 
 
+def test_ringing_guard_kernel_equals_the_cores_kernel(lib):
+    rng = np.random.default_rng(10)
+    rg = K.RingGuard(0.8, 0.002)
+    st = (0.0, 0.0, 0.0, 0.0, 0.0, 1.0)          # c0, c1, c2, e1, e2, q
+    s, sp = _dp(list(st))
+    lows = 0
+    for k in range(600):
+        # stretches of an alternating error (ringing), of noise, of a smooth error
+        ec = [(-1.0) ** k * 0.5 * 0.97 ** (k % 50), float(rng.normal()) * 0.1, 0.2 * np.sin(0.05 * k)][k // 200]
+        c0, c1, c2, e1, e2, q = st
+        st = K.ring_update(ec, c0, c1, c2, e1, e2, q, rg)
+        lib.hs_kernel_ring(sp, ec, rg.factor, rg.recovery)
+        assert tuple(s) == st
+        lows += st[5] < 0.5
+    assert lows > 0 and st[5] > 0.5               # backed off while ringing, recovering after
+
+
 def test_backoff_kernel_equals_the_cores_kernel(lib):
     rng = np.random.default_rng(7)
     bo = K.Backoff(0.5, 40.0, 0.001)

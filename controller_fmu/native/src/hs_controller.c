@@ -20,7 +20,7 @@
 #include <string.h>
 
 #define HS_MAGIC 0x31435348u /* "HSC1" */
-#define HS_VERSION 3u   /* 2: the settings and state of D17-D19; 3: the integral of D21 */
+#define HS_VERSION 4u   /* 2: the settings and state of D17-D19; 3: the integral of D21; 4: D22 */
 
 /* The arrays of the block: first the initial half weights (kept by reset), then per channel (n): */
 enum {
@@ -29,6 +29,7 @@ enum {
     A_G, A_SIDE, A_LEFT,   /* the limit-cycle guard (D17): kp scale, side and window of the last saturation */
     A_RX1, A_RX2, A_RNUM, A_RDEN,   /* the reference prediction (D19): r(t-1), r(t-2) as given, its sums */
     A_ZI, A_ZSAT,   /* the integral (D21) and the saturation (+1/-1/0) of the last sample */
+    A_RQ, A_RC0, A_RC1, A_RC2, A_RE1, A_RE2,   /* the ringing guard (D22): scale, sums, e_c(t-1), e_c(t-2) */
     /* histories: uh[j] = u(t-1-j) (urows x n), rh[j] = r(t-1-j) (d x n),
        fh[j] = f0hat(t+j) (d x n), qh[4j + i] = phi_i(t-1-j) (4d x n) */
     A_UH, A_RH, A_FH, A_QH,
@@ -83,6 +84,7 @@ static void fill_common(hs_config *c, int n)
     c->backoff = 0.5; c->backoff_window = 40; c->backoff_recovery = 0.0002;
     c->ref_predict = 1; c->ref_forgetting = 0.98;
     c->integral = 0.15; c->integral_leak = 0.02;
+    c->ring_backoff = 0.8; c->ring_recovery = 0.002;
     c->input_max = 1e6; c->seed = 0;
     for (i = 0; i < HS_MAX_CHANNELS; i++) {
         c->a0[i] = 0.0; c->b0[i] = 1.0; c->sign_b[i] = 1;
@@ -111,6 +113,7 @@ void hs_config_paper(hs_config *c, int n)
     c->anti_windup = 0; c->normalize = 0; c->sign_projection = 0; c->k3_min = -1e6;
     c->k3_max = 1e6; c->pole_max = INFINITY; c->k_scale = INFINITY; c->causal_adaptation = 0;
     c->windup_partial = 0; c->backoff = 1.0; c->ref_predict = 0; c->integral = 0.0;
+    c->ring_backoff = 1.0;
 }
 
 /* Python's repr(float): the shortest digits that round-trip, fixed notation for
@@ -222,6 +225,8 @@ const hs_config_field hs_config_fields[] = {
     FS(ref_forgetting, HS_FIELD_REAL, 0.5, 1.0, 0, 0),
     FS(integral, HS_FIELD_REAL, 0, 1, 0, 0),
     FS(integral_leak, HS_FIELD_REAL, 0, 1, 0, 1),
+    FS(ring_backoff, HS_FIELD_REAL, 0, 1, 1, 0),
+    FS(ring_recovery, HS_FIELD_REAL, 0, 1, 0, 1),
 };
 const int hs_config_field_count = (int)(sizeof hs_config_fields / sizeof hs_config_fields[0]);
 
@@ -419,7 +424,7 @@ static void layout(hs_block *h, const hs_config *c)
     h->urows = d > 2 ? d : 2;
     h->learn = c->train_passes > 0 && (c->eta > 0 || c->rho > 0);
     h->cb = c->eta > 0 ? sqrt(c->rho / c->eta) : 0.0;
-    for (k = A_A; k <= A_ZSAT; k++) cnt[k] = (uint64_t)n;
+    for (k = A_A; k <= A_RE2; k++) cnt[k] = (uint64_t)n;
     cnt[A_UH] = (uint64_t)h->urows * n;
     cnt[A_RH] = (uint64_t)d * n;
     cnt[A_FH] = (uint64_t)d * n;
@@ -495,6 +500,7 @@ void hs_controller_reset(void *mem)
         ARR(B, A_P11)[i] = c->p0;
         ARR(B, A_P22)[i] = c->p0;
         ARR(B, A_G)[i] = 1.0;
+        ARR(B, A_RQ)[i] = 1.0;
         /* the proportional gain of the initial estimates (step 6) */
         ARR(B, A_KP)[i] = spr_gain_of(c, i, c->a0[i], c->b0[i]);
     }
@@ -933,6 +939,29 @@ static void backoff_update(double *g, double *side, double *left, int sat, doubl
     }
 }
 
+/* The ringing guard (D22) at the start of step 6: with f = RING_FORGETTING the sums
+ * c1 = f c1 + ec e1, c2 = f c2 + ec e2, c0 = f c0 + (ec^2 + e1^2) / 2 of the causal error
+ * ec and its two previous values e1, e2; where they show an error alternating from sample
+ * to sample (c0 > 0, c1 < -RING_LAG1 c0, c2 > RING_LAG2 c0: a closed-loop pole near -1)
+ * the kp scale q = max(RING_MIN, factor q), else q += recovery (1 - q); then e2 = e1,
+ * e1 = ec.  s = [c0, c1, c2, e1, e2, q]. */
+#define RING_FORGETTING 0.9
+#define RING_LAG1 0.1
+#define RING_LAG2 0.5
+#define RING_MIN 0.1
+static void ring_update(double *s, double ec, double factor, double recovery)
+{
+    double f = RING_FORGETTING, c0 = s[0], c1 = s[1], c2 = s[2], e1 = s[3], e2 = s[4], q = s[5];
+    c1 = f * c1 + ec * e1;
+    c2 = f * c2 + ec * e2;
+    c0 = f * c0 + 0.5 * (ec * ec + e1 * e1);
+    if (c0 > 0.0 && c1 < -RING_LAG1 * c0 && c2 > RING_LAG2 * c0)
+        q = pmax(RING_MIN, factor * q);
+    else
+        q += recovery * (1.0 - q);
+    s[0] = c0; s[1] = c1; s[2] = c2; s[3] = ec; s[4] = e1; s[5] = q;
+}
+
 /* The settings of channel i's adaptive law (the core's _k_lo/_k_hi). */
 static void gains_of(const hs_config *c, int i, double b, gain_settings *g)
 {
@@ -983,6 +1012,8 @@ int hs_controller_step(void *mem, const double *r, const double *y, double *u, c
     double delta1, pole;
     int pole_nonneg, causal, first_done, backoff;
     double *G, *SIDE, *LEFT, *ZI, *ZSAT, keep;
+    double *RQ, *RC0, *RC1, *RC2, *RE1, *RE2;
+    int ring;
 
     if (msg && len) msg[0] = '\0';
     if (!B || !r || !y) return fail(msg, len, "hs_controller_step: mem, r and y must not be NULL") + 1;
@@ -1065,6 +1096,9 @@ int hs_controller_step(void *mem, const double *r, const double *y, double *u, c
     backoff = c->backoff < 1.0;   /* the limit-cycle guard, off for backoff = 1 */
     G = ARR(B, A_G); SIDE = ARR(B, A_SIDE); LEFT = ARR(B, A_LEFT);
     ZI = ARR(B, A_ZI); ZSAT = ARR(B, A_ZSAT);
+    RQ = ARR(B, A_RQ); RC0 = ARR(B, A_RC0); RC1 = ARR(B, A_RC1); RC2 = ARR(B, A_RC2);
+    RE1 = ARR(B, A_RE1); RE2 = ARR(B, A_RE2);
+    ring = c->ring_backoff < 1.0;   /* the ringing guard, off for ring_backoff = 1 */
     keep = 1.0 - c->integral_leak;
     rp = rh;                               /* r(t-1) */
     rd = rh + (size_t)(d - 1) * n;         /* r(t-d) */
@@ -1082,8 +1116,19 @@ int hs_controller_step(void *mem, const double *r, const double *y, double *u, c
         kp_lo = pos ? c->kp_min : -c->kp_max;
         kp_hi = pos ? c->kp_max : -c->kp_min;
         kp = step6_spr_gain(a, b, delta1, pole, pole_nonneg, kp_lo, kp_hi);
-        /* scaled by the limit-cycle guard's g towards the least stabilising gain (D17) */
-        if (backoff) kp = step6_guarded_gain(kp, a, b, G[i], kp_lo, kp_hi);
+        /* scaled towards the least stabilising gain by the limit-cycle guard's g (D17) and
+           the ringing guard's q (D22), which watches the causal error r_aim(t-d) - y(t) */
+        if (ring) {
+            if (adapt && first_done) {
+                double s[6];
+                s[0] = RC0[i]; s[1] = RC1[i]; s[2] = RC2[i]; s[3] = RE1[i]; s[4] = RE2[i]; s[5] = RQ[i];
+                ring_update(s, rd[i] - yi, c->ring_backoff, c->ring_recovery);
+                RC0[i] = s[0]; RC1[i] = s[1]; RC2[i] = s[2]; RE1[i] = s[3]; RE2[i] = s[4]; RQ[i] = s[5];
+            }
+            kp = step6_guarded_gain(kp, a, b, backoff ? G[i] * RQ[i] : RQ[i], kp_lo, kp_hi);
+        } else if (backoff) {
+            kp = step6_guarded_gain(kp, a, b, G[i], kp_lo, kp_hi);
+        }
         /* 7. adaptive gains (eqs. 18-22), phi = [r, r(t-1), du(t-1), f0hat] */
         p[0] = ri; p[1] = rp[i]; p[2] = u1[i] - u2[i]; p[3] = f0[i];
         for (j = 0; j < 4; j++) k[j] = K[j][i];
@@ -1220,7 +1265,8 @@ static const struct { const char *key; int arr; } STATE_KEYS[] = {
     {"a", A_A}, {"b", A_B}, {"p11", A_P11}, {"p12", A_P12}, {"p22", A_P22}, {"nu_f", A_NUF},
     {"k1", A_K1}, {"k2", A_K2}, {"k3", A_K3}, {"k4", A_K4}, {"y1", A_Y1}, {"e", A_E}, {"kp", A_KP},
     {"u", A_U}, {"g", A_G}, {"side", A_SIDE}, {"left", A_LEFT}, {"rx1", A_RX1}, {"rx2", A_RX2},
-    {"rnum", A_RNUM}, {"rden", A_RDEN}, {"z", A_ZI}, {"zsat", A_ZSAT}, {"uh", A_UH}, {"rh", A_RH}, {"fh", A_FH}, {"qh", A_QH}, {"W1h", A_W1H}, {"W2h", A_W2H},
+    {"rnum", A_RNUM}, {"rden", A_RDEN}, {"z", A_ZI}, {"zsat", A_ZSAT},
+    {"rq", A_RQ}, {"rc0", A_RC0}, {"rc1", A_RC1}, {"rc2", A_RC2}, {"re1", A_RE1}, {"re2", A_RE2}, {"uh", A_UH}, {"rh", A_RH}, {"fh", A_FH}, {"qh", A_QH}, {"W1h", A_W1H}, {"W2h", A_W2H},
     {"Ia", A_IA}, {"Ih", A_IH},
 };
 
@@ -1385,6 +1431,11 @@ double hs_kernel_control_law(double kp, double ec, const double *k, const double
                              double z)
 {
     return pmin(pmax(step8_control(kp, ec, k, phi, z), u_lo), u_hi);
+}
+
+void hs_kernel_ring(double *s, double ec, double factor, double recovery)
+{
+    ring_update(s, ec, factor, recovery);
 }
 
 double hs_kernel_integral(double z, double ec, double b, double g, double sat, const double *set)

@@ -66,8 +66,9 @@ typedef struct {
     double backoff_recovery;
     int ref_predict;
     double ref_forgetting;
-    /* the integral action (D21), after them as in config.py */
+    /* the integral action (D21) and the ringing guard (D22), after them as in config.py */
     double integral, integral_leak;
+    double ring_backoff, ring_recovery;
 } hs_config;
 
 /* The kinds of a setting, by the type of its FMU parameter: Integer (int; per channel
@@ -210,6 +211,10 @@ void hs_kernel_limit_step(double *k, const double *kn, const double *phi, const 
  * r_aim(t-d) - y(t), b_hat, the guard's scale g and the last sample's saturation sat;
  * set = [integral, 1 - integral_leak, u_lo, u_hi, anti_windup]. */
 double hs_kernel_integral(double z, double ec, double b, double g, double sat, const double *set);
+
+/* 6. The ringing guard (D22): s = [c0, c1, c2, e1, e2, q] in/out after a sample with causal
+ * error ec; factor = ring_backoff, recovery = ring_recovery. */
+void hs_kernel_ring(double *s, double ec, double factor, double recovery);
 
 /* 5. The reference prediction (D19): s = [num, den] in/out, rr = [r(t), r(t-1), r(t-2)]
  * (as given); returns the set-point r_hat = r + d c (r - r(t-1)), c = num / den in [0, 1]. */
