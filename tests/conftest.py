@@ -13,11 +13,15 @@ if str(ROOT) not in sys.path:
 #: one temporary folder per test session: the FMU cache (XDG_CACHE_HOME, inherited by
 #: subprocesses) and every temporary file or folder made with ``tempfile`` (fmpy's
 #: ``extract`` without ``unzipdir``, say) go below it, and it is removed at the end, so
-#: the tests never write into the user's ~/.cache and leave nothing in /tmp.
-_SESSION_TMP = tempfile.mkdtemp(prefix="hyperstable_tests_")
+#: the tests never write into the user's ~/.cache and leave nothing in /tmp.  Made in
+#: pytest_configure, not at import: a command line pytest refuses loads this file but
+#: never configures (nor unconfigures) the session.
+_SESSION_TMP = None
 
 
 def pytest_configure(config):
+    global _SESSION_TMP
+    _SESSION_TMP = tempfile.mkdtemp(prefix="hyperstable_tests_")
     cache = os.path.join(_SESSION_TMP, "xdg_cache")
     tmp = os.path.join(_SESSION_TMP, "tmp")
     os.makedirs(cache, exist_ok=True)
@@ -29,4 +33,5 @@ def pytest_configure(config):
 
 def pytest_unconfigure(config):
     tempfile.tempdir = None
-    shutil.rmtree(_SESSION_TMP, ignore_errors=True)
+    if _SESSION_TMP is not None:
+        shutil.rmtree(_SESSION_TMP, ignore_errors=True)
