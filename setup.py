@@ -4,7 +4,7 @@ Everything else is in pyproject.toml.  ``build_py`` is extended so that both
 ``pip install .`` (the libraries go into the wheel's ``controller_fmu/native/binaries``)
 and the editable ``pip install -e .`` (they go into the source tree's
 ``controller_fmu/native/binaries``) build them, with ``controller_fmu/native/build.py``:
-linux64 with ``cc``, win64 with mingw-w64 or zig, darwin64 with zig (the ``ziglang``
+linux64 with zig for glibc 2.17, win64 with mingw-w64 or zig, darwin64 with zig (the ``ziglang``
 build requirement).  Without a working linux64 build the installation fails.
 """
 import importlib.util

@@ -56,6 +56,7 @@ import struct
 import subprocess
 import sys
 import tempfile
+import threading
 from pathlib import Path
 
 try:
@@ -231,9 +232,14 @@ def write_plant_table(src_dir: Path = SRC_DIR, toml_path: Path = PLANTS_TOML) ->
     except OSError as exc:
         raise NativeBuildError(f"cannot read the plants' declaration {toml_path}: {exc.strerror}") from None
     if not out.is_file() or out.read_text(encoding="utf-8") != text:
-        staging = out.with_name(f"{out.name}.{os.getpid()}.tmp")
-        staging.write_text(text, encoding="utf-8")
-        os.replace(staging, out)
+        try:
+            fd, staging = tempfile.mkstemp(dir=out.parent, prefix=out.name + ".", suffix=".tmp")
+            with os.fdopen(fd, "w", encoding="utf-8") as fh:
+                fh.write(text)
+            os.replace(staging, out)
+        except OSError as exc:
+            raise NativeBuildError(f"cannot write the plant table {out} (plants.toml changed since it was "
+                                   f"generated): {exc.strerror}") from None
     return out
 
 
@@ -537,14 +543,14 @@ def build_libraries(out_dir: Path = BIN_DIR, platforms=PLATFORMS, src_dir: Path 
                 _CHECKS[platform](tmp_lib)
             dest = _lib_path(out_dir, platform)
             dest.parent.mkdir(parents=True, exist_ok=True)
-            staging = dest.with_name(dest.name + f".{os.getpid()}.tmp")
+            staging = dest.with_name(dest.name + f".{os.getpid()}.{threading.get_ident()}.tmp")
             shutil.copyfile(tmp_lib, staging)
             os.replace(staging, dest)
             info = _read_info(out_dir)
             plats = info.get("platforms", {})
             plats[platform] = {"file": f"{platform}/{dest.name}", "sha256": digest,
                                "compiler": _compiler_name(platform)}
-            staging = out_dir / f"{INFO_FILE}.{os.getpid()}.tmp"
+            staging = out_dir / f"{INFO_FILE}.{os.getpid()}.{threading.get_ident()}.tmp"
             staging.write_text(json.dumps({"version": INFO_VERSION, "platforms": plats}, indent=1,
                                           sort_keys=True) + "\n")
             os.replace(staging, out_dir / INFO_FILE)
@@ -620,14 +626,20 @@ def library_paths(out_dir: Path = BIN_DIR, required=("linux64",), rebuild: bool 
 def build_for_install(out_dir: Path, log=print) -> dict:
     """What ``setup.py`` runs: every platform that can be built here, linux64 required.
 
-    Libraries already fresh in the source tree's ``binaries/`` are copied rather than
-    rebuilt.  A platform without a compiler is skipped with a message (the FMU then
-    lacks that binary); a failing linux64 build raises.
+    Libraries already fresh in the source tree's ``binaries/`` and built by the compiler
+    that would build them now (linux64: zig for glibc 2.17, not an earlier ``cc`` build)
+    are copied rather than rebuilt.  A platform without a compiler is skipped with a
+    message (the FMU then lacks that binary); a failing linux64 build raises.
     """
     out_dir = Path(out_dir)
     built = {}
+
+    def reusable(folder: Path, platform: str) -> bool:
+        recorded = _read_info(folder).get("platforms", {}).get(platform, {}).get("compiler")
+        return platform not in stale_platforms(folder, [platform]) and recorded == _compiler_name(platform)
+
     for platform in PLATFORMS:
-        if out_dir.resolve() != BIN_DIR.resolve() and platform not in stale_platforms(BIN_DIR, [platform]):
+        if out_dir.resolve() != BIN_DIR.resolve() and reusable(BIN_DIR, platform):
             dest = _lib_path(out_dir, platform)
             dest.parent.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(_lib_path(BIN_DIR, platform), dest)
@@ -638,7 +650,7 @@ def build_for_install(out_dir: Path, log=print) -> dict:
                                                         indent=1, sort_keys=True) + "\n")
             built[platform] = dest
             continue
-        if platform not in stale_platforms(out_dir, [platform]):
+        if reusable(out_dir, platform):
             built[platform] = _lib_path(out_dir, platform)
             continue
         try:

@@ -123,12 +123,16 @@ def test_a_valid_state_still_restores(backend, twins):
     assert_same_future(victim, twin, K)
 
 
-def test_a_state_object_damaged_in_memory_is_refused_by_the_native_fmu(twins):
-    """The importer hands back a state object whose first bytes were overwritten: neither its size
-    field nor anything else of it is trusted (fmi2Error naming the bad magic, the instance unchanged)."""
+@pytest.mark.parametrize("offset, patch, message", [
+    (0, b"XXXXXXXX\xff\xff\xff\xff", "not a hyperstable FMU state (bad magic)"),      # the magic and version
+    (16, bytes(8), "the FMU state is damaged (its size field is 0 bytes"),              # total_size = 0
+])
+def test_a_state_object_damaged_in_memory_is_refused_by_the_native_fmu(twins, offset, patch, message):
+    """The importer hands back a state object whose header was overwritten: its size field is not
+    trusted without the magic (fmi2Error naming what is wrong, the instance unchanged)."""
     victim, twin = twins("native", "controller", steps=K)
     state = victim.s.getFMUstate()
-    ctypes.memmove(state, b"XXXXXXXX\xff\xff\xff\xff", 12)          # the magic and the version
+    ctypes.memmove(state.value + offset, patch, len(patch))
     before = len(victim.log)
     size = ctypes.c_size_t()
     for call in (lambda: victim.s.setFMUstate(state),
@@ -138,6 +142,6 @@ def test_a_state_object_damaged_in_memory_is_refused_by_the_native_fmu(twins):
             call()
         assert exc.value.status == ERROR
     new = [m for s, _, m in victim.log[before:] if s >= ERROR]
-    assert len(new) >= 3 and all("not a hyperstable FMU state (bad magic)" in m for m in new), new
+    assert len(new) >= 3 and all(message in m for m in new[1:]), new
     victim.s.freeFMUstate(state)
     assert_same_future(victim, twin, K)

@@ -76,6 +76,7 @@
 #include <limits.h>
 #include <math.h>
 #include <stdarg.h>
+#include <stddef.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -1112,12 +1113,31 @@ static unsigned char *new_state(Instance *S, size_t *size) {
     return blob;
 }
 
-/* The size a state object of this library records; 0 when it does not begin with the magic
- * (not a state fmi2GetFMUstate made: its size field is not to be trusted). */
+/* Whether a state object begins with the magic of this library's states (else it is not a
+ * state fmi2GetFMUstate made, and its size field is not to be trusted). */
+static int blob_magic_ok(const void *blob) {
+    return memcmp((const char *)blob + offsetof(hs_state_header, magic), HS_STATE_MAGIC, 8) == 0;
+}
+
+/* The size a state object of this library records. */
 static size_t blob_size(const void *blob) {
     hs_state_header h;
     memcpy(&h, blob, sizeof h);
-    return memcmp(h.magic, HS_STATE_MAGIC, 8) == 0 ? (size_t)h.total_size : 0;
+    return (size_t)h.total_size;
+}
+
+/* The size to serialise a state object with; 0 (and an fmi2Error logged) when it is not one. */
+static size_t checked_blob_size(Instance *S, const void *blob, const char *fn) {
+    if (!blob_magic_ok(blob)) {
+        logmsg(S, fmi2Error, "%s: not a hyperstable FMU state (bad magic)", fn);
+        return 0;
+    }
+    if (blob_size(blob) < sizeof(hs_state_header)) {
+        logmsg(S, fmi2Error, "%s: the FMU state is damaged (its size field is %lu bytes, fewer than its header)",
+               fn, (unsigned long)blob_size(blob));
+        return 0;
+    }
+    return blob_size(blob);
 }
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
@@ -1146,7 +1166,7 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
     NOT_NULL("fmi2SetFMUstate", FMUstate);
     /* a state without the magic: check_state reads its header only, and says so */
     return restore(S, (const unsigned char *)FMUstate,
-                   blob_size(FMUstate) ? blob_size(FMUstate) : sizeof(hs_state_header), "fmi2SetFMUstate");
+                   blob_magic_ok(FMUstate) ? blob_size(FMUstate) : sizeof(hs_state_header), "fmi2SetFMUstate");
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
@@ -1161,11 +1181,11 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, si
     BEGIN("fmi2SerializedFMUstateSize", MASK_Serialize);
     NOT_NULL("fmi2SerializedFMUstateSize", FMUstate);
     NOT_NULL("fmi2SerializedFMUstateSize", size);
-    if (blob_size(FMUstate) == 0) {
-        logmsg(S, fmi2Error, "fmi2SerializedFMUstateSize: not a hyperstable FMU state (bad magic)");
-        return fmi2Error;
+    {
+        size_t n = checked_blob_size(S, FMUstate, "fmi2SerializedFMUstateSize");
+        if (n == 0) return fmi2Error;
+        *size = n;
     }
-    *size = blob_size(FMUstate);
     return fmi2OK;
 }
 
@@ -1174,11 +1194,8 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byt
     BEGIN("fmi2SerializeFMUstate", MASK_Serialize);
     NOT_NULL("fmi2SerializeFMUstate", FMUstate);
     NOT_NULL("fmi2SerializeFMUstate", serializedState);
-    need = blob_size(FMUstate);
-    if (need == 0) {
-        logmsg(S, fmi2Error, "fmi2SerializeFMUstate: not a hyperstable FMU state (bad magic)");
-        return fmi2Error;
-    }
+    need = checked_blob_size(S, FMUstate, "fmi2SerializeFMUstate");
+    if (need == 0) return fmi2Error;
     if (size < need) {
         logmsg(S, fmi2Error, "fmi2SerializeFMUstate: the buffer has %lu bytes; the state needs %lu",
                (unsigned long)size, (unsigned long)need);

@@ -7,12 +7,14 @@
  *   3. network training              (eqs. 33-38, target eqs. 28, 45)
  *   4. network prediction            (eq. 26, network eqs. 29-32)
  *   5. tracking error                (eq. 7; the reference extrapolated, D19)
- *   6. SPR proportional gain         (eqs. 16-17; scaled by the limit-cycle guard, D17)
+ *   6. SPR proportional gain         (eqs. 16-17; scaled by the limit-cycle guard, D17,
+ *                                     and the ringing guard, D22)
  *   7. adaptive gains                (eqs. 18-22)
- *   8. limited control law           (eqs. 8-10; anti-windup D13, D18; the
- *                                     limit-cycle guard D17)
+ *   7b. leaky integral of the causal error (D21)
+ *   8. limited control law           (eqs. 8-10, plus the integral; anti-windup D13,
+ *                                     D18; the limit-cycle guard D17)
  * with the core's start-up (t = 0, D3), causal adaptation (D1), input_delay (D2)
- * and the other design decisions of docs/algorithm.md (D1-D19).
+ * and the other design decisions of docs/algorithm.md (D1-D22).
  *
  * Memory: the controller is ONE contiguous, relocatable block given by the
  * caller (hs_controller_size() bytes, 8-byte aligned): a header (a copy of the
