@@ -52,8 +52,7 @@ def test_project_equals_the_pure_projection(sign):
 @pytest.mark.parametrize("delta", [1.0, 1.8, 0.2])
 def test_spr_gain_equals_the_pure_gain(pole_max, delta):
     rng = np.random.default_rng(2)
-    pole = None if math.isinf(pole_max) else pole_max
-    spr = K.SPRSettings(delta - 1.0, pole, pole is not None and abs(delta - 1.0) > pole)
+    spr = K.SPRSettings.of(delta, pole_max)
     for _ in range(100):
         a = rng.uniform(-1.5, 1.5)
         b = rng.choice([-1, 1]) * rng.uniform(0.05, 5)

@@ -160,8 +160,7 @@ def test_projection_kernel_equals_the_pure_projection(lib, sign):
 @pytest.mark.parametrize("delta", [1.0, 1.8, 0.2])
 def test_spr_gain_kernel_equals_the_cores_kernel_and_the_pure_gain(lib, pole_max, delta):
     rng = np.random.default_rng(2)
-    pole = None if math.isinf(pole_max) else pole_max
-    spr = K.SPRSettings(delta - 1.0, pole, pole is not None and abs(delta - 1.0) > pole)
+    spr = K.SPRSettings.of(delta, pole_max)
     for _ in range(200):
         a = rng.uniform(-1.5, 1.5)
         b = rng.choice([-1, 1]) * rng.uniform(0.05, 5)

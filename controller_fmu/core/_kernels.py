@@ -16,6 +16,7 @@ against its pure function.  The network steps (training and prediction) are in
 """
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 __all__ = ["RLSSettings", "SPRSettings", "GainLaw", "GainChannel", "Backoff", "rls_update", "project",
@@ -104,6 +105,12 @@ class SPRSettings(NamedTuple):
     delta1: float
     pole_max: float | None
     pole_always: bool
+
+    @classmethod
+    def of(cls, delta: float, pole_max: float) -> "SPRSettings":
+        """The settings for ``delta`` and ``pole_max`` (``inf``: no pole bound)."""
+        pole = pole_max if math.isfinite(pole_max) else None
+        return cls(delta - 1.0, pole, pole is not None and abs(delta - 1.0) > pole)
 
 
 def spr_gain(a: float, b: float, spr: SPRSettings, kp_lo: float, kp_hi: float) -> float:

@@ -39,8 +39,8 @@ import numpy as np
 from ._kernels import (
     Backoff,
     GainChannel,
-    RingGuard,
     GainLaw,
+    RingGuard,
     RLSSettings,
     SPRSettings,
     adapt_gains,
@@ -131,8 +131,7 @@ class HyperstableController(HalfWeightNetwork):
         self._b_lo = [c.b_min if p else -c.b_max for p in pos]
         self._b_hi = [c.b_max if p else -c.b_min for p in pos]
         # step 6: the SPR gain; bounds of sign(b) kp as bounds of kp
-        pole = c.pole_max if math.isfinite(c.pole_max) else None
-        self._spr = SPRSettings(c.delta - 1.0, pole, pole is not None and abs(c.delta - 1.0) > pole)
+        self._spr = SPRSettings.of(c.delta, c.pole_max)
         self._kp_lo = [c.kp_min if p else -c.kp_max for p in pos]
         self._kp_hi = [c.kp_max if p else -c.kp_min for p in pos]
         # step 7: every bound on a gain (k_max, k3 range, signs of k1 and k4) as one pair of limits
