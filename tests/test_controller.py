@@ -245,6 +245,18 @@ CONFIGS = [
 ]
 
 
+def open_loop_inputs(n: int, samples: int):
+    """The open-loop protocol of the equivalence tests (here and in test_native_controller.py):
+    per sample ``(k, r, y, adapt)``, seeded random ``r`` (held for 30 samples after the first 5)
+    and ``y``, and ``adapt`` False at sample 80, True at sample 100, else None (unchanged)."""
+    rng = np.random.default_rng(9)
+    r = rng.uniform(-1, 1.5, n)
+    for k in range(samples):
+        r = rng.uniform(-1, 1.5, n) if k % 30 == 0 or k < 5 else r
+        y = rng.uniform(-2, 2, n)
+        yield k, r, y, {80: False, 100: True}.get(k)
+
+
 @pytest.mark.parametrize("kw", CONFIGS)
 def test_optimised_controller_equals_the_reference_composition(kw):
     """The fused step against the plain composition of the pure functions.
@@ -259,15 +271,9 @@ def test_optimised_controller_equals_the_reference_composition(kw):
     loop = kw.pop("loop", True)
     cfg = ControllerConfig.default(n, seed=4, **kw)
     fast, ref = HyperstableController(cfg), ReferenceController(cfg)
-    rng = np.random.default_rng(9)
-    r = rng.uniform(-1, 1.5, n)
-    for k in range(150):
-        r = rng.uniform(-1, 1.5, n) if k % 30 == 0 or k < 5 else r
-        y = rng.uniform(-2, 2, n)
-        if k == 80:
-            fast.adapt = ref.adapt = False
-        if k == 100:
-            fast.adapt = ref.adapt = True
+    for k, r, y, adapt in open_loop_inputs(n, 150):
+        if adapt is not None:
+            fast.adapt = ref.adapt = adapt
         np.testing.assert_allclose(fast.step(r, y), ref.step(r, y), rtol=1e-9, atol=1e-9,
                                    err_msg=f"sample {k}")
     if n != 2 or not loop:

@@ -18,6 +18,7 @@ import pytest
 from controller_fmu.core import ControllerConfig, HyperstableController
 from controller_fmu.native.ctypes_controller import STATE_KEYS, NativeController, compile_shared, load_library
 from test_controller import CONFIGS as CORE_CONFIGS
+from test_controller import open_loop_inputs
 
 TOL = 1e-12
 DIAG = ("a_hat", "b_hat", "f0_hat", "kp", "k1", "k2", "k3", "k4", "e")
@@ -42,15 +43,9 @@ def _open_loop(lib, cfg, samples=150):
     n = cfg.n
     py, c = HyperstableController(cfg), NativeController(lib, cfg)
     _assert_same(py, c, -1, "initial")
-    rng = np.random.default_rng(9)
-    r = rng.uniform(-1, 1.5, n)
-    for k in range(samples):
-        r = rng.uniform(-1, 1.5, n) if k % 30 == 0 or k < 5 else r
-        y = rng.uniform(-2, 2, n)
-        if k == 80:
-            py.adapt = c.adapt = False
-        if k == 100:
-            py.adapt = c.adapt = True
+    for k, r, y, adapt in open_loop_inputs(n, samples):
+        if adapt is not None:
+            py.adapt = c.adapt = adapt
         np.testing.assert_allclose(c.step(r, y), py.step(r, y), rtol=TOL, atol=TOL, err_msg=f"open loop sample {k}")
         _assert_same(py, c, k, "open loop")
     for a, b in zip(c.network_params(), py.network_params()):
