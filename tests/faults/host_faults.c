@@ -21,14 +21,19 @@
 
 #include "fmi2Functions.h"
 
-#define F(name) static name##TYPE *p_##name;
-F(fmi2Instantiate) F(fmi2FreeInstance) F(fmi2SetupExperiment) F(fmi2EnterInitializationMode)
-F(fmi2ExitInitializationMode) F(fmi2Terminate) F(fmi2Reset) F(fmi2SetReal) F(fmi2GetReal) F(fmi2GetInteger)
-F(fmi2GetBoolean) F(fmi2SetInteger) F(fmi2SetBoolean) F(fmi2DoStep) F(fmi2GetFMUstate) F(fmi2SetFMUstate)
-F(fmi2FreeFMUstate) F(fmi2SerializedFMUstateSize) F(fmi2SerializeFMUstate) F(fmi2DeSerializeFMUstate)
-F(fmi2GetStatus) F(fmi2GetRealStatus) F(fmi2GetBooleanStatus) F(fmi2GetIntegerStatus) F(fmi2GetStringStatus)
-F(fmi2SetDebugLogging) F(fmi2GetString) F(fmi2SetString) F(fmi2CancelStep)
-#undef F
+/* the FMI functions the cases call, once: declared as p_<name> below and looked up in load() */
+#define FMI_FUNCTIONS(F)                                                                                  \
+    F(fmi2Instantiate) F(fmi2FreeInstance) F(fmi2SetupExperiment) F(fmi2EnterInitializationMode)          \
+    F(fmi2ExitInitializationMode) F(fmi2Terminate) F(fmi2Reset) F(fmi2SetReal) F(fmi2GetReal)               \
+    F(fmi2GetInteger) F(fmi2GetBoolean) F(fmi2SetInteger) F(fmi2SetBoolean) F(fmi2DoStep)                   \
+    F(fmi2GetFMUstate) F(fmi2SetFMUstate) F(fmi2FreeFMUstate) F(fmi2SerializedFMUstateSize)                \
+    F(fmi2SerializeFMUstate) F(fmi2DeSerializeFMUstate) F(fmi2GetStatus) F(fmi2GetRealStatus)              \
+    F(fmi2GetBooleanStatus) F(fmi2GetIntegerStatus) F(fmi2GetStringStatus) F(fmi2SetDebugLogging)          \
+    F(fmi2GetString) F(fmi2SetString) F(fmi2CancelStep)
+
+#define DECLARE(name) static name##TYPE *p_##name;
+FMI_FUNCTIONS(DECLARE)
+#undef DECLARE
 
 static const char *g_uri, *g_guid;
 static int g_failures = 0;
@@ -64,14 +69,9 @@ static int load(const char *path)
 {
     void *h = dlopen(path, RTLD_NOW | RTLD_LOCAL);
     if (!h) { fprintf(stderr, "dlopen %s: %s\n", path, dlerror()); return 0; }
-#define F(name) if (!(*(void **)&p_##name = dlsym(h, #name))) { fprintf(stderr, "missing " #name "\n"); return 0; }
-    F(fmi2Instantiate) F(fmi2FreeInstance) F(fmi2SetupExperiment) F(fmi2EnterInitializationMode)
-    F(fmi2ExitInitializationMode) F(fmi2Terminate) F(fmi2Reset) F(fmi2SetReal) F(fmi2GetReal) F(fmi2GetInteger)
-    F(fmi2GetBoolean) F(fmi2SetInteger) F(fmi2SetBoolean) F(fmi2DoStep) F(fmi2GetFMUstate) F(fmi2SetFMUstate)
-    F(fmi2FreeFMUstate) F(fmi2SerializedFMUstateSize) F(fmi2SerializeFMUstate) F(fmi2DeSerializeFMUstate)
-    F(fmi2GetStatus) F(fmi2GetRealStatus) F(fmi2GetBooleanStatus) F(fmi2GetIntegerStatus) F(fmi2GetStringStatus)
-    F(fmi2SetDebugLogging) F(fmi2GetString) F(fmi2SetString) F(fmi2CancelStep)
-#undef F
+#define LOOK_UP(name) if (!(*(void **)&p_##name = dlsym(h, #name))) { fprintf(stderr, "missing " #name "\n"); return 0; }
+    FMI_FUNCTIONS(LOOK_UP)
+#undef LOOK_UP
     return 1;
 }
 
