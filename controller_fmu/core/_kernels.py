@@ -19,6 +19,8 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+from .gains import RING_FORGETTING, RING_LAG1, RING_LAG2, RING_MIN   # the constants of D22, declared once
+
 __all__ = ["RLSSettings", "SPRSettings", "GainLaw", "GainChannel", "Backoff", "rls_update", "project",
            "spr_gain", "adapt_gains", "control_law", "limit_step", "guarded_gain", "backoff_update",
            "predict_reference", "integral_update", "RingGuard", "RING_FORGETTING", "RING_LAG1", "RING_LAG2",
@@ -345,11 +347,6 @@ def integral_update(z: float, ec: float, b: float, g: float, sat: float, gain: f
     if aw and sat * dz > 0.0:
         dz = 0.0
     return min(max(keep * z + dz, u_lo), u_hi)
-
-
-#: The ringing guard (D22): forgetting of its correlation sums, the thresholds on the lag-1
-#: and lag-2 correlations of the causal error (in units of its energy) and the floor of the scale.
-RING_FORGETTING, RING_LAG1, RING_LAG2, RING_MIN = 0.9, 0.1, 0.5, 0.1
 
 
 class RingGuard(NamedTuple):

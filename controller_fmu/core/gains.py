@@ -16,7 +16,8 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["spr_gain", "adapt_gains", "control_law", "integral_update", "ring_update", "limit_step", "guarded_gain",
-           "backoff_update", "predict_reference"]
+           "backoff_update", "predict_reference",
+           "RING_FORGETTING", "RING_LAG1", "RING_LAG2", "RING_MIN"]
 
 
 def spr_gain(a_hat: np.ndarray, b_hat: np.ndarray, delta: float, kp_min: float,
@@ -230,23 +231,28 @@ def predict_reference(r: np.ndarray, r1: np.ndarray, r2: np.ndarray, num: np.nda
     return r + d * c * dr, num, den
 
 
+#: The ringing guard (D22): forgetting of its correlation sums, the thresholds on the lag-1
+#: and lag-2 correlations of the causal error (in units of its energy) and the floor of the scale.
+RING_FORGETTING, RING_LAG1, RING_LAG2, RING_MIN = 0.9, 0.1, 0.5, 0.1
+
+
 def ring_update(e_c: np.ndarray, c0: np.ndarray, c1: np.ndarray, c2: np.ndarray, e1: np.ndarray,
                 e2: np.ndarray, q: np.ndarray, factor: float, recovery: float) -> tuple:
     """The ringing guard (``docs/algorithm.md`` D22), per channel.
 
     ``c1 = f c1 + e_c e1``, ``c2 = f c2 + e_c e2``, ``c0 = f c0 + (e_c^2 + e1^2) / 2`` with
-    ``f = 0.9`` (``e1``, ``e2``: the causal errors of the two samples before); where
-    ``c0 > 0``, ``c1 < -0.1 c0`` and ``c2 > 0.5 c0`` (the error alternates from sample to
-    sample) ``q = max(0.1, factor q)``, else ``q += recovery (1 - q)``.
+    ``f = RING_FORGETTING`` (``e1``, ``e2``: the causal errors of the two samples before); where
+    ``c0 > 0``, ``c1 < -RING_LAG1 c0`` and ``c2 > RING_LAG2 c0`` (the error alternates from
+    sample to sample) ``q = max(RING_MIN, factor q)``, else ``q += recovery (1 - q)``.
 
     Returns
     -------
     c0, c1, c2, e1, e2, q : ndarray, shape (n,)
     """
-    f = 0.9
+    f = RING_FORGETTING
     c1 = f * c1 + e_c * e1
     c2 = f * c2 + e_c * e2
     c0 = f * c0 + 0.5 * (e_c * e_c + e1 * e1)
-    ring = (c0 > 0.0) & (c1 < -0.1 * c0) & (c2 > 0.5 * c0)
-    q = np.where(ring, np.maximum(0.1, factor * q), q + recovery * (1.0 - q))
+    ring = (c0 > 0.0) & (c1 < -RING_LAG1 * c0) & (c2 > RING_LAG2 * c0)
+    q = np.where(ring, np.maximum(RING_MIN, factor * q), q + recovery * (1.0 - q))
     return c0, c1, c2, e_c, e1, q
