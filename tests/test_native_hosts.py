@@ -226,8 +226,25 @@ def wine(setup):
            "XDG_DATA_HOME": str(home / ".local" / "share")}
     yield {"wine": w, "exe": exe, "env": env}
     server = shutil.which("wineserver") or "/usr/lib/wine/wineserver64"
-    if os.access(server, os.X_OK):   # stop this prefix's wineserver (ours alone)
+    if os.access(server, os.X_OK):   # stop this prefix's wineserver (ours alone) and wait for it
         subprocess.run([server, "-k"], env=env, capture_output=True, timeout=60)
+        subprocess.run([server, "-w"], env=env, capture_output=True, timeout=60)
+    _remove_wine_server_dir(Path(env["WINEPREFIX"]))
+
+
+def _remove_wine_server_dir(prefix: Path) -> None:
+    """wineserver keeps its socket in ``/tmp/wine-XXXXXX/server-<dev>-<inode of the prefix>``
+    (in /tmp whatever TMPDIR says) and leaves the folder behind when it exits: remove this
+    prefix's, and its parent when nothing else is in it."""
+    if not prefix.is_dir():
+        return
+    st = prefix.stat()
+    for server_dir in Path("/tmp").glob(f"wine-*/server-{st.st_dev:x}-{st.st_ino:x}"):
+        shutil.rmtree(server_dir, ignore_errors=True)
+        try:
+            server_dir.parent.rmdir()    # only if empty
+        except OSError:
+            pass
 
 
 # the closed loop with the paper plant's FMU amplifies any difference of rounding (to 1e-8
