@@ -18,15 +18,16 @@ from __future__ import annotations
 import numpy as np
 
 from controller_fmu.core.config import ControllerConfig
-from controller_fmu.core.gains import (adapt_gains, backoff_update, control_law, guarded_gain, integral_update,
-                                       limit_step, predict_reference, ring_update, spr_gain)
+from controller_fmu.core.gains import (adapt_gains, backoff_update, boost_update, boosted, control_law, guarded_gain,
+                                       integral_update, limit_step, predict_reference, ring_update, smoothness,
+                                       spr_gain)
 from controller_fmu.core.network import forward, init_params, output_range, train
 from controller_fmu.core.rls import bound_covariance, project, rls_correct
 from controller_fmu.core.state import checked_state, checked_values, stamped_state
 
 __all__ = ["ReferenceController"]
 
-STATE_VERSION = 4
+STATE_VERSION = 5
 
 # arrays of the state, with their shapes as functions of the config
 _STATE_ARRAYS = {
@@ -58,6 +59,11 @@ _STATE_ARRAYS = {
     "rq": lambda c: (c.n,),
     "rc": lambda c: (3, c.n),
     "re": lambda c: (2, c.n),
+    "bm": lambda c: (c.n,),
+    "bg": lambda c: (4, c.n),
+    "bz": lambda c: (c.n,),
+    "be": lambda c: (1, c.n),
+    "rsat": lambda c: (c.n,),
 }
 
 
@@ -107,6 +113,7 @@ class ReferenceController:
             "r_raw": np.zeros((2, n)), "r_fit": np.zeros((2, n)),
             "z": np.zeros(n), "zsat": np.zeros(n),
             "rq": np.ones(n), "rc": np.zeros((3, n)), "re": np.zeros((2, n)),
+            "bm": np.ones(n), "bg": np.zeros((4, n)), "bz": np.ones(n), "be": np.zeros((1, n)), "rsat": np.zeros(n),
         }
         kp, ok = spr_gain(self._s["theta"][:, 0], self._s["theta"][:, 1], c.delta, c.kp_min, c.kp_max, c.pole_max)
         self._s["kp"], self._s["spr_ok"] = kp, ok.astype(float)
@@ -215,15 +222,27 @@ class ReferenceController:
             phi_a, e_a = s["phi_hist"][d - 1], (s["r_hist"][d - 1] - y) if self.t > 0 else np.zeros(c.n)
         else:
             phi_a, e_a = phi, e_aim
+        # the smoothness of the reference (D19's c; 0 without the prediction)
+        smooth = smoothness(s["r_fit"][0], s["r_fit"][1]) if c.ref_predict else np.zeros(c.n)
+        rate = None
+        if c.rate_boost > 1.0 and self.adapt:
+            # the adaptive rate of the gains (D23)
+            s["bg"], s["bm"] = boost_update(phi_a * e_a, s["bg"], s["bm"], c.rate_boost)
+            rate = boosted(s["bm"], smooth)
         K_new = adapt_gains(K, phi_a, e_a, np.sign(b_hat), self._lam, c.leakage,
                             c.dead_zone, c.k_max, c.normalize, c.sign_projection,
-                            (c.k3_min, c.k3_max), b_hat, c.k_scale) if self.adapt else K
+                            (c.k3_min, c.k3_max), b_hat, c.k_scale, rate) if self.adapt else K
         # the leaky integral of the causal error r_aim(t-d) - y(t) (D21; none at t = 0), frozen
         # while the last sample saturated on the side it pushes to
         z = None
         if c.integral:
             if self.t > 0:
-                s["z"] = integral_update(s["z"], s["r_hist"][d - 1] - y, b_hat, s["g"], s["zsat"], c.integral,
+                gain = c.integral
+                if c.integral_boost > 1.0:
+                    # the adaptive rate of the integral (D23)
+                    s["be"], s["bz"] = boost_update((s["r_hist"][d - 1] - y)[None], s["be"], s["bz"], c.integral_boost)
+                    gain = c.integral * boosted(s["bz"], smooth)
+                s["z"] = integral_update(s["z"], s["r_hist"][d - 1] - y, b_hat, s["g"], s["zsat"], gain,
                                          c.integral_leak, self._u_min, self._u_max, c.anti_windup)
             z = s["z"]
         # 8. control law (eqs. 8-10) plus z, limited to [u_min, u_max]
@@ -238,8 +257,10 @@ class ReferenceController:
             sat = np.sign(u_free - u)
         if c.backoff < 1.0 and self.adapt:
             # the limit-cycle guard (D17): back off kp at each reversal of the saturation
-            s["g"], s["side"], s["left"] = backoff_update(s["g"], s["side"], s["left"], sat, c.backoff,
-                                                          c.backoff_window, c.backoff_recovery)
+            # (not at a reversal the set-point made: D24)
+            s["g"], s["side"], s["left"], s["rsat"] = backoff_update(s["g"], s["side"], s["left"], sat, c.backoff,
+                                                                     c.backoff_window, c.backoff_recovery, r_in, e,
+                                                                     s["rsat"])
 
         # advance the histories
         s["y_hist"] = np.concatenate([y[None], s["y_hist"][:-1]])

@@ -354,12 +354,13 @@ def test_guard_kernels_equal_the_pure_functions():
     from controller_fmu.core.gains import backoff_update, guarded_gain
     rng = np.random.default_rng(12)
     bo = K.Backoff(0.5, 3.0, 0.01)
-    g, side, left = 1.0, 0.0, 0.0
-    ga, sa, la = np.ones(1), np.zeros(1), np.zeros(1)
-    for sat in [1, 1, 0, -1, 0, 0, 0, 0, 1, -1, 0, 1]:
-        g, side, left = K.backoff_update(g, side, left, sat, bo)
-        ga, sa, la = backoff_update(ga, sa, la, np.array([float(sat)]), 0.5, 3, 0.01)
-        assert (g, side, left) == pytest.approx((ga[0], sa[0], la[0]), rel=1e-15)
+    g, side, left, rs = 1.0, 0.0, 0.0, 0.0
+    ga, sa, la, ra = np.ones(1), np.zeros(1), np.zeros(1), np.zeros(1)
+    for sat in [1, 1, 0, -1, 0, 0, 0, 0, 1, -1, 0, 1]:      # a constant set-point: every reversal counts
+        g, side, left, rs = K.backoff_update(g, side, left, sat, bo, 0.3, 0.2, rs)
+        ga, sa, la, ra = backoff_update(ga, sa, la, np.array([float(sat)]), 0.5, 3, 0.01, np.array([0.3]),
+                                        np.array([0.2]), ra)
+        assert (g, side, left, rs) == pytest.approx((ga[0], sa[0], la[0], ra[0]), rel=1e-15)
     # by hand: reversals at samples 4, 10 and 12 halve g; the saturation at 9 comes after the
     # window expired at 7 (no reversal); each sample without saturation recovers 1 % of 1 - g
     want = 0.5
@@ -368,6 +369,17 @@ def test_guard_kernels_equal_the_pure_functions():
     want *= 0.5
     want += 0.01 * (1 - want)
     assert g == pytest.approx(0.5 * want, rel=1e-14) and side == 1.0 and left == 3.0
+    # D24: a reversal the set-point made (it moved towards the new side by more than |e| / 2) leaves
+    # g alone; one it did not make (it moved less, or the other way) halves g
+    for r_now, e, r_last, sat, cut in [(-1.0, -0.6, 1.0, -1, False), (1.0, 0.6, -1.0, 1, False),
+                                       (0.9, -0.6, 1.0, -1, True), (-0.2, -0.6, 0.0, -1, True),
+                                       (1.0, -0.6, 0.0, -1, True)]:
+        side = -float(sat)
+        got = K.backoff_update(0.8, side, 2.0, sat, bo, r_now, e, r_last)
+        want = backoff_update(np.array([0.8]), np.array([side]), np.array([2.0]), np.array([float(sat)]), 0.5,
+                              3, 0.01, np.array([r_now]), np.array([e]), np.array([r_last]))
+        assert got == pytest.approx(tuple(w[0] for w in want), rel=1e-15)
+        assert got == (0.4 if cut else 0.8, float(sat), 3.0, r_now)
     for _ in range(200):
         a, b, kp, gg = rng.uniform(-2, 2), rng.choice([-1, 1]) * rng.uniform(0.05, 2), rng.normal() * 3, rng.uniform()
         lo, hi = (0.0, 10.0) if b > 0 else (-10.0, 0.0)
@@ -472,3 +484,86 @@ def test_integral_state_is_kept_and_off_in_the_paper_preset():
     off = HyperstableController(ControllerConfig.default(2, seed=2, integral=0.0))
     _run(off, 30)
     assert off.get_state()["z"] == [0.0, 0.0]
+
+
+def test_rate_kernels_equal_the_pure_boost_and_follow_the_agreement():
+    """D23: the kernels against gains.boost_update; a gradient that keeps its direction raises the
+    multiplier by BOOST_UP a sample up to the bound, one that alternates brings it back to 1."""
+    from controller_fmu.core import _kernels as K
+    from controller_fmu.core.gains import boost_update
+    rng = np.random.default_rng(21)
+    for _ in range(300):
+        q, mean, e = tuple(rng.normal(size=4)), tuple(rng.normal(size=4)), rng.normal()
+        m, m_max = rng.uniform(1, 9), rng.choice([2.0, 8.0])
+        got_mean, got_m = K.rate_update(q, e, mean, m, m_max)
+        want_mean, want_m = boost_update(np.array(q)[:, None] * e, np.array(mean)[:, None], np.array([m]), m_max)
+        assert got_m == want_m[0] and got_mean == tuple(want_mean[:, 0])
+        got = K.integral_rate_update(e, mean[0], m, m_max)
+        want = boost_update(np.array([[e]]), np.array([[mean[0]]]), np.array([m]), m_max)
+        assert got == (want[0][0, 0], want[1][0])
+    mean, m = 0.0, 1.0
+    for k in range(100):
+        mean, m = K.integral_rate_update(0.1, mean, m, 3.0)
+        if k == 10:
+            assert m == pytest.approx(1.0 + 10 * K.BOOST_UP)    # the first sample has no mean to agree with
+    assert m == 3.0
+    for k in range(100):
+        mean, m = K.integral_rate_update(0.1 * (-1.0) ** k, mean, m, 3.0)
+    assert m == 1.0
+
+
+def _sine_loop(ctrl, samples, amplitude=0.8, period=60.0, peaks=None):
+    """``u`` of the closed loop on the paper plant with a sine reference; ``peaks``, a dict, gets
+    the largest value of each D23 multiplier over the run."""
+    import plants
+    plant = plants.create("paper")
+    R = amplitude * np.sin(2 * np.pi * np.arange(samples) / period)[:, None] * np.array([1.0, 0.7])
+    U = np.zeros((samples, 2))
+    for k in range(samples):
+        U[k] = ctrl.step(R[k], plant.y)
+        plant.step(U[k])
+        if peaks is not None:
+            st = ctrl.get_state()
+            for key in ("bm", "bz"):
+                peaks[key] = max(peaks.get(key, 1.0), *st[key])
+    return U
+
+
+@pytest.mark.parametrize("kw", [dict(), dict(u_min=-0.3, u_max=0.3),
+                                dict(rate_boost=3.0, integral_boost=1.0), dict(input_delay=2, integral_boost=5.0)])
+def test_optimised_controller_equals_the_reference_composition_on_a_smooth_reference(kw):
+    """The adaptive rates (D23) act only on a smooth reference and D24 only where the set-point
+    moves: the fast step against the oracle in the closed loop on a sine, with both at work."""
+    cfg = ControllerConfig.default(2, seed=5, **kw)
+    fast, ref = HyperstableController(cfg), ReferenceController(cfg)
+    peaks = {}
+    np.testing.assert_allclose(_sine_loop(fast, 800, peaks=peaks), _sine_loop(ref, 800), rtol=1e-8, atol=1e-9)
+    assert peaks["bm"] > 1.5 if cfg.rate_boost > 1 else peaks["bm"] == 1.0
+    assert peaks["bz"] > 1.2 if cfg.integral_boost > 1 else peaks["bz"] == 1.0
+    st = fast.get_state()
+    for key in ("bm", "bg", "bz", "be", "rsat"):
+        np.testing.assert_allclose(np.array(st[key], dtype=float).ravel(), np.asarray(ref._s[key]).ravel(),
+                                   rtol=1e-8, atol=1e-10, err_msg=key)
+
+
+def test_adaptive_rates_leave_step_references_alone_and_are_off_in_the_paper_preset():
+    """On steps D19's smoothness is 0: rate_boost and integral_boost change nothing (bit for bit);
+    on a sine they change u.  The paper preset has both off."""
+    assert ControllerConfig.paper(2).rate_boost == 1.0 and ControllerConfig.paper(2).integral_boost == 1.0
+    on, off = (HyperstableController(ControllerConfig.default(2, seed=3, **kw))
+               for kw in (dict(), dict(rate_boost=1.0, integral_boost=1.0)))
+    import plants
+    U = []
+    for ctrl in (on, off):
+        plant = plants.create("paper")
+        R = paper_reference(1200)
+        rows = []
+        for k in range(1200):
+            rows.append(ctrl.step(R[k], plant.y))
+            plant.step(rows[-1])
+        U.append(np.array(rows))
+    assert np.array_equal(U[0], U[1])
+    assert max(on.get_state()["bm"]) > 1.0       # the multiplier moved, its effect was gated off
+    on, off = (HyperstableController(ControllerConfig.default(2, seed=3, **kw))
+               for kw in (dict(), dict(rate_boost=1.0, integral_boost=1.0)))
+    assert np.abs(_sine_loop(on, 600) - _sine_loop(off, 600)).max() > 1e-3

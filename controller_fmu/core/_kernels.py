@@ -9,8 +9,11 @@ these dozen multiplications): :func:`rls_update` (:func:`.rls.rls_correct` and
 with the output limits), :func:`limit_step` (:func:`.gains.limit_step`, the
 anti-windup) and :func:`backoff_update` (:func:`.gains.backoff_update`, the
 limit-cycle guard), :func:`predict_reference` (:func:`.gains.predict_reference`) and
-:func:`integral_update` (:func:`.gains.integral_update`, the integral of D21).
-``tests/test_kernels.py`` checks each
+:func:`integral_update` (:func:`.gains.integral_update`, the integral of D21),
+:func:`ring_update` (:func:`.gains.ring_update`, D22), :func:`smoothness`
+(:func:`.gains.smoothness`) and :func:`rate_update`, :func:`integral_rate_update`
+(:func:`.gains.boost_update`, the adaptive rates of D23).
+``tests/test_kernels.py`` and ``tests/test_controller.py`` check each
 against its pure function.  The network steps (training and prediction) are in
 :mod:`.halfnet`.  Equation numbers are the paper's; see ``docs/algorithm.md``.
 """
@@ -19,12 +22,15 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from .gains import RING_FORGETTING, RING_LAG1, RING_LAG2, RING_MIN   # the constants of D22, declared once
+# the constants of D22, D23 and D24, declared once
+from .gains import (BOOST_DOWN, BOOST_FORGETTING, BOOST_UP, REVERSAL_EXCUSE, RING_FORGETTING, RING_LAG1, RING_LAG2,
+                    RING_MIN)
 
 __all__ = ["RLSSettings", "SPRSettings", "GainLaw", "GainChannel", "Backoff", "rls_update", "project",
            "spr_gain", "adapt_gains", "control_law", "limit_step", "guarded_gain", "backoff_update",
            "predict_reference", "integral_update", "RingGuard", "RING_FORGETTING", "RING_LAG1", "RING_LAG2",
-           "RING_MIN", "ring_update"]
+           "RING_MIN", "ring_update", "smoothness", "rate_update", "integral_rate_update", "BOOST_UP", "BOOST_DOWN",
+           "BOOST_FORGETTING", "REVERSAL_EXCUSE"]
 
 
 class RLSSettings(NamedTuple):
@@ -150,7 +156,7 @@ class GainChannel(NamedTuple):
     hi: tuple
 
 
-def adapt_gains(k: tuple, q: tuple, e: float, b: float, law: GainLaw, ch: GainChannel) -> tuple:
+def adapt_gains(k: tuple, q: tuple, e: float, b: float, law: GainLaw, ch: GainChannel, rate: float = 1.0) -> tuple:
     """Step 7 for one channel: ``k_j += l lam_j phi_j e`` (eqs. 18-22) with the safeguards.
 
     Parameters
@@ -166,6 +172,8 @@ def adapt_gains(k: tuple, q: tuple, e: float, b: float, law: GainLaw, ch: GainCh
         ``b_hat``, for ``k_scale``.
     law : GainLaw
     ch : GainChannel
+    rate : float
+        D23's factor on the step (after the dead zone and the normalisation).
 
     Returns
     -------
@@ -183,6 +191,7 @@ def adapt_gains(k: tuple, q: tuple, e: float, b: float, law: GainLaw, ch: GainCh
     if law.normalize:
         # m^2 = 1 + phi'phi   -- the normalised law (Ioannou & Sun, section 4.3)
         gain /= 1.0 + (q1 * q1 + q2 * q2 + q3 * q3 + q4 * q4)
+    gain *= rate
     lam, lo, hi = ch.lam, ch.lo, ch.hi
     n1 = min(max(k1 + lam[0] * q1 * gain, lo[0]), hi[0])
     n2 = min(max(k2 + lam[1] * q2 * gain, lo[1]), hi[1])
@@ -278,30 +287,39 @@ def guarded_gain(kp: float, a: float, b: float, g: float, kp_lo: float, kp_hi: f
     return min(max(ks + g * (kp - ks), kp_lo), kp_hi)
 
 
-def backoff_update(g: float, side: float, left: float, sat: int, bo: Backoff) -> tuple:
-    """The limit-cycle guard (D17) for one channel, at the end of step 8.
+def backoff_update(g: float, side: float, left: float, sat: int, bo: Backoff, r: float, e: float,
+                   r_sat: float) -> tuple:
+    """The limit-cycle guard (D17, with D24) for one channel, at the end of step 8.
 
     ``g`` scales ``kp`` (step 6, :func:`guarded_gain`); ``side`` is the side of the last
     saturation (+1, -1, or 0 when none within the window), ``left`` the samples left
-    of the window.  A saturation on the side opposite to the last one (a reversal:
-    the signature of a limit cycle at the output limits) multiplies ``g`` by
-    ``factor``; each sample without saturation moves ``g`` towards 1 by
-    ``recovery (1 - g)`` and shortens the window.
+    of the window, ``r_sat`` the set-point at the last saturation.  A saturation on the
+    side opposite to the last one (a reversal: the signature of a limit cycle at the
+    output limits) multiplies ``g`` by ``factor``, unless the set-point ``r`` moved
+    towards the new side by more than ``REVERSAL_EXCUSE |e|`` since (D24: the reference
+    asked for both limits, as a fast sine does of a slow plant); each sample without
+    saturation moves ``g`` towards 1 by ``recovery (1 - g)`` and shortens the window.
 
     Returns
     -------
-    g, side, left : float
+    g, side, left, r_sat : float
     """
     if sat:
-        if sat == -side:
+        if sat == -side and not sat * (r - r_sat) > REVERSAL_EXCUSE * abs(e):
             g *= bo.factor
-        return g, float(sat), bo.window
+        return g, float(sat), bo.window, r
     g += bo.recovery * (1.0 - g)
     if left > 0.0:
         left -= 1.0
         if left <= 0.0:
             side = 0.0
-    return g, side, left
+    return g, side, left, r_sat
+
+
+def smoothness(num: float, den: float) -> float:
+    """D19's factor ``c = num / den`` clipped to ``[0, 1]`` (0 while ``den = 0``): near 1 on a
+    smooth reference, 0 on steps."""
+    return min(max(num / den, 0.0), 1.0) if den > 0.0 else 0.0
 
 
 def predict_reference(r: float, r1: float, r2: float, num: float, den: float, lam: float, d: int) -> tuple:
@@ -323,8 +341,7 @@ def predict_reference(r: float, r1: float, r2: float, num: float, den: float, la
     dr, dr1 = r - r1, r1 - r2
     num = lam * num + dr * dr1
     den = lam * den + dr1 * dr1
-    c = min(max(num / den, 0.0), 1.0) if den > 0.0 else 0.0
-    return r + d * c * dr, num, den
+    return r + d * smoothness(num, den) * dr, num, den
 
 
 def integral_update(z: float, ec: float, b: float, g: float, sat: float, gain: float, keep: float,
@@ -384,3 +401,40 @@ def ring_update(ec: float, c0: float, c1: float, c2: float, e1: float, e2: float
     else:
         q += rg.recovery * (1.0 - q)
     return c0, c1, c2, ec, e1, q
+
+
+def _boost(agree: float, m: float, m_max: float) -> float:
+    """D23's multiplier after one sample: up by ``BOOST_UP`` while the gradient agrees with its
+    mean, times ``BOOST_DOWN`` (not below 1) when it disagrees."""
+    if agree > 0.0:
+        return min(m_max, m + BOOST_UP)
+    if agree < 0.0:
+        return max(1.0, BOOST_DOWN * m)
+    return m
+
+
+def rate_update(q: tuple, e: float, mean: tuple, m: float, m_max: float) -> tuple:
+    """D23 for the adaptive gains of one channel (step 7, while adapting): the gradient
+    ``phi_j(t-d) eps`` against its running ``mean`` (:func:`.gains.boost_update`).
+
+    Returns
+    -------
+    mean : tuple of 4 floats
+    m : float
+    """
+    g1, g2, g3, g4 = q[0] * e, q[1] * e, q[2] * e, q[3] * e
+    m1, m2, m3, m4 = mean
+    m = _boost(g1 * m1 + g2 * m2 + g3 * m3 + g4 * m4, m, m_max)
+    f, h = BOOST_FORGETTING, 1.0 - BOOST_FORGETTING
+    return (f * m1 + h * g1, f * m2 + h * g2, f * m3 + h * g3, f * m4 + h * g4), m
+
+
+def integral_rate_update(ec: float, mean: float, m: float, m_max: float) -> tuple:
+    """D23 for the integral of one channel (step 7b): the causal error against its running mean.
+
+    Returns
+    -------
+    mean, m : float
+    """
+    m = _boost(ec * mean, m, m_max)
+    return BOOST_FORGETTING * mean + (1.0 - BOOST_FORGETTING) * ec, m

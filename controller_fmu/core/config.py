@@ -31,7 +31,7 @@ presets make the choice of safeguards visible:
     model (``d = 1``) and end in a limit cycle at the output limits.
 
 Each setting beyond the paper's is a design decision of ``docs/algorithm.md``
-(the section "Design decisions", D1-D21), where the failure it prevents is stated
+(the section "Design decisions", D1-D24), where the failure it prevents is stated
 once.
 """
 from __future__ import annotations
@@ -188,6 +188,18 @@ class ControllerConfig:
         pole near -1.  1 switches it off.
     ring_recovery : float
         Per sample without ringing ``q += ring_recovery (1 - q)``.
+    rate_boost : float
+        The adaptive rate of the gains (D23): a per-channel multiplier ``m`` in
+        ``[1, rate_boost]`` of the adaptive steps of ``k1 .. k4``, raised by 0.05 each
+        sample the gradient ``phi(t-d) eps`` agrees with its running mean (forgetting 0.8)
+        and cut by 0.8 when it disagrees (a delta-bar-delta rule), applied as
+        ``1 + c (m - 1)`` with ``c`` the smoothness of the reference (D19; 0 for steps, so
+        step responses are left alone).  On a smooth reference the gains chase a moving
+        target (a plant whose gain drifts): at the fixed rates ``k1`` lagged the drift and
+        the error on a ramp was 4.4 times a tuned PI's.  1 switches it off.
+    integral_boost : float
+        The same for the integral's gain (D23): a multiplier in ``[1, integral_boost]``
+        driven by the causal error against its running mean.  1 switches it off.
     input_max : float
         Accepted range ``|r|, |y| <= input_max``.
     seed : int
@@ -260,6 +272,9 @@ class ControllerConfig:
     # the ringing guard (D22), after them for the same reason
     ring_backoff: float = field(default=0.8, metadata=_meta("ringing guard: factor on the kp scale per sample of an alternating causal error (1: off)", "", 0, 1, low_open=True))
     ring_recovery: float = field(default=0.002, metadata=_meta("per-sample recovery of the ringing guard's kp scale towards 1", "", 0, 1, high_open=True))
+    # the adaptive rates (D23), after them for the same reason
+    rate_boost: float = field(default=8.0, metadata=_meta("largest factor of the adaptive rates of k1..k4 on smooth references (1: off)", "", 1, 1000))
+    integral_boost: float = field(default=2.0, metadata=_meta("largest factor of the integral gain on smooth references (1: off)", "", 1, 1000))
 
     # ------------------------------------------------------------------ presets
     @classmethod
@@ -281,7 +296,7 @@ class ControllerConfig:
             leakage=0.0, dead_zone=0.0, k_max=1e6, anti_windup=False, normalize=False,
             sign_projection=False, k3_min=-1e6, k3_max=1e6, pole_max=math.inf, k_scale=math.inf,
             causal_adaptation=False, windup_partial=False, backoff=1.0, ref_predict=False,
-            integral=0.0, ring_backoff=1.0,
+            integral=0.0, ring_backoff=1.0, rate_boost=1.0, integral_boost=1.0,
         ))
         values.update(overrides)
         return cls(n=n, **values)

@@ -27,8 +27,8 @@ plain composition (``tests/oracle.py``).  What makes it fast, measured with
   ``k1``/``k4``) are one pair of limits per gain and channel.
 
 The decisions the step implements (start-up, anti-windup, the adapt switch, causal
-adaptation, bad input, the guards, the reference prediction and the integral:
-D1-D22) are listed once, in ``docs/algorithm.md``.
+adaptation, bad input, the guards, the reference prediction, the integral and the
+adaptive rates: D1-D24) are listed once, in ``docs/algorithm.md``.
 """
 from __future__ import annotations
 
@@ -47,12 +47,15 @@ from ._kernels import (
     backoff_update,
     control_law,
     guarded_gain,
+    integral_rate_update,
     integral_update,
     limit_step,
     predict_reference,
     project,
+    rate_update,
     ring_update,
     rls_update,
+    smoothness,
     spr_gain,
 )
 from .config import ControllerConfig
@@ -62,7 +65,7 @@ from .state import checked_state, checked_values, in_range, stamped_state
 
 __all__ = ["HyperstableController", "STATE_VERSION", "DIAGNOSTICS", "DIAGNOSTIC_NAMES"]
 
-STATE_VERSION = 5
+STATE_VERSION = 6
 
 #: The diagnostics of a sample (what :meth:`HyperstableController.value` and
 #: :meth:`~HyperstableController.diagnostics` give): name, FMI type, description.
@@ -86,13 +89,16 @@ DIAGNOSTIC_NAMES = tuple(name for name, _, _ in DIAGNOSTICS)
 #: g, side, left: the limit-cycle guard (D17)
 _LIST_KEYS = ("a", "b", "p11", "p12", "p22", "nu_f", "k1", "k2", "k3", "k4", "y1", "e", "kp", "u",
               "g", "side", "left", "rx1", "rx2", "rnum", "rden", "z", "zsat",
-              "rq", "rc0", "rc1", "rc2", "re1", "re2")
+              "rq", "rc0", "rc1", "rc2", "re1", "re2", "bm", "bz", "be", "rsat")
 #: rx1, rx2 = r(t-1), r(t-2) as given, rnum, rden: the reference prediction (D19); z, zsat: the integral (D21) and the last sample's saturation
 #: rq, rc0, rc1, rc2, re1, re2: the ringing guard (D22): scale q, correlation sums, e_c(t-1), e_c(t-2)
+#: bm, bz, be: the adaptive rates (D23) of the gains and of the integral, and the running mean of the
+#: causal error; rsat: r at the last saturation (D24)
 #: histories (lists of rows of n floats), rows as functions of the config:
-#: uh[j] = u(t-1-j), rh[j] = r(t-1-j), fh[j] = f0hat(t+j), qh[4j + m] = phi_m(t-1-j)
+#: uh[j] = u(t-1-j), rh[j] = r(t-1-j), fh[j] = f0hat(t+j), qh[4j + m] = phi_m(t-1-j),
+#: bg[m] = the running mean of the gradient phi_m(t-d) eps (D23)
 _ROW_KEYS = {"uh": lambda c: max(2, c.input_delay), "rh": lambda c: c.input_delay,
-             "fh": lambda c: c.input_delay, "qh": lambda c: 4 * c.input_delay}
+             "fh": lambda c: c.input_delay, "qh": lambda c: 4 * c.input_delay, "bg": lambda c: 4}
 
 
 class HyperstableController(HalfWeightNetwork):
@@ -184,6 +190,7 @@ class HyperstableController(HalfWeightNetwork):
         v["p11"], v["p22"] = [c.p0] * n, [c.p0] * n
         v["g"] = [1.0] * n
         v["rq"] = [1.0] * n
+        v["bm"], v["bz"] = [1.0] * n, [1.0] * n
         v["kp"] = [spr_gain(a, b, self._spr, lo, hi)
                    for a, b, lo, hi in zip(v["a"], v["b"], self._kp_lo, self._kp_hi)]
         self._v = v
@@ -361,8 +368,15 @@ class HyperstableController(HalfWeightNetwork):
             N1, N2, N3, N4 = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n   # phi(t)
         causal, first_done = c.causal_adaptation, self.t > 0
         gi, keep, z_l, zs_l = c.integral, 1.0 - c.integral_leak, v["z"], v["zsat"]
+        # the adaptive rates (D23), off for rate_boost = 1 (integral_boost = 1), and D19's smoothness
+        rb = c.rate_boost if c.rate_boost > 1.0 else 0.0
+        zb = c.integral_boost if c.integral_boost > 1.0 else 0.0
+        rsat_l = v["rsat"]
+        bm_l, bz_l, be_l, (BG1, BG2, BG3, BG4) = v["bm"], v["bz"], v["be"], v["bg"]
+        rnum_l, rden_l, smooth = v["rnum"], v["rden"], c.ref_predict
         for i in range(n):
             ri, yi, a, b = r[i], y[i], a_l[i], b_l[i]
+            cs = smoothness(rnum_l[i], rden_l[i]) if smooth else 0.0
             # 5. tracking error (eq. 7); with d > 1 the control acts on r(t) - y(t+d-1),
             #    y(t+d-1) predicted by the model from the inputs already applied
             e = r_in[i] - yi
@@ -394,7 +408,13 @@ class HyperstableController(HalfWeightNetwork):
                     q, ea = (Q1[i], Q2[i], Q3[i], Q4[i]), (rd_l[i] - yi) if first_done else 0.0
                 else:
                     q, ea = p, ri - yi
-                k, new = adapt_gains(k, q, ea, b, law, chan[i])
+                rate = 1.0
+                if rb:
+                    # D23: the rate of the gains follows the agreement of the gradient with its mean
+                    (BG1[i], BG2[i], BG3[i], BG4[i]), bm_l[i] = rate_update(q, ea, (BG1[i], BG2[i], BG3[i], BG4[i]),
+                                                                            bm_l[i], rb)
+                    rate = 1.0 + cs * (bm_l[i] - 1.0)
+                k, new = adapt_gains(k, q, ea, b, law, chan[i], rate)
             else:
                 new = k
             # 7b. the leaky integral of the causal error r_aim(t-d) - y(t) (D21; none at t = 0),
@@ -403,7 +423,12 @@ class HyperstableController(HalfWeightNetwork):
             if gi:
                 zi = z_l[i]
                 if first_done:
-                    zi = z_l[i] = integral_update(zi, rd_l[i] - yi, b, g_l[i], zs_l[i], gi, keep,
+                    gz = gi
+                    if zb:
+                        # D23 for the integral: its gain follows the agreement of the causal error with its mean
+                        be_l[i], bz_l[i] = integral_rate_update(rd_l[i] - yi, be_l[i], bz_l[i], zb)
+                        gz = gi * (1.0 + cs * (bz_l[i] - 1.0))
+                    zi = z_l[i] = integral_update(zi, rd_l[i] - yi, b, g_l[i], zs_l[i], gz, keep,
                                                   u_lo[i], u_hi[i], aw)
             # 8. control law (eqs. 8-10) plus z, limited to [u_min, u_max]
             if aw and adapt:
@@ -414,7 +439,9 @@ class HyperstableController(HalfWeightNetwork):
                 sat = 0 if uc == u else (1 if u > uc else -1)
             if bo is not None and adapt:
                 # the limit-cycle guard (D17): back off kp at each reversal of the saturation
-                g_l[i], side_l[i], left_l[i] = backoff_update(g_l[i], side_l[i], left_l[i], sat, bo)
+                # (D24: not at a reversal the set-point made)
+                g_l[i], side_l[i], left_l[i], rsat_l[i] = backoff_update(g_l[i], side_l[i], left_l[i], sat, bo,
+                                                                         r_in[i], e, rsat_l[i])
             zs_l[i] = float(sat)
             K1[i], K2[i], K3[i], K4[i] = new
             N1[i], N2[i], N3[i], N4[i] = p

@@ -16,8 +16,9 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["spr_gain", "adapt_gains", "control_law", "integral_update", "ring_update", "limit_step", "guarded_gain",
-           "backoff_update", "predict_reference",
-           "RING_FORGETTING", "RING_LAG1", "RING_LAG2", "RING_MIN"]
+           "backoff_update", "predict_reference", "smoothness", "boost_update", "boosted",
+           "RING_FORGETTING", "RING_LAG1", "RING_LAG2", "RING_MIN", "BOOST_UP", "BOOST_DOWN", "BOOST_FORGETTING",
+           "REVERSAL_EXCUSE"]
 
 
 def spr_gain(a_hat: np.ndarray, b_hat: np.ndarray, delta: float, kp_min: float,
@@ -57,7 +58,7 @@ def adapt_gains(K: np.ndarray, phi: np.ndarray, e: np.ndarray, l: np.ndarray,
                 lam: np.ndarray, leakage: float, dead_zone: float,
                 k_max: float, normalize: bool = False, sign_projection: bool = False,
                 k3_range: tuple = (-np.inf, np.inf), b_hat: np.ndarray | None = None,
-                k_scale: float = np.inf) -> np.ndarray:
+                k_scale: float = np.inf, rate: np.ndarray | None = None) -> np.ndarray:
     """One step of the adaptive laws (eqs. 18-22) with robustness modifications.
 
     ``k_i += l lam_i phi_i e`` for ``i = 1..4`` (``l = sign(b_hat)``, eq. 22), after
@@ -99,6 +100,9 @@ def adapt_gains(K: np.ndarray, phi: np.ndarray, e: np.ndarray, l: np.ndarray,
         overshoots: on ``y(t+1) = 0.5 y(t) + 5 u(t)`` ``k4`` drifted to 15 times
         ``-1/b`` and the loop ended in a limit cycle at the output limits (ratio to
         the floor 56); with ``k_scale = 1.5`` it stays at 1.6.
+    rate : ndarray, shape (n,), optional
+        A factor on the step per channel (D23's :func:`boosted` rate), applied after the
+        dead zone and the normalisation.
 
     Returns
     -------
@@ -110,6 +114,8 @@ def adapt_gains(K: np.ndarray, phi: np.ndarray, e: np.ndarray, l: np.ndarray,
     if normalize:
         # m^2 = 1 + phi' phi   -- normalisation (Ioannou & Sun, section 4.3)
         gain = gain / (1.0 + (phi * phi).sum(0))
+    if rate is not None:
+        gain = gain * rate
     K_new = np.clip((1.0 - leakage) * K + lam * phi * gain, -k_max, k_max)
     # k3 inside the range that keeps the u-recursion stable
     K_new[2] = np.clip(K_new[2], k3_range[0], k3_range[1])
@@ -193,26 +199,36 @@ def guarded_gain(kp: np.ndarray, a_hat: np.ndarray, b_hat: np.ndarray, g: np.nda
 
 
 def backoff_update(g: np.ndarray, side: np.ndarray, left: np.ndarray, sat: np.ndarray, factor: float,
-                   window: int, recovery: float) -> tuple:
-    """The limit-cycle guard (``docs/algorithm.md`` D17).
+                   window: int, recovery: float, r: np.ndarray, e: np.ndarray, r_sat: np.ndarray) -> tuple:
+    """The limit-cycle guard (``docs/algorithm.md`` D17, with D24), per channel.
 
-    ``g`` (per channel) scales ``kp``.  A saturation (``sat`` = +-1) on the side
-    opposite to ``side``, the side of the last saturation within ``window`` samples,
-    is a reversal, the signature of a limit cycle at the output limits:
-    ``g *= factor``; a saturation sets ``side = sat`` and ``left = window``.  A sample
-    without saturation moves ``g`` towards 1, ``g += recovery (1 - g)``, and counts
-    ``left`` down; at 0 ``side`` is forgotten.
+    ``g`` scales ``kp``.  A saturation (``sat`` = +-1) on the side opposite to ``side``,
+    the side of the last saturation within ``window`` samples, is a reversal, the
+    signature of a limit cycle at the output limits: ``g *= factor``, unless the
+    set-point made it (D24): ``sat (r - r_sat) > REVERSAL_EXCUSE |e|``, the set-point ``r``
+    moved from ``r_sat``, its value at the last saturation, towards the new side by more
+    than a fraction of the error ``e = r - y``.  A saturation sets ``side = sat``,
+    ``left = window`` and ``r_sat = r``.  A sample without saturation moves ``g`` towards 1,
+    ``g += recovery (1 - g)``, and counts ``left`` down; at 0 ``side`` is forgotten.
 
     Returns
     -------
-    g, side, left : ndarray, shape (n,)
+    g, side, left, r_sat : ndarray, shape (n,)
     """
     hit = sat != 0
-    g = np.where(hit, np.where(sat == -side, g * factor, g), g + recovery * (1.0 - g))
+    reversal = (sat == -side) & ~(sat * (r - r_sat) > REVERSAL_EXCUSE * np.abs(e))
+    g = np.where(hit, np.where(reversal, g * factor, g), g + recovery * (1.0 - g))
     left_next = np.where(left > 0, left - 1.0, left)
     side = np.where(hit, sat, np.where((left > 0) & (left_next <= 0), 0.0, side))
     left = np.where(hit, float(window), left_next)
-    return g, side, left
+    return g, side, left, np.where(hit, r, r_sat)
+
+
+def smoothness(num: np.ndarray, den: np.ndarray) -> np.ndarray:
+    """D19's factor ``c = clip(num / den, 0, 1)`` (0 while ``den = 0``), per channel: near 1 for
+    a smooth reference (ramp, sine), 0 for steps."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(den > 0.0, np.clip(num / den, 0.0, 1.0), 0.0)
 
 
 def predict_reference(r: np.ndarray, r1: np.ndarray, r2: np.ndarray, num: np.ndarray, den: np.ndarray,
@@ -226,9 +242,7 @@ def predict_reference(r: np.ndarray, r1: np.ndarray, r2: np.ndarray, num: np.nda
     dr, dr1 = r - r1, r1 - r2
     num = lam * num + dr * dr1
     den = lam * den + dr1 * dr1
-    with np.errstate(divide="ignore", invalid="ignore"):
-        c = np.where(den > 0.0, np.clip(num / den, 0.0, 1.0), 0.0)
-    return r + d * c * dr, num, den
+    return r + d * smoothness(num, den) * dr, num, den
 
 
 #: The ringing guard (D22): forgetting of its correlation sums, the thresholds on the lag-1
@@ -256,3 +270,38 @@ def ring_update(e_c: np.ndarray, c0: np.ndarray, c1: np.ndarray, c2: np.ndarray,
     ring = (c0 > 0.0) & (c1 < -RING_LAG1 * c0) & (c2 > RING_LAG2 * c0)
     q = np.where(ring, np.maximum(RING_MIN, factor * q), q + recovery * (1.0 - q))
     return c0, c1, c2, e_c, e1, q
+
+
+#: The adaptive rates (D23): the rise of a multiplier per sample while the gradient agrees with
+#: its running mean, the factor on it when they disagree, and the forgetting of the mean.
+BOOST_UP, BOOST_DOWN, BOOST_FORGETTING = 0.05, 0.8, 0.8
+#: D24: a reversal of the saturation is the set-point's when it moved towards the new side by
+#: more than this fraction of |e| since the last saturation.
+REVERSAL_EXCUSE = 0.5
+
+
+def boost_update(grad: np.ndarray, mean: np.ndarray, m: np.ndarray, m_max: float) -> tuple:
+    """The adaptive rate of ``docs/algorithm.md`` D23 (a delta-bar-delta rule), per channel.
+
+    ``grad`` and ``mean``, shape ``(k, n)``: the gradient of the adaptation this sample
+    (``phi_j eps`` for the gains, ``k = 4``; the causal error for the integral, ``k = 1``)
+    and its running mean.  Where ``grad . mean > 0`` (the adaptation keeps pushing the same
+    way: it lags a moving target) ``m = min(m_max, m + BOOST_UP)``; where ``< 0`` (it
+    oscillates) ``m = max(1, BOOST_DOWN m)``; then
+    ``mean = BOOST_FORGETTING mean + (1 - BOOST_FORGETTING) grad``.
+
+    Returns
+    -------
+    mean : ndarray, shape (k, n)
+    m : ndarray, shape (n,)
+    """
+    agree = (grad * mean).sum(0)
+    m = np.where(agree > 0.0, np.minimum(m_max, m + BOOST_UP),
+                 np.where(agree < 0.0, np.maximum(1.0, BOOST_DOWN * m), m))
+    return BOOST_FORGETTING * mean + (1.0 - BOOST_FORGETTING) * grad, m
+
+
+def boosted(m: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """The rate D23 applies: ``1 + c (m - 1)``, with ``c`` the :func:`smoothness` of the
+    reference (steps, ``c = 0``: the rate stays 1)."""
+    return 1.0 + c * (m - 1.0)
