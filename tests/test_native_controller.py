@@ -72,12 +72,16 @@ def _c_state(c):
     return out
 
 
-def _record_loop(cfg, samples):
-    """The Python controller in closed loop with the paper plant: (r, y, state before, u, diagnostics, state after)."""
+def _record_loop(cfg, samples, sine=False):
+    """The Python controller in closed loop with the paper plant: (r, y, state before, u, diagnostics, state after);
+    the reference is the paper's (steps) or, with ``sine``, two sines (where D23 acts)."""
     import plants
     from scenarios import paper_reference
     py, plant = HyperstableController(cfg), plants.create("paper")
-    R = paper_reference(samples) * 0.8
+    if sine:
+        R = 0.8 * np.sin(2 * np.pi * np.arange(samples) / 60.0)[:, None] * np.array([1.0, 0.7])
+    else:
+        R = paper_reference(samples) * 0.8
     rec = []
     for k in range(samples):
         y = np.array(plant.y, dtype=float)
@@ -102,7 +106,7 @@ def _close(got: dict, want: dict, keys, where: str) -> None:
             np.testing.assert_allclose(np.ravel(got[k]), np.ravel(want[k]), rtol=TOL, atol=TOL, err_msg=f"{where}: {k}")
 
 
-def _recorded_loop(lib, cfg, samples=1500):
+def _recorded_loop(lib, cfg, samples=1500, sine=False):
     """Every sample of a recorded closed loop, the C step started from the Python state:
     u, the diagnostics and the whole next state.
 
@@ -110,12 +114,14 @@ def _recorded_loop(lib, cfg, samples=1500):
     test_free_running_replay_is_as_close_as_the_cores_own_oracle).
     """
     c = NativeController(lib, cfg)
-    for k, (r, y, before, u, dp, after) in enumerate(_record_loop(cfg, samples)):
+    rec = _record_loop(cfg, samples, sine)
+    for k, (r, y, before, u, dp, after) in enumerate(rec):
         c.load_core_state(before)
         uc = c.step(r, y)
         dc = c.diagnostics()
         _close({"u": uc, **dc, **_c_state(c)}, {"u": u, **dp, **after}, ("u", *DIAG, *STATE_KEYS), f"loop sample {k}")
         assert np.array_equal(dc["spr_ok"], dp["spr_ok"]) and c.t == after["t"], k
+    return rec
 
 
 def _diff(a: dict, b: dict) -> float:
@@ -149,6 +155,15 @@ def test_native_step_equals_the_core_on_the_cores_equivalence_configs(lib, kw):
     _open_loop(lib, cfg)
     if n == 2 and loop:
         _recorded_loop(lib, cfg)
+
+
+@pytest.mark.parametrize("kw", [dict(), dict(u_min=-0.3, u_max=0.3), dict(rate_boost=3.0, integral_boost=5.0)])
+def test_native_step_equals_the_core_on_a_smooth_reference(lib, kw):
+    """The adaptive rates (D23) and the reversals the set-point made (D24, at the tight limits), which
+    act only on a smooth reference: the recorded closed loop on a sine, the multipliers at work."""
+    rec = _recorded_loop(lib, ControllerConfig.default(2, seed=6, **kw), samples=800, sine=True)
+    assert max(max(after["bm"]) for *_, after in rec) > 1.5
+    assert max(max(after["bz"]) for *_, after in rec) > 1.2
 
 
 EXTRA = [

@@ -214,6 +214,13 @@ def test_adaptive_gain_kernel_equals_the_cores_kernel_and_the_pure_law(lib, seed
     _, setp = _dp([sign, *lam, *lo, *hi, leak, dz, float(norm), ks, b])
     lib.hs_kernel_adapt_gains(kp_, knp, qp, e, setp)
     assert tuple(ka) == leaked and tuple(kn) == new
+    rate = float(rng.uniform(1.0, 8.0))          # D23's factor on the step
+    leaked, new = K.adapt_gains(k, q, e, b, K.GainLaw(leak, dz, norm, None if math.isinf(ks) else ks),
+                                K.GainChannel(sign, lam, tuple(lo), tuple(hi)), rate)
+    ka, kp_ = _dp(k)
+    kr, krp = _dp(np.zeros(4))
+    lib.hs_kernel_adapt_gains_rate(kp_, krp, qp, e, setp, rate)
+    assert tuple(ka) == leaked and tuple(kr) == new
     if km == 100.0:        # the pure law (its k3 range inside [-k_max, k_max])
         pure = adapt_gains(np.array(k)[:, None], np.array(q)[:, None], np.array([e]), np.array([sign]),
                            np.array(lam)[:, None], leak, dz, km, norm, bool(seed % 2), (-0.25, 0.5),
@@ -295,14 +302,43 @@ def test_backoff_kernel_equals_the_cores_kernel(lib):
     rng = np.random.default_rng(7)
     bo = K.Backoff(0.5, 40.0, 0.001)
     _, setp = _dp(list(bo))
-    g, side, left = 1.0, 0.0, 0.0
-    s, sp = _dp([g, side, left])
-    for _ in range(500):
+    g, side, left, rs = 1.0, 0.0, 0.0, 0.0
+    s, sp = _dp([g, side, left, rs])
+    excused = 0
+    for k in range(500):
         sat = int(rng.choice([-1, 0, 0, 0, 0, 1]))
-        g, side, left = K.backoff_update(g, side, left, sat, bo)
-        lib.hs_kernel_backoff(sp, sat, setp)
-        assert tuple(s) == (g, side, left)
-    assert g < 1.0
+        # a set-point that sometimes jumps (D24 excuses a reversal it made) and an error
+        r, e = float(np.sin(0.3 * k) + rng.choice([0.0, 2.0 * sat])), float(rng.normal())
+        before = g
+        g, side, left, rs2 = K.backoff_update(g, side, left, sat, bo, r, e, rs)
+        excused += sat != 0 and sat == -s[1] and g == before
+        rs = rs2
+        lib.hs_kernel_backoff(sp, sat, r, e, setp)
+        assert tuple(s) == (g, side, left, rs)
+    assert g < 1.0 and excused > 0
+
+
+def test_rate_kernels_equal_the_cores_kernels(lib):
+    """D23: the gains' and the integral's adaptive rates."""
+    rng = np.random.default_rng(11)
+    mean, m = (0.0,) * 4, 1.0
+    s, sp = _dp([*mean, m])
+    zm, zmean = 1.0, 0.0
+    z, zp = _dp([zmean, zm])
+    peak = 1.0
+    for k in range(600):
+        # a gradient that keeps its direction, then one that alternates
+        q = tuple(1.0 + 0.1 * rng.normal(size=4))
+        ea = float(0.05 + 0.01 * rng.normal()) * (1.0 if k < 300 else (-1.0) ** k)
+        mean, m = K.rate_update(q, ea, mean, m, 8.0)
+        _, qp = _dp(q)
+        lib.hs_kernel_rate(sp, qp, ea, 8.0)
+        assert tuple(s) == (*mean, m)
+        zmean, zm = K.integral_rate_update(ea, zmean, zm, 2.0)
+        lib.hs_kernel_integral_rate(zp, ea, 2.0)
+        assert tuple(z) == (zmean, zm)
+        peak = max(peak, m)
+    assert peak == 8.0 and m == 1.0 and zm == 1.0
 
 
 def test_reference_prediction_kernel_equals_the_cores_kernel(lib):

@@ -40,7 +40,8 @@ VALUE_CODES = {"u": 0, "e": 1, "a_hat": 2, "b_hat": 3, "f0_hat": 4, "kp": 5,
 #: The arrays of the block by the core's state keys (hs_controller_state_array).
 STATE_KEYS = ("a", "b", "p11", "p12", "p22", "nu_f", "k1", "k2", "k3", "k4", "y1", "e", "kp", "u",
               "g", "side", "left", "rx1", "rx2", "rnum", "rden", "z", "zsat",
-              "rq", "rc0", "rc1", "rc2", "re1", "re2", "uh", "rh", "fh", "qh", "W1h", "W2h", "Ia", "Ih")
+              "rq", "rc0", "rc1", "rc2", "re1", "re2", "bm", "bz", "be", "rsat", "uh", "rh", "fh", "qh", "bg",
+              "W1h", "W2h", "Ia", "Ih")
 
 _D, _I = ctypes.c_double, ctypes.c_int
 _DA, _IA = _D * HS_MAX_CHANNELS, _I * HS_MAX_CHANNELS
@@ -62,7 +63,7 @@ class HsConfig(ctypes.Structure):
         ("input_max", _D), ("seed", ctypes.c_ulonglong),
         ("windup_partial", _I), ("backoff", _D), ("backoff_window", _I), ("backoff_recovery", _D),
         ("ref_predict", _I), ("ref_forgetting", _D), ("integral", _D), ("integral_leak", _D),
-        ("ring_backoff", _D), ("ring_recovery", _D),
+        ("ring_backoff", _D), ("ring_recovery", _D), ("rate_boost", _D), ("integral_boost", _D),
     ]
 
 
@@ -147,11 +148,14 @@ def load_library(path) -> ctypes.CDLL:
         "hs_kernel_spr_gain": (_D, [_D, _D, _D, _D, _D, _D]),
         "hs_kernel_guarded_gain": (_D, [_D, _D, _D, _D, _D, _D]),
         "hs_kernel_adapt_gains": (None, [PD, PD, PD, _D, PD]),
+        "hs_kernel_adapt_gains_rate": (None, [PD, PD, PD, _D, PD, _D]),
+        "hs_kernel_rate": (None, [PD, PD, _D, _D]),
+        "hs_kernel_integral_rate": (None, [PD, _D, _D]),
         "hs_kernel_control_law": (_D, [_D, _D, PD, PD, _D, _D, _D]),
         "hs_kernel_integral": (_D, [_D, _D, _D, _D, _D, PD]),
         "hs_kernel_ring": (None, [PD, _D, _D, _D]),
         "hs_kernel_limit_step": (None, [PD, PD, PD, PD, PD]),
-        "hs_kernel_backoff": (None, [PD, _I, PD]),
+        "hs_kernel_backoff": (None, [PD, _I, _D, _D, PD]),
         "hs_kernel_reference": (_D, [PD, PD, _D, _I]),
         "hs_bench_step_us": (_D, [_I, ctypes.c_long]),
     }

@@ -20,7 +20,7 @@
 #include <string.h>
 
 #define HS_MAGIC 0x31435348u /* "HSC1" */
-#define HS_VERSION 4u   /* 2: the settings and state of D17-D19; 3: the integral of D21; 4: D22 */
+#define HS_VERSION 5u   /* 2: the settings and state of D17-D19; 3: the integral of D21; 4: D22; 5: D23, D24 */
 
 /* The arrays of the block: first the initial half weights (kept by reset), then per channel (n): */
 enum {
@@ -30,9 +30,13 @@ enum {
     A_RX1, A_RX2, A_RNUM, A_RDEN,   /* the reference prediction (D19): r(t-1), r(t-2) as given, its sums */
     A_ZI, A_ZSAT,   /* the integral (D21) and the saturation (+1/-1/0) of the last sample */
     A_RQ, A_RC0, A_RC1, A_RC2, A_RE1, A_RE2,   /* the ringing guard (D22): scale, sums, e_c(t-1), e_c(t-2) */
+    A_BM, A_BZ, A_BE,   /* the adaptive rates (D23) of the gains and the integral, the mean causal error */
+    A_RSAT,   /* the set-point at the last saturation (D24) */
     /* histories: uh[j] = u(t-1-j) (urows x n), rh[j] = r(t-1-j) (d x n),
        fh[j] = f0hat(t+j) (d x n), qh[4j + i] = phi_i(t-1-j) (4d x n) */
     A_UH, A_RH, A_FH, A_QH,
+    /* bg[j] = the running mean of the gradient phi_j(t-d) eps (D23) (4 x n) */
+    A_BG,
     /* network: half weights W1h (m x L+1), W2h (n x m+1), input Ia = [I(t), c] (L+1),
        earlier inputs Ih[j] = I(t-2-j) (d-1 x L+1) */
     A_W1H, A_W2H, A_IA, A_IH,
@@ -85,6 +89,7 @@ static void fill_common(hs_config *c, int n)
     c->ref_predict = 1; c->ref_forgetting = 0.98;
     c->integral = 0.15; c->integral_leak = 0.02;
     c->ring_backoff = 0.8; c->ring_recovery = 0.002;
+    c->rate_boost = 8.0; c->integral_boost = 2.0;
     c->input_max = 1e6; c->seed = 0;
     for (i = 0; i < HS_MAX_CHANNELS; i++) {
         c->a0[i] = 0.0; c->b0[i] = 1.0; c->sign_b[i] = 1;
@@ -113,7 +118,7 @@ void hs_config_paper(hs_config *c, int n)
     c->anti_windup = 0; c->normalize = 0; c->sign_projection = 0; c->k3_min = -1e6;
     c->k3_max = 1e6; c->pole_max = INFINITY; c->k_scale = INFINITY; c->causal_adaptation = 0;
     c->windup_partial = 0; c->backoff = 1.0; c->ref_predict = 0; c->integral = 0.0;
-    c->ring_backoff = 1.0;
+    c->ring_backoff = 1.0; c->rate_boost = 1.0; c->integral_boost = 1.0;
 }
 
 /* Python's repr(float): the shortest digits that round-trip, fixed notation for
@@ -227,6 +232,8 @@ const hs_config_field hs_config_fields[] = {
     FS(integral_leak, HS_FIELD_REAL, 0, 1, 0, 1),
     FS(ring_backoff, HS_FIELD_REAL, 0, 1, 1, 0),
     FS(ring_recovery, HS_FIELD_REAL, 0, 1, 0, 1),
+    FS(rate_boost, HS_FIELD_REAL, 1, 1000, 0, 0),
+    FS(integral_boost, HS_FIELD_REAL, 1, 1000, 0, 0),
 };
 const int hs_config_field_count = (int)(sizeof hs_config_fields / sizeof hs_config_fields[0]);
 
@@ -424,11 +431,12 @@ static void layout(hs_block *h, const hs_config *c)
     h->urows = d > 2 ? d : 2;
     h->learn = c->train_passes > 0 && (c->eta > 0 || c->rho > 0);
     h->cb = c->eta > 0 ? sqrt(c->rho / c->eta) : 0.0;
-    for (k = A_A; k <= A_RE2; k++) cnt[k] = (uint64_t)n;
+    for (k = A_A; k <= A_RSAT; k++) cnt[k] = (uint64_t)n;
     cnt[A_UH] = (uint64_t)h->urows * n;
     cnt[A_RH] = (uint64_t)d * n;
     cnt[A_FH] = (uint64_t)d * n;
     cnt[A_QH] = 4u * (uint64_t)d * n;
+    cnt[A_BG] = 4u * (uint64_t)n;
     cnt[A_W1H] = cnt[A_W1H0] = (uint64_t)m * (L + 1);
     cnt[A_W2H] = cnt[A_W2H0] = (uint64_t)n * (m + 1);
     cnt[A_IA] = (uint64_t)L + 1;
@@ -501,6 +509,8 @@ void hs_controller_reset(void *mem)
         ARR(B, A_P22)[i] = c->p0;
         ARR(B, A_G)[i] = 1.0;
         ARR(B, A_RQ)[i] = 1.0;
+        ARR(B, A_BM)[i] = 1.0;
+        ARR(B, A_BZ)[i] = 1.0;
         /* the proportional gain of the initial estimates (step 6) */
         ARR(B, A_KP)[i] = spr_gain_of(c, i, c->a0[i], c->b0[i]);
     }
@@ -769,13 +779,18 @@ static void step4_predict(hs_block *B, const double *y, double *f0)
  * (scalar RLS: num = lam num + dr dr(t-1), den = lam den + dr(t-1)^2, c = num / den
  * in [0, 1], 0 while den = 0), r_hat = r + d c dr: steps give c = 0, smooth
  * references c near 1, a linear extrapolation over the d samples of delay. */
+/* D19's factor c = num / den in [0, 1] (0 while den = 0): near 1 on a smooth reference, 0 on steps. */
+static double smoothness(double num, double den)
+{
+    return den > 0.0 ? pmin(pmax(num / den, 0.0), 1.0) : 0.0;
+}
+
 static double step5_reference(double r, double r1, double r2, double *num, double *den, double lam, int d)
 {
-    double dr = r - r1, dr1 = r1 - r2, cf;
+    double dr = r - r1, dr1 = r1 - r2;
     *num = lam * *num + dr * dr1;
     *den = lam * *den + dr1 * dr1;
-    cf = *den > 0.0 ? pmin(pmax(*num / *den, 0.0), 1.0) : 0.0;
-    return r + (double)d * cf * dr;
+    return r + (double)d * smoothness(*num, *den) * dr;
 }
 
 /* Step 5. Tracking error (eq. 7) e = r - y; with d > 1 the control acts on
@@ -839,9 +854,9 @@ typedef struct {
  * (l = sign b, eq. 22), no step while |ea| <= dead_zone, the step divided by
  * m^2 = 1 + q'q when normalised, every gain kept in [lo_j, hi_j] (k_max, the k3
  * range, the signs of k1 and k4: D9, D10, D12), and |k1|, |k4| <= k_scale / |b_hat|
- * (D11).  k: k(t-1) on entry, after leakage on exit (what anti-windup falls
- * back to, D13); kn: the new gains. */
-static void step7_gains(double *k, const double *q, double ea, const gain_settings *g, double *kn)
+ * (D11); the step times rate (D23).  k: k(t-1) on entry, after leakage on exit (what
+ * anti-windup falls back to, D13); kn: the new gains. */
+static void step7_gains(double *k, const double *q, double ea, const gain_settings *g, double rate, double *kn)
 {
     double k1 = k[0], k2 = k[1], k3 = k[2], k4 = k[3], gain;
     if (g->leakage != 0.0) {
@@ -852,6 +867,7 @@ static void step7_gains(double *k, const double *q, double ea, const gain_settin
     }
     gain = fabs(ea) > g->dead_zone ? g->sign * ea : 0.0;
     if (g->normalize) gain /= 1.0 + (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+    gain *= rate;   /* D23's factor (1 when off) */
     kn[0] = pmin(pmax(k1 + g->lam[0] * q[0] * gain, g->lo[0]), g->hi[0]);
     kn[1] = pmin(pmax(k2 + g->lam[1] * q[1] * gain, g->lo[1]), g->hi[1]);
     kn[2] = pmin(pmax(k3 + g->lam[2] * q[2] * gain, g->lo[2]), g->hi[2]);
@@ -920,16 +936,19 @@ static int step8_limit(double kp, double ec, const double *k, double *kn, const 
 
 /* The limit-cycle guard (D17) at the end of step 8: a saturation on the side
  * opposite to the last one within the window (a reversal: the signature of a
- * limit cycle at the output limits) multiplies the kp scale g by `factor`; each
- * sample without saturation moves g towards 1 by recovery (1 - g) and shortens
- * the window.  s = [g, side, left]. */
-static void backoff_update(double *g, double *side, double *left, int sat, double factor,
-                           double window, double recovery)
+ * limit cycle at the output limits) multiplies the kp scale g by `factor`, unless the
+ * set-point r moved towards the new side by more than REVERSAL_EXCUSE |e| since the last
+ * saturation, r_sat (D24: the reference asked for both limits); each sample without
+ * saturation moves g towards 1 by recovery (1 - g) and shortens the window. */
+#define REVERSAL_EXCUSE 0.5
+static void backoff_update(double *g, double *side, double *left, double *r_sat, int sat, double r, double e,
+                           double factor, double window, double recovery)
 {
     if (sat) {
-        if ((double)sat == -*side) *g *= factor;
+        if ((double)sat == -*side && !((double)sat * (r - *r_sat) > REVERSAL_EXCUSE * fabs(e))) *g *= factor;
         *side = (double)sat;
         *left = window;
+        *r_sat = r;
         return;
     }
     *g += recovery * (1.0 - *g);
@@ -960,6 +979,35 @@ static void ring_update(double *s, double ec, double factor, double recovery)
     else
         q += recovery * (1.0 - q);
     s[0] = c0; s[1] = c1; s[2] = c2; s[3] = ec; s[4] = e1; s[5] = q;
+}
+
+/* The adaptive rates (D23): a multiplier m in [1, m_max] rises by BOOST_UP each sample the
+ * gradient agrees with its running mean (agree > 0), falls to max(1, BOOST_DOWN m) when it
+ * disagrees; the mean forgets by BOOST_FORGETTING. */
+#define BOOST_UP 0.05
+#define BOOST_DOWN 0.8
+#define BOOST_FORGETTING 0.8
+static double boost(double agree, double m, double m_max)
+{
+    if (agree > 0.0) return pmin(m_max, m + BOOST_UP);
+    if (agree < 0.0) return pmax(1.0, BOOST_DOWN * m);
+    return m;
+}
+
+/* D23 for the gains: s = [mean1..mean4] and *m, the gradient q_j ea. */
+static void rate_update(double *s, double *m, const double *q, double ea, double m_max)
+{
+    double g1 = q[0] * ea, g2 = q[1] * ea, g3 = q[2] * ea, g4 = q[3] * ea;
+    double f = BOOST_FORGETTING, h = 1.0 - BOOST_FORGETTING;
+    *m = boost(g1 * s[0] + g2 * s[1] + g3 * s[2] + g4 * s[3], *m, m_max);
+    s[0] = f * s[0] + h * g1; s[1] = f * s[1] + h * g2; s[2] = f * s[2] + h * g3; s[3] = f * s[3] + h * g4;
+}
+
+/* D23 for the integral: the causal error ec against its mean. */
+static void integral_rate_update(double *mean, double *m, double ec, double m_max)
+{
+    *m = boost(ec * *mean, *m, m_max);
+    *mean = BOOST_FORGETTING * *mean + (1.0 - BOOST_FORGETTING) * ec;
 }
 
 /* The settings of channel i's adaptive law (the core's _k_lo/_k_hi). */
@@ -1013,7 +1061,8 @@ int hs_controller_step(void *mem, const double *r, const double *y, double *u, c
     int pole_nonneg, causal, first_done, backoff;
     double *G, *SIDE, *LEFT, *ZI, *ZSAT, keep;
     double *RQ, *RC0, *RC1, *RC2, *RE1, *RE2;
-    int ring;
+    double *BM, *BZ, *BE, *BG, *RSAT, *rnum, *rden;
+    int ring, rboost, zboost;
 
     if (msg && len) msg[0] = '\0';
     if (!B || !r || !y) return fail(msg, len, "hs_controller_step: mem, r and y must not be NULL") + 1;
@@ -1099,6 +1148,11 @@ int hs_controller_step(void *mem, const double *r, const double *y, double *u, c
     RQ = ARR(B, A_RQ); RC0 = ARR(B, A_RC0); RC1 = ARR(B, A_RC1); RC2 = ARR(B, A_RC2);
     RE1 = ARR(B, A_RE1); RE2 = ARR(B, A_RE2);
     ring = c->ring_backoff < 1.0;   /* the ringing guard, off for ring_backoff = 1 */
+    /* the adaptive rates (D23), off for rate_boost = 1 (integral_boost = 1) */
+    rboost = c->rate_boost > 1.0;
+    zboost = c->integral_boost > 1.0;
+    BM = ARR(B, A_BM); BZ = ARR(B, A_BZ); BE = ARR(B, A_BE); BG = ARR(B, A_BG); RSAT = ARR(B, A_RSAT);
+    rnum = ARR(B, A_RNUM); rden = ARR(B, A_RDEN);
     keep = 1.0 - c->integral_leak;
     rp = rh;                               /* r(t-1) */
     rd = rh + (size_t)(d - 1) * n;         /* r(t-d) */
@@ -1107,6 +1161,7 @@ int hs_controller_step(void *mem, const double *r, const double *y, double *u, c
     N = d == 1 ? Q : ARR(B, A_NPHI);
     for (i = 0; i < n; i++) {
         double ri = rr[i], yi = y[i], a = a_l[i], b = b_l[i], e, ec, kp, kp_lo, kp_hi, uu, uc, zi = 0.0;
+        double cs = c->ref_predict ? smoothness(rnum[i], rden[i]) : 0.0;   /* D19's c, for D23 */
         double p[4], k[4], kn[4];
         int pos = c->sign_b[i] > 0, sat;
         /* 5. tracking error (eq. 7) of the reference given; the control acts on that of r_hat */
@@ -1134,7 +1189,7 @@ int hs_controller_step(void *mem, const double *r, const double *y, double *u, c
         for (j = 0; j < 4; j++) k[j] = K[j][i];
         if (adapt) {
             gain_settings g;
-            double q[4], ea;
+            double q[4], ea, rate = 1.0;
             gains_of(c, i, b, &g);
             if (causal) {
                 /* phi(t-d) with eps(t) = r(t-d) - y(t): the gains of t-d set u(t-d), seen in y(t) */
@@ -1144,7 +1199,15 @@ int hs_controller_step(void *mem, const double *r, const double *y, double *u, c
                 for (j = 0; j < 4; j++) q[j] = p[j];
                 ea = ri - yi;
             }
-            step7_gains(k, q, ea, &g, kn);
+            if (rboost) {
+                /* D23: the rate of the gains follows the agreement of the gradient with its mean */
+                double s[4];
+                for (j = 0; j < 4; j++) s[j] = BG[(size_t)j * n + i];
+                rate_update(s, &BM[i], q, ea, c->rate_boost);
+                for (j = 0; j < 4; j++) BG[(size_t)j * n + i] = s[j];
+                rate = 1.0 + cs * (BM[i] - 1.0);
+            }
+            step7_gains(k, q, ea, &g, rate, kn);
         } else {
             for (j = 0; j < 4; j++) kn[j] = k[j];
         }
@@ -1152,9 +1215,16 @@ int hs_controller_step(void *mem, const double *r, const double *y, double *u, c
            frozen while the last sample saturated on the side it pushes to */
         if (c->integral != 0.0) {
             zi = ZI[i];
-            if (first_done)
-                zi = ZI[i] = step7b_integral(zi, rd[i] - yi, b, G[i], ZSAT[i], c->integral, keep, c->u_min[i],
+            if (first_done) {
+                double gz = c->integral;
+                if (zboost) {
+                    /* D23 for the integral: its gain follows the agreement of the causal error with its mean */
+                    integral_rate_update(&BE[i], &BZ[i], rd[i] - yi, c->integral_boost);
+                    gz = c->integral * (1.0 + cs * (BZ[i] - 1.0));
+                }
+                zi = ZI[i] = step7b_integral(zi, rd[i] - yi, b, G[i], ZSAT[i], gz, keep, c->u_min[i],
                                              c->u_max[i], c->anti_windup);
+            }
         }
         /* 8. control law (eqs. 8-10) plus z, limited to [u_min, u_max] */
         if (c->anti_windup && adapt) {
@@ -1166,9 +1236,10 @@ int hs_controller_step(void *mem, const double *r, const double *y, double *u, c
             sat = uc == uu ? 0 : (uu > uc ? 1 : -1);
         }
         if (backoff && adapt)
-            /* the limit-cycle guard (D17): back off kp at each reversal of the saturation */
-            backoff_update(&G[i], &SIDE[i], &LEFT[i], sat, c->backoff, (double)c->backoff_window,
-                           c->backoff_recovery);
+            /* the limit-cycle guard (D17): back off kp at each reversal of the saturation (D24:
+               not at one the set-point made) */
+            backoff_update(&G[i], &SIDE[i], &LEFT[i], &RSAT[i], sat, r[i], e, c->backoff,
+                           (double)c->backoff_window, c->backoff_recovery);
         ZSAT[i] = (double)sat;
         for (j = 0; j < 4; j++) {
             K[j][i] = kn[j];
@@ -1266,7 +1337,9 @@ static const struct { const char *key; int arr; } STATE_KEYS[] = {
     {"k1", A_K1}, {"k2", A_K2}, {"k3", A_K3}, {"k4", A_K4}, {"y1", A_Y1}, {"e", A_E}, {"kp", A_KP},
     {"u", A_U}, {"g", A_G}, {"side", A_SIDE}, {"left", A_LEFT}, {"rx1", A_RX1}, {"rx2", A_RX2},
     {"rnum", A_RNUM}, {"rden", A_RDEN}, {"z", A_ZI}, {"zsat", A_ZSAT},
-    {"rq", A_RQ}, {"rc0", A_RC0}, {"rc1", A_RC1}, {"rc2", A_RC2}, {"re1", A_RE1}, {"re2", A_RE2}, {"uh", A_UH}, {"rh", A_RH}, {"fh", A_FH}, {"qh", A_QH}, {"W1h", A_W1H}, {"W2h", A_W2H},
+    {"rq", A_RQ}, {"rc0", A_RC0}, {"rc1", A_RC1}, {"rc2", A_RC2}, {"re1", A_RE1}, {"re2", A_RE2},
+    {"bm", A_BM}, {"bz", A_BZ}, {"be", A_BE}, {"rsat", A_RSAT},
+    {"uh", A_UH}, {"rh", A_RH}, {"fh", A_FH}, {"qh", A_QH}, {"bg", A_BG}, {"W1h", A_W1H}, {"W2h", A_W2H},
     {"Ia", A_IA}, {"Ih", A_IH},
 };
 
@@ -1417,6 +1490,11 @@ double hs_kernel_guarded_gain(double kp, double a, double b, double g, double kp
 
 void hs_kernel_adapt_gains(double *k, double *kn, const double *q, double ea, const double *set)
 {
+    hs_kernel_adapt_gains_rate(k, kn, q, ea, set, 1.0);
+}
+
+void hs_kernel_adapt_gains_rate(double *k, double *kn, const double *q, double ea, const double *set, double rate)
+{
     gain_settings g;
     int j;
     g.sign = set[0];
@@ -1424,7 +1502,17 @@ void hs_kernel_adapt_gains(double *k, double *kn, const double *q, double ea, co
     g.leakage = set[13]; g.dead_zone = set[14]; g.normalize = set[15] != 0.0;
     g.kscale = is_off(set[16]) ? 0.0 : set[16];
     g.b = set[17];
-    step7_gains(k, q, ea, &g, kn);
+    step7_gains(k, q, ea, &g, rate, kn);
+}
+
+void hs_kernel_rate(double *s, const double *q, double ea, double m_max)
+{
+    rate_update(s, &s[4], q, ea, m_max);
+}
+
+void hs_kernel_integral_rate(double *s, double ec, double m_max)
+{
+    integral_rate_update(&s[0], &s[1], ec, m_max);
 }
 
 double hs_kernel_control_law(double kp, double ec, const double *k, const double *phi, double u_lo, double u_hi,
@@ -1453,9 +1541,9 @@ void hs_kernel_limit_step(double *k, const double *kn, const double *phi, const 
     out[0] = u; out[1] = uc; out[2] = (double)sat;
 }
 
-void hs_kernel_backoff(double *s, int sat, const double *set)
+void hs_kernel_backoff(double *s, int sat, double r, double e, const double *set)
 {
-    backoff_update(&s[0], &s[1], &s[2], sat, set[0], set[1], set[2]);
+    backoff_update(&s[0], &s[1], &s[2], &s[3], sat, r, e, set[0], set[1], set[2]);
 }
 
 double hs_kernel_reference(double *s, const double *rr, double lam, int d)

@@ -9,12 +9,12 @@
  *   5. tracking error                (eq. 7; the reference extrapolated, D19)
  *   6. SPR proportional gain         (eqs. 16-17; scaled by the limit-cycle guard, D17,
  *                                     and the ringing guard, D22)
- *   7. adaptive gains                (eqs. 18-22)
- *   7b. leaky integral of the causal error (D21)
+ *   7. adaptive gains                (eqs. 18-22; at the adaptive rate of D23)
+ *   7b. leaky integral of the causal error (D21; its gain at the adaptive rate of D23)
  *   8. limited control law           (eqs. 8-10, plus the integral; anti-windup D13,
- *                                     D18; the limit-cycle guard D17)
+ *                                     D18; the limit-cycle guard D17, with D24)
  * with the core's start-up (t = 0, D3), causal adaptation (D1), input_delay (D2)
- * and the other design decisions of docs/algorithm.md (D1-D22).
+ * and the other design decisions of docs/algorithm.md (D1-D24).
  *
  * Memory: the controller is ONE contiguous, relocatable block given by the
  * caller (hs_controller_size() bytes, 8-byte aligned): a header (a copy of the
@@ -71,6 +71,8 @@ typedef struct {
     /* the integral action (D21) and the ringing guard (D22), after them as in config.py */
     double integral, integral_leak;
     double ring_backoff, ring_recovery;
+    /* the adaptive rates (D23), after them as in config.py */
+    double rate_boost, integral_boost;
 } hs_config;
 
 /* The kinds of a setting, by the type of its FMU parameter: Integer (int; per channel
@@ -222,9 +224,20 @@ void hs_kernel_ring(double *s, double ec, double factor, double recovery);
  * (as given); returns the set-point r_hat = r + d c (r - r(t-1)), c = num / den in [0, 1]. */
 double hs_kernel_reference(double *s, const double *rr, double lam, int d);
 
-/* The limit-cycle guard (D17): s = [g, side, left] in/out after a sample with
- * saturation sat (+1, -1, 0); set = [backoff, backoff_window, backoff_recovery]. */
-void hs_kernel_backoff(double *s, int sat, const double *set);
+/* The limit-cycle guard (D17, with D24): s = [g, side, left, r_sat] in/out after a sample
+ * with saturation sat (+1, -1, 0), set-point r and error e = r - y; set = [backoff,
+ * backoff_window, backoff_recovery]. */
+void hs_kernel_backoff(double *s, int sat, double r, double e, const double *set);
+
+/* 7. The adaptive rate of the gains (D23): s = [mean1..mean4, m] in/out after a sample with
+ * regressor q (4) and error ea; m_max = rate_boost.  7b: the same for the integral, s =
+ * [mean, m] and the causal error ec; m_max = integral_boost. */
+void hs_kernel_rate(double *s, const double *q, double ea, double m_max);
+void hs_kernel_integral_rate(double *s, double ec, double m_max);
+
+/* 7. hs_kernel_adapt_gains with the step times rate (D23's factor, after the dead zone and
+ * the normalisation). */
+void hs_kernel_adapt_gains_rate(double *k, double *kn, const double *q, double ea, const double *set, double rate);
 
 #ifdef __cplusplus
 }
