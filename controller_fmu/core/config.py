@@ -152,7 +152,10 @@ class ControllerConfig:
         ``backoff_window`` samples (1: off).  Prevents the lock of estimator and
         gain into a limit cycle at the output limits on plants the first-order
         model does not describe (on a lightly damped second-order plant the
-        dead-beat ``kp = |a_hat| / b_hat`` is destabilising whatever ``b_hat``).
+        dead-beat ``kp = |a_hat| / b_hat`` is destabilising whatever ``b_hat``).  A
+        reversal the set-point made (it moved towards the new side by more than half
+        the error since the last saturation, D24) is not counted: a sine that asks a
+        slow heater for both limits had backed ``kp`` off to 0.
     backoff_window : int
         Samples after a saturation within which one on the other side counts as a
         reversal.
