@@ -10,7 +10,7 @@ in its order: RLS estimate of ``a, b`` (1), projection (2), network training (3)
 network prediction (4), tracking error (5), SPR proportional gain (6), adaptive
 gains (7) and the limited control law (8).
 
-It implements the decisions of ``docs/algorithm.md`` (D1-D22) in the most direct
+It implements the decisions of ``docs/algorithm.md`` (D1-D24) in the most direct
 way the pure functions allow.
 """
 from __future__ import annotations
@@ -260,7 +260,7 @@ class ReferenceController:
             # (not at a reversal the set-point made: D24)
             s["g"], s["side"], s["left"], s["rsat"] = backoff_update(s["g"], s["side"], s["left"], sat, c.backoff,
                                                                      c.backoff_window, c.backoff_recovery, r_in, e,
-                                                                     s["rsat"])
+                                                                     s["rsat"], c.reversal_excuse)
 
         # advance the histories
         s["y_hist"] = np.concatenate([y[None], s["y_hist"][:-1]])

@@ -1,5 +1,6 @@
 """The controller: one sample in docs/algorithm.md order, bad input, state, determinism."""
 import json
+import math
 import subprocess
 import sys
 
@@ -353,13 +354,13 @@ def test_guard_kernels_equal_the_pure_functions():
     from controller_fmu.core import _kernels as K
     from controller_fmu.core.gains import backoff_update, guarded_gain
     rng = np.random.default_rng(12)
-    bo = K.Backoff(0.5, 3.0, 0.01)
+    bo = K.Backoff(0.5, 3.0, 0.01, 0.5)
     g, side, left, rs = 1.0, 0.0, 0.0, 0.0
     ga, sa, la, ra = np.ones(1), np.zeros(1), np.zeros(1), np.zeros(1)
     for sat in [1, 1, 0, -1, 0, 0, 0, 0, 1, -1, 0, 1]:      # a constant set-point: every reversal counts
         g, side, left, rs = K.backoff_update(g, side, left, sat, bo, 0.3, 0.2, rs)
         ga, sa, la, ra = backoff_update(ga, sa, la, np.array([float(sat)]), 0.5, 3, 0.01, np.array([0.3]),
-                                        np.array([0.2]), ra)
+                                        np.array([0.2]), ra, 0.5)
         assert (g, side, left, rs) == pytest.approx((ga[0], sa[0], la[0], ra[0]), rel=1e-15)
     # by hand: reversals at samples 4, 10 and 12 halve g; the saturation at 9 comes after the
     # window expired at 7 (no reversal); each sample without saturation recovers 1 % of 1 - g
@@ -377,9 +378,15 @@ def test_guard_kernels_equal_the_pure_functions():
         side = -float(sat)
         got = K.backoff_update(0.8, side, 2.0, sat, bo, r_now, e, r_last)
         want = backoff_update(np.array([0.8]), np.array([side]), np.array([2.0]), np.array([float(sat)]), 0.5,
-                              3, 0.01, np.array([r_now]), np.array([e]), np.array([r_last]))
+                              3, 0.01, np.array([r_now]), np.array([e]), np.array([r_last]), 0.5)
         assert got == pytest.approx(tuple(w[0] for w in want), rel=1e-15)
         assert got == (0.4 if cut else 0.8, float(sat), 3.0, r_now)
+        # reversal_excuse = inf: every reversal counts (D17 as it was), also at e = 0
+        for ee in (e, 0.0):
+            off = K.backoff_update(0.8, side, 2.0, sat, bo._replace(excuse=math.inf), r_now, ee, r_last)
+            assert off[0] == 0.4
+            assert backoff_update(np.array([0.8]), np.array([side]), np.array([2.0]), np.array([float(sat)]), 0.5,
+                                  3, 0.01, np.array([r_now]), np.array([ee]), np.array([r_last]), math.inf)[0][0] == 0.4
     for _ in range(200):
         a, b, kp, gg = rng.uniform(-2, 2), rng.choice([-1, 1]) * rng.uniform(0.05, 2), rng.normal() * 3, rng.uniform()
         lo, hi = (0.0, 10.0) if b > 0 else (-10.0, 0.0)
@@ -567,3 +574,27 @@ def test_adaptive_rates_leave_step_references_alone_and_are_off_in_the_paper_pre
     on, off = (HyperstableController(ControllerConfig.default(2, seed=3, **kw))
                for kw in (dict(), dict(rate_boost=1.0, integral_boost=1.0)))
     assert np.abs(_sine_loop(on, 600) - _sine_loop(off, 600)).max() > 1e-3
+
+
+def test_a_reference_that_asks_for_both_limits_keeps_the_gain():
+    """D24 on the case that motivated it: the zoo's heater (0 to 100 % power) on a sine of period 50
+    samples, 36 to 84 degrees, which needs both limits in turn.  With the excuse the guard's scale
+    g stays at 1 and the error at 0.8 degrees rms over the second half (a tuned PI: 0.24); with
+    reversal_excuse = inf (D17 as it was) every swing of the sine halves g, kp falls to the model's
+    least stabilising gain and the error is tens of degrees."""
+    import plants
+    R = 60.0 + 24.0 * np.sin(2 * np.pi * np.arange(3000) / 50.0)
+    out = {}
+    for excuse in (0.5, math.inf):
+        ctrl = HyperstableController(ControllerConfig.default(1, seed=0, u_min=0.0, u_max=100.0,
+                                                              reversal_excuse=excuse))
+        plant, e, g = plants.create("heater"), [], []
+        for k in range(3000):
+            y = plant.y
+            u = ctrl.step([R[k]], y)
+            plant.step(u, 1.0)
+            e.append(R[k] - y[0])
+            g.append(ctrl.get_state()["g"][0] if k % 50 == 0 else g[-1] if g else 1.0)
+        out[excuse] = (float(np.sqrt(np.mean(np.square(e[1500:])))), min(g[30:]))
+    assert out[0.5][0] < 1.5 and out[0.5][1] > 0.5, out
+    assert out[math.inf][0] > 5.0 and out[math.inf][1] < 0.1, out

@@ -157,7 +157,9 @@ def test_native_step_equals_the_core_on_the_cores_equivalence_configs(lib, kw):
         _recorded_loop(lib, cfg)
 
 
-@pytest.mark.parametrize("kw", [dict(), dict(u_min=-0.3, u_max=0.3), dict(rate_boost=3.0, integral_boost=5.0)])
+@pytest.mark.parametrize("kw", [dict(), dict(u_min=-0.3, u_max=0.3), dict(rate_boost=3.0, integral_boost=5.0),
+                                dict(u_min=-0.3, u_max=0.3, reversal_excuse=math.inf), dict(input_delay=2),
+                                dict(causal_adaptation=False)])
 def test_native_step_equals_the_core_on_a_smooth_reference(lib, kw):
     """The adaptive rates (D23) and the reversals the set-point made (D24, at the tight limits), which
     act only on a smooth reference: the recorded closed loop on a sine, the multipliers at work."""

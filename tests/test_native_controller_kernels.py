@@ -300,7 +300,7 @@ def test_ringing_guard_kernel_equals_the_cores_kernel(lib):
 
 def test_backoff_kernel_equals_the_cores_kernel(lib):
     rng = np.random.default_rng(7)
-    bo = K.Backoff(0.5, 40.0, 0.001)
+    bo = K.Backoff(0.5, 40.0, 0.001, 0.5)
     _, setp = _dp(list(bo))
     g, side, left, rs = 1.0, 0.0, 0.0, 0.0
     s, sp = _dp([g, side, left, rs])

@@ -54,6 +54,7 @@ BAD = [
     ("backoff_recovery", [1.0, -0.1]), ("integral", [-0.1, 1.5, math.nan]), ("integral_leak", [1.0, -0.01]),
     ("ring_backoff", [0.0, 1.01, math.nan]), ("ring_recovery", [1.0, -0.5]),
     ("rate_boost", [0.99, 1000.5, math.nan]), ("integral_boost", [0.0, 1e4, math.inf]),
+    ("reversal_excuse", [0.0, -1.0, math.nan, -math.inf]),
     ("input_max", [0.0, 2e12]), ("seed", [2**63, 2**64 - 1]),
 ]
 PER_CHANNEL = ("a0", "b0", "sign_b", "lam1", "lam2", "lam3", "lam4", "u_min", "u_max")
@@ -108,6 +109,7 @@ def test_check_accepts_the_edges_the_core_accepts(lib):
                dict(integral=0.0, integral_leak=0.0), dict(integral=1.0),
                dict(ring_backoff=1.0, ring_recovery=0.0), dict(ring_backoff=1e-9),
                dict(rate_boost=1.0, integral_boost=1000.0), dict(rate_boost=1000.0, integral_boost=1.0),
+               dict(reversal_excuse=math.inf), dict(reversal_excuse=1e-300),
                dict(eta=0.0, rho=0.0, train_passes=0, u_lags=0, y_lags=8, hidden=256)):
         c = config_to_c(ControllerConfig.default(3, **kw))
         msg = ctypes.create_string_buffer(400)

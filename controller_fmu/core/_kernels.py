@@ -23,14 +23,13 @@ import math
 from typing import NamedTuple
 
 # the constants of D22, D23 and D24, declared once
-from .gains import (BOOST_DOWN, BOOST_FORGETTING, BOOST_UP, REVERSAL_EXCUSE, RING_FORGETTING, RING_LAG1, RING_LAG2,
-                    RING_MIN)
+from .gains import BOOST_DOWN, BOOST_FORGETTING, BOOST_UP, RING_FORGETTING, RING_LAG1, RING_LAG2, RING_MIN
 
 __all__ = ["RLSSettings", "SPRSettings", "GainLaw", "GainChannel", "Backoff", "rls_update", "project",
            "spr_gain", "adapt_gains", "control_law", "limit_step", "guarded_gain", "backoff_update",
            "predict_reference", "integral_update", "RingGuard", "RING_FORGETTING", "RING_LAG1", "RING_LAG2",
            "RING_MIN", "ring_update", "smoothness", "rate_update", "integral_rate_update", "BOOST_UP", "BOOST_DOWN",
-           "BOOST_FORGETTING", "REVERSAL_EXCUSE"]
+           "BOOST_FORGETTING"]
 
 
 class RLSSettings(NamedTuple):
@@ -265,11 +264,12 @@ def limit_step(kp: float, e: float, k: tuple, new: tuple, p: tuple, u_lo: float,
 class Backoff(NamedTuple):
     """Settings of the limit-cycle guard (D17): the factor applied to the gain scale at
     each reversal, the window (samples) in which a saturation on the other side
-    counts as one, and the recovery rate per sample."""
+    counts as one, the recovery rate per sample, and D24's ``reversal_excuse``."""
 
     factor: float
     window: float
     recovery: float
+    excuse: float
 
 
 def guarded_gain(kp: float, a: float, b: float, g: float, kp_lo: float, kp_hi: float) -> float:
@@ -296,7 +296,7 @@ def backoff_update(g: float, side: float, left: float, sat: int, bo: Backoff, r:
     of the window, ``r_sat`` the set-point at the last saturation.  A saturation on the
     side opposite to the last one (a reversal: the signature of a limit cycle at the
     output limits) multiplies ``g`` by ``factor``, unless the set-point ``r`` moved
-    towards the new side by more than ``REVERSAL_EXCUSE |e|`` since (D24: the reference
+    towards the new side by more than ``excuse |e|`` since (D24: the reference
     asked for both limits, as a fast sine does of a slow plant); each sample without
     saturation moves ``g`` towards 1 by ``recovery (1 - g)`` and shortens the window.
 
@@ -305,7 +305,7 @@ def backoff_update(g: float, side: float, left: float, sat: int, bo: Backoff, r:
     g, side, left, r_sat : float
     """
     if sat:
-        if sat == -side and not sat * (r - r_sat) > REVERSAL_EXCUSE * abs(e):
+        if sat == -side and not sat * (r - r_sat) > bo.excuse * abs(e):      # inf * 0 = nan: counted
             g *= bo.factor
         return g, float(sat), bo.window, r
     g += bo.recovery * (1.0 - g)

@@ -154,8 +154,8 @@ class ControllerConfig:
         model does not describe (on a lightly damped second-order plant the
         dead-beat ``kp = |a_hat| / b_hat`` is destabilising whatever ``b_hat``).  A
         reversal the set-point made (it moved towards the new side by more than half
-        the error since the last saturation, D24) is not counted: a sine that asks a
-        slow heater for both limits had backed ``kp`` off to 0.
+        the error since the last saturation, D24, ``reversal_excuse``) is not counted: a
+        sine that asks a slow heater for both limits had backed ``kp`` off to 0.
     backoff_window : int
         Samples after a saturation within which one on the other side counts as a
         reversal.
@@ -203,6 +203,11 @@ class ControllerConfig:
     integral_boost : float
         The same for the integral's gain (D23): a multiplier in ``[1, integral_boost]``
         driven by the causal error against its running mean.  1 switches it off.
+    reversal_excuse : float
+        D24, part of the limit-cycle guard: a reversal of the saturation is not counted
+        when the set-point moved towards the new side, since the last saturation, by
+        more than ``reversal_excuse |e|`` (the reference asked for both limits).  ``inf``
+        switches it off (every reversal counts, D17 as it was).
     input_max : float
         Accepted range ``|r|, |y| <= input_max``.
     seed : int
@@ -278,6 +283,8 @@ class ControllerConfig:
     # the adaptive rates (D23), after them for the same reason
     rate_boost: float = field(default=8.0, metadata=_meta("largest factor of the adaptive rates of k1..k4 on smooth references (1: off)", "", 1, 1000))
     integral_boost: float = field(default=2.0, metadata=_meta("largest factor of the integral gain on smooth references (1: off)", "", 1, 1000))
+    # a reversal the set-point made (D24), after them for the same reason
+    reversal_excuse: float = field(default=0.5, metadata=_meta("limit-cycle guard: a reversal is not counted when r moved towards the new side by more than this times |e| (inf: off)", "", 0, None, low_open=True, inf_off=True))
 
     # ------------------------------------------------------------------ presets
     @classmethod

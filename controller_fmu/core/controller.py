@@ -155,7 +155,8 @@ class HyperstableController(HalfWeightNetwork):
             self._chan.append(GainChannel(float(c.sign_b[i]), lam, tuple(lo), tuple(hi)))
         self._u_lo, self._u_hi = list(c.u_min), list(c.u_max)
         # step 8: the limit-cycle guard (D17), off for backoff = 1
-        self._bo = Backoff(c.backoff, float(c.backoff_window), c.backoff_recovery) if c.backoff < 1.0 else None
+        self._bo = (Backoff(c.backoff, float(c.backoff_window), c.backoff_recovery, c.reversal_excuse)
+                    if c.backoff < 1.0 else None)
         # step 6: the ringing guard (D22), off for ring_backoff = 1
         self._rg = RingGuard(c.ring_backoff, c.ring_recovery) if c.ring_backoff < 1.0 else None
         self._f_lo, self._f_hi = output_range(c.output, c.f_max)

@@ -18,7 +18,7 @@ import numpy as np
 __all__ = ["spr_gain", "adapt_gains", "control_law", "integral_update", "ring_update", "limit_step", "guarded_gain",
            "backoff_update", "predict_reference", "smoothness", "boost_update", "boosted",
            "RING_FORGETTING", "RING_LAG1", "RING_LAG2", "RING_MIN", "BOOST_UP", "BOOST_DOWN", "BOOST_FORGETTING",
-           "REVERSAL_EXCUSE"]
+           ]
 
 
 def spr_gain(a_hat: np.ndarray, b_hat: np.ndarray, delta: float, kp_min: float,
@@ -199,15 +199,16 @@ def guarded_gain(kp: np.ndarray, a_hat: np.ndarray, b_hat: np.ndarray, g: np.nda
 
 
 def backoff_update(g: np.ndarray, side: np.ndarray, left: np.ndarray, sat: np.ndarray, factor: float,
-                   window: int, recovery: float, r: np.ndarray, e: np.ndarray, r_sat: np.ndarray) -> tuple:
+                   window: int, recovery: float, r: np.ndarray, e: np.ndarray, r_sat: np.ndarray,
+                   excuse: float) -> tuple:
     """The limit-cycle guard (``docs/algorithm.md`` D17, with D24), per channel.
 
     ``g`` scales ``kp``.  A saturation (``sat`` = +-1) on the side opposite to ``side``,
     the side of the last saturation within ``window`` samples, is a reversal, the
     signature of a limit cycle at the output limits: ``g *= factor``, unless the
-    set-point made it (D24): ``sat (r - r_sat) > REVERSAL_EXCUSE |e|``, the set-point ``r``
-    moved from ``r_sat``, its value at the last saturation, towards the new side by more
-    than a fraction of the error ``e = r - y``.  A saturation sets ``side = sat``,
+    set-point made it (D24): ``sat (r - r_sat) > excuse |e|``, the set-point ``r`` moved
+    from ``r_sat``, its value at the last saturation, towards the new side by more than
+    ``excuse`` times the error ``e = r - y`` (``excuse = inf``: never).  A saturation sets ``side = sat``,
     ``left = window`` and ``r_sat = r``.  A sample without saturation moves ``g`` towards 1,
     ``g += recovery (1 - g)``, and counts ``left`` down; at 0 ``side`` is forgotten.
 
@@ -216,7 +217,8 @@ def backoff_update(g: np.ndarray, side: np.ndarray, left: np.ndarray, sat: np.nd
     g, side, left, r_sat : ndarray, shape (n,)
     """
     hit = sat != 0
-    reversal = (sat == -side) & ~(sat * (r - r_sat) > REVERSAL_EXCUSE * np.abs(e))
+    with np.errstate(invalid="ignore"):      # inf * 0 is nan: not excused
+        reversal = (sat == -side) & ~(sat * (r - r_sat) > excuse * np.abs(e))
     g = np.where(hit, np.where(reversal, g * factor, g), g + recovery * (1.0 - g))
     left_next = np.where(left > 0, left - 1.0, left)
     side = np.where(hit, sat, np.where((left > 0) & (left_next <= 0), 0.0, side))
@@ -275,9 +277,6 @@ def ring_update(e_c: np.ndarray, c0: np.ndarray, c1: np.ndarray, c2: np.ndarray,
 #: The adaptive rates (D23): the rise of a multiplier per sample while the gradient agrees with
 #: its running mean, the factor on it when they disagree, and the forgetting of the mean.
 BOOST_UP, BOOST_DOWN, BOOST_FORGETTING = 0.05, 0.8, 0.8
-#: D24: a reversal of the saturation is the set-point's when it moved towards the new side by
-#: more than this fraction of |e| since the last saturation.
-REVERSAL_EXCUSE = 0.5
 
 
 def boost_update(grad: np.ndarray, mean: np.ndarray, m: np.ndarray, m_max: float) -> tuple:

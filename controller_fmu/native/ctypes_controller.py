@@ -64,6 +64,7 @@ class HsConfig(ctypes.Structure):
         ("windup_partial", _I), ("backoff", _D), ("backoff_window", _I), ("backoff_recovery", _D),
         ("ref_predict", _I), ("ref_forgetting", _D), ("integral", _D), ("integral_leak", _D),
         ("ring_backoff", _D), ("ring_recovery", _D), ("rate_boost", _D), ("integral_boost", _D),
+        ("reversal_excuse", _D),
     ]
 
 

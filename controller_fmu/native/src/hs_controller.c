@@ -90,6 +90,7 @@ static void fill_common(hs_config *c, int n)
     c->integral = 0.15; c->integral_leak = 0.02;
     c->ring_backoff = 0.8; c->ring_recovery = 0.002;
     c->rate_boost = 8.0; c->integral_boost = 2.0;
+    c->reversal_excuse = 0.5;
     c->input_max = 1e6; c->seed = 0;
     for (i = 0; i < HS_MAX_CHANNELS; i++) {
         c->a0[i] = 0.0; c->b0[i] = 1.0; c->sign_b[i] = 1;
@@ -234,6 +235,7 @@ const hs_config_field hs_config_fields[] = {
     FS(ring_recovery, HS_FIELD_REAL, 0, 1, 0, 1),
     FS(rate_boost, HS_FIELD_REAL, 1, 1000, 0, 0),
     FS(integral_boost, HS_FIELD_REAL, 1, 1000, 0, 0),
+    FS_INF_OFF(reversal_excuse, 0),
 };
 const int hs_config_field_count = (int)(sizeof hs_config_fields / sizeof hs_config_fields[0]);
 
@@ -774,17 +776,17 @@ static void step4_predict(hs_block *B, const double *y, double *f0)
         for (j = 0; j < n; j++) f0[j] = pmin(pmax(f0[j], -c->f_max), c->f_max);
 }
 
-/* Step 5 (first part). The set-point the control aims at (D19): the reference's
- * increments dr(t) = r(t) - r(t-1) fitted by dr(t) = c dr(t-1) with forgetting lam
- * (scalar RLS: num = lam num + dr dr(t-1), den = lam den + dr(t-1)^2, c = num / den
- * in [0, 1], 0 while den = 0), r_hat = r + d c dr: steps give c = 0, smooth
- * references c near 1, a linear extrapolation over the d samples of delay. */
 /* D19's factor c = num / den in [0, 1] (0 while den = 0): near 1 on a smooth reference, 0 on steps. */
 static double smoothness(double num, double den)
 {
     return den > 0.0 ? pmin(pmax(num / den, 0.0), 1.0) : 0.0;
 }
 
+/* Step 5 (first part). The set-point the control aims at (D19): the reference's
+ * increments dr(t) = r(t) - r(t-1) fitted by dr(t) = c dr(t-1) with forgetting lam
+ * (scalar RLS: num = lam num + dr dr(t-1), den = lam den + dr(t-1)^2, c = num / den
+ * in [0, 1], 0 while den = 0), r_hat = r + d c dr: steps give c = 0, smooth
+ * references c near 1, a linear extrapolation over the d samples of delay. */
 static double step5_reference(double r, double r1, double r2, double *num, double *den, double lam, int d)
 {
     double dr = r - r1, dr1 = r1 - r2;
@@ -937,15 +939,15 @@ static int step8_limit(double kp, double ec, const double *k, double *kn, const 
 /* The limit-cycle guard (D17) at the end of step 8: a saturation on the side
  * opposite to the last one within the window (a reversal: the signature of a
  * limit cycle at the output limits) multiplies the kp scale g by `factor`, unless the
- * set-point r moved towards the new side by more than REVERSAL_EXCUSE |e| since the last
- * saturation, r_sat (D24: the reference asked for both limits); each sample without
- * saturation moves g towards 1 by recovery (1 - g) and shortens the window. */
-#define REVERSAL_EXCUSE 0.5
+ * set-point r moved towards the new side by more than excuse |e| since the last
+ * saturation, r_sat (D24: the reference asked for both limits; excuse = +inf: never, as
+ * inf * 0 is NaN); each sample without saturation moves g towards 1 by recovery (1 - g)
+ * and shortens the window. */
 static void backoff_update(double *g, double *side, double *left, double *r_sat, int sat, double r, double e,
-                           double factor, double window, double recovery)
+                           double factor, double window, double recovery, double excuse)
 {
     if (sat) {
-        if ((double)sat == -*side && !((double)sat * (r - *r_sat) > REVERSAL_EXCUSE * fabs(e))) *g *= factor;
+        if ((double)sat == -*side && !((double)sat * (r - *r_sat) > excuse * fabs(e))) *g *= factor;
         *side = (double)sat;
         *left = window;
         *r_sat = r;
@@ -1089,9 +1091,10 @@ int hs_controller_step(void *mem, const double *r, const double *y, double *u, c
         memcpy(ARR(B, A_RX2), r, row);
     }
     rr = r;
+    rnum = ARR(B, A_RNUM); rden = ARR(B, A_RDEN);
     if (c->ref_predict) {
         /* 5 (first part). the set-point the control aims at: r extrapolated by d samples (D19) */
-        double *rx1 = ARR(B, A_RX1), *rx2 = ARR(B, A_RX2), *rnum = ARR(B, A_RNUM), *rden = ARR(B, A_RDEN);
+        double *rx1 = ARR(B, A_RX1), *rx2 = ARR(B, A_RX2);
         double *rhat = ARR(B, A_RHAT);
         for (i = 0; i < n; i++)
             rhat[i] = step5_reference(r[i], rx1[i], rx2[i], &rnum[i], &rden[i], c->ref_forgetting, d);
@@ -1152,7 +1155,6 @@ int hs_controller_step(void *mem, const double *r, const double *y, double *u, c
     rboost = c->rate_boost > 1.0;
     zboost = c->integral_boost > 1.0;
     BM = ARR(B, A_BM); BZ = ARR(B, A_BZ); BE = ARR(B, A_BE); BG = ARR(B, A_BG); RSAT = ARR(B, A_RSAT);
-    rnum = ARR(B, A_RNUM); rden = ARR(B, A_RDEN);
     keep = 1.0 - c->integral_leak;
     rp = rh;                               /* r(t-1) */
     rd = rh + (size_t)(d - 1) * n;         /* r(t-d) */
@@ -1239,7 +1241,7 @@ int hs_controller_step(void *mem, const double *r, const double *y, double *u, c
             /* the limit-cycle guard (D17): back off kp at each reversal of the saturation (D24:
                not at one the set-point made) */
             backoff_update(&G[i], &SIDE[i], &LEFT[i], &RSAT[i], sat, r[i], e, c->backoff,
-                           (double)c->backoff_window, c->backoff_recovery);
+                           (double)c->backoff_window, c->backoff_recovery, c->reversal_excuse);
         ZSAT[i] = (double)sat;
         for (j = 0; j < 4; j++) {
             K[j][i] = kn[j];
@@ -1543,7 +1545,7 @@ void hs_kernel_limit_step(double *k, const double *kn, const double *phi, const 
 
 void hs_kernel_backoff(double *s, int sat, double r, double e, const double *set)
 {
-    backoff_update(&s[0], &s[1], &s[2], &s[3], sat, r, e, set[0], set[1], set[2]);
+    backoff_update(&s[0], &s[1], &s[2], &s[3], sat, r, e, set[0], set[1], set[2], set[3]);
 }
 
 double hs_kernel_reference(double *s, const double *rr, double lam, int d)

@@ -73,6 +73,8 @@ typedef struct {
     double ring_backoff, ring_recovery;
     /* the adaptive rates (D23), after them as in config.py */
     double rate_boost, integral_boost;
+    /* a reversal the set-point made (D24; +inf: off), after them as in config.py */
+    double reversal_excuse;
 } hs_config;
 
 /* The kinds of a setting, by the type of its FMU parameter: Integer (int; per channel
@@ -226,7 +228,7 @@ double hs_kernel_reference(double *s, const double *rr, double lam, int d);
 
 /* The limit-cycle guard (D17, with D24): s = [g, side, left, r_sat] in/out after a sample
  * with saturation sat (+1, -1, 0), set-point r and error e = r - y; set = [backoff,
- * backoff_window, backoff_recovery]. */
+ * backoff_window, backoff_recovery, reversal_excuse]. */
 void hs_kernel_backoff(double *s, int sat, double r, double e, const double *set);
 
 /* 7. The adaptive rate of the gains (D23): s = [mean1..mean4, m] in/out after a sample with
