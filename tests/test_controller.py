@@ -579,7 +579,8 @@ def test_adaptive_rates_leave_step_references_alone_and_are_off_in_the_paper_pre
 def test_a_reference_that_asks_for_both_limits_keeps_the_gain():
     """D24 on the case that motivated it: the zoo's heater (0 to 100 % power) on a sine of period 50
     samples, 36 to 84 degrees, which needs both limits in turn.  With the excuse the guard's scale
-    g stays at 1 and the error at 0.8 degrees rms over the second half (a tuned PI: 0.24); with
+    g stays at 1 and the error at 0.8 degrees rms over the second half (a PI tuned on a like sine:
+    about 0.24); with
     reversal_excuse = inf (D17 as it was) every swing of the sine halves g, kp falls to the model's
     least stabilising gain and the error is tens of degrees."""
     import plants
