@@ -374,7 +374,8 @@ class HyperstableController(HalfWeightNetwork):
         zb = c.integral_boost if c.integral_boost > 1.0 else 0.0
         rsat_l = v["rsat"]
         bm_l, bz_l, be_l, (BG1, BG2, BG3, BG4) = v["bm"], v["bz"], v["be"], v["bg"]
-        rnum_l, rden_l, smooth = v["rnum"], v["rden"], c.ref_predict
+        # (D19's smoothness only where a rate uses it)
+        rnum_l, rden_l, smooth = v["rnum"], v["rden"], c.ref_predict and bool(rb or zb)
         for i in range(n):
             ri, yi, a, b = r[i], y[i], a_l[i], b_l[i]
             cs = smoothness(rnum_l[i], rden_l[i]) if smooth else 0.0

@@ -1163,7 +1163,8 @@ int hs_controller_step(void *mem, const double *r, const double *y, double *u, c
     N = d == 1 ? Q : ARR(B, A_NPHI);
     for (i = 0; i < n; i++) {
         double ri = rr[i], yi = y[i], a = a_l[i], b = b_l[i], e, ec, kp, kp_lo, kp_hi, uu, uc, zi = 0.0;
-        double cs = c->ref_predict ? smoothness(rnum[i], rden[i]) : 0.0;   /* D19's c, for D23 */
+        /* D19's c, for D23 (only where a rate uses it) */
+        double cs = c->ref_predict && (rboost || zboost) ? smoothness(rnum[i], rden[i]) : 0.0;
         double p[4], k[4], kn[4];
         int pos = c->sign_b[i] > 0, sat;
         /* 5. tracking error (eq. 7) of the reference given; the control acts on that of r_hat */
