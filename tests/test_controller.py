@@ -519,21 +519,28 @@ def test_rate_kernels_equal_the_pure_boost_and_follow_the_agreement():
     assert m == 1.0
 
 
-def _sine_loop(ctrl, samples, amplitude=0.8, period=60.0, peaks=None):
-    """``u`` of the closed loop on the paper plant with a sine reference; ``peaks``, a dict, gets
-    the largest value of each D23 multiplier over the run."""
+def _closed_loop(ctrl, plant, R, watch=()):
+    """Run ``ctrl`` on ``plants.create(plant)`` for the rows of the reference ``R``.
+
+    Returns ``(U, Y, seen)``: ``u`` and the measured ``y`` per sample, and for each state key
+    in ``watch`` its values after every sample (a list of lists)."""
     import plants
-    plant = plants.create("paper")
-    R = amplitude * np.sin(2 * np.pi * np.arange(samples) / period)[:, None] * np.array([1.0, 0.7])
-    U = np.zeros((samples, 2))
-    for k in range(samples):
-        U[k] = ctrl.step(R[k], plant.y)
-        plant.step(U[k])
-        if peaks is not None:
+    plant = plants.create(plant)
+    U, Y, seen = np.zeros((len(R), ctrl.config.n)), np.zeros((len(R), ctrl.config.n)), {k: [] for k in watch}
+    for k in range(len(R)):
+        Y[k] = plant.y
+        U[k] = ctrl.step(R[k], Y[k])
+        plant.step(U[k], 1.0)
+        if watch:
             st = ctrl.get_state()
-            for key in ("bm", "bz"):
-                peaks[key] = max(peaks.get(key, 1.0), *st[key])
-    return U
+            for key in watch:
+                seen[key].append(st[key])
+    return U, Y, seen
+
+
+def _sine(samples, period=60.0):
+    """The two-channel sine reference of the D23 tests (amplitudes 0.8 and 0.56)."""
+    return 0.8 * np.sin(2 * np.pi * np.arange(samples) / period)[:, None] * np.array([1.0, 0.7])
 
 
 @pytest.mark.parametrize("kw", [dict(), dict(u_min=-0.3, u_max=0.3),
@@ -543,10 +550,11 @@ def test_optimised_controller_equals_the_reference_composition_on_a_smooth_refer
     moves: the fast step against the oracle in the closed loop on a sine, with both at work."""
     cfg = ControllerConfig.default(2, seed=5, **kw)
     fast, ref = HyperstableController(cfg), ReferenceController(cfg)
-    peaks = {}
-    np.testing.assert_allclose(_sine_loop(fast, 800, peaks=peaks), _sine_loop(ref, 800), rtol=1e-8, atol=1e-9)
-    assert peaks["bm"] > 1.5 if cfg.rate_boost > 1 else peaks["bm"] == 1.0
-    assert peaks["bz"] > 1.2 if cfg.integral_boost > 1 else peaks["bz"] == 1.0
+    U, _, seen = _closed_loop(fast, "paper", _sine(800), watch=("bm", "bz"))
+    np.testing.assert_allclose(U, _closed_loop(ref, "paper", _sine(800))[0], rtol=1e-8, atol=1e-9)
+    peak = {key: max(max(row) for row in rows) for key, rows in seen.items()}
+    assert peak["bm"] > 1.5 if cfg.rate_boost > 1 else peak["bm"] == 1.0
+    assert peak["bz"] > 1.2 if cfg.integral_boost > 1 else peak["bz"] == 1.0
     st = fast.get_state()
     for key in ("bm", "bg", "bz", "be", "rsat"):
         np.testing.assert_allclose(np.array(st[key], dtype=float).ravel(), np.asarray(ref._s[key]).ravel(),
@@ -557,45 +565,30 @@ def test_adaptive_rates_leave_step_references_alone_and_are_off_in_the_paper_pre
     """On steps D19's smoothness is 0: rate_boost and integral_boost change nothing (bit for bit);
     on a sine they change u.  The paper preset has both off."""
     assert ControllerConfig.paper(2).rate_boost == 1.0 and ControllerConfig.paper(2).integral_boost == 1.0
-    on, off = (HyperstableController(ControllerConfig.default(2, seed=3, **kw))
-               for kw in (dict(), dict(rate_boost=1.0, integral_boost=1.0)))
-    import plants
-    U = []
-    for ctrl in (on, off):
-        plant = plants.create("paper")
-        R = paper_reference(1200)
-        rows = []
-        for k in range(1200):
-            rows.append(ctrl.step(R[k], plant.y))
-            plant.step(rows[-1])
-        U.append(np.array(rows))
-    assert np.array_equal(U[0], U[1])
+
+    def pair():
+        return (HyperstableController(ControllerConfig.default(2, seed=3, **kw))
+                for kw in (dict(), dict(rate_boost=1.0, integral_boost=1.0)))
+    on, off = pair()
+    U_on = _closed_loop(on, "paper", paper_reference(1200))[0]
+    assert np.array_equal(U_on, _closed_loop(off, "paper", paper_reference(1200))[0])
     assert max(on.get_state()["bm"]) > 1.0       # the multiplier moved, its effect was gated off
-    on, off = (HyperstableController(ControllerConfig.default(2, seed=3, **kw))
-               for kw in (dict(), dict(rate_boost=1.0, integral_boost=1.0)))
-    assert np.abs(_sine_loop(on, 600) - _sine_loop(off, 600)).max() > 1e-3
+    on, off = pair()
+    assert np.abs(_closed_loop(on, "paper", _sine(600))[0] - _closed_loop(off, "paper", _sine(600))[0]).max() > 1e-3
 
 
 def test_a_reference_that_asks_for_both_limits_keeps_the_gain():
     """D24 on the case that motivated it: the zoo's heater (0 to 100 % power) on a sine of period 50
     samples, 36 to 84 degrees, which needs both limits in turn.  With the excuse the guard's scale
     g stays at 1 and the error at 0.8 degrees rms over the second half (a PI tuned on a like sine:
-    about 0.24); with
-    reversal_excuse = inf (D17 as it was) every swing of the sine halves g, kp falls to the model's
-    least stabilising gain and the error is tens of degrees."""
-    import plants
-    R = 60.0 + 24.0 * np.sin(2 * np.pi * np.arange(3000) / 50.0)
+    about 0.24); with reversal_excuse = inf (D17 as it was) every swing of the sine halves g, kp
+    falls to the model's least stabilising gain and the error is tens of degrees."""
+    R = (60.0 + 24.0 * np.sin(2 * np.pi * np.arange(3000) / 50.0))[:, None]
     out = {}
     for excuse in (0.5, math.inf):
         ctrl = HyperstableController(ControllerConfig.default(1, seed=0, u_min=0.0, u_max=100.0,
                                                               reversal_excuse=excuse))
-        plant, e, g = plants.create("heater"), [], []
-        for k in range(3000):
-            y = plant.y
-            u = ctrl.step([R[k]], y)
-            plant.step(u, 1.0)
-            e.append(R[k] - y[0])
-            g.append(ctrl.get_state()["g"][0] if k % 50 == 0 else g[-1] if g else 1.0)
-        out[excuse] = (float(np.sqrt(np.mean(np.square(e[1500:])))), min(g[30:]))
+        _, Y, seen = _closed_loop(ctrl, "heater", R, watch=("g",))
+        out[excuse] = (float(np.sqrt(np.mean(np.square(R[1500:] - Y[1500:])))), min(g[0] for g in seen["g"][30:]))
     assert out[0.5][0] < 1.5 and out[0.5][1] > 0.5, out
     assert out[math.inf][0] > 5.0 and out[math.inf][1] < 0.1, out
