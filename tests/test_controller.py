@@ -538,8 +538,9 @@ def _closed_loop(ctrl, plant, R, watch=()):
     return U, Y, seen
 
 
-def _sine(samples, period=60.0):
-    """The two-channel sine reference of the D23 tests (amplitudes 0.8 and 0.56)."""
+def sine_reference(samples, period=60.0):
+    """The two-channel sine reference of the D23 tests (here and in test_native_controller.py;
+    amplitudes 0.8 and 0.56)."""
     return 0.8 * np.sin(2 * np.pi * np.arange(samples) / period)[:, None] * np.array([1.0, 0.7])
 
 
@@ -550,8 +551,8 @@ def test_optimised_controller_equals_the_reference_composition_on_a_smooth_refer
     moves: the fast step against the oracle in the closed loop on a sine, with both at work."""
     cfg = ControllerConfig.default(2, seed=5, **kw)
     fast, ref = HyperstableController(cfg), ReferenceController(cfg)
-    U, _, seen = _closed_loop(fast, "paper", _sine(800), watch=("bm", "bz"))
-    np.testing.assert_allclose(U, _closed_loop(ref, "paper", _sine(800))[0], rtol=1e-8, atol=1e-9)
+    U, _, seen = _closed_loop(fast, "paper", sine_reference(800), watch=("bm", "bz"))
+    np.testing.assert_allclose(U, _closed_loop(ref, "paper", sine_reference(800))[0], rtol=1e-8, atol=1e-9)
     peak = {key: max(max(row) for row in rows) for key, rows in seen.items()}
     assert peak["bm"] > 1.5 if cfg.rate_boost > 1 else peak["bm"] == 1.0
     assert peak["bz"] > 1.2 if cfg.integral_boost > 1 else peak["bz"] == 1.0
@@ -574,7 +575,8 @@ def test_adaptive_rates_leave_step_references_alone_and_are_off_in_the_paper_pre
     assert np.array_equal(U_on, _closed_loop(off, "paper", paper_reference(1200))[0])
     assert max(on.get_state()["bm"]) > 1.0       # the multiplier moved, its effect was gated off
     on, off = pair()
-    assert np.abs(_closed_loop(on, "paper", _sine(600))[0] - _closed_loop(off, "paper", _sine(600))[0]).max() > 1e-3
+    R = sine_reference(600)
+    assert np.abs(_closed_loop(on, "paper", R)[0] - _closed_loop(off, "paper", R)[0]).max() > 1e-3
 
 
 def test_a_reference_that_asks_for_both_limits_keeps_the_gain():

@@ -18,7 +18,7 @@ import pytest
 from controller_fmu.core import ControllerConfig, HyperstableController
 from controller_fmu.native.ctypes_controller import STATE_KEYS, NativeController, compile_shared, load_library
 from test_controller import CONFIGS as CORE_CONFIGS
-from test_controller import open_loop_inputs
+from test_controller import open_loop_inputs, sine_reference
 
 TOL = 1e-12
 DIAG = ("a_hat", "b_hat", "f0_hat", "kp", "k1", "k2", "k3", "k4", "e")
@@ -78,10 +78,7 @@ def _record_loop(cfg, samples, sine=False):
     import plants
     from scenarios import paper_reference
     py, plant = HyperstableController(cfg), plants.create("paper")
-    if sine:
-        R = 0.8 * np.sin(2 * np.pi * np.arange(samples) / 60.0)[:, None] * np.array([1.0, 0.7])
-    else:
-        R = paper_reference(samples) * 0.8
+    R = sine_reference(samples) if sine else paper_reference(samples) * 0.8
     rec = []
     for k in range(samples):
         y = np.array(plant.y, dtype=float)
