@@ -22,6 +22,7 @@ from controller_fmu.commands import add_command
 
 from .files import atomic_write
 from .loop import ResultTable
+from .master import MasterError
 from .metrics import plant_events, table_metrics
 from .pi_tuning import tune_pi
 from .plots import FORMATS, plot_run
@@ -255,6 +256,9 @@ def _simulate(args) -> int:
                        fmu_backend=args.fmu_backend)
     record = run_record(run, original, applied)
     files = _write(run, record, out, args.format)
+    if run.error:   # the rows so far and metrics.json ("complete", "error") are written: then one error line
+        print("wrote " + ", ".join(str(f) for f in files))
+        raise MasterError(run.error)
     _print_metrics(record)
     print("wrote " + ", ".join(str(f) for f in files))
     return 1 if run.diverged else 0

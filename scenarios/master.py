@@ -20,7 +20,14 @@ controller samples and holds), its outputs are read after the last one.
 Every FMI call's status is checked; a status worse than warning stops the run
 with :class:`MasterError` naming the FMU, the call, the time and the FMU's own
 last log message.  Instances are always terminated and freed, and extracted
-folders removed.
+folders removed.  The recorder's rows are published before the instances are
+terminated and freed, so that a failing teardown leaves the complete result
+(``MasterError.complete``).
+
+An FMU with ``isolation = "process"`` runs in a child process of its own
+(:mod:`scenarios.isolation`), each call within ``timeout`` seconds: a crash,
+an exit or a time-out there is a :class:`MasterError` whose message is the
+one line of :class:`~scenarios.isolation.ChildFailure`, and the master lives on.
 """
 from __future__ import annotations
 
@@ -35,12 +42,15 @@ from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 
+from .isolation import ChildFailure, IsolatedSlave
 from .loop import ResultTable
 from .recorder import MemoryRecorder
 
-__all__ = ["FMUSpec", "Connection", "Master", "MasterError", "MODES"]
+__all__ = ["FMUSpec", "Connection", "Master", "MasterError", "MODES", "ISOLATION"]
 
 MODES = ("gauss-seidel", "jacobi")
+#: Where an FMU's library runs: in the master's process, or in a child process of its own.
+ISOLATION = ("none", "process")
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
 
 
@@ -51,11 +61,19 @@ class MasterError(RuntimeError):
     ----------
     partial : ResultTable or None
         The rows recorded before the failure.
+    fatal : bool
+        Not an FMU refusing a step of the loop (a divergence) but a failure of
+        the run itself: an isolated FMU's process crashed, exited or timed out,
+        an FMU could not be instantiated or initialised, or teardown failed.
+    complete : bool
+        The rows cover every step: the failure came in teardown
+        (``fmi2Terminate``, ``fmi2FreeInstance``), after they were published.
     """
 
-    def __init__(self, msg: str, partial: ResultTable | None = None):
+    def __init__(self, msg: str, partial: ResultTable | None = None, fatal: bool = False,
+                 complete: bool = False):
         super().__init__(msg)
-        self.partial = partial
+        self.partial, self.fatal, self.complete = partial, fatal, complete
 
 
 @dataclass
@@ -73,12 +91,19 @@ class FMUSpec:
         Enumeration, Boolean or String variables).
     substeps : int
         ``m >= 1``: ``fmi2DoStep`` calls of ``h / m`` per communication step ``h``.
+    isolation : str
+        ``none`` (in the master's process) or ``process`` (a child process of
+        its own, :mod:`scenarios.isolation`).
+    timeout : float
+        With ``isolation = "process"``: seconds one FMI call may take.
     """
 
     name: str
     path: Path
     parameters: dict = field(default_factory=dict)
     substeps: int = 1
+    isolation: str = "none"
+    timeout: float = 60.0
 
 
 @dataclass(frozen=True)
@@ -105,9 +130,12 @@ class _Instance:
         self.callbacks.logger = fmi2CallbackLoggerTYPE(logger)
         self.callbacks.allocateMemory = defaultCallbacks.allocateMemory
         self.callbacks.freeMemory = defaultCallbacks.freeMemory
-        self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
-                               modelIdentifier=self.md.coSimulation.modelIdentifier,
-                               instanceName=spec.name)
+        kwargs = dict(guid=self.md.guid, unzipDirectory=self.dir,
+                      modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=spec.name)
+        if spec.isolation == "process":
+            self.slave = IsolatedSlave("fmi2", kwargs, spec.timeout, f"{spec.name} FMU {Path(spec.path).stem!r}")
+        else:
+            self.slave = FMU2Slave(**kwargs)
         self.instantiated = False
 
     def vr(self, name: str) -> int:
@@ -143,6 +171,8 @@ class Master:
         if not step_size > 0:
             raise ValueError(f"step_size = {step_size!r}; allowed: > 0")
         for f in fmus:
+            if f.isolation not in ISOLATION:
+                raise ValueError(f"FMU {f.name!r}: isolation = {f.isolation!r}; allowed: {', '.join(ISOLATION)}")
             if isinstance(f.substeps, bool) or not isinstance(f.substeps, int) or f.substeps < 1:
                 raise ValueError(f"FMU {f.name!r}: substeps = {f.substeps!r}; allowed: a whole number >= 1")
         names = [f.name for f in fmus]
@@ -162,12 +192,17 @@ class Master:
     def _call(self, inst: _Instance, what: str, t: float, fn, *args):
         try:
             return fn(*args)
+        except ChildFailure as exc:   # the isolated FMU's process ended: its one line says it all
+            raise MasterError(str(exc), fatal=True) from None
         except FMICallException as exc:
+            # a deferred call of an isolated FMU fails later, under its own name and time
+            what, t = getattr(exc, "call", what), getattr(exc, "time", t)
             status = getattr(exc, "status", None)
             label = _STATUS[status] if isinstance(status, int) and 0 <= status < len(_STATUS) else str(status)
             raise MasterError(f"FMU {inst.name!r}: {what} at t = {t:g} returned {label}: "
                               f"{inst.last_message()}") from None
         except Exception as exc:  # instantiate raises a plain Exception
+            what, t = getattr(exc, "call", what), getattr(exc, "time", t)
             raise MasterError(f"FMU {inst.name!r}: {what} at t = {t:g} failed ({exc}): "
                               f"{inst.last_message()}") from None
 
@@ -237,22 +272,13 @@ class Master:
         rec_name = record or self.fmus[0].name
         recorder = MemoryRecorder() if recorder is None else recorder
         started = False
+        table = failure = None
         workdir = Path(tempfile.mkdtemp(prefix="hyperstable_master_"))
         try:
             for spec in self.fmus:
                 inst = _Instance(spec, workdir)
                 insts[spec.name] = inst
-                self._call(inst, "fmi2Instantiate", start_time, inst.slave.instantiate,
-                           False, inst.callbacks, self.logging_on)
-                inst.instantiated = True
-                self._call(inst, "fmi2SetupExperiment", start_time, inst.slave.setupExperiment,
-                           None, start_time)
-                self._call(inst, "fmi2EnterInitializationMode", start_time,
-                           inst.slave.enterInitializationMode)
-                if spec.parameters:
-                    self._set(inst, start_time, spec.parameters)
-                self._call(inst, "fmi2ExitInitializationMode", start_time,
-                           inst.slave.exitInitializationMode)
+                self._setup(inst, spec, start_time)
             rec = insts[rec_name]
             rec_in = [n for n, v in rec.vars.items() if v.causality == "input" and v.type == "Real"]
             rec_out = [n for n, v in rec.vars.items() if v.causality == "output"]
@@ -331,27 +357,67 @@ class Master:
                         recorder.record([t, *row_in, *out])
                 if progress is not None and ((k + 1) % every == 0 or k + 1 == steps):
                     progress(k + 1, steps)
+            end = start_time + steps * h
+            for inst in order:   # the last step's deferred calls of an isolated FMU, reported as theirs
+                if hasattr(inst.slave, "flush"):
+                    self._call(inst, "fmi2DoStep", end, inst.slave.flush)
             self.loop_seconds = time.perf_counter() - loop_start
+            table = recorder.finish()   # the rows are on disk before any teardown call
             for inst in order:
-                self._call(inst, "fmi2Terminate", start_time + steps * h, inst.slave.terminate)
+                self._call(inst, "fmi2Terminate", end, inst.slave.terminate)
         except MasterError as exc:
-            if not started:
-                recorder.start([])
-            exc.partial = recorder.finish()
+            if table is None:
+                if not started:
+                    recorder.start([])
+                exc.partial = recorder.finish()
+            else:
+                exc.partial, exc.fatal, exc.complete = table, True, True
             raise
         except BaseException:
-            recorder.abort()
+            if table is None:
+                recorder.abort()
             raise
         finally:
-            for inst in insts.values():
-                self.warnings += [m for s, m in inst.log if s == 1]
-                try:
-                    if inst.instantiated:
-                        inst.slave.freeInstance()      # frees the instance, then unloads the library
-                    else:
-                        inst.slave.freeLibrary()
-                except Exception:  # noqa: BLE001 - freeing must not mask the first error
-                    pass
+            failure = self._free(insts.values())
             insts.clear()
             shutil.rmtree(workdir, ignore_errors=True)
-        return recorder.finish()
+        if failure is not None:   # an isolated FMU failed in fmi2FreeInstance after a complete run
+            raise MasterError(failure, partial=table, fatal=True, complete=True)
+        return table
+
+    def _setup(self, inst: _Instance, spec: FMUSpec, start_time: float) -> None:
+        """Instantiate, set up and initialise one FMU; a failure here is fatal to the run."""
+        try:
+            self._call(inst, "fmi2Instantiate", start_time, inst.slave.instantiate,
+                       False, inst.callbacks, self.logging_on)
+            inst.instantiated = True
+            self._call(inst, "fmi2SetupExperiment", start_time, inst.slave.setupExperiment, None, start_time)
+            self._call(inst, "fmi2EnterInitializationMode", start_time, inst.slave.enterInitializationMode)
+            if spec.parameters:
+                self._set(inst, start_time, spec.parameters)
+            self._call(inst, "fmi2ExitInitializationMode", start_time, inst.slave.exitInitializationMode)
+        except MasterError as exc:
+            exc.fatal = True
+            raise
+
+    def _free(self, insts) -> str | None:
+        """Free every instance (and unload its library); the first failure of an isolated one, if any.
+
+        An in-process FMU's ``fmi2FreeInstance`` returns nothing to check; an
+        isolated FMU's process may crash or hang in it, which is reported (it
+        must not mask an earlier error, so the caller raises it only after a
+        run that went well otherwise).
+        """
+        failure = None
+        for inst in insts:
+            self.warnings += [m for s, m in inst.log if s == 1]
+            try:
+                if inst.instantiated:
+                    inst.slave.freeInstance()      # frees the instance, then unloads the library
+                else:
+                    inst.slave.freeLibrary()
+            except ChildFailure as exc:
+                failure = failure or str(exc)
+            except Exception:  # noqa: BLE001 - freeing must not mask the first error
+                pass
+        return failure

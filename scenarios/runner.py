@@ -55,12 +55,18 @@ class ScenarioRun:
     ``table`` is a :class:`~scenarios.loop.CSVTable` (columns read from the file
     on use) when the run streamed its rows to disk; ``write_outputs`` then moves
     or copies that file instead of writing it again.
+
+    ``error`` is the one-line message of a failure of the run itself (an
+    isolated plant FMU's process crashed, exited or timed out, an FMU could not
+    be set up, or teardown failed; :attr:`scenarios.master.MasterError.fatal`),
+    "" otherwise: the table then holds the rows up to the failure (all of them
+    when teardown failed), and the caller reports the error.
     """
 
     def __init__(self, scenario: Scenario, variant: str, seed: int, table: ResultTable,
-                 diverged: bool, message: str = ""):
+                 diverged: bool, message: str = "", error: str = ""):
         self.scenario, self.variant, self.seed = scenario, variant, seed
-        self.table, self.diverged, self.message = table, diverged, message
+        self.table, self.diverged, self.message, self.error = table, diverged, message, error
         self.metrics = scenario_metrics(self)
 
 
@@ -102,7 +108,8 @@ def plant_spec(sc: Scenario, path) -> FMUSpec:
     """The plant of ``sc`` as instance ``plant`` of the master: a user FMU's start values and sub-steps."""
     if sc.plant_fmu is None:
         return FMUSpec("plant", path)
-    return FMUSpec("plant", path, dict(sc.plant_fmu.start), sc.plant_fmu.substeps)
+    p = sc.plant_fmu
+    return FMUSpec("plant", path, dict(p.start), p.substeps, isolation=p.isolation, timeout=p.timeout)
 
 
 def loop_connections(sc: Scenario) -> list:
@@ -189,8 +196,10 @@ def run_scenario(sc: Scenario, variant: str = "default", seed: int = 0, backend:
         table = master.run(sc.samples, inputs, record="controller", progress=cb, recorder=recorder)
         return ScenarioRun(sc, variant, seed, table, False)
     except MasterError as exc:
-        exc.partial.diverged, exc.partial.message = True, str(exc)
-        return ScenarioRun(sc, variant, seed, exc.partial, True, str(exc))
+        diverged = not exc.complete
+        exc.partial.diverged, exc.partial.message = diverged, str(exc) if diverged else ""
+        return ScenarioRun(sc, variant, seed, exc.partial, diverged, exc.partial.message,
+                           str(exc) if exc.fatal else "")
 
 
 def output_limits(sc: Scenario, variant: str) -> tuple:
@@ -206,7 +215,10 @@ def scenario_metrics(run: ScenarioRun) -> dict:
     files alone: the scenario's description, the evaluation window and whether
     ``--samples`` moved it (``window_note``, ``window_moved``), the output limits
     ``u_min``/``u_max`` per channel, the plant's known events and the ``--set``
-    settings applied.
+    settings applied.  ``complete`` says whether the result holds every sample
+    of the run, ``error`` the message of a failure of the run itself
+    (:attr:`ScenarioRun.error`: a crashed, exited or hung plant FMU, a failed
+    teardown), "" when there was none.
     """
     sc, table = run.scenario, run.table
     first, end = sc.window
@@ -215,7 +227,8 @@ def scenario_metrics(run: ScenarioRun) -> dict:
            "samples": sc.samples, "Ts": sc.Ts, "window": [first, end], "window_note": sc.window_note,
            "window_moved": sc.window_moved, "diverged": bool(run.diverged), "message": run.message,
            "step_like": sc.step_like, "u_min": u_min, "u_max": u_max, "events": sc.events,
-           "settings": dict(sc.settings), "channels": []}
+           "settings": dict(sc.settings), "complete": table is not None and len(table) == sc.samples,
+           "error": run.error, "channels": []}
     if run.diverged or table is None or len(table) < end:
         return out
     if isinstance(table, CSVTable):   # one pass over the file for every column the metrics read

@@ -20,6 +20,8 @@ A scenario file (``scenarios/<name>.toml``)::
     outputs = ["h1", "h2"]          # fed back as y[1], y[2]
     start = { A1 = 28.0 }           # optional parameter (or input) start values
     step = 0.1                      # optional plant communication step; Ts / step whole
+    isolation = "process"           # optional: "process" (default: a child process) or "none"
+    timeout = 60                    # optional: seconds one FMI call of the plant may take
 
     [controller]
     preset = "default"              # or "paper"
@@ -417,10 +419,11 @@ def _plant(path, table: dict, Ts: float):
     if "fmu" in table:
         p = _take(path, table, "plant.", {"fmu": (str, True, None), "inputs": (list, True, None),
                                           "outputs": (list, True, None), "start": (dict, False, None),
-                                          "step": (float, False, _POS)})
+                                          "step": (float, False, _POS), "isolation": (str, False, None),
+                                          "timeout": (float, False, _POS)})
         try:
             fmu = check_plant_fmu(str(path), p["fmu"], path.parent, p["inputs"], p["outputs"], p.get("start"),
-                                  p.get("step"), Ts)
+                                  p.get("step"), Ts, p.get("isolation"), p.get("timeout"))
         except PlantFMUError as exc:
             raise ScenarioError(str(exc)) from None
         return fmu, p["fmu"], {}, fmu.n

@@ -4,8 +4,10 @@
 ``run_scenario(scenario, controller, seed, backend)`` -- the code path of
 ``hyperstable simulate`` -- on a thread of its own, so that a run longer than
 its timeout becomes a ``failed`` row instead of holding the sweep.  Whatever a
-run raises becomes a ``failed`` row with the exception's message; a run that
-diverges is a ``diverged`` row.
+run raises becomes a ``failed`` row with the exception's message, and so does a
+run whose plant FMU crashed, exited or hung in its child process
+(``ScenarioRun.error``: the worker is unharmed); a run that diverges is a
+``diverged`` row.
 
 :func:`run_sweep` submits the missing runs to a ``distributed.Client`` and
 writes each row (see :mod:`scenarios.sweep_results`) as its task completes.  A
@@ -85,7 +87,10 @@ def execute_run(run: RunSpec) -> dict:
     if "error" in box:
         exc = box["error"]
         return failed_row(run.key_columns(), f"{type(exc).__name__}: {exc}{_where(exc)}", wall, worker)
-    return row_from_metrics(run.key_columns(), box["result"].metrics, wall, worker)
+    result = box["result"]
+    if result.error:   # the plant's process crashed, exited or hung (the worker lives on) or teardown failed
+        return failed_row(run.key_columns(), result.error, wall, worker)
+    return row_from_metrics(run.key_columns(), result.metrics, wall, worker)
 
 
 class Progress:

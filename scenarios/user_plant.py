@@ -9,6 +9,8 @@ registry::
     outputs = ["h1", "h2"]           # the plant's outputs fed back as y[1], y[2]
     start = { A1 = 28.0 }            # optional start values of parameters (or inputs)
     step = 0.1                       # optional plant communication step; Ts / step whole
+    isolation = "process"            # optional: "process" (default) or "none" (in the master's process)
+    timeout = 60                     # optional: seconds one FMI call may take (isolation "process")
 
 :func:`check_plant_fmu` reads the FMU's ``modelDescription.xml`` (fmpy's
 ``read_model_description``, nothing is run) and refuses, with one line naming
@@ -17,6 +19,17 @@ outputs, anything the master could not co-simulate: a missing file, an FMI 1.0
 or 3.0 FMU, a model-exchange-only FMU, an FMU without a binary for this
 platform, a variable it does not have or of the wrong causality or type, a start
 value for a variable that cannot be set, or a ``step`` that does not divide ``Ts``.
+It also refuses an archive with an entry outside its folder (an absolute path
+or ``..``) and value references shared by two variables that both take a start
+value (FMI 2.0 lets aliases share one, but only one of them may have a start
+value), and then (:func:`probe_fmu`) loads the binary and instantiates the FMU
+once in a child process (:mod:`scenarios.isolation`), so that a library that
+does not load, lacks an FMI function, crashes or refuses the GUID is one line
+at load time and cannot take the caller down.
+
+The master runs such a plant in a child process of its own by default
+(``isolation = "process"``; each FMI call within ``timeout`` seconds): a
+crash, an exit or a hang there is one error line, not the end of the master.
 
 The master steps such a plant ``m = Ts / step`` times per controller sample,
 with communication step ``Ts / m``; the controller samples ``y`` and holds ``u``
@@ -37,15 +50,19 @@ from fmpy import platform, read_model_description, sharedLibraryExtension
 from controller_fmu.commands import add_command
 
 from .files import atomic_write
+from .plant_probe import DEFAULT_ISOLATION, DEFAULT_TIMEOUT, archive_problem, probe_fmu, shared_references
 
-__all__ = ["PlantFMU", "PlantFMUError", "FMUInterface", "read_interface", "check_plant_fmu", "substeps",
-           "inspect_text", "scenario_skeleton", "add_inspect_parser", "STEP_TOLERANCE"]
+__all__ = ["PlantFMU", "PlantFMUError", "FMUInterface", "read_interface", "check_fmu", "check_plant_fmu",
+           "substeps", "inspect_text", "scenario_skeleton", "add_inspect_parser", "STEP_TOLERANCE",
+           "DEFAULT_ISOLATION", "DEFAULT_TIMEOUT", "ISOLATION"]
 
 #: Relative tolerance of "``step`` divides ``Ts``": ``|m step - Ts| <= 1e-9 Ts``.
 STEP_TOLERANCE = 1e-9
 #: Names listed in an error message before "... (N in all)".
 _LIST_LIMIT = 20
 _SETTABLE = ("parameter", "input")
+#: ``[plant] isolation``: in the master's process, or in a child process of its own (the master's names).
+ISOLATION = ("none", "process")
 _TOML_TYPES = {"Real": (int, float), "Integer": (int,), "Enumeration": (int,), "Boolean": (bool,), "String": (str,)}
 
 
@@ -97,6 +114,10 @@ class PlantFMU:
     substeps : int
         ``m``: plant steps of ``Ts / m`` per controller sample.
     model_identifier : str
+    isolation : str
+        ``process`` (a child process of its own) or ``none``.
+    timeout : float
+        Seconds one FMI call may take (with ``isolation = "process"``).
     """
 
     path: Path
@@ -106,6 +127,8 @@ class PlantFMU:
     step: float | None
     substeps: int
     model_identifier: str
+    isolation: str = DEFAULT_ISOLATION
+    timeout: float = DEFAULT_TIMEOUT
 
     @property
     def n(self) -> int:
@@ -168,6 +191,9 @@ def read_interface(path, where: str = "", key: str = "fmu", value=None) -> FMUIn
         raise fail("not an FMU (no modelDescription.xml in the archive)") from None
     except ElementTree.ParseError as exc:
         raise fail(f"modelDescription.xml is not well-formed XML ({exc})") from None
+    problem = archive_problem(names)
+    if problem:
+        raise fail(problem)
     version = root.get("fmiVersion", "?")
     if not version.startswith("2."):
         raise fail(f"an FMI {version} FMU; hyperstable co-simulates FMI 2.0 co-simulation FMUs only "
@@ -189,12 +215,32 @@ def read_interface(path, where: str = "", key: str = "fmu", value=None) -> FMUIn
             n.startswith("sources/") for n in names) else ""
         raise fail(f"no binary for this platform ({binary} missing; binaries for: "
                    f"{', '.join(have) or 'none'}){hint}")
+    problem = shared_references(md.modelVariables)
+    if problem:
+        raise fail(problem)
     variables = md.modelVariables
     return FMUInterface(
         path=path, model_description=md,
         inputs=tuple(v for v in variables if v.causality == "input"),
         outputs=tuple(v for v in variables if v.causality == "output"),
         parameters=tuple(v for v in variables if v.causality == "parameter"))
+
+
+def check_fmu(path, where: str = "", key: str = "fmu", value=None, timeout: float = DEFAULT_TIMEOUT) -> FMUInterface:
+    """:func:`read_interface`, then :func:`~scenarios.plant_probe.probe_fmu`: the binary loads, exports
+    every FMI 2.0 function and instantiates (in a child process).
+
+    Raises
+    ------
+    PlantFMUError
+        One line, prefixed as by :func:`read_interface`.
+    """
+    iface = read_interface(path, where, key, value)
+    problem = probe_fmu(Path(path), iface.model_description, timeout)
+    if problem:
+        value = str(path) if value is None else value
+        raise PlantFMUError(f"{where + ': ' if where else ''}{key} = {value!r}: {problem}")
+    return iface
 
 
 def substeps(Ts: float, step: float) -> int | None:
@@ -210,7 +256,8 @@ def _divisors_hint(Ts: float) -> str:
 
 
 def check_plant_fmu(where: str, fmu: str, base: Path, inputs, outputs, start: dict | None,
-                    step: float | None, Ts: float) -> PlantFMU:
+                    step: float | None, Ts: float, isolation: str | None = None,
+                    timeout: float | None = None) -> PlantFMU:
     """Check a scenario's ``[plant]`` table that names an FMU.
 
     Parameters
@@ -229,6 +276,9 @@ def check_plant_fmu(where: str, fmu: str, base: Path, inputs, outputs, start: di
         ``plant.step``; ``Ts / step`` must be a whole number.
     Ts : float
         The controller's sample period.
+    isolation, timeout : str, float, optional
+        ``plant.isolation`` (:data:`ISOLATION`, default :data:`DEFAULT_ISOLATION`)
+        and ``plant.timeout`` (seconds > 0, default :data:`DEFAULT_TIMEOUT`).
 
     Returns
     -------
@@ -240,13 +290,19 @@ def check_plant_fmu(where: str, fmu: str, base: Path, inputs, outputs, start: di
         One line: ``{where}: plant.{key} = {value!r}: {problem}``, listing the
         FMU's inputs and outputs where a variable is concerned.
     """
-    path = Path(fmu) if Path(fmu).is_absolute() else Path(base) / fmu
-    iface = read_interface(path, where, "plant.fmu", fmu)
-    fname = path.name
-    table = iface.variables
-
     def fail(key, value, problem):
         return PlantFMUError(f"{where}: plant.{key} = {value!r}: {problem}")
+    isolation = DEFAULT_ISOLATION if isolation is None else isolation
+    if isolation not in ISOLATION:
+        raise fail("isolation", isolation, f"allowed: {', '.join(map(repr, ISOLATION))} (a child process of its "
+                                           f"own, or the master's process)")
+    timeout = DEFAULT_TIMEOUT if timeout is None else timeout
+    if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) or not 0 < timeout < math.inf:
+        raise fail("timeout", timeout, "allowed: a number of seconds > 0 (each FMI call's limit)")
+    path = Path(fmu) if Path(fmu).is_absolute() else Path(base) / fmu
+    iface = check_fmu(path, where, "plant.fmu", fmu, float(timeout))
+    fname = path.name
+    table = iface.variables
     for key, names, causality in (("inputs", inputs, "input"), ("outputs", outputs, "output")):
         if not isinstance(names, list) or not names or not all(isinstance(x, str) for x in names):
             raise fail(key, names, f"must be a non-empty array of variable names of {fname}; {iface.ports()}")
@@ -263,6 +319,12 @@ def check_plant_fmu(where: str, fmu: str, base: Path, inputs, outputs, start: di
             if v.type != "Real":
                 raise fail(key, name, f"{name!r} of {fname} is of type {v.type}; channels must be Real; "
                                       f"{iface.ports()}")
+        vrs = [table[x].valueReference for x in names]
+        alias = next((x for i, x in enumerate(names) if vrs[i] in vrs[:i]), None)
+        if alias is not None:
+            other = names[vrs.index(table[alias].valueReference)]
+            raise fail(key, alias, f"{alias!r} of {fname} is an alias of {other!r} (value reference "
+                                   f"{table[alias].valueReference}); each channel needs a variable of its own")
     if len(inputs) != len(outputs):
         raise fail("inputs", inputs, f"{len(inputs)} input(s) but {len(outputs)} output(s) in plant.outputs; "
                                      f"allowed: as many inputs as outputs (one per channel); {iface.ports()}")
@@ -289,7 +351,8 @@ def check_plant_fmu(where: str, fmu: str, base: Path, inputs, outputs, start: di
             raise fail("step", step, f"does not divide Ts = {Ts:g} (Ts / step = {Ts / step:.6g}); allowed: "
                                      f"Ts / m for a whole number m >= 1, e.g. {_divisors_hint(Ts)}")
     return PlantFMU(path=path.resolve(), inputs=tuple(inputs), outputs=tuple(outputs), start=start,
-                    step=step, substeps=m, model_identifier=iface.model_description.coSimulation.modelIdentifier)
+                    step=step, substeps=m, model_identifier=iface.model_description.coSimulation.modelIdentifier,
+                    isolation=isolation, timeout=float(timeout))
 
 
 # ------------------------------------------------------------------ inspect
@@ -413,10 +476,11 @@ def add_inspect_parser(sub) -> None:
 
 
 def _inspect(args) -> int:
-    """Read a plant FMU's model description (nothing is run): print its inputs, outputs,
-    parameters (start, unit) and default experiment, then a scenario TOML skeleton that runs
-    it under the controller."""
+    """Check a plant FMU (its archive, its model description, and its binary, loaded and
+    instantiated once in a child process), print its inputs, outputs, parameters (start, unit)
+    and default experiment, then a scenario TOML skeleton that runs it under the controller."""
     fmu = Path(args.fmu)
+    check_fmu(fmu)
     print(inspect_text(fmu))
     if args.scenario is None:
         print("\n# ---- scenario skeleton (save as a .toml file next to the FMU) ----")

@@ -1,0 +1,471 @@
+"""A foreign FMU in a child process of its own: the proxy the master calls, and the child's loop.
+
+A plant FMU the user brings may crash (a signal), call ``exit()``, overflow its
+stack, loop for ever or sleep in any FMI call.  In process, each of these takes
+the master down or hangs it.  :class:`IsolatedSlave` has the methods of fmpy's
+``FMU2Slave`` that the master calls; it forwards them to a child process
+(``python -m scenarios.isolation``) that loads the FMU's library and makes the
+calls, and turns whatever goes wrong there into a :class:`ChildFailure`: one
+line naming the FMU, the FMI call, the simulation time and the cause.
+
+Protocol.  Parent and child talk over two pipes (``pass_fds``; the child's own
+stdout and stderr stay the FMU's).  A message is a pickled ``(seq, ops)``, each
+op a method name and its arguments; the reply is the last op's result, or the
+index of the op that raised and what it raised, plus the FMU's log messages.
+Calls whose result the master does not use (``setReal``, ``doStep`` and the
+other setters) are *deferred*: they are sent with the next call that returns
+something (``getReal``), so that one sample of a Gauss-Seidel or Jacobi loop is
+one round trip however many sub-steps the plant takes.  A deferred call that
+fails is reported under its own name and time (:attr:`ChildCallError.call`).
+
+Time limit.  The child writes, into a small memory-mapped file shared with the
+parent, the batch and the op it is executing and when it started it.  The
+parent waits for the reply with ``select``; an op that has run longer than
+``timeout`` seconds, or a child that died (end of file on the pipe), ends the
+child's whole process group (``SIGKILL``) and the proxy raises.  The same slot
+says which call a crashed child was in.  A child whose parent died ends itself
+(a watchdog thread polls ``getppid``).
+
+Kinds of slave.  The child builds its slave through one factory per kind,
+:data:`KINDS` (``"fmi2"``: fmpy's ``FMU2Slave``, after checking that the
+library loads and exports every function fmpy needs).  Another kind (FMI 3.0's
+``FMU3Slave``) is one more entry: a ``create(**kwargs)`` that returns the slave
+and an ``instantiate(slave, logger, *args)`` that supplies the child's own
+logging callbacks; the proxy forwards any other method by name.
+
+POSIX only (``pass_fds``, ``select`` on pipes, process groups).
+"""
+from __future__ import annotations
+
+import inspect
+import mmap
+import os
+import pickle
+import select
+import signal
+import struct
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+from fmpy.fmi1 import FMICallException
+
+__all__ = ["IsolatedSlave", "ChildFailure", "ChildCallError", "ChildRaised", "KINDS", "fmi2_functions",
+           "STARTUP_LIMIT", "SUPPORTED"]
+
+#: Seconds the child may take to start (a Python interpreter and fmpy), apart from any FMI call.
+STARTUP_LIMIT = 60.0
+#: Seconds the child may take to pick up a message before a call starts (on top of the call's limit).
+PICKUP_GRACE = 10.0
+#: Process isolation needs POSIX pipes, ``select`` and process groups.
+SUPPORTED = os.name == "posix"
+#: Methods whose result the master ignores: sent with the next call that returns one.
+DEFERRED = frozenset({"setReal", "setInteger", "setBoolean", "setString", "doStep"})
+_HEADER = struct.Struct("<Q")
+_SLOT = struct.Struct("<3d")          # batch seq, op index, CLOCK_MONOTONIC at the op's start
+_WATCHDOG_PERIOD = 0.5
+
+
+class ChildFailure(RuntimeError):
+    """The child process crashed, exited, timed out or could not start: the message is one line.
+
+    Attributes
+    ----------
+    call : str
+        The FMI call in progress (``fmi2DoStep``; ``loading`` before the library was loaded).
+    time : float
+        Simulation time of that call.
+    """
+
+    def __init__(self, msg: str, call: str = "", time_: float = 0.0):
+        super().__init__(msg)
+        self.call, self.time = call, time_
+
+
+class ChildRaised(Exception):
+    """A call in the child raised (not a status): the exception's type and message, its call and time."""
+
+    def __init__(self, msg: str, call: str, time_: float):
+        super().__init__(msg)
+        self.call, self.time = call, time_
+
+
+class ChildCallError(FMICallException):
+    """An FMI call in the child returned a status worse than warning: fmpy's exception, with its call and time."""
+
+    def __init__(self, function: str, status: int, call: str, time_: float):
+        super().__init__(function, status)
+        self.status, self.call, self.time = status, call, time_
+
+
+# ------------------------------------------------------------------ kinds of slave (used in the child)
+def fmi2_functions() -> list[str]:
+    """The FMI 2.0 functions fmpy's ``FMU2Slave`` resolves when it loads a library (all must exist)."""
+    from fmpy.fmi2 import FMU2Slave
+    return sorted(name for name, _ in inspect.getmembers(FMU2Slave) if name.startswith("fmi2"))
+
+
+def _fmi2_create(guid, unzipDirectory, modelIdentifier, instanceName):
+    """Load the FMU's library, check that it exports every function, and return fmpy's ``FMU2Slave``."""
+    import ctypes
+
+    from fmpy import platform, sharedLibraryExtension
+    from fmpy.fmi2 import FMU2Slave
+    rel = f"binaries/{platform}/{modelIdentifier}{sharedLibraryExtension}"
+    try:
+        lib = ctypes.CDLL(os.path.join(unzipDirectory, *rel.split("/")))
+    except OSError as exc:
+        raise OSError(f"{rel} is not a loadable library ({str(exc).split(': ')[-1]})") from None
+    missing = [name for name in fmi2_functions() if not hasattr(lib, name)]
+    if missing:
+        shown = ", ".join(missing[:6]) + (f", ... ({len(missing)} in all)" if len(missing) > 6 else "")
+        raise OSError(f"{rel} lacks FMI 2.0 function(s) {shown}")
+    return FMU2Slave(guid=guid, unzipDirectory=unzipDirectory, modelIdentifier=modelIdentifier,
+                     instanceName=instanceName)
+
+
+def _fmi2_instantiate(slave, logger, visible=False, logging_on=False):
+    """``FMU2Slave.instantiate`` with the child's callbacks: ``logger(status, category, message)``."""
+    from fmpy.fmi2 import defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+
+    def log(env, instance, status, category, message):
+        logger(int(status), (category or b"").decode("utf-8", "replace"),
+               (message or b"").decode("utf-8", "replace"))
+    cb = fmi2CallbackFunctions()
+    cb.logger = fmi2CallbackLoggerTYPE(log)
+    cb.allocateMemory, cb.freeMemory = defaultCallbacks.allocateMemory, defaultCallbacks.freeMemory
+    slave._isolation_callbacks = cb          # kept alive as long as the instance
+    slave.instantiate(visible, cb, logging_on)
+
+
+#: ``kind: (create(**kwargs) -> slave, instantiate(slave, logger, *args))``: how the child builds a slave.
+KINDS = {"fmi2": (_fmi2_create, _fmi2_instantiate)}
+
+
+# ------------------------------------------------------------------ framing
+def _write_message(fd: int, obj) -> None:
+    data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+    data = _HEADER.pack(len(data)) + data
+    while data:
+        data = data[os.write(fd, data):]
+
+
+def _read_exact(fd: int, n: int) -> bytes | None:
+    chunks = []
+    while n:
+        chunk = os.read(fd, n)
+        if not chunk:
+            return None
+        chunks.append(chunk)
+        n -= len(chunk)
+    return b"".join(chunks)
+
+
+def _read_message(fd: int):
+    head = _read_exact(fd, _HEADER.size)
+    if head is None:
+        raise EOFError
+    body = _read_exact(fd, _HEADER.unpack(head)[0])
+    if body is None:
+        raise EOFError
+    return pickle.loads(body)
+
+
+# ------------------------------------------------------------------ the parent's side
+def _describe_exit(code: int) -> tuple[str, str]:
+    """``(verb, cause)`` of a child's return code: ``crashed``/``signal 11, segmentation fault``."""
+    if code < 0:
+        try:
+            name = (signal.strsignal(-code) or signal.Signals(-code).name).lower()
+        except (ValueError, AttributeError):
+            name = "unknown signal"
+        return ("aborted" if -code == signal.SIGABRT else "crashed"), f"signal {-code}, {name}"
+    return "exited", f"exit status {code}"
+
+
+class IsolatedSlave:
+    """An FMU slave in a child process, with the methods of the fmpy slave it stands for.
+
+    Parameters
+    ----------
+    kind : str
+        A key of :data:`KINDS` (``"fmi2"``).
+    kwargs : dict
+        The arguments of the kind's ``create`` (for ``fmi2``: ``FMU2Slave``'s
+        ``guid``, ``unzipDirectory``, ``modelIdentifier``, ``instanceName``).
+    timeout : float
+        Seconds one FMI call may take in the child.
+    label : str
+        How messages name the FMU (``plant FMU 'Tank2'``).
+    prefix : str
+        Prefix of the FMI function names in messages (``fmi2``).
+
+    Notes
+    -----
+    The child is started by :meth:`instantiate` (which first builds the slave,
+    so a library that cannot load is reported as ``loading``); every failure
+    afterwards leaves the proxy closed, and later calls raise the same
+    :class:`ChildFailure`.
+    """
+
+    def __init__(self, kind: str, kwargs: dict, timeout: float, label: str, prefix: str = "fmi2"):
+        if kind not in KINDS:
+            raise ValueError(f"kind = {kind!r}; allowed: {', '.join(KINDS)}")
+        if not timeout > 0:
+            raise ValueError(f"timeout = {timeout!r}; allowed: > 0 seconds")
+        self.kind, self.kwargs, self.timeout = kind, dict(kwargs), float(timeout)
+        self.label, self.prefix = label, prefix
+        self.proc = None
+        self.failure: ChildFailure | None = None
+        self._pending: list = []
+        self._seq = 0
+        self._time = 0.0
+        self._logger = None
+        self._busy = False
+
+    # ---------------------------------------------------------- lifecycle
+    def _start(self) -> None:
+        self._shm_file = tempfile.TemporaryFile(prefix="hyperstable_isolation_")
+        self._shm_file.write(_SLOT.pack(-1.0, -1.0, 0.0))
+        self._shm_file.flush()
+        self._shm = mmap.mmap(self._shm_file.fileno(), _SLOT.size)
+        to_child_r, self._to_child = os.pipe()
+        self._from_child, from_child_w = os.pipe()
+        root = str(Path(__file__).resolve().parent.parent)
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p))
+        fds = (to_child_r, from_child_w, self._shm_file.fileno())
+        try:
+            self.proc = subprocess.Popen(
+                [sys.executable, "-m", "scenarios.isolation", *map(str, fds), str(os.getpid())],
+                pass_fds=fds, stdin=subprocess.DEVNULL, env=env, start_new_session=True, close_fds=True)
+        finally:
+            os.close(to_child_r)
+            os.close(from_child_w)
+        self._started = time.monotonic()
+
+    def _kill(self) -> None:
+        """End the child's process group and reap the child; close the pipes and the slot."""
+        if self.proc is not None:
+            try:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+            try:
+                self.proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:   # pragma: no cover - SIGKILL is not refused
+                pass
+        for name in ("_to_child", "_from_child"):
+            fd = getattr(self, name, None)
+            if fd is not None:
+                os.close(fd)
+                setattr(self, name, None)
+        shm = getattr(self, "_shm", None)
+        if shm is not None:
+            shm.close()
+            self._shm_file.close()
+            self._shm = None
+
+    def close(self) -> None:
+        """End the child, whatever it is doing (no FMI call is made)."""
+        self._kill()
+        self._pending = []
+
+    # ---------------------------------------------------------- calls
+    def _name(self, method: str) -> str:
+        return "loading" if method == "create" else self.prefix + method[0].upper() + method[1:]
+
+    def _fail(self, verb: str, cause: str, op, text: str | None = None) -> ChildFailure:
+        """Close the proxy for good with the one-line message of what ended it."""
+        call, t = (self._name(op[0]), op[2]) if op is not None else ("start-up", self._time)
+        where = ("while starting its process" if op is None else "while loading its library"
+                 if call == "loading" else f"in {call} at t = {t:g}")
+        self.failure = ChildFailure(text or f"{self.label} {verb} {where} ({cause})", call, t)
+        self._kill()
+        return self.failure
+
+    def _slot(self) -> tuple[float, float, float]:
+        return _SLOT.unpack_from(self._shm, 0)
+
+    def _deadline(self, seq: int, sent: float) -> tuple[float, int | None]:
+        """When the child is over its time and which op it is in (None: not started on this batch)."""
+        s, i, start = self._slot()
+        if s < 0:
+            return self._started + STARTUP_LIMIT, None
+        if s != seq:
+            return sent + self.timeout + PICKUP_GRACE, None
+        return start + self.timeout, int(i)
+
+    def _exchange(self, ops: list):
+        """Send ``ops``, wait for the reply within the limits, return the last op's result."""
+        if self.failure is not None:
+            raise self.failure
+        self._seq += 1
+        seq = self._seq
+        self._busy = True
+        try:
+            _write_message(self._to_child, (seq, [(name, args) for name, args, _t in ops]))
+        except OSError:
+            pass                      # the child is gone: the read below sees the end of the file
+        sent = time.monotonic()
+        while True:
+            deadline, index = self._deadline(seq, sent)
+            wait = deadline - time.monotonic()
+            ready = select.select([self._from_child], [], [], max(0.0, min(wait, 1.0)))[0] if wait > 0 else []
+            if ready:
+                break
+            code = self.proc.poll()
+            if code is not None:
+                raise self._fail(*_describe_exit(code), ops[index] if index is not None else None)
+            if time.monotonic() >= self._deadline(seq, sent)[0]:
+                op = ops[index] if index is not None else None
+                what = "took longer than" if op is not None else "did not start within"
+                limit = self.timeout if op is not None else STARTUP_LIMIT
+                raise self._fail("timed out", f"{what} {limit:g} s; its process was killed", op)
+        try:
+            reply = _read_message(self._from_child)
+        except EOFError:
+            index = self._deadline(seq, sent)[1]
+            try:
+                code = self.proc.wait(timeout=self.timeout + PICKUP_GRACE)
+            except subprocess.TimeoutExpired:
+                code = None
+            verb, cause = _describe_exit(code) if code is not None else ("crashed", "closed its pipe")
+            raise self._fail(verb, cause, ops[index] if index is not None else None) from None
+        self._busy = False
+        return self._answer(reply, ops)
+
+    def _answer(self, reply, ops):
+        kind, payload, logs = reply
+        for status, category, message in logs:
+            if self._logger is not None:
+                self._logger(None, self.kwargs.get("instanceName", "").encode(), status, category.encode(),
+                             message.encode())
+        if kind == "ok":
+            return payload
+        index, detail = payload
+        name, _args, t = ops[index]
+        if kind == "status":
+            function, status = detail
+            raise ChildCallError(function, status, self._name(name), t)
+        if name == "create":
+            raise self._fail("", "", ops[index], f"{self.label}: {detail}")
+        raise ChildRaised(detail, self._name(name), t)
+
+    def _op(self, name: str, args: tuple, flush: bool):
+        t = self._time
+        if name == "doStep":
+            t = float(args[0])
+            self._time = t + float(args[1])
+        elif name == "setupExperiment" and len(args) > 1:
+            self._time = t = float(args[1])
+        self._pending.append((name, args, t))
+        if not flush:
+            return None
+        ops, self._pending = self._pending, []
+        return self._exchange(ops)
+
+    def flush(self) -> None:
+        """Send the deferred calls now (and raise what they raised)."""
+        if self._pending:
+            ops, self._pending = self._pending, []
+            self._exchange(ops)
+
+    def instantiate(self, visible=False, callbacks=None, loggingOn=False):
+        """Start the child, build the slave there and instantiate it (the child's own callbacks;
+        the log messages are passed to ``callbacks.logger``)."""
+        self._logger = getattr(callbacks, "logger", None)
+        if self.proc is None:
+            self._start()
+            self._op("create", (self.kind, self.kwargs), False)
+        return self._op("instantiate", (visible, loggingOn), True)
+
+    def freeInstance(self):
+        """Free the instance and unload the library in the child, then end the child."""
+        try:
+            if self.failure is None and not self._busy and self.proc is not None:
+                self._op("freeInstance", (), True)
+        finally:
+            self._kill()
+
+    def freeLibrary(self):
+        """Never instantiated: end the child."""
+        self._kill()
+
+    def __getattr__(self, name: str):
+        if name.startswith("_"):
+            raise AttributeError(name)
+
+        def call(*args):
+            return self._op(name, args, name not in DEFERRED)
+        call.__name__ = name
+        return call
+
+    def __del__(self):   # pragma: no cover - the master frees explicitly; this is the last resort
+        try:
+            self._kill()
+        except Exception:  # noqa: BLE001
+            pass
+
+
+# ------------------------------------------------------------------ the child's side
+def _watchdog(parent: int) -> None:
+    """End this process group when the parent is gone (a killed master or Dask worker)."""
+    while True:
+        time.sleep(_WATCHDOG_PERIOD)
+        if os.getppid() != parent:
+            os.killpg(0, signal.SIGKILL)
+
+
+def _serve(rfd: int, wfd: int, slot_fd: int) -> None:
+    """Execute the parent's batches until the end of its pipe."""
+    shm = mmap.mmap(slot_fd, _SLOT.size)
+    slot = memoryview(shm).cast("d")
+    slot[0] = 0.0                        # started
+    slave, kind = None, None
+    logs: list = []
+
+    def logger(status, category, message):
+        logs.append((status, category, message))
+    while True:
+        try:
+            seq, ops = _read_message(rfd)
+        except EOFError:
+            return
+        result, outcome = None, None
+        for i, (name, args) in enumerate(ops):
+            slot[2] = time.monotonic()
+            slot[1] = float(i)
+            slot[0] = float(seq)
+            try:
+                if name == "create":
+                    kind = KINDS[args[0]]
+                    slave = kind[0](**args[1])
+                elif name == "instantiate":
+                    result = kind[1](slave, logger, *args)
+                else:
+                    result = getattr(slave, name)(*args)
+            except FMICallException as exc:
+                outcome = ("status", (i, (exc.function, getattr(exc, "status", 3))))
+            except Exception as exc:  # noqa: BLE001 - every failure goes back to the parent
+                plain = name == "create" or type(exc) is Exception
+                outcome = ("raise", (i, str(exc) if plain else f"{type(exc).__name__}: {exc}"))
+            if outcome is not None:
+                break
+        reply = outcome or ("ok", result)
+        _write_message(wfd, (*reply, logs[:]))
+        logs.clear()
+
+
+def main(argv: list[str]) -> int:
+    """``python -m scenarios.isolation RFD WFD SLOTFD PARENT_PID``: the child's entry point."""
+    rfd, wfd, slot_fd, parent = (int(a) for a in argv)
+    threading.Thread(target=_watchdog, args=(parent,), daemon=True, name="isolation-watchdog").start()
+    _serve(rfd, wfd, slot_fd)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
