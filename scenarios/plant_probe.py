@@ -11,6 +11,7 @@ all is well, else the problem in words (the caller prefixes the file and key).
 from __future__ import annotations
 
 import hashlib
+import os
 import re
 import tempfile
 from pathlib import Path, PurePosixPath
@@ -28,7 +29,7 @@ DEFAULT_ISOLATION = "process" if SUPPORTED else "none"
 #: ``[plant] timeout`` by default: seconds one FMI call of the plant may take.
 DEFAULT_TIMEOUT = 60.0
 _GUID = re.compile(rb"\{?[0-9A-Fa-f]{8}-[0-9A-Fa-f]{4}-[0-9A-Fa-f]{4}-[0-9A-Fa-f]{4}-[0-9A-Fa-f]{12}\}?")
-#: Verdicts of :func:`probe_fmu` by (content hash, timeout): a scenario loaded again is not probed again.
+#: Verdicts of :func:`probe_fmu` by (content hash, timeout, environment): a scenario loaded again is not probed again.
 _PROBED: dict = {}
 
 
@@ -118,7 +119,9 @@ def probe_fmu(path: Path, md, timeout: float = DEFAULT_TIMEOUT) -> str | None:
     """
     if not SUPPORTED:
         return None
-    key = (hashlib.sha256(Path(path).read_bytes()).hexdigest(), float(timeout))
+    # the environment is part of the key: an FMU may read it (the tests' faults are chosen so)
+    env = hashlib.sha256(repr(sorted(os.environ.items())).encode()).hexdigest()
+    key = (hashlib.sha256(Path(path).read_bytes()).hexdigest(), float(timeout), env)
     if key not in _PROBED:
         with tempfile.TemporaryDirectory(prefix="hyperstable_probe_") as tmp:
             _PROBED[key] = _trial(extract(str(path), unzipdir=tmp), md, timeout)
