@@ -12,7 +12,11 @@ Costs per sample, each repeated and reported as median (min, max) in us:
    native plant FMU, Gauss-Seidel, recording the plant's inputs and outputs), and
    ``closed_loop_python_us``, the same with the python backend;
 5. ``floor_us``: the same master with two pass-through FMUs of the same interfaces,
-   recording the same columns: what the master and fmpy cost with no model behind.
+   recording the same columns: what the master and fmpy cost with no model behind;
+6. ``isolated_plant_us`` and ``inprocess_plant_us``: the example plant FMU of a user
+   (``Tank2``, 10 sub-steps a sample) alone in the master, in a child process of its
+   own (``[plant] isolation = "process"``, the default for a user's FMU) and in the
+   master's process: their difference is what the isolation costs a sample.
 
 The repeats interleave the measurements, so that a slow spell of the machine
 touches all of them alike.  Then a scaling table of the core step for n = 1, 2, 4,
@@ -45,6 +49,7 @@ from controller_fmu.fmu.build import build_fmu
 from controller_fmu.native.ctypes_controller import bench_step_us, compile_shared, load_library
 from controller_fmu.native.export import build_native_fmu
 
+from .examples.tank2_fmu import build_tank2
 from .files import atomic_write
 from .master import Connection, FMUSpec, Master
 from .reference import paper_reference
@@ -154,6 +159,16 @@ def _time_master(ctrl_path: Path, plant_path: Path, samples: int) -> float:
     return master.loop_seconds / samples * 1e6   # the stepping loop only, not set-up and tear-down
 
 
+def _time_user_plant(fmu: Path, isolation: str, samples: int) -> float:
+    """The ``Tank2`` example alone in the master (10 sub-steps of 0.1 s a sample), ``isolation`` as given."""
+    pumps = np.full(samples, 0.5)
+    master = Master([FMUSpec("plant", fmu, {"A1": 4.0}, substeps=10, isolation=isolation)], [], 1.0)
+    inputs = {("plant", "pump1"): pumps, ("plant", "pump2"): pumps}
+    master.run(5, inputs, record="plant")
+    master.run(samples, inputs, record="plant")
+    return master.loop_seconds / samples * 1e6   # the loop only: not the child's start-up
+
+
 def _fmus(workdir: Path) -> dict:
     """The FMUs measured, exported into ``workdir`` (no cache: the benchmark leaves nothing behind)."""
     ctrl = dict(controller_settings(2, "default", 1.0), kind="controller")
@@ -170,6 +185,7 @@ def _fmus(workdir: Path) -> dict:
         "plant_native": build_native_fmu("plant", plant, nat, "Plant_Paper"),
         "pass_c": build_native_fmu("passthrough", pass_c, nat, "PassThroughController"),
         "pass_p": build_native_fmu("passthrough", pass_p, nat, "PassThroughPlant"),
+        "tank2": build_tank2(workdir / "user" / "Tank2.fmu"),
     }
 
 
@@ -194,7 +210,8 @@ def run_bench(quick: bool = False, progress=None, sweep=None) -> dict:
         alone_py = _FMUAlone(fmus["controller_python"], tmp / "alone_python")
         alone_nat = _FMUAlone(fmus["controller_native"], tmp / "alone_native")
         m = {k: [] for k in ("core_step_us", "native_step_us", "fmu_step_us", "native_fmu_step_us",
-                             "closed_loop_us", "closed_loop_python_us", "floor_us")}
+                             "closed_loop_us", "closed_loop_python_us", "floor_us", "isolated_plant_us",
+                             "inprocess_plant_us")}
         try:
             for rep in range(repeats):
                 say(f"repeat {rep + 1}/{repeats}")
@@ -206,6 +223,8 @@ def run_bench(quick: bool = False, progress=None, sweep=None) -> dict:
                 m["closed_loop_python_us"].append(_time_master(fmus["controller_python"], fmus["plant_python"],
                                                                loop_n))
                 m["floor_us"].append(_time_master(fmus["pass_c"], fmus["pass_p"], loop_n))
+                m["isolated_plant_us"].append(_time_user_plant(fmus["tank2"], "process", loop_n))
+                m["inprocess_plant_us"].append(_time_user_plant(fmus["tank2"], "none", loop_n))
         finally:
             alone_py.close()
             alone_nat.close()
@@ -229,7 +248,8 @@ def run_bench(quick: bool = False, progress=None, sweep=None) -> dict:
                    "python_fmu_to_native_fmu": med["fmu_step_us"] / med["native_fmu_step_us"],
                    "closed_loop_to_floor": med["closed_loop_us"] / med["floor_us"],
                    "closed_loop_python_to_native": med["closed_loop_python_us"] / med["closed_loop_us"],
-                   "core_n16_to_n2": scaling["16"]["median"] / scaling["2"]["median"]},
+                   "core_n16_to_n2": scaling["16"]["median"] / scaling["2"]["median"],
+                   "isolation_us": med["isolated_plant_us"] - med["inprocess_plant_us"]},
         "scaling": scaling,
         "rss_before_mb": rss_before, "rss_after_mb": rss_after, "rss_samples": rss_samples,
         "rss_growth_mb": rss_after - rss_before,
@@ -251,7 +271,9 @@ _ROWS = (("core_step_us", "1 core step, Python, default preset, n = 2"),
          ("native_fmu_step_us", "4 controller FMU alone in fmpy, native backend"),
          ("closed_loop_us", "5 paper closed loop in the master, native FMUs"),
          ("closed_loop_python_us", "6 paper closed loop in the master, python-backend FMUs"),
-         ("floor_us", "7 floor: the master with two pass-through FMUs"))
+         ("floor_us", "7 floor: the master with two pass-through FMUs"),
+         ("isolated_plant_us", "8 a user's plant FMU (Tank2, 10 sub-steps) alone in the master, in a child process"),
+         ("inprocess_plant_us", "9 the same plant FMU in the master's process"))
 
 
 def readme_block(res: dict) -> str:
@@ -264,7 +286,7 @@ def readme_block(res: dict) -> str:
              f"{mach['python']}, numpy {mach['numpy']}, fmpy {mach['fmpy']}), medians of "
              f"{res['settings']['repeats']} interleaved repeats:", "",
              "| cost per sample | median (min, max) in us |", "|---|---|"]
-    lines += [f"| {label} | {cell(res[key])} |" for key, label in _ROWS]
+    lines += [f"| {label} | {cell(res[key])} |" for key, label in _ROWS if key in res]   # rows recorded
     lines += ["", f"Ratios: (1)/(2) = {r['core_to_native']:.1f} (the native step against the Python core), "
                   f"(3)/(4) = {r['python_fmu_to_native_fmu']:.1f}, (6)/(5) = {r['closed_loop_python_to_native']:.1f}, "
                   f"(5)/(7) = {r['closed_loop_to_floor']:.2f}. Core step for n = 1, 2, 4, 8, 16 channels: "
@@ -272,6 +294,9 @@ def readme_block(res: dict) -> str:
                   + f" us (n = 16 is {r['core_n16_to_n2']:.1f}x n = 2). Resident memory: {res['rss_before_mb']:.1f} MB "
                   f"before and {res['rss_after_mb']:.1f} MB after {res['rss_samples']:.0e} core samples "
                   f"(growth {res['rss_growth_mb']:.1f} MB)."]
+    if "isolation_us" in r:
+        lines[-1] += (f" Process isolation of a user's plant FMU: (8) - (9) = {r['isolation_us']:.1f} us a sample "
+                      f"(one round trip to the child process per sample, the sub-steps inside it).")
     sw = res.get("sweep")
     if sw:
         lines += ["", sweep_sentence(sw)]

@@ -4,7 +4,7 @@ A plant FMU the user brings may crash (a signal), call ``exit()``, overflow its
 stack, loop for ever or sleep in any FMI call.  In process, each of these takes
 the master down or hangs it.  :class:`IsolatedSlave` has the methods of fmpy's
 ``FMU2Slave`` that the master calls; it forwards them to a child process
-(``python -m scenarios.isolation``) that loads the FMU's library and makes the
+(``python -m scenarios.isolation_child``) that loads the FMU's library and makes the
 calls, and turns whatever goes wrong there into a :class:`ChildFailure`: one
 line naming the FMU, the FMI call, the simulation time and the cause.
 
@@ -20,53 +20,50 @@ fails is reported under its own name and time (:attr:`ChildCallError.call`).
 
 Time limit.  The child writes, into a small memory-mapped file shared with the
 parent, the batch and the op it is executing and when it started it.  The
-parent waits for the reply with ``select``; an op that has run longer than
+parent waits for the reply with ``poll``; an op that has run longer than
 ``timeout`` seconds, or a child that died (end of file on the pipe), ends the
 child's whole process group (``SIGKILL``) and the proxy raises.  The same slot
 says which call a crashed child was in.  A child whose parent died ends itself
 (a watchdog thread polls ``getppid``).
 
 Kinds of slave.  The child builds its slave through one factory per kind,
-:data:`KINDS` (``"fmi2"``: fmpy's ``FMU2Slave``, after checking that the
-library loads and exports every function fmpy needs).  Another kind (FMI 3.0's
-``FMU3Slave``) is one more entry: a ``create(**kwargs)`` that returns the slave
-and an ``instantiate(slave, logger, *args)`` that supplies the child's own
-logging callbacks; the proxy forwards any other method by name.
+:data:`~scenarios.isolation_child.KINDS` (``"fmi2"``: fmpy's ``FMU2Slave``,
+after checking that the library loads and exports every function fmpy needs).
+Another kind (FMI 3.0's ``FMU3Slave``) is one more entry there: a
+``create(**kwargs)`` that returns the slave and an ``instantiate(slave,
+logger, *args)`` that supplies the child's own logging callbacks; the proxy
+forwards any other method by name (``prefix`` names them in messages, and
+:data:`DEFERRED` lists the calls sent with the next one).
 
-POSIX only (``pass_fds``, ``select`` on pipes, process groups).
+POSIX only (``pass_fds``, ``poll`` on pipes, process groups).
 """
 from __future__ import annotations
 
-import inspect
 import mmap
 import os
-import pickle
 import select
 import signal
-import struct
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
 from fmpy.fmi1 import FMICallException
 
-__all__ = ["IsolatedSlave", "ChildFailure", "ChildCallError", "ChildRaised", "KINDS", "fmi2_functions",
+from .isolation_child import KINDS, SLOT, read_message, write_message
+
+__all__ = ["IsolatedSlave", "ChildFailure", "ChildCallError", "ChildRaised", "KINDS",
            "STARTUP_LIMIT", "SUPPORTED"]
 
 #: Seconds the child may take to start (a Python interpreter and fmpy), apart from any FMI call.
 STARTUP_LIMIT = 60.0
 #: Seconds the child may take to pick up a message before a call starts (on top of the call's limit).
 PICKUP_GRACE = 10.0
-#: Process isolation needs POSIX pipes, ``select`` and process groups.
+#: Process isolation needs POSIX pipes, ``poll`` and process groups.
 SUPPORTED = os.name == "posix"
 #: Methods whose result the master ignores: sent with the next call that returns one.
 DEFERRED = frozenset({"setReal", "setInteger", "setBoolean", "setString", "doStep"})
-_HEADER = struct.Struct("<Q")
-_SLOT = struct.Struct("<3d")          # batch seq, op index, CLOCK_MONOTONIC at the op's start
-_WATCHDOG_PERIOD = 0.5
 
 
 class ChildFailure(RuntimeError):
@@ -99,79 +96,6 @@ class ChildCallError(FMICallException):
     def __init__(self, function: str, status: int, call: str, time_: float):
         super().__init__(function, status)
         self.status, self.call, self.time = status, call, time_
-
-
-# ------------------------------------------------------------------ kinds of slave (used in the child)
-def fmi2_functions() -> list[str]:
-    """The FMI 2.0 functions fmpy's ``FMU2Slave`` resolves when it loads a library (all must exist)."""
-    from fmpy.fmi2 import FMU2Slave
-    return sorted(name for name, _ in inspect.getmembers(FMU2Slave) if name.startswith("fmi2"))
-
-
-def _fmi2_create(guid, unzipDirectory, modelIdentifier, instanceName):
-    """Load the FMU's library, check that it exports every function, and return fmpy's ``FMU2Slave``."""
-    import ctypes
-
-    from fmpy import platform, sharedLibraryExtension
-    from fmpy.fmi2 import FMU2Slave
-    rel = f"binaries/{platform}/{modelIdentifier}{sharedLibraryExtension}"
-    try:
-        lib = ctypes.CDLL(os.path.join(unzipDirectory, *rel.split("/")))
-    except OSError as exc:
-        raise OSError(f"{rel} is not a loadable library ({str(exc).split(': ')[-1]})") from None
-    missing = [name for name in fmi2_functions() if not hasattr(lib, name)]
-    if missing:
-        shown = ", ".join(missing[:6]) + (f", ... ({len(missing)} in all)" if len(missing) > 6 else "")
-        raise OSError(f"{rel} lacks FMI 2.0 function(s) {shown}")
-    return FMU2Slave(guid=guid, unzipDirectory=unzipDirectory, modelIdentifier=modelIdentifier,
-                     instanceName=instanceName)
-
-
-def _fmi2_instantiate(slave, logger, visible=False, logging_on=False):
-    """``FMU2Slave.instantiate`` with the child's callbacks: ``logger(status, category, message)``."""
-    from fmpy.fmi2 import defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
-
-    def log(env, instance, status, category, message):
-        logger(int(status), (category or b"").decode("utf-8", "replace"),
-               (message or b"").decode("utf-8", "replace"))
-    cb = fmi2CallbackFunctions()
-    cb.logger = fmi2CallbackLoggerTYPE(log)
-    cb.allocateMemory, cb.freeMemory = defaultCallbacks.allocateMemory, defaultCallbacks.freeMemory
-    slave._isolation_callbacks = cb          # kept alive as long as the instance
-    slave.instantiate(visible, cb, logging_on)
-
-
-#: ``kind: (create(**kwargs) -> slave, instantiate(slave, logger, *args))``: how the child builds a slave.
-KINDS = {"fmi2": (_fmi2_create, _fmi2_instantiate)}
-
-
-# ------------------------------------------------------------------ framing
-def _write_message(fd: int, obj) -> None:
-    data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
-    data = _HEADER.pack(len(data)) + data
-    while data:
-        data = data[os.write(fd, data):]
-
-
-def _read_exact(fd: int, n: int) -> bytes | None:
-    chunks = []
-    while n:
-        chunk = os.read(fd, n)
-        if not chunk:
-            return None
-        chunks.append(chunk)
-        n -= len(chunk)
-    return b"".join(chunks)
-
-
-def _read_message(fd: int):
-    head = _read_exact(fd, _HEADER.size)
-    if head is None:
-        raise EOFError
-    body = _read_exact(fd, _HEADER.unpack(head)[0])
-    if body is None:
-        raise EOFError
-    return pickle.loads(body)
 
 
 # ------------------------------------------------------------------ the parent's side
@@ -229,9 +153,9 @@ class IsolatedSlave:
     # ---------------------------------------------------------- lifecycle
     def _start(self) -> None:
         self._shm_file = tempfile.TemporaryFile(prefix="hyperstable_isolation_")
-        self._shm_file.write(_SLOT.pack(-1.0, -1.0, 0.0))
+        self._shm_file.write(SLOT.pack(-1.0, -1.0, 0.0))
         self._shm_file.flush()
-        self._shm = mmap.mmap(self._shm_file.fileno(), _SLOT.size)
+        self._shm = mmap.mmap(self._shm_file.fileno(), SLOT.size)
         to_child_r, self._to_child = os.pipe()
         self._from_child, from_child_w = os.pipe()
         root = str(Path(__file__).resolve().parent.parent)
@@ -239,11 +163,13 @@ class IsolatedSlave:
         fds = (to_child_r, from_child_w, self._shm_file.fileno())
         try:
             self.proc = subprocess.Popen(
-                [sys.executable, "-m", "scenarios.isolation", *map(str, fds), str(os.getpid())],
+                [sys.executable, "-m", "scenarios.isolation_child", *map(str, fds), str(os.getpid())],
                 pass_fds=fds, stdin=subprocess.DEVNULL, env=env, start_new_session=True, close_fds=True)
         finally:
             os.close(to_child_r)
             os.close(from_child_w)
+        self._poller = select.poll()          # not select(): a worker may hold more than FD_SETSIZE files
+        self._poller.register(self._from_child, select.POLLIN)
         self._started = time.monotonic()
 
     def _kill(self) -> None:
@@ -287,7 +213,7 @@ class IsolatedSlave:
         return self.failure
 
     def _slot(self) -> tuple[float, float, float]:
-        return _SLOT.unpack_from(self._shm, 0)
+        return SLOT.unpack_from(self._shm, 0)
 
     def _deadline(self, seq: int, sent: float) -> tuple[float, int | None]:
         """When the child is over its time and which op it is in (None: not started on this batch)."""
@@ -306,14 +232,14 @@ class IsolatedSlave:
         seq = self._seq
         self._busy = True
         try:
-            _write_message(self._to_child, (seq, [(name, args) for name, args, _t in ops]))
+            write_message(self._to_child, (seq, [(name, args) for name, args, _t in ops]))
         except OSError:
             pass                      # the child is gone: the read below sees the end of the file
         sent = time.monotonic()
         while True:
             deadline, index = self._deadline(seq, sent)
             wait = deadline - time.monotonic()
-            ready = select.select([self._from_child], [], [], max(0.0, min(wait, 1.0)))[0] if wait > 0 else []
+            ready = self._poller.poll(max(0, min(int(wait * 1000) + 1, 1000))) if wait > 0 else []
             if ready:
                 break
             code = self.proc.poll()
@@ -325,7 +251,7 @@ class IsolatedSlave:
                 limit = self.timeout if op is not None else STARTUP_LIMIT
                 raise self._fail("timed out", f"{what} {limit:g} s; its process was killed", op)
         try:
-            reply = _read_message(self._from_child)
+            reply = read_message(self._from_child)
         except EOFError:
             index = self._deadline(seq, sent)[1]
             try:
@@ -408,64 +334,3 @@ class IsolatedSlave:
             self._kill()
         except Exception:  # noqa: BLE001
             pass
-
-
-# ------------------------------------------------------------------ the child's side
-def _watchdog(parent: int) -> None:
-    """End this process group when the parent is gone (a killed master or Dask worker)."""
-    while True:
-        time.sleep(_WATCHDOG_PERIOD)
-        if os.getppid() != parent:
-            os.killpg(0, signal.SIGKILL)
-
-
-def _serve(rfd: int, wfd: int, slot_fd: int) -> None:
-    """Execute the parent's batches until the end of its pipe."""
-    shm = mmap.mmap(slot_fd, _SLOT.size)
-    slot = memoryview(shm).cast("d")
-    slot[0] = 0.0                        # started
-    slave, kind = None, None
-    logs: list = []
-
-    def logger(status, category, message):
-        logs.append((status, category, message))
-    while True:
-        try:
-            seq, ops = _read_message(rfd)
-        except EOFError:
-            return
-        result, outcome = None, None
-        for i, (name, args) in enumerate(ops):
-            slot[2] = time.monotonic()
-            slot[1] = float(i)
-            slot[0] = float(seq)
-            try:
-                if name == "create":
-                    kind = KINDS[args[0]]
-                    slave = kind[0](**args[1])
-                elif name == "instantiate":
-                    result = kind[1](slave, logger, *args)
-                else:
-                    result = getattr(slave, name)(*args)
-            except FMICallException as exc:
-                outcome = ("status", (i, (exc.function, getattr(exc, "status", 3))))
-            except Exception as exc:  # noqa: BLE001 - every failure goes back to the parent
-                plain = name == "create" or type(exc) is Exception
-                outcome = ("raise", (i, str(exc) if plain else f"{type(exc).__name__}: {exc}"))
-            if outcome is not None:
-                break
-        reply = outcome or ("ok", result)
-        _write_message(wfd, (*reply, logs[:]))
-        logs.clear()
-
-
-def main(argv: list[str]) -> int:
-    """``python -m scenarios.isolation RFD WFD SLOTFD PARENT_PID``: the child's entry point."""
-    rfd, wfd, slot_fd, parent = (int(a) for a in argv)
-    threading.Thread(target=_watchdog, args=(parent,), daemon=True, name="isolation-watchdog").start()
-    _serve(rfd, wfd, slot_fd)
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))

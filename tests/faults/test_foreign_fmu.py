@@ -76,7 +76,7 @@ def _isolation_children() -> list:
     out = []
     for p in psutil.Process().children(recursive=True):
         try:
-            if "scenarios.isolation" in " ".join(p.cmdline()):
+            if "scenarios.isolation_child" in " ".join(p.cmdline()):
                 out.append(p)
         except psutil.NoSuchProcess:
             pass
