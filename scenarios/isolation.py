@@ -126,6 +126,10 @@ class IsolatedSlave:
         How messages name the FMU (``plant FMU 'Tank2'``).
     prefix : str
         Prefix of the FMI function names in messages (``fmi2``).
+    deferred : frozenset of str
+        Methods sent with the next call that returns a result (default
+        :data:`DEFERRED`; give another set for a slave whose ``doStep``
+        answers something the caller reads).
 
     Notes
     -----
@@ -135,13 +139,14 @@ class IsolatedSlave:
     :class:`ChildFailure`.
     """
 
-    def __init__(self, kind: str, kwargs: dict, timeout: float, label: str, prefix: str = "fmi2"):
+    def __init__(self, kind: str, kwargs: dict, timeout: float, label: str, prefix: str = "fmi2",
+                 deferred: frozenset = DEFERRED):
         if kind not in KINDS:
             raise ValueError(f"kind = {kind!r}; allowed: {', '.join(KINDS)}")
         if not timeout > 0:
             raise ValueError(f"timeout = {timeout!r}; allowed: > 0 seconds")
         self.kind, self.kwargs, self.timeout = kind, dict(kwargs), float(timeout)
-        self.label, self.prefix = label, prefix
+        self.label, self.prefix, self.deferred = label, prefix, frozenset(deferred)
         self.proc = None
         self.failure: ChildFailure | None = None
         self._pending: list = []
@@ -325,7 +330,7 @@ class IsolatedSlave:
             raise AttributeError(name)
 
         def call(*args):
-            return self._op(name, args, name not in DEFERRED)
+            return self._op(name, args, name not in self.deferred)
         call.__name__ = name
         return call
 

@@ -210,3 +210,18 @@ def test_in_a_sweep_the_failing_run_is_a_failed_row_and_the_worker_lives(faulty,
     # one worker ran all three: a crash had taken it down, the nanny would have started another one
     assert len({r["worker"] for r in outcome.rows}) == 1
     assert _isolation_children() == []
+
+
+def test_an_isolated_plant_that_refuses_a_step_is_named_with_its_call_time_and_message(tmp_path):
+    """A status worse than warning in a deferred call (the sub-steps go with the next getReal): its own
+    call, time and log message, as in process; the run diverged (no error of the run itself)."""
+    from scenarios.examples.tank2_fmu import build_tank2
+    fmu = build_tank2(tmp_path / "Tank2.fmu")
+    series = np.array([0.5, 0.5, np.nan, 0.5])
+    for isolation in ("process", "none"):
+        m = Master([FMUSpec("plant", fmu, {"A1": 4.0}, substeps=4, isolation=isolation, timeout=TIMEOUT)], [], 1.0)
+        with pytest.raises(MasterError, match=r"^FMU 'plant': fmi2DoStep at t = 2 returned DISCARD: "
+                                              r"fmi2DoStep at t = 2: pump1 = nan.*inputs must be finite$") as info:
+            m.run(4, {("plant", "pump1"): series, ("plant", "pump2"): series}, record="plant")
+        assert len(info.value.partial) == 2 and not info.value.fatal, isolation
+    assert _isolation_children() == []
