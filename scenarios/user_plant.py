@@ -13,7 +13,7 @@ registry::
     timeout = 60                     # optional: seconds one FMI call may take (isolation "process")
 
 :func:`check_plant_fmu` reads the FMU's ``modelDescription.xml`` (fmpy's
-``read_model_description``, nothing is run) and refuses, with one line naming
+``read_model_description``) and refuses, with one line naming
 the scenario file, the key and the value and listing the FMU's actual inputs and
 outputs, anything the master could not co-simulate: a missing file, an FMI 1.0
 or 3.0 FMU, a model-exchange-only FMU, an FMU without a binary for this

@@ -225,3 +225,39 @@ def test_an_isolated_plant_that_refuses_a_step_is_named_with_its_call_time_and_m
             m.run(4, {("plant", "pump1"): series, ("plant", "pump2"): series}, record="plant")
         assert len(info.value.partial) == 2 and not info.value.fatal, isolation
     assert _isolation_children() == []
+
+
+def test_the_child_ends_itself_when_its_master_is_killed(faulty, tmp_path):
+    """A master killed while its plant loops (a Dask worker restarted after a sweep's timeout): the child
+    process group, which SIGKILL of the master does not reach, ends by its watchdog."""
+    code = (f"import sys, numpy as np; sys.path.insert(0, {str(Path(__file__).resolve().parents[2])!r})\n"
+            "from scenarios.master import FMUSpec, Master\n"
+            f"m = Master([FMUSpec('plant', {str(faulty)!r}, {{'fault': 5.0, 'where': 1.0, 'at': 3.0}}, "
+            "isolation='process', timeout=600)], [], 1.0)\n"
+            "print('running', flush=True)\n"
+            "m.run(10, {('plant', 'u'): np.ones(10)}, record='plant')\n")
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    children = []
+    try:
+        assert proc.stdout.readline().strip() == "running"
+        master = psutil.Process(proc.pid)
+        deadline = time.monotonic() + 120
+        while not children and time.monotonic() < deadline:   # the child is up and looping in fmi2DoStep
+            children = [c for c in master.children() if "scenarios.isolation_child" in " ".join(c.cmdline())]
+            time.sleep(0.2)
+        (child,) = children
+        while child.cpu_times().user < 1.0 and time.monotonic() < deadline:   # spinning in fmi2DoStep
+            time.sleep(0.2)
+        assert child.cpu_times().user >= 1.0
+        proc.kill()
+        proc.wait(timeout=30)
+        gone, alive = psutil.wait_procs([child], timeout=10)
+        assert alive == [] and gone == [child]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=30)
+        for child in children:     # whatever the outcome, nothing of this test keeps running
+            if child.is_running():
+                os.killpg(child.pid, 9)
+        proc.stdout.close()
