@@ -50,6 +50,7 @@ from fmpy import platform, read_model_description, sharedLibraryExtension
 from controller_fmu.commands import add_command
 
 from .files import atomic_write
+from .isolation import SUPPORTED
 from .plant_probe import DEFAULT_ISOLATION, DEFAULT_TIMEOUT, archive_problem, probe_fmu, shared_references
 
 __all__ = ["PlantFMU", "PlantFMUError", "FMUInterface", "read_interface", "check_fmu", "check_plant_fmu",
@@ -296,6 +297,9 @@ def check_plant_fmu(where: str, fmu: str, base: Path, inputs, outputs, start: di
     if isolation not in ISOLATION:
         raise fail("isolation", isolation, f"allowed: {', '.join(map(repr, ISOLATION))} (a child process of its "
                                            f"own, or the master's process)")
+    if isolation == "process" and not SUPPORTED:
+        raise fail("isolation", isolation, f"a child process needs POSIX pipes and process groups, which "
+                                           f"{os.name!r} lacks; allowed here: 'none'")
     timeout = DEFAULT_TIMEOUT if timeout is None else timeout
     if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) or not 0 < timeout < math.inf:
         raise fail("timeout", timeout, "allowed: a number of seconds > 0 (each FMI call's limit)")
