@@ -1,4 +1,4 @@
-"""A co-simulation master on fmpy's ``FMU2Slave``.
+"""A co-simulation master on fmpy's ``FMU2Slave`` and ``FMU3Slave``.
 
 Fixed communication step ``h``, any number of FMUs and connections, two modes:
 
@@ -17,6 +17,10 @@ An FMU may take ``substeps = m`` steps of ``h / m`` per communication step
 its inputs are set once before the ``m`` steps and held over them (the
 controller samples and holds), its outputs are read after the last one.
 
+FMI 2.0 and FMI 3.0 co-simulation FMUs mix freely: each instance is a slave of
+:mod:`scenarios.slaves` (one method set for both versions), and a connection or
+an input may name an element of an FMI 3.0 array (``u[2]``).
+
 Every FMI call's status is checked; a status worse than warning stops the run
 with :class:`MasterError` naming the FMU, the call, the time and the FMU's own
 last log message.  Instances are always terminated and freed, and extracted
@@ -31,12 +35,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 
 from .loop import ResultTable
 from .recorder import MemoryRecorder
+from .slaves import StepEnded, open_slave
 
 __all__ = ["FMUSpec", "Connection", "Master", "MasterError", "MODES"]
 
@@ -72,7 +75,7 @@ class FMUSpec:
         ``{variable: value}`` set in initialisation mode (Real, Integer,
         Enumeration, Boolean or String variables).
     substeps : int
-        ``m >= 1``: ``fmi2DoStep`` calls of ``h / m`` per communication step ``h``.
+        ``m >= 1``: ``doStep`` calls of ``h / m`` per communication step ``h``.
     """
 
     name: str
@@ -92,32 +95,17 @@ class Connection:
 
 
 class _Instance:
+    """One FMU of a run: its slave (:func:`scenarios.slaves.open_slave`) under its instance name."""
+
     def __init__(self, spec: FMUSpec, workdir: Path):
         self.name = spec.name
-        self.md = read_model_description(str(spec.path))
-        self.dir = extract(str(spec.path), unzipdir=str(workdir / spec.name))
-        self.vars = {v.name: v for v in self.md.modelVariables}
-        self.log: list[tuple[int, str]] = []
-
-        def logger(env, instance, status, category, message):
-            self.log.append((status, message.decode("utf-8", "replace") if message else ""))
-        self.callbacks = fmi2CallbackFunctions()
-        self.callbacks.logger = fmi2CallbackLoggerTYPE(logger)
-        self.callbacks.allocateMemory = defaultCallbacks.allocateMemory
-        self.callbacks.freeMemory = defaultCallbacks.freeMemory
-        self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
-                               modelIdentifier=self.md.coSimulation.modelIdentifier,
-                               instanceName=spec.name)
-        self.instantiated = False
+        self.slave = open_slave(spec.path, spec.name, workdir / spec.name)
 
     def vr(self, name: str) -> int:
-        if name not in self.vars:
-            raise ValueError(f"{self.name}: no variable {name!r}; it has "
-                             f"{', '.join(list(self.vars)[:12])}, ...")
-        return self.vars[name].valueReference
+        return self.slave.ref(name)
 
     def last_message(self) -> str:
-        return self.log[-1][1] if self.log else "(no log message)"
+        return self.slave.last_message()
 
 
 class Master:
@@ -159,37 +147,22 @@ class Master:
         self.loop_seconds = 0.0
 
     # ------------------------------------------------------------------ calls
-    def _call(self, inst: _Instance, what: str, t: float, fn, *args):
+    def _call(self, inst: _Instance, what: str, t: float, fn, *args, detail: str = ""):
+        """``fn(*args)``; a failure is a :class:`MasterError` naming the FMI function (``what`` is its
+        generic name, ``DoStep``; the slave names the version's function), ``t`` and the FMU's message."""
         try:
             return fn(*args)
         except FMICallException as exc:
             status = getattr(exc, "status", None)
             label = _STATUS[status] if isinstance(status, int) and 0 <= status < len(_STATUS) else str(status)
-            raise MasterError(f"FMU {inst.name!r}: {what} at t = {t:g} returned {label}: "
+            raise MasterError(f"FMU {inst.name!r}: {exc.function}{detail} at t = {t:g} returned {label}: "
+                              f"{inst.last_message()}") from None
+        except StepEnded as exc:
+            raise MasterError(f"FMU {inst.name!r}: {exc.function} at t = {t:g} {exc}: "
                               f"{inst.last_message()}") from None
         except Exception as exc:  # instantiate raises a plain Exception
-            raise MasterError(f"FMU {inst.name!r}: {what} at t = {t:g} failed ({exc}): "
-                              f"{inst.last_message()}") from None
-
-    def _set(self, inst: _Instance, t: float, values: dict) -> None:
-        by_type: dict[str, tuple[list, list]] = {}
-        for name, value in values.items():
-            v = inst.vars.get(name)
-            if v is None:
-                raise MasterError(f"FMU {inst.name!r}: no variable {name!r} to set")
-            vrs, vals = by_type.setdefault(v.type, ([], []))
-            vrs.append(v.valueReference)
-            vals.append(value)
-        for typ, (vrs, vals) in by_type.items():
-            fn = {"Real": inst.slave.setReal, "Integer": inst.slave.setInteger,
-                  "Enumeration": inst.slave.setInteger, "Boolean": inst.slave.setBoolean,
-                  "String": inst.slave.setString}.get(typ)
-            if fn is None:
-                raise MasterError(f"FMU {inst.name!r}: cannot set variables of type {typ}")
-            conv = {"Real": float, "Integer": int, "Enumeration": int, "Boolean": bool,
-                    "String": str}[typ]
-            self._call(inst, f"fmi2Set{typ}({', '.join(k for k in values)})", t, fn, vrs,
-                       [conv(x) for x in vals])
+            raise MasterError(f"FMU {inst.name!r}: {inst.slave.function(what)}{detail} at t = {t:g} failed "
+                              f"({exc}): {inst.last_message()}") from None
 
     # -------------------------------------------------------------------- run
     def run(self, steps: int, inputs: dict | None = None, record: str | None = None,
@@ -242,27 +215,25 @@ class Master:
             for spec in self.fmus:
                 inst = _Instance(spec, workdir)
                 insts[spec.name] = inst
-                self._call(inst, "fmi2Instantiate", start_time, inst.slave.instantiate,
-                           False, inst.callbacks, self.logging_on)
-                inst.instantiated = True
-                self._call(inst, "fmi2SetupExperiment", start_time, inst.slave.setupExperiment,
-                           None, start_time)
-                self._call(inst, "fmi2EnterInitializationMode", start_time,
-                           inst.slave.enterInitializationMode)
+                self._call(inst, "Instantiate", start_time, inst.slave.instantiate, self.logging_on)
+                self._call(inst, "EnterInitializationMode", start_time, inst.slave.enter_initialization,
+                           start_time)
                 if spec.parameters:
-                    self._set(inst, start_time, spec.parameters)
-                self._call(inst, "fmi2ExitInitializationMode", start_time,
-                           inst.slave.exitInitializationMode)
+                    self._call(inst, "SetStart", start_time, inst.slave.set_start, spec.parameters,
+                               detail=f"({', '.join(spec.parameters)})")
+                self._call(inst, "ExitInitializationMode", start_time, inst.slave.exit_initialization)
             rec = insts[rec_name]
-            rec_in = [n for n, v in rec.vars.items() if v.causality == "input" and v.type == "Real"]
-            rec_out = [n for n, v in rec.vars.items() if v.causality == "output"]
+            # the recorded scalars (an FMI 3.0 array as its elements u[1], u[2], ...)
+            rec_in = [n for n, typ in rec.slave.scalars("input") if typ == "Real"]
+            outs = rec.slave.scalars("output")
+            rec_out = [n for n, _ in outs]
             recorder.start(rec_in + rec_out)
             started = True
             rin_vr = [rec.vr(n) for n in rec_in]
-            out_real = [rec.vr(n) for n in rec_out if rec.vars[n].type == "Real"]
-            out_bool = [rec.vr(n) for n in rec_out if rec.vars[n].type == "Boolean"]
-            bool_pos = [i for i, n in enumerate(rec_out) if rec.vars[n].type == "Boolean"]
-            real_pos = [i for i, n in enumerate(rec_out) if rec.vars[n].type == "Real"]
+            out_real = [rec.vr(n) for n, typ in outs if typ == "Real"]
+            out_bool = [rec.vr(n) for n, typ in outs if typ == "Boolean"]
+            bool_pos = [i for i, (_, typ) in enumerate(outs) if typ == "Boolean"]
+            real_pos = [i for i, (_, typ) in enumerate(outs) if typ == "Real"]
             # connections grouped by destination, then by source (one getReal per source)
             links = {name: {} for name in insts}
             for c in self.connections:
@@ -280,7 +251,7 @@ class Master:
                     raise ValueError(f"input {fmu}.{var} has {len(values)} values for {steps} steps")
                 ext[fmu].append((insts[fmu].vr(var), values))
             order = [insts[s.name] for s in self.fmus]
-            # {instance: (m, hs)}: m calls fmi2DoStep(t + j hs, hs), j = 0 .. m - 1, per step
+            # {instance: (m, hs)}: m calls doStep(t + j hs, hs), j = 0 .. m - 1, per step
             stepping = {s.name: (s.substeps, h / s.substeps) for s in self.fmus}
             every = max(1, steps // 100)
             loop_start = time.perf_counter()
@@ -292,7 +263,7 @@ class Master:
                         for src, svrs, _dvrs in links[inst.name]:
                             key = (src.name, tuple(svrs))
                             if key not in cache:
-                                cache[key] = self._call(src, "fmi2GetReal", t, src.slave.getReal, svrs)
+                                cache[key] = self._call(src, "GetReal", t, src.slave.get_real, svrs)
                 row_in = None
                 for inst in order:
                     vrs, vals = [], []
@@ -300,40 +271,40 @@ class Master:
                         if self.mode == "jacobi":
                             got = cache[(src.name, tuple(svrs))]
                         else:
-                            got = self._call(src, "fmi2GetReal", t, src.slave.getReal, svrs)
+                            got = self._call(src, "GetReal", t, src.slave.get_real, svrs)
                         vrs += dvrs
                         vals += got
                     for dvr, series in ext[inst.name]:
                         vrs.append(dvr)
                         vals.append(float(series[k]))
                     if vrs:
-                        self._call(inst, "fmi2SetReal", t, inst.slave.setReal, vrs, vals)
+                        self._call(inst, "SetReal", t, inst.slave.set_real, vrs, vals)
                     if inst is rec:   # the recorded inputs are those just set (else ask the FMU)
                         given = dict(zip(vrs, vals))
                         row_in = [given[v] for v in rin_vr] if all(v in given for v in rin_vr) else \
-                            self._call(inst, "fmi2GetReal", t, inst.slave.getReal, rin_vr)
+                            self._call(inst, "GetReal", t, inst.slave.get_real, rin_vr)
                     m, hs = stepping[inst.name]
                     if m == 1:
-                        self._call(inst, "fmi2DoStep", t, inst.slave.doStep, t, h)
+                        self._call(inst, "DoStep", t, inst.slave.do_step, t, h)
                     else:   # the inputs just set are held over the m sub-steps
                         for j in range(m):
                             tj = t + j * hs
-                            self._call(inst, "fmi2DoStep", tj, inst.slave.doStep, tj, hs)
+                            self._call(inst, "DoStep", tj, inst.slave.do_step, tj, hs)
                     if inst is rec:
                         out = [0.0] * len(rec_out)
                         if out_real:
-                            for i, v in zip(real_pos, self._call(inst, "fmi2GetReal", t, inst.slave.getReal, out_real)):
+                            for i, v in zip(real_pos, self._call(inst, "GetReal", t, inst.slave.get_real, out_real)):
                                 out[i] = v
                         if out_bool:
-                            for i, v in zip(bool_pos, self._call(inst, "fmi2GetBoolean", t,
-                                                                 inst.slave.getBoolean, out_bool)):
+                            for i, v in zip(bool_pos, self._call(inst, "GetBoolean", t,
+                                                                 inst.slave.get_boolean, out_bool)):
                                 out[i] = float(v)
                         recorder.record([t, *row_in, *out])
                 if progress is not None and ((k + 1) % every == 0 or k + 1 == steps):
                     progress(k + 1, steps)
             self.loop_seconds = time.perf_counter() - loop_start
             for inst in order:
-                self._call(inst, "fmi2Terminate", start_time + steps * h, inst.slave.terminate)
+                self._call(inst, "Terminate", start_time + steps * h, inst.slave.terminate)
         except MasterError as exc:
             if not started:
                 recorder.start([])
@@ -344,12 +315,9 @@ class Master:
             raise
         finally:
             for inst in insts.values():
-                self.warnings += [m for s, m in inst.log if s == 1]
                 try:
-                    if inst.instantiated:
-                        inst.slave.freeInstance()      # frees the instance, then unloads the library
-                    else:
-                        inst.slave.freeLibrary()
+                    self.warnings += inst.slave.warnings()
+                    inst.slave.free()                   # the instance if any, then the library
                 except Exception:  # noqa: BLE001 - freeing must not mask the first error
                     pass
             insts.clear()
