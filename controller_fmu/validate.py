@@ -85,8 +85,9 @@ def validate_fmu(path) -> list[str]:
         cs = md.coSimulation
         if cs is None:
             return problems + ["not a co-simulation FMU"]
-        if f"binaries/linux64/{cs.modelIdentifier}.so" not in names:
-            problems.append(f"binaries/linux64/{cs.modelIdentifier}.so is missing")
+        linux = "x86_64-linux" if str(md.fmiVersion).startswith("3") else "linux64"   # FMI 3.0 names platforms so
+        if f"binaries/{linux}/{cs.modelIdentifier}.so" not in names:
+            problems.append(f"binaries/{linux}/{cs.modelIdentifier}.so is missing")
         settings = json.loads(z.read("resources/hyperstable_fmu.json")) \
             if "resources/hyperstable_fmu.json" in names else None
     problems += clean_host_problems(path, md)

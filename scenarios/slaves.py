@@ -39,7 +39,7 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 from fmpy.fmi3 import FMU3Slave
 
-from .variables import element_names, flatten, is_fmi3, kind, resolve, size
+from .variables import element_names, flatten, is_fmi3, resolve, shape, size
 
 __all__ = ["open_slave", "Slave2", "Slave3", "StepEnded"]
 
@@ -210,7 +210,7 @@ class Slave3(_Slave):
             raise self._unknown(name)
         v, index = got
         if index is None:
-            if size(v) != 1 or v.shape:
+            if shape(v):
                 raise ValueError(f"{self.name}: {name!r} is an array of {size(v)} elements; "
                                  f"name one of them ({name}[1], ...)")
             index = 0
@@ -294,7 +294,7 @@ class Slave3(_Slave):
         flat = []
         for v in variables:   # the arrays as last set; elements not given here keep their values
             if v.valueReference not in self._values:
-                self._values[v.valueReference] = self._read(v) if v.shape else [0.0]
+                self._values[v.valueReference] = self._read(v) if shape(v) else [0.0]
             flat += self._values[v.valueReference]
         for i, x in zip(offsets, values):
             flat[i] = x

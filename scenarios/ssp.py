@@ -17,6 +17,14 @@ as it is, with connections to its own variable names; its bindings are the
 scenario's ``plant.start`` values only (fmpy's ``simulate_ssp`` ignores them).
 SSP 1.0 has no per-component step: importers step it at ``Ts``, so a
 ``plant.step`` below ``Ts`` is not carried (a warning says so).
+
+An FMI 3.0 FMU goes in the same way; SSP 1.0 has scalar connectors only, so an
+element of an FMI 3.0 array is a connector (and a parameter binding) of its
+own, named as a scenario names it (``pump[1]``, ``A[1,2]``, see
+:mod:`scenarios.variables`), and a warning says that an importer has to map
+such names to array elements itself.  Float64 connectors and bindings are SSP
+``Real``, the FMI 3.0 integer types ``Integer``.  Neither importer used here
+(fmpy's ``simulate_ssp``, libcosim) runs FMI 3.0 FMUs.
 """
 from __future__ import annotations
 
@@ -31,6 +39,7 @@ from fmpy import read_model_description
 from .files import atomic_write
 from .spec import Scenario
 from .system import system_connections, system_fmus
+from .variables import INT_TYPES, REAL_TYPES, element_names, expand, flatten, resolve, shape, start_values
 
 __all__ = ["export_ssp"]
 
@@ -43,17 +52,25 @@ def _q(prefix: str, tag: str) -> str:
     return f"{prefix}:{tag}"
 
 
+def _ssv_type(typ: str) -> str:
+    """The SSP 1.0 type of an FMI 2.0 or 3.0 type (Float64 -> Real, Int32 -> Integer)."""
+    return "Real" if typ in REAL_TYPES else "Integer" if typ in INT_TYPES and typ != "Enumeration" else typ
+
+
 def _connectors(md) -> list:
-    out = []
-    for v in md.modelVariables:
-        if v.causality in ("input", "output") and v.type == "Real":
-            out.append((v.name, v.causality))
-    return out
+    """``(name, kind)`` of every Real/Float64 input and output, an FMI 3.0 array as its elements."""
+    return [(name, v.causality) for v in md.modelVariables
+            if v.causality in ("input", "output") and v.type in ("Real", "Float64") for name in element_names(v)]
 
 
 def _parameters(md) -> list:
-    return [(v.name, v.type, v.start) for v in md.modelVariables
-            if v.causality == "parameter" and v.start is not None]
+    """``(name, SSP type, start)`` of every parameter with a start value, array elements one by one."""
+    out = []
+    for v in md.modelVariables:
+        values = start_values(v)
+        if v.causality == "parameter" and values and len(values) == len(element_names(v)):
+            out += [(name, _ssv_type(v.type), x) for name, x in zip(element_names(v), values)]
+    return out
 
 
 def export_ssp(sc: Scenario, out: Path, seed: int = 0) -> Path:
@@ -66,6 +83,7 @@ def export_ssp(sc: Scenario, out: Path, seed: int = 0) -> Path:
     if user is not None and user.substeps > 1:
         warnings.warn(f"{sc.path}: plant.step = {user.step!r} is not carried by SSP 1.0: an importing tool "
                       f"steps the plant at Ts = {sc.Ts:g}", stacklevel=2)
+    _warn_arrays(sc, fmus)
     sources = _sources(fmus)
     root = Element(_q("ssd", "SystemStructureDescription"),
                    {f"xmlns:{k}": v for k, v in NS.items()} | {"version": "1.0", "name": sc.name})
@@ -116,6 +134,23 @@ def _sources(fmus: dict) -> dict:
 
 
 def _start_values(md, start: dict) -> list:
-    """``(name, type, value)`` of a user plant's ``start`` values, typed as the FMU declares them."""
-    types = {v.name: v.type for v in md.modelVariables}
-    return [(name, types[name], value) for name, value in start.items()]
+    """``(name, SSP type, value)`` of a user plant's ``start`` values, typed as the FMU declares them
+    (an FMI 3.0 array's value as one binding per element)."""
+    variables = {v.name: v for v in md.modelVariables}
+    out = []
+    for name, value in start.items():
+        v, _index = resolve(variables, name)
+        names = expand(variables, name)
+        out += [(n, _ssv_type(v.type), x) for n, x in zip(names, flatten(value))]
+    return out
+
+
+def _warn_arrays(sc: Scenario, fmus: dict) -> None:
+    """Warn when a connector or binding names an element of an FMI 3.0 array (no such thing in SSP 1.0)."""
+    for name, path in fmus.items():
+        arrays = [v.name for v in read_model_description(str(path)).modelVariables if shape(v)
+                  and v.causality in ("input", "output", "parameter")]
+        if arrays:
+            warnings.warn(f"{sc.path}: {name} ({Path(path).name}) has FMI 3.0 arrays ({', '.join(arrays)}); SSP 1.0 "
+                          f"has scalar connectors only, so the archive names their elements {arrays[0]}[1], ... "
+                          f"and an importing tool has to map these names to array elements", stacklevel=3)

@@ -14,9 +14,16 @@ registry::
 ``read_model_description``, nothing is run) and refuses, with one line naming
 the scenario file, the key and the value and listing the FMU's actual inputs and
 outputs, anything the master could not co-simulate: a missing file, an FMI 1.0
-or 3.0 FMU, a model-exchange-only FMU, an FMU without a binary for this
-platform, a variable it does not have or of the wrong causality or type, a start
-value for a variable that cannot be set, or a ``step`` that does not divide ``Ts``.
+FMU, a model-exchange-only FMU, an FMU without a binary for this platform, a
+variable it does not have or of the wrong causality or type, a start value for
+a variable that cannot be set, or a ``step`` that does not divide ``Ts``.
+
+FMI 2.0 and FMI 3.0 co-simulation FMUs are accepted.  In an FMI 3.0 FMU
+``inputs`` and ``outputs`` may name Float64 scalars, elements of Float64
+arrays (``"u[2]"``) or whole arrays (``"u"``: every element, one channel each,
+row-major), and ``start`` takes a TOML array for an array variable (nested for
+a matrix) or one value for an element (``"A[1,2]" = 0.5``); see
+:mod:`scenarios.variables`.  Structural parameters (array sizes) cannot be set.
 
 The master steps such a plant ``m = Ts / step`` times per controller sample,
 with communication step ``Ts / m``; the controller samples ``y`` and holds ``u``
@@ -32,11 +39,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from xml.etree import ElementTree
 
-from fmpy import platform, read_model_description, sharedLibraryExtension
+from fmpy import platform, platform_tuple, read_model_description, sharedLibraryExtension
 
 from controller_fmu.commands import add_command
 
 from .files import atomic_write
+from .variables import display_name, element_names, kind, resolve, shape, start_values, value_problem
 
 __all__ = ["PlantFMU", "PlantFMUError", "FMUInterface", "read_interface", "check_plant_fmu", "substeps",
            "inspect_text", "scenario_skeleton", "add_inspect_parser", "STEP_TOLERANCE"]
@@ -46,7 +54,10 @@ STEP_TOLERANCE = 1e-9
 #: Names listed in an error message before "... (N in all)".
 _LIST_LIMIT = 20
 _SETTABLE = ("parameter", "input")
-_TOML_TYPES = {"Real": (int, float), "Integer": (int,), "Enumeration": (int,), "Boolean": (bool,), "String": (str,)}
+#: the FMI versions the master co-simulates (major version)
+_VERSIONS = ("2", "3")
+#: the channel types: FMI 2.0 Real, FMI 3.0 Float64
+_CHANNEL_TYPES = ("Real", "Float64")
 
 
 class PlantFMUError(ValueError):
@@ -113,7 +124,7 @@ class PlantFMU:
 
 
 def _names(variables, limit: int = _LIST_LIMIT) -> str:
-    names = [v if isinstance(v, str) else v.name for v in variables]
+    names = [v if isinstance(v, str) else display_name(v) for v in variables]
     if not names:
         return "(none)"
     shown = ", ".join(names[:limit])
@@ -146,7 +157,7 @@ def read_interface(path, where: str = "", key: str = "fmu", value=None) -> FMUIn
     Raises
     ------
     PlantFMUError
-        The file is missing or not an FMU; the FMU is not FMI 2.0, not
+        The file is missing or not an FMU; the FMU is not FMI 2.0 or 3.0, not
         co-simulation, its model description does not validate, or it has no
         binary for this platform.
     """
@@ -169,20 +180,21 @@ def read_interface(path, where: str = "", key: str = "fmu", value=None) -> FMUIn
     except ElementTree.ParseError as exc:
         raise fail(f"modelDescription.xml is not well-formed XML ({exc})") from None
     version = root.get("fmiVersion", "?")
-    if not version.startswith("2."):
-        raise fail(f"an FMI {version} FMU; hyperstable co-simulates FMI 2.0 co-simulation FMUs only "
-                   f"(export the plant as FMI 2.0 co-simulation)")
+    if version.split(".")[0] not in _VERSIONS:
+        raise fail(f"an FMI {version} FMU; hyperstable co-simulates FMI 2.0 and FMI 3.0 co-simulation FMUs only "
+                   f"(export the plant as FMI 2.0 or 3.0 co-simulation)")
     cs = root.find("CoSimulation")
     if cs is None:
         kinds = "model exchange" if root.find("ModelExchange") is not None else "no interface"
-        raise fail(f"a {kinds} FMU (no <CoSimulation> element); hyperstable co-simulates FMI 2.0 "
+        raise fail(f"a {kinds} FMU (no <CoSimulation> element); hyperstable co-simulates FMI 2.0 and 3.0 "
                    f"co-simulation FMUs only (export the plant for co-simulation)")
     try:
         md = read_model_description(str(path), validate=True)
     except Exception as exc:  # noqa: BLE001 - fmpy raises plain exceptions with multi-line messages
-        raise fail(f"modelDescription.xml is not valid FMI 2.0: {_one_line(exc)}") from None
+        raise fail(f"modelDescription.xml is not valid FMI {version}: {_one_line(exc)}") from None
     ident = md.coSimulation.modelIdentifier
-    binary = f"binaries/{platform}/{ident}{sharedLibraryExtension}"
+    folder = platform_tuple if version.startswith("3") else platform     # x86_64-linux, linux64
+    binary = f"binaries/{folder}/{ident}{sharedLibraryExtension}"
     if binary not in names:
         have = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2})
         hint = "; it has C sources: compile them with `fmpy compile`" if any(
@@ -194,7 +206,28 @@ def read_interface(path, where: str = "", key: str = "fmu", value=None) -> FMUIn
         path=path, model_description=md,
         inputs=tuple(v for v in variables if v.causality == "input"),
         outputs=tuple(v for v in variables if v.causality == "output"),
-        parameters=tuple(v for v in variables if v.causality == "parameter"))
+        parameters=tuple(v for v in variables if v.causality in ("parameter", "structuralParameter")))
+
+
+def _check_start(iface: FMUInterface, fname: str, name: str, value, fail) -> None:
+    """Refuse a ``plant.start`` entry that the FMU cannot take (see :func:`check_plant_fmu`)."""
+    got = resolve(iface.variables, name)
+    params = f"its parameters: {_names(iface.parameters)}; {iface.ports()}"
+    key = f"start.{name}"
+    if got is None:
+        raise fail(key, value, f"{fname} has no variable {name!r}; {params}")
+    v, index = got
+    if v.causality == "structuralParameter":
+        raise fail(key, value, f"{name!r} of {fname} is a structural parameter (it sizes arrays); hyperstable "
+                               f"runs the FMU with the sizes it declares")
+    if v.causality not in _SETTABLE:
+        raise fail(key, value, f"{name!r} of {fname} is {_a(v.causality)}; only parameters "
+                               f"and inputs take start values; {params}")
+    if v.variability == "constant":
+        raise fail(key, value, f"{name!r} of {fname} is a constant; it cannot be set")
+    problem = value_problem(v, value, element=index is not None)
+    if problem:
+        raise fail(key, value, f"{name!r} of {fname} is {problem}")
 
 
 def substeps(Ts: float, step: float) -> int | None:
@@ -247,48 +280,41 @@ def check_plant_fmu(where: str, fmu: str, base: Path, inputs, outputs, start: di
 
     def fail(key, value, problem):
         return PlantFMUError(f"{where}: plant.{key} = {value!r}: {problem}")
+    channels = {}
     for key, names, causality in (("inputs", inputs, "input"), ("outputs", outputs, "output")):
         if not isinstance(names, list) or not names or not all(isinstance(x, str) for x in names):
             raise fail(key, names, f"must be a non-empty array of variable names of {fname}; {iface.ports()}")
-        dup = sorted({x for x in names if names.count(x) > 1})
-        if dup:
-            raise fail(key, dup[0], f"named twice; each {causality} of {fname} drives one channel")
+        scalars = []
         for name in names:
-            v = table.get(name)
-            if v is None:
+            got = resolve(table, name)
+            if got is None:
                 raise fail(key, name, f"{fname} has no variable {name!r}; {iface.ports()}")
+            v, index = got
             if v.causality != causality:
                 raise fail(key, name, f"{name!r} of {fname} is {_a(v.causality)}, not {_a(causality)}; "
                                       f"{iface.ports()}")
-            if v.type != "Real":
-                raise fail(key, name, f"{name!r} of {fname} is of type {v.type}; channels must be Real; "
-                                      f"{iface.ports()}")
-    if len(inputs) != len(outputs):
-        raise fail("inputs", inputs, f"{len(inputs)} input(s) but {len(outputs)} output(s) in plant.outputs; "
+            if v.type not in _CHANNEL_TYPES:
+                raise fail(key, name, f"{name!r} of {fname} is of type {v.type}; channels must be Real (FMI 2.0) "
+                                      f"or Float64 (FMI 3.0); {iface.ports()}")
+            scalars += [name] if index is not None else element_names(v)   # a whole array: its elements
+        dup = sorted({x for x in scalars if scalars.count(x) > 1})
+        if dup:
+            raise fail(key, dup[0], f"named twice; each {causality} of {fname} drives one channel")
+        channels[key] = tuple(scalars)
+    ins, outs = channels["inputs"], channels["outputs"]
+    if len(ins) != len(outs):
+        raise fail("inputs", inputs, f"{len(ins)} input(s) but {len(outs)} output(s) in plant.outputs; "
                                      f"allowed: as many inputs as outputs (one per channel); {iface.ports()}")
     start = dict(start or {})
     for name, value in start.items():
-        v = table.get(name)
-        params = f"its parameters: {_names(iface.parameters)}; {iface.ports()}"
-        if v is None:
-            raise fail(f"start.{name}", value, f"{fname} has no variable {name!r}; {params}")
-        if v.causality not in _SETTABLE:
-            raise fail(f"start.{name}", value, f"{name!r} of {fname} is {_a(v.causality)}; only parameters "
-                                               f"and inputs take start values; {params}")
-        if v.variability == "constant":
-            raise fail(f"start.{name}", value, f"{name!r} of {fname} is a constant; it cannot be set")
-        allowed = _TOML_TYPES.get(v.type, ())
-        bad_bool = isinstance(value, bool) and v.type != "Boolean"
-        if bad_bool or not isinstance(value, allowed) or (isinstance(value, float) and not math.isfinite(value)):
-            raise fail(f"start.{name}", value, f"{name!r} of {fname} is of type {v.type}; "
-                                               f"give a {'finite number' if v.type == 'Real' else v.type} value")
+        _check_start(iface, fname, name, value, fail)
     m = 1
     if step is not None:
         m = substeps(Ts, step)
         if m is None:
             raise fail("step", step, f"does not divide Ts = {Ts:g} (Ts / step = {Ts / step:.6g}); allowed: "
                                      f"Ts / m for a whole number m >= 1, e.g. {_divisors_hint(Ts)}")
-    return PlantFMU(path=path.resolve(), inputs=tuple(inputs), outputs=tuple(outputs), start=start,
+    return PlantFMU(path=path.resolve(), inputs=ins, outputs=outs, start=start,
                     step=step, substeps=m, model_identifier=iface.model_description.coSimulation.modelIdentifier)
 
 
@@ -296,9 +322,10 @@ def check_plant_fmu(where: str, fmu: str, base: Path, inputs, outputs, start: di
 def _row(v) -> str:
     unit = v.unit or (v.declaredType.unit if v.declaredType is not None and hasattr(v.declaredType, "unit")
                       else None)
-    start = "" if v.start is None else f" = {v.start}"
-    parts = [f"  {v.name}{start}", v.type, f"[{unit}]" if unit else "",
-             v.variability or "", f"- {v.description}" if v.description else ""]
+    values = start_values(v)
+    start = "" if not values else f" = {values[0]}" if not shape(v) else f" = [{', '.join(values)}]"
+    parts = [f"  {display_name(v)}{start}", v.type, f"[{unit}]" if unit else "",
+             "structural" if v.causality == "structuralParameter" else v.variability or "", f"- {v.description}" if v.description else ""]
     return "  ".join(p for p in parts if p)
 
 
@@ -333,20 +360,37 @@ def _toml_str(s: str) -> str:
 
 
 def _toml_value(v) -> str:
-    if v.type == "Boolean":
-        return "true" if str(v.start).lower() in ("true", "1") else "false"
-    if v.type == "String":
-        return _toml_str(str(v.start))
-    if v.type in ("Integer", "Enumeration"):
-        return str(int(v.start))
-    return repr(float(v.start))
+    """The start value of ``v`` as TOML (an array of the elements for an FMI 3.0 array)."""
+    k = kind(v.type)
+
+    def one(text: str) -> str:
+        if k == "bool":
+            return "true" if text.lower() in ("true", "1") else "false"
+        if k == "str":
+            return _toml_str(text)
+        return str(int(text)) if k == "int" else repr(float(text))
+    values = [one(x) for x in start_values(v)]
+    return values[0] if not shape(v) else f"[{', '.join(values)}]"
+
+
+def _channels(group) -> list:
+    """``(name, start or None)`` of every Real/Float64 scalar of ``group``, array elements expanded."""
+    out = []
+    for v in group:
+        if v.type not in _CHANNEL_TYPES:
+            continue
+        names, values = element_names(v), start_values(v)
+        starts = values if len(values) == len(names) else [None] * len(names)
+        out += [(n, None if x is None else float(x)) for n, x in zip(names, starts)]
+    return out
 
 
 def scenario_skeleton(path, fmu_ref: str | None = None) -> str:
     """A scenario for the FMU at ``path`` that parses and runs as it is.
 
     Channel ``i`` pairs the FMU's ``i``-th input with its ``i``-th output (for
-    as many channels as the smaller of the two counts); each reference is a
+    as many channels as the smaller of the two counts; an FMI 3.0 array counts
+    as its elements, named ``u[1]``, ``u[2]``, ...); each reference is a
     unit step from the output's start value.  ``Ts`` is 1 s (the default
     experiment's ``stepSize`` when that is larger), ``step`` the default
     experiment's ``stepSize`` when it divides ``Ts``, and ``samples`` covers the
@@ -362,11 +406,10 @@ def scenario_skeleton(path, fmu_ref: str | None = None) -> str:
     """
     iface = read_interface(path, key="fmu")
     md = iface.model_description
-    real_in = [v for v in iface.inputs if v.type == "Real"]
-    real_out = [v for v in iface.outputs if v.type == "Real"]
+    real_in, real_out = _channels(iface.inputs), _channels(iface.outputs)
     n = min(len(real_in), len(real_out))
     if n == 0:
-        raise PlantFMUError(f"fmu = {str(path)!r}: no Real input/output pair to control; {iface.ports()}")
+        raise PlantFMUError(f"fmu = {str(path)!r}: no Real/Float64 input/output pair to control; {iface.ports()}")
     de = md.defaultExperiment
     h = float(de.stepSize) if de is not None and de.stepSize is not None else None
     Ts = h if h is not None and h > 1.0 else 1.0
@@ -385,20 +428,21 @@ def scenario_skeleton(path, fmu_ref: str | None = None) -> str:
              "",
              "[plant]",
              f"fmu = {_toml_str(fmu_ref or Path(path).name)}",
-             _c(f"inputs = [{', '.join(_toml_str(v.name) for v in real_in[:n])}]", f"driven by u[1..{n}]"),
-             _c(f"outputs = [{', '.join(_toml_str(v.name) for v in real_out[:n])}]", f"fed back as y[1..{n}]"),
+             _c(f"inputs = [{', '.join(_toml_str(name) for name, _ in real_in[:n])}]", f"driven by u[1..{n}]"),
+             _c(f"outputs = [{', '.join(_toml_str(name) for name, _ in real_out[:n])}]", f"fed back as y[1..{n}]"),
              _c(f"step = {step!r}" if step is not None else "# step = 0.1",
                 "plant communication step; Ts / step whole")]
-    settable = [v for v in iface.parameters if v.start is not None and v.variability != "constant"]
+    settable = [v for v in iface.parameters if v.start is not None and v.variability != "constant"
+                and v.causality == "parameter" and kind(v.type) != "other"]
     if settable:
         shown = ", ".join(f"{v.name if re.fullmatch(r'[A-Za-z0-9_-]+', v.name) else _toml_str(v.name)} = "
                           f"{_toml_value(v)}" for v in settable[:8])
         lines.append(_c(f"# start = {{ {shown} }}", "the FMU's own start values"))
     lines += ["", "[controller]", 'preset = "default"', ""]
     at = max(1, (3 * samples) // 4)      # inside the default window (the second half): the metrics see the step
-    for v in real_out[:n]:
-        before = float(v.start) if v.start is not None else 0.0
-        lines += [_c("[[reference]]", v.name), 'kind = "step"', f"before = {before!r}",
+    for name, start in real_out[:n]:
+        before = start if start is not None else 0.0
+        lines += [_c("[[reference]]", name), 'kind = "step"', f"before = {before!r}",
                   f"after = {before + 1.0!r}", f"at = {at}", ""]
     return "\n".join(lines)
 
@@ -407,7 +451,7 @@ def add_inspect_parser(sub) -> None:
     """Register ``hyperstable inspect PLANT.fmu``."""
     p = add_command(sub, "inspect", _inspect,
                     "a plant FMU's inputs, outputs, parameters and a scenario skeleton for it")
-    p.add_argument("fmu", help="an FMI 2.0 co-simulation FMU")
+    p.add_argument("fmu", help="an FMI 2.0 or FMI 3.0 co-simulation FMU")
     p.add_argument("--scenario", default=None,
                    help="write the skeleton to this .toml file (plant.fmu relative to it) instead of printing it")
 

@@ -253,8 +253,8 @@ def _cli(argv, capsys):
 CASES = {
     "missing file": (['fmu = "NoSuch.fmu"', 'inputs = ["pump1", "pump2"]', 'outputs = ["h1", "h2"]'],
                      ["plant.fmu = 'NoSuch.fmu'", "no such file"]),
-    "FMI 3.0": (['fmu = "Tank2_3.0.fmu"', 'inputs = ["pump1", "pump2"]', 'outputs = ["h1", "h2"]'],
-                ["plant.fmu = 'Tank2_3.0.fmu'", "FMI 3.0 FMU", "FMI 2.0 co-simulation FMUs only"]),
+    "FMI 1.0": (['fmu = "Tank2_1.0.fmu"', 'inputs = ["pump1", "pump2"]', 'outputs = ["h1", "h2"]'],
+                ["plant.fmu = 'Tank2_1.0.fmu'", "FMI 1.0 FMU", "FMI 2.0 and FMI 3.0 co-simulation FMUs only"]),
     "model exchange": (['fmu = "Tank2_me.fmu"', 'inputs = ["pump1", "pump2"]', 'outputs = ["h1", "h2"]'],
                        ["plant.fmu = 'Tank2_me.fmu'", "model exchange FMU", "co-simulation"]),
     "no such input": (['fmu = "Tank2.fmu"', 'inputs = ["pump1", "pump3"]', 'outputs = ["h1", "h2"]'],
@@ -275,7 +275,7 @@ CASES = {
 @pytest.mark.parametrize("case", list(CASES))
 def test_a_bad_plant_fmu_exits_2_with_one_line(case, tank2_fmu, tmp_path, capsys):
     shutil.copy(tank2_fmu, tmp_path / "Tank2.fmu")
-    _wrong_kind(tank2_fmu, tmp_path, version="3.0")
+    _wrong_kind(tank2_fmu, tmp_path, version="1.0")
     _wrong_kind(tank2_fmu, tmp_path, me_only=True)
     lines, expected = CASES[case]
     path = _scenario(tmp_path, None, lines)
