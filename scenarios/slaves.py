@@ -201,7 +201,8 @@ class Slave3(_Slave):
         self.elements: list = []          # ref -> (variable, flat index)
         self._refs: dict = {}             # (name of variable, flat index) -> ref
         self._plans: dict = {}
-        self._values: dict = {}           # value reference -> the whole array as last set (inputs)
+        self._values: dict = {}           # value reference -> the whole input array as last set (read from
+                                          # the FMU, start values included, before the first set_real)
 
     # -------------------------------------------------------------- names
     def ref(self, name: str) -> int:
@@ -254,8 +255,6 @@ class Slave3(_Slave):
                 whole[v.valueReference] = (v, current)
         for v, vals in whole.values():
             getattr(self.fmu, "set" + _FMI3[v.type][0])([v.valueReference], vals)
-            if v.causality == "input":
-                self._values[v.valueReference] = list(vals)
 
     def _read(self, v) -> list:
         return list(getattr(self.fmu, "get" + _FMI3[v.type][0])([v.valueReference], nValues=size(v)))
