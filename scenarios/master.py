@@ -73,7 +73,8 @@ class FMUSpec:
         The ``.fmu`` file.
     parameters : dict
         ``{variable: value}`` set in initialisation mode (Real, Integer,
-        Enumeration, Boolean or String variables).
+        Enumeration, Boolean or String variables; in an FMI 3.0 FMU any of its
+        types, an array as a list of its elements or one element ``A[1]``).
     substeps : int
         ``m >= 1``: ``doStep`` calls of ``h / m`` per communication step ``h``.
     """
@@ -149,7 +150,8 @@ class Master:
     # ------------------------------------------------------------------ calls
     def _call(self, inst: _Instance, what: str, t: float, fn, *args, detail: str = ""):
         """``fn(*args)``; a failure is a :class:`MasterError` naming the FMI function (``what`` is its
-        generic name, ``DoStep``; the slave names the version's function), ``t`` and the FMU's message."""
+        generic name, ``DoStep``; the slave names the version's function; ``detail`` follows the name of a
+        function that returned a bad status), ``t`` and the FMU's message."""
         try:
             return fn(*args)
         except FMICallException as exc:
@@ -161,7 +163,7 @@ class Master:
             raise MasterError(f"FMU {inst.name!r}: {exc.function} at t = {t:g} {exc}: "
                               f"{inst.last_message()}") from None
         except Exception as exc:  # instantiate raises a plain Exception
-            raise MasterError(f"FMU {inst.name!r}: {inst.slave.function(what)}{detail} at t = {t:g} failed "
+            raise MasterError(f"FMU {inst.name!r}: {inst.slave.function(what)} at t = {t:g} failed "
                               f"({exc}): {inst.last_message()}") from None
 
     # -------------------------------------------------------------------- run

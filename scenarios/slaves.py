@@ -91,8 +91,8 @@ class _Slave:
         self.log.append((int(status), message.decode("utf-8", "replace") if message else ""))
 
     def function(self, what: str) -> str:
-        """The FMI function of a generic call (``DoStep`` -> ``fmi3DoStep``)."""
-        return self.FUNCTIONS.get(what, f"{self.PREFIX}{what}")
+        """The FMI function of a generic call (``DoStep`` -> ``fmi3DoStep``); ``SetStart`` is several."""
+        return "setting start values" if what == "SetStart" else self.FUNCTIONS.get(what, f"{self.PREFIX}{what}")
 
     def last_message(self) -> str:
         return self.log[-1][1] if self.log else "(no log message)"
