@@ -161,11 +161,33 @@ def test_an_error_in_fmi3_dostep_stops_a_scenario_with_one_line(twin_fmu, tmp_pa
     assert re.fullmatch(r"FMU 'plant': fmi3DoStep at t = [0-9.]+ returned ERROR: fmi3DoStep at t = [0-9.]+: "
                         r"h\[[12]\] = [0-9.]+ > h_max = 0.8: the tank overflows", run.message), run.message
     assert 0 < len(run.table) < SAMPLES
+    # the same overflow as the model's own end (fmi3DoStep returns OK with terminateSimulation): a Boolean start
+    ended = _twin_scenario(tmp_path, twin_fmu, TWIN[:3] + ['start = { h_max = 0.8, terminate_on_overflow = true }',
+                                                            'step = 0.1'], name="ended")
+    end = run_scenario(load(ended))
+    assert end.diverged and len(end.table) == len(run.table), end.message
+    assert re.fullmatch(r"FMU 'plant': fmi3DoStep at t = [0-9.]+ asked to end the simulation \(terminateSimulation, "
+                        r"last successful time [0-9.]+\): fmi3DoStep at t = [0-9.]+: h\[[12]\] = [0-9.]+ > h_max = "
+                        r"0.8: the tank overflows; terminateSimulation", end.message), end.message
     # and in initialisation: a cross-section the FMU refuses
     bad = _twin_scenario(tmp_path, twin_fmu, TWIN[:3] + ['start = { "A[2]" = -1.0 }'], name="bad_area")
     run = run_scenario(load(bad))
     assert run.diverged and run.message == ("FMU 'plant': fmi3ExitInitializationMode at t = 0 returned ERROR: "
                                             "A = [5, -1], h_max = 100: cross-sections and h_max must be > 0")
+
+
+def test_a_refused_fmi3_instantiation_names_the_function_and_the_fmus_reason(twin_fmu, tmp_path):
+    other = tmp_path / "Tank2FMI3.fmu"
+    with zipfile.ZipFile(twin_fmu) as src, zipfile.ZipFile(other, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename == "modelDescription.xml":
+                data = data.replace(b"{2f61c0d4-", b"{00000000-")
+            dst.writestr(item, data)
+    with pytest.raises(MasterError) as info:
+        Master([FMUSpec("plant", other)], [], 1.0).run(1)
+    assert str(info.value) == ("FMU 'plant': fmi3InstantiateCoSimulation at t = 0 failed (Failed to instantiate "
+                               "FMU): instantiationToken does not match")
 
 
 # ------------------------------------------------------------------ refused at load time, exit 2
@@ -176,8 +198,8 @@ def _with_structural_parameter(fmu, folder):
         for item in src.infolist():
             data = src.read(item)
             if item.filename == "modelDescription.xml":
-                text = data.decode().replace('<Dimension start="2"/>', '<Dimension valueReference="7"/>')
-                text = text.replace("  </ModelVariables>", '    <UInt64 name="n" valueReference="7" causality='
+                text = data.decode().replace('<Dimension start="2"/>', '<Dimension valueReference="8"/>')
+                text = text.replace("  </ModelVariables>", '    <UInt64 name="n" valueReference="8" causality='
                                     '"structuralParameter" variability="fixed" start="2"/>\n  </ModelVariables>')
                 data = text.encode()
             dst.writestr(item, data)
@@ -259,10 +281,10 @@ def test_inspect_prints_the_fmi3_interface_and_its_skeleton_runs(twin_fmu, tmp_p
     assert rc == 0
     for text in ("Tank2FMI3.fmu: FMI 3.0 co-simulation, model identifier Tank2FMI3", "inputs (1):",
                  "  pump[1..2] = [0.0, 0.0]  Float64  continuous", "outputs (1):", "  h[1..2]  Float64  [m]",
-                 "parameters (4):", "  A[1..2] = [5.0, 6.0]  Float64  [m2]  fixed", "  c = 0.3  Float64  fixed",
+                 "parameters (5):", "  terminate_on_overflow = false  Boolean  fixed", "  A[1..2] = [5.0, 6.0]  Float64  [m2]  fixed", "  c = 0.3  Float64  fixed",
                  "default experiment: startTime 0.0, stopTime 400.0, stepSize 0.1",
                  'inputs = ["pump[1]", "pump[2]"]', 'outputs = ["h[1]", "h[2]"]', "step = 0.1",
-                 "# start = { A = [5.0, 6.0], k = [1.0, 1.0], c = 0.3, h_max = 100.0 }"):
+                 "# start = { A = [5.0, 6.0], k = [1.0, 1.0], c = 0.3, h_max = 100.0, terminate_on_overflow = false }"):
         assert text in out, text
     target = tmp_path / "elsewhere" / "twin.toml"
     rc, out = _inspect([str(twin_fmu), "--scenario", str(target)], capsys)
@@ -275,7 +297,8 @@ def test_inspect_prints_the_fmi3_interface_and_its_skeleton_runs(twin_fmu, tmp_p
     # the commented start values are valid as they are
     text = target.read_text()
     target.write_text(re.sub(r"^# (start = .*?) #.*$", r"\1", text, flags=re.M))
-    assert load(target).plant_fmu.start == {"A": [5.0, 6.0], "k": [1.0, 1.0], "c": 0.3, "h_max": 100.0}
+    assert load(target).plant_fmu.start == {"A": [5.0, 6.0], "k": [1.0, 1.0], "c": 0.3, "h_max": 100.0,
+                                            "terminate_on_overflow": False}
 
 
 def test_validate_finds_no_problem_in_the_fmi3_twin(twin_fmu, capsys):

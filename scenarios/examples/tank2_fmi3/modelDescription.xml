@@ -22,6 +22,7 @@
   <LogCategories>
     <Category name="logStatusError" description="calls refused, the overflow"/>
     <Category name="logStatusDiscard" description="steps refused (non-finite inputs)"/>
+    <Category name="logEvents" description="the overflow that ends the simulation"/>
   </LogCategories>
   <DefaultExperiment startTime="0.0" stopTime="400.0" stepSize="0.1"/>
   <ModelVariables>
@@ -40,7 +41,8 @@
       <Dimension start="2"/>
     </Float64>
     <Float64 name="c" valueReference="5" causality="parameter" variability="fixed" initial="exact" start="0.3" description="coupling conductance between the tanks"/>
-    <Float64 name="h_max" valueReference="6" causality="parameter" variability="fixed" initial="exact" start="100.0" unit="m" description="overflow level: a level above it is fmi3Error"/>
+    <Float64 name="h_max" valueReference="6" causality="parameter" variability="fixed" initial="exact" start="100.0" unit="m" description="overflow level: a level above it is fmi3Error (or ends the simulation)"/>
+    <Boolean name="terminate_on_overflow" valueReference="7" causality="parameter" variability="fixed" initial="exact" start="false" description="an overflow completes the step with terminateSimulation instead of fmi3Error"/>
   </ModelVariables>
   <ModelStructure>
     <Output valueReference="2" dependencies=""/>

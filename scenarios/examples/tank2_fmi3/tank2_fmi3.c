@@ -3,7 +3,8 @@
  * A plant FMU of a user's own in FMI 3.0, with array variables: the pumps `pump`
  * (input), the levels `h` (output), the cross-sections `A` and pump gains `k`
  * (parameters) are Float64 arrays of 2 elements, the coupling `c` and the
- * overflow level `h_max` scalars.  The model is Tank2's:
+ * overflow level `h_max` scalars, and the Boolean `terminate_on_overflow` says
+ * what an overflow does.  The model is Tank2's:
  *
  *     A[1] dh[1]/dt = k[1] pump[1] - h[1] + c (h[2] - h[1])
  *     A[2] dh[2]/dt = k[2] pump[2] - h[2] + c (h[1] - h[2])
@@ -19,25 +20,29 @@
  * changes nothing; fmi3DoStep at the communication point the last step ended
  * at, with a step > 0.  A non-finite pump value makes fmi3DoStep return
  * fmi3Discard with the levels untouched; a level above h_max is fmi3Error (the
- * tank overflows; the instance then only terminates, resets or is freed).
+ * tank overflows; the instance then only terminates, resets or is freed), or,
+ * with terminate_on_overflow, a step that completes with terminateSimulation
+ * (the model asks the importer to end the simulation, as Modelica's terminate()).
  * Value references as in modelDescription.xml.
  */
 #include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
+#include <stdbool.h>
 #include <string.h>
 #include <stdlib.h>
 
 #include "fmi3Functions.h"
 
 #define TOKEN "{2f61c0d4-8e5b-4b7a-9d3e-5a0c7e41b2f9}"
-enum { VR_TIME, VR_PUMP, VR_H, VR_A, VR_K, VR_C, VR_HMAX, N_VR };
+enum { VR_TIME, VR_PUMP, VR_H, VR_A, VR_K, VR_C, VR_HMAX, VR_TERMINATE };   /* VR_TERMINATE: the Boolean */
 /* The states of the Reference FMUs that a co-simulation FMU without event mode has. */
 enum { INSTANTIATED = 1, INIT_MODE = 2, STEP_MODE = 4, TERMINATED = 8, FAILED = 16 };
 #define ANY_STATE (INSTANTIATED | INIT_MODE | STEP_MODE | TERMINATED | FAILED)
 
 typedef struct {
     double time, pump[2], h[2], A[2], k[2], c, h_max;
+    bool terminate_on_overflow;
     int state;
     int logging;
     char name[64];
@@ -71,6 +76,7 @@ static void model_reset(Tank *t) {
     t->k[0] = t->k[1] = 1.0;
     t->c = 0.3;
     t->h_max = 100.0;
+    t->terminate_on_overflow = false;
 }
 
 static void model_step(Tank *t, double h) {
@@ -245,6 +251,46 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueR
     return fmi3OK;
 }
 
+/* ---------------------------------------------------- FMI: the Boolean */
+static int boolean_call(Tank *t, const fmi3ValueReference vr[], size_t nvr, const void *values, size_t nValues,
+                        const char *fn) {
+    if (!vr || !values) {
+        logf_(t, fmi3Error, "logStatusError", "%s: valueReferences and values must not be NULL", fn);
+        return 0;
+    }
+    for (size_t i = 0; i < nvr; i++)
+        if (vr[i] != VR_TERMINATE) {
+            logf_(t, fmi3Error, "logStatusError", "%s: no Boolean variable with value reference %u", fn, vr[i]);
+            return 0;
+        }
+    if (nValues != nvr) {
+        logf_(t, fmi3Error, "logStatusError", "%s: nValues = %zu, but the variables have %zu element(s)",
+              fn, nValues, nvr);
+        return 0;
+    }
+    return 1;
+}
+
+fmi3Status fmi3GetBoolean(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                          size_t nValueReferences, fmi3Boolean values[], size_t nValues) {
+    Tank *t = instance;
+    if (!allowed(t, INSTANTIATED | INIT_MODE | STEP_MODE | TERMINATED, "fmi3GetBoolean")) return fmi3Error;
+    if (nValueReferences == 0) return fmi3OK;
+    if (!boolean_call(t, valueReferences, nValueReferences, values, nValues, "fmi3GetBoolean")) return fmi3Error;
+    for (size_t i = 0; i < nValues; i++) values[i] = t->terminate_on_overflow;
+    return fmi3OK;
+}
+
+fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                          size_t nValueReferences, const fmi3Boolean values[], size_t nValues) {
+    Tank *t = instance;
+    if (!allowed(t, INSTANTIATED | INIT_MODE, "fmi3SetBoolean")) return fmi3Error;   /* a fixed parameter */
+    if (nValueReferences == 0) return fmi3OK;
+    if (!boolean_call(t, valueReferences, nValueReferences, values, nValues, "fmi3SetBoolean")) return fmi3Error;
+    t->terminate_on_overflow = values[nValues - 1];
+    return fmi3OK;
+}
+
 /* ------------------------------------------------------- FMI: stepping */
 static int close_to(double a, double b) { return fabs(a - b) <= 1e-9 * fmax(1.0, fmax(fabs(a), fabs(b))); }
 
@@ -280,6 +326,12 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     *lastSuccessfulTime = t->time;
     for (int i = 0; i < 2; i++)
         if (t->h[i] > t->h_max) {
+            if (t->terminate_on_overflow) {   /* the step is done; the model asks for the end */
+                logf_(t, fmi3Warning, "logEvents", "fmi3DoStep at t = %g: h[%d] = %g > h_max = %g: the tank "
+                      "overflows; terminateSimulation", currentCommunicationPoint, i + 1, t->h[i], t->h_max);
+                *terminateSimulation = fmi3True;
+                return fmi3OK;
+            }
             logf_(t, fmi3Error, "logStatusError", "fmi3DoStep at t = %g: h[%d] = %g > h_max = %g: the tank "
                   "overflows", currentCommunicationPoint, i + 1, t->h[i], t->h_max);
             t->state = FAILED;
@@ -302,7 +354,7 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     }
 #define BOTH(T) NO_VARIABLES(T, Get, fmi3##T) NO_VARIABLES(T, Set, const fmi3##T)
 BOTH(Float32) BOTH(Int8) BOTH(UInt8) BOTH(Int16) BOTH(UInt16) BOTH(Int32) BOTH(UInt32) BOTH(Int64) BOTH(UInt64)
-BOTH(Boolean) BOTH(String)
+BOTH(String)
 
 fmi3Status fmi3GetBinary(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
                          size_t valueSizes[], fmi3Binary values[], size_t nValues) {
