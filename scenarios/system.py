@@ -93,6 +93,7 @@ def run_libcosim(sc: Scenario, seed: int = 0, steps: int | None = None, fmus: di
     from libcosimpy.CosimSlave import CosimLocalSlave
     steps = sc.samples if steps is None else steps
     step_ns = int(round(sc.Ts * 1e9))
+    _refuse_fmi3(list((fmus or {}).values()) + ([sc.plant_fmu.path] if sc.plant_fmu is not None else []))
     if ssp is not None:
         ex = CosimExecution.from_ssp_file(str(Path(ssp).resolve()), step_size=step_ns)
         index = {name: ex.slave_index_from_instance_name(name) for name in ("reference", "controller", "plant")}
@@ -134,6 +135,15 @@ def run_libcosim(sc: Scenario, seed: int = 0, steps: int | None = None, fmus: di
     for j, name in enumerate(plant_names):
         cols[f"plant.{name}"] = data[:, 1 + len(ctrl_names) + j]
     return ResultTable(cols)
+
+
+def _refuse_fmi3(paths) -> None:
+    """libcosim (libcosimpy 0.0.6) loads FMI 1.0/2.0 only: an FMI 3.0 FMU crashes the process (SIGSEGV)."""
+    for path in paths:
+        version = read_model_description(str(path)).fmiVersion
+        if str(version).startswith("3"):
+            raise ValueError(f"{Path(path).name} is an FMI {version} FMU; libcosim runs FMI 1.0 and 2.0 FMUs only "
+                             f"(run the scenario with `hyperstable simulate`)")
 
 
 def _initial_values(ex, index: int, plant) -> None:

@@ -336,6 +336,10 @@ def test_ssp_archive_holds_the_fmi3_plant_with_element_connectors(twin_fmu, tmp_
     table = {v.name: v for v in md.modelVariables}
     names = re.findall(r'<ssd:Connector name="([^"]+)"', plant) + re.findall(r'<ssv:Parameter name="([^"]+)"', plant)
     assert len(names) == 4 + 3 and all(resolve(table, n) is not None for n in names), names
+    # libcosim, which loads FMI 1.0/2.0 only (an FMI 3.0 FMU crashes it), is not handed the archive
+    from scenarios.system import run_libcosim
+    with pytest.raises(ValueError, match=r"^Tank2FMI3.fmu is an FMI 3.0 FMU; libcosim runs FMI 1.0 and 2.0 FMUs only"):
+        run_libcosim(sc, ssp=path)
 
 
 # ------------------------------------------------------------------ sweep on a real Dask cluster
