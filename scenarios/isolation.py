@@ -2,19 +2,21 @@
 
 A plant FMU the user brings may crash (a signal), call ``exit()``, overflow its
 stack, loop for ever or sleep in any FMI call.  In process, each of these takes
-the master down or hangs it.  :class:`IsolatedSlave` has the methods of fmpy's
-``FMU2Slave`` that the master calls; it forwards them to a child process
-(``python -m scenarios.isolation_child``) that loads the FMU's library and makes the
-calls, and turns whatever goes wrong there into a :class:`ChildFailure`: one
-line naming the FMU, the FMI call, the simulation time and the cause.
+the master down or hangs it.  :class:`IsolatedSlave` has the method set of the
+slaves of :mod:`scenarios.slaves` (FMI 2.0 and FMI 3.0 alike); it forwards the
+calls to a child process (``python -m scenarios.isolation_child``) that opens
+the slave there (:func:`scenarios.slaves.open_slave`, which loads the FMU's
+library) and makes them, and turns whatever goes wrong there into a
+:class:`ChildFailure`: one line naming the FMU, the FMI call, the simulation
+time and the cause.
 
 Protocol.  Parent and child talk over two pipes (``pass_fds``; the child's own
 stdout and stderr stay the FMU's).  A message is a pickled ``(seq, ops)``, each
 op a method name and its arguments; the reply is the last op's result, or the
 index of the op that raised and what it raised, plus the FMU's log messages.
-Calls whose result the master does not use (``setReal``, ``doStep`` and the
-other setters) are *deferred*: they are sent with the next call that returns
-something (``getReal``), so that one sample of a Gauss-Seidel or Jacobi loop is
+Calls whose result the master does not use (``set_real``, ``do_step``) are
+*deferred*: they are sent with the next call that returns something
+(``get_real``), so that one sample of a Gauss-Seidel or Jacobi loop is
 one round trip however many sub-steps the plant takes.  A deferred call that
 fails is reported under its own name and time (:attr:`ChildCallError.call`).
 
@@ -26,14 +28,10 @@ child's whole process group (``SIGKILL``) and the proxy raises.  The same slot
 says which call a crashed child was in.  A child whose parent died ends itself
 (a watchdog thread polls ``getppid``).
 
-Kinds of slave.  The child builds its slave through one factory per kind,
-:data:`~scenarios.isolation_child.KINDS` (``"fmi2"``: fmpy's ``FMU2Slave``,
-after checking that the library loads and exports every function fmpy needs).
-Another kind (FMI 3.0's ``FMU3Slave``) is one more entry there: a
-``create(**kwargs)`` that returns the slave and an ``instantiate(slave,
-logger, *args)`` that supplies the child's own logging callbacks; the proxy
-forwards any other method by name (``prefix`` names them in messages, and
-:data:`DEFERRED` lists the calls sent with the next one).
+Both FMI versions.  The child opens the slave of :mod:`scenarios.slaves`
+(``FMU2Slave`` or ``FMU3Slave``; when the library does not open it says why:
+not a loadable library, or the FMI functions it lacks); the messages name each
+version's FMI functions (:meth:`IsolatedSlave.function`).
 
 POSIX only (``pass_fds``, ``poll`` on pipes, process groups).
 """
@@ -49,12 +47,14 @@ import tempfile
 import time
 from pathlib import Path
 
+from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 
-from .isolation_child import KINDS, SLOT, read_message, write_message
+from .isolation_child import SLOT, read_message, write_message
+from .slaves import Slave2, Slave3, StepEnded
+from .variables import is_fmi3
 
-__all__ = ["IsolatedSlave", "ChildFailure", "ChildCallError", "ChildRaised", "KINDS",
-           "STARTUP_LIMIT", "SUPPORTED"]
+__all__ = ["IsolatedSlave", "ChildFailure", "ChildCallError", "ChildRaised", "STARTUP_LIMIT", "SUPPORTED"]
 
 #: Seconds the child may take to start (a Python interpreter and fmpy), apart from any FMI call.
 STARTUP_LIMIT = 60.0
@@ -63,7 +63,12 @@ PICKUP_GRACE = 10.0
 #: Process isolation needs POSIX pipes, ``poll`` and process groups.
 SUPPORTED = os.name == "posix"
 #: Methods whose result the master ignores: sent with the next call that returns one.
-DEFERRED = frozenset({"setReal", "setInteger", "setBoolean", "setString", "doStep"})
+DEFERRED = frozenset({"set_real", "do_step"})
+#: The generic call (:meth:`scenarios.slaves._Slave.function`) behind each method, for messages.
+_GENERIC = {"instantiate": "Instantiate", "enter_initialization": "EnterInitializationMode",
+            "set_start": "SetStart", "exit_initialization": "ExitInitializationMode", "get_real": "GetReal",
+            "set_real": "SetReal", "get_boolean": "GetBoolean", "do_step": "DoStep", "terminate": "Terminate",
+            "free": "FreeInstance", "ref": "GetVariableNames", "scalars": "GetVariableNames"}
 
 
 class ChildFailure(RuntimeError):
@@ -111,48 +116,43 @@ def _describe_exit(code: int) -> tuple[str, str]:
 
 
 class IsolatedSlave:
-    """An FMU slave in a child process, with the methods of the fmpy slave it stands for.
+    """A slave of :mod:`scenarios.slaves` in a child process: the same methods, forwarded.
 
     Parameters
     ----------
-    kind : str
-        A key of :data:`KINDS` (``"fmi2"``).
-    kwargs : dict
-        The arguments of the kind's ``create`` (for ``fmi2``: ``FMU2Slave``'s
-        ``guid``, ``unzipDirectory``, ``modelIdentifier``, ``instanceName``).
+    path : path
+        The ``.fmu`` file (FMI 2.0 or 3.0).
+    name : str
+        Instance name.
+    unzipdir : path
+        Folder the child extracts it into (the caller removes it).
     timeout : float
         Seconds one FMI call may take in the child.
     label : str
         How messages name the FMU (``plant FMU 'Tank2'``).
-    prefix : str
-        Prefix of the FMI function names in messages (``fmi2``).
-    deferred : frozenset of str
-        Methods sent with the next call that returns a result (default
-        :data:`DEFERRED`; give another set for a slave whose ``doStep``
-        answers something the caller reads).
 
     Notes
     -----
-    The child is started by :meth:`instantiate` (which first builds the slave,
-    so a library that cannot load is reported as ``loading``); every failure
-    afterwards leaves the proxy closed, and later calls raise the same
-    :class:`ChildFailure`.
+    The child is started by :meth:`instantiate` (which first opens the slave
+    there, so a library that cannot load is reported as ``loading``); every
+    failure afterwards leaves the proxy closed, and later calls raise the same
+    :class:`ChildFailure`.  ``ref`` and ``scalars`` are forwarded too (FMI 3.0
+    slaves number array elements as they are asked for).
     """
 
-    def __init__(self, kind: str, kwargs: dict, timeout: float, label: str, prefix: str = "fmi2",
-                 deferred: frozenset = DEFERRED):
-        if kind not in KINDS:
-            raise ValueError(f"kind = {kind!r}; allowed: {', '.join(KINDS)}")
+    def __init__(self, path, name: str, unzipdir, timeout: float, label: str):
         if not timeout > 0:
             raise ValueError(f"timeout = {timeout!r}; allowed: > 0 seconds")
-        self.kind, self.kwargs, self.timeout = kind, dict(kwargs), float(timeout)
-        self.label, self.prefix, self.deferred = label, prefix, frozenset(deferred)
+        self.path, self.name, self.unzipdir = str(path), name, str(unzipdir)
+        self.timeout, self.label = float(timeout), label
+        self.md = read_model_description(self.path)
+        self._kind = Slave3 if is_fmi3(self.md) else Slave2   # for the names of its FMI functions
         self.proc = None
         self.failure: ChildFailure | None = None
+        self.log: list[tuple[int, str]] = []
         self._pending: list = []
         self._seq = 0
         self._time = 0.0
-        self._logger = None
         self._busy = False
 
     # ---------------------------------------------------------- lifecycle
@@ -205,8 +205,19 @@ class IsolatedSlave:
         self._pending = []
 
     # ---------------------------------------------------------- calls
+    def function(self, what: str) -> str:
+        """The FMI function of a generic call (``DoStep`` -> ``fmi2DoStep``), as the slave would name it."""
+        return "setting start values" if what == "SetStart" else \
+            self._kind.FUNCTIONS.get(what, f"{self._kind.PREFIX}{what}")
+
+    def last_message(self) -> str:
+        return self.log[-1][1] if self.log else "(no log message)"
+
+    def warnings(self) -> list:
+        return [m for s, m in self.log if s == 1]
+
     def _name(self, method: str) -> str:
-        return "loading" if method == "create" else self.prefix + method[0].upper() + method[1:]
+        return "loading" if method == "create" else self.function(_GENERIC.get(method, method))
 
     def _fail(self, verb: str, cause: str, op, text: str | None = None) -> ChildFailure:
         """Close the proxy for good with the one-line message of what ended it."""
@@ -270,10 +281,7 @@ class IsolatedSlave:
 
     def _answer(self, reply, ops):
         kind, payload, logs = reply
-        for status, category, message in logs:
-            if self._logger is not None:
-                self._logger(None, self.kwargs.get("instanceName", "").encode(), status, category.encode(),
-                             message.encode())
+        self.log += logs
         if kind == "ok":
             return payload
         index, detail = payload
@@ -282,16 +290,16 @@ class IsolatedSlave:
             function, status = detail
             raise ChildCallError(function, status, self._name(name), t)
         if name == "create":
-            raise self._fail("", "", ops[index], f"{self.label}: {detail}")
-        raise ChildRaised(detail, self._name(name), t)
+            raise self._fail("", "", ops[index], f"{self.label}: {detail[1]}")
+        raise _raised(detail, self._name(name), t)
 
     def _op(self, name: str, args: tuple, flush: bool):
         t = self._time
-        if name == "doStep":
+        if name == "do_step":
             t = float(args[0])
             self._time = t + float(args[1])
-        elif name == "setupExperiment" and len(args) > 1:
-            self._time = t = float(args[1])
+        elif name == "enter_initialization":
+            self._time = t = float(args[0])
         self._pending.append((name, args, t))
         if not flush:
             return None
@@ -304,33 +312,27 @@ class IsolatedSlave:
             ops, self._pending = self._pending, []
             self._exchange(ops)
 
-    def instantiate(self, visible=False, callbacks=None, loggingOn=False):
-        """Start the child, build the slave there and instantiate it (the child's own callbacks;
-        the log messages are passed to ``callbacks.logger``)."""
-        self._logger = getattr(callbacks, "logger", None)
+    def instantiate(self, logging_on: bool = False) -> None:
+        """Start the child, open the slave there and instantiate it."""
         if self.proc is None:
             self._start()
-            self._op("create", (self.kind, self.kwargs), False)
-        return self._op("instantiate", (visible, loggingOn), True)
+            self._op("create", (self.path, self.name, self.unzipdir), False)
+        self._op("instantiate", (logging_on,), True)
 
-    def freeInstance(self):
+    def free(self) -> None:
         """Free the instance and unload the library in the child, then end the child."""
         try:
             if self.failure is None and not self._busy and self.proc is not None:
-                self._op("freeInstance", (), True)
+                self._op("free", (), True)
         finally:
             self._kill()
 
-    def freeLibrary(self):
-        """Never instantiated: end the child."""
-        self._kill()
-
     def __getattr__(self, name: str):
-        if name.startswith("_"):
+        if name.startswith("_") or name not in _GENERIC:
             raise AttributeError(name)
 
         def call(*args):
-            return self._op(name, args, name not in self.deferred)
+            return self._op(name, args, name not in DEFERRED)
         call.__name__ = name
         return call
 
@@ -339,3 +341,13 @@ class IsolatedSlave:
             self._kill()
         except Exception:  # noqa: BLE001
             pass
+
+
+def _raised(detail, call: str, t: float) -> Exception:
+    """The exception of a call that raised in the child: a ``StepEnded`` or ``ValueError`` as such (the
+    master and the scenario checks know them), anything else a :class:`ChildRaised`; with ``call``, ``time``."""
+    typ, message = detail
+    exc = StepEnded(message) if typ == "StepEnded" else ValueError(message) if typ == "ValueError" else \
+        ChildRaised(message if typ == "Exception" else f"{typ}: {message}", call, t)
+    exc.call, exc.time = call, t
+    return exc

@@ -1,17 +1,14 @@
-"""The child process of :mod:`scenarios.isolation`: the kinds of slave it builds, the framing, its loop.
+"""The child process of :mod:`scenarios.isolation`: opening the slave, the framing, its loop.
 
 ``python -m scenarios.isolation_child RFD WFD SLOTFD PARENT_PID`` reads
-batches of calls from ``RFD``, executes them on the slave (built by
-``KINDS[kind][0]`` and instantiated with ``KINDS[kind][1]``, which supplies
-this process's own logging callbacks), and writes each batch's answer to
-``WFD``.  Before each call it writes the batch, the call's index and
+batches of calls from ``RFD``, executes them on a slave of
+:mod:`scenarios.slaves` (opened by the batch's ``create`` call,
+:func:`open_checked`, which says why a library does not load or which FMI
+functions it lacks), and writes each batch's answer, with the FMU's new log messages,
+to ``WFD``.  Before each call it writes the batch, the call's index and
 ``CLOCK_MONOTONIC`` into the shared slot ``SLOTFD``, so that the parent can
 time the call out and name it after a crash.  It ends at the end of ``RFD``,
 or, through a watchdog thread, when its parent is gone.
-
-Another kind of slave (FMI 3.0's ``FMU3Slave``) is one more entry of
-:data:`KINDS`: ``create(**kwargs) -> slave`` and ``instantiate(slave, logger,
-*args)``; every other call is forwarded by name.
 """
 from __future__ import annotations
 
@@ -26,11 +23,15 @@ import sys
 import threading
 import time
 
-from fmpy import platform, sharedLibraryExtension
+from fmpy import platform, platform_tuple, read_model_description, sharedLibraryExtension
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+from fmpy.fmi2 import FMU2Slave
+from fmpy.fmi3 import FMU3Slave
 
-__all__ = ["KINDS", "fmi2_functions", "write_message", "read_message", "SLOT", "main"]
+from scenarios.slaves import open_slave
+from scenarios.variables import is_fmi3
+
+__all__ = ["open_checked", "required_functions", "write_message", "read_message", "SLOT", "main"]
 
 _HEADER = struct.Struct("<Q")
 #: The shared slot: batch seq, op index, CLOCK_MONOTONIC at the op's start (-1: not started yet).
@@ -38,41 +39,37 @@ SLOT = struct.Struct("<3d")
 _WATCHDOG_PERIOD = 0.5
 
 
-# ------------------------------------------------------------------ kinds of slave (used in the child)
-def fmi2_functions() -> list[str]:
-    """The FMI 2.0 functions fmpy's ``FMU2Slave`` resolves when it loads a library (all must exist)."""
-    return sorted(name for name, _ in inspect.getmembers(FMU2Slave) if name.startswith("fmi2"))
+# ------------------------------------------------------------------ opening the slave
+def required_functions(cls, prefix: str) -> list[str]:
+    """The FMI functions fmpy's slave class ``cls`` resolves when it loads a library (all must exist)."""
+    return sorted(name for name, _ in inspect.getmembers(cls) if name.startswith(prefix))
 
 
-def _fmi2_create(guid, unzipDirectory, modelIdentifier, instanceName):
-    """Load the FMU's library, check that it exports every function, and return fmpy's ``FMU2Slave``."""
-    rel = f"binaries/{platform}/{modelIdentifier}{sharedLibraryExtension}"
+def _library_problem(path: str, unzipdir: str) -> str | None:
+    """Why the extracted FMU's library does not open: not loadable, or lacking FMI functions."""
+    md = read_model_description(path)
+    fmi3 = is_fmi3(md)
+    rel = (f"binaries/{platform_tuple if fmi3 else platform}/{md.coSimulation.modelIdentifier}"
+           f"{sharedLibraryExtension}")
     try:
-        lib = ctypes.CDLL(os.path.join(unzipDirectory, *rel.split("/")))
+        lib = ctypes.CDLL(os.path.join(unzipdir, *rel.split("/")))
     except OSError as exc:
-        raise OSError(f"{rel} is not a loadable library ({str(exc).split(': ')[-1]})") from None
-    missing = [name for name in fmi2_functions() if not hasattr(lib, name)]
+        return f"{rel} is not a loadable library ({str(exc).split(': ')[-1]})"
+    prefix = "fmi3" if fmi3 else "fmi2"
+    missing = [f for f in required_functions(FMU3Slave if fmi3 else FMU2Slave, prefix) if not hasattr(lib, f)]
     if missing:
         shown = ", ".join(missing[:6]) + (f", ... ({len(missing)} in all)" if len(missing) > 6 else "")
-        raise OSError(f"{rel} lacks FMI 2.0 function(s) {shown}")
-    return FMU2Slave(guid=guid, unzipDirectory=unzipDirectory, modelIdentifier=modelIdentifier,
-                     instanceName=instanceName)
+        return f"{rel} lacks FMI {'3.0' if fmi3 else '2.0'} function(s) {shown}"
+    return None
 
 
-def _fmi2_instantiate(slave, logger, visible=False, logging_on=False):
-    """``FMU2Slave.instantiate`` with the child's callbacks: ``logger(status, category, message)``."""
-    def log(env, instance, status, category, message):
-        logger(int(status), (category or b"").decode("utf-8", "replace"),
-               (message or b"").decode("utf-8", "replace"))
-    cb = fmi2CallbackFunctions()
-    cb.logger = fmi2CallbackLoggerTYPE(log)
-    cb.allocateMemory, cb.freeMemory = defaultCallbacks.allocateMemory, defaultCallbacks.freeMemory
-    slave._isolation_callbacks = cb          # kept alive as long as the instance
-    slave.instantiate(visible, cb, logging_on)
-
-
-#: ``kind: (create(**kwargs) -> slave, instantiate(slave, logger, *args))``: how the child builds a slave.
-KINDS = {"fmi2": (_fmi2_create, _fmi2_instantiate)}
+def open_checked(path: str, name: str, unzipdir: str):
+    """Open the FMU's slave (:func:`scenarios.slaves.open_slave`); when its library does not open, say why
+    (not a loadable library, or which FMI functions it lacks) rather than fmpy's message."""
+    try:
+        return open_slave(path, name, unzipdir)
+    except Exception as exc:  # noqa: BLE001 - fmpy raises plain exceptions
+        raise OSError(_library_problem(path, unzipdir) or " ".join(str(exc).split())) from None
 
 
 # ------------------------------------------------------------------ framing
@@ -118,11 +115,7 @@ def _serve(rfd: int, wfd: int, slot_fd: int) -> None:
     shm = mmap.mmap(slot_fd, SLOT.size)
     slot = memoryview(shm).cast("d")
     slot[0] = 0.0                        # started
-    slave, kind = None, None
-    logs: list = []
-
-    def logger(status, category, message):
-        logs.append((status, category, message))
+    slave, sent = None, 0                # the slave and how much of its log the parent has
     while True:
         try:
             seq, ops = read_message(rfd)
@@ -135,22 +128,19 @@ def _serve(rfd: int, wfd: int, slot_fd: int) -> None:
             slot[0] = float(seq)
             try:
                 if name == "create":
-                    kind = KINDS[args[0]]
-                    slave = kind[0](**args[1])
-                elif name == "instantiate":
-                    result = kind[1](slave, logger, *args)
+                    slave = open_checked(*args)
                 else:
                     result = getattr(slave, name)(*args)
             except FMICallException as exc:
                 outcome = ("status", (i, (exc.function, getattr(exc, "status", 3))))
             except Exception as exc:  # noqa: BLE001 - every failure goes back to the parent
-                plain = name == "create" or type(exc) is Exception
-                outcome = ("raise", (i, str(exc) if plain else f"{type(exc).__name__}: {exc}"))
+                outcome = ("raise", (i, (type(exc).__name__, str(exc))))
             if outcome is not None:
                 break
         reply = outcome or ("ok", result)
-        write_message(wfd, (*reply, logs[:]))
-        logs.clear()
+        log = slave.log[sent:] if slave is not None else []
+        sent += len(log)
+        write_message(wfd, (*reply, log))
 
 
 def main(argv: list[str]) -> int:

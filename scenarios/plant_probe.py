@@ -15,9 +15,7 @@ import os
 import re
 import tempfile
 from pathlib import Path, PurePosixPath
-from types import SimpleNamespace
-
-from fmpy import extract, platform, sharedLibraryExtension
+from fmpy import platform, platform_tuple, sharedLibraryExtension
 from fmpy.fmi1 import FMICallException
 
 from .isolation import SUPPORTED, ChildFailure, ChildRaised, IsolatedSlave
@@ -72,24 +70,22 @@ def _guid_hint(binary: Path, guid: str) -> str:
     return f"; the binary holds the GUID {found[0]}, modelDescription.xml says {guid}: they must be equal"
 
 
-def _trial(folder: str, md, timeout: float) -> str | None:
-    """Load and instantiate the extracted FMU once in a child process; free it."""
-    ident = md.coSimulation.modelIdentifier
-    log: list = []
-    callbacks = SimpleNamespace(logger=lambda env, name, status, cat, msg: log.append(msg.decode("utf-8", "replace")))
-    slave = IsolatedSlave("fmi2", dict(guid=md.guid, unzipDirectory=folder, modelIdentifier=ident,
-                                       instanceName="probe"), timeout, "the FMU")
-    said = lambda: f" (the FMU's last message: {log[-1]!r})" if log else ""  # noqa: E731
+def _trial(path: Path, folder: str, md, timeout: float) -> str | None:
+    """Open, load and instantiate the FMU once in a child process; free it."""
+    slave = IsolatedSlave(path, "probe", folder, timeout, "the FMU")
+    said = lambda: f" (the FMU's last message: {slave.last_message()!r})" if slave.log else ""  # noqa: E731
     try:
-        slave.instantiate(False, callbacks, True)
-        slave.freeInstance()
+        slave.instantiate(True)
+        slave.free()
     except ChildFailure as exc:
         text = str(exc)
         return text[len("the FMU: "):] if exc.call == "loading" and text.startswith("the FMU: ") else text
     except ChildRaised as exc:
-        binary = Path(folder, "binaries", platform, ident + sharedLibraryExtension)
-        return (f"fmi2Instantiate returned NULL when instantiated in a child process{said()}"
-                f"{_guid_hint(binary, md.guid)}" if exc.call == "fmi2Instantiate" else f"{exc.call}: {exc}")
+        fmi3 = exc.call.startswith("fmi3")
+        binary = Path(folder, "binaries", platform_tuple if fmi3 else platform,
+                      md.coSimulation.modelIdentifier + sharedLibraryExtension)
+        return (f"{exc.call} returned NULL when instantiated in a child process{said()}"
+                f"{_guid_hint(binary, md.guid)}" if "Instantiate" in exc.call else f"{exc.call}: {exc}")
     except FMICallException as exc:
         return f"{getattr(exc, 'call', exc.function)} returned status {exc.status}{said()}"
     finally:
@@ -124,5 +120,5 @@ def probe_fmu(path: Path, md, timeout: float = DEFAULT_TIMEOUT) -> str | None:
     key = (hashlib.sha256(Path(path).read_bytes()).hexdigest(), float(timeout), env)
     if key not in _PROBED:
         with tempfile.TemporaryDirectory(prefix="hyperstable_probe_") as tmp:
-            _PROBED[key] = _trial(extract(str(path), unzipdir=tmp), md, timeout)
+            _PROBED[key] = _trial(Path(path), tmp, md, timeout)
     return _PROBED[key]

@@ -372,7 +372,7 @@ def test_the_master_leaves_nothing_in_the_temporary_folder_on_any_path(paper_fmu
     with pytest.raises(Exception):                                        # an FMU that cannot be extracted
         Master([FMUSpec("controller", paper_fmus[0]), FMUSpec("plant", broken)], [], 1.0).run(5)
     wrong_guid = Master([FMUSpec("controller", paper_fmus[0])], [], 1.0)
-    monkeypatch.setattr("scenarios.master.read_model_description", _with_guid("{00000000-bad}"))
+    monkeypatch.setattr("scenarios.slaves.read_model_description", _with_guid("{00000000-bad}"))
     with pytest.raises(MasterError, match="fmi2Instantiate"):             # instantiate refused
         wrong_guid.run(5, {("controller", "r[1]"): R[:, 0], ("controller", "r[2]"): R[:, 1]})
     monkeypatch.undo()
