@@ -320,7 +320,9 @@ class IsolatedSlave:
         self._op("instantiate", (logging_on,), True)
 
     def free(self) -> None:
-        """Free the instance and unload the library in the child, then end the child."""
+        """Free the instance and unload the library in the child, then end the child (calls still
+        deferred are dropped: the run they belonged to has ended)."""
+        self._pending = []
         try:
             if self.failure is None and not self._busy and self.proc is not None:
                 self._op("free", (), True)
