@@ -20,7 +20,7 @@ from controller_fmu.variables import Var
 
 __all__ = ["Var", "controller_interface", "plant_interface", "pi_interface", "passthrough_interface",
            "reference_interface",
-           "config_parameters", "table_for", "markdown_table"]
+           "config_parameters", "table_for", "markdown_table", "fmi3_groups"]
 
 
 def _chan(name: str, n: int):
@@ -169,6 +169,40 @@ def markdown_table(variables: list[Var]) -> str:
         lines.append(f"| `{v.name}` | {v.type} | {v.causality} | {v.variability} | {start} | {v.unit} | "
                      f"{desc} |")
     return "\n".join(lines)
+
+
+def _key_channel(name: str) -> tuple[str, int]:
+    """``("r", 0)`` for ``r[1]``, ``(name, -1)`` for a scalar (the rule of ``src/hs_fmu_desc.c``)."""
+    if name.endswith("]") and "[" in name:
+        key, index = name[:-1].split("[", 1)
+        return key, int(index) - 1
+    return name, -1
+
+
+def fmi3_groups(variables: list[Var]) -> list[tuple[str, list[Var]]]:
+    """The FMI 3.0 variables of an interface table: ``[(name, [Var, ...]), ...]`` in table order.
+
+    Consecutive scalars of one key (``r[1]``, ``r[2]``, ...: channels 1, 2, ... of the
+    same type and causality) form one array variable named by the key; a variable
+    without a channel stays a scalar.  The FMI 3.0 layer (``src/fmi3_cosim.h``) groups
+    the description file's scalars by the same rule, so value reference ``g + 1`` is
+    group ``g`` on both sides (0 is time).
+    """
+    groups: list[tuple[str, list[Var]]] = []
+    for v in variables:
+        key, channel = _key_channel(v.name)
+        if channel >= 0 and groups and groups[-1][0] == key and len(groups[-1][1]) == channel \
+                and _key_channel(groups[-1][1][0].name) == (key, 0) \
+                and (groups[-1][1][0].type, groups[-1][1][0].causality) == (v.type, v.causality):
+            groups[-1][1].append(v)
+        elif channel > 0:
+            raise ValueError(f"variable {v.name}: an array's channels must start at 1 and follow each other")
+        else:
+            groups.append((key, [v]))
+    names = [g[0] for g in groups]
+    if len(set(names)) != len(names) or {"time", "clock"} & set(names):
+        raise ValueError(f"FMI 3.0 variable names must be unique and neither time nor clock: {names}")
+    return groups
 
 
 def add_parser(sub) -> None:

@@ -7,6 +7,14 @@ types, causality, variability, start values, units), ``DefaultExperiment``
 ``stepSize`` equals ``Ts``, every output declares ``dependencies=""``, the
 binary for this platform is present, and every unit used is defined.
 
+FMI 3.0 FMUs (the native backend's ``--fmi 3``) get the checks that apply to them
+(:func:`fmi3_problems`): the linux binary under ``binaries/x86_64-linux``, every
+array's ``Dimension`` equal to its number of start values, ``fixedInternalStepSize``
+equal to the ``DefaultExperiment`` step size and to ``Ts``, and for the clocked
+variant a constant input clock of interval ``Ts`` that every input and output is
+clocked by and every output depends on (with the inputs of its tick); the unclocked
+FMU's outputs declare ``dependencies=""``.
+
 On Linux it also runs the FMU as a non-Python host would: a small C program
 (``controller_fmu/fmu/hyperstable_probe.c``) in a clean subprocess (``env -i``,
 nothing but ``PATH``) loads the binary, instantiates, initialises and makes one
@@ -26,12 +34,13 @@ from pathlib import Path
 
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu as fmpy_validate
+from xml.etree import ElementTree
 
 from controller_fmu.commands import add_command
 from controller_fmu.fmu.build import probe_program
 from controller_fmu.interface import table_for
 
-__all__ = ["validate_fmu", "add_parser"]
+__all__ = ["validate_fmu", "fmi3_problems", "add_parser"]
 
 
 def _same(a, b) -> bool:
@@ -41,6 +50,12 @@ def _same(a, b) -> bool:
         return math.isclose(float(a), float(b), rel_tol=1e-15, abs_tol=0.0) or float(a) == float(b)
     except (TypeError, ValueError):
         return str(a) == str(b)
+
+
+def _unit_problems(md) -> list[str]:
+    defined = {u.name for u in md.unitDefinitions}
+    return [f"{v.name}: unit {v.unit!r} is not in UnitDefinitions" for v in md.modelVariables
+            if v.unit and v.unit not in defined]
 
 
 def clean_host_problems(path, md) -> list[str]:
@@ -70,6 +85,55 @@ def clean_host_problems(path, md) -> list[str]:
     return [f"in a clean process (a plain C host, empty environment) the FMU fails: {what}"]
 
 
+def _fmi3_variable_problems(root, ts, clock) -> list[str]:
+    """Arrays, the clock and the clocked variables of an FMI 3.0 ``modelDescription.xml`` (``root``)."""
+    problems = []
+    for el in root.find("ModelVariables"):
+        name, dims = el.get("name"), el.findall("Dimension")
+        if dims:
+            starts = (el.get("start") or "").split()
+            if len(dims) != 1 or dims[0].get("start") is None or int(dims[0].get("start")) != len(starts):
+                problems.append(f"{name}: Dimension start must equal its {len(starts)} start values")
+        if clock is not None and el.get("causality") in ("input", "output") and el.tag != "Clock" \
+                and el.get("clocks") != clock.get("valueReference"):
+            problems.append(f"{name}: an {el.get('causality')} of the clocked FMU must be clocked by "
+                            f"{clock.get('name')} (clocks=\"{clock.get('valueReference')}\")")
+    if clock is not None and (clock.get("causality"), clock.get("intervalVariability")) != ("input", "constant"):
+        problems.append(f"{clock.get('name')}: must be an input clock of constant interval")
+    if clock is not None and (ts is None or not _same(clock.get("intervalDecimal"), ts)):
+        problems.append(f"{clock.get('name')}: intervalDecimal must equal Ts = {ts!r}")
+    return problems
+
+
+def fmi3_problems(path, md, names) -> list[str]:
+    """The project's checks of an FMI 3.0 FMU (see the module docstring)."""
+    cs = md.coSimulation
+    problems = []
+    if f"binaries/x86_64-linux/{cs.modelIdentifier}.so" not in names:
+        problems.append(f"binaries/x86_64-linux/{cs.modelIdentifier}.so is missing")
+    with zipfile.ZipFile(path) as z:
+        root = ElementTree.fromstring(z.read("modelDescription.xml"))
+    ts_el = [el for el in root.find("ModelVariables") if el.get("name") == "Ts"]
+    ts = ts_el[0].get("start") if ts_el else None
+    clocks = root.find("ModelVariables").findall("Clock")
+    clock = clocks[0] if cs.hasEventMode and len(clocks) == 1 else None
+    if cs.hasEventMode and clock is None:
+        problems.append("hasEventMode is true but the FMU has not exactly one Clock")
+    problems += _fmi3_variable_problems(root, ts, clock)
+    step = md.defaultExperiment.stepSize if md.defaultExperiment else None
+    if cs.fixedInternalStepSize is not None and not (_same(cs.fixedInternalStepSize, step) and _same(step, ts)):
+        problems.append(f"fixedInternalStepSize {cs.fixedInternalStepSize!r} must equal the DefaultExperiment "
+                        f"stepSize {step!r} and Ts = {ts!r}")
+    inputs = {v.name for v in md.modelVariables if v.causality == "input" and v.type != "Clock"}
+    want = set() if clock is None else inputs | {clock.get("name")}
+    for u in md.outputs:
+        got = {d.name for d in u.dependencies or []}
+        if u.dependencies is None or got != want:
+            what = " ".join(sorted(want)) if want else '"" (outputs change only in doStep)'
+            problems.append(f"output {u.variable.name}: dependencies must be {what}")
+    return problems
+
+
 def validate_fmu(path) -> list[str]:
     """Problems found in the FMU at ``path`` (an empty list when there are none)."""
     path = Path(path)
@@ -85,15 +149,14 @@ def validate_fmu(path) -> list[str]:
         cs = md.coSimulation
         if cs is None:
             return problems + ["not a co-simulation FMU"]
+        if md.fmiVersion.startswith("3"):
+            return problems + fmi3_problems(path, md, names) + _unit_problems(md)
         if f"binaries/linux64/{cs.modelIdentifier}.so" not in names:
             problems.append(f"binaries/linux64/{cs.modelIdentifier}.so is missing")
         settings = json.loads(z.read("resources/hyperstable_fmu.json")) \
             if "resources/hyperstable_fmu.json" in names else None
     problems += clean_host_problems(path, md)
-    defined = {u.name for u in md.unitDefinitions}
-    for v in md.modelVariables:
-        if v.unit and v.unit not in defined:
-            problems.append(f"{v.name}: unit {v.unit!r} is not in UnitDefinitions")
+    problems += _unit_problems(md)
     for u in md.outputs:
         if u.dependencies is None or len(u.dependencies) != 0:
             problems.append(f"output {u.variable.name}: dependencies must be \"\" (outputs change only in doStep)")

@@ -66,7 +66,7 @@ except ModuleNotFoundError:          # Python 3.10
 
 __all__ = ["PLATFORMS", "LIBRARY_NAME", "NativeBuildError", "FMI2_HEADERS", "fmi2_include_dir",
            "PLANTS_TOML", "PLANT_TABLE", "plant_table", "write_plant_table", "source_files", "sources_digest",
-           "library_paths", "build_libraries", "stale_platforms", "FMI2_FUNCTIONS",
+           "library_paths", "build_libraries", "stale_platforms", "FMI2_FUNCTIONS", "FMI3_FUNCTIONS",
            "elf_needed", "elf_undefined", "glibc_version", "LINUX_GLIBC", "pe_exports", "pe_imports", "macho_info", "main"]
 
 HERE = Path(__file__).resolve().parent
@@ -111,6 +111,29 @@ FMI2_FUNCTIONS = (
     "fmi2SetRealInputDerivatives", "fmi2GetRealOutputDerivatives", "fmi2DoStep",
     "fmi2CancelStep", "fmi2GetStatus", "fmi2GetRealStatus", "fmi2GetIntegerStatus",
     "fmi2GetBooleanStatus", "fmi2GetStringStatus",
+)
+
+#: the FMI 3.0 functions (fmi3Functions.h): the FMI 3.0 layer (fmi3_*.c) in the same library
+FMI3_FUNCTIONS = (
+    "fmi3GetVersion", "fmi3SetDebugLogging", "fmi3InstantiateModelExchange", "fmi3InstantiateCoSimulation",
+    "fmi3InstantiateScheduledExecution", "fmi3FreeInstance", "fmi3EnterInitializationMode",
+    "fmi3ExitInitializationMode", "fmi3EnterEventMode", "fmi3Terminate", "fmi3Reset", "fmi3GetFloat32",
+    "fmi3GetFloat64", "fmi3GetInt8", "fmi3GetUInt8", "fmi3GetInt16", "fmi3GetUInt16", "fmi3GetInt32",
+    "fmi3GetUInt32", "fmi3GetInt64", "fmi3GetUInt64", "fmi3GetBoolean", "fmi3GetString", "fmi3GetBinary",
+    "fmi3GetClock", "fmi3SetFloat32", "fmi3SetFloat64", "fmi3SetInt8", "fmi3SetUInt8", "fmi3SetInt16",
+    "fmi3SetUInt16", "fmi3SetInt32", "fmi3SetUInt32", "fmi3SetInt64", "fmi3SetUInt64", "fmi3SetBoolean",
+    "fmi3SetString", "fmi3SetBinary", "fmi3SetClock", "fmi3GetNumberOfVariableDependencies",
+    "fmi3GetVariableDependencies", "fmi3GetFMUState", "fmi3SetFMUState", "fmi3FreeFMUState",
+    "fmi3SerializedFMUStateSize", "fmi3SerializeFMUState", "fmi3DeserializeFMUState",
+    "fmi3GetDirectionalDerivative", "fmi3GetAdjointDerivative", "fmi3EnterConfigurationMode",
+    "fmi3ExitConfigurationMode", "fmi3GetIntervalDecimal", "fmi3GetIntervalFraction",
+    "fmi3GetShiftDecimal", "fmi3GetShiftFraction", "fmi3SetIntervalDecimal", "fmi3SetIntervalFraction",
+    "fmi3SetShiftDecimal", "fmi3SetShiftFraction", "fmi3EvaluateDiscreteStates",
+    "fmi3UpdateDiscreteStates", "fmi3EnterContinuousTimeMode", "fmi3CompletedIntegratorStep",
+    "fmi3SetTime", "fmi3SetContinuousStates", "fmi3GetContinuousStateDerivatives",
+    "fmi3GetEventIndicators", "fmi3GetContinuousStates", "fmi3GetNominalsOfContinuousStates",
+    "fmi3GetNumberOfEventIndicators", "fmi3GetNumberOfContinuousStates", "fmi3EnterStepMode",
+    "fmi3GetOutputDerivatives", "fmi3DoStep", "fmi3ActivateModelPartition",
 )
 
 #: shared objects a linux64 library may need, and DLLs a win64 one may import
@@ -452,7 +475,7 @@ def _check_win64(path: Path) -> None:
     machine, names = pe_exports(path)
     if machine != 0x8664:
         raise NativeBuildError(f"{path.name} is for machine {machine:#x}; expected: 0x8664 (x86-64)")
-    missing = [f for f in FMI2_FUNCTIONS if f not in names]
+    missing = [f for f in FMI2_FUNCTIONS + FMI3_FUNCTIONS if f not in names]
     if missing:
         raise NativeBuildError(f"{path.name} does not export {', '.join(missing[:5])}"
                                f"{' ...' if len(missing) > 5 else ''} ({len(missing)} FMI functions)")

@@ -56,7 +56,10 @@ from xml.etree.ElementTree import Element, SubElement, tostring
 import plants
 from controller_fmu import interface
 from controller_fmu.core import ControllerConfig
-from controller_fmu.native.build import library_paths, source_files
+from controller_fmu.native.build import fmi2_include_dir, library_paths, source_files
+from controller_fmu.native.fmi3 import (FMI3_FILE, PLATFORM_DIRS, build_description, model_description3,
+                                       variant_text)
+from controller_fmu.native.fmi3 import xml_start as _xml_start
 
 __all__ = ["KINDS", "DESCRIPTION_FILE", "build_native_fmu", "interface_of", "description_text",
            "model_description", "native_guid", "native_plants"]
@@ -203,25 +206,18 @@ def description_text(kind: str, guid: str, variables: list, extra: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def native_guid(kind: str, settings: dict, model_identifier: str, sources: list) -> str:
-    """``{uuid}`` from the settings, kind, identifier and the library's sources."""
-    h = hashlib.sha256(json.dumps({"kind": kind, "model_identifier": model_identifier, "settings": settings,
-                                   "format": FORMAT_VERSION}, sort_keys=True).encode())
+def native_guid(kind: str, settings: dict, model_identifier: str, sources: list, fmi: int = 2,
+                clock: bool = False) -> str:
+    """``{uuid}`` from the settings, kind, identifier, FMI variant and the library's sources
+    (the FMI 2.0 FMU's digest input is what it was before FMI 3.0 existed)."""
+    what = {"kind": kind, "model_identifier": model_identifier, "settings": settings, "format": FORMAT_VERSION}
+    if fmi != 2:
+        what.update(fmi=fmi, clock=bool(clock))
+    h = hashlib.sha256(json.dumps(what, sort_keys=True).encode())
     for p in sources:
         h.update(Path(p).name.encode())
         h.update(Path(p).read_bytes())
     return "{" + str(uuid.UUID(h.hexdigest()[:32])) + "}"
-
-
-def _xml_start(var) -> str:
-    if var.type == "Boolean":
-        return "true" if var.start else "false"
-    if var.type == "Integer":
-        return str(int(var.start))
-    value = float(var.start)
-    if math.isinf(value):
-        return "INF" if value > 0 else "-INF"    # xs:double's spelling
-    return repr(value)
 
 
 def model_description(variables: list, model_identifier: str, guid: str, Ts: float, description: str,
@@ -275,7 +271,53 @@ def model_description(variables: list, model_identifier: str, guid: str, Ts: flo
     return parseString(tostring(root, "UTF-8")).toprettyxml(encoding="UTF-8")
 
 
-def build_native_fmu(kind: str, settings: dict, out, model_identifier: str) -> Path:
+def _check_variant(kind: str, fmi: int, clock: bool) -> None:
+    if fmi not in (2, 3):
+        raise ValueError(f"fmi = {fmi!r} is unknown; allowed: 2 (FMI 2.0), 3 (FMI 3.0)")
+    if clock and fmi != 3:
+        raise ValueError("clock = True needs fmi = 3: FMI 2.0 has no clocks")
+    if clock and kind != "controller":
+        raise ValueError(f"clock = True for a {kind} FMU: only the controller has a sample clock "
+                         f"(allowed: kind = controller)")
+
+
+def _fmu_files(kind: str, settings: dict, model_identifier: str, fmi: int, clock: bool) -> dict:
+    """``{name in the FMU: bytes or a Path to copy}`` of a native FMU."""
+    variables, extra = interface_of(kind, settings)
+    sources = source_files()
+    libraries = library_paths()
+    if kind == "plant":
+        _check_native_plant(settings["plant"], variables, libraries)
+    guid = native_guid(kind, settings, model_identifier, sources, fmi, clock)
+    description = settings.get("description") or f"hyperstable {kind} FMU (native)"
+    files = {f"resources/{DESCRIPTION_FILE}": description_text(kind, guid, variables, extra).encode()}
+    if fmi == 2:   # the FMI 3.0 layer's files need the FMI 3.0 headers: not in an FMI 2.0 FMU
+        sources = [p for p in sources if not p.name.startswith("fmi3_")]
+    c_files = [p.name for p in sources if p.suffix == ".c"]
+    suffix = {"linux64": ".so", "win64": ".dll", "darwin64": ".dylib"}
+    if fmi == 2:
+        files["modelDescription.xml"] = model_description(variables, model_identifier, guid, _Ts(settings),
+                                                          description, c_files)
+        platform_dir = {p: p for p in libraries}
+    else:
+        sampled = not (kind == "plant" and not plants.get(settings["plant"]).discrete) and kind != "passthrough"
+        files["modelDescription.xml"] = model_description3(variables, model_identifier, guid, _Ts(settings),
+                                                           description, sampled, clock, LOG_CATEGORIES)
+        files[f"resources/{FMI3_FILE}"] = variant_text(clock).encode()
+        files["sources/buildDescription.xml"] = build_description(model_identifier, c_files)
+        # the FMI 3.0 layer calls the FMI 2.0 one, whose headers an FMI 3.0 importer does not have
+        for name in ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"):
+            files[f"sources/{name}"] = fmi2_include_dir() / name
+        platform_dir = PLATFORM_DIRS
+    for p in sources:
+        files[f"sources/{p.name}"] = p
+    for platform, lib in libraries.items():
+        files[f"binaries/{platform_dir[platform]}/{model_identifier}{suffix[platform]}"] = lib
+    return files
+
+
+def build_native_fmu(kind: str, settings: dict, out, model_identifier: str, fmi: int = 2,
+                     clock: bool = False) -> Path:
     """Write ``out/<model_identifier>.fmu``: a native FMU of ``kind`` with ``settings``.
 
     Parameters
@@ -288,6 +330,10 @@ def build_native_fmu(kind: str, settings: dict, out, model_identifier: str) -> P
         Folder (created if missing).
     model_identifier : str
         FMI model identifier and file name (a C identifier).
+    fmi : int
+        2 (FMI 2.0, the default) or 3 (FMI 3.0: :mod:`controller_fmu.native.fmi3`).
+    clock : bool
+        FMI 3.0 only, controller only: the variant with a periodic input clock.
 
     Returns
     -------
@@ -297,7 +343,7 @@ def build_native_fmu(kind: str, settings: dict, out, model_identifier: str) -> P
     Raises
     ------
     ValueError
-        For bad settings or identifier (one line naming the value).
+        For bad settings, identifier or variant (one line naming the value).
     controller_fmu.native.build.NativeBuildError
         When the native library is missing or stale and cannot be built here.
     """
@@ -305,16 +351,10 @@ def build_native_fmu(kind: str, settings: dict, out, model_identifier: str) -> P
             or not model_identifier.isascii():
         raise ValueError(f"name = {model_identifier!r}: an FMU model identifier must be a valid C identifier "
                          f"(ASCII letters, digits, _; not starting with a digit)")
-    variables, extra = interface_of(kind, settings)
-    sources = source_files()
-    libraries = library_paths()
-    if kind == "plant":
-        _check_native_plant(settings["plant"], variables, libraries)
-    guid = native_guid(kind, settings, model_identifier, sources)
-    text = description_text(kind, guid, variables, extra)
-    description = settings.get("description") or f"hyperstable {kind} FMU (native)"
-    c_files = [p.name for p in sources if p.suffix == ".c"]
-    xml = model_description(variables, model_identifier, guid, _Ts(settings), description, c_files)
+    _check_variant(kind, fmi, clock)
+    files = _fmu_files(kind, settings, model_identifier, fmi, clock)
+    order = ["modelDescription.xml"] + [n for n in files if n.startswith("resources/")] \
+        + [n for n in files if n.startswith("sources/")] + [n for n in files if n.startswith("binaries/")]
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     target = out / f"{model_identifier}.fmu"
@@ -322,13 +362,12 @@ def build_native_fmu(kind: str, settings: dict, out, model_identifier: str) -> P
     try:
         with os.fdopen(fd, "wb") as fh:
             with zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED) as z:
-                z.writestr("modelDescription.xml", xml)
-                z.writestr(f"resources/{DESCRIPTION_FILE}", text)
-                for p in sources:
-                    z.write(p, f"sources/{p.name}")
-                suffix = {"linux64": ".so", "win64": ".dll", "darwin64": ".dylib"}
-                for platform, lib in libraries.items():
-                    z.write(lib, f"binaries/{platform}/{model_identifier}{suffix[platform]}")
+                for name in order:
+                    data = files[name]
+                    if isinstance(data, Path):
+                        z.write(data, name)
+                    else:
+                        z.writestr(name, data)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, target)
