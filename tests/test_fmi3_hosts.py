@@ -1,0 +1,121 @@
+"""FMI 3.0 FMUs in a plain C host (tests/c_host/host_fmi3.c), on linux64 and, under wine, win64.
+
+Nothing installed here runs clocked co-simulation FMUs (fmpy, fmusim and the master do not
+drive clocks), so the clocked variant is run by this host, which follows the standard's
+"Event Mode with Clocks" sequence:
+
+* linux64, ``env -i``: the unclocked FMU in the host equals fmpy's FMU3Slave (1e-12), and
+  the clocked FMU in the host equals the unclocked one (1e-12), sample for sample;
+* win64 host + win64 DLL under wine, both variants: equal to linux64 (1e-12).
+"""
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from controller_fmu.export import export_controller
+from test_controller import open_loop_inputs
+from test_fmi3 import F3
+from test_native_hosts import _remove_wine_server_dir, _wine, _winpath
+
+HERE = Path(__file__).resolve().parent
+HOST = HERE / "c_host" / "host_fmi3.c"
+FMI_HEADERS = Path(__import__("fmpy").__file__).parent / "c-code"
+CLEAN_ENV = ["env", "-i", "PATH=/usr/bin:/bin"]
+N, STEPS = 2, 300
+
+
+@pytest.fixture(scope="module")
+def hosts(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("fmi3_hosts")
+    setup = {"tmp": tmp, "fmus": {}}
+    for key, clock in (("step", False), ("clocked", True)):
+        path = export_controller(tmp / "fmus", N, name=f"hs3_{key}", fmi=3, clock=clock)
+        f = F3(path, tmp / f"x_{key}", event_mode=clock, instantiate=False)
+        setup["fmus"][key] = f
+    cc = shutil.which("cc") or shutil.which("gcc")
+    host = tmp / "host_fmi3"
+    subprocess.run([cc, "-std=c99", "-O1", "-Wall", "-Werror", f"-I{FMI_HEADERS}", "-o", str(host), str(HOST),
+                    "-ldl"], check=True, capture_output=True)
+    rows = [list(r) + list(y) for _, r, y, _ in open_loop_inputs(N, STEPS)]
+    inputs = tmp / "inputs.csv"
+    inputs.write_text("\n".join(",".join(repr(float(x)) for x in row) for row in rows) + "\n")
+    setup.update(host=host, inputs=inputs, rows=np.array(rows))
+    return setup
+
+
+def _args(setup, key, library, resources):
+    """The host's arguments up to the two files: library, resource path, token, sizes, value references."""
+    f = setup["fmus"][key]
+    clock = f.vr.get("clock", 0)
+    return [str(library), str(resources), f.md.instantiationToken, str(N), str(STEPS), "1.0",
+            str(int(key == "clocked")), str(f.vr["r"]), str(f.vr["y"]), str(f.vr["u"]), str(clock)]
+
+
+def _linux(setup, key):
+    f = setup["fmus"][key]
+    lib = Path(f.dir) / "binaries" / "x86_64-linux" / f"{f.md.coSimulation.modelIdentifier}.so"
+    out = setup["tmp"] / f"u_linux_{key}.csv"
+    args = _args(setup, key, lib, str(Path(f.dir) / "resources") + "/")
+    proc = subprocess.run(CLEAN_ENV + [str(setup["host"])] + args + [str(setup["inputs"]), str(out)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return np.loadtxt(out, delimiter=",")
+
+
+def test_clocked_host_run_equals_the_unclocked_fmu(hosts):
+    step, clocked = _linux(hosts, "step"), _linux(hosts, "clocked")
+    assert step.shape == clocked.shape == (STEPS, 1 + N)
+    np.testing.assert_array_equal(clocked[:, 0], np.arange(STEPS) * 1.0)
+    assert np.abs(step[:, 1:]).max() > 0.05
+    np.testing.assert_allclose(clocked[:, 1:], step[:, 1:], rtol=0, atol=1e-12)
+    # and the host's unclocked run is fmpy's
+    f = hosts["fmus"]["step"]
+    f.s.instantiate()
+    f.init()
+    rows = hosts["rows"]
+    for k in range(STEPS):
+        f.s.setFloat64([f.vr["r"]], list(rows[k, :N]))
+        f.s.setFloat64([f.vr["y"]], list(rows[k, N:]))
+        f.s.doStep(k * 1.0, 1.0)
+        np.testing.assert_allclose(f.s.getFloat64([f.vr["u"]], N), step[k, 1:], rtol=0, atol=1e-12)
+    f.s.terminate()
+    f.s.freeInstance()
+
+
+@pytest.fixture(scope="module")
+def wine(hosts):
+    w, mingw = _wine(), shutil.which("x86_64-w64-mingw32-gcc")
+    if not w or not mingw:
+        pytest.skip("wine64 or x86_64-w64-mingw32-gcc missing (.ci/install_native_tools.sh installs them)")
+    tmp = hosts["tmp"]
+    exe = tmp / "host_fmi3.exe"
+    subprocess.run([mingw, "-std=c99", "-O1", "-Wall", f"-I{FMI_HEADERS}", "-static-libgcc", "-o", str(exe),
+                    str(HOST)], check=True, capture_output=True)
+    home = tmp / "wine_home"
+    home.mkdir()
+    env = {"PATH": "/usr/bin:/bin", "HOME": str(home), "WINEPREFIX": str(tmp / "wineprefix"),
+           "WINEDEBUG": "-all", "WINEDLLOVERRIDES": "mscoree,mshtml,winemenubuilder.exe=d",
+           "XDG_CACHE_HOME": str(home / ".cache"), "XDG_CONFIG_HOME": str(home / ".config"),
+           "XDG_DATA_HOME": str(home / ".local" / "share")}
+    yield {"wine": w, "exe": exe, "env": env}
+    server = shutil.which("wineserver") or "/usr/lib/wine/wineserver64"
+    subprocess.run([server, "-k"], env=env, capture_output=True, timeout=60)
+    subprocess.run([server, "-w"], env=env, capture_output=True, timeout=60)
+    _remove_wine_server_dir(Path(env["WINEPREFIX"]))
+
+
+@pytest.mark.parametrize("key", ["step", "clocked"])
+def test_win64_under_wine_equals_linux64(hosts, wine, key):
+    f = hosts["fmus"][key]
+    dll = Path(f.dir) / "binaries" / "x86_64-windows" / f"{f.md.coSimulation.modelIdentifier}.dll"
+    out = hosts["tmp"] / f"u_win_{key}.csv"
+    args = _args(hosts, key, _winpath(dll), _winpath(Path(f.dir) / "resources") + "\\")
+    proc = subprocess.run([wine["wine"], str(wine["exe"])] + args + [_winpath(hosts["inputs"]), _winpath(out)],
+                          capture_output=True, text=True, timeout=300, env=wine["env"])
+    assert proc.returncode == 0, proc.stdout + proc.stderr[-2000:]
+    win, lin = np.loadtxt(out, delimiter=","), _linux(hosts, key)
+    assert np.abs(lin[:, 1:]).max() > 0.05
+    np.testing.assert_allclose(win, lin, rtol=0, atol=1e-12)
