@@ -10,6 +10,7 @@ Value references follow the order of the table; look variables up by name.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import fields
 
 import plants
@@ -20,7 +21,8 @@ from controller_fmu.variables import Var
 
 __all__ = ["Var", "controller_interface", "plant_interface", "pi_interface", "passthrough_interface",
            "reference_interface",
-           "config_parameters", "table_for", "markdown_table", "fmi3_groups"]
+           "config_parameters", "table_for", "markdown_table", "fmi3_groups", "fmi3_description",
+           "fmi3_markdown_table"]
 
 
 def _chan(name: str, n: int):
@@ -205,14 +207,48 @@ def fmi3_groups(variables: list[Var]) -> list[tuple[str, list[Var]]]:
     return groups
 
 
+def fmi3_description(group: list[Var]) -> str:
+    """An FMI 3.0 variable's description: an array's is its first element's without ", channel 1"."""
+    text = group[0].description
+    return re.sub(r", channel 1\b", "", text, count=1) if group[0].name.endswith("]") else text
+
+
+def _start_text(v: Var) -> str:
+    return str(v.start).lower() if isinstance(v.start, bool) else f"{v.start:g}" \
+        if isinstance(v.start, float) else str(v.start)
+
+
+FMI3_TYPE_NAMES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
+
+
+def fmi3_markdown_table(variables: list[Var]) -> str:
+    """The FMI 3.0 interface (unclocked) as a Markdown table: one row per array or scalar,
+    value references as the FMU has them (0 is ``time``)."""
+    lines = ["| variable | vr | type | dimension | causality | variability | start | unit | description |",
+             "|---|---|---|---|---|---|---|---|---|",
+             "| `time` | 0 | Float64 | | independent | continuous | | s | simulation time |"]
+    for vr, (name, group) in enumerate(fmi3_groups(variables), start=1):
+        v = group[0]
+        dim = str(len(group)) if v.name.endswith("]") else ""
+        starts = {_start_text(x) for x in group}
+        start = starts.pop() if len(starts) == 1 else " ".join(_start_text(x) for x in group)
+        desc = fmi3_description(group).replace("|", "\\|")
+        lines.append(f"| `{name}` | {vr} | {FMI3_TYPE_NAMES[v.type]} | {dim} | {v.causality} | {v.variability} | "
+                     f"{start} | {v.unit} | {desc} |")
+    return "\n".join(lines)
+
+
 def add_parser(sub) -> None:
     p = add_command(sub, "interface", _print_interface, "print the controller FMU's interface table (Markdown)")
     p.add_argument("--channels", type=int, default=2)
     p.add_argument("--preset", default="default")
+    p.add_argument("--fmi", type=int, choices=(2, 3), default=2,
+                   help="2: the FMI 2.0 scalars (default); 3: the FMI 3.0 arrays")
 
 
 def _print_interface(args) -> int:
     """Print the controller FMU's variables (name, causality, variability, start, unit,
-    description) as the Markdown table the README carries."""
-    print(markdown_table(controller_interface(ControllerConfig.preset(args.preset, args.channels))))
+    description) as the Markdown table the README carries; --fmi 3 the FMI 3.0 FMU's arrays."""
+    table = controller_interface(ControllerConfig.preset(args.preset, args.channels))
+    print(fmi3_markdown_table(table) if args.fmi == 3 else markdown_table(table))
     return 0

@@ -330,3 +330,12 @@ def test_cli_writes_fmi3_and_refuses_what_cannot_be(tmp_path, capsys):
         err = capsys.readouterr().err.strip()
         assert err.startswith("hyperstable: error:") and "\n" not in err, err
         assert all(w in err for w in words), err
+
+
+def test_readme_fmi3_interface_table_is_the_generated_one():
+    from pathlib import Path
+    from controller_fmu.core import ControllerConfig
+    from controller_fmu.interface import controller_interface, fmi3_markdown_table
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = text.split("<!-- fmi3-interface-table -->\n")[1].split("\n<!-- /fmi3-interface-table -->")[0]
+    assert section == fmi3_markdown_table(controller_interface(ControllerConfig.default(2)))

@@ -18,12 +18,12 @@ inputs of its tick (``dependencies``), since the sample executes in Event Mode.
 from __future__ import annotations
 
 import math
-import re
 import time
 from xml.dom.minidom import parseString
 from xml.etree.ElementTree import Element, SubElement, tostring
 
-from controller_fmu.interface import fmi3_groups
+from controller_fmu.interface import FMI3_TYPE_NAMES as TYPES
+from controller_fmu.interface import fmi3_description, fmi3_groups
 
 __all__ = ["FMI3_FILE", "PLATFORM_DIRS", "xml_start", "variant_text", "model_description3", "build_description"]
 
@@ -31,7 +31,6 @@ __all__ = ["FMI3_FILE", "PLATFORM_DIRS", "xml_start", "variant_text", "model_des
 FMI3_FILE = "hyperstable_fmi3.txt"
 #: FMI 3.0 platform tuples of the library's platforms
 PLATFORM_DIRS = {"linux64": "x86_64-linux", "win64": "x86_64-windows", "darwin64": "x86_64-darwin"}
-TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
 
 
 def variant_text(clock: bool) -> str:
@@ -51,19 +50,13 @@ def xml_start(var) -> str:
     return repr(value)
 
 
-def _description(group: list) -> str:
-    """An array's description: its first element's without ", channel 1"."""
-    text = group[0].description
-    return re.sub(r", channel 1\b", "", text, count=1) if _is_array(group) else text
-
-
 def _is_array(group: list) -> bool:
     return group[0].name.endswith("]")
 
 
 def _variable(mv, vr: int, name: str, group: list, clock_vr: int | None) -> None:
     first = group[0]
-    attrs = {"name": name, "valueReference": str(vr), "description": _description(group),
+    attrs = {"name": name, "valueReference": str(vr), "description": fmi3_description(group),
              "causality": first.causality, "variability": first.variability}
     clocked = clock_vr is not None and first.causality in ("input", "output")
     if clocked:
