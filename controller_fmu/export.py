@@ -11,7 +11,9 @@ Two backends write the same interface (names, value references, start values):
     with (:mod:`controller_fmu.fmu`).
 
 :func:`build` writes an FMU of either backend, :func:`cached_fmu` takes it from the
-cache of :mod:`controller_fmu.cache`.
+cache of :mod:`controller_fmu.cache`.  The native backend also writes FMI 3.0 (``fmi=3``,
+``--fmi 3``; with ``clock``, ``--clock``: the controller's clocked variant); the python
+backend writes FMI 2.0 only.
 """
 from __future__ import annotations
 

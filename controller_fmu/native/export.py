@@ -1,4 +1,10 @@
-"""Write native FMUs: FMI 2.0 co-simulation FMUs that run without Python.
+"""Write native FMUs: FMI 2.0 (or, ``fmi=3``, FMI 3.0) co-simulation FMUs that run without Python.
+
+An FMI 3.0 FMU (:mod:`controller_fmu.native.fmi3`) has the same library and description file;
+its ``modelDescription.xml`` declares arrays and ``fixedInternalStepSize``, its binaries are
+under the FMI 3.0 platform names, ``sources/`` adds ``buildDescription.xml`` and the FMI 2.0
+headers, ``resources/`` adds ``hyperstable_fmi3.txt`` (clocked or not).  What follows
+describes the FMI 2.0 FMU, whose ``sources/`` leaves out the FMI 3.0 layer's files.
 
 A native FMU holds
 
