@@ -7,13 +7,15 @@ types, causality, variability, start values, units), ``DefaultExperiment``
 ``stepSize`` equals ``Ts``, every output declares ``dependencies=""``, the
 binary for this platform is present, and every unit used is defined.
 
-FMI 3.0 FMUs (the native backend's ``--fmi 3``) get the checks that apply to them
+FMI 3.0 FMUs that hyperstable exported (the native backend's ``--fmi 3``; they carry
+``resources/hyperstable_fmi3.txt``) get the checks that apply to them
 (:func:`fmi3_problems`): the linux binary under ``binaries/x86_64-linux``, every
 array's ``Dimension`` equal to its number of start values, ``fixedInternalStepSize``
 equal to the ``DefaultExperiment`` step size and to ``Ts``, and for the clocked
 variant a constant input clock of interval ``Ts`` that every input and output is
 clocked by and every output depends on (with the inputs of its tick); the unclocked
-FMU's outputs declare ``dependencies=""``.
+FMU's outputs declare ``dependencies=""``.  Of any other FMI 3.0 FMU only fmpy's checks,
+the linux binary's presence and the units are checked.
 
 On Linux it also runs the FMU as a non-Python host would: a small C program
 (``controller_fmu/fmu/hyperstable_probe.c``) in a clean subprocess (``env -i``,
@@ -39,6 +41,7 @@ from xml.etree import ElementTree
 from controller_fmu.commands import add_command
 from controller_fmu.fmu.build import probe_program
 from controller_fmu.interface import table_for
+from controller_fmu.native.fmi3 import FMI3_FILE
 
 __all__ = ["validate_fmu", "fmi3_problems", "add_parser"]
 
@@ -106,11 +109,14 @@ def _fmi3_variable_problems(root, ts, clock) -> list[str]:
 
 
 def fmi3_problems(path, md, names) -> list[str]:
-    """The project's checks of an FMI 3.0 FMU (see the module docstring)."""
+    """The project's checks of an FMI 3.0 FMU (see the module docstring); of an FMU hyperstable
+    did not export (no ``resources/hyperstable_fmi3.txt``), only the binary's presence."""
     cs = md.coSimulation
     problems = []
     if f"binaries/x86_64-linux/{cs.modelIdentifier}.so" not in names:
         problems.append(f"binaries/x86_64-linux/{cs.modelIdentifier}.so is missing")
+    if f"resources/{FMI3_FILE}" not in names:
+        return problems
     with zipfile.ZipFile(path) as z:
         root = ElementTree.fromstring(z.read("modelDescription.xml"))
     ts_el = [el for el in root.find("ModelVariables") if el.get("name") == "Ts"]
