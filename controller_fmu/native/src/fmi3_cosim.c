@@ -1,8 +1,8 @@
 /*
- * fmi3_cosim.c -- the FMI 3.0 co-simulation layer: instantiation, modes, variable
- * access, fmi3DoStep and the input clock (see fmi3_cosim.h for how it sits on the
- * FMI 2.0 layer).  FMU states are in fmi3_state.c, the functions this FMU does not
- * support in fmi3_other.c.
+ * fmi3_cosim.c -- the FMI 3.0 co-simulation layer: instantiation, initialisation,
+ * terminate and reset, variable access (see fmi3_cosim.h for how it sits on the FMI
+ * 2.0 layer).  Stepping and the input clock are in fmi3_step.c, FMU states in
+ * fmi3_state.c, the functions this FMU does not support in fmi3_other.c.
  *
  * Decisions (where FMI 3.0 leaves room):
  * - A refused call (fmi3Error) changes nothing, as in the FMI 2.0 layer; a
@@ -17,7 +17,6 @@
  *   that, only in Event Mode while the clock is active; fmi3DoStep must neither skip
  *   a tick nor pass the next one (both fmi3Error); Ts must keep the clock's interval.
  */
-#include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -86,8 +85,7 @@ double h3_inner_time(h3_instance *S) {
     return t;
 }
 
-/* The value of the independent variable time. */
-static double current_time(h3_instance *S) {
+double h3_current_time(h3_instance *S) {
     if (S->clocked || (S->mode & (M3_INSTANTIATED | M3_INIT))) return S->t;
     return h3_inner_time(S);
 }
@@ -283,26 +281,6 @@ fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
     return fmi3OK;
 }
 
-fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
-    H3_BEGIN("fmi3EnterEventMode", M3_STEP);
-    if (!S->clocked) {
-        h3_log(S, fmi3Error, "fmi3EnterEventMode: this FMU has no Event Mode (hasEventMode = false)");
-        return fmi3Error;
-    }
-    S->mode = M3_EVENT;
-    return fmi3OK;
-}
-
-fmi3Status fmi3EnterStepMode(fmi3Instance instance) {
-    H3_BEGIN("fmi3EnterStepMode", M3_EVENT);
-    if (S->clock_active) {
-        h3_log(S, fmi3Error, "fmi3EnterStepMode: the clock is active; call fmi3UpdateDiscreteStates first");
-        return fmi3Error;
-    }
-    S->mode = M3_STEP;
-    return fmi3OK;
-}
-
 fmi3Status fmi3Terminate(fmi3Instance instance) {
     fmi2Status st;
     H3_BEGIN("fmi3Terminate", M3_STEP | M3_EVENT);
@@ -405,7 +383,7 @@ static fmi3Status access_values(fmi3Instance instance, const char *fn, int set, 
         for (i = 0, m = 0; i < nvr; i++) {
             int count = vr[i] == 0 ? 1 : S->vars[vr[i]].count;
             for (j = 0; j < count; j++, k++) {
-                if (type == HS_T_REAL) ((fmi3Float64 *)values)[k] = vr[i] == 0 ? current_time(S) : buf[m++];
+                if (type == HS_T_REAL) ((fmi3Float64 *)values)[k] = vr[i] == 0 ? h3_current_time(S) : buf[m++];
                 else if (type == HS_T_INTEGER) ((fmi3Int32 *)values)[k] = ((fmi2Integer *)buf)[m++];
                 else ((fmi3Boolean *)values)[k] = ((fmi2Boolean *)buf)[m++] != fmi2False;
             }
@@ -445,102 +423,4 @@ fmi3Status fmi3SetInt32(fmi3Instance instance, const fmi3ValueReference vr[], si
 fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
                           const fmi3Boolean values[], size_t nValues) {
     return access_values(instance, "fmi3SetBoolean", 1, HS_T_BOOLEAN, vr, nvr, (void *)values, nValues);
-}
-
-/* --------------------------------------------------------- stepping, clock */
-
-static double tolerance(const h3_instance *S, double t) { return 1e-9 * (fabs(t) + S->clock_interval); }
-
-/* Clocked: the sample at S->t is due (activated or not yet executed) when the FMI 2.0 layer's
- * next instant is S->t. */
-static int tick_due(h3_instance *S) { return fabs(h3_inner_time(S) - S->t) <= tolerance(S, S->t); }
-
-static fmi3Status clocked_step(h3_instance *S, fmi3Float64 t, fmi3Float64 h) {
-    double next = h3_inner_time(S);
-    if (!(h > 0) || !isfinite(h) || !isfinite(t) || fabs(t - S->t) > tolerance(S, S->t)) {
-        h3_log(S, fmi3Error, "fmi3DoStep: currentCommunicationPoint = %.17g, communicationStepSize = %.17g; allowed: "
-               "the current time %.17g and a finite step > 0", t, h, S->t);
-        return fmi3Error;
-    }
-    if (tick_due(S)) {
-        h3_log(S, fmi3Error, "fmi3DoStep: the clock ticks at t = %.17g: activate it in Event Mode (fmi3SetClock, "
-               "fmi3UpdateDiscreteStates) before stepping on", S->t);
-        return fmi3Error;
-    }
-    if (t + h > next + tolerance(S, next)) {
-        h3_log(S, fmi3Error, "fmi3DoStep: the step to %.17g passes the clock's next tick at %.17g; allowed: a step "
-               "ending at that tick at most", t + h, next);
-        return fmi3Error;
-    }
-    S->t = fabs(t + h - next) <= tolerance(S, next) ? next : t + h;
-    return fmi3OK;
-}
-
-fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoint, fmi3Float64 communicationStepSize,
-                      fmi3Boolean noSetFMUStatePriorToCurrentPoint, fmi3Boolean *eventHandlingNeeded,
-                      fmi3Boolean *terminateSimulation, fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime) {
-    fmi3Status st;
-    H3_BEGIN("fmi3DoStep", M3_STEP);
-    H3_NOT_NULL("fmi3DoStep", eventHandlingNeeded);
-    H3_NOT_NULL("fmi3DoStep", terminateSimulation);
-    H3_NOT_NULL("fmi3DoStep", earlyReturn);
-    H3_NOT_NULL("fmi3DoStep", lastSuccessfulTime);
-    if (S->clocked) st = clocked_step(S, currentCommunicationPoint, communicationStepSize);
-    else st = (fmi3Status)fmi2DoStep(S->c2, currentCommunicationPoint, communicationStepSize,
-                                     noSetFMUStatePriorToCurrentPoint ? fmi2True : fmi2False);
-    *eventHandlingNeeded = fmi3False;    /* the input clock's ticks are the importer's to handle */
-    *terminateSimulation = fmi3False;
-    *earlyReturn = fmi3False;
-    *lastSuccessfulTime = current_time(S);
-    return st;
-}
-
-fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, const fmi3Clock values[]) {
-    size_t i;
-    int active = 0;
-    H3_BEGIN("fmi3SetClock", M3_EVENT);
-    if (nvr == 0) return fmi3OK;
-    H3_NOT_NULL("fmi3SetClock", vr);
-    H3_NOT_NULL("fmi3SetClock", values);
-    for (i = 0; i < nvr; i++) {
-        if (vr[i] != (fmi3ValueReference)(S->nvars - 1)) {
-            h3_log(S, fmi3Error, "fmi3SetClock: value reference %u is not the clock (%d)", (unsigned)vr[i], S->nvars - 1);
-            return fmi3Error;
-        }
-        active = values[i] ? 1 : 0;
-    }
-    if (active && !tick_due(S)) {
-        h3_log(S, fmi3Error, "fmi3SetClock: the clock ticks at t0 + k Ts (Ts = %.17g s); at t = %.17g it does not "
-               "tick (the next tick is at %.17g)", S->clock_interval, S->t, h3_inner_time(S));
-        return fmi3Error;
-    }
-    S->clock_active = active;
-    return fmi3OK;
-}
-
-fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discreteStatesNeedUpdate,
-                                    fmi3Boolean *terminateSimulation, fmi3Boolean *nominalsOfContinuousStatesChanged,
-                                    fmi3Boolean *valuesOfContinuousStatesChanged, fmi3Boolean *nextEventTimeDefined,
-                                    fmi3Float64 *nextEventTime) {
-    H3_BEGIN("fmi3UpdateDiscreteStates", M3_EVENT);
-    H3_NOT_NULL("fmi3UpdateDiscreteStates", discreteStatesNeedUpdate);
-    H3_NOT_NULL("fmi3UpdateDiscreteStates", terminateSimulation);
-    H3_NOT_NULL("fmi3UpdateDiscreteStates", nominalsOfContinuousStatesChanged);
-    H3_NOT_NULL("fmi3UpdateDiscreteStates", valuesOfContinuousStatesChanged);
-    H3_NOT_NULL("fmi3UpdateDiscreteStates", nextEventTimeDefined);
-    H3_NOT_NULL("fmi3UpdateDiscreteStates", nextEventTime);
-    if (S->clock_active) {
-        /* the sample at the tick: the FMI 2.0 layer's step over [t, t + Ts) holds exactly that instant;
-           a Discard leaves everything as it was, the clock still active */
-        fmi2Status st = fmi2DoStep(S->c2, S->t, S->clock_interval, fmi2False);
-        if (st != fmi2OK) return (fmi3Status)st;
-        S->clock_active = 0;
-    }
-    *discreteStatesNeedUpdate = fmi3False;
-    *terminateSimulation = fmi3False;
-    *nominalsOfContinuousStatesChanged = fmi3False;
-    *valuesOfContinuousStatesChanged = fmi3False;
-    *nextEventTimeDefined = fmi3False;   /* the FMU has no time events of its own */
-    *nextEventTime = 0.0;
-    return fmi3OK;
 }

@@ -1,6 +1,6 @@
 /*
  * fmi3_cosim.h -- the FMI 3.0 co-simulation layer of the native hyperstable FMUs:
- * what its three files (fmi3_cosim.c, fmi3_state.c, fmi3_other.c) share.
+ * what its four files (fmi3_cosim.c, fmi3_step.c, fmi3_state.c, fmi3_other.c) share.
  *
  * The layer is an adapter over the FMI 2.0 layer of the same library
  * (fmi2_cosim.c): an FMI 3.0 instance holds one FMI 2.0 instance and calls the
@@ -73,6 +73,9 @@ int h3_allowed(h3_instance *S, int modes, const char *fn);
 
 /* The FMI 2.0 layer's time: the end of its last completed step (its next sample instant). */
 double h3_inner_time(h3_instance *S);
+
+/* The value of the independent variable time. */
+double h3_current_time(h3_instance *S);
 
 #define H3_BEGIN(F, MODES) \
     h3_instance *S = (h3_instance *)instance; \
