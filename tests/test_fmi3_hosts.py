@@ -6,7 +6,9 @@ drive clocks), so the clocked variant is run by this host, which follows the sta
 
 * linux64, ``env -i``: the unclocked FMU in the host equals fmpy's FMU3Slave (1e-12), and
   the clocked FMU in the host equals the unclocked one (1e-12), sample for sample;
-* win64 host + win64 DLL under wine, both variants: equal to linux64 (1e-12).
+* win64 host + win64 DLL under wine, both variants: equal to linux64 (1e-12);
+* ``sources/`` built as its ``buildDescription.xml`` says, with only the FMI 3.0 headers
+  beside, gives the shipped binary's ``u``.
 """
 import shutil
 import subprocess
@@ -119,3 +121,30 @@ def test_win64_under_wine_equals_linux64(hosts, wine, key):
     win, lin = np.loadtxt(out, delimiter=","), _linux(hosts, key)
     assert np.abs(lin[:, 1:]).max() > 0.05
     np.testing.assert_allclose(win, lin, rtol=0, atol=1e-12)
+
+
+def test_sources_alone_give_the_shipped_binary_u(hosts):
+    """sources/ built as buildDescription.xml says (its files, its include directory) with nothing
+    but the FMI 3.0 headers beside: the host runs it to the shipped binary's u, bit for bit."""
+    import xml.etree.ElementTree as ET
+    f, tmp = hosts["fmus"]["step"], hosts["tmp"]
+    sources = Path(f.dir) / "sources"
+    fs = ET.parse(sources / "buildDescription.xml").getroot().find("BuildConfiguration/SourceFileSet")
+    files = [str(sources / el.get("name")) for el in fs.findall("SourceFile")]
+    includes = [f"-I{sources / el.get('name')}" for el in fs.findall("IncludeDirectory")]
+    only3 = tmp / "fmi3_headers"
+    only3.mkdir()
+    for name in ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h"):
+        shutil.copy(FMI_HEADERS / name, only3 / name)
+    lib = tmp / "fresh" / "hs3_fresh.so"
+    lib.parent.mkdir()
+    cc = shutil.which("cc") or shutil.which("gcc")
+    proc = subprocess.run([cc, "-std=c99", "-shared", "-fPIC", *includes, f"-I{only3}", "-o", str(lib), *files, "-lm"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    out = tmp / "u_fresh.csv"
+    args = _args(hosts, "step", lib, str(Path(f.dir) / "resources") + "/")
+    proc = subprocess.run(CLEAN_ENV + [str(hosts["host"])] + args + [str(hosts["inputs"]), str(out)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    np.testing.assert_array_equal(np.loadtxt(out, delimiter=","), _linux(hosts, "step"))
