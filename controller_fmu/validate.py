@@ -18,7 +18,7 @@ FMU's outputs declare ``dependencies=""``.  Of any other FMI 3.0 FMU only fmpy's
 the linux binary's presence and the units are checked.
 
 On Linux it also runs the FMU as a non-Python host would: a small C program
-(``controller_fmu/fmu/hyperstable_probe.c``) in a clean subprocess (``env -i``,
+(``controller_fmu/fmu/hyperstable_probe.c``; FMI 3.0: ``hyperstable_probe3.c``) in a clean subprocess (``env -i``,
 nothing but ``PATH``) loads the binary, instantiates, initialises and makes one
 ``doStep`` of the default step size; what it needs that is missing there (a
 libpython, a Python home, a package) comes back as a problem line with the
@@ -39,7 +39,7 @@ from fmpy.validation import validate_fmu as fmpy_validate
 from xml.etree import ElementTree
 
 from controller_fmu.commands import add_command
-from controller_fmu.fmu.build import probe_program
+from controller_fmu.fmu.build import probe3_program, probe_program
 from controller_fmu.interface import table_for
 from controller_fmu.native.fmi3 import FMI3_FILE
 
@@ -61,23 +61,38 @@ def _unit_problems(md) -> list[str]:
             if v.unit and v.unit not in defined]
 
 
-def clean_host_problems(path, md) -> list[str]:
-    """Instantiate and step the FMU in a clean subprocess, as a plain C host does."""
+def _probe_command(md, tmp: Path, step) -> list[str] | None:
+    """The probe and its arguments for the FMU extracted into ``tmp`` (FMI 2.0 or 3.0), or None."""
     cs = md.coSimulation
-    probe = probe_program() if sys.platform.startswith("linux") else None
-    if probe is None or cs is None:
+    if str(md.fmiVersion).startswith("3"):
+        probe, lib = probe3_program(), tmp / "binaries" / "x86_64-linux" / f"{cs.modelIdentifier}.so"
+        clocks = [v for v in md.modelVariables if v.type == "Clock" and v.causality == "input"]
+        clock = clocks[0].valueReference if cs.hasEventMode and len(clocks) == 1 else 0
+        args = [str(tmp / "resources") + "/", md.instantiationToken, str(step), str(clock)]
+    else:
+        probe, lib = probe_program(), tmp / "binaries" / "linux64" / f"{cs.modelIdentifier}.so"
+        args = [(tmp / "resources").as_uri(), md.guid, str(step)]
+    if probe is None or not lib.is_file():
+        return None
+    return [str(probe), str(lib)] + args
+
+
+def clean_host_problems(path, md) -> list[str]:
+    """Instantiate and step the FMU in a clean subprocess, as a plain C host does (FMI 3.0: the
+    clocked FMU through one tick of its clock in Event Mode first)."""
+    cs = md.coSimulation
+    if not sys.platform.startswith("linux") or cs is None:
         return []
     step = md.defaultExperiment.stepSize if md.defaultExperiment and md.defaultExperiment.stepSize else "1.0"
     with tempfile.TemporaryDirectory(prefix="hyperstable_validate_") as tmp:
         with zipfile.ZipFile(path) as z:
             z.extractall(tmp)
-        lib = Path(tmp) / "binaries" / "linux64" / f"{cs.modelIdentifier}.so"
-        if not lib.is_file():
+        cmd = _probe_command(md, Path(tmp), step)
+        if cmd is None:
             return []
         try:
-            proc = subprocess.run(["env", "-i", "PATH=/usr/bin:/bin", str(probe), str(lib),
-                                   (Path(tmp) / "resources").as_uri(), md.guid, str(step)],
-                                  capture_output=True, text=True, timeout=120, cwd=tmp)
+            proc = subprocess.run(["env", "-i", "PATH=/usr/bin:/bin"] + cmd, capture_output=True, text=True,
+                                  timeout=120, cwd=tmp)
         except subprocess.TimeoutExpired:
             return ["in a clean process (a plain C host, empty environment) the FMU did not finish "
                     "instantiate, initialise and one doStep within 120 s"]
@@ -156,7 +171,7 @@ def validate_fmu(path) -> list[str]:
         if cs is None:
             return problems + ["not a co-simulation FMU"]
         if md.fmiVersion.startswith("3"):
-            return problems + fmi3_problems(path, md, names) + _unit_problems(md)
+            return problems + fmi3_problems(path, md, names) + _unit_problems(md) + clean_host_problems(path, md)
         if f"binaries/linux64/{cs.modelIdentifier}.so" not in names:
             problems.append(f"binaries/linux64/{cs.modelIdentifier}.so is missing")
         settings = json.loads(z.read("resources/hyperstable_fmu.json")) \

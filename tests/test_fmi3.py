@@ -146,6 +146,19 @@ def test_validate_reports_a_broken_fmi3_fmu(fmus, tmp_path):
     assert any("Dimension start must equal its 1 start values" in p for p in problems), problems
 
 
+@pytest.mark.parametrize("key", ["c3", "c3c"])
+def test_validate_runs_the_fmu_in_a_clean_process(fmus, tmp_path, key):
+    """Without its resources/hyperstable_fmi3.txt the FMU cannot instantiate: the probe's run
+    (clocked: through one tick in Event Mode) reports the FMU's own message."""
+    bad = tmp_path / "bad.fmu"
+    with zipfile.ZipFile(fmus[key]) as z, zipfile.ZipFile(bad, "w") as out:
+        for item in z.infolist():
+            if item.filename != "resources/hyperstable_fmi3.txt":
+                out.writestr(item, z.read(item))
+    problems = validate_fmu(bad)
+    assert [p for p in problems if "in a clean process" in p and "hyperstable_fmi3.txt" in p], problems
+
+
 def test_fmi2_description_is_the_same_and_ships_no_fmi3_code(fmus):
     """Both FMUs carry the same per-variable description (the GUID line aside); the FMI 2.0 FMU's
     sources and SourceFiles hold no FMI 3.0 file (they would need the FMI 3.0 headers)."""

@@ -58,6 +58,7 @@ PACKAGE_ROOT = HERE.parent.parent
 EXPORT_SOURCE = HERE / "hyperstable_export.c"
 BRIDGE = HERE / "hyperstable_fmi_bridge.py"
 PROBE_SOURCE = HERE / "hyperstable_probe.c"
+PROBE3_SOURCE = HERE / "hyperstable_probe3.c"
 
 #: Per FMU kind: the runtime (module of ``controller_fmu.fmu``, class) and the
 #: project's code the FMU ships beside the runtime (folders below the package root).
@@ -80,7 +81,7 @@ class HyperstableSlave(HyperstableSlaveBase):
     runtime_class = {cls}
 '''
 
-__all__ = ["build_fmu", "cached_fmu", "export_library", "probe_program", "python_environment", "python_runtime", "settings_key"]
+__all__ = ["build_fmu", "cached_fmu", "export_library", "probe_program", "probe3_program", "python_environment", "python_runtime", "settings_key"]
 
 
 def settings_key(settings: dict) -> str:
@@ -153,6 +154,11 @@ def export_library() -> Path | None:
 def probe_program() -> Path | None:
     """The compiled ``hyperstable_probe`` (a plain C host for ``hyperstable validate``), or None."""
     return _compiled(PROBE_SOURCE, "hyperstable_probe", "", ["-O1"], None)
+
+
+def probe3_program() -> Path | None:
+    """The compiled ``hyperstable_probe3`` (the FMI 3.0 probe of ``hyperstable validate``), or None."""
+    return _compiled(PROBE3_SOURCE, "hyperstable_probe3", "", ["-std=c99", "-O1"], None)
 
 
 def python_environment() -> dict:
