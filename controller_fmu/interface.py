@@ -37,6 +37,8 @@ def config_parameters(config: ControllerConfig) -> list[Var]:
         desc, value = meta["description"], getattr(config, f.name)
         lo = -math.inf if meta["low"] is None else meta["low"]
         hi = math.inf if meta["high"] is None else meta["high"]
+        if meta["off"] is not None:      # min/max hold the value that switches the setting off too
+            lo, hi = min(lo, meta["off"]), max(hi, meta["off"])
         if f.name == "output":
             out.append(Var("output", "Integer", "parameter", "fixed", OUTPUT_CODES[value],
                            "network output unit: 0 bipolar, 1 sigmoid, 2 linear", key="output",

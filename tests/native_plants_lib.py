@@ -16,7 +16,7 @@ import numpy as np
 from controller_fmu.native import build as nb
 
 SRC = Path(__file__).resolve().parents[1] / "controller_fmu" / "native" / "src"
-FILES = ("hs_plants.c", "hs_plant_small.c", "hs_plant_zoo.c", "hs_rng.c")
+FILES = ("hs_plants.c", "hs_plant_small.c", "hs_plant_zoo.c", "hs_rng.c", "hs_locale.c")
 D = ctypes.POINTER(ctypes.c_double)
 MSG = 512
 

@@ -225,7 +225,7 @@ CONFIGS = [
     # where rounding differences grow: checked on the random inputs only
     dict(output="linear", f_max=2.0, normalize=False, sign_projection=False, anti_windup=False, loop=False),
     dict(sign_b=(-1, 1), b0=(-1.0, 0.5), y_lags=3, u_lags=1, hidden=5, rho=0.0, loop=False),
-    dict(u_lags=0, y_lags=1, eta=0.0, rho=0.0, k3_min=-1e6, k3_max=1e6, p0=20.0, p_max=50.0),
+    dict(u_lags=0, y_lags=1, eta=0.0, rho=0.0, k3_min=-math.inf, k3_max=math.inf, p0=20.0, p_max=50.0),
     dict(n=6),
     dict(input_delay=2, loop=False),
     dict(input_delay=3, causal_adaptation=False, u_lags=1, loop=False),

@@ -21,7 +21,7 @@ from controller_fmu.native.ctypes_controller import (SRC_DIR, NativeController, 
                                                      load_library)
 
 TOL = 1e-12
-OWN_SOURCES = ("hs_controller.c", "hs_math.c", "hs_rng.c", "hs_bench.c")
+OWN_SOURCES = ("hs_controller.c", "hs_math.c", "hs_rng.c", "hs_locale.c", "hs_bench.c")
 
 
 @pytest.fixture(scope="module")

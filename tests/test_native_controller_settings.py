@@ -39,7 +39,7 @@ def test_presets_equal_the_cores(lib):
 
 BAD = [
     ("n", [0, 65]), ("y_lags", [0, 9]), ("u_lags", [-1, 9]), ("input_delay", [0, 9]), ("hidden", [0, 257]),
-    ("eta", [-0.1, 10.5, math.nan, math.inf]), ("rho", [-1.0, 11.0]), ("train_passes", [-1, 101]),
+    ("eta", [-0.1, 10.5, math.nan, math.inf, 1e-300, 5e-324]), ("rho", [-1.0, 11.0]), ("train_passes", [-1, 101]),
     ("weight_init", [-0.5, 10.1]), ("f_max", [0.0, -1.0, 2e6, math.nan]), ("forgetting", [0.4, 1.2, 1e-300]),
     ("p0", [0.0, 2e12]), ("p_max", [0.0, 1e16]), ("hs_pole", [-0.1, 1.0]),
     ("a0", [1001.0, -2000.0, 1.6]), ("b0", [2e6, 20.0, -1.0, 0.04]), ("a_max", [0.0, 1001.0]),
@@ -47,7 +47,7 @@ BAD = [
     ("pole_max", [0.0, -1.0, -math.inf, math.nan]), ("kp_min", [-2e9, 20.0]), ("kp_max", [2e9, -1.0]),
     ("lam1", [-1.0, 1001.0]), ("lam2", [-1e-9]), ("lam3", [1e4]), ("lam4", [math.inf]),
     ("leakage", [1.0, -0.1]), ("dead_zone", [-1.0, 2e6]), ("normalize", [2, -1]), ("sign_projection", [3]),
-    ("k3_min", [-2e9, 1.0]), ("k3_max", [2e9, -1.0]), ("k_scale", [0.0, -math.inf, math.nan]),
+    ("k3_min", [-2e9, 1.0, -0.6, -0.5, math.inf]), ("k3_max", [2e9, -1.0, 1.0, -math.inf]), ("k_scale", [0.0, -math.inf, math.nan]),
     ("k_max", [0.0, 2e9]), ("u_min", [6.0, -2e9]), ("u_max", [2e9, -6.0]), ("causal_adaptation", [2]),
     ("anti_windup", [5]), ("windup_partial", [2]), ("backoff", [0.0, 1.5, math.nan]),
     ("backoff_window", [0, 100001]), ("ref_predict", [2]), ("ref_forgetting", [0.4, 1.01]),
@@ -148,8 +148,8 @@ def test_the_field_table_is_the_cores_fields_but_n_in_order_with_their_kinds_and
         if kind in ("bool", "output"):
             continue
         meta = ControllerConfig.describe(name)
-        assert (f["lo"], f["lo_open"], f["hi_open"], f["inf_off"]) == \
-            (meta["low"], meta["low_open"], meta["high_open"], meta["inf_off"]), name
+        assert (f["lo"], f["lo_open"], f["hi_open"], f["off"]) == \
+            (meta["low"], meta["low_open"], meta["high_open"], meta["off"]), name
         assert f["hi"] == (math.inf if meta["high"] is None else float(meta["high"])), name
 
 

@@ -603,7 +603,7 @@ int main(int argc, char **argv) {
 ''')
     exe = space / "uri_main"
     subprocess.run([cc, "-std=c99", "-D_WIN32", f"-I{src}", "-o", str(exe), str(main), str(src / "hs_fmu_desc.c"),
-                    "-lm"], check=True)
+                    str(src / "hs_locale.c"), "-lm"], check=True)
     uris = ["file:///C:/Users/a%20b/resources", "file:///Z:/tmp/x/resources/", "file://localhost/D:/r",
             "file:/E:/r", "file:///tmp/unix", "file://server/share", "C:/no/scheme", "file:///x%4"]
     out = subprocess.run([str(exe), *uris], capture_output=True, text=True, check=True).stdout.splitlines()

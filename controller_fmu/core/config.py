@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["ControllerConfig", "PER_CHANNEL_FIELDS", "OUTPUT_KINDS", "OUTPUT_CODES", "BOOL_FIELDS", "PRESETS"]
+__all__ = ["ControllerConfig", "in_range", "PER_CHANNEL_FIELDS", "OUTPUT_KINDS", "OUTPUT_CODES", "BOOL_FIELDS", "PRESETS"]
 
 #: Network output kinds: ``bipolar`` is ``f_max (2 sigma - 1)``, ``sigmoid`` the
 #: paper's ``f_max sigma`` in ``(0, f_max)``, ``linear`` an unbounded unit whose
@@ -60,25 +60,42 @@ PER_CHANNEL_FIELDS = (
 
 def _meta(description: str, unit: str = "", low: float | None = None,
           high: float | None = None, low_open: bool = False,
-          high_open: bool = False, inf_off: bool = False) -> dict:
-    """Field metadata: description, unit and range; ``inf_off``: ``math.inf`` is
-    allowed and switches the bound the setting stands for off."""
+          high_open: bool = False, inf_off: bool = False, off: float | None = None) -> dict:
+    """Field metadata: description, unit and range (``None``: unbounded on that side).
+
+    The range is the one in which ``docs/algorithm.md`` calls the setting sound.
+    ``off``: the one value outside it that is allowed too and switches what the
+    setting stands for off (``inf_off`` is ``off = math.inf`` for a bound with no
+    upper end)."""
+    if inf_off:
+        off = math.inf
     return {"description": description, "unit": unit, "low": low, "high": high,
-            "low_open": low_open, "high_open": high_open, "inf_off": inf_off}
+            "low_open": low_open, "high_open": high_open, "off": off}
 
 
 def _range_text(m: dict) -> str:
-    lo, hi = m["low"], m["high"]
-    left = "(" if m["low_open"] else "["
+    lo, hi, off = m["low"], m["high"], m.get("off")
+    left = "(" if m["low_open"] or lo is None else "["
     right = ")" if m["high_open"] else "]"
     lo_s = "-inf" if lo is None else f"{lo:g}"
     hi_s = "inf" if hi is None else f"{hi:g}"
-    if lo is None:
-        left = "("
     if hi is None:
-        right = "]" if m.get("inf_off") else ")"
+        right = "]" if off == math.inf else ")"
     text = f"{left}{lo_s}, {hi_s}{right}"
-    return text + " (inf: off)" if m.get("inf_off") else text
+    return text if off is None else f"{text} ({off:g}: off)"
+
+
+def in_range(value: float, m: dict) -> bool:
+    """Whether ``value`` is allowed by the range of the metadata ``m`` (see :func:`_meta`)."""
+    off, lo, hi = m.get("off"), m["low"], m["high"]
+    if off is not None and value == off:
+        return True
+    ok = math.isfinite(value)
+    if ok and lo is not None:
+        ok = value > lo if m["low_open"] else value >= lo
+    if ok and hi is not None:
+        ok = value < hi if m["high_open"] else value <= hi
+    return ok
 
 
 @dataclass(frozen=True)
@@ -229,7 +246,7 @@ class ControllerConfig:
     u_lags: int = field(default=2, metadata=_meta("input lags in the network input", "", 0, 8))
     input_delay: int = field(default=1, metadata=_meta("samples from u to y seen by the controller (1; 2 under a Jacobi master)", "", 1, 8))
     hidden: int = field(default=16, metadata=_meta("hidden units of the network", "", 1, 256))
-    eta: float = field(default=0.15, metadata=_meta("learning rate of the network weights", "", 0, 10))
+    eta: float = field(default=0.15, metadata=_meta("learning rate of the network weights (0: frozen)", "", 1e-12, 10, off=0.0))
     rho: float = field(default=0.05, metadata=_meta("learning rate of the network thresholds", "", 0, 10))
     train_passes: int = field(default=2, metadata=_meta("back-propagation passes per sample", "", 0, 100))
     weight_init: float = field(default=0.5, metadata=_meta("scale of the initial weights", "", 0, 10))
@@ -257,8 +274,8 @@ class ControllerConfig:
     dead_zone: float = field(default=0.0, metadata=_meta("adaptation dead zone on |e|", "", 0, 1e6))
     normalize: bool = field(default=True, metadata=_meta("normalise the adaptive steps by 1 + |phi|^2"))
     sign_projection: bool = field(default=True, metadata=_meta("keep sign(b)*k1 >= 0 and sign(b)*k4 <= 0"))
-    k3_min: float = field(default=-0.25, metadata=_meta("lower bound of k3 (stable u-recursion needs > -0.5)", "", -1e9, 1e9))
-    k3_max: float = field(default=0.5, metadata=_meta("upper bound of k3 (stable u-recursion needs < 1)", "", -1e9, 1e9))
+    k3_min: float = field(default=-0.25, metadata=_meta("lower bound of k3 (stable u-recursion needs > -0.5)", "", -0.5, 1, low_open=True, high_open=True, off=-math.inf))
+    k3_max: float = field(default=0.5, metadata=_meta("upper bound of k3 (stable u-recursion needs < 1)", "", -0.5, 1, low_open=True, high_open=True, off=math.inf))
     k_scale: float = field(default=1.5, metadata=_meta("bound of |k1|, |k4| in units of 1/|b_hat|", "", 0, None, low_open=True, inf_off=True))
     k_max: float = field(default=100.0, metadata=_meta("bound of the adaptive gains", "", 0, 1e9, low_open=True))
     u_min: tuple = field(default=-5.0, metadata=_meta("lower output limit", "", -1e9, 1e9))
@@ -304,7 +321,7 @@ class ControllerConfig:
             hidden=9, eta=0.0025, rho=0.0025, train_passes=2, output="bipolar",
             f_max=1.0, forgetting=0.97, delta=1.0, kp_min=-1e6, kp_max=1e6,
             leakage=0.0, dead_zone=0.0, k_max=1e6, anti_windup=False, normalize=False,
-            sign_projection=False, k3_min=-1e6, k3_max=1e6, pole_max=math.inf, k_scale=math.inf,
+            sign_projection=False, k3_min=-math.inf, k3_max=math.inf, pole_max=math.inf, k_scale=math.inf,
             causal_adaptation=False, windup_partial=False, backoff=1.0, ref_predict=False,
             integral=0.0, ring_backoff=1.0, rate_boost=1.0, integral_boost=1.0,
         ))
@@ -382,13 +399,7 @@ class ControllerConfig:
             value = int(value)
         else:
             value = float(value)
-        lo, hi = meta["low"], meta["high"]
-        ok = math.isfinite(value) or (meta.get("inf_off", False) and value == math.inf)
-        if ok and lo is not None:
-            ok = value > lo if meta["low_open"] else value >= lo
-        if ok and hi is not None:
-            ok = value < hi if meta["high_open"] else value <= hi
-        if not ok:
+        if not in_range(value, meta):
             raise ValueError(f"{label} = {value!r} is out of range; allowed: {_range_text(meta)}")
         return value
 

@@ -5,7 +5,7 @@
 benchmark needs (``step``, ``value``, ``diagnostics``, ``reset``, ``adapt``,
 ``network_params``) plus the state as one block of bytes (``block`` /
 ``set_block``).  The library is any shared library built from ``hs_controller.c``
-and ``hs_rng.c`` (and ``hs_bench.c`` for :func:`bench_step_us`);
+``hs_rng.c`` and ``hs_locale.c`` (and ``hs_bench.c`` for :func:`bench_step_us`);
 :func:`compile_shared` builds one with a C compiler.
 
 Examples
@@ -30,7 +30,7 @@ __all__ = ["SRC_DIR", "SOURCES", "HS_MAX_CHANNELS", "VALUE_CODES", "STATE_KEYS",
 
 #: The C sources of the controller.
 SRC_DIR = Path(__file__).resolve().parent / "src"
-SOURCES = ("hs_controller.c", "hs_math.c", "hs_rng.c")
+SOURCES = ("hs_controller.c", "hs_math.c", "hs_rng.c", "hs_locale.c")
 HS_MAX_CHANNELS = 64
 
 #: hs_controller_value's signal codes, by the names of the core's value().
@@ -76,7 +76,7 @@ class HsConfigField(ctypes.Structure):
     """``hs_config_field`` of ``hs_controller.h``: one row of the table of the settings."""
 
     _fields_ = [("name", ctypes.c_char_p), ("kind", _I), ("per_channel", _I), ("offset", ctypes.c_size_t),
-                ("lo", _D), ("hi", _D), ("lo_open", _I), ("hi_open", _I), ("inf_off", _I)]
+                ("lo", _D), ("hi", _D), ("lo_open", _I), ("hi_open", _I), ("has_off", _I), ("off", _D)]
 
 
 def config_fields(lib) -> list[dict]:
@@ -85,7 +85,7 @@ def config_fields(lib) -> list[dict]:
     table = (HsConfigField * count).in_dll(lib, "hs_config_fields")
     return [{"name": f.name.decode(), "kind": FIELD_KINDS[f.kind], "per_channel": bool(f.per_channel),
              "offset": f.offset, "lo": f.lo, "hi": f.hi, "lo_open": bool(f.lo_open), "hi_open": bool(f.hi_open),
-             "inf_off": bool(f.inf_off)} for f in table]
+             "off": f.off if f.has_off else None} for f in table]
 
 
 def config_to_c(cfg: ControllerConfig) -> HsConfig:

@@ -67,7 +67,14 @@
  *     completely (size, magic, version, checksum, GUID, kind, counts, phase,
  *     Booleans 0/1, Integers in range, times finite, clock consistent, the
  *     parameters it holds valid, and the model block by hs_*_validate_block against
- *     those parameters) BEFORE anything changes.
+ *     those parameters) BEFORE anything changes.  The checksum covers every byte
+ *     (a change of any one byte changes FNV-1a: each step is a bijection).  The
+ *     instance keeps a registry of the state objects it made and their sizes: a
+ *     state handed back is recognised by its pointer value before any of its bytes
+ *     is read, so an unknown, foreign or already freed pointer is fmi2Error (a
+ *     second fmi2FreeFMUstate too), and a size field the importer overwrote is
+ *     never trusted (the registry's size is checked against it).  fmi2FreeInstance
+ *     frees the states the importer left.
  * - Strings: this FMU has none; fmi2GetString/fmi2SetString with nvr > 0 return
  *   fmi2Error.  Directional derivatives, input/output derivatives and
  *   fmi2CancelStep are not supported: fmi2Error with a message.
@@ -165,6 +172,10 @@ typedef struct {
     int adapt_set;        /* adapt flag last given to the controller, -1 unknown */
     int in_vr[3][HS_MAX_CHANNELS];  /* controller/pi: r, y; plant: u; passthrough: inputs */
     char msg[HS_MSG];
+    /* the fmi2FMUstates this instance made and has not freed, with their sizes: a state
+     * handed back is looked up here by its pointer value before a byte of it is read */
+    struct state_entry { void *p; size_t size; } *states;
+    size_t nstates, capstates;
 } Instance;
 
 /* ----------------------------------------------------------------- logging */
@@ -457,10 +468,16 @@ static int build_config(const Instance *S, const double *r, const long long *iv,
     return 0;
 }
 
+/* Ts in [HS_TS_MIN, HS_TS_MAX] s (controller_fmu/fmu/runtime.py TS_RANGE): below 1 ns a
+ * step covers more sample instants than any doStep may execute and t0 + k Ts no longer
+ * tells instants apart at the times a run reaches; above 1e9 s (32 years) nothing is
+ * sampled.  Both ends keep k Ts finite and exact enough for every k a run can reach. */
+#define HS_TS_MIN 1e-9
+#define HS_TS_MAX 1e9
 static int check_Ts(double Ts, char *msg, size_t len) {
     char b[40];
-    if (isfinite(Ts) && Ts > 0) return 0;
-    snprintf(msg, len, "Ts = %s is out of range; allowed: (0, inf) seconds", repr(b, sizeof b, Ts));
+    if (Ts >= HS_TS_MIN && Ts <= HS_TS_MAX) return 0;
+    snprintf(msg, len, "Ts = %s is out of range; allowed: [1e-09, 1e+09] seconds", repr(b, sizeof b, Ts));
     return 1;
 }
 
@@ -610,6 +627,9 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
 
 static void release_instance(Instance *S) {
     fmi2CallbackFreeMemory release = S->cb.freeMemory;
+    size_t i;
+    for (i = 0; i < S->nstates; i++) release(S->states[i].p);   /* states the importer did not free */
+    if (S->states) release(S->states);
     free_blocks(S);
     hs_desc_free(&S->d, release);
     if (S->roles) release(S->roles);
@@ -1113,31 +1133,82 @@ static unsigned char *new_state(Instance *S, size_t *size) {
     return blob;
 }
 
-/* Whether a state object begins with the magic of this library's states (else it is not a
- * state fmi2GetFMUstate made, and its size field is not to be trusted). */
-static int blob_magic_ok(const void *blob) {
-    return memcmp((const char *)blob + offsetof(hs_state_header, magic), HS_STATE_MAGIC, 8) == 0;
+/* ---- the registry of the states this instance made (FMI 2.0: an fmi2FMUstate is opaque
+ * to the importer and handed back as it was given; this FMU checks that by its pointer value
+ * alone, so a stale, freed or foreign pointer is refused without reading the memory it names).
+ * The size of a state comes from here, never from the object. */
+
+static struct state_entry *find_state(Instance *S, const void *p) {
+    size_t i;
+    for (i = 0; i < S->nstates; i++)
+        if (S->states[i].p == p) return &S->states[i];
+    return NULL;
 }
 
-/* The size a state object of this library records. */
-static size_t blob_size(const void *blob) {
+/* Room for one more entry (allocated from the importer); 0 when out of memory. */
+static int reserve_state(Instance *S) {
+    struct state_entry *grown;
+    size_t cap;
+    if (S->nstates < S->capstates) return 1;
+    cap = S->capstates ? 2 * S->capstates : 8;
+    grown = S->cb.allocateMemory(cap, sizeof *grown);
+    if (!grown) return 0;
+    if (S->nstates) memcpy(grown, S->states, S->nstates * sizeof *grown);
+    if (S->states) S->cb.freeMemory(S->states);
+    S->states = grown;
+    S->capstates = cap;
+    return 1;
+}
+
+static void forget_state(Instance *S, struct state_entry *e) {
+    *e = S->states[--S->nstates];
+}
+
+/* The entry of the state FMUstate handed to fn; NULL (and fmi2Error logged) when this
+ * instance did not make it or already freed it. */
+static struct state_entry *known_state(Instance *S, const void *p, const char *fn) {
+    struct state_entry *e = find_state(S, p);
+    if (!e) logmsg(S, fmi2Error, "%s: the FMU state %p was not made by this instance or was already freed "
+                   "(fmi2FreeFMUstate); the instance is unchanged", fn, p);
+    return e;
+}
+
+/* Whether the bytes of a known state are still the ones it was made with (the importer may
+ * have written into it): magic, size field and checksum against the registry's size. */
+static int state_intact(Instance *S, const struct state_entry *e, const char *fn) {
     hs_state_header h;
-    memcpy(&h, blob, sizeof h);
-    return (size_t)h.total_size;
+    memcpy(&h, e->p, sizeof h);          /* e->size >= sizeof h: this instance made it */
+    if (memcmp(h.magic, HS_STATE_MAGIC, 8) != 0) {
+        logmsg(S, fmi2Error, "%s: not a hyperstable FMU state (bad magic): its bytes were overwritten", fn);
+        return 0;
+    }
+    if (h.total_size != e->size) {
+        logmsg(S, fmi2Error, "%s: the FMU state is damaged (its size field is %llu bytes; it was made with %lu)",
+               fn, (unsigned long long)h.total_size, (unsigned long)e->size);
+        return 0;
+    }
+    if (blob_checksum((const unsigned char *)e->p, e->size) != h.checksum) {
+        logmsg(S, fmi2Error, "%s: the FMU state is damaged (checksum): its bytes were overwritten", fn);
+        return 0;
+    }
+    return 1;
 }
 
-/* The size to serialise a state object with; 0 (and an fmi2Error logged) when it is not one. */
-static size_t checked_blob_size(Instance *S, const void *blob, const char *fn) {
-    if (!blob_magic_ok(blob)) {
-        logmsg(S, fmi2Error, "%s: not a hyperstable FMU state (bad magic)", fn);
-        return 0;
+/* Make blob (size bytes) the state *FMUstate: replace the known state there, else register
+ * it anew.  A non-NULL *FMUstate this instance does not know is not touched (never freed:
+ * it may be anything).  0 when out of memory (blob is then freed). */
+static int hand_out(Instance *S, unsigned char *blob, size_t size, fmi2FMUstate *FMUstate) {
+    struct state_entry *e = *FMUstate ? find_state(S, *FMUstate) : NULL;
+    if (e) {
+        S->cb.freeMemory(e->p);
+    } else {
+        if (!reserve_state(S)) { S->cb.freeMemory(blob); return 0; }
+        e = &S->states[S->nstates++];
     }
-    if (blob_size(blob) < sizeof(hs_state_header)) {
-        logmsg(S, fmi2Error, "%s: the FMU state is damaged (its size field is %lu bytes, fewer than its header)",
-               fn, (unsigned long)blob_size(blob));
-        return 0;
-    }
-    return blob_size(blob);
+    e->p = blob;
+    e->size = size;
+    *FMUstate = blob;
+    return 1;
 }
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
@@ -1145,63 +1216,65 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
     size_t size;
     BEGIN("fmi2GetFMUstate", MASK_GetFMUstate);
     NOT_NULL("fmi2GetFMUstate", FMUstate);
-    blob = new_state(S, &size);
-    if (!blob) { logmsg(S, fmi2Error, "fmi2GetFMUstate: out of memory"); return fmi2Error; }
-    if (*FMUstate) {   /* a state of ours to overwrite: replace it */
-        hs_state_header h;
-        memcpy(&h, *FMUstate, sizeof h);
-        if (memcmp(h.magic, HS_STATE_MAGIC, 8) != 0) {
-            S->cb.freeMemory(blob);
-            logmsg(S, fmi2Error, "fmi2GetFMUstate: *FMUstate is neither NULL nor a state of this FMU");
-            return fmi2Error;
-        }
-        S->cb.freeMemory(*FMUstate);
+    if (*FMUstate && !find_state(S, *FMUstate)) {
+        logmsg(S, fmi2Error, "fmi2GetFMUstate: *FMUstate is neither NULL nor a state this instance made "
+               "(or it was freed)");
+        return fmi2Error;
     }
-    *FMUstate = blob;
+    blob = new_state(S, &size);
+    if (!blob || !hand_out(S, blob, size, FMUstate)) {     /* hand_out frees blob when it fails */
+        logmsg(S, fmi2Error, "fmi2GetFMUstate: out of memory");
+        return fmi2Error;
+    }
     return fmi2OK;
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
+    struct state_entry *e;
     BEGIN("fmi2SetFMUstate", MASK_SetFMUstate);
     NOT_NULL("fmi2SetFMUstate", FMUstate);
-    /* a state without the magic: check_state reads its header only, and says so */
-    return restore(S, (const unsigned char *)FMUstate,
-                   blob_magic_ok(FMUstate) ? blob_size(FMUstate) : sizeof(hs_state_header), "fmi2SetFMUstate");
+    e = known_state(S, FMUstate, "fmi2SetFMUstate");
+    if (!e) return fmi2Error;
+    /* the registry's size: check_state then refuses a changed size field or changed bytes */
+    return restore(S, (const unsigned char *)e->p, e->size, "fmi2SetFMUstate");
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
+    struct state_entry *e;
     BEGIN("fmi2FreeFMUstate", MASK_FreeFMUstate);
-    if (FMUstate == NULL) return fmi2OK;     /* FMI 2.0: a null pointer is provided: the call is ignored */
-    if (*FMUstate) S->cb.freeMemory(*FMUstate);
+    if (FMUstate == NULL || *FMUstate == NULL) return fmi2OK;   /* FMI 2.0: nothing to free, ignored */
+    e = known_state(S, *FMUstate, "fmi2FreeFMUstate");
+    if (!e) return fmi2Error;                                    /* a second free of the same state */
+    S->cb.freeMemory(e->p);
+    forget_state(S, e);
     *FMUstate = NULL;
     return fmi2OK;
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size) {
+    struct state_entry *e;
     BEGIN("fmi2SerializedFMUstateSize", MASK_Serialize);
     NOT_NULL("fmi2SerializedFMUstateSize", FMUstate);
     NOT_NULL("fmi2SerializedFMUstateSize", size);
-    {
-        size_t n = checked_blob_size(S, FMUstate, "fmi2SerializedFMUstateSize");
-        if (n == 0) return fmi2Error;
-        *size = n;
-    }
+    e = known_state(S, FMUstate, "fmi2SerializedFMUstateSize");
+    if (!e || !state_intact(S, e, "fmi2SerializedFMUstateSize")) return fmi2Error;
+    *size = e->size;
     return fmi2OK;
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[], size_t size) {
-    size_t need;
+    struct state_entry *e;
     BEGIN("fmi2SerializeFMUstate", MASK_Serialize);
     NOT_NULL("fmi2SerializeFMUstate", FMUstate);
     NOT_NULL("fmi2SerializeFMUstate", serializedState);
-    need = checked_blob_size(S, FMUstate, "fmi2SerializeFMUstate");
-    if (need == 0) return fmi2Error;
-    if (size < need) {
+    e = known_state(S, FMUstate, "fmi2SerializeFMUstate");
+    if (!e || !state_intact(S, e, "fmi2SerializeFMUstate")) return fmi2Error;
+    if (size < e->size) {
         logmsg(S, fmi2Error, "fmi2SerializeFMUstate: the buffer has %lu bytes; the state needs %lu",
-               (unsigned long)size, (unsigned long)need);
+               (unsigned long)size, (unsigned long)e->size);
         return fmi2Error;
     }
-    memcpy(serializedState, FMUstate, need);
+    memcpy(serializedState, e->p, e->size);
     return fmi2OK;
 }
 
@@ -1234,12 +1307,12 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
     blob = S->cb.allocateMemory(size, 1);
     if (!blob) { logmsg(S, fmi2Error, "fmi2DeSerializeFMUstate: out of memory"); return fmi2Error; }
     memcpy(blob, serializedState, size);
-    if (*FMUstate) {
-        hs_state_header old;
-        memcpy(&old, *FMUstate, sizeof old);
-        if (memcmp(old.magic, HS_STATE_MAGIC, 8) == 0) S->cb.freeMemory(*FMUstate);
+    /* a known state in *FMUstate is replaced; anything else there is left alone */
+    if (*FMUstate && !find_state(S, *FMUstate)) *FMUstate = NULL;
+    if (!hand_out(S, blob, size, FMUstate)) {
+        logmsg(S, fmi2Error, "fmi2DeSerializeFMUstate: out of memory");
+        return fmi2Error;
     }
-    *FMUstate = blob;
     return fmi2OK;
 }
 
@@ -1307,6 +1380,14 @@ static fmi2Status step_failed(Instance *S, fmi2Status st, const char *fmt, const
     return st;
 }
 
+/* 1 + the index of the first non-finite of x[0..n), 0 when all are finite. */
+static int first_non_finite(const double *x, int n) {
+    int i;
+    for (i = 0; i < n; i++)
+        if (!isfinite(x[i])) return i + 1;
+    return 0;
+}
+
 static fmi2Status do_controller(Instance *S, double t, long long count) {
     double r[HS_MAX_CHANNELS], y[HS_MAX_CHANNELS], u[HS_MAX_CHANNELS];
     char tb[40];
@@ -1327,6 +1408,17 @@ static fmi2Status do_controller(Instance *S, double t, long long count) {
     }
     for (k = 0; k < count; k++) {
         int rc = hs_controller_step(S->blk, r, y, u, S->msg, HS_MSG);
+        if (rc == 0 && (rc = first_non_finite(u, S->d.n)) != 0) {
+            /* no setting in its range gives this: a guard, never an OK with a NaN output */
+            char ub[40];
+            if (copied) memcpy(S->blk, S->scratch, S->blk_size);
+            S->adapt_set = old_adapt;
+            logmsg(S, fmi2Error, "doStep at t = %s: the controller's output u[%d] = %s is not finite; the instance "
+                   "is in the error state (fmi2SetFMUstate or fmi2Reset)", repr(tb, sizeof tb, t), rc,
+                   repr(ub, sizeof ub, u[rc - 1]));
+            S->state = ST_ERROR;
+            return fmi2Error;
+        }
         if (rc != 0) {
             if (copied) memcpy(S->blk, S->scratch, S->blk_size);
             S->adapt_set = old_adapt;

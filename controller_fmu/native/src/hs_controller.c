@@ -10,6 +10,7 @@
 #endif
 
 #include "hs_controller.h"
+#include "hs_locale.h"
 #include "hs_math.h"
 #include "hs_rng.h"
 
@@ -116,8 +117,8 @@ void hs_config_paper(hs_config *c, int n)
     c->hidden = 9; c->eta = 0.0025; c->rho = 0.0025; c->train_passes = 2;
     c->output = HS_OUTPUT_BIPOLAR; c->f_max = 1.0; c->forgetting = 0.97; c->delta = 1.0;
     c->kp_min = -1e6; c->kp_max = 1e6; c->leakage = 0.0; c->dead_zone = 0.0; c->k_max = 1e6;
-    c->anti_windup = 0; c->normalize = 0; c->sign_projection = 0; c->k3_min = -1e6;
-    c->k3_max = 1e6; c->pole_max = INFINITY; c->k_scale = INFINITY; c->causal_adaptation = 0;
+    c->anti_windup = 0; c->normalize = 0; c->sign_projection = 0; c->k3_min = -INFINITY;
+    c->k3_max = INFINITY; c->pole_max = INFINITY; c->k_scale = INFINITY; c->causal_adaptation = 0;
     c->windup_partial = 0; c->backoff = 1.0; c->ref_predict = 0; c->integral = 0.0;
     c->ring_backoff = 1.0; c->rate_boost = 1.0; c->integral_boost = 1.0;
 }
@@ -134,8 +135,8 @@ static void py_repr(double x, char *out, size_t len)
     if (x != x) { snprintf(out, len, "nan"); return; }
     if (isinf(x)) { snprintf(out, len, x > 0 ? "inf" : "-inf"); return; }
     for (p = 1; p <= 17; p++) {
-        snprintf(tmp, sizeof tmp, "%.*e", p - 1, x);
-        if (strtod(tmp, NULL) == x) break;
+        hs_fmt_prec(tmp, sizeof tmp, "%.*e", p - 1, x);   /* C notation in any locale */
+        if (hs_strtod(tmp, NULL) == x) break;
     }
     s = tmp;
     if (*s == '-') { neg = 1; s++; }
@@ -170,10 +171,12 @@ static void py_repr(double x, char *out, size_t len)
     }
 }
 
-#define FS(name, kind, lo, hi, lo_open, hi_open) {#name, kind, 0, offsetof(hs_config, name), lo, hi, lo_open, hi_open, 0}
-#define FS_CH(name, kind, lo, hi) {#name, kind, 1, offsetof(hs_config, name), lo, hi, 0, 0, 0}
-#define FS_INF_OFF(name, lo) {#name, HS_FIELD_REAL, 0, offsetof(hs_config, name), lo, INFINITY, 1, 0, 1}
-#define FS_FLAG(name) {#name, HS_FIELD_BOOL, 0, offsetof(hs_config, name), 0, 1, 0, 0, 0}
+#define FS(name, kind, lo, hi, lo_open, hi_open) {#name, kind, 0, offsetof(hs_config, name), lo, hi, lo_open, hi_open, 0, 0.0}
+#define FS_CH(name, kind, lo, hi) {#name, kind, 1, offsetof(hs_config, name), lo, hi, 0, 0, 0, 0.0}
+#define FS_INF_OFF(name, lo) {#name, HS_FIELD_REAL, 0, offsetof(hs_config, name), lo, INFINITY, 1, 0, 1, INFINITY}
+#define FS_OFF(name, lo, hi, lo_open, hi_open, off) \
+    {#name, HS_FIELD_REAL, 0, offsetof(hs_config, name), lo, hi, lo_open, hi_open, 1, off}
+#define FS_FLAG(name) {#name, HS_FIELD_BOOL, 0, offsetof(hs_config, name), 0, 1, 0, 0, 0, 0.0}
 
 /* n, checked first (it is not a parameter: the export fixes it). */
 static const hs_config_field FIELD_N = FS(n, HS_FIELD_INT, 1, 64, 0, 0);
@@ -185,7 +188,7 @@ const hs_config_field hs_config_fields[] = {
     FS(u_lags, HS_FIELD_INT, 0, 8, 0, 0),
     FS(input_delay, HS_FIELD_INT, 1, 8, 0, 0),
     FS(hidden, HS_FIELD_INT, 1, 256, 0, 0),
-    FS(eta, HS_FIELD_REAL, 0, 10, 0, 0),
+    FS_OFF(eta, 1e-12, 10, 0, 0, 0.0),          /* below 1e-12 sqrt(rho / eta) heads for overflow (docs/algorithm.md, the network) */
     FS(rho, HS_FIELD_REAL, 0, 10, 0, 0),
     FS(train_passes, HS_FIELD_INT, 0, 100, 0, 0),
     FS(weight_init, HS_FIELD_REAL, 0, 10, 0, 0),
@@ -213,8 +216,8 @@ const hs_config_field hs_config_fields[] = {
     FS(dead_zone, HS_FIELD_REAL, 0, 1e6, 0, 0),
     FS_FLAG(normalize),
     FS_FLAG(sign_projection),
-    FS(k3_min, HS_FIELD_REAL, -1e9, 1e9, 0, 0),
-    FS(k3_max, HS_FIELD_REAL, -1e9, 1e9, 0, 0),
+    FS_OFF(k3_min, -0.5, 1, 1, 1, -INFINITY),   /* the stable range of the u-recursion (D10) */
+    FS_OFF(k3_max, -0.5, 1, 1, 1, INFINITY),
     FS_INF_OFF(k_scale, 0),
     FS(k_max, HS_FIELD_REAL, 0, 1e9, 1, 0),
     FS_CH(u_min, HS_FIELD_REAL, -1e9, 1e9),
@@ -239,20 +242,27 @@ const hs_config_field hs_config_fields[] = {
 };
 const int hs_config_field_count = (int)(sizeof hs_config_fields / sizeof hs_config_fields[0]);
 
-/* config.py's _range_text: "[0.5, 1]", "(0, 1e+06]", "(0, inf] (inf: off)" */
+/* config.py's _range_text: "[0.5, 1]", "(0, 1e+06]", "(0, inf] (inf: off)", "(-0.5, 1) (-inf: off)";
+ * the numbers in C notation whatever the host's locale */
 static void range_text(const hs_config_field *f, char *out, size_t len)
 {
-    if (f->inf_off)
-        snprintf(out, len, "%c%g, inf] (inf: off)", f->lo_open ? '(' : '[', f->lo);
-    else
-        snprintf(out, len, "%c%g, %g%c", f->lo_open ? '(' : '[', f->lo, f->hi, f->hi_open ? ')' : ']');
+    char lo[32], hi[32], off[32];
+    int unbounded = isinf(f->hi) && f->hi > 0;
+    hs_fmt_number(lo, sizeof lo, "%g", f->lo);
+    hs_fmt_number(hi, sizeof hi, "%g", f->hi);
+    hs_fmt_number(off, sizeof off, "%g", f->off);
+    snprintf(out, len, "%c%s, %s%c%s%s%s", f->lo_open ? '(' : '[', lo, hi,
+             unbounded ? (f->has_off && f->off == f->hi ? ']' : ')') : (f->hi_open ? ')' : ']'),
+             f->has_off ? " (" : "", f->has_off ? off : "", f->has_off ? ": off)" : "");
 }
 
 static int in_field_range(const hs_config_field *f, double v)
 {
-    int ok = isfinite(v) || (f->inf_off && isinf(v) && v > 0);
+    int ok;
+    if (f->has_off && v == f->off) return 1;
+    ok = isfinite(v);
     if (ok) ok = f->lo_open ? v > f->lo : v >= f->lo;
-    if (ok && !f->inf_off) ok = f->hi_open ? v < f->hi : v <= f->hi;
+    if (ok && !isinf(f->hi)) ok = f->hi_open ? v < f->hi : v <= f->hi;
     return ok;
 }
 
@@ -265,7 +275,7 @@ static int fail(char *msg, size_t len, const char *text)
 /* One field's check (ControllerConfig._coerce), the first bad channel named. */
 static int check_field(const hs_config *c, const hs_config_field *f, char *msg, size_t len)
 {
-    char rng[64], val[40], text[200];
+    char rng[112], val[40], text[240];
     const char *base = (const char *)c + f->offset;
     int i;
     range_text(f, rng, sizeof rng);
@@ -333,7 +343,7 @@ static int check_field(const hs_config *c, const hs_config_field *f, char *msg, 
 
 int hs_config_check(const hs_config *c, char *msg, size_t len)
 {
-    char text[240], v1[40], v2[40];
+    char text[240], v1[40], v2[40], v3[40];
     int i, k;
     if (msg && len) msg[0] = '\0';
     if (!c) return fail(msg, len, "the settings are missing (NULL)");
@@ -375,8 +385,10 @@ int hs_config_check(const hs_config *c, char *msg, size_t len)
         }
         if (fabs(c->a0[i]) > c->a_max) {
             py_repr(c->a0[i], v1, sizeof v1);
-            snprintf(text, sizeof text, "a0[%d] = %s is outside the projection range; allowed: [%g, %g] (a_max)",
-                     i + 1, v1, -c->a_max, c->a_max);
+            hs_fmt_number(v2, sizeof v2, "%g", -c->a_max);
+            hs_fmt_number(v3, sizeof v3, "%g", c->a_max);
+            snprintf(text, sizeof text, "a0[%d] = %s is outside the projection range; allowed: [%s, %s] (a_max)",
+                     i + 1, v1, v2, v3);
             return fail(msg, len, text);
         }
         sb = c->sign_b[i] * c->b0[i];
@@ -385,8 +397,10 @@ int hs_config_check(const hs_config *c, char *msg, size_t len)
             hi = c->sign_b[i] * c->b_max;
             if (hi < lo) { double t = lo; lo = hi; hi = t; }
             py_repr(c->b0[i], v1, sizeof v1);
-            snprintf(text, sizeof text, "b0[%d] = %s is outside the projection range; allowed: [%g, %g] "
-                     "(b_min, b_max, sign_b)", i + 1, v1, lo, hi);
+            hs_fmt_number(v2, sizeof v2, "%g", lo);
+            hs_fmt_number(v3, sizeof v3, "%g", hi);
+            snprintf(text, sizeof text, "b0[%d] = %s is outside the projection range; allowed: [%s, %s] "
+                     "(b_min, b_max, sign_b)", i + 1, v1, v2, v3);
             return fail(msg, len, text);
         }
     }
@@ -1043,8 +1057,10 @@ static int check_input(const double *v, int n, const char *name, double lim, cha
     for (i = 0; i < n; i++) {
         if (!(-lim <= v[i] && v[i] <= lim)) {
             py_repr(v[i], val, sizeof val);
-            snprintf(text, sizeof text, "%s[%d] = %s is not allowed; allowed: finite values in [-%g, %g] (input_max)",
-                     name, i + 1, val, lim, lim);
+            char lb[32];
+            hs_fmt_number(lb, sizeof lb, "%g", lim);
+            snprintf(text, sizeof text, "%s[%d] = %s is not allowed; allowed: finite values in [-%s, %s] (input_max)",
+                     name, i + 1, val, lb, lb);
             return fail(msg, len, text);
         }
     }

@@ -85,16 +85,18 @@ enum { HS_FIELD_INT = 0, HS_FIELD_REAL, HS_FIELD_BOOL, HS_FIELD_OUTPUT, HS_FIELD
 
 /* One setting of hs_config: its ControllerConfig name, kind (HS_FIELD_*), whether it
  * holds one value per channel, its offset in hs_config and its allowed range
- * [lo, hi] (ends open where flagged; inf_off: hi is +inf and +inf itself is allowed,
- * switching the bound the setting stands for off; Booleans and the output kind have
- * their own checks). */
+ * [lo, hi] (ends open where flagged; hi = +inf: no upper bound), plus, where has_off,
+ * the one value `off` outside it that switches what the setting stands for off (+inf for
+ * a bound, -inf for k3_min, 0 for eta); Booleans and the output kind have their own
+ * checks).  The range is the one in which docs/algorithm.md calls the setting sound. */
 typedef struct {
     const char *name;
     int kind;
     int per_channel;
     size_t offset;
     double lo, hi;
-    int lo_open, hi_open, inf_off;
+    int lo_open, hi_open, has_off;
+    double off;
 } hs_config_field;
 
 /* Every ControllerConfig field but n, in field order: THE table of the settings, used by

@@ -10,6 +10,7 @@
  */
 #include "hs_fmu_desc.h"
 #include "hs_controller.h"   /* HS_MAX_CHANNELS: the FMI layer's per-channel arrays */
+#include "hs_locale.h"       /* hs_strtod: numbers in C notation whatever the host's locale */
 
 #include <ctype.h>
 #include <errno.h>
@@ -81,7 +82,7 @@ static int parse_real(const char *s, double *out) {
     char *e;
     double v;
     if (!s || !*s || isspace((unsigned char)*s)) return 1;
-    v = strtod(s, &e);
+    v = hs_strtod(s, &e);
     if (*e || isnan(v)) return 1;
     *out = v;
     return 0;

@@ -21,6 +21,7 @@
  * it.  A transition is computed into locals and committed only when it succeeded.
  */
 #include "hs_plants.h"
+#include "hs_locale.h"
 #include "hs_plant_zoo.h"
 #define HS_PLANT_TABLE_DEFINE
 #include "hs_plant_table.h"
@@ -86,8 +87,8 @@ static int decompose(double v, int sig, char *digits, size_t dlen) {
     char buf[40];
     int p = sig > 0 ? sig : 1, exp10 = 0;
     for (;; ++p) {
-        snprintf(buf, sizeof buf, "%.*e", p - 1, fabs(v));
-        if (sig > 0 || p >= 17 || strtod(buf, NULL) == fabs(v)) break;
+        hs_fmt_prec(buf, sizeof buf, "%.*e", p - 1, fabs(v));   /* C notation in any locale */
+        if (sig > 0 || p >= 17 || hs_strtod(buf, NULL) == fabs(v)) break;
     }
     {
         char *e = strchr(buf, 'e');
