@@ -431,6 +431,11 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         log_c(NULL, name, fmi2Error, "logStatusError", "fmi2Instantiate: functions (the callbacks) is NULL");
         return NULL;
     }
+    if (!functions->allocateMemory || !functions->freeMemory) {   /* FMI 2.0 requires both, as the native FMUs do */
+        log_c(functions, name, fmi2Error, "logStatusError",
+              "fmi2Instantiate: the callbacks allocateMemory and freeMemory must not be NULL");
+        return NULL;
+    }
     if (fmuType != fmi2CoSimulation) {
         log_c(functions, name, fmi2Error, "logStatusError",
               "this FMU supports co-simulation only (fmuType = %d)", (int)fmuType);
@@ -503,10 +508,11 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                 Py_ssize_t_ nk = kinds ? p_BytesSize(kinds) : 0;
                 if (nk > 0) {
                     in->nfast = (size_t)nk;
-                    in->fast = calloc((size_t)nk, sizeof(double));
+                    /* one slot more: the phase flags (FAST_GET, FAST_SET) the bridge keeps there */
+                    in->fast = calloc((size_t)nk + 1, sizeof(double));
                     in->fast_kind = malloc((size_t)nk);
                     memcpy(in->fast_kind, p_BytesAsString(kinds), (size_t)nk);
-                    PyObject *view = VIEW(in->fast, nk, sizeof(double), PyBUF_WRITE);
+                    PyObject *view = VIEW(in->fast, nk + 1, sizeof(double), PyBUF_WRITE);
                     PyObject *r = view ? call_attr(in->obj, "attach", build("(N)", view)) : NULL;
                     if (!r) {
                         log_exception(in, "fmi2Instantiate (attach)");
@@ -630,11 +636,17 @@ static fmi2Status call_views(Inst *in, int method, const fmi2ValueReference vr[]
     return st;
 }
 
-/* all value references fast (kind in [min_kind, max_kind])? */
+/* The bridge's phase flags in the slot after the fast values: the fast path serves a get or
+ * set only in a phase that allows it; otherwise the call goes to Python, which refuses it. */
+#define FAST_GET 1
+#define FAST_SET 2
+
+/* all value references fast (kind in [min_kind, max_kind]) and the phase allows the access? */
 static int all_fast(const Inst *in, const fmi2ValueReference vr[], size_t nvr, unsigned char min_kind,
                      unsigned char max_kind)
 {
     if (!in->fast) return 0;
+    if (!((int)in->fast[in->nfast] & (max_kind == 1 ? FAST_SET : FAST_GET))) return 0;
     for (size_t i = 0; i < nvr; i++)
         if (vr[i] >= in->nfast || in->fast_kind[vr[i]] < min_kind || in->fast_kind[vr[i]] > max_kind) return 0;
     return 1;

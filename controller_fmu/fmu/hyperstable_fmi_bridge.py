@@ -25,32 +25,90 @@ FMI rules (as the Reference FMUs apply them): a call outside its phase
 ``doStep`` needs a finite ``h > 0`` covering at most :data:`MAX_SAMPLES` sample
 periods, and ``currentCommunicationPoint`` equal to the end of the last completed
 step (to within 1e-9 (|t| + Ts)); ``fmi2LastSuccessfulTime`` is that end.  A
-refused call changes nothing.  ``fmi2SetFMUstate`` builds a complete twin of the
-instance from the state and swaps it in only when every part (variables,
-parameters, clock, model, time) was accepted.
+refused call changes nothing (a discarded ``doStep`` neither: not the ``adapt``
+switch, not the once-only warning flag).  Values are read only from initialisation
+mode on and set only before ``fmi2Terminate``; a ``doStep`` that ends in fmi2Error
+(a non-finite output) leaves the instance in the phase ``error``, where values may
+be read, a state set, the instance reset or freed.  ``fmi2SetFMUstate`` builds a
+complete twin of the instance from the state and swaps it in only when every part
+(variables, parameters, clock, model, time) was accepted.  A serialised state is
+framed by :func:`pack_state` (magic, version, size, SHA-256 over every byte): a
+changed byte is refused before the JSON is read.
 """
 from __future__ import annotations
 
 import _imp
 import hashlib
+import hmac
 import importlib
 import json
 import math
 import os
 import site
+import struct
 import sys
 
 OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
 PENDING = 16
-#: most sample periods (or integration sub-steps of at most Ts) one doStep may cover
-MAX_SAMPLES = 100_000
+#: most sample periods (or integration sub-steps of at most Ts) one doStep may cover (as the
+#: native FMUs' HS_MAX_INSTANTS)
+MAX_SAMPLES = 10_000_000
 STATE_FORMAT = "hyperstable-fmu-state-1"
 #: phases of an instance and the calls they allow
 INSTANTIATED, INIT, STEPPING, TERMINATED = "instantiated", "initialisation mode", "stepping", "terminated"
+#: after an fmi2Error of doStep (a non-finite output): values may be read, a state set, the
+#: instance reset or freed
+FAILED = "error"
+#: the phases an FMU state may hold (none is taken in FAILED)
 _PHASES = (INSTANTIATED, INIT, STEPPING, TERMINATED)
+#: the phases in which values may be read and set (as the native FMUs' MASK_Get, MASK_Set)
+_GET_PHASES = (INIT, STEPPING, TERMINATED, FAILED)
+_SET_PHASES = (INSTANTIATED, INIT, STEPPING)
+#: the phase flags of the export library's fast path (FAST_GET, FAST_SET of hyperstable_export.c)
+FAST_GET, FAST_SET = 1, 2
 _SITE_DONE = False
 #: code digest -> {module name: module} of the FMU code loaded from this folder
 _CODE: dict = {}
+
+
+# ------------------------------------------------------------ serialised FMU states
+#: the frame of a serialised state: magic, version, payload size (little-endian), then the
+#: payload (the state as JSON, UTF-8), then the SHA-256 of everything before it
+STATE_MAGIC = b"HSPYST01"
+STATE_VERSION = 1
+_STATE_HEAD = struct.Struct("<8sIQ")
+_DIGEST = 32
+
+
+def pack_state(state: dict) -> bytes:
+    """The bytes of ``state``: the frame above around its JSON (floats as ``repr``, so the
+    text and the numbers are the same in any locale)."""
+    payload = json.dumps(state, allow_nan=True, separators=(",", ":")).encode("utf-8")
+    head = _STATE_HEAD.pack(STATE_MAGIC, STATE_VERSION, len(payload))
+    return head + payload + hashlib.sha256(head + payload).digest()
+
+
+def unpack_state(blob: bytes) -> dict:
+    """The state :func:`pack_state` framed; ValueError naming what is wrong.
+
+    Magic, version, the size and a SHA-256 over every byte before it are checked first:
+    any change of a byte (a damaged or edited state, a crafted ``phase``) is refused before
+    the JSON is read; the fields are validated after that (``Instance._twin``).
+    """
+    n = _STATE_HEAD.size
+    if len(blob) < n + _DIGEST:
+        raise ValueError(f"the FMU state has {len(blob)} bytes, fewer than its frame ({n + _DIGEST})")
+    magic, version, size = _STATE_HEAD.unpack_from(blob)
+    if magic != STATE_MAGIC:
+        raise ValueError("not a hyperstable FMU state of the python backend (bad magic)")
+    if version != STATE_VERSION:
+        raise ValueError(f"FMU state version {version} is not supported (this FMU: {STATE_VERSION})")
+    if size != len(blob) - n - _DIGEST:
+        raise ValueError(f"the FMU state says {size} bytes of payload but has {len(blob) - n - _DIGEST} "
+                         f"(truncated or padded)")
+    if not hmac.compare_digest(hashlib.sha256(blob[:-_DIGEST]).digest(), blob[-_DIGEST:]):
+        raise ValueError("the FMU state is damaged (checksum)")
+    return json.loads(blob[n:-_DIGEST].decode("utf-8"))
 
 
 def _add_site_dirs(resources: str) -> None:
@@ -179,10 +237,25 @@ class Instance:
         return (runtime.fast_kinds() if runtime is not None else b"",)
 
     def attach(self, view) -> int:
-        """Take the export library's array of fast values (doubles, by value reference)."""
+        """Take the export library's array of fast values (doubles, by value reference),
+        whose last slot holds the phase flags of the fast path (:attr:`phase`)."""
         self._fast = view.cast("d")
+        self.phase = self.phase            # write the flags
         self._attach()
         return OK
+
+    @property
+    def phase(self) -> str:
+        """The FMI phase; setting it also tells the export library's fast path whether a
+        get (``_GET_PHASES``) or a set (``_SET_PHASES``) is allowed now."""
+        return self._phase
+
+    @phase.setter
+    def phase(self, value: str) -> None:
+        self._phase = value
+        if self._fast is not None:
+            self._fast[len(self._fast) - 1] = float((FAST_GET if value in _GET_PHASES else 0)
+                                                    | (FAST_SET if value in _SET_PHASES else 0))
 
     def _attach(self) -> None:
         runtime = getattr(self.slave, "runtime", None)
@@ -328,6 +401,8 @@ class Instance:
         status = (OK if ok else DISCARD) if isinstance(ok, bool) else int(ok)
         if status <= WARNING:
             self.time = t + h
+        elif status >= ERROR:
+            self.phase = FAILED
         return status | PENDING if (self.queue or self._errors) else status
 
     # ---------------------------------------------------------------- values
@@ -340,6 +415,9 @@ class Instance:
         return None
 
     def _get(self, kind: str, vrs, out, fmt: str, conv) -> int:
+        refused = self._out_of_phase(f"fmi2Get{kind}", *_GET_PHASES)
+        if refused is not None:           # before initialisation there are no values yet
+            return refused
         getters = self.getters[kind]
         out = out.cast(fmt)
         try:
@@ -357,6 +435,9 @@ class Instance:
         return PENDING if self.queue else OK
 
     def _set(self, kind: str, vrs, values, fmt: str, conv) -> int:
+        refused = self._out_of_phase(f"fmi2Set{kind}", *_SET_PHASES)
+        if refused is not None:
+            return refused
         setters = self.setters[kind]
         bad = self._bad_reference(kind, vrs, setters)
         if bad is not None:                 # checked first: a refused call sets nothing
@@ -393,6 +474,9 @@ class Instance:
 
     # ----------------------------------------------------------------- state
     def get_fmu_state(self):
+        refused = self._out_of_phase("fmi2GetFMUstate", *_PHASES)
+        if refused is not None:
+            return refused, None
         try:
             state = {"format": STATE_FORMAT, "guid": self.settings["guid"],
                      "fmi": {"phase": self.phase, "start": self.start, "time": self.time},
@@ -443,13 +527,13 @@ class Instance:
 
     def serialize_fmu_state(self, state):
         try:
-            return self._code(OK), json.dumps(state, allow_nan=True).encode("utf-8")
+            return self._code(OK), pack_state(state)
         except BaseException as exc:  # noqa: BLE001
             return self._fail("fmi2SerializeFMUstate", exc), None
 
     def deserialize_fmu_state(self, view):
         try:
-            state = json.loads(bytes(view).decode("utf-8"))
+            state = unpack_state(bytes(view))
             self._twin(state)             # checked completely now; nothing of this instance changes
             return self._code(OK), state
         except BaseException as exc:  # noqa: BLE001

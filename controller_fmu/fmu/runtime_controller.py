@@ -1,6 +1,8 @@
 """The runtime of the controller FMU (python backend)."""
 from __future__ import annotations
 
+import math
+
 from pythonfmu.enums import Fmi2Status
 
 from controller_fmu.core import ControllerConfig, HyperstableController
@@ -54,25 +56,36 @@ class ControllerRuntime(Runtime):
         self.core = HyperstableController(config)
         return True
 
-    def do_step(self, t: float, h: float) -> bool:
+    def do_step(self, t: float, h: float):
+        """Execute the sample instants in ``[t, t + h)``; a refused step (a bad input:
+        Discard) changes nothing, not the ``adapt`` switch nor the once-only warning
+        flag; a non-finite ``u`` (no setting in its range gives one) is fmi2Error."""
         if not self.initialized:
             return not self.not_ready()
         clock = self.clock
         count, next_k = clock.instants(t, h)
-        if not clock.warned:
-            self.warn_step(h)
         if count:
             core, v = self.core, self.v
+            adapt_before = core.adapt
             core.adapt = v["adapt"][0] != 0.0
             r, y = v["r"], v["y"]
             try:
                 for _ in range(count):
                     core.step_values(r, y)
             except ValueError as exc:
+                core.adapt = adapt_before
                 self.log(f"doStep at t = {t!r}: input {exc}; step discarded, state unchanged",
                          Fmi2Status.discard)
                 return False
-        self.clock.next_k = next_k
+            bad = next((i for i in range(len(r)) if not math.isfinite(core.value("u", i))), None)
+            if bad is not None:
+                self.log(f"doStep at t = {t!r}: the controller's output u[{bad + 1}] = "
+                         f"{core.value('u', bad)!r} is not finite; the instance is in the error state "
+                         f"(fmi2SetFMUstate or fmi2Reset)", Fmi2Status.error)
+                return Fmi2Status.error
+        if not clock.warned:
+            self.warn_step(h)          # after success: a refused step leaves the flag alone
+        clock.next_k = next_k
         return True
 
     def model_state(self):

@@ -50,7 +50,6 @@ class PIRuntime(Runtime):
                          Fmi2Status.discard)
                 return False
         count, next_k = self.clock.instants(t, h)
-        self.warn_step(h)
         if count:
             try:
                 for _ in range(count):
@@ -61,6 +60,7 @@ class PIRuntime(Runtime):
                 return False
             self.v["u"][:] = u.tolist()
             self.v["e"][:] = self.core.e.tolist()
+        self.warn_step(h)              # after success: a refused step leaves the flag alone
         self.clock.next_k = next_k
         return True
 

@@ -54,15 +54,12 @@ class PlantRuntime(Runtime):
         count = 1
         if plant.discrete:
             count, next_k = self.clock.instants(t, h)
-            if not self.clock.warned:
-                self.warn_step(h)
         # one plant step is atomic (it raises before it changes anything); several need a snapshot
         before = plant.get_state() if count > 1 else None
         try:
             if plant.discrete:
                 for _ in range(count):
                     plant.step(u)
-                self.clock.next_k = next_k
             else:
                 plant.step(u, h)
         except (PlantError, ValueError) as exc:
@@ -70,6 +67,10 @@ class PlantRuntime(Runtime):
                 plant.set_state(before)
             self.log(f"doStep at t = {t!r}: {exc}; step discarded, state unchanged", Fmi2Status.discard)
             return False
+        if plant.discrete:             # after success: a refused step changes neither
+            if not self.clock.warned:
+                self.warn_step(h)
+            self.clock.next_k = next_k
         self.v["y"][:] = plant.y.tolist()
         return True
 

@@ -11,8 +11,11 @@ from __future__ import annotations
 import ctypes
 import math
 import time
+from pathlib import Path
 
 import pytest
+
+from fmpy.fmi2 import fmi2CallbackFunctions
 
 from fault_support import (DISCARD, DO_STEP_STATUS, ERROR, LAST_SUCCESSFUL_TIME, OK, PENDING_STATUS, TERMINATED,
                            Slave, assert_same_future, inputs_of)
@@ -54,6 +57,8 @@ CASES = [
     ("huge_h_plant", "plant", _step(K, HUGE), ERROR, "communicationStepSize", True),
     ("huge_h_continuous_plant", "tank", _step(K, HUGE), ERROR, "communicationStepSize", True),
     ("huge_h_pi", "pi", _step(K, HUGE), ERROR, "communicationStepSize", True),
+    ("h_beyond_the_cap", "controller", _step(K, 1.5e7), ERROR, "10000000", True),   # 10^7 on both backends
+    ("h_beyond_the_cap_plant", "plant", _step(K, 1.5e7), ERROR, "10000000", True),
     ("zero_h", "controller", _step(K, 0.0), ERROR, "communicationStepSize", True),
     ("negative_h", "controller", _step(K, -1.0), ERROR, "communicationStepSize", True),
     ("nan_h", "controller", _step(K, math.nan), ERROR, "communicationStepSize", True),
@@ -197,5 +202,65 @@ def test_missing_resource_location_fails_instantiate(backend, fault_fmus, tmp_pa
         assert not c
         new = [m for _, _, m in s.log[before:]]
         assert any("fmuResourceLocation" in m for m in new), new
+    finally:
+        s.free()
+
+
+def test_a_discarded_step_changes_nothing_not_even_the_warning_flag(backend, twins):
+    """A doStep refused with Discard (a NaN input) that also changed ``adapt`` and used
+    h != Ts leaves the instance as it was: the once-only warning is still to come and the
+    state equals the undisturbed twin's after the same next step."""
+    victim, twin = twins(backend, "controller", steps=K)
+    victim.set("adapt", False)
+    victim.set("y[1]", math.nan)
+    assert victim.call("doStep", float(K), 0.5) == DISCARD
+    warned = {}
+    for s in (victim, twin):
+        s.set("adapt", True)
+        s.set_many(inputs_of(s), [0.5] * len(inputs_of(s)))
+        before = len(s.log)
+        assert s.call("doStep", float(K), 0.5) == OK
+        warned[s] = any("differs from the sample period" in m for _, _, m in s.log[before:])
+    assert warned[victim] and warned[twin], warned
+    assert victim.state_bytes() == twin.state_bytes()
+
+
+def test_values_are_read_from_initialisation_on_and_set_until_terminate(backend, fault_fmus, tmp_path):
+    s = Slave(fault_fmus(backend, "controller"), workdir=tmp_path)
+    try:
+        for name in ("u[1]", "r[1]", "eta"):                # a fast output, a fast input, a parameter
+            before = len(s.log)
+            assert s.call("getReal", [s.vr[name]]) == ERROR, name      # instantiated: no values yet
+            assert any("fmi2GetReal" in m for _, _, m in s.log[before:]), s.log[before:]
+        s.init()
+        assert s.call("getReal", [s.vr["u[1]"]]) == OK
+        assert s.call("terminate") == OK
+        assert s.call("getReal", [s.vr["u[1]"], s.vr["eta"]]) == OK
+        for name in ("r[1]", "y[2]"):
+            assert s.call("setReal", [s.vr[name]], [0.5]) == ERROR, name   # terminated: nothing to set
+    finally:
+        s.free()
+
+
+def test_null_memory_callbacks_fail_instantiate(backend, fault_fmus, tmp_path):
+    """FMI 2.0 requires allocateMemory and freeMemory: without them fmi2Instantiate is NULL."""
+    s = Slave(fault_fmus(backend, "controller"), "ok", workdir=tmp_path)    # loads the library
+    try:
+        fn = s.s.dll.fmi2Instantiate
+        fn.restype = ctypes.c_void_p
+        fn.argtypes = [ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_char_p, ctypes.c_void_p,
+                       ctypes.c_int, ctypes.c_int]
+        uri = (Path(s.dir) / "resources").as_uri().encode()
+        for missing in ("allocateMemory", "freeMemory"):
+            cb = fmi2CallbackFunctions()
+            cb.logger = s.cb.logger
+            if missing != "allocateMemory":
+                cb.allocateMemory = s.cb.allocateMemory
+            if missing != "freeMemory":
+                cb.freeMemory = s.cb.freeMemory
+            before = len(s.log)
+            c = fn(b"nocb", 1, s.md.guid.encode(), uri, ctypes.cast(ctypes.pointer(cb), ctypes.c_void_p), 0, 1)
+            assert not c, missing
+            assert any("allocateMemory and freeMemory" in m for _, _, m in s.log[before:]), s.log[before:]
     finally:
         s.free()

@@ -8,16 +8,19 @@ import json
 import pytest
 from fmpy.fmi1 import FMICallException
 
+from controller_fmu.fmu.hyperstable_fmi_bridge import pack_state, unpack_state
 from fault_support import ERROR, OK, assert_same_future
 
 K = 10
 
 
 def _json_edit(fn):
+    """An edit of the state's JSON, framed anew with a valid checksum: what a crafted state
+    that passes the frame's check meets next (the validation of every field)."""
     def edit(blob: bytes) -> bytes:
-        state = json.loads(blob)
+        state = unpack_state(blob)
         fn(state)
-        return json.dumps(state).encode()
+        return pack_state(state)
     return edit
 
 
@@ -97,6 +100,29 @@ def test_damaged_state_bytes_are_refused(backend, twins, case):
     _case(backend, twins, case[1])
 
 
+def _unframed(path, value):
+    """The JSON edited in place, the frame (and its checksum) kept as it was."""
+    def edit(blob: bytes) -> bytes:
+        head, digest = blob[:20], blob[-32:]           # magic 8, version 4, size 8 | JSON | SHA-256
+        state = json.loads(blob[20:-32])
+        _set(path, value)(state)
+        payload = json.dumps(state, separators=(",", ":")).encode()
+        return head[:12] + len(payload).to_bytes(8, "little") + payload + digest
+    return edit
+
+
+@pytest.mark.parametrize("path, value", [(("fmi", "phase"), "terminated"), (("runtime", "v", "eta"), [0.2])],
+                         ids=["phase_terminated", "model_value"])
+def test_a_crafted_state_fails_the_checksum(twins, path, value):
+    """A state whose JSON was edited (a terminated phase, another parameter value: both valid
+    states) is refused by the SHA-256 of the frame, and nothing changes."""
+    victim, twin = twins("python", "controller", steps=K)
+    before = len(victim.log)
+    assert _restore(victim, _unframed(path, value)(victim.state_bytes())) == ERROR
+    assert any("checksum" in m for s, _, m in victim.log[before:] if s >= ERROR)
+    assert_same_future(victim, twin, K)
+
+
 @pytest.mark.parametrize("case", JSON, ids=[c[0] for c in JSON])
 def test_crafted_state_is_refused_and_changes_nothing(twins, case):
     _case("python", twins, case[1])
@@ -105,12 +131,12 @@ def test_crafted_state_is_refused_and_changes_nothing(twins, case):
 @pytest.mark.parametrize("kind", ["plant", "pi"])
 def test_crafted_plant_and_pi_states_are_refused(twins, kind):
     def edit(blob):
-        state = json.loads(blob)
+        state = unpack_state(blob)
         if kind == "plant":
             state["runtime"]["v"]["y"] = [123.0, 4.0]           # outputs the plant's state does not have
         else:
             state["runtime"]["model"] = [1.0]                    # an integral of the wrong length
-        return json.dumps(state).encode()
+        return pack_state(state)
     _case("python", twins, edit, kind)
 
 
