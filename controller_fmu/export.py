@@ -30,6 +30,7 @@ from controller_fmu.fmu.build import build_fmu, settings_key
 from controller_fmu.interface import table_for
 from controller_fmu.native.build import source_files
 from controller_fmu.native.export import build_native_fmu, native_guid
+from controller_fmu.variables import ts_error
 
 __all__ = ["export_controller", "export_plant", "export_pi", "controller_settings", "plant_settings",
            "pi_settings", "plant_identifier", "add_parser", "build", "cached_fmu", "BACKENDS"]
@@ -144,8 +145,9 @@ def export_pi(out=".", channels: int = 2, kp=0.5, ki=0.3, u_min=-5.0, u_max=5.0,
 
 
 def _check_Ts(Ts: float) -> None:
-    if not (isinstance(Ts, (int, float)) and Ts > 0 and Ts < float("inf")):
-        raise ValueError(f"Ts = {Ts!r} is out of range; allowed: (0, inf) seconds")
+    bad = ts_error(Ts)
+    if bad:
+        raise ValueError(bad)
 
 
 def plant_identifier(plant: str) -> str:

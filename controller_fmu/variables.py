@@ -9,7 +9,20 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["Var"]
+__all__ = ["Var", "TS_RANGE", "ts_error"]
+
+#: the sample periods every FMU kind accepts, s (the native FMUs' HS_TS_MIN, HS_TS_MAX;
+#: docs/algorithm.md, D16): from 1 ns, below which one step covers more instants than a
+#: doStep may execute and t0 + k Ts stops telling them apart, to 1e9 s
+TS_RANGE = (1e-9, 1e9)
+
+
+def ts_error(Ts) -> str | None:
+    """The one-line message for a sample period outside :data:`TS_RANGE`; None when allowed."""
+    lo, hi = TS_RANGE
+    if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not lo <= Ts <= hi:
+        return f"Ts = {Ts!r} is out of range; allowed: [{lo:g}, {hi:g}] seconds"
+    return None
 
 
 @dataclass(frozen=True)

@@ -133,7 +133,7 @@ def test_nonfinite_input_is_discarded_and_changes_nothing(fmus):
 @pytest.mark.parametrize("param,value,fragment", [
     ("lam1[2]", -1.0, "lam1[2] = -1.0 is out of range; allowed: [0, 1000]"),
     ("forgetting", 1.5, "forgetting = 1.5 is out of range; allowed: [0.5, 1]"),
-    ("Ts", 0.0, "Ts = 0.0 is out of range; allowed: (0, inf)"),
+    ("Ts", 0.0, "Ts = 0.0 is out of range; allowed: [1e-09, 1e+09]"),
     ("output", 7, "output = 7 is out of range; allowed: 0 (bipolar)"),
     ("hidden", 0, "hidden = 0 is out of range; allowed: [1, 256]"),
 ])

@@ -34,13 +34,9 @@ from pathlib import Path
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
-from controller_fmu.variables import Var
+from controller_fmu.variables import Var, ts_error
 
 SETTINGS_FILE = "hyperstable_fmu.json"
-#: the sample periods every FMU kind accepts, s (the native FMUs' HS_TS_MIN, HS_TS_MAX; see
-#: docs/algorithm.md, D16): from 1 ns, below which a step covers more instants than a doStep may
-#: execute and t0 + k Ts stops telling them apart, to 1e9 s
-TS_RANGE = (1e-9, 1e9)
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
 _CONV = {"Real": float, "Integer": int, "Boolean": bool}
@@ -250,9 +246,9 @@ class Runtime:
 
     def check_Ts(self) -> float | None:
         Ts = self.scalar("Ts")
-        lo, hi = TS_RANGE
-        if not lo <= Ts <= hi:
-            self.log(f"Ts = {Ts!r} is out of range; allowed: [{lo:g}, {hi:g}] seconds", Fmi2Status.error)
+        bad = ts_error(Ts)
+        if bad:
+            self.log(bad, Fmi2Status.error)
             return None
         return Ts
 

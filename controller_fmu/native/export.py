@@ -57,6 +57,7 @@ import plants
 from controller_fmu import interface
 from controller_fmu.core import ControllerConfig
 from controller_fmu.native.build import library_paths, source_files
+from controller_fmu.variables import ts_error
 
 __all__ = ["KINDS", "DESCRIPTION_FILE", "build_native_fmu", "interface_of", "description_text",
            "model_description", "native_guid", "native_plants"]
@@ -76,8 +77,9 @@ INT32 = (-2**31, 2**31 - 1)
 
 def _Ts(settings: dict) -> float:
     Ts = settings.get("Ts", 1.0)
-    if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not (0 < Ts < math.inf):
-        raise ValueError(f"Ts = {Ts!r} is out of range; allowed: (0, inf) seconds")
+    bad = ts_error(Ts)
+    if bad:
+        raise ValueError(bad)
     return float(Ts)
 
 

@@ -20,7 +20,7 @@ import pytest
 
 from controller_fmu.core import ControllerConfig
 from controller_fmu.core.config import BOOL_FIELDS, PER_CHANNEL_FIELDS, _range_text, in_range
-from controller_fmu.fmu.runtime import TS_RANGE
+from controller_fmu.variables import TS_RANGE
 from fault_support import ERROR, OK, Slave
 
 INT32 = (-2 ** 31, 2 ** 31 - 1)       # an FMI 2.0 Integer

@@ -468,7 +468,7 @@ static int build_config(const Instance *S, const double *r, const long long *iv,
     return 0;
 }
 
-/* Ts in [HS_TS_MIN, HS_TS_MAX] s (controller_fmu/fmu/runtime.py TS_RANGE): below 1 ns a
+/* Ts in [HS_TS_MIN, HS_TS_MAX] s (controller_fmu/variables.py TS_RANGE): below 1 ns a
  * step covers more sample instants than any doStep may execute and t0 + k Ts no longer
  * tells instants apart at the times a run reaches; above 1e9 s (32 years) nothing is
  * sampled.  Both ends keep k Ts finite and exact enough for every k a run can reach. */
