@@ -117,7 +117,9 @@ class ControllerConfig:
         Hidden sigmoid units ``m`` (eq. 30).
     eta, rho : float
         Back-propagation learning rates of the weights (eqs. 33-34) and of the
-        thresholds (eqs. 35-36).
+        thresholds (eqs. 35-36).  ``eta`` is 0 (frozen; ``rho`` must be 0 then) or in
+        ``[1e-12, 10]``: the fast step's threshold input ``sqrt(rho / eta)`` overflows
+        for ``eta`` below about ``rho / 1.8e308`` (``u`` NaN from the first sample).
     train_passes : int
         Back-propagation passes per sample ``S``.
     weight_init : float
@@ -154,6 +156,10 @@ class ControllerConfig:
         No gain adaptation while ``|e| <= dead_zone``.
     k_max : float
         Bound of every adaptive gain.
+    k3_min, k3_max : float
+        Bounds of ``k3`` (D10): inside ``(-0.5, 1)``, where the control law's
+        recursion in ``u`` is stable, or ``-inf`` / ``inf``, which switch the bound off
+        (the ``paper`` preset; ``k3`` is then bounded by ``k_max`` only).
     u_min, u_max : tuple of float
         Output limits per channel.
     anti_windup : bool
