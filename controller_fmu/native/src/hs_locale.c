@@ -26,7 +26,8 @@ double hs_strtod(const char *s, char **end)
     double v;
     if (!dp || !*dp || (dp[0] == '.' && dp[1] == '\0')) return strtod(s, end);
     dpl = strlen(dp);
-    /* the characters a number can hold: sign, digits, letters of inf/nan/hex/exponent, '.' */
+    /* the characters a number can hold: sign, digits, letters of inf/nan/hex/exponent, '.'
+     * (at most ~120 of them: a longer number ends there, and the caller sees the rest unread) */
     while (s[i] && o + dpl + 1 < sizeof buf) {
         char ch = s[i];
         int keep = (ch >= '0' && ch <= '9') || (ch >= 'a' && ch <= 'z') || (ch >= 'A' && ch <= 'Z')
