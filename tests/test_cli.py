@@ -65,7 +65,7 @@ def test_apply_settings_sets_controller_and_plant_parameters():
 
 
 @pytest.mark.parametrize("item, message", [
-    ("eta=-1", "--set 'eta=-1': eta = -1.0 is out of range; allowed: [0, 10]"),
+    ("eta=-1", "--set 'eta=-1': eta = -1.0 is out of range; allowed: [1e-12, 10] (0: off)"),
     ("nope=1", "unknown parameter 'nope'; allowed: controller settings y_lags"),
     ("plant.eta=1", "unknown parameter 'eta' of plant 'switching'; allowed: switch_at"),
     ("controller.switch_at=1", "unknown controller setting 'switch_at'"),
