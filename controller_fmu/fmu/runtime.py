@@ -34,7 +34,7 @@ from pathlib import Path
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
-from controller_fmu.variables import Var
+from controller_fmu.variables import Var, ts_error
 
 SETTINGS_FILE = "hyperstable_fmu.json"
 
@@ -246,8 +246,9 @@ class Runtime:
 
     def check_Ts(self) -> float | None:
         Ts = self.scalar("Ts")
-        if not (math.isfinite(Ts) and Ts > 0):
-            self.log(f"Ts = {Ts!r} is out of range; allowed: (0, inf) seconds", Fmi2Status.error)
+        bad = ts_error(Ts)
+        if bad:
+            self.log(bad, Fmi2Status.error)
             return None
         return Ts
 

@@ -66,6 +66,7 @@ from controller_fmu.native.build import fmi2_include_dir, library_paths, source_
 from controller_fmu.native.fmi3 import (FMI3_FILE, PLATFORM_DIRS, build_description, model_description3,
                                        variant_text)
 from controller_fmu.native.fmi3 import xml_start as _xml_start
+from controller_fmu.variables import ts_error
 
 __all__ = ["KINDS", "DESCRIPTION_FILE", "build_native_fmu", "interface_of", "description_text",
            "model_description", "native_guid", "native_plants"]
@@ -85,8 +86,9 @@ INT32 = (-2**31, 2**31 - 1)
 
 def _Ts(settings: dict) -> float:
     Ts = settings.get("Ts", 1.0)
-    if isinstance(Ts, bool) or not isinstance(Ts, (int, float)) or not (0 < Ts < math.inf):
-        raise ValueError(f"Ts = {Ts!r} is out of range; allowed: (0, inf) seconds")
+    bad = ts_error(Ts)
+    if bad:
+        raise ValueError(bad)
     return float(Ts)
 
 
