@@ -10,6 +10,7 @@ Value references follow the order of the table; look variables up by name.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import fields
 
 import plants
@@ -20,7 +21,8 @@ from controller_fmu.variables import Var
 
 __all__ = ["Var", "controller_interface", "plant_interface", "pi_interface", "passthrough_interface",
            "reference_interface",
-           "config_parameters", "table_for", "markdown_table"]
+           "config_parameters", "table_for", "markdown_table", "fmi3_groups", "fmi3_description",
+           "fmi3_markdown_table"]
 
 
 def _chan(name: str, n: int):
@@ -37,6 +39,8 @@ def config_parameters(config: ControllerConfig) -> list[Var]:
         desc, value = meta["description"], getattr(config, f.name)
         lo = -math.inf if meta["low"] is None else meta["low"]
         hi = math.inf if meta["high"] is None else meta["high"]
+        if meta["off"] is not None:      # min/max hold the value that switches the setting off too
+            lo, hi = min(lo, meta["off"]), max(hi, meta["off"])
         if f.name == "output":
             out.append(Var("output", "Integer", "parameter", "fixed", OUTPUT_CODES[value],
                            "network output unit: 0 bipolar, 1 sigmoid, 2 linear", key="output",
@@ -171,14 +175,82 @@ def markdown_table(variables: list[Var]) -> str:
     return "\n".join(lines)
 
 
+def _key_channel(name: str) -> tuple[str, int]:
+    """``("r", 0)`` for ``r[1]``, ``(name, -1)`` for a scalar (the rule of ``src/hs_fmu_desc.c``)."""
+    if name.endswith("]") and "[" in name:
+        key, index = name[:-1].split("[", 1)
+        return key, int(index) - 1
+    return name, -1
+
+
+def fmi3_groups(variables: list[Var]) -> list[tuple[str, list[Var]]]:
+    """The FMI 3.0 variables of an interface table: ``[(name, [Var, ...]), ...]`` in table order.
+
+    Consecutive scalars of one key (``r[1]``, ``r[2]``, ...: channels 1, 2, ... of the
+    same type and causality) form one array variable named by the key; a variable
+    without a channel stays a scalar.  The FMI 3.0 layer (``src/fmi3_cosim.h``) groups
+    the description file's scalars by the same rule, so value reference ``g + 1`` is
+    group ``g`` on both sides (0 is time).
+    """
+    groups: list[tuple[str, list[Var]]] = []
+    for v in variables:
+        key, channel = _key_channel(v.name)
+        if channel >= 0 and groups and groups[-1][0] == key and len(groups[-1][1]) == channel \
+                and _key_channel(groups[-1][1][0].name) == (key, 0) \
+                and (groups[-1][1][0].type, groups[-1][1][0].causality) == (v.type, v.causality):
+            groups[-1][1].append(v)
+        elif channel > 0:
+            raise ValueError(f"variable {v.name}: an array's channels must start at 1 and follow each other")
+        else:
+            groups.append((key, [v]))
+    names = [g[0] for g in groups]
+    if len(set(names)) != len(names) or {"time", "clock"} & set(names):
+        raise ValueError(f"FMI 3.0 variable names must be unique and neither time nor clock: {names}")
+    return groups
+
+
+def fmi3_description(group: list[Var]) -> str:
+    """An FMI 3.0 variable's description: an array's is its first element's without ", channel 1"."""
+    text = group[0].description
+    return re.sub(r", channel 1\b", "", text, count=1) if group[0].name.endswith("]") else text
+
+
+def _start_text(v: Var) -> str:
+    return str(v.start).lower() if isinstance(v.start, bool) else f"{v.start:g}" \
+        if isinstance(v.start, float) else str(v.start)
+
+
+FMI3_TYPE_NAMES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
+
+
+def fmi3_markdown_table(variables: list[Var]) -> str:
+    """The FMI 3.0 interface (unclocked) as a Markdown table: one row per array or scalar,
+    value references as the FMU has them (0 is ``time``)."""
+    lines = ["| variable | vr | type | dimension | causality | variability | start | unit | description |",
+             "|---|---|---|---|---|---|---|---|---|",
+             "| `time` | 0 | Float64 | | independent | continuous | | s | simulation time |"]
+    for vr, (name, group) in enumerate(fmi3_groups(variables), start=1):
+        v = group[0]
+        dim = str(len(group)) if v.name.endswith("]") else ""
+        starts = {_start_text(x) for x in group}
+        start = starts.pop() if len(starts) == 1 else " ".join(_start_text(x) for x in group)
+        desc = fmi3_description(group).replace("|", "\\|")
+        lines.append(f"| `{name}` | {vr} | {FMI3_TYPE_NAMES[v.type]} | {dim} | {v.causality} | {v.variability} | "
+                     f"{start} | {v.unit} | {desc} |")
+    return "\n".join(lines)
+
+
 def add_parser(sub) -> None:
     p = add_command(sub, "interface", _print_interface, "print the controller FMU's interface table (Markdown)")
     p.add_argument("--channels", type=int, default=2)
     p.add_argument("--preset", default="default")
+    p.add_argument("--fmi", type=int, choices=(2, 3), default=2,
+                   help="2: the FMI 2.0 scalars (default); 3: the FMI 3.0 arrays")
 
 
 def _print_interface(args) -> int:
     """Print the controller FMU's variables (name, causality, variability, start, unit,
-    description) as the Markdown table the README carries."""
-    print(markdown_table(controller_interface(ControllerConfig.preset(args.preset, args.channels))))
+    description) as the Markdown table the README carries; --fmi 3 the FMI 3.0 FMU's arrays."""
+    table = controller_interface(ControllerConfig.preset(args.preset, args.channels))
+    print(fmi3_markdown_table(table) if args.fmi == 3 else markdown_table(table))
     return 0
