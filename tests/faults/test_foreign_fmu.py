@@ -60,7 +60,10 @@ WHERE = {"fmi2DoStep": 1, "fmi2Terminate": 2, "fmi2FreeInstance": 3}
 
 @pytest.fixture(scope="module")
 def faulty(tmp_path_factory):
-    return faulty_plant.build(tmp_path_factory.mktemp("faulty"))
+    """The FMU, and the controller FMU of its scenarios exported once (the timed runs do not export)."""
+    fmu = faulty_plant.build(tmp_path_factory.mktemp("faulty"))
+    run_scenario(load(_scenario(tmp_path_factory.mktemp("warm"), fmu)))
+    return fmu
 
 
 def _scenario(folder: Path, fmu: Path, fault=0, where=0, at=AT, name="faulty", extra="") -> Path:
