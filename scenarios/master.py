@@ -24,7 +24,15 @@ an input may name an element of an FMI 3.0 array (``u[2]``).
 Every FMI call's status is checked; a status worse than warning stops the run
 with :class:`MasterError` naming the FMU, the call, the time and the FMU's own
 last log message.  Instances are always terminated and freed, and extracted
-folders removed.
+folders removed.  The recorder's rows are published before the instances are
+terminated and freed, so that a failing teardown leaves the complete result
+(``MasterError.complete``).
+
+An FMU with ``isolation = "process"`` runs in a child process of its own
+(:class:`scenarios.isolation.IsolatedSlave`, the same method set), each call
+within ``timeout`` seconds: a crash, an exit or a time-out there is a
+:class:`MasterError` whose message is the one line of
+:class:`~scenarios.isolation.ChildFailure`, and the master lives on.
 """
 from __future__ import annotations
 
@@ -37,13 +45,16 @@ from pathlib import Path
 import numpy as np
 from fmpy.fmi1 import FMICallException
 
+from .isolation import ChildFailure, IsolatedSlave
 from .loop import ResultTable
 from .recorder import MemoryRecorder
 from .slaves import StepEnded, open_slave
 
-__all__ = ["FMUSpec", "Connection", "Master", "MasterError", "MODES"]
+__all__ = ["FMUSpec", "Connection", "Master", "MasterError", "MODES", "ISOLATION"]
 
 MODES = ("gauss-seidel", "jacobi")
+#: Where an FMU's library runs: in the master's process, or in a child process of its own.
+ISOLATION = ("none", "process")
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
 
 
@@ -54,11 +65,19 @@ class MasterError(RuntimeError):
     ----------
     partial : ResultTable or None
         The rows recorded before the failure.
+    fatal : bool
+        Not an FMU refusing a step of the loop (a divergence) but a failure of
+        the run itself: an isolated FMU's process crashed, exited or timed out,
+        an FMU could not be instantiated or initialised, or teardown failed.
+    complete : bool
+        The rows cover every step: the failure came in teardown
+        (``Terminate``, ``FreeInstance``), after they were published.
     """
 
-    def __init__(self, msg: str, partial: ResultTable | None = None):
+    def __init__(self, msg: str, partial: ResultTable | None = None, fatal: bool = False,
+                 complete: bool = False):
         super().__init__(msg)
-        self.partial = partial
+        self.partial, self.fatal, self.complete = partial, fatal, complete
 
 
 @dataclass
@@ -77,12 +96,19 @@ class FMUSpec:
         types, an array as a list of its elements or one element ``A[1]``).
     substeps : int
         ``m >= 1``: ``doStep`` calls of ``h / m`` per communication step ``h``.
+    isolation : str
+        ``none`` (in the master's process) or ``process`` (a child process of
+        its own, :mod:`scenarios.isolation`).
+    timeout : float
+        With ``isolation = "process"``: seconds one FMI call may take.
     """
 
     name: str
     path: Path
     parameters: dict = field(default_factory=dict)
     substeps: int = 1
+    isolation: str = "none"
+    timeout: float = 60.0
 
 
 @dataclass(frozen=True)
@@ -100,7 +126,11 @@ class _Instance:
 
     def __init__(self, spec: FMUSpec, workdir: Path):
         self.name = spec.name
-        self.slave = open_slave(spec.path, spec.name, workdir / spec.name)
+        if spec.isolation == "process":
+            self.slave = IsolatedSlave(spec.path, spec.name, workdir / spec.name, spec.timeout,
+                                       f"{spec.name} FMU {Path(spec.path).stem!r}")
+        else:
+            self.slave = open_slave(spec.path, spec.name, workdir / spec.name)
 
     def vr(self, name: str) -> int:
         return self.slave.ref(name)
@@ -132,6 +162,8 @@ class Master:
         if not step_size > 0:
             raise ValueError(f"step_size = {step_size!r}; allowed: > 0")
         for f in fmus:
+            if f.isolation not in ISOLATION:
+                raise ValueError(f"FMU {f.name!r}: isolation = {f.isolation!r}; allowed: {', '.join(ISOLATION)}")
             if isinstance(f.substeps, bool) or not isinstance(f.substeps, int) or f.substeps < 1:
                 raise ValueError(f"FMU {f.name!r}: substeps = {f.substeps!r}; allowed: a whole number >= 1")
         names = [f.name for f in fmus]
@@ -154,16 +186,22 @@ class Master:
         function that returned a bad status), ``t`` and the FMU's message."""
         try:
             return fn(*args)
+        except ChildFailure as exc:   # the isolated FMU's process ended: its one line says it all
+            raise MasterError(str(exc), fatal=True) from None
         except FMICallException as exc:
+            t = getattr(exc, "time", t)   # a deferred call of an isolated FMU fails later, at its own time
             status = getattr(exc, "status", None)
             label = _STATUS[status] if isinstance(status, int) and 0 <= status < len(_STATUS) else str(status)
             raise MasterError(f"FMU {inst.name!r}: {exc.function}{detail} at t = {t:g} returned {label}: "
                               f"{inst.last_message()}") from None
         except StepEnded as exc:
+            t = getattr(exc, "time", t)
             raise MasterError(f"FMU {inst.name!r}: {exc.function} at t = {t:g} {exc}: "
                               f"{inst.last_message()}") from None
         except Exception as exc:  # instantiate raises a plain Exception
-            raise MasterError(f"FMU {inst.name!r}: {inst.slave.function(what)} at t = {t:g} failed "
+            # an isolated FMU's call names its FMI function and time itself (a deferred call fails later)
+            function, t = getattr(exc, "call", None) or inst.slave.function(what), getattr(exc, "time", t)
+            raise MasterError(f"FMU {inst.name!r}: {function} at t = {t:g} failed "
                               f"({exc}): {inst.last_message()}") from None
 
     # -------------------------------------------------------------------- run
@@ -212,18 +250,13 @@ class Master:
         rec_name = record or self.fmus[0].name
         recorder = MemoryRecorder() if recorder is None else recorder
         started = False
+        table = failure = None
         workdir = Path(tempfile.mkdtemp(prefix="hyperstable_master_"))
         try:
             for spec in self.fmus:
                 inst = _Instance(spec, workdir)
                 insts[spec.name] = inst
-                self._call(inst, "Instantiate", start_time, inst.slave.instantiate, self.logging_on)
-                self._call(inst, "EnterInitializationMode", start_time, inst.slave.enter_initialization,
-                           start_time)
-                if spec.parameters:
-                    self._call(inst, "SetStart", start_time, inst.slave.set_start, spec.parameters,
-                               detail=f"({', '.join(spec.parameters)})")
-                self._call(inst, "ExitInitializationMode", start_time, inst.slave.exit_initialization)
+                self._setup(inst, spec, start_time)
             rec = insts[rec_name]
             # the recorded scalars (an FMI 3.0 array as its elements u[1], u[2], ...)
             rec_in = [n for n, typ in rec.slave.scalars("input") if typ == "Real"]
@@ -304,24 +337,62 @@ class Master:
                         recorder.record([t, *row_in, *out])
                 if progress is not None and ((k + 1) % every == 0 or k + 1 == steps):
                     progress(k + 1, steps)
+            end = start_time + steps * h
+            for inst in order:   # the last step's deferred calls of an isolated FMU, reported as theirs
+                if hasattr(inst.slave, "flush"):
+                    self._call(inst, "DoStep", end, inst.slave.flush)
             self.loop_seconds = time.perf_counter() - loop_start
+            table = recorder.finish()   # the rows are on disk before any teardown call
             for inst in order:
-                self._call(inst, "Terminate", start_time + steps * h, inst.slave.terminate)
+                self._call(inst, "Terminate", end, inst.slave.terminate)
         except MasterError as exc:
-            if not started:
-                recorder.start([])
-            exc.partial = recorder.finish()
+            if table is None:
+                if not started:
+                    recorder.start([])
+                exc.partial = recorder.finish()
+            else:
+                exc.partial, exc.fatal, exc.complete = table, True, True
             raise
         except BaseException:
-            recorder.abort()
+            if table is None:
+                recorder.abort()
             raise
         finally:
-            for inst in insts.values():
-                try:
-                    self.warnings += inst.slave.warnings()
-                    inst.slave.free()                   # the instance if any, then the library
-                except Exception:  # noqa: BLE001 - freeing must not mask the first error
-                    pass
+            failure = self._free(insts.values())
             insts.clear()
             shutil.rmtree(workdir, ignore_errors=True)
-        return recorder.finish()
+        if failure is not None:   # an isolated FMU failed in freeing after a complete run
+            raise MasterError(failure, partial=table, fatal=True, complete=True)
+        return table
+
+    def _setup(self, inst: _Instance, spec: FMUSpec, start_time: float) -> None:
+        """Instantiate, set up and initialise one FMU; a failure here is fatal to the run."""
+        try:
+            self._call(inst, "Instantiate", start_time, inst.slave.instantiate, self.logging_on)
+            self._call(inst, "EnterInitializationMode", start_time, inst.slave.enter_initialization, start_time)
+            if spec.parameters:
+                self._call(inst, "SetStart", start_time, inst.slave.set_start, spec.parameters,
+                           detail=f"({', '.join(spec.parameters)})")
+            self._call(inst, "ExitInitializationMode", start_time, inst.slave.exit_initialization)
+        except MasterError as exc:
+            exc.fatal = True
+            raise
+
+    def _free(self, insts) -> str | None:
+        """Free every instance (and unload its library); the first failure of an isolated one, if any.
+
+        An in-process FMU's ``FreeInstance`` returns nothing to check; an
+        isolated FMU's process may crash or hang in it, which is reported (it
+        must not mask an earlier error, so the caller raises it only after a
+        run that went well otherwise).
+        """
+        failure = None
+        for inst in insts:
+            try:
+                self.warnings += inst.slave.warnings()
+                inst.slave.free()                   # the instance if any, then the library
+            except ChildFailure as exc:
+                failure = failure or str(exc)
+            except Exception:  # noqa: BLE001 - freeing must not mask the first error
+                pass
+        return failure
