@@ -1,6 +1,9 @@
 """Reference signals, as arrays of shape ``(samples, n)``.
 
-Each generator is a pure function of its settings (random ones of their seed).
+Each generator is a pure function of its settings (random ones of their seed),
+and its memory is O(``samples``) whatever the settings: a period, hold or rise
+longer than the run costs nothing more (the value of sample ``k`` is computed
+from ``k``, never from a pattern built out to the period's length).
 """
 from __future__ import annotations
 
@@ -51,7 +54,8 @@ def random_steps(samples: int, low: float, high: float, hold: int, seed: int) ->
     """Uniform random levels in ``[low, high]``, each held ``hold`` samples (seeded)."""
     rng = np.random.default_rng(seed)
     levels = rng.uniform(low, high, size=-(-samples // hold))
-    return np.repeat(levels, hold)[:samples]
+    # level j covers samples [j hold, (j + 1) hold): index by k // hold, never repeat a level hold times
+    return levels[np.arange(samples) // hold]
 
 
 def ramp(samples: int, levels, rise: int, hold: int) -> np.ndarray:
@@ -62,13 +66,14 @@ def ramp(samples: int, levels, rise: int, hold: int) -> np.ndarray:
     if len(levels) < 2 or rise < 1 or hold < 0:
         raise ValueError(f"ramp: levels = {levels!r} (at least 2), rise = {rise!r} (>= 1), "
                          f"hold = {hold!r} (>= 0)")
-    out, k, cur = [], 0, levels[0]
-    while len(out) < samples:
-        nxt = levels[(k + 1) % len(levels)]
-        out.extend(cur + (nxt - cur) * (np.arange(1, rise + 1) / rise))
-        out.extend([nxt] * hold)
-        cur, k = nxt, k + 1
-    return np.array(out[:samples], dtype=float)
+    # segment s (rise + hold samples) goes from levels[s mod m] to levels[s + 1 mod m]: sample k lies in
+    # segment k // (rise + hold) at position p = k mod (rise + hold), on the rise (p + 1) / rise of the way
+    # while p < rise, then at the next level
+    lv = np.array(levels)
+    k = np.arange(samples)
+    seg, pos = np.divmod(k, rise + hold)
+    cur, nxt = lv[seg % len(lv)], lv[(seg + 1) % len(lv)]
+    return np.where(pos < rise, cur + (nxt - cur) * ((pos + 1) / rise), nxt)
 
 
 def from_csv(path, column: str, samples: int) -> np.ndarray:
