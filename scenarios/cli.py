@@ -20,13 +20,13 @@ import numpy as np
 import plants
 from controller_fmu.commands import add_command
 
-from .files import atomic_write
+from .files import STATUS_FILE, TRUSTED, atomic_write, check_out, folder_status, run_folder
 from .loop import ResultTable
 from .metrics import plant_events, table_metrics
 from .pi_tuning import tune_pi
-from .plots import FORMATS, plot_run
+from .plots import FORMATS, plot_run, read_meta
 from .plots_compare import plot_compare
-from .runner import FMU_BACKENDS, VARIANTS, controller_config, run_scenario
+from .runner import FMU_BACKENDS, VARIANTS, controller_config, run_scenario, write_files
 from .settings import apply_settings
 from .spec import SCENARIO_DIR, find, load, names
 from .sweep import compare_all
@@ -196,20 +196,6 @@ def run_record(run, original=None, applied=None) -> dict:
     return m
 
 
-def _write(run, record: dict, out: Path, fmt: str) -> list[Path]:
-    out.mkdir(parents=True, exist_ok=True)
-    files = []
-    if run.table is not None:
-        target = out / "result.csv"
-        streamed = getattr(run.table, "path", None)
-        files.append(target if streamed is not None and Path(streamed) == target else run.table.to_csv(target))
-    (out / "metrics.json").write_text(json.dumps(record, indent=2) + "\n")
-    files.append(out / "metrics.json")
-    if run.table is not None and len(run.table) > 1:
-        files += plot_run(out / "result.csv", out, fmt=fmt)
-    return files
-
-
 def _pct(v) -> str:
     return "    n/a" if v is None else f"{100 * v:6.1f}%"
 
@@ -249,14 +235,17 @@ def _simulate(args) -> int:
     preset = "paper" if args.controller == "paper" else "default"
     original, sc, applied = _scenario(args, (preset,))
     out = Path(args.out) if args.out else output_folder(sc.name, args.controller)
-    out.mkdir(parents=True, exist_ok=True)
-    # the rows stream straight into result.csv (published when the run ends): memory stays flat
-    run = run_scenario(sc, args.controller, args.seed, args.backend, progress=True, result=out / "result.csv",
-                       fmu_backend=args.fmu_backend)
-    record = run_record(run, original, applied)
-    files = _write(run, record, out, args.format)
+    what = {"command": "simulate", "scenario": sc.name, "controller": args.controller, "seed": args.seed,
+            "samples": sc.samples}
+    with run_folder(out, what) as folder:     # checks --out before the run; the files land together at the end
+        # the rows stream straight into the staged result.csv: memory stays flat
+        run = run_scenario(sc, args.controller, args.seed, args.backend, progress=True,
+                           result=folder.stage / "result.csv", fmu_backend=args.fmu_backend)
+        record = run_record(run, original, applied)
+        files = write_files(run, folder.stage, record, args.format)
+        folder.commit("diverged" if run.diverged else "ok", run.message)
     _print_metrics(record)
-    print("wrote " + ", ".join(str(f) for f in files))
+    print("wrote " + ", ".join(str(folder.final(f)) for f in files + [folder.stage / STATUS_FILE]))
     return 1 if run.diverged else 0
 
 
@@ -287,6 +276,17 @@ def _compare(args) -> int:
         return _compare_all(args)
     original, sc, applied = _scenario(args, ("default", "paper"))
     out = Path(args.out or Path("out") / f"compare-{sc.name}")
+    with run_folder(out, {"command": "compare", "scenario": sc.name, "seeds": args.seeds or 1,
+                          "samples": sc.samples}) as folder:   # --out checked before any run
+        figures = _compare_into(folder.stage, args, original, sc, applied)
+        folder.commit("ok")
+    print(f"wrote {out / 'compare.json'}, " + ", ".join(str(folder.final(f)) for f in figures)
+          + f", {out / STATUS_FILE} and one folder per controller")
+    return 0
+
+
+def _compare_into(out: Path, args, original, sc, applied) -> list[Path]:
+    """Run every controller on ``sc`` and write the compare folder's files into ``out`` (a staging folder)."""
     seeds = args.seeds or 1
     note = _window_note(original, sc)
     if note:
@@ -305,7 +305,7 @@ def _compare(args) -> int:
             run = run_scenario(scenarios[variant], variant, seed, args.backend, fmu_backend=args.fmu_backend)
             record = run_record(run, original, applied)
             if seed == 0:
-                _write(run, record, out / variant, args.format)
+                write_files(run, out / variant, record, args.format)
             if run.diverged:
                 diverged = True
                 break
@@ -318,9 +318,7 @@ def _compare(args) -> int:
         fh.write(json.dumps({"scenario": sc.name, "seeds": seeds, "samples": sc.samples, "window": list(sc.window),
                              "window_moved": note, "settings": applied, "pi_baseline": baseline,
                              "ratio_to_floor": summary}, indent=2) + "\n")
-    figures = plot_compare(out, args.span, args.format)
-    print(f"wrote {out / 'compare.json'}, " + ", ".join(str(f) for f in figures) + " and one folder per controller")
-    return 0
+    return plot_compare(out, args.span, args.format)
 
 
 def _compare_all(args) -> int:
@@ -331,23 +329,36 @@ def _compare_all(args) -> int:
     if args.span is not None:
         raise ValueError("--span does not combine with --all (compare --all draws no outputs figure); "
                          "run compare on one scenario")
-    return compare_all(args.seeds or 5, args.samples, args.out, args.backend, args.workers, args.scheduler)
+    out = check_out(args.out or Path("out") / "compare-all")
+    return compare_all(args.seeds or 5, args.samples, out, args.backend, args.workers, args.scheduler)
 
 
 def _plot(args) -> int:
     """Read result.csv and metrics.json (a simulate folder) or compare.json and the controllers'
     result.csv (a compare folder) and draw the figures again; nothing is simulated."""
     folder = Path(args.folder)
-    if (folder / "compare.json").is_file():
-        files = plot_compare(folder, args.span, args.format)
-    elif (folder / "result.csv").is_file():
-        if args.span is not None:
-            raise ValueError(f"--span applies to compare folders; {folder} is a simulate folder (its figures "
-                             f"show the whole run, with a zoom column)")
-        files = plot_run(folder / "result.csv", folder, fmt=args.format)
-    else:
+    compare = (folder / "compare.json").is_file()
+    if not compare and not (folder / "result.csv").is_file():
         raise ValueError(f"{folder}: holds neither result.csv (a simulate folder) nor compare.json "
                          f"(a compare folder)")
+    if not compare and args.span is not None:
+        raise ValueError(f"--span applies to compare folders; {folder} is a simulate folder (its figures "
+                         f"show the whole run, with a zoom column)")
+
+    def draw(into: Path) -> list[Path]:
+        if compare:
+            return plot_compare(folder, args.span, args.format, out=into)
+        return plot_run(folder / "result.csv", into, fmt=args.format, meta=read_meta(folder / "result.csv"))
+    status = folder_status(folder)
+    if status is None:      # a folder of an earlier version, without status.json: each figure atomically
+        files = draw(folder)
+    elif status.get("status") not in TRUSTED:
+        raise ValueError(f"{folder}: marked {status.get('status')!r} in {STATUS_FILE} (a run was stopped while it "
+                         f"renamed its files into place: they may come from two runs); run it again")
+    else:                   # the new figures join the run's files, status.json updated
+        with run_folder(folder, status.get("run")) as staged:
+            files = [staged.final(f) for f in draw(staged.stage)]
+            staged.commit(status["status"], status.get("message", ""), merge=True)
     print("wrote " + ", ".join(str(f) for f in files))
     return 0
 

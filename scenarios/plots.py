@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .files import atomic_path
 from .loop import ResultTable, envelope
 from .metrics import at_limits, reference_steps
 
@@ -336,9 +337,13 @@ def figure_modelling_error(table: ResultTable, meta: dict, title: str = ""):
 
 
 def save(fig, path: Path) -> Path:
-    """Write ``fig`` to ``path`` (format from the suffix) and close it."""
-    fig.savefig(path, dpi=DPI)
-    _plt().close(fig)
+    """Write ``fig`` to ``path`` atomically (format from the suffix, given explicitly) and close it."""
+    path = Path(path)
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=DPI, format=path.suffix[1:])
+    finally:
+        _plt().close(fig)
     return path
 
 

@@ -108,7 +108,7 @@ def figure_small_multiples(results: dict, span, title: str = ""):
     return fig
 
 
-def plot_compare(folder, span=None, fmt: str = "png", title: str = "") -> list[Path]:
+def plot_compare(folder, span=None, fmt: str = "png", title: str = "", out=None) -> list[Path]:
     """Draw ``compare_ratio`` and ``compare_outputs`` from a compare folder's files.
 
     Parameters
@@ -119,6 +119,8 @@ def plot_compare(folder, span=None, fmt: str = "png", title: str = "") -> list[P
         Rows ``[first, end)`` of the small multiples; default :func:`default_span`.
     fmt : str
         ``png``, ``svg`` or ``pdf``.
+    out : path, optional
+        Folder of the figures (default ``folder``; a staging folder for ``hyperstable plot``).
     """
     if fmt not in FORMATS:
         raise ValueError(f"format = {fmt!r}; allowed: {', '.join(FORMATS)}")
@@ -126,10 +128,11 @@ def plot_compare(folder, span=None, fmt: str = "png", title: str = "") -> list[P
     data = json.loads((folder / "compare.json").read_text())
     title = title or f"{data['scenario']}, worst over {data['seeds']} seed(s)"
     results = {v: folder / v / "result.csv" for v in data["ratio_to_floor"] if (folder / v / "result.csv").is_file()}
-    files = [save(figure_ratio(data["ratio_to_floor"], title), folder / f"compare_ratio.{fmt}")]
+    out = folder if out is None else Path(out)
+    files = [save(figure_ratio(data["ratio_to_floor"], title), out / f"compare_ratio.{fmt}")]
     if results:
         first_table = ResultTable.from_csv(next(iter(results.values())))
         window = data.get("window") or (len(first_table) // 2, len(first_table))
         span = default_span(first_table, window) if span is None else span
-        files.append(save(figure_small_multiples(results, span, title), folder / f"compare_outputs.{fmt}"))
+        files.append(save(figure_small_multiples(results, span, title), out / f"compare_outputs.{fmt}"))
     return files

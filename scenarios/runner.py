@@ -31,7 +31,7 @@ from controller_fmu.core.pi import DiscretePI
 from controller_fmu.export import BACKENDS as FMU_BACKENDS
 from controller_fmu.export import cached_fmu, controller_settings, pi_settings, plant_identifier, plant_settings
 
-from .files import atomic_write
+from .files import STATUS_FILE, atomic_write, run_folder
 from .loop import CSVTable, ResultTable, run_loop
 from .master import Connection, FMUSpec, Master, MasterError
 from .metrics import table_metrics
@@ -39,8 +39,8 @@ from .plots import plot_run
 from .recorder import CSVRecorder, temporary_recorder
 from .spec import Scenario
 
-__all__ = ["VARIANTS", "run_scenario", "scenario_metrics", "write_outputs", "ScenarioRun", "controller_config",
-           "loop_connections", "plant_spec", "MEMORY_ROWS"]
+__all__ = ["VARIANTS", "run_scenario", "scenario_metrics", "write_outputs", "write_files", "folder_record",
+           "ScenarioRun", "controller_config", "loop_connections", "plant_spec", "MEMORY_ROWS"]
 
 VARIANTS = ("default", "paper", "no-network", "pi")
 NO_NETWORK = {"weight_init": 0.0, "eta": 0.0, "rho": 0.0}
@@ -226,17 +226,24 @@ def scenario_metrics(run: ScenarioRun) -> dict:
     return out
 
 
-def write_outputs(run: ScenarioRun, out: Path, fmt: str = "png") -> dict:
-    """Write ``result.csv``, ``metrics.json`` and the figures into ``out``, each file atomically.
+def write_files(run: ScenarioRun, folder, metrics: dict | None = None, fmt: str = "png") -> list[Path]:
+    """Write ``result.csv``, ``metrics.json`` and the figures of ``run`` into ``folder``, each atomically.
 
-    A streamed table's file is moved into place (a temporary one) or copied
+    ``folder`` is usually the staging folder of a :class:`~scenarios.files.RunFolder`
+    (see :func:`write_outputs`).  A streamed table's file is moved into place (a
+    temporary one), left where it is (streamed into ``folder`` already) or copied
     (from the snapshot the table holds open), never parsed again; the figures
     then read ``result.csv`` and ``metrics.json`` as any later reader would.
+
+    Returns
+    -------
+    list of Path
+        ``result.csv`` (when the run has a table), ``metrics.json``, the figures.
     """
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    result = out / "result.csv"
-    table = run.table
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    result = folder / "result.csv"
+    table, files = run.table, []
     if isinstance(table, CSVTable):
         if table.owned:
             table.adopt(result)
@@ -244,7 +251,38 @@ def write_outputs(run: ScenarioRun, out: Path, fmt: str = "png") -> dict:
             table.copy_to(result)
     elif table is not None:
         table.to_csv(result)
-    with atomic_write(out / "metrics.json") as fh:
-        fh.write(json.dumps(run.metrics, indent=2) + "\n")
-    figures = plot_run(result, out, fmt=fmt) if table is not None and len(table) else []
-    return {"result": result, "metrics": out / "metrics.json", "figures": figures}
+    if table is not None:
+        files.append(result)
+    with atomic_write(folder / "metrics.json") as fh:
+        fh.write(json.dumps(run.metrics if metrics is None else metrics, indent=2) + "\n")
+    files.append(folder / "metrics.json")
+    if table is not None and len(table) > 1:
+        files += plot_run(result, folder, fmt=fmt)
+    return files
+
+
+def folder_record(run: ScenarioRun, command: str = "run_scenario") -> dict:
+    """What ran, for the ``status.json`` of its folder: the scenario, controller, seed, samples and command."""
+    return {"command": command, "scenario": run.scenario.name, "controller": run.variant, "seed": run.seed,
+            "samples": run.scenario.samples}
+
+
+def write_outputs(run: ScenarioRun, out: Path, fmt: str = "png", metrics: dict | None = None) -> dict:
+    """Write the files of ``run`` into the run folder ``out`` as one transaction (:func:`scenarios.files.run_folder`).
+
+    The files are written into a staging folder inside ``out`` and renamed into
+    place together, ``status.json`` written first (``running``) and last (``ok``,
+    or ``diverged`` with the run's message).
+
+    Returns
+    -------
+    dict
+        ``result``, ``metrics``, ``figures`` and ``status``: the paths in ``out``.
+    """
+    with run_folder(out, folder_record(run)) as folder:
+        written = write_files(run, folder.stage, metrics, fmt)
+        folder.commit("diverged" if run.diverged else "ok", run.message)
+    paths = [folder.final(p) for p in written]
+    return {"result": folder.out / "result.csv", "metrics": folder.out / "metrics.json",
+            "figures": [p for p in paths if p.name not in ("result.csv", "metrics.json")],
+            "status": folder.out / STATUS_FILE}

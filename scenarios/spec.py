@@ -44,13 +44,25 @@ Every error names the file, the key and the value.
 
 Bounds
 ------
+``name`` is a plain file name (:data:`NAME_PATTERN`: letters, digits, ``.``,
+``_`` and ``-``, not starting with ``.``, at most 100 characters): it names the
+output folder ``out/<name>``, so it can neither leave ``out`` (``../x``,
+``/abs``) nor carry terminal escape codes.
+
 ``samples`` is at most :data:`MAX_SAMPLES` (10^7: the references are held in
 memory, 8 bytes per sample and channel; the master streams its rows to disk).
+Every reference is computed in O(``samples``) memory whatever its settings
+(:mod:`scenarios.reference`); its whole-number keys (``at``, ``period``,
+``hold``, ``rise``) are at most :data:`MAX_REFERENCE_INDEX`.  A plant FMU's
+``step`` asks for at most :data:`MAX_SUBSTEPS` plant steps per sample and
+:data:`MAX_PLANT_STEPS` in the whole run (``samples * Ts / step``).
+
 A ``csv`` reference is read only from inside ``data_dir``: the scenario file's
-own folder unless the file names another one (``data_dir``, relative to the
-scenario file or absolute: the author's explicit choice).  Its ``file`` must
-resolve, symbolic links followed, to a regular file inside that folder (no
-``/etc/passwd``, no ``../../``) of at most
+own folder, or a folder inside it that the file names (``data_dir``, relative
+to the scenario file; it must resolve, symbolic links followed, inside the
+scenario file's folder: no ``..``, no absolute path out of it).  Its ``file``
+must resolve, symbolic links followed, to a regular file inside that folder
+(no ``/etc/passwd``, no ``../../``) of at most
 :data:`scenarios.reference.MAX_CSV_BYTES` bytes; it is checked when the
 scenario is loaded, with one-line errors that name the file, the row and the
 column but never repeat the file's content.
@@ -58,6 +70,7 @@ column but never repeat the file's content.
 from __future__ import annotations
 
 import math
+import re
 import sys
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -77,22 +90,31 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["Scenario", "ReferenceSpec", "ScenarioError", "load", "read_toml", "find", "names", "SCENARIO_DIR", "MAX_SAMPLES"]
+__all__ = ["Scenario", "ReferenceSpec", "ScenarioError", "load", "read_toml", "find", "names", "SCENARIO_DIR", "MAX_SAMPLES",
+           "NAME_PATTERN", "MAX_SUBSTEPS", "MAX_PLANT_STEPS", "MAX_REFERENCE_INDEX"]
 
 SCENARIO_DIR = Path(__file__).resolve().parent
 #: Largest ``samples`` of a scenario (and of ``--samples``).
 MAX_SAMPLES = 10 ** 7
 #: Largest scenario file read, in bytes.
 MAX_SCENARIO_BYTES = 2 ** 20
-#: Controller settings a scenario may override (every ``ControllerConfig`` field but ``n``).
+#: A scenario's ``name``: a plain file name (it names the output folder ``out/<name>``).
+NAME_PATTERN = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9._-]{0,99}")
+#: Largest number of plant steps per sample a plant FMU's ``step`` may ask for (``Ts / step``).
+MAX_SUBSTEPS = 10 ** 4
+#: Largest number of plant steps in one run (``samples * Ts / step``): 10^9 calls of fmi2DoStep.
+MAX_PLANT_STEPS = 10 ** 9
+#: Largest value of a reference's whole-number key (``at``, ``period``, ``hold``, ``rise``).
+MAX_REFERENCE_INDEX = 10 ** 15
 
 # kind -> {key: (type, required, check)}
 _POS = (lambda v: v > 0, "> 0")
-_INT1 = (lambda v: v >= 1, ">= 1")
+_INT1 = (lambda v: 1 <= v <= MAX_REFERENCE_INDEX, "[1, 10^15] (MAX_REFERENCE_INDEX)")
+_INT0 = (lambda v: 0 <= v <= MAX_REFERENCE_INDEX, "[0, 10^15] (MAX_REFERENCE_INDEX)")
 _ANY = (lambda v: True, "any finite number")
 _REF_KEYS = {
     "constant": {"value": (float, True, _ANY)},
-    "step": {"before": (float, True, _ANY), "after": (float, True, _ANY), "at": (int, True, (lambda v: v >= 0, ">= 0"))},
+    "step": {"before": (float, True, _ANY), "after": (float, True, _ANY), "at": (int, True, _INT0)},
     "square": {"high": (float, True, _ANY), "low": (float, True, _ANY), "period": (int, True, _INT1)},
     "sine": {"offset": (float, True, _ANY), "amplitude": (float, True, _ANY), "period": (float, True, _POS),
              "phase": (float, False, _ANY)},
@@ -101,7 +123,7 @@ _REF_KEYS = {
     "ramp": {"levels": (list, True, (lambda v: len(v) >= 2 and all(
                  isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v),
                  "a list of at least 2 finite numbers")),
-             "rise": (int, True, _INT1), "hold": (int, True, (lambda v: v >= 0, ">= 0"))},
+             "rise": (int, True, _INT1), "hold": (int, True, _INT0)},
     "csv": {"file": (str, True, None), "column": (str, True, None)},
 }
 STEP_LIKE = ("step", "square", "random_steps")
@@ -234,6 +256,8 @@ class Scenario:
         if isinstance(samples, bool) or not isinstance(samples, int) or not 2 <= samples <= MAX_SAMPLES:
             raise ScenarioError(f"samples = {samples!r}: allowed: a whole number in [2, {MAX_SAMPLES}] "
                                 f"(MAX_SAMPLES)")
+        if self.plant_fmu is not None:
+            _check_plant_steps(self.path, samples, self.plant_fmu.substeps, "--samples")
         base = self.shortened_from or (self.samples, self.window)
         full, (first, end) = base
         scale = samples / full
@@ -334,20 +358,19 @@ def load(path) -> Scenario:
         "plant": (dict, True, None), "controller": (dict, False, None),
         "baseline": (dict, False, None), "reference": (list, True, None),
     })
+    _check_name(path, top["name"])
     samples = top["samples"]
     master = top.get("master", "gauss-seidel")
     if master not in MODES:
         raise _err(path, "master", master, f"allowed: {', '.join(MODES)}")
-    data_dir = None
-    if "data_dir" in top:
-        data_dir = (path.parent / top["data_dir"]).resolve()
-        if not data_dir.is_dir():
-            raise _err(path, "data_dir", top["data_dir"], "no such folder (relative to the scenario file)")
+    data_dir = _data_dir(path, top["data_dir"]) if "data_dir" in top else None
     window = top.get("window", [samples // 2, samples])
     if (len(window) != 2 or not all(isinstance(w, int) and not isinstance(w, bool) for w in window)
             or not 0 <= window[0] < window[1] <= samples):
         raise _err(path, "window", window, f"must be [first, end) rows with 0 <= first < end <= samples = {samples}")
     plant_fmu, plant_name, params, n = _plant(path, top["plant"], top["Ts"])
+    if plant_fmu is not None:
+        _check_plant_steps(path, samples, plant_fmu.substeps)
     ctrl = _take(path, top.get("controller", {}), "controller.",
                  {"preset": (str, False, None), "overrides": (dict, False, None)})
     preset = ctrl.get("preset", "default")
@@ -390,6 +413,36 @@ def load(path) -> Scenario:
                     data_dir=data_dir)
 
 
+def _check_name(path: Path, name: str) -> None:
+    """``name`` names the output folder ``out/<name>``: a plain file name, nothing that leaves ``out``."""
+    if not NAME_PATTERN.fullmatch(name):
+        raise _err(path, "name", name, "not a plain file name; allowed: 1 to 100 letters, digits, '.', '_' "
+                                       "and '-', not starting with '.' (it names the output folder out/<name>)")
+
+
+def _data_dir(path: Path, value: str) -> Path:
+    """``data_dir``: a folder inside the scenario file's folder (symbolic links followed)."""
+    home = path.parent.resolve()
+    folder = (home / value).resolve()
+    if not folder.is_relative_to(home):
+        raise _err(path, "data_dir", value, f"resolves to {folder}, outside the scenario file's folder ({home}); "
+                                            f"allowed: a folder inside it")
+    if not folder.is_dir():
+        raise _err(path, "data_dir", value, "no such folder (relative to the scenario file)")
+    return folder
+
+
+def _check_plant_steps(path: Path, samples: int, substeps: int, key: str = "plant.step") -> None:
+    """The plant steps a run asks for: at most MAX_SUBSTEPS a sample and MAX_PLANT_STEPS in all."""
+    if substeps > MAX_SUBSTEPS:
+        raise ScenarioError(f"{path}: {key}: Ts / step = {substeps} plant steps per sample; allowed: at most "
+                            f"{MAX_SUBSTEPS} (MAX_SUBSTEPS)")
+    if samples * substeps > MAX_PLANT_STEPS:
+        raise ScenarioError(f"{path}: {key}: samples * Ts / step = {samples} * {substeps} = "
+                            f"{samples * substeps} plant steps; allowed: at most {MAX_PLANT_STEPS:.0e} "
+                            f"(MAX_PLANT_STEPS)")
+
+
 def _check_csv(path: Path, prefix: str, p: dict, data_dir: Path | None, samples: int) -> None:
     """A ``csv`` reference: a regular file inside the data folder whose column reads cleanly."""
     folder = (data_dir or path.parent).resolve()
@@ -418,6 +471,9 @@ def _plant(path, table: dict, Ts: float):
         p = _take(path, table, "plant.", {"fmu": (str, True, None), "inputs": (list, True, None),
                                           "outputs": (list, True, None), "start": (dict, False, None),
                                           "step": (float, False, _POS)})
+        if "step" in p and Ts / p["step"] > MAX_SUBSTEPS + 0.5:   # before Ts / step is rounded (it may be inf)
+            raise _err(path, "plant.step", p["step"], f"Ts / step = {Ts / p['step']:.6g} plant steps per sample; "
+                                                      f"allowed: at most {MAX_SUBSTEPS} (MAX_SUBSTEPS)")
         try:
             fmu = check_plant_fmu(str(path), p["fmu"], path.parent, p["inputs"], p["outputs"], p.get("start"),
                                   p.get("step"), Ts)

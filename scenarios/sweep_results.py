@@ -181,9 +181,11 @@ def format_summary(summary: list[dict]) -> str:
 # --------------------------------------------------------------------- figures
 def _save(fig, path: Path) -> None:
     import matplotlib.pyplot as plt
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=100)
-    plt.close(fig)
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=100, format=path.suffix[1:])
+    finally:
+        plt.close(fig)
 
 
 def _safe(name: str) -> str:

@@ -160,8 +160,8 @@ def test_output_folders_are_named_by_scenario_and_controller(in_tmp, capsys):
     assert main(["simulate", "--controller", "pi", "--samples", "200", "--backend", "inprocess"]) == 0
     assert (in_tmp / "out" / "paper-pi" / "result.csv").is_file() and not (in_tmp / "out" / "paper").exists()
     assert main(["simulate", "--samples", "200", "--backend", "inprocess", "--format", "svg"]) == 0
-    written = sorted(p.name for p in (in_tmp / "out" / "paper").iterdir())
-    assert written == sorted(["result.csv", "metrics.json"] + [f"{n}.svg" for n in
+    written = sorted(p.name for p in (in_tmp / "out" / "paper").iterdir() if not p.name.startswith("."))
+    assert written == sorted(["result.csv", "metrics.json", "status.json"] + [f"{n}.svg" for n in
                              ("outputs", "error", "control", "estimates", "gains", "modelling_error")])
 
 

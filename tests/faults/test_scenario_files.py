@@ -130,17 +130,41 @@ def test_a_bad_csv_reference_is_refused_in_one_line_that_never_echoes_the_file(t
 
 def test_a_csv_reference_reads_inside_the_folder_and_in_the_data_dir_the_file_names(tmp_path):
     folder = tmp_path / "scenario"
-    _make(folder, {"r.csv": GOOD, "sub/s.csv": GOOD, "../shared/d.csv": "x,r1\n0,2.0\n0,3.0\n"})
+    _make(folder, {"r.csv": GOOD, "sub/s.csv": GOOD, "shared/d.csv": "x,r1\n0,2.0\n0,3.0\n"})
     sc = load(_scenario(folder, _csv_ref("sub/s.csv")))
     np.testing.assert_array_equal(sc.reference(samples=5)[:, 0], [0.5, 0.75, 1.0, 1.0, 1.0])
-    # another folder, named explicitly: relative paths are relative to it, and confined to it
-    sc = load(_scenario(folder, _csv_ref("d.csv"), top='data_dir = "../shared"'))
-    assert sc.data_folder == (tmp_path / "shared").resolve()
+    # a folder inside, named explicitly: relative paths are relative to it, and confined to it
+    sc = load(_scenario(folder, _csv_ref("d.csv"), top='data_dir = "shared"'))
+    assert sc.data_folder == (folder / "shared").resolve()
     np.testing.assert_array_equal(sc.reference(samples=3)[:, 0], [2.0, 3.0, 3.0])
     with pytest.raises(ScenarioError, match=r"outside data_dir"):
-        load(_scenario(folder, _csv_ref("../scenario/r.csv"), top='data_dir = "../shared"'))
+        load(_scenario(folder, _csv_ref("../r.csv"), top='data_dir = "shared"'))
     with pytest.raises(ScenarioError, match=r"data_dir = 'nowhere': no such folder"):
         load(_scenario(folder, _csv_ref("r.csv"), top='data_dir = "nowhere"'))
+
+
+@pytest.mark.parametrize("data_dir, files", [
+    ("..", {}),
+    ("../elsewhere", {"../elsewhere/d.csv": GOOD}),
+    ("ABS", {}),                                            # the absolute path of a folder outside
+    ("/", {}),
+    ("inside/../..", {"inside/x": "1"}),
+    ("link", {"../elsewhere/d.csv": GOOD, "link": "->../elsewhere"}),      # a symbolic link pointing out
+], ids=["dot-dot", "sibling", "absolute", "root", "dot-dot through a subfolder", "symlink out"])
+def test_a_data_dir_outside_the_scenario_files_folder_is_refused_in_one_line(tmp_path, data_dir, files):
+    """``data_dir`` confines the CSV references; it must itself resolve inside the scenario file's folder,
+    or any CSV on the machine (``data_dir = "/"`` and ``file = "etc/..."``) would end up in result.csv."""
+    folder = tmp_path / "scenario"
+    folder.mkdir()
+    (tmp_path / "elsewhere").mkdir(exist_ok=True)
+    _make(folder, files)
+    value = str(tmp_path / "elsewhere") if data_dir == "ABS" else data_dir
+    path = _scenario(folder, _csv_ref("d.csv"), top=f"data_dir = {json.dumps(value)}")
+    with pytest.raises(ScenarioError) as exc:
+        load(path)
+    msg = str(exc.value)
+    assert "\n" not in msg and str(path) in msg and f"data_dir = {value!r}" in msg, msg
+    assert "outside the scenario file's folder" in msg and SECRET not in msg
 
 
 def test_a_csv_reference_larger_than_the_bound_is_refused_with_the_bound(tmp_path, monkeypatch):
@@ -345,7 +369,7 @@ def test_write_outputs_writes_every_file_through_a_rename(tmp_path, monkeypatch)
     runner.write_outputs(runner.run_scenario(sc, "default", backend="inprocess"), tmp_path)
     new = ResultTable.from_csv(tmp_path / "result.csv")
     assert "a_hat[1]" not in old.names and "a_hat[1]" in new.names and len(old["u[1]"]) == 200
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["metrics.json", "result.csv"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".lock", "metrics.json", "result.csv", "status.json"]
 
 
 # ------------------------------------------------------------------ no folder left in the temp dir
