@@ -20,6 +20,7 @@ from pathlib import Path
 from controller_fmu import __version__, export, interface, validate
 from controller_fmu.commands import add_command
 from scenarios import bench, cli, cli_loop, sweep, user_plant, zoo
+from scenarios.files import printable
 from scenarios.spec import find
 from scenarios.ssp import export_ssp
 
@@ -36,7 +37,7 @@ class Parser(argparse.ArgumentParser):
 
     def error(self, message: str):
         command = self.prog.split(" ", 1)[1] + ": " if " " in self.prog else ""
-        sys.stderr.write(f"hyperstable: error: {command}{message} (see '{self.prog} --help')\n")
+        sys.stderr.write(f"hyperstable: error: {command}{printable(message)} (see '{self.prog} --help')\n")
         self.exit(2)
 
     def format_help(self) -> str:
@@ -120,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # noqa: BLE001 - the command line turns every error into one line
         if os.environ.get("HYPERSTABLE_TRACEBACK"):
             raise
-        print(f"hyperstable: error: {error_message(exc)}", file=sys.stderr)
+        print(f"hyperstable: error: {printable(error_message(exc))}", file=sys.stderr)   # no escape code gets through
         return 2
 
 

@@ -20,7 +20,7 @@ import numpy as np
 import plants
 from controller_fmu.commands import add_command
 
-from .files import STATUS_FILE, TRUSTED, atomic_write, check_out, folder_status, run_folder
+from .files import STATUS_FILE, TRUSTED, atomic_write, check_out, folder_status, printable, run_folder
 from .loop import ResultTable
 from .metrics import plant_events, table_metrics
 from .pi_tuning import tune_pi
@@ -375,7 +375,8 @@ def _list(args) -> int:
     for name in names():
         sc = load(SCENARIO_DIR / f"{name}.toml")
         plant = sc.plant if sc.plant_fmu is None else Path(sc.plant).name
-        print(f"{name:<16} {plant:<16} {sc.n:>2} {sc.samples:>7} {sc.Ts:>6g}  {_first_sentence(sc.description)}")
+        print(f"{name:<16} {plant:<16} {sc.n:>2} {sc.samples:>7} {sc.Ts:>6g}  "
+              f"{printable(_first_sentence(sc.description))}")
     print(f"files in {SCENARIO_DIR}; 'hyperstable simulate NAME' runs one, 'hyperstable compare NAME' "
           f"compares the controllers on it")
     return 0

@@ -23,6 +23,7 @@ from pathlib import Path
 
 from controller_fmu.commands import add_command
 
+from .files import atomic_write, check_out
 from .runner import VARIANTS, run_scenario
 from .spec import names
 from .sweep_exec import dask_client, pending, run_sweep
@@ -79,7 +80,7 @@ def _execute(args) -> int:
     and figures. Started again on the same --out it runs only the runs that have no row in
     DIR/rows/ (delete a row file to redo that run)."""
     spec = load_sweep(args.spec)
-    out = Path(args.out or Path("out") / f"sweep-{spec.name}")
+    out = check_out(args.out or Path("out") / f"sweep-{spec.name}")
     total = len(spec.runs())
     print(f"sweep {spec.name}: {total} runs ({len(spec.scenarios)} scenarios x {len(spec.controllers)} "
           f"controllers x {len(spec.seeds)} seeds x {total // max(1, len(spec.scenarios) * len(spec.controllers) * len(spec.seeds))} "
@@ -124,9 +125,10 @@ def compare_all(seeds: int = 5, samples: int | None = None, out=None, backend: s
                  ("diverged" if math.isinf(w) else ("bounded" if math.isnan(w) else f"{w:.3f}"))
                  for v, w in row.items()]
         print(f"{sc.name:>16}  {'yes' if sc.step_like else 'no':>9}  " + "  ".join(f"{t:>10}" for t in texts))
-    (out / "compare_all.json").write_text(json.dumps(
-        {"seeds": seeds, "table": {k: {kk: (None if isinstance(vv, float) and not math.isfinite(vv) else vv)
-                                         for kk, vv in v.items()} for k, v in table.items()}}, indent=2) + "\n")
+    finite = {k: {kk: (None if isinstance(vv, float) and not math.isfinite(vv) else vv) for kk, vv in v.items()}
+              for k, v in table.items()}
+    with atomic_write(out / "compare_all.json") as fh:
+        fh.write(json.dumps({"seeds": seeds, "table": finite}, indent=2) + "\n")
     bad = [n for n, r in table.items() if math.isinf(r["default"])]
     print(f"wrote {out}/compare_all.json, {out}/runs.parquet, {out}/summary.csv"
           + (f"; default diverged on {', '.join(bad)}" if bad else ""))

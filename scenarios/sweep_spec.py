@@ -36,7 +36,7 @@ import plants
 from controller_fmu.core import ControllerConfig
 
 from .runner import VARIANTS
-from .spec import Scenario, ScenarioError, find, read_toml
+from .spec import NAME_PATTERN, Scenario, ScenarioError, find, read_toml
 
 __all__ = ["SweepError", "SweepSpec", "RunSpec", "load_sweep", "make_sweep", "run_id",
            "DEFAULT_TIMEOUT", "BACKENDS", "PLANT_PREFIX"]
@@ -282,6 +282,9 @@ def make_sweep(data: dict, path: Path | str = "<sweep>") -> SweepSpec:
     for key in ("name", "description"):
         if key in data and not isinstance(data[key], str):
             raise _err(path, key, data[key], "must be a string")
+    if "name" in data and not NAME_PATTERN.fullmatch(name):     # it names the results folder out/sweep-<name>
+        raise _err(path, "name", name, "not a plain file name; allowed: 1 to 100 letters, digits, '.', '_' and "
+                                       "'-', not starting with '.' (it names the folder out/sweep-<name>)")
     tables = {}
     for key in ("grid", "plant_grid"):
         tables[key] = data.get(key, {})
