@@ -410,3 +410,36 @@ def _with_guid(guid):
         md.guid = guid
         return md
     return read
+
+
+# ------------------------------------------------------------------ output names
+@pytest.mark.parametrize("name", ["../../x", "/abs", "a/b", "..", ".hidden", "", "x\x1b[2J\x1b]0;owned\x07",
+                                  "a" * 101, "tab\there", "caf\u00e9", "r\u202eevil"])
+def test_a_scenario_name_that_is_not_a_plain_file_name_is_refused_in_one_line(tmp_path, name, capsys, monkeypatch):
+    """The name becomes out/<name>: it may neither leave out nor carry terminal escape codes; the one-line
+    error shows the name with every control character escaped."""
+    from hyperstable.cli import main
+    folder = tmp_path / "scenario"
+    folder.mkdir()
+    path = _scenario(folder, 'kind = "constant"\nvalue = 1.0')
+    path.write_text(path.read_text().replace('name = "case"', f"name = {json.dumps(name)}"))
+    with pytest.raises(ScenarioError) as exc:
+        load(path)
+    assert str(exc.value) == f"{path}: name = {name!r}: not a plain file name; allowed: 1 to 100 letters, " \
+                             f"digits, '.', '_' and '-', not starting with '.' (it names the output folder " \
+                             f"out/<name>)"
+    monkeypatch.chdir(folder)
+    assert main(["simulate", str(path), "--backend", "inprocess", "--samples", "20"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.isprintable() is False and err[:-1].isprintable(), repr(err)
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["case.toml", "scenario"]    # nothing written
+
+
+def test_plain_names_and_every_shipped_name_load(tmp_path):
+    from scenarios.spec import NAME_PATTERN, names
+    for name in names():
+        assert NAME_PATTERN.fullmatch(find(name).name), name
+    for name in ("a", "tank_steps", "x-1.v2", "9" * 100, "_x"):
+        path = _scenario(tmp_path, 'kind = "constant"\nvalue = 1.0')
+        path.write_text(path.read_text().replace('name = "case"', f'name = "{name}"'))
+        assert load(path).name == name
