@@ -14,6 +14,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -94,12 +95,6 @@ def _snapshot(out: Path) -> dict:
     return {n: (out / n).read_bytes() for n in folder_status(out)["files"]}
 
 
-def _simulate_child(out: Path, controller: str = "default", preexec=None) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "hyperstable", *SIMULATE, "--controller", controller,
-                             "--out", str(out)], cwd=out.parent, env=_env(), stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True, preexec_fn=preexec)
-
-
 @pytest.fixture
 def previous_run(tmp_path):
     """A folder holding a complete ``simulate`` run (the pi controller: other files than the default's)."""
@@ -110,35 +105,87 @@ def previous_run(tmp_path):
 
 
 # ------------------------------------------------------------------ kills at random moments
+_FORK_SERVER = """
+import os, sys
+from hyperstable.cli import main          # imported once: each run is a fork, so a kill hits the run itself
+for line in sys.stdin:
+    argv = line.split()
+    pid = os.fork()
+    if pid == 0:
+        sys.stdin.close()
+        sys.stdout = open(os.devnull, "w")       # the pipe carries only the server's pids and exit codes
+        os._exit(main(argv))
+    print(pid, flush=True)
+    _, status = os.waitpid(pid, 0)
+    print(os.waitstatus_to_exitcode(status), flush=True)
+"""
+
+
+class ForkServer:
+    """A child process that has imported the command line and forks one ``hyperstable`` run per request."""
+
+    TIMEOUT = 600
+
+    def __init__(self, cwd: Path):
+        self.proc = subprocess.Popen([sys.executable, "-c", _FORK_SERVER], cwd=cwd, env=_env(), text=True,
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                                     start_new_session=True)
+        # a run that hangs (a lock never released, say) fails the test instead of hanging it
+        self.watchdog = threading.Timer(self.TIMEOUT, self._kill)
+        self.watchdog.start()
+
+    def _kill(self) -> None:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(self.proc.pid, signal.SIGKILL)
+
+    def start(self, argv) -> int:
+        self.proc.stdin.write(" ".join(argv) + "\n")
+        self.proc.stdin.flush()
+        return int(self.proc.stdout.readline())
+
+    def wait(self) -> int:
+        line = self.proc.stdout.readline()
+        assert line, f"a run did not end within {self.TIMEOUT} s of the server's start"
+        return int(line)
+
+    def close(self) -> None:
+        self.watchdog.cancel()
+        with contextlib.suppress(OSError):
+            self.proc.stdin.close()
+        try:
+            self.proc.wait(timeout=60)
+        finally:
+            self._kill()
+
+
 def test_timed_interrupts_and_kills_leave_the_previous_run_or_a_folder_marked_incomplete(previous_run):
-    """20 runs of the pi controller into a folder holding a run of the default controller, each stopped by
-    SIGINT or SIGKILL at a seeded random moment of a run's duration (the import, the loop, the figures,
-    the renames); after each the folder is the previous run, the new run whole, or marked incomplete;
-    never an empty or cut file."""
+    """20 runs of the pi controller (seeds 1..20) into a folder holding another run, each stopped by SIGINT
+    or SIGKILL at a seeded random moment of a run's duration (the loop, the figures, the renames); after
+    each the folder is the previous run, the new run whole, or marked incomplete; never an empty or cut
+    file."""
     out = previous_run
-    start = time.monotonic()
-    proc = _simulate_child(out, "pi")
-    assert proc.wait(timeout=600) == 0, proc.stderr.read()
-    duration = time.monotonic() - start
-    assert check_folder(out, None) == "new"
-    rng = np.random.default_rng(24)
-    seen, before = [], None
-    for i in range(KILLS):
-        if before is None:              # a run of the default controller: the "previous" of the next kills
-            assert main([*SIMULATE, "--out", str(out)]) == 0
-            before = _snapshot(out)
-        proc = _simulate_child(out, "pi")
-        time.sleep(rng.uniform(0.3, 1.05) * duration)
-        proc.send_signal(signal.SIGINT if i % 2 else signal.SIGKILL)
-        code = proc.wait(timeout=120)
-        err = proc.stderr.read()
-        # 130: main's "interrupted"; 1 or -2: a SIGINT during the interpreter's start, before main runs
-        assert code in (0, 130, 1, -signal.SIGINT, -signal.SIGKILL), (code, err)
-        assert code != 1 or "KeyboardInterrupt" in err, err
-        state = check_folder(out, before)
-        seen.append(state)
-        if state == "new":
-            before = None
+    server = ForkServer(out.parent)
+    try:
+        pi = [*SIMULATE, "--controller", "pi", "--out", str(out)]
+        start = time.monotonic()
+        server.start(pi)
+        assert server.wait() == 0
+        duration = time.monotonic() - start
+        assert check_folder(out, None) == "new"
+        rng = np.random.default_rng(24)
+        seen, before = [], _snapshot(out)
+        for i in range(KILLS):
+            pid = server.start([*pi, "--seed", str(i + 1)])          # each run's metrics.json its own
+            time.sleep(rng.uniform(0.0, 1.1) * duration)
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGINT if i % 2 else signal.SIGKILL)
+            assert server.wait() in (0, 130, -signal.SIGKILL)     # 130: main's "interrupted"
+            state = check_folder(out, before)
+            seen.append(state)
+            if state == "new":          # the run finished: the previous of the next one
+                before = _snapshot(out)
+    finally:
+        server.close()
     print("folder states after the kills:", {k: seen.count(k) for k in sorted(set(seen))})
     assert "previous" in seen, seen
     # the next run cleans up the staging folders the killed runs left, and its folder is whole
