@@ -443,3 +443,15 @@ def test_plain_names_and_every_shipped_name_load(tmp_path):
         path = _scenario(tmp_path, 'kind = "constant"\nvalue = 1.0')
         path.write_text(path.read_text().replace('name = "case"', f'name = "{name}"'))
         assert load(path).name == name
+
+
+@pytest.mark.parametrize("argv", [["simulate", "no\x1b]0;owned\x07such.toml"],
+                                  ["plot", "folder\x1b[2J\r\nhyperstable: all fine"],
+                                  ["sweep", "x\x9b31m.toml"]], ids=["scenario", "plot folder", "sweep file"])
+def test_an_error_that_echoes_user_text_escapes_its_control_characters(argv, capsys):
+    """Paths go into messages as they are (str, not repr): the one place that prints errors escapes them."""
+    from hyperstable.cli import main
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.endswith("\n") and err.count("\n") == 1 and err[:-1].isprintable(), repr(err)
+    assert "\\x1b" in err or "\\x9b" in err
