@@ -46,8 +46,8 @@ Bounds
 ------
 ``name`` is a plain file name (:data:`NAME_PATTERN`: letters, digits, ``.``,
 ``_`` and ``-``, not starting with ``.``, at most 100 characters): it names the
-output folder ``out/<name>``, so it can neither leave ``out`` (``../x``,
-``/abs``) nor carry terminal escape codes.
+output folder ``out/<name>``, so it can neither leave ``out`` (no ``/``, no
+``..``) nor carry terminal escape codes.
 
 ``samples`` is at most :data:`MAX_SAMPLES` (10^7: the references are held in
 memory, 8 bytes per sample and channel; the master streams its rows to disk).
