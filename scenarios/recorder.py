@@ -4,6 +4,7 @@ The master (:mod:`scenarios.master`) calls, for one run::
 
     recorder.start(columns)        # the recorded variables, in column order (``time`` is added first)
     recorder.record(row)           # once per step: [t, value, value, ...]
+    recorder.record_block(rows)    # or many rows at once: an array (rows, 1 + columns) (the native loop)
     table = recorder.finish()      # the result table (also after a failure: the rows so far)
     recorder.abort()               # instead of finish: drop everything (an exception other than a failed call)
 
@@ -46,6 +47,10 @@ class MemoryRecorder:
 
     def record(self, row) -> None:
         self._data.extend(row)
+
+    def record_block(self, rows) -> None:
+        """Rows of an array ``(m, 1 + columns)``, copied in one go."""
+        self._data.frombytes(np.ascontiguousarray(rows, dtype=float).tobytes())
 
     def finish(self) -> ResultTable:
         width = len(self.columns)
@@ -95,6 +100,14 @@ class CSVRecorder:
         self._writer.writerow([repr(float(v)) for v in row])
         self._count += 1
         if self._count % self.flush_every == 0:
+            self._fh.flush()
+
+    def record_block(self, rows) -> None:
+        """Rows of an array ``(m, 1 + columns)``, written as :meth:`record` writes each."""
+        rows = np.asarray(rows, dtype=float).tolist()
+        self._fh.write("".join(",".join(map(repr, row)) + "\r\n" for row in rows))
+        before, self._count = self._count, self._count + len(rows)
+        if self._count // self.flush_every != before // self.flush_every:
             self._fh.flush()
 
     def finish(self) -> CSVTable:

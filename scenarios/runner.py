@@ -30,19 +30,23 @@ from controller_fmu.core import ControllerConfig, HyperstableController
 from controller_fmu.core.pi import DiscretePI
 from controller_fmu.export import BACKENDS as FMU_BACKENDS
 from controller_fmu.export import cached_fmu, controller_settings, pi_settings, plant_identifier, plant_settings
+from controller_fmu.native.loop import NativeLoop
 
 from .files import atomic_write
 from .loop import CSVTable, ResultTable, run_loop
 from .master import Connection, FMUSpec, Master, MasterError
 from .metrics import table_metrics
 from .plots import plot_run
-from .recorder import CSVRecorder, temporary_recorder
+from .recorder import CSVRecorder, MemoryRecorder, temporary_recorder
 from .spec import Scenario
 
-__all__ = ["VARIANTS", "run_scenario", "scenario_metrics", "write_outputs", "ScenarioRun", "controller_config",
+__all__ = ["VARIANTS", "BACKENDS", "run_scenario", "scenario_metrics", "write_outputs", "ScenarioRun", "controller_config",
            "loop_connections", "plant_spec", "MEMORY_ROWS"]
 
 VARIANTS = ("default", "paper", "no-network", "pi")
+#: ``fmu``: the exported FMUs in the master; ``native``: the same native C controller and plant in one
+#: compiled loop (registry plants; the same rows); ``inprocess``: the Python core and plant model
+BACKENDS = ("fmu", "native", "inprocess")
 NO_NETWORK = {"weight_init": 0.0, "eta": 0.0, "rho": 0.0}
 #: Runs of more samples stream their rows to a temporary CSV file (memory flat with the samples) when
 #: no ``result`` file is given; shorter ones keep them in memory.
@@ -139,7 +143,10 @@ def run_scenario(sc: Scenario, variant: str = "default", seed: int = 0, backend:
     seed : int
         Seed of the controller's network and offset of random references.
     backend : str
-        ``fmu`` (co-simulation of exported FMUs) or ``inprocess``.
+        ``fmu`` (co-simulation of exported FMUs), ``native`` (the native FMUs' C
+        controller and plant in one compiled loop, :mod:`controller_fmu.native.loop`:
+        the rows of ``fmu`` with ``fmu_backend="native"``, for a registry plant) or
+        ``inprocess``.
     progress : bool
         Show a progress bar on a terminal.
     fmu_backend : str
@@ -174,8 +181,11 @@ def run_scenario(sc: Scenario, variant: str = "default", seed: int = 0, backend:
             table.to_csv(result)
             table = CSVTable(result, table.diverged, table.message)
         return ScenarioRun(sc, variant, seed, table, table.diverged, table.message)
+    if backend == "native":
+        return _run_native(sc, variant, seed, R, _recorder(sc, result), _progress(sc.name + "/" + variant)
+                           if progress else None)
     if backend != "fmu":
-        raise ValueError(f"backend = {backend!r}; allowed: fmu, inprocess")
+        raise ValueError(f"backend = {backend!r}; allowed: {', '.join(BACKENDS)}")
     if fmu_backend not in FMU_BACKENDS:
         raise ValueError(f"fmu_backend = {fmu_backend!r}; allowed: {', '.join(FMU_BACKENDS)}")
     ctrl_path, plant_path = _fmus(sc, variant, seed, fmu_backend)
@@ -183,14 +193,41 @@ def run_scenario(sc: Scenario, variant: str = "default", seed: int = 0, backend:
                     sc.Ts, sc.master)
     inputs = {("controller", f"r[{i + 1}]"): R[:, i] for i in range(sc.n)}
     cb = _progress(f"{sc.name}/{variant}") if progress else None
-    recorder = (CSVRecorder(result) if result is not None
-                else temporary_recorder() if sc.samples > MEMORY_ROWS else None)
+    recorder = _recorder(sc, result)
     try:
         table = master.run(sc.samples, inputs, record="controller", progress=cb, recorder=recorder)
         return ScenarioRun(sc, variant, seed, table, False)
     except MasterError as exc:
         exc.partial.diverged, exc.partial.message = True, str(exc)
         return ScenarioRun(sc, variant, seed, exc.partial, True, str(exc))
+
+
+def _recorder(sc: Scenario, result):
+    """``result`` streamed to, or a temporary file for a long run, or memory."""
+    return (CSVRecorder(result) if result is not None
+            else temporary_recorder() if sc.samples > MEMORY_ROWS else MemoryRecorder())
+
+
+def _run_native(sc: Scenario, variant: str, seed: int, R, recorder, progress) -> ScenarioRun:
+    """``backend="native"``: the compiled loop, recording what the master records."""
+    if sc.plant_fmu is not None:
+        raise ValueError(f"backend = 'native': the plant of scenario {sc.name!r} is an FMU "
+                         f"(plant.fmu = {sc.plant!r}); it runs with backend 'fmu' only")
+    if variant == "pi":
+        cfg = controller_config(sc, "default", seed)
+        ctrl = pi_settings(sc.n, sc.baseline["kp"], sc.baseline["ki"], list(cfg.u_min), list(cfg.u_max), sc.Ts)["pi"]
+    else:
+        ctrl = controller_config(sc, variant, seed)
+    loop = NativeLoop(ctrl, sc.plant, plant_settings(sc.plant, sc.Ts, sc.plant_params)["params"], sc.Ts, sc.master)
+    recorder.start(loop.columns)
+    try:
+        stop = loop.run(R[:sc.samples], recorder.record_block, progress=progress)
+    except BaseException:
+        recorder.abort()
+        raise
+    table = recorder.finish()
+    table.diverged, table.message = stop is not None, stop.message if stop is not None else ""
+    return ScenarioRun(sc, variant, seed, table, table.diverged, table.message)
 
 
 def output_limits(sc: Scenario, variant: str) -> tuple:

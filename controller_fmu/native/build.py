@@ -45,6 +45,7 @@ without importing it).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import hashlib
 import importlib.util
 import json
@@ -67,7 +68,7 @@ except ModuleNotFoundError:          # Python 3.10
 __all__ = ["PLATFORMS", "LIBRARY_NAME", "NativeBuildError", "FMI2_HEADERS", "fmi2_include_dir",
            "PLANTS_TOML", "PLANT_TABLE", "plant_table", "write_plant_table", "source_files", "sources_digest",
            "library_paths", "build_libraries", "stale_platforms", "FMI2_FUNCTIONS",
-           "elf_needed", "elf_undefined", "glibc_version", "LINUX_GLIBC", "pe_exports", "pe_imports", "macho_info", "main"]
+           "elf_needed", "elf_undefined", "HOST_LIBRARY", "host_platform", "host_library", "glibc_version", "LINUX_GLIBC", "pe_exports", "pe_imports", "macho_info", "main"]
 
 HERE = Path(__file__).resolve().parent
 SRC_DIR = HERE / "src"
@@ -80,8 +81,13 @@ PLANT_TABLE = "hs_plant_table.h"
 LIBRARY_NAME = "hyperstable_native"
 PLATFORMS = ("linux64", "win64", "darwin64")
 SUFFIX = {"linux64": ".so", "win64": ".dll", "darwin64": ".dylib"}
-#: files of src/ that are not part of the library
-EXCLUDED = ("hs_bench.c",)
+#: files of src/ that are not part of the library (the benchmark; the closed loop of the host library)
+EXCLUDED = ("hs_bench.c", "hs_loop.c")
+#: the host library: the models and the compiled closed loop (hs_loop.c), loaded by the Python process
+#: itself through ctypes (``--backend native``), never put into an FMU
+HOST_LIBRARY = "hyperstable_host"
+HOST_SOURCES = ("hs_controller.c", "hs_math.c", "hs_rng.c", "hs_plants.c", "hs_plant_small.c", "hs_plant_zoo.c",
+                "hs_loop.c")
 INFO_VERSION = 1
 #: the FMI 2.0 headers the sources include (from fmpy's ``c-code/``)
 FMI2_HEADERS = ("fmi2FunctionTypes.h", "fmi2Functions.h", "fmi2TypesPlatform.h")
@@ -660,6 +666,64 @@ def build_for_install(out_dir: Path, log=print) -> dict:
                 raise
             log(f"hyperstable: {exc}; the native FMUs will have no {platform} binary")
     return built
+
+
+def host_platform() -> str | None:
+    """The platform of :data:`PLATFORMS` this Python process runs on (None when none: ARM, other systems)."""
+    if _pf.machine().lower() not in ("x86_64", "amd64"):
+        return None
+    if sys.platform.startswith("linux"):
+        return "linux64"
+    if sys.platform == "win32":
+        return "win64"
+    return "darwin64" if sys.platform == "darwin" else None
+
+
+def host_library(out_dir: Path = BIN_DIR, src_dir: Path = SRC_DIR) -> Path:
+    """The host library (:data:`HOST_SOURCES`) for this process, built on first use and when its
+    sources changed.
+
+    It is compiled by the compiler and with the flags of the FMU library of the host
+    platform, so that the compiled loop rounds as the FMUs do; the file name carries the
+    digest of its sources, so that processes running side by side (Dask workers) never
+    load a half-written or an older library.
+
+    Raises
+    ------
+    NativeBuildError
+        One line: no supported host platform, no compiler, or the compiler's first error.
+    """
+    platform = host_platform()
+    if platform is None:
+        raise NativeBuildError(f"the native loop runs on x86_64 Linux, Windows or macOS; this is "
+                               f"{sys.platform} on {_pf.machine()}")
+    src_dir = Path(src_dir)
+    if src_dir.resolve() == SRC_DIR.resolve():
+        write_plant_table(src_dir)
+    sources = [src_dir / name for name in HOST_SOURCES] + sorted(src_dir.glob("*.h"))
+    h = hashlib.sha256(f"host {platform} {_compiler_name(platform)} {' '.join(COMMON_FLAGS)} "
+                       f"{' '.join(_tool_flags(platform))}\n".encode())
+    for p in sources:
+        h.update(f"{p.name}\n".encode())
+        h.update(hashlib.sha256(p.read_bytes()).digest())
+    dest = Path(out_dir) / "host" / platform / f"{HOST_LIBRARY}-{h.hexdigest()[:16]}{SUFFIX[platform]}"
+    if dest.is_file():
+        return dest
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="hs-host-") as tmp:
+        env = dict(os.environ)
+        env.setdefault("ZIG_GLOBAL_CACHE_DIR", str(Path(tmp) / "zig-global"))
+        env.setdefault("ZIG_LOCAL_CACHE_DIR", str(Path(tmp) / "zig-local"))
+        lib = Path(tmp) / dest.name
+        _compile(platform, sources, lib, _include(None), env)
+        staging = dest.with_name(dest.name + f".{os.getpid()}.{threading.get_ident()}.tmp")
+        shutil.copyfile(lib, staging)
+        os.replace(staging, dest)
+    for old in dest.parent.glob(f"{HOST_LIBRARY}-*{SUFFIX[platform]}"):
+        if old != dest:     # built from older sources (a process that still has it loaded keeps its copy)
+            with contextlib.suppress(OSError):
+                old.unlink()
+    return dest
 
 
 def main(argv=None) -> int:
