@@ -26,7 +26,7 @@ from .metrics import plant_events, table_metrics
 from .pi_tuning import tune_pi
 from .plots import FORMATS, plot_run
 from .plots_compare import plot_compare
-from .runner import FMU_BACKENDS, VARIANTS, controller_config, run_scenario
+from .runner import BACKENDS, FMU_BACKENDS, VARIANTS, controller_config, run_scenario
 from .settings import apply_settings
 from .spec import SCENARIO_DIR, find, load, names
 from .sweep import compare_all
@@ -41,7 +41,6 @@ REFERENCE_SAMPLES = 400
 #: runs are deterministic; this absorbs rounding differences of other numpy or
 #: BLAS builds over 400 samples of an adaptive loop.
 REFERENCE_TOLERANCE = 1e-8
-BACKENDS = ("fmu", "inprocess")
 
 
 def reference_path(name: str) -> Path:
@@ -107,9 +106,11 @@ def _common(p) -> None:
     p.add_argument("--set", dest="settings", action="append", default=[], metavar="NAME=VALUE",
                    help="set a controller setting or plant parameter, checked like the scenario file "
                         "(repeatable), e.g. --set eta=0.1 --set u_max[2]=8 --set switch_at=2000")
-    p.add_argument("--backend", choices=BACKENDS, default="fmu",
-                   help="fmu: co-simulate the exported FMUs (default); inprocess: the core and the plant "
-                        "model in one loop, no FMU (faster, same numbers)")
+    p.add_argument("--backend", choices=BACKENDS, default=None,
+                   help="fmu: co-simulate the exported FMUs (the default; with --all: native for a registry "
+                        "plant, fmu for a plant FMU); native: the native FMUs' C controller and plant in one "
+                        "compiled loop (registry plants; the same result.csv, ~15x faster); inprocess: the "
+                        "Python core and plant model in one loop, no FMU")
     p.add_argument("--fmu-backend", choices=FMU_BACKENDS, default="native",
                    help="with --backend fmu: native (self-contained C FMUs, the default) or python "
                         "(pythonfmu FMUs running the Python core)")
@@ -251,7 +252,7 @@ def _simulate(args) -> int:
     out = Path(args.out) if args.out else output_folder(sc.name, args.controller)
     out.mkdir(parents=True, exist_ok=True)
     # the rows stream straight into result.csv (published when the run ends): memory stays flat
-    run = run_scenario(sc, args.controller, args.seed, args.backend, progress=True, result=out / "result.csv",
+    run = run_scenario(sc, args.controller, args.seed, args.backend or "fmu", progress=True, result=out / "result.csv",
                        fmu_backend=args.fmu_backend)
     record = run_record(run, original, applied)
     files = _write(run, record, out, args.format)
@@ -302,7 +303,8 @@ def _compare(args) -> int:
         worst = np.zeros(sc.n)
         diverged = False
         for seed in range(seeds):
-            run = run_scenario(scenarios[variant], variant, seed, args.backend, fmu_backend=args.fmu_backend)
+            run = run_scenario(scenarios[variant], variant, seed, args.backend or "fmu",
+                               fmu_backend=args.fmu_backend)
             record = run_record(run, original, applied)
             if seed == 0:
                 _write(run, record, out / variant, args.format)
@@ -331,7 +333,8 @@ def _compare_all(args) -> int:
     if args.span is not None:
         raise ValueError("--span does not combine with --all (compare --all draws no outputs figure); "
                          "run compare on one scenario")
-    return compare_all(args.seeds or 5, args.samples, args.out, args.backend, args.workers, args.scheduler)
+    return compare_all(args.seeds or 5, args.samples, args.out, args.backend or "auto", args.workers,
+                       args.scheduler)
 
 
 def _plot(args) -> int:

@@ -15,12 +15,15 @@ every channel, in two stages:
    (:data:`BOX`).
 
 The PI is :class:`controller_fmu.core.pi.DiscretePI` with the scenario's output
-limits and conditional integration; the plant is stepped in process.
+limits and conditional integration; the plant is stepped in process
+(``backend="inprocess"``), or both run in the compiled loop of the native FMUs
+(``backend="native"``, :mod:`scenarios.native_loop`; the C PI and plants equal the
+Python ones operation for operation).
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -30,6 +33,7 @@ from controller_fmu.core.pi import DiscretePI
 from plants.base import PlantError
 
 from .metrics import channel_metrics
+from .native_loop import simulate_native
 from .spec import Scenario
 
 __all__ = ["TunedPI", "simulate", "make_plant", "output_limits", "figure_key", "pi_cost", "tune_pi", "KP_GRID",
@@ -102,11 +106,18 @@ def figure_key(sc: Scenario) -> str:
     return "ratio" if sc.step_like and bool(np.all(np.any(np.diff(r, axis=0) != 0, axis=0))) else "rms"
 
 
-def pi_cost(sc: Scenario, kp: float, ki: float, seed: int = 0) -> float:
-    """The figure of merit of the PI ``(kp, ki)`` on ``sc`` (see the module docstring)."""
+def pi_cost(sc: Scenario, kp: float, ki: float, seed: int = 0, backend: str = "inprocess") -> float:
+    """The figure of merit of the PI ``(kp, ki)`` on ``sc`` (see the module docstring), run on ``backend``."""
     lo, hi = output_limits(sc)
-    ctrl = DiscretePI([kp] * sc.n, [ki] * sc.n, lo, hi)
-    r, y, _, diverged = simulate(ctrl, make_plant(sc, seed), sc.reference(seed), sc.Ts)
+    plant = make_plant(sc, seed)
+    if backend == "native":
+        gains = {"kp": [kp] * sc.n, "ki": [ki] * sc.n, "u_min": lo, "u_max": hi}
+        r, y, _, diverged = simulate_native(gains, sc.plant, asdict(plant.params), sc.reference(seed), sc.Ts)
+    elif backend == "inprocess":
+        ctrl = DiscretePI([kp] * sc.n, [ki] * sc.n, lo, hi)
+        r, y, _, diverged = simulate(ctrl, plant, sc.reference(seed), sc.Ts)
+    else:
+        raise ValueError(f"backend = {backend!r}; allowed: inprocess, native")
     if diverged or not np.isfinite(y).all():
         return math.inf
     m = channel_metrics(r, y, sc.window)
@@ -114,8 +125,9 @@ def pi_cost(sc: Scenario, kp: float, ki: float, seed: int = 0) -> float:
     return max(c[key] for c in m)
 
 
-def tune_pi(sc: Scenario, seed: int = 0) -> TunedPI:
-    """Tune the PI's ``(kp, ki)`` on ``sc`` with ``seed``: coarse log grid, then compass search.
+def tune_pi(sc: Scenario, seed: int = 0, backend: str = "inprocess") -> TunedPI:
+    """Tune the PI's ``(kp, ki)`` on ``sc`` with ``seed``: coarse log grid, then compass search, the
+    runs on ``backend`` (``inprocess`` or ``native``, a registry plant: the same gains).
 
     Returns
     -------
@@ -127,7 +139,7 @@ def tune_pi(sc: Scenario, seed: int = 0) -> TunedPI:
     def cost(lkp: float, lki: float) -> float:
         key = (round(lkp, 9), round(lki, 9))
         if key not in cache:
-            cache[key] = pi_cost(sc, 10.0 ** lkp, 10.0 ** lki, seed)
+            cache[key] = pi_cost(sc, 10.0 ** lkp, 10.0 ** lki, seed, backend)
         return cache[key]
 
     grid = [(math.log10(kp), math.log10(ki)) for kp in KP_GRID for ki in KI_GRID]

@@ -19,6 +19,7 @@ import json
 import math
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from controller_fmu.commands import add_command
@@ -27,7 +28,7 @@ from .runner import VARIANTS, run_scenario
 from .spec import names
 from .sweep_exec import dask_client, pending, run_sweep
 from .sweep_results import format_summary, plot_sweep, summarize, write_summary
-from .sweep_spec import SweepSpec, load_sweep, make_sweep
+from .sweep_spec import BACKENDS, SweepSpec, check_backend, load_sweep, make_sweep
 
 __all__ = ["add_parser", "sweep", "compare_all", "sweep_speedup", "SWEEP_DIR"]
 
@@ -44,6 +45,9 @@ def add_parser(sub) -> None:
                    help="worker processes of the local cluster (default: the machine's cores)")
     s.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="run on an existing Dask cluster (tcp://host:port) instead of a local one")
+    s.add_argument("--backend", choices=BACKENDS, default=None,
+                   help="instead of the file's backend (default auto: native for a registry plant, fmu for a "
+                        "plant FMU; the rows of fmu and native are equal)")
     s.add_argument("--retry-failed", action="store_true", help="also redo the runs whose row is failed")
     s.add_argument("--no-progress", action="store_true", help="no progress line")
 
@@ -79,6 +83,8 @@ def _execute(args) -> int:
     and figures. Started again on the same --out it runs only the runs that have no row in
     DIR/rows/ (delete a row file to redo that run)."""
     spec = load_sweep(args.spec)
+    if args.backend is not None:
+        spec = replace(spec, backend=check_backend("--backend", args.backend, spec.scenarios))
     out = Path(args.out or Path("out") / f"sweep-{spec.name}")
     total = len(spec.runs())
     print(f"sweep {spec.name}: {total} runs ({len(spec.scenarios)} scenarios x {len(spec.controllers)} "
@@ -93,7 +99,7 @@ def _execute(args) -> int:
     return 1 if any(r["status"] == "failed" for r in outcome.rows) else 0
 
 
-def compare_all(seeds: int = 5, samples: int | None = None, out=None, backend: str = "fmu",
+def compare_all(seeds: int = 5, samples: int | None = None, out=None, backend: str = "auto",
                 workers: int | None = None, scheduler: str | None = None, scenarios=None) -> int:
     """``hyperstable compare --all`` as a sweep: every shipped scenario x controller x seed.
 
@@ -149,7 +155,8 @@ def sweep_speedup(runs: int = 40, workers: int = 2, samples: int = 10000, scenar
         ``metrics_equal`` (every run's ratio equal in both).
     """
     spec = make_sweep({"name": "speedup", "scenarios": [scenario], "controllers": ["default"],
-                       "seeds": {"start": 0, "stop": runs}, "samples": samples}, "sweep_speedup")
+                       "seeds": {"start": 0, "stop": runs}, "samples": samples, "backend": "fmu"},
+                      "sweep_speedup")   # the serial runs' backend: the ratio is that of the cluster alone
     plan = spec.runs()
     for r in plan:   # export every FMU now: neither timing pays for it
         run_scenario(r.scenario.shortened(2), r.controller, r.seed)

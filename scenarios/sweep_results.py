@@ -32,7 +32,7 @@ __all__ = ["RowStore", "row_from_metrics", "failed_row", "summarize", "write_sum
 STATUSES = ("ok", "diverged", "failed")
 #: Schema metadata key of ``runs.parquet`` listing the swept columns (JSON).
 GRID_METADATA_KEY = b"hyperstable.grid_columns"
-_FIRST = ("run_id", "scenario", "controller", "seed", "samples")
+_FIRST = ("run_id", "scenario", "controller", "seed", "samples", "backend")
 _AFTER_GRID = ("status", "message", "wall_s", "worker", "worst_ratio_to_floor")
 
 

@@ -7,7 +7,8 @@ A sweep file (``scenarios/sweeps/<name>.toml``, or anywhere)::
     seeds = [0, 1, 2]                    # or {start = 0, stop = 100} (stop excluded); default [0]
     samples = 600                        # optional: shortens (or lengthens) every scenario
     timeout = 600.0                      # optional: seconds one run may take (default 3600)
-    backend = "fmu"                      # or "inprocess" (default "fmu", what `simulate` runs)
+    backend = "auto"                     # or "fmu", "native", "inprocess" (default "auto": the fastest
+                                         # exact one, native for a registry plant, fmu for a plant FMU)
 
     [grid]                               # optional: ControllerConfig settings, each a list
     eta = [0.1, 0.15]
@@ -21,7 +22,9 @@ the value, as scenario files do (:mod:`scenarios.spec`).
 
 Each run has a stable id, the hash of its scenario (name and definition), its
 controller, seed, grid values and sample count: the results folder keeps one
-row per id, so a sweep started again runs only the ids it lacks.
+row per id, so a sweep started again runs only the ids it lacks.  The id does
+not hold the backend: ``fmu`` and ``native`` give the same rows (tested); each
+row's ``backend`` column says which one ran it.
 """
 from __future__ import annotations
 
@@ -39,11 +42,12 @@ from .runner import VARIANTS
 from .spec import Scenario, ScenarioError, find, read_toml
 
 __all__ = ["SweepError", "SweepSpec", "RunSpec", "load_sweep", "make_sweep", "run_id",
-           "DEFAULT_TIMEOUT", "BACKENDS", "PLANT_PREFIX"]
+           "DEFAULT_TIMEOUT", "BACKENDS", "PLANT_PREFIX", "resolve_backend", "check_backend"]
 
 #: Seconds one run may take unless the sweep file says otherwise.
 DEFAULT_TIMEOUT = 3600.0
-BACKENDS = ("fmu", "inprocess")
+#: ``auto``: per scenario, the fastest backend whose rows equal ``fmu``'s (:func:`resolve_backend`)
+BACKENDS = ("auto", "fmu", "native", "inprocess")
 #: Column prefix of plant-parameter grid settings in the results (``plant.b1``).
 PLANT_PREFIX = "plant."
 _TOP_KEYS = ("name", "description", "scenarios", "controllers", "seeds", "samples", "timeout",
@@ -74,9 +78,9 @@ class RunSpec:
     timeout: float = DEFAULT_TIMEOUT
 
     def key_columns(self) -> dict:
-        """The identifying columns of the run's row."""
+        """The identifying columns of the run's row (and the backend that runs it)."""
         return {"run_id": self.run_id, "scenario": self.scenario.name, "controller": self.controller,
-                "seed": self.seed, "samples": self.scenario.samples, **self.grid}
+                "seed": self.seed, "samples": self.scenario.samples, "backend": self.backend, **self.grid}
 
 
 @dataclass(frozen=True)
@@ -89,7 +93,7 @@ class SweepSpec:
     seeds: tuple
     samples: int | None = None
     timeout: float = DEFAULT_TIMEOUT
-    backend: str = "fmu"
+    backend: str = "auto"
     grid: dict = field(default_factory=dict)
     plant_grid: dict = field(default_factory=dict)
     path: Path = Path(".")
@@ -112,8 +116,27 @@ class SweepSpec:
                 for controller in self.controllers:
                     for seed in self.seeds:
                         out.append(RunSpec(run_id(sc_run, controller, seed, point), sc_run, controller,
-                                           seed, point, self.backend, self.timeout))
+                                           seed, point, resolve_backend(sc_run, self.backend), self.timeout))
         return out
+
+
+def resolve_backend(sc: Scenario, backend: str) -> str:
+    """The backend that runs ``sc``: ``auto`` is ``native`` for a registry plant (the compiled loop,
+    the rows of ``fmu``), ``fmu`` for a plant FMU (the master is the only engine that runs it)."""
+    if backend != "auto":
+        return backend
+    return "fmu" if sc.plant_fmu is not None else "native"
+
+
+def check_backend(where, backend, scenarios) -> str:
+    """``backend`` if it is one of :data:`BACKENDS` and runs every scenario, else a SweepError naming ``where``."""
+    if backend not in BACKENDS:
+        raise _err(where, "backend", backend, f"allowed: {', '.join(BACKENDS)}")
+    fmu_plants = [sc.name for sc in scenarios if sc.plant_fmu is not None]
+    if backend in ("native", "inprocess") and fmu_plants:
+        raise _err(where, "backend", backend, f"scenario {fmu_plants[0]!r} has a plant FMU, which runs with "
+                                              f"backend fmu only; allowed: auto, fmu")
+    return backend
 
 
 def _apply(sc: Scenario, point: dict) -> Scenario:
@@ -275,9 +298,7 @@ def make_sweep(data: dict, path: Path | str = "<sweep>") -> SweepSpec:
     timeout = data.get("timeout", DEFAULT_TIMEOUT)
     if not _is_number(timeout) or timeout <= 0:
         raise _err(path, "timeout", timeout, "must be a number of seconds > 0")
-    backend = data.get("backend", "fmu")
-    if backend not in BACKENDS:
-        raise _err(path, "backend", backend, f"allowed: {', '.join(BACKENDS)}")
+    backend = check_backend(path, data.get("backend", "auto"), scenarios)
     name = data.get("name", path.stem)
     for key in ("name", "description"):
         if key in data and not isinstance(data[key], str):

@@ -4,7 +4,10 @@ The zoo's scenarios are the files of ``scenarios/zoo/`` (plants of
 :data:`plants.ZOO`, each with step-like and sinusoidal references; load one with
 ``scenarios.spec.find("scenarios/zoo/<name>.toml")``).  For each scenario the
 command tunes the PI on seed 0 (:mod:`scenarios.pi_tuning`), runs both
-controllers in process on seeds ``0 .. N-1`` and measures, beside the window's
+controllers on seeds ``0 .. N-1``, all on ``--backend`` (default ``native``: the native
+FMUs' C controller, PI and plant in one compiled loop,
+:mod:`controller_fmu.native.loop`, the rows of the FMU co-simulation; or
+``inprocess``: the Python core and plant model) and measures, beside the window's
 ratio to the floor:
 
 * over the whole run after the bedding-in (:data:`BEDDING_IN` samples): the share
@@ -21,6 +24,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -30,14 +34,17 @@ from controller_fmu.core import ControllerConfig, HyperstableController
 from controller_fmu.core.pi import DiscretePI
 
 from .metrics import channel_metrics
+from .native_loop import simulate_native
 from .pi_tuning import figure_key, make_plant, output_limits, simulate, tune_pi
 from .reference import ramp
 from .spec import Scenario, find
 
-__all__ = ["ZOO_DIR", "BEDDING_IN", "UNREACHABLE", "RECOVERY_SAMPLES", "zoo_scenarios", "run_controller",
+__all__ = ["ZOO_DIR", "BACKENDS", "BEDDING_IN", "UNREACHABLE", "RECOVERY_SAMPLES", "zoo_scenarios", "run_controller",
            "run_metrics", "limit_mask", "longest_run", "unreachable_metrics"]
 
 ZOO_DIR = Path(__file__).resolve().parent / "zoo"
+#: Where the zoo's runs (the PI's tuning too) run; the first is the default.
+BACKENDS = ("native", "inprocess")
 #: Samples at the start of a run left out of the limit share and of max |e|.
 BEDDING_IN = 300
 #: Scenarios with set-points out of reach: per channel (0-based) the band of
@@ -60,19 +67,27 @@ def zoo_scenarios() -> list[Scenario]:
 
 
 def run_controller(sc: Scenario, kind: str, seed: int, pi_gains: tuple | None = None,
-                   overrides: dict | None = None) -> tuple:
-    """One in-process run of ``kind`` (``default``, ``paper`` or ``pi``) on ``sc`` with ``seed``.
+                   overrides: dict | None = None, backend: str = "native") -> tuple:
+    """One run of ``kind`` (``default``, ``paper`` or ``pi``) on ``sc`` with ``seed``.
 
     ``pi_gains`` is ``(kp, ki)`` for ``kind = "pi"``; ``overrides`` are extra
-    controller settings (for studies).  Returns ``(r, y, u, diverged)``.
+    controller settings (for studies); ``backend`` one of :data:`BACKENDS`.  The
+    plant is :func:`~scenarios.pi_tuning.make_plant`'s (a noise seed follows
+    ``seed``).  Returns ``(r, y, u, diverged)``.
     """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend = {backend!r}; allowed: {', '.join(BACKENDS)}")
     if kind == "pi":
         lo, hi = output_limits(sc)
-        ctrl = DiscretePI([pi_gains[0]] * sc.n, [pi_gains[1]] * sc.n, lo, hi)
+        gains = {"kp": [pi_gains[0]] * sc.n, "ki": [pi_gains[1]] * sc.n, "u_min": lo, "u_max": hi}
     else:
-        cfg = ControllerConfig.preset(kind, sc.n, **dict(sc.overrides, seed=seed, **(overrides or {})))
-        ctrl = HyperstableController(cfg)
-    return simulate(ctrl, make_plant(sc, seed), sc.reference(seed), sc.Ts)
+        gains = ControllerConfig.preset(kind, sc.n, **dict(sc.overrides, seed=seed, **(overrides or {})))
+    plant = make_plant(sc, seed)
+    if backend == "native":
+        return simulate_native(gains, sc.plant, asdict(plant.params), sc.reference(seed), sc.Ts)
+    ctrl = (DiscretePI(gains["kp"], gains["ki"], gains["u_min"], gains["u_max"]) if kind == "pi"
+            else HyperstableController(gains))
+    return simulate(ctrl, plant, sc.reference(seed), sc.Ts)
 
 
 def limit_mask(u: np.ndarray, lo, hi) -> np.ndarray:
@@ -170,26 +185,27 @@ MARKERS = ("<!-- zoo-table -->", "<!-- /zoo-table -->")
 LIMIT_MARGIN, STEP_FACTOR, STEP_FLOOR, SINE_FACTOR = 0.01, 1.05, 1.25, 1.5
 
 
-def evaluate(sc: Scenario, seeds: int) -> dict:
-    """Tune the PI on seed 0, run it and the default preset on ``seeds`` seeds; the figures.
+def evaluate(sc: Scenario, seeds: int, backend: str = "native") -> dict:
+    """Tune the PI on seed 0, run it and the default preset on ``seeds`` seeds on ``backend``; the figures.
 
     Returns a JSON-safe dict: ``pi`` (``kp``, ``ki``), ``figure``
     (:func:`~scenarios.pi_tuning.figure_key`), and per controller the list of
     :func:`run_metrics` per seed.
     """
-    tuned = tune_pi(sc, 0)
+    tuned = tune_pi(sc, 0, backend)
     out = {"scenario": sc.name, "plant": sc.plant, "figure": figure_key(sc),
            "reference": "+".join(sorted({r.kind for r in sc.references})),
            "pi": {"kp": tuned.kp, "ki": tuned.ki}, "hyperstable": [], "tuned_pi": []}
     for seed in range(seeds):
-        out["hyperstable"].append(run_metrics(sc, *run_controller(sc, "default", seed)))
-        out["tuned_pi"].append(run_metrics(sc, *run_controller(sc, "pi", seed, (tuned.kp, tuned.ki))))
+        out["hyperstable"].append(run_metrics(sc, *run_controller(sc, "default", seed, backend=backend)))
+        out["tuned_pi"].append(run_metrics(sc, *run_controller(sc, "pi", seed, (tuned.kp, tuned.ki),
+                                                               backend=backend)))
     return out
 
 
-def divergences(sc: Scenario, seeds: int) -> list:
+def divergences(sc: Scenario, seeds: int, backend: str = "native") -> list:
     """The seeds among ``0 .. seeds-1`` on which the default preset's run on ``sc`` diverged."""
-    return [seed for seed in range(seeds) if run_controller(sc, "default", seed)[3]]
+    return [seed for seed in range(seeds) if run_controller(sc, "default", seed, backend=backend)[3]]
 
 
 def _worst(runs: list, key: str) -> float:
@@ -231,11 +247,12 @@ def _f(v: float) -> str:
     return "inf" if not math.isfinite(v) else f"{v:.3g}"
 
 
-def render(results: list, seeds: int) -> str:
-    """The README's zoo table (markdown) from the results of :func:`evaluate`."""
+def render(results: list, seeds: int, backend: str) -> str:
+    """The README's zoo table (markdown) from the results of :func:`evaluate` run on ``backend``."""
     lines = [f"Worst and median over {seeds} seeds; figure: `ratio` to the floor (step-like references) "
              f"or `rms(e)` (others) over the window; at limits: worst share of samples at the output "
-             f"limits after the first {BEDDING_IN}; PI tuned on seed 0 (`scenarios/pi_tuning.py`).",
+             f"limits after the first {BEDDING_IN}; PI tuned on seed 0 (`scenarios/pi_tuning.py`); "
+             f"runs on backend `{backend}`.",
              "",
              "| scenario | plant | figure | hyperstable worst | median | tuned PI worst | median | PI kp, ki "
              "| at limits (hyperstable / PI) | verdict |",
@@ -265,6 +282,9 @@ def add_parser(sub) -> None:
                                                 "results are not written then")
     p.add_argument("--divergence", type=int, default=0, metavar="N",
                    help="instead: count the default preset's divergences over seeds 0..N-1 per scenario")
+    p.add_argument("--backend", choices=BACKENDS, default=BACKENDS[0],
+                   help="native: the native FMUs' controller, PI and plant in one compiled loop (default, "
+                        "the FMU co-simulation's numbers); inprocess: the Python core and plant models")
     p.add_argument("--check", action="store_true",
                    help="compare the README's zoo table with the stored results; exit 1 on a difference")
 
@@ -275,7 +295,7 @@ def execute(args) -> int:
     README's table with the stored results instead."""
     if args.check:
         data = json.loads(RESULTS.read_text())
-        want = render(data["results"], data["seeds"])
+        want = render(data["results"], data["seeds"], data["backend"])
         have = readme_table(README.read_text())
         if have != want:
             print("README.md's zoo table differs from scenarios/zoo/results.json; "
@@ -296,17 +316,17 @@ def execute(args) -> int:
     if args.divergence:
         total = 0
         for sc in scs:
-            bad = divergences(sc, args.divergence)
+            bad = divergences(sc, args.divergence, args.backend)
             total += len(bad)
             print(f"{sc.name:32s} {len(bad)} of {args.divergence} seeds diverged{': ' if bad else ''}"
                   f"{', '.join(map(str, bad))}", flush=True)
         return 1 if total else 0
-    results = [evaluate(sc, args.seeds) for sc in scs]
+    results = [evaluate(sc, args.seeds, args.backend) for sc in scs]
     if not args.only:
-        RESULTS.write_text(json.dumps({"seeds": args.seeds, "results": results}, indent=1,
-                                      default=lambda v: None) + "\n")
+        RESULTS.write_text(json.dumps({"seeds": args.seeds, "backend": args.backend, "results": results},
+                                      indent=1, default=lambda v: None) + "\n")
     print(MARKERS[0])
-    print(render(results, args.seeds))
+    print(render(results, args.seeds, args.backend))
     print(MARKERS[1])
     return 0 if all(verdict(r).startswith("ok") for r in results) else 1
 

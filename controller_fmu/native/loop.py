@@ -67,7 +67,7 @@ def load_host_library() -> ctypes.CDLL:
     PS, PD = ctypes.POINTER(HsLoopSetup), ctypes.POINTER(_D)
     sig = {"hs_loop_size": (S, [PS, C, S]), "hs_loop_init": (_I, [P, S, PS, C, S]), "hs_loop_width": (_I, [P]),
            "hs_loop_run": (L, [P, PD, L, PD]), "hs_loop_stop": (_I, [P, ctypes.POINTER(_I), PD, C, S]),
-           "hs_loop_samples": (L, [P])}
+           "hs_loop_samples": (L, [P]), "hs_loop_plant_output": (None, [P, PD])}
     for name, (res, args) in sig.items():
         fn = getattr(lib, name)
         fn.restype, fn.argtypes = res, args
@@ -178,6 +178,12 @@ class NativeLoop:
     def samples(self) -> int:
         """Samples run so far."""
         return self.lib.hs_loop_samples(self._mem)
+
+    def plant_output(self) -> np.ndarray:
+        """The plant's output now: ``y(k Ts)`` after ``k`` samples (after the last step of a run)."""
+        y = np.zeros(self.n)
+        self.lib.hs_loop_plant_output(self._mem, y.ctypes.data_as(ctypes.POINTER(_D)))
+        return y
 
     def run(self, R, record_block, block: int = BLOCK, progress=None) -> LoopStop | None:
         """Run ``len(R)`` samples, handing each block of rows to ``record_block``.

@@ -177,6 +177,11 @@ int hs_loop_width(const void *mem) {
 
 long long hs_loop_samples(const void *mem) { return ((const hs_loop_block *)mem)->k; }
 
+void hs_loop_plant_output(const void *mem, double *y) {
+    const hs_loop_block *b = (const hs_loop_block *)mem;
+    memcpy(y, b->y, (size_t)b->s.n * sizeof(double));
+}
+
 /* The loop stops as the FMU refuses a step at t: its status and log message, "doStep at t = T: " + what. */
 static void stop(hs_loop_block *b, int who, int status, double t, const char *what) {
     char tb[40];

@@ -103,6 +103,9 @@ HS_LOOP_API long long hs_loop_run(void *mem, const double *r, long long count, d
  * FMU's log message ("doStep at t = ...: ..."). */
 HS_LOOP_API int hs_loop_stop(const void *mem, int *status, double *t, char *msg, size_t len);
 
+/* The plant's output now (n values): y(t0 + k Ts) after k samples. */
+HS_LOOP_API void hs_loop_plant_output(const void *mem, double *y);
+
 /* Samples run so far. */
 HS_LOOP_API long long hs_loop_samples(const void *mem);
 
