@@ -12,7 +12,11 @@ Costs per sample, each repeated and reported as median (min, max) in us:
    native plant FMU, Gauss-Seidel, recording the plant's inputs and outputs), and
    ``closed_loop_python_us``, the same with the python backend;
 5. ``floor_us``: the same master with two pass-through FMUs of the same interfaces,
-   recording the same columns: what the master and fmpy cost with no model behind.
+   recording the same columns: what the master and fmpy cost with no model behind;
+6. ``native_loop_us``: the ``paper`` scenario (default controller) in the compiled
+   loop of ``--backend native`` (:mod:`controller_fmu.native.loop`: the native
+   controller and plant, Gauss-Seidel, every column the master records for the
+   controller, 27, into memory), per sample of the stepping loop.
 
 The repeats interleave the measurements, so that a slow spell of the machine
 touches all of them alike.  Then a scaling table of the core step for n = 1, 2, 4,
@@ -44,10 +48,14 @@ from controller_fmu.export import controller_settings, plant_settings
 from controller_fmu.fmu.build import build_fmu
 from controller_fmu.native.ctypes_controller import bench_step_us, compile_shared, load_library
 from controller_fmu.native.export import build_native_fmu
+from controller_fmu.native.loop import NativeLoop
 
 from .files import atomic_write
 from .master import Connection, FMUSpec, Master
+from .recorder import MemoryRecorder
 from .reference import paper_reference
+from .runner import controller_config
+from .spec import find
 from .sweep import sweep_speedup
 
 __all__ = ["run_bench", "readme_block", "write_results", "add_parser", "BENCH_JSON", "README"]
@@ -154,6 +162,18 @@ def _time_master(ctrl_path: Path, plant_path: Path, samples: int) -> float:
     return master.loop_seconds / samples * 1e6   # the stepping loop only, not set-up and tear-down
 
 
+def _time_native_loop(samples: int) -> float:
+    """Per sample of the ``paper`` scenario's stepping loop on ``--backend native``, recording into memory."""
+    sc = find("paper").shortened(samples)
+    loop = NativeLoop(controller_config(sc, "default", 0), sc.plant, plant_settings(sc.plant, sc.Ts,
+                                                                                    sc.plant_params)["params"], sc.Ts)
+    recorder = MemoryRecorder()
+    recorder.start(loop.columns)
+    if loop.run(sc.reference(0), recorder.record_block) is not None:
+        raise RuntimeError(f"the paper scenario stopped in the native loop: {loop.stop().message}")
+    return loop.loop_seconds / samples * 1e6
+
+
 def _fmus(workdir: Path) -> dict:
     """The FMUs measured, exported into ``workdir`` (no cache: the benchmark leaves nothing behind)."""
     ctrl = dict(controller_settings(2, "default", 1.0), kind="controller")
@@ -185,6 +205,7 @@ def run_bench(quick: bool = False, progress=None, sweep=None) -> dict:
     """
     repeats = 3 if quick else 7
     core_n, native_n, fmu_n, loop_n = (300, 20_000, 200, 200) if quick else (3000, 200_000, 2000, 2000)
+    native_loop_n = 2000 if quick else 20_000
     rss_samples = 20_000 if quick else 1_000_000
     say = progress or (lambda msg: None)
     with tempfile.TemporaryDirectory(prefix="hyperstable_bench_") as tmp:
@@ -194,7 +215,7 @@ def run_bench(quick: bool = False, progress=None, sweep=None) -> dict:
         alone_py = _FMUAlone(fmus["controller_python"], tmp / "alone_python")
         alone_nat = _FMUAlone(fmus["controller_native"], tmp / "alone_native")
         m = {k: [] for k in ("core_step_us", "native_step_us", "fmu_step_us", "native_fmu_step_us",
-                             "closed_loop_us", "closed_loop_python_us", "floor_us")}
+                             "closed_loop_us", "closed_loop_python_us", "floor_us", "native_loop_us")}
         try:
             for rep in range(repeats):
                 say(f"repeat {rep + 1}/{repeats}")
@@ -206,6 +227,7 @@ def run_bench(quick: bool = False, progress=None, sweep=None) -> dict:
                 m["closed_loop_python_us"].append(_time_master(fmus["controller_python"], fmus["plant_python"],
                                                                loop_n))
                 m["floor_us"].append(_time_master(fmus["pass_c"], fmus["pass_p"], loop_n))
+                m["native_loop_us"].append(_time_native_loop(native_loop_n))
         finally:
             alone_py.close()
             alone_nat.close()
@@ -229,6 +251,8 @@ def run_bench(quick: bool = False, progress=None, sweep=None) -> dict:
                    "python_fmu_to_native_fmu": med["fmu_step_us"] / med["native_fmu_step_us"],
                    "closed_loop_to_floor": med["closed_loop_us"] / med["floor_us"],
                    "closed_loop_python_to_native": med["closed_loop_python_us"] / med["closed_loop_us"],
+                   "native_loop_to_step": med["native_loop_us"] / med["native_step_us"],
+                   "closed_loop_to_native_loop": med["closed_loop_us"] / med["native_loop_us"],
                    "core_n16_to_n2": scaling["16"]["median"] / scaling["2"]["median"]},
         "scaling": scaling,
         "rss_before_mb": rss_before, "rss_after_mb": rss_after, "rss_samples": rss_samples,
@@ -236,7 +260,7 @@ def run_bench(quick: bool = False, progress=None, sweep=None) -> dict:
         "machine": {"cpu": _cpu_model(), "cores": os.cpu_count(), "python": platform.python_version(),
                     "numpy": np.__version__, "fmpy": fmpy.__version__, "platform": platform.platform()},
         "settings": {"repeats": repeats, "samples": {"core": core_n, "native": native_n, "fmu": fmu_n,
-                                                      "loop": loop_n},
+                                                      "loop": loop_n, "native_loop": native_loop_n},
                      "preset": "default", "quick": quick},
     })
     if sweep is not None:
@@ -251,7 +275,8 @@ _ROWS = (("core_step_us", "1 core step, Python, default preset, n = 2"),
          ("native_fmu_step_us", "4 controller FMU alone in fmpy, native backend"),
          ("closed_loop_us", "5 paper closed loop in the master, native FMUs"),
          ("closed_loop_python_us", "6 paper closed loop in the master, python-backend FMUs"),
-         ("floor_us", "7 floor: the master with two pass-through FMUs"))
+         ("floor_us", "7 floor: the master with two pass-through FMUs"),
+         ("native_loop_us", "8 paper scenario in the compiled loop (`--backend native`), 27 columns recorded"))
 
 
 def readme_block(res: dict) -> str:
@@ -267,7 +292,8 @@ def readme_block(res: dict) -> str:
     lines += [f"| {label} | {cell(res[key])} |" for key, label in _ROWS]
     lines += ["", f"Ratios: (1)/(2) = {r['core_to_native']:.1f} (the native step against the Python core), "
                   f"(3)/(4) = {r['python_fmu_to_native_fmu']:.1f}, (6)/(5) = {r['closed_loop_python_to_native']:.1f}, "
-                  f"(5)/(7) = {r['closed_loop_to_floor']:.2f}. Core step for n = 1, 2, 4, 8, 16 channels: "
+                  f"(5)/(7) = {r['closed_loop_to_floor']:.2f}, (8)/(2) = {r['native_loop_to_step']:.2f} (the "
+                  f"compiled loop against the bare step), (5)/(8) = {r['closed_loop_to_native_loop']:.1f}. Core step for n = 1, 2, 4, 8, 16 channels: "
                   + ", ".join(f"{v['median']:.1f}" for v in res["scaling"].values())
                   + f" us (n = 16 is {r['core_n16_to_n2']:.1f}x n = 2). Resident memory: {res['rss_before_mb']:.1f} MB "
                   f"before and {res['rss_after_mb']:.1f} MB after {res['rss_samples']:.0e} core samples "
