@@ -84,7 +84,7 @@ def _execute(args) -> int:
     DIR/rows/ (delete a row file to redo that run)."""
     spec = load_sweep(args.spec)
     if args.backend is not None:
-        spec = replace(spec, backend=check_backend("--backend", args.backend, spec.scenarios))
+        spec = replace(spec, backend=check_backend(args.spec, args.backend, spec.scenarios, "--backend"))
     out = Path(args.out or Path("out") / f"sweep-{spec.name}")
     total = len(spec.runs())
     print(f"sweep {spec.name}: {total} runs ({len(spec.scenarios)} scenarios x {len(spec.controllers)} "

@@ -128,14 +128,15 @@ def resolve_backend(sc: Scenario, backend: str) -> str:
     return "fmu" if sc.plant_fmu is not None else "native"
 
 
-def check_backend(where, backend, scenarios) -> str:
-    """``backend`` if it is one of :data:`BACKENDS` and runs every scenario, else a SweepError naming ``where``."""
+def check_backend(path, backend, scenarios, key: str = "backend") -> str:
+    """``backend`` if it is one of :data:`BACKENDS` and runs every scenario, else a SweepError naming
+    ``path`` and ``key`` (the sweep file's ``backend``, or the command's ``--backend``)."""
     if backend not in BACKENDS:
-        raise _err(where, "backend", backend, f"allowed: {', '.join(BACKENDS)}")
+        raise _err(path, key, backend, f"allowed: {', '.join(BACKENDS)}")
     fmu_plants = [sc.name for sc in scenarios if sc.plant_fmu is not None]
     if backend in ("native", "inprocess") and fmu_plants:
-        raise _err(where, "backend", backend, f"scenario {fmu_plants[0]!r} has a plant FMU, which runs with "
-                                              f"backend fmu only; allowed: auto, fmu")
+        raise _err(path, key, backend, f"scenario {fmu_plants[0]!r} has a plant FMU, which runs with "
+                                       f"backend fmu only; allowed: auto, fmu")
     return backend
 
 

@@ -13,6 +13,7 @@ import csv
 import json
 import math
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -30,6 +31,7 @@ pytest.importorskip("pyarrow")
 import pyarrow.parquet as pq  # noqa: E402
 
 from scenarios import sweep as sweep_mod  # noqa: E402
+from scenarios.examples.tank2_fmu import build_tank2  # noqa: E402
 from scenarios.runner import run_scenario  # noqa: E402
 from scenarios.spec import find  # noqa: E402
 from scenarios.sweep_spec import PLANT_PREFIX, SweepError, load_sweep, make_sweep  # noqa: E402
@@ -213,6 +215,47 @@ def test_rerun_does_nothing_and_deleted_rows_are_redone(finished, cluster, capsy
         assert after[rid]["ratio_to_floor_1"] == before[rid]["ratio_to_floor_1"]
 
 
+def test_a_sweep_on_each_backend_gives_the_same_metrics(cluster, tmp_path):
+    """The same small sweep on fmu (the master) and native (the compiled loop): equal rows but for
+    the run's own columns (backend, wall_s, worker); the default backend is native for registry plants."""
+    data = {"scenarios": ["paper", "narendra", "coupled3"], "controllers": ["default", "pi"], "seeds": [0, 1],
+            "samples": 300}
+    assert {r.backend for r in make_sweep(data, tmp_path / "auto.toml").runs()} == {"native"}
+    rows = {}
+    for backend in ("fmu", "native"):
+        spec = make_sweep(dict(data, backend=backend), tmp_path / f"{backend}.toml")
+        if backend == "fmu":
+            for r in spec.runs():   # export here: the workers never race on the FMU cache
+                run_scenario(r.scenario.shortened(2), r.controller, r.seed)
+        outcome, _s, _f = sweep_mod.sweep(spec, tmp_path / backend, scheduler=cluster.address, progress=False)
+        rows[backend] = _rows(tmp_path / backend / "runs.parquet")
+        assert len(rows[backend]) == 12 and {r["backend"] for r in rows[backend].values()} == {backend}
+    assert set(rows["fmu"]) == set(rows["native"])      # the id leaves the backend out
+    own = {"backend", "wall_s", "worker"}
+    for rid, a in rows["fmu"].items():
+        b = rows["native"][rid]
+        assert a["status"] == "ok" and set(a) == set(b)
+        assert {k: v for k, v in a.items() if k not in own} == {k: v for k, v in b.items() if k not in own}, rid
+    assert pq.read_table(tmp_path / "native" / "runs.parquet").column_names[:6] == \
+        ["run_id", "scenario", "controller", "seed", "samples", "backend"]
+
+
+def test_a_plant_fmu_runs_on_the_master_and_native_is_refused_for_it(tmp_path, capsys):
+    build_tank2(tmp_path / "Tank2.fmu")
+    shutil.copy(find("paper").path.parent / "examples" / "tank2.toml", tmp_path / "tank2.toml")
+    data = {"scenarios": ["tank2.toml", "paper"], "samples": 20}
+    runs = make_sweep(data, tmp_path / "s.toml").runs()
+    assert {r.scenario.name: r.backend for r in runs} == {"tank2": "fmu", "paper": "native"}
+    for backend in ("native", "inprocess"):
+        with pytest.raises(SweepError, match=f"backend = '{backend}': scenario 'tank2' has a plant FMU"):
+            make_sweep(dict(data, backend=backend), tmp_path / "s.toml")
+    (tmp_path / "s.toml").write_text('scenarios = ["tank2.toml"]\nsamples = 20\n')
+    assert _cli(["sweep", str(tmp_path / "s.toml"), "--backend", "native", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "s.toml: --backend = 'native': scenario 'tank2' has a plant FMU" in err
+    assert not (tmp_path / "o").exists()
+
+
 def test_grid_of_controller_settings_and_plant_parameters(cluster, tmp_path):
     spec = make_sweep({"scenarios": ["paper"], "seeds": [0], "samples": 400,
                        "grid": {"eta": [0.05, 0.3]}, "plant_grid": {"b1": [0.4, 0.5]}}, tmp_path / "g.toml")
@@ -245,7 +288,8 @@ def test_a_run_that_raises_or_times_out_is_a_failed_row(cluster, tmp_path):
     assert "ref.csv" in by["badcsv"]["message"] and "Error" in by["badcsv"]["message"]
     assert by["paper"]["status"] == "ok"
     assert [s["failed"] for s in summary] == [1, 0]
-    slow = make_sweep({"scenarios": ["paper"], "seeds": [0], "samples": 20000, "timeout": 0.3}, tmp_path / "t.toml")
+    slow = make_sweep({"scenarios": ["paper"], "seeds": [0], "samples": 20000, "timeout": 0.3, "backend": "fmu"},
+                      tmp_path / "t.toml")   # the master: a run of seconds (native would end in the timeout)
     outcome, _s, _f = sweep_mod.sweep(slow, tmp_path / "slow", scheduler=cluster.address, progress=False)
     (row,) = outcome.rows
     assert row["status"] == "failed" and row["message"] == "timed out after 0.3 s (the sweep's timeout)"
@@ -259,7 +303,7 @@ def _row_files(out: Path) -> int:
 def test_killing_a_worker_loses_no_run(tmp_path_factory, cache, simulated, tmp_path):
     c = _cluster(tmp_path_factory, cache)
     try:
-        spec = make_sweep(dict(SWEEP_24, samples=3000))   # same FMUs as `simulated`, longer runs
+        spec = make_sweep(dict(SWEEP_24, samples=3000, backend="fmu"))   # same FMUs as `simulated`, longer runs
         out = tmp_path / "out"
         result = {}
         t = threading.Thread(target=lambda: result.update(
@@ -318,6 +362,7 @@ def _write(tmp_path, text: str) -> Path:
     ('scenarios = ["paper"]\n[grid]\nforgetting = [0.99, 1.5]\n', "forgetting", "1.5"),
     ('scenarios = ["paper"]\n[plant_grid]\nb9 = [0.1]\n', "plant_grid.b9", "[0.1]"),
     ('scenarios = ["paper"]\ntimeout = -1\n', "timeout", "-1"),
+    ('scenarios = ["paper"]\nbackend = "gpu"\n', "backend", "'gpu'"),
 ])
 def test_bad_sweep_file_is_a_one_line_error(tmp_path, capsys, text, key, value):
     path = _write(tmp_path, text)
@@ -361,7 +406,7 @@ def test_example_sweep_files_parse():
 
 def test_local_cluster_restarts_a_worker_after_a_timeout(cache, simulated, tmp_path):
     import multiprocessing
-    spec = make_sweep({"scenarios": ["paper"], "seeds": [0, 1], "samples": 20000, "timeout": 0.3},
+    spec = make_sweep({"scenarios": ["paper"], "seeds": [0, 1], "samples": 20000, "timeout": 0.3, "backend": "fmu"},
                       tmp_path / "t.toml")
     outcome, _s, _f = sweep_mod.sweep(spec, tmp_path / "out", workers=1, progress=False)
     assert [r["status"] for r in outcome.rows] == ["failed", "failed"]
