@@ -19,13 +19,14 @@ def test_bench_quick_json_has_every_measurement():
     assert proc.returncode == 0, proc.stderr
     res = json.loads(proc.stdout)
     keys = [key for key, _ in bench._ROWS]
-    assert {"core_step_us", "native_step_us", "fmu_step_us", "native_fmu_step_us"} <= set(keys)
+    assert {"core_step_us", "native_step_us", "fmu_step_us", "native_fmu_step_us", "native_loop_us"} <= set(keys)
     for key in keys:
         assert set(res[key]) == {"median", "min", "max"} and res[key]["min"] > 0, key
     assert set(res["scaling"]) == {"1", "2", "4", "8", "16"}
     r = res["ratios"]
     assert r["core_to_native"] == res["core_step_us"]["median"] / res["native_step_us"]["median"]
     assert r["closed_loop_to_floor"] == res["closed_loop_us"]["median"] / res["floor_us"]["median"]
+    assert r["native_loop_to_step"] == res["native_loop_us"]["median"] / res["native_step_us"]["median"]
     assert "sweep" not in res                                  # --quick leaves the sweep out
     m = res["machine"]
     assert m["cores"] >= 1 and m["python"].count(".") == 2 and m["numpy"] and m["cpu"]

@@ -20,6 +20,7 @@ from controller_fmu.core import ControllerConfig
 from controller_fmu.core.pi import DiscretePI
 from controller_fmu.export import plant_settings
 from controller_fmu.native.build import HOST_LIBRARY, host_library, source_files
+from controller_fmu.native.ctypes_controller import compile_shared
 from controller_fmu.native.loop import NativeLoop
 from scenarios import zoo
 from scenarios.examples.tank2_fmu import build_tank2
@@ -187,10 +188,13 @@ def test_the_setup_is_checked_in_one_line():
         run_scenario(find("paper").shortened(10), backend="nativ")
 
 
-def test_the_host_library_is_not_the_fmu_library_and_exports_the_loop():
+def test_the_host_library_is_not_the_fmu_library_and_exports_the_loop(tmp_path):
     lib = host_library()
     assert lib.name.startswith(HOST_LIBRARY + "-") and lib.is_file()
-    assert "hs_loop.c" not in {p.name for p in source_files()}      # never in an FMU's sources
+    assert not {"hs_loop.c", "hs_loop.h"} & {p.name for p in source_files()}      # never in an FMU's sources
+    # the loop compiles without a warning (-Wall -Wextra) with the models it drives
+    compile_shared(tmp_path / "libloop.so", extra_sources=("hs_plants.c", "hs_plant_small.c", "hs_plant_zoo.c",
+                                                          "hs_loop.c"))
     if sys.platform.startswith("linux") and shutil.which("nm"):
         syms = subprocess.run(["nm", "-D", "--defined-only", str(lib)], capture_output=True, text=True).stdout
         for fn in ("hs_loop_size", "hs_loop_init", "hs_loop_run", "hs_loop_stop", "hs_loop_width",

@@ -1,7 +1,8 @@
 """Build the native backend's shared libraries for linux64, win64 and darwin64.
 
 All C files of ``controller_fmu/native/src/`` but the benchmark (``hs_bench.c``)
-are compiled into one shared library per FMI platform:
+and the closed loop (``hs_loop.c``) are compiled into one shared library per FMI
+platform:
 
 ========  ==============================================  ===========================
 platform  compiler                                        file
@@ -25,6 +26,11 @@ not -- a stale library is never used silently.
 Every build is checked: the linux64 library needs nothing but libc and libm (no
 Python symbol), the win64 DLL exports every FMI 2.0 function and imports only
 system DLLs, the darwin64 file is an x86_64 Mach-O dylib.
+
+The host library (:func:`host_library`, ``binaries/host/<platform>/``) holds the
+models and the closed loop ``hs_loop.c`` for the Python process itself
+(``--backend native``, through ctypes): it is built on first use, by the same
+compiler with the same flags, and is never put into an FMU.
 
 Run ``python -m controller_fmu.native.build`` to (re)build, ``--check`` to report.
 
@@ -82,7 +88,7 @@ LIBRARY_NAME = "hyperstable_native"
 PLATFORMS = ("linux64", "win64", "darwin64")
 SUFFIX = {"linux64": ".so", "win64": ".dll", "darwin64": ".dylib"}
 #: files of src/ that are not part of the library (the benchmark; the closed loop of the host library)
-EXCLUDED = ("hs_bench.c", "hs_loop.c")
+EXCLUDED = ("hs_bench.c", "hs_loop.c", "hs_loop.h")
 #: the host library: the models and the compiled closed loop (hs_loop.c), loaded by the Python process
 #: itself through ctypes (``--backend native``), never put into an FMU
 HOST_LIBRARY = "hyperstable_host"
@@ -263,13 +269,13 @@ def source_files(src_dir: Path = SRC_DIR) -> list[Path]:
     Returns
     -------
     list of Path
-        ``*.c`` but ``hs_bench.c``, then ``*.h``.
+        ``*.c`` and ``*.h`` but :data:`EXCLUDED`, the C files first.
     """
     src_dir = Path(src_dir)
     if src_dir.resolve() == SRC_DIR.resolve() or not (src_dir / PLANT_TABLE).is_file():
         write_plant_table(src_dir)
     c = sorted(p for p in src_dir.glob("*.c") if p.name not in EXCLUDED)
-    h = sorted(src_dir.glob("*.h"))
+    h = sorted(p for p in src_dir.glob("*.h") if p.name not in EXCLUDED)
     return c + h
 
 
