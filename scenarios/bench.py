@@ -16,7 +16,8 @@ Costs per sample, each repeated and reported as median (min, max) in us:
 6. ``native_loop_us``: the ``paper`` scenario (default controller) in the compiled
    loop of ``--backend native`` (:mod:`controller_fmu.native.loop`: the native
    controller and plant, Gauss-Seidel, every column the master records for the
-   controller, 27, into memory), per sample of the stepping loop.
+   controller, 27, into memory), per sample, timed per tenth of the samples as the
+   native step is (the fastest tenth, of as many samples as the step's).
 
 The repeats interleave the measurements, so that a slow spell of the machine
 touches all of them alike.  Then a scaling table of the core step for n = 1, 2, 4,
@@ -163,15 +164,23 @@ def _time_master(ctrl_path: Path, plant_path: Path, samples: int) -> float:
 
 
 def _time_native_loop(samples: int) -> float:
-    """Per sample of the ``paper`` scenario's stepping loop on ``--backend native``, recording into memory."""
+    """Per sample of the ``paper`` scenario's stepping loop on ``--backend native``, recording into memory.
+
+    Timed per tenth of the samples (one C call and its recording), the fastest tenth
+    counting, as ``hs_bench_step_us`` times the bare step: on a shared machine the others
+    include time the process was descheduled.
+    """
+    block = max(samples // 10, 1)
     sc = find("paper").shortened(samples)
     loop = NativeLoop(controller_config(sc, "default", 0), sc.plant, plant_settings(sc.plant, sc.Ts,
                                                                                     sc.plant_params)["params"], sc.Ts)
     recorder = MemoryRecorder()
     recorder.start(loop.columns)
-    if loop.run(sc.reference(0), recorder.record_block) is not None:
+    marks = [(0, time.perf_counter())]
+    if loop.run(sc.reference(0), recorder.record_block, block=block,
+                progress=lambda done, _total: marks.append((done, time.perf_counter()))) is not None:
         raise RuntimeError(f"the paper scenario stopped in the native loop: {loop.stop().message}")
-    return loop.loop_seconds / samples * 1e6
+    return min((t1 - t0) / (k1 - k0) for (k0, t0), (k1, t1) in zip(marks, marks[1:])) * 1e6
 
 
 def _fmus(workdir: Path) -> dict:
@@ -205,7 +214,7 @@ def run_bench(quick: bool = False, progress=None, sweep=None) -> dict:
     """
     repeats = 3 if quick else 7
     core_n, native_n, fmu_n, loop_n = (300, 20_000, 200, 200) if quick else (3000, 200_000, 2000, 2000)
-    native_loop_n = 2000 if quick else 20_000
+    native_loop_n = native_n       # blocks of a tenth: as long as the native step's
     rss_samples = 20_000 if quick else 1_000_000
     say = progress or (lambda msg: None)
     with tempfile.TemporaryDirectory(prefix="hyperstable_bench_") as tmp:

@@ -1,8 +1,10 @@
 """One runner for every scenario: export (cached), co-simulate, measure, write.
 
 ``run_scenario`` co-simulates the controller FMU with the plant FMU in the
-master of :mod:`scenarios.master` (``backend="fmu"``, what users run) or runs the
-same loop in-process on the core (``backend="inprocess"``, for quick studies).
+master of :mod:`scenarios.master` (``backend="fmu"``, what users run), runs the
+native FMUs' C controller and plant in one compiled loop with the master's rows
+(``backend="native"``, :mod:`controller_fmu.native.loop`: sweeps and studies) or
+runs the same loop in-process on the core (``backend="inprocess"``).
 Controller variants (``hyperstable compare``):
 
 ``default``, ``paper``
@@ -14,7 +16,7 @@ Controller variants (``hyperstable compare``):
     The discrete PI baseline with the scenario's ``[baseline]`` gains.
 
 A scenario whose plant is an FMU file (:mod:`scenarios.user_plant`) runs with
-``backend="fmu"`` only: the user's FMU is wired by its own variable names and
+``backend="fmu"`` only (the others refuse it in one line): the user's FMU is wired by its own variable names and
 stepped ``plant_fmu.substeps`` times per sample; the result table is the
 controller's (``r[i]``, ``y[i]``, ``u[i]`` and the diagnostics) as for a
 registry plant.
