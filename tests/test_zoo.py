@@ -184,12 +184,14 @@ def test_zoo_results_are_current_and_the_readme_table_is_theirs():
     # the stored figures are this code's: recompute seed 0 of one scenario
     sc = find(str(zoo.ZOO_DIR / "lead_zero.toml"))
     res = results[sc.name]
-    hs = zoo.run_metrics(sc, *zoo.run_controller(sc, "default", 0))
-    pi = zoo.run_metrics(sc, *zoo.run_controller(sc, "pi", 0, (res["pi"]["kp"], res["pi"]["ki"])))
+    assert data["backend"] in zoo.BACKENDS
+    hs = zoo.run_metrics(sc, *zoo.run_controller(sc, "default", 0, backend=data["backend"]))
+    pi = zoo.run_metrics(sc, *zoo.run_controller(sc, "pi", 0, (res["pi"]["kp"], res["pi"]["ki"]),
+                                                 backend=data["backend"]))
     for key in ("ratio", "rms", "limit_share", "max_e"):
         assert hs[key] == pytest.approx(res["hyperstable"][0][key], rel=1e-9, abs=1e-12), key
         assert pi[key] == pytest.approx(res["tuned_pi"][0][key], rel=1e-9, abs=1e-12), key
     text = zoo.README.read_text()
     if zoo.MARKERS[0] not in text:
         pytest.skip("README.md has no zoo table yet (markers <!-- zoo-table -->)")
-    assert zoo.readme_table(text) == zoo.render(data["results"], data["seeds"])
+    assert zoo.readme_table(text) == zoo.render(data["results"], data["seeds"], data["backend"])
