@@ -109,7 +109,7 @@ def _common(p) -> None:
     p.add_argument("--backend", choices=BACKENDS, default=None,
                    help="fmu: co-simulate the exported FMUs (the default; with --all: native for a registry "
                         "plant, fmu for a plant FMU); native: the native FMUs' C controller and plant in one "
-                        "compiled loop (registry plants; the same result.csv, ~15x faster); inprocess: the "
+                        "compiled loop (registry plants; the same result.csv, ~20x faster); inprocess: the "
                         "Python core and plant model in one loop, no FMU")
     p.add_argument("--fmu-backend", choices=FMU_BACKENDS, default="native",
                    help="with --backend fmu: native (self-contained C FMUs, the default) or python "
