@@ -92,8 +92,7 @@ EXCLUDED = ("hs_bench.c", "hs_loop.c", "hs_loop.h")
 #: the host library: the models and the compiled closed loop (hs_loop.c), loaded by the Python process
 #: itself through ctypes (``--backend native``), never put into an FMU
 HOST_LIBRARY = "hyperstable_host"
-HOST_SOURCES = ("hs_controller.c", "hs_math.c", "hs_rng.c", "hs_plants.c", "hs_plant_small.c", "hs_plant_zoo.c",
-                "hs_loop.c")
+#: the host library is every C file of src/ but the benchmark and the FMI layers (``fmi*.c``)
 INFO_VERSION = 1
 #: the FMI 2.0 headers the sources include (from fmpy's ``c-code/``)
 FMI2_HEADERS = ("fmi2FunctionTypes.h", "fmi2Functions.h", "fmi2TypesPlatform.h")
@@ -686,8 +685,8 @@ def host_platform() -> str | None:
 
 
 def host_library(out_dir: Path = BIN_DIR, src_dir: Path = SRC_DIR) -> Path:
-    """The host library (:data:`HOST_SOURCES`) for this process, built on first use and when its
-    sources changed.
+    """The host library (every C file of the sources but ``hs_bench.c`` and the FMI layers ``fmi*.c``)
+    for this process, built on first use and when its sources changed.
 
     It is compiled by the compiler and with the flags of the FMU library of the host
     platform, so that the compiled loop rounds as the FMUs do; the file name carries the
@@ -706,7 +705,8 @@ def host_library(out_dir: Path = BIN_DIR, src_dir: Path = SRC_DIR) -> Path:
     src_dir = Path(src_dir)
     if src_dir.resolve() == SRC_DIR.resolve():
         write_plant_table(src_dir)
-    sources = [src_dir / name for name in HOST_SOURCES] + sorted(src_dir.glob("*.h"))
+    sources = sorted(p for p in src_dir.glob("*.c") if p.name != "hs_bench.c" and not p.name.startswith("fmi"))
+    sources += sorted(src_dir.glob("*.h"))
     h = hashlib.sha256(f"host {platform} {_compiler_name(platform)} {' '.join(COMMON_FLAGS)} "
                        f"{' '.join(_tool_flags(platform))}\n".encode())
     for p in sources:
