@@ -13,7 +13,12 @@ Costs per sample, each repeated and reported as median (min, max) in us:
    ``closed_loop_python_us``, the same with the python backend;
 5. ``floor_us``: the same master with two pass-through FMUs of the same interfaces,
    recording the same columns: what the master and fmpy cost with no model behind;
-6. ``isolated_plant_us`` and ``inprocess_plant_us``: the example plant FMU of a user
+6. ``native_loop_us``: the ``paper`` scenario (default controller) in the compiled
+   loop of ``--backend native`` (:mod:`controller_fmu.native.loop`: the native
+   controller and plant, Gauss-Seidel, every column the master records for the
+   controller, 27, into memory), per sample, timed per tenth of the samples as the
+   native step is (the fastest tenth, of as many samples as the step's).
+7. ``isolated_plant_us`` and ``inprocess_plant_us``: the example plant FMU of a user
    (``Tank2``, 10 sub-steps a sample) alone in the master, in a child process of its
    own (``[plant] isolation = "process"``, the default for a user's FMU) and in the
    master's process: their difference is what the isolation costs a sample.
@@ -48,11 +53,15 @@ from controller_fmu.export import controller_settings, plant_settings
 from controller_fmu.fmu.build import build_fmu
 from controller_fmu.native.ctypes_controller import bench_step_us, compile_shared, load_library
 from controller_fmu.native.export import build_native_fmu
+from controller_fmu.native.loop import NativeLoop
 
 from .examples.tank2_fmu import build_tank2
 from .files import atomic_write
 from .master import Connection, FMUSpec, Master
+from .recorder import MemoryRecorder
 from .reference import paper_reference
+from .runner import controller_config
+from .spec import find
 from .sweep import sweep_speedup
 
 __all__ = ["run_bench", "readme_block", "write_results", "add_parser", "BENCH_JSON", "README"]
@@ -169,6 +178,26 @@ def _time_user_plant(fmu: Path, isolation: str, samples: int) -> float:
     return master.loop_seconds / samples * 1e6   # the loop only: not the child's start-up
 
 
+def _time_native_loop(samples: int) -> float:
+    """Per sample of the ``paper`` scenario's stepping loop on ``--backend native``, recording into memory.
+
+    Timed per tenth of the samples (one C call and its recording), the fastest tenth
+    counting, as ``hs_bench_step_us`` times the bare step: on a shared machine the others
+    include time the process was descheduled.
+    """
+    block = max(samples // 10, 1)
+    sc = find("paper").shortened(samples)
+    loop = NativeLoop(controller_config(sc, "default", 0), sc.plant, plant_settings(sc.plant, sc.Ts,
+                                                                                    sc.plant_params)["params"], sc.Ts)
+    recorder = MemoryRecorder()
+    recorder.start(loop.columns)
+    marks = [(0, time.perf_counter())]
+    if loop.run(sc.reference(0), recorder.record_block, block=block,
+                progress=lambda done, _total: marks.append((done, time.perf_counter()))) is not None:
+        raise RuntimeError(f"the paper scenario stopped in the native loop: {loop.stop().message}")
+    return min((t1 - t0) / (k1 - k0) for (k0, t0), (k1, t1) in zip(marks, marks[1:])) * 1e6
+
+
 def _fmus(workdir: Path) -> dict:
     """The FMUs measured, exported into ``workdir`` (no cache: the benchmark leaves nothing behind)."""
     ctrl = dict(controller_settings(2, "default", 1.0), kind="controller")
@@ -201,6 +230,7 @@ def run_bench(quick: bool = False, progress=None, sweep=None) -> dict:
     """
     repeats = 3 if quick else 7
     core_n, native_n, fmu_n, loop_n = (300, 20_000, 200, 200) if quick else (3000, 200_000, 2000, 2000)
+    native_loop_n = native_n       # blocks of a tenth: as long as the native step's
     rss_samples = 20_000 if quick else 1_000_000
     say = progress or (lambda msg: None)
     with tempfile.TemporaryDirectory(prefix="hyperstable_bench_") as tmp:
@@ -211,7 +241,7 @@ def run_bench(quick: bool = False, progress=None, sweep=None) -> dict:
         alone_nat = _FMUAlone(fmus["controller_native"], tmp / "alone_native")
         m = {k: [] for k in ("core_step_us", "native_step_us", "fmu_step_us", "native_fmu_step_us",
                              "closed_loop_us", "closed_loop_python_us", "floor_us", "isolated_plant_us",
-                             "inprocess_plant_us")}
+                             "inprocess_plant_us", "native_loop_us")}
         try:
             for rep in range(repeats):
                 say(f"repeat {rep + 1}/{repeats}")
@@ -225,6 +255,7 @@ def run_bench(quick: bool = False, progress=None, sweep=None) -> dict:
                 m["floor_us"].append(_time_master(fmus["pass_c"], fmus["pass_p"], loop_n))
                 m["isolated_plant_us"].append(_time_user_plant(fmus["tank2"], "process", loop_n))
                 m["inprocess_plant_us"].append(_time_user_plant(fmus["tank2"], "none", loop_n))
+                m["native_loop_us"].append(_time_native_loop(native_loop_n))
         finally:
             alone_py.close()
             alone_nat.close()
@@ -248,6 +279,8 @@ def run_bench(quick: bool = False, progress=None, sweep=None) -> dict:
                    "python_fmu_to_native_fmu": med["fmu_step_us"] / med["native_fmu_step_us"],
                    "closed_loop_to_floor": med["closed_loop_us"] / med["floor_us"],
                    "closed_loop_python_to_native": med["closed_loop_python_us"] / med["closed_loop_us"],
+                   "native_loop_to_step": med["native_loop_us"] / med["native_step_us"],
+                   "closed_loop_to_native_loop": med["closed_loop_us"] / med["native_loop_us"],
                    "core_n16_to_n2": scaling["16"]["median"] / scaling["2"]["median"],
                    "isolation_us": med["isolated_plant_us"] - med["inprocess_plant_us"]},
         "scaling": scaling,
@@ -256,7 +289,7 @@ def run_bench(quick: bool = False, progress=None, sweep=None) -> dict:
         "machine": {"cpu": _cpu_model(), "cores": os.cpu_count(), "python": platform.python_version(),
                     "numpy": np.__version__, "fmpy": fmpy.__version__, "platform": platform.platform()},
         "settings": {"repeats": repeats, "samples": {"core": core_n, "native": native_n, "fmu": fmu_n,
-                                                      "loop": loop_n},
+                                                      "loop": loop_n, "native_loop": native_loop_n},
                      "preset": "default", "quick": quick},
     })
     if sweep is not None:
@@ -272,8 +305,9 @@ _ROWS = (("core_step_us", "1 core step, Python, default preset, n = 2"),
          ("closed_loop_us", "5 paper closed loop in the master, native FMUs"),
          ("closed_loop_python_us", "6 paper closed loop in the master, python-backend FMUs"),
          ("floor_us", "7 floor: the master with two pass-through FMUs"),
-         ("isolated_plant_us", "8 a user's plant FMU (Tank2, 10 sub-steps) alone in the master, in a child process"),
-         ("inprocess_plant_us", "9 the same plant FMU in the master's process"))
+         ("native_loop_us", "8 paper scenario in the compiled loop (`--backend native`), 27 columns recorded"),
+         ("isolated_plant_us", "9 a user's plant FMU (Tank2, 10 sub-steps) alone in the master, in a child process"),
+         ("inprocess_plant_us", "10 the same plant FMU in the master's process"))
 
 
 def readme_block(res: dict) -> str:
@@ -289,13 +323,14 @@ def readme_block(res: dict) -> str:
     lines += [f"| {label} | {cell(res[key])} |" for key, label in _ROWS if key in res]   # rows recorded
     lines += ["", f"Ratios: (1)/(2) = {r['core_to_native']:.1f} (the native step against the Python core), "
                   f"(3)/(4) = {r['python_fmu_to_native_fmu']:.1f}, (6)/(5) = {r['closed_loop_python_to_native']:.1f}, "
-                  f"(5)/(7) = {r['closed_loop_to_floor']:.2f}. Core step for n = 1, 2, 4, 8, 16 channels: "
+                  f"(5)/(7) = {r['closed_loop_to_floor']:.2f}, (8)/(2) = {r['native_loop_to_step']:.2f} (the "
+                  f"compiled loop against the bare step), (5)/(8) = {r['closed_loop_to_native_loop']:.1f}. Core step for n = 1, 2, 4, 8, 16 channels: "
                   + ", ".join(f"{v['median']:.1f}" for v in res["scaling"].values())
                   + f" us (n = 16 is {r['core_n16_to_n2']:.1f}x n = 2). Resident memory: {res['rss_before_mb']:.1f} MB "
                   f"before and {res['rss_after_mb']:.1f} MB after {res['rss_samples']:.0e} core samples "
                   f"(growth {res['rss_growth_mb']:.1f} MB)."]
     if "isolation_us" in r:
-        lines[-1] += (f" Process isolation of a user's plant FMU: (8) - (9) = {r['isolation_us']:.1f} us a sample "
+        lines[-1] += (f" Process isolation of a user's plant FMU: (9) - (10) = {r['isolation_us']:.1f} us a sample "
                       f"(one round trip to the child process per sample, the sub-steps inside it).")
     sw = res.get("sweep")
     if sw:

@@ -27,7 +27,7 @@ from .metrics import plant_events, table_metrics
 from .pi_tuning import tune_pi
 from .plots import FORMATS, plot_run, read_meta
 from .plots_compare import plot_compare
-from .runner import FMU_BACKENDS, VARIANTS, controller_config, run_scenario, write_files
+from .runner import BACKENDS, FMU_BACKENDS, VARIANTS, controller_config, run_scenario, write_files
 from .settings import apply_settings
 from .spec import SCENARIO_DIR, find, load, names
 from .sweep import compare_all
@@ -42,7 +42,6 @@ REFERENCE_SAMPLES = 400
 #: runs are deterministic; this absorbs rounding differences of other numpy or
 #: BLAS builds over 400 samples of an adaptive loop.
 REFERENCE_TOLERANCE = 1e-8
-BACKENDS = ("fmu", "inprocess")
 
 
 def reference_path(name: str) -> Path:
@@ -108,9 +107,11 @@ def _common(p) -> None:
     p.add_argument("--set", dest="settings", action="append", default=[], metavar="NAME=VALUE",
                    help="set a controller setting or plant parameter, checked like the scenario file "
                         "(repeatable), e.g. --set eta=0.1 --set u_max[2]=8 --set switch_at=2000")
-    p.add_argument("--backend", choices=BACKENDS, default="fmu",
-                   help="fmu: co-simulate the exported FMUs (default); inprocess: the core and the plant "
-                        "model in one loop, no FMU (faster, same numbers)")
+    p.add_argument("--backend", choices=BACKENDS, default=None,
+                   help="fmu: co-simulate the exported FMUs (the default; with --all: native for a registry "
+                        "plant, fmu for a plant FMU); native: the native FMUs' C controller and plant in one "
+                        "compiled loop (registry plants; the same result.csv, ~20x faster); inprocess: the "
+                        "Python core and plant model in one loop, no FMU")
     p.add_argument("--fmu-backend", choices=FMU_BACKENDS, default="native",
                    help="with --backend fmu: native (self-contained C FMUs, the default) or python "
                         "(pythonfmu FMUs running the Python core)")
@@ -240,7 +241,7 @@ def _simulate(args) -> int:
             "samples": sc.samples}
     with run_folder(out, what) as folder:     # checks --out before the run; the files land together at the end
         # the rows stream straight into the staged result.csv: memory stays flat
-        run = run_scenario(sc, args.controller, args.seed, args.backend, progress=True,
+        run = run_scenario(sc, args.controller, args.seed, args.backend or "fmu", progress=True,
                            result=folder.stage / "result.csv", fmu_backend=args.fmu_backend)
         record = run_record(run, original, applied)
         files = write_files(run, folder.stage, record, args.format)
@@ -306,7 +307,8 @@ def _compare_into(out: Path, args, original, sc, applied) -> list[Path]:
         worst = np.zeros(sc.n)
         diverged = False
         for seed in range(seeds):
-            run = run_scenario(scenarios[variant], variant, seed, args.backend, fmu_backend=args.fmu_backend)
+            run = run_scenario(scenarios[variant], variant, seed, args.backend or "fmu",
+                               fmu_backend=args.fmu_backend)
             record = run_record(run, original, applied)
             if seed == 0:
                 write_files(run, out / variant, record, args.format)
@@ -334,7 +336,8 @@ def _compare_all(args) -> int:
         raise ValueError("--span does not combine with --all (compare --all draws no outputs figure); "
                          "run compare on one scenario")
     out = check_out(args.out or Path("out") / "compare-all")
-    return compare_all(args.seeds or 5, args.samples, out, args.backend, args.workers, args.scheduler)
+    return compare_all(args.seeds or 5, args.samples, out, args.backend or "auto", args.workers,
+                       args.scheduler)
 
 
 def _plot(args) -> int:

@@ -1,8 +1,10 @@
 """One runner for every scenario: export (cached), co-simulate, measure, write.
 
 ``run_scenario`` co-simulates the controller FMU with the plant FMU in the
-master of :mod:`scenarios.master` (``backend="fmu"``, what users run) or runs the
-same loop in-process on the core (``backend="inprocess"``, for quick studies).
+master of :mod:`scenarios.master` (``backend="fmu"``, what users run), runs the
+native FMUs' C controller and plant in one compiled loop with the master's rows
+(``backend="native"``, :mod:`controller_fmu.native.loop`: sweeps and studies) or
+runs the same loop in-process on the core (``backend="inprocess"``).
 Controller variants (``hyperstable compare``):
 
 ``default``, ``paper``
@@ -14,7 +16,7 @@ Controller variants (``hyperstable compare``):
     The discrete PI baseline with the scenario's ``[baseline]`` gains.
 
 A scenario whose plant is an FMU file (:mod:`scenarios.user_plant`) runs with
-``backend="fmu"`` only: the user's FMU is wired by its own variable names and
+``backend="fmu"`` only (the others refuse it in one line): the user's FMU is wired by its own variable names and
 stepped ``plant_fmu.substeps`` times per sample; the result table is the
 controller's (``r[i]``, ``y[i]``, ``u[i]`` and the diagnostics) as for a
 registry plant.
@@ -30,19 +32,23 @@ from controller_fmu.core import ControllerConfig, HyperstableController
 from controller_fmu.core.pi import DiscretePI
 from controller_fmu.export import BACKENDS as FMU_BACKENDS
 from controller_fmu.export import cached_fmu, controller_settings, pi_settings, plant_identifier, plant_settings
+from controller_fmu.native.loop import NativeLoop
 
 from .files import STATUS_FILE, atomic_write, run_folder
 from .loop import CSVTable, ResultTable, run_loop
 from .master import Connection, FMUSpec, Master, MasterError
 from .metrics import table_metrics
 from .plots import plot_run
-from .recorder import CSVRecorder, temporary_recorder
+from .recorder import CSVRecorder, MemoryRecorder, temporary_recorder
 from .spec import Scenario
 
-__all__ = ["VARIANTS", "run_scenario", "scenario_metrics", "write_outputs", "write_files", "folder_record",
-           "ScenarioRun", "controller_config", "loop_connections", "plant_spec", "MEMORY_ROWS"]
+__all__ = ["VARIANTS", "BACKENDS", "run_scenario", "scenario_metrics", "write_outputs", "write_files",
+           "folder_record", "ScenarioRun", "controller_config", "loop_connections", "plant_spec", "MEMORY_ROWS"]
 
 VARIANTS = ("default", "paper", "no-network", "pi")
+#: ``fmu``: the exported FMUs in the master; ``native``: the same native C controller and plant in one
+#: compiled loop (registry plants; the same rows); ``inprocess``: the Python core and plant model
+BACKENDS = ("fmu", "native", "inprocess")
 NO_NETWORK = {"weight_init": 0.0, "eta": 0.0, "rho": 0.0}
 #: Runs of more samples stream their rows to a temporary CSV file (memory flat with the samples) when
 #: no ``result`` file is given; shorter ones keep them in memory.
@@ -146,7 +152,10 @@ def run_scenario(sc: Scenario, variant: str = "default", seed: int = 0, backend:
     seed : int
         Seed of the controller's network and offset of random references.
     backend : str
-        ``fmu`` (co-simulation of exported FMUs) or ``inprocess``.
+        ``fmu`` (co-simulation of exported FMUs), ``native`` (the native FMUs' C
+        controller and plant in one compiled loop, :mod:`controller_fmu.native.loop`:
+        the rows of ``fmu`` with ``fmu_backend="native"``, for a registry plant) or
+        ``inprocess``.
     progress : bool
         Show a progress bar on a terminal.
     fmu_backend : str
@@ -181,8 +190,11 @@ def run_scenario(sc: Scenario, variant: str = "default", seed: int = 0, backend:
             table.to_csv(result)
             table = CSVTable(result, table.diverged, table.message)
         return ScenarioRun(sc, variant, seed, table, table.diverged, table.message)
+    if backend == "native":
+        return _run_native(sc, variant, seed, R, _recorder(sc, result), _progress(sc.name + "/" + variant)
+                           if progress else None)
     if backend != "fmu":
-        raise ValueError(f"backend = {backend!r}; allowed: fmu, inprocess")
+        raise ValueError(f"backend = {backend!r}; allowed: {', '.join(BACKENDS)}")
     if fmu_backend not in FMU_BACKENDS:
         raise ValueError(f"fmu_backend = {fmu_backend!r}; allowed: {', '.join(FMU_BACKENDS)}")
     ctrl_path, plant_path = _fmus(sc, variant, seed, fmu_backend)
@@ -190,8 +202,7 @@ def run_scenario(sc: Scenario, variant: str = "default", seed: int = 0, backend:
                     sc.Ts, sc.master)
     inputs = {("controller", f"r[{i + 1}]"): R[:, i] for i in range(sc.n)}
     cb = _progress(f"{sc.name}/{variant}") if progress else None
-    recorder = (CSVRecorder(result) if result is not None
-                else temporary_recorder() if sc.samples > MEMORY_ROWS else None)
+    recorder = _recorder(sc, result)
     try:
         table = master.run(sc.samples, inputs, record="controller", progress=cb, recorder=recorder)
         return ScenarioRun(sc, variant, seed, table, False)
@@ -200,6 +211,34 @@ def run_scenario(sc: Scenario, variant: str = "default", seed: int = 0, backend:
         exc.partial.diverged, exc.partial.message = diverged, str(exc) if diverged else ""
         return ScenarioRun(sc, variant, seed, exc.partial, diverged, exc.partial.message,
                            str(exc) if exc.fatal else "")
+
+
+def _recorder(sc: Scenario, result):
+    """``result`` streamed to, or a temporary file for a long run, or memory."""
+    return (CSVRecorder(result) if result is not None
+            else temporary_recorder() if sc.samples > MEMORY_ROWS else MemoryRecorder())
+
+
+def _run_native(sc: Scenario, variant: str, seed: int, R, recorder, progress) -> ScenarioRun:
+    """``backend="native"``: the compiled loop, recording what the master records."""
+    if sc.plant_fmu is not None:
+        raise ValueError(f"backend = 'native': the plant of scenario {sc.name!r} is an FMU "
+                         f"(plant.fmu = {sc.plant!r}); it runs with backend 'fmu' only")
+    if variant == "pi":
+        cfg = controller_config(sc, "default", seed)
+        ctrl = pi_settings(sc.n, sc.baseline["kp"], sc.baseline["ki"], list(cfg.u_min), list(cfg.u_max), sc.Ts)["pi"]
+    else:
+        ctrl = controller_config(sc, variant, seed)
+    loop = NativeLoop(ctrl, sc.plant, plant_settings(sc.plant, sc.Ts, sc.plant_params)["params"], sc.Ts, sc.master)
+    recorder.start(loop.columns)
+    try:
+        stop = loop.run(R[:sc.samples], recorder.record_block, progress=progress)
+    except BaseException:
+        recorder.abort()
+        raise
+    table = recorder.finish()
+    table.diverged, table.message = stop is not None, stop.message if stop is not None else ""
+    return ScenarioRun(sc, variant, seed, table, table.diverged, table.message)
 
 
 def output_limits(sc: Scenario, variant: str) -> tuple:
