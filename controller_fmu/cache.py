@@ -18,8 +18,10 @@ building the same entry both end with a valid one.
 :func:`cached_file` keeps any other file the same way (the python backend's compiled
 export library and probe, ``<cache>/hyperstable/hyperstable_export-<digest>.so``).
 
-``<cache>`` is ``$XDG_CACHE_HOME`` or ``~/.cache``; tests point ``XDG_CACHE_HOME`` at
-a temporary folder of their own.
+``<cache>/hyperstable`` is :func:`controller_fmu.native.store.cache_root`:
+``$HYPERSTABLE_CACHE_DIR``, else ``$XDG_CACHE_HOME/hyperstable``, else
+``~/.cache/hyperstable`` (the native libraries' build cache is there too); tests point
+both variables at a temporary folder of their own.
 """
 from __future__ import annotations
 
@@ -33,26 +35,28 @@ import tempfile
 from pathlib import Path
 from typing import Callable
 
+from controller_fmu.native.store import ENV_VAR, cache_root
+
 __all__ = ["cache_dir", "cached", "cached_file", "file_sha256", "python_environment"]
 
 
 def cache_dir() -> Path:
-    """``$XDG_CACHE_HOME/hyperstable`` (default ``~/.cache/hyperstable``), created if missing.
+    """The cache root (:func:`~controller_fmu.native.store.cache_root`), created if missing.
 
     Raises
     ------
     OSError
         With the folder's path when it cannot be created or written (read-only).
     """
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    d = Path(base) / "hyperstable"
+    d = cache_root()
     try:
         d.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise OSError(f"the FMU cache folder {d} cannot be created ({exc.strerror}); set XDG_CACHE_HOME "
-                      f"to a writable folder") from None
+        raise OSError(f"the FMU cache folder {d} cannot be created ({exc.strerror}); set "
+                      f"{ENV_VAR} (or XDG_CACHE_HOME) to a writable folder") from None
     if not os.access(d, os.W_OK):
-        raise OSError(f"the FMU cache folder {d} is not writable; set XDG_CACHE_HOME to a writable folder")
+        raise OSError(f"the FMU cache folder {d} is not writable; set {ENV_VAR} (or XDG_CACHE_HOME) to "
+                      f"a writable folder")
     return d
 
 

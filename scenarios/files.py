@@ -21,19 +21,9 @@ import shutil
 import tempfile
 from pathlib import Path
 
+from controller_fmu.native.store import file_mode
+
 __all__ = ["atomic_write", "atomic_path", "publish"]
-
-
-def _umask() -> int:
-    """The process's umask, read without changing it (Linux), else the usual 022."""
-    try:
-        with open("/proc/self/status") as fh:
-            for line in fh:
-                if line.startswith("Umask:"):
-                    return int(line.split()[1], 8)
-    except OSError:
-        pass
-    return 0o022
 
 
 def _temporary(path: Path) -> Path:
@@ -41,7 +31,7 @@ def _temporary(path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{path.suffix}", dir=path.parent)
     try:
-        os.fchmod(fd, 0o666 & ~_umask())     # mkstemp makes 0600; an output file is readable as open() makes it
+        os.fchmod(fd, file_mode())     # mkstemp makes 0600; an output file is readable as open() makes it
     finally:
         os.close(fd)
     return Path(tmp)

@@ -113,8 +113,11 @@ def test_stale_library_is_detected_and_rebuilt(copy):
     assert paths["linux64"] == lib
     assert nb.stale_platforms(out, ["linux64"], src, inc) == {}
     assert lib.read_bytes() != first
-    syms = subprocess.run(["nm", "-D", str(lib)], capture_output=True, text=True, check=True).stdout
-    assert "hs_edited_by_the_test" in syms
+    # the FMU library hides it (FMI functions only); the host library, for ctypes, has it
+    assert "hs_edited_by_the_test" not in nb.elf_defined(lib)
+    host = nb.host_library(out, src_dir=src, include_dir=inc)
+    assert host == out / "host" / "hyperstable_host.so"
+    assert "hs_edited_by_the_test" in nb.elf_defined(host)
 
 
 def test_stale_without_compiler_fails_with_one_line(copy, monkeypatch):

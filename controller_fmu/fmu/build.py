@@ -52,6 +52,7 @@ import pythonfmu
 
 from controller_fmu.cache import cached, cached_file
 from controller_fmu.interface import table_for
+from controller_fmu.native.store import file_mode
 
 HERE = Path(__file__).resolve().parent
 PACKAGE_ROOT = HERE.parent.parent
@@ -286,6 +287,7 @@ def build_fmu(kind: str, settings: dict, out: Path | str, model_identifier: str)
         target = out / f"{model_identifier}.fmu"
         fd, tmp_name = tempfile.mkstemp(prefix=f".{model_identifier}.", suffix=".fmu.tmp", dir=out)
         try:
+            os.fchmod(fd, file_mode())      # mkstemp makes 0600; an FMU is readable by all, as open() makes it
             with os.fdopen(fd, "wb") as fh:
                 _write_zip(fh, xml, res, lib, model_identifier, module)
                 fh.flush()

@@ -52,11 +52,11 @@ import os
 import platform as _pf
 import re
 import shutil
-import struct
 import subprocess
 import sys
 import tempfile
 import threading
+import time
 from pathlib import Path
 
 try:
@@ -64,10 +64,33 @@ try:
 except ModuleNotFoundError:          # Python 3.10
     import tomli as tomllib
 
+
+def _by_path(name: str):
+    """The stdlib-only module ``name`` beside this file, loaded by path (as setup.py loads this one)."""
+    path = Path(__file__).with_name(f"{name}.py")
+    spec = importlib.util.spec_from_file_location(f"_hyperstable_native_{name}", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+if __package__ == "controller_fmu.native":
+    from controller_fmu.native import binfmt, store
+else:           # loaded by path from setup.py, before the package and its dependencies are installed
+    binfmt, store = _by_path("binfmt"), _by_path("store")
+
+elf_needed, elf_undefined, elf_defined, elf_sections = (binfmt.elf_needed, binfmt.elf_undefined,
+                                                        binfmt.elf_defined, binfmt.elf_sections)
+glibc_version, pe_exports, pe_imports = binfmt.glibc_version, binfmt.pe_exports, binfmt.pe_imports
+macho_info, macho_min_os, macho_install_name = binfmt.macho_info, binfmt.macho_min_os, binfmt.macho_install_name
+macho_symbols, macho_defined_external = binfmt.macho_symbols, binfmt.macho_defined_external
+
 __all__ = ["PLATFORMS", "LIBRARY_NAME", "NativeBuildError", "FMI2_HEADERS", "fmi2_include_dir",
            "PLANTS_TOML", "PLANT_TABLE", "plant_table", "write_plant_table", "source_files", "sources_digest",
-           "library_paths", "build_libraries", "stale_platforms", "FMI2_FUNCTIONS",
-           "elf_needed", "elf_undefined", "glibc_version", "LINUX_GLIBC", "pe_exports", "pe_imports", "macho_info", "main"]
+           "library_paths", "host_library", "build_libraries", "stale_platforms", "FMI2_FUNCTIONS",
+           "HOST", "TARGETS", "MACOS_MIN", "compiler_identity", "elf_needed", "elf_undefined", "elf_defined",
+           "elf_sections", "glibc_version", "LINUX_GLIBC", "pe_exports", "pe_imports", "macho_info", "macho_min_os",
+           "macho_install_name", "main"]
 
 HERE = Path(__file__).resolve().parent
 SRC_DIR = HERE / "src"
@@ -80,6 +103,13 @@ PLANT_TABLE = "hs_plant_table.h"
 LIBRARY_NAME = "hyperstable_native"
 PLATFORMS = ("linux64", "win64", "darwin64")
 SUFFIX = {"linux64": ".so", "win64": ".dll", "darwin64": ".dylib"}
+#: the host library: linux64, every symbol visible, for ctypes (``binaries/host/``; in no FMU)
+HOST = "host"
+HOST_LIBRARY_NAME = "hyperstable_host"
+#: what the host library has beyond an FMU library's sources
+HOST_EXTRA = ("hs_bench.c",)
+#: what ``build_libraries`` can build
+TARGETS = PLATFORMS + (HOST,)
 #: files of src/ that are not part of the library
 EXCLUDED = ("hs_bench.c",)
 INFO_VERSION = 1
@@ -93,8 +123,12 @@ COMMON_FLAGS = ("-std=c99", "-O2", "-ffp-contract=off")
 # linux64 against glibc 2.17 (2012): the library then loads on any glibc >= 2.17, not only on
 # the build machine's (Debian 12's cc links exp/log/pow of GLIBC_2.29)
 LINUX_GLIBC = (2, 17)
+#: the oldest macOS the darwin64 library loads on (Big Sur, 2020; the first with arm64 too)
+MACOS_MIN = (11, 0)
 ZIG_TARGET = {"linux64": "x86_64-linux-gnu.%d.%d" % LINUX_GLIBC, "win64": "x86_64-windows-gnu",
-              "darwin64": "x86_64-macos"}
+              "darwin64": "x86_64-macos.%d.%d" % MACOS_MIN}
+#: the names an FMU library may export: the FMI 2.0 and FMI 3.0 functions
+FMI_EXPORT = re.compile(r"^fmi[23][A-Z]\w*$")
 
 #: the FMI 2.0 functions a co-simulation FMU exports (fmi2Functions.h)
 FMI2_FUNCTIONS = (
@@ -267,23 +301,46 @@ def source_files(src_dir: Path = SRC_DIR) -> list[Path]:
     return c + h
 
 
-def _tool_flags(platform: str) -> list[str]:
-    if platform == "linux64":
-        return ["-fPIC", "-shared", "-Wl,-Bsymbolic", "-Wl,--no-undefined"]
-    if platform == "win64":
+def _tool_flags(target: str) -> list[str]:
+    """Flags of a target's compiler and linker, beyond :data:`COMMON_FLAGS`.
+
+    The FMU libraries keep every symbol hidden but the FMI functions, which the FMI
+    headers declare with ``visibility("default")`` (``-fvisibility=hidden``), and are
+    stripped (``-s``; darwin64 also drops its local symbols, ``-Wl,-x``, and records
+    ``@rpath/...`` as its install name instead of the build folder's path). The host
+    library keeps default visibility: ctypes calls its ``hs_*`` functions.
+    """
+    if target in ("linux64", HOST):
+        hidden = ["-fvisibility=hidden"] if target == "linux64" else []
+        return ["-fPIC", "-shared", "-Wl,-Bsymbolic", "-Wl,--no-undefined", *hidden, "-s"]
+    if target == "win64":
         return ["-shared", "-static-libgcc", "-s"]
-    return ["-fPIC", "-shared"]
+    return ["-fPIC", "-shared", "-fvisibility=hidden", "-s", "-Wl,-x",
+            f"-Wl,-install_name,@rpath/{LIBRARY_NAME}{SUFFIX['darwin64']}"]
+
+
+def _platform_of(target: str) -> str:
+    """The FMI platform a target's binary is for (the host library: linux64)."""
+    return "linux64" if target == HOST else target
+
+
+def _c_sources(target: str, sources: list[Path]) -> list[Path]:
+    c = [p for p in sources if p.suffix == ".c"]
+    extra = [sources[0].parent / name for name in HOST_EXTRA] if target == HOST else []
+    return c + [p for p in extra if p.is_file()]
 
 
 def sources_digest(platform: str, src_dir: Path = SRC_DIR, include_dir: Path | None = None) -> str:
-    """SHA-256 of everything a platform's library is built from: the sources, the FMI
+    """SHA-256 of everything a target's library is built from: the sources, the FMI
     headers (``include_dir``, default :func:`fmi2_include_dir`) and the flags (not the
-    compiler: two machines give the same digest)."""
+    compiler: two machines give the same digest). ``platform`` is one of
+    :data:`PLATFORMS` or :data:`HOST`."""
     headers = [_include(include_dir) / name for name in FMI2_HEADERS]
     h = hashlib.sha256()
     h.update(f"v{INFO_VERSION} {platform} {' '.join(COMMON_FLAGS)} {' '.join(_tool_flags(platform))}\n"
              .encode())
-    for p in source_files(src_dir) + headers:
+    sources = source_files(src_dir)
+    for p in _c_sources(platform, sources) + [p for p in sources if p.suffix != ".c"] + headers:
         h.update(f"{p.parent.name}/{p.name}\n".encode())
         h.update(hashlib.sha256(p.read_bytes()).digest())
     return h.hexdigest()
@@ -299,8 +356,10 @@ def _zig() -> list[str] | None:
 
 def _compiler(platform: str) -> list[str] | None:
     """The command that compiles for ``platform`` here, None when there is none."""
+    if platform == HOST:
+        return _compiler("linux64") if _host_is_linux64() else None
     if platform == "linux64":
-        native = sys.platform.startswith("linux") and _pf.machine() in ("x86_64", "AMD64")
+        native = _host_is_linux64()
         if native and os.environ.get("CC"):
             return [os.environ["CC"]]
         zig = _zig()
@@ -320,62 +379,84 @@ def _compiler(platform: str) -> list[str] | None:
     raise ValueError(f"platform = {platform!r} is unknown; allowed: {', '.join(PLATFORMS)}")
 
 
+def _host_is_linux64() -> bool:
+    return sys.platform.startswith("linux") and _pf.machine() in ("x86_64", "AMD64")
+
+
 def _compiler_name(platform: str) -> str:
     cc = _compiler(platform) or ["none"]
     return f"zig cc -target {cc[-1]}" if "-target" in cc else Path(cc[0]).name
 
 
+_IDENTITY: dict = {}
+
+
+def compiler_identity(platform: str) -> str:
+    """The compiler of ``platform`` with its version, as the build cache's key records it:
+    ``zig 0.13.0 cc -target x86_64-macos.11.0``, ``x86_64-w64-mingw32-gcc (GCC) 12-win32
+    x86_64-w64-mingw32``; the version is asked once per process."""
+    cc = _compiler(platform)
+    if cc is None:
+        return "none"
+    base = tuple(cc[:-2]) if "-target" in cc else (cc[0],)
+    if base not in _IDENTITY:
+        if "-target" in cc:    # [..., zig-or-ziglang, "cc"]: the same program answers "version"
+            cmds = [list(base[:-1]) + ["version"]]
+        else:
+            cmds = [[cc[0], "--version"], [cc[0], "-dumpmachine"]]
+        words = []
+        for cmd in cmds:
+            try:
+                out = subprocess.run(cmd, capture_output=True, text=True, timeout=120).stdout
+            except (OSError, subprocess.SubprocessError):
+                out = ""
+            words.append((out.strip().splitlines() or ["unknown"])[0].strip())
+        _IDENTITY[base] = ("zig " if "-target" in cc else "") + " ".join(words)
+    return _IDENTITY[base] + (f" cc -target {cc[-1]}" if "-target" in cc else "")
+
+
 def _what_to_install(platform: str) -> str:
     return {"linux64": "a C compiler (cc) or the ziglang package",
             "win64": "x86_64-w64-mingw32-gcc (Debian: gcc-mingw-w64-x86-64) or the ziglang package",
-            "darwin64": "the ziglang package (pip install ziglang)"}[platform]
+            "darwin64": "the ziglang package (pip install ziglang)"}[_platform_of(platform)]
 
 
-def _compile(platform: str, sources: list[Path], out: Path, include_dir: Path, env: dict) -> None:
-    cc = _compiler(platform)
+def _compile(target: str, sources: list[Path], out: Path, include_dir: Path, env: dict) -> None:
+    cc = _compiler(target)
     if cc is None:
-        raise NativeBuildError(f"cannot build the {platform} native library: no compiler; "
-                               f"install {_what_to_install(platform)}")
-    c_files = [str(p) for p in sources if p.suffix == ".c"]
-    cmd = cc + list(COMMON_FLAGS) + _tool_flags(platform) + [f"-I{sources[0].parent}", f"-I{include_dir}",
-                                                          "-o", str(out)] + c_files
-    if platform != "darwin64":
+        raise NativeBuildError(f"cannot build the {target} native library: no compiler; "
+                               f"install {_what_to_install(target)}")
+    src_dir = sources[0].parent
+    # the binaries name the sources relative to their folders, never the build machine's paths
+    prefix_maps = [f"-ffile-prefix-map={src_dir}=src", f"-ffile-prefix-map={include_dir}=include"]
+    cmd = cc + list(COMMON_FLAGS) + _tool_flags(target) + prefix_maps + [
+        f"-I{src_dir}", f"-I{include_dir}", "-o", str(out)] + [str(p) for p in _c_sources(target, sources)]
+    if _platform_of(target) != "darwin64":
         cmd.append("-lm")
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
     if proc.returncode != 0 or not out.exists():
         first = (proc.stderr.strip().splitlines() or ["(no output)"])
         errors = [ln for ln in first if "error" in ln.lower()] or first
-        raise NativeBuildError(f"building the {platform} native library failed ({' '.join(cc[-3:])}): "
+        raise NativeBuildError(f"building the {target} native library failed ({' '.join(cc[-3:])}): "
                                f"{errors[0].strip()}")
 
 
 # ------------------------------------------------------------------- checks
-def elf_needed(path: Path) -> list[str]:
-    """The DT_NEEDED entries of an ELF shared object (``readelf -d``)."""
-    out = subprocess.run(["readelf", "-d", str(path)], capture_output=True, text=True, check=True).stdout
-    return re.findall(r"\(NEEDED\)\s+Shared library: \[([^\]]+)\]", out)
+def _check_exports(path: Path, exported: list[str], has_fmi: bool, allowed=()) -> None:
+    """An FMU library defines the FMI functions and nothing else a host could look up."""
+    if not has_fmi:
+        return
+    foreign = [s for s in exported if not FMI_EXPORT.match(s) and s not in allowed]
+    if foreign:
+        raise NativeBuildError(f"{path.name} exports {', '.join(foreign[:5])}{' ...' if len(foreign) > 5 else ''}"
+                               f"; allowed: the fmi2*/fmi3* functions only")
+    missing = [f for f in FMI2_FUNCTIONS if f not in exported]
+    if missing:
+        raise NativeBuildError(f"{path.name} does not export {', '.join(missing[:5])}"
+                               f"{' ...' if len(missing) > 5 else ''} ({len(missing)} FMI functions)")
 
 
-def elf_undefined(path: Path) -> list[str]:
-    """Undefined dynamic symbols of an ELF shared object (``nm -D --undefined-only``),
-    with their version (``sin@GLIBC_2.2.5``); weak ones are marked ``(weak)``."""
-    out = subprocess.run(["nm", "-D", "--undefined-only", str(path)], capture_output=True, text=True,
-                         check=True).stdout
-    syms = []
-    for line in out.splitlines():
-        parts = line.split()
-        if len(parts) >= 2:
-            syms.append(parts[-1] + (" (weak)" if parts[-2] in ("w", "v") else ""))
-    return syms
-
-
-def glibc_version(symbol: str) -> tuple[int, ...]:
-    """The glibc version a versioned symbol needs: ``exp@GLIBC_2.29`` -> ``(2, 29)``; () if none."""
-    m = re.search(r"@+GLIBC_(\d+(?:\.\d+)*)", symbol)
-    return tuple(int(x) for x in m.group(1).split(".")) if m else ()
-
-
-def _check_linux64(path: Path) -> None:
+def _check_linux64(path: Path, has_fmi: bool = True, fmu: bool = True) -> None:
     needed = elf_needed(path)
     extra = [n for n in needed if n not in LINUX_ALLOWED and not n.startswith("ld-linux")]
     if extra:
@@ -389,66 +470,20 @@ def _check_linux64(path: Path) -> None:
         if zig and glibc_version(sym) > LINUX_GLIBC:
             raise NativeBuildError(f"{path.name} needs {sym}, newer than the glibc "
                                    f"{'.'.join(map(str, LINUX_GLIBC))} it is built for")
+    debug = [s for s in elf_sections(path) if s == ".symtab" or s.startswith(".debug")]
+    if debug:
+        raise NativeBuildError(f"{path.name} is not stripped (sections {', '.join(debug)})")
+    if fmu:
+        _check_exports(path, elf_defined(path), has_fmi)
 
 
-def _pe_sections(data: bytes):
-    pe = struct.unpack_from("<I", data, 0x3C)[0]
-    if data[:2] != b"MZ" or data[pe:pe + 4] != b"PE\0\0":
-        raise NativeBuildError("not a PE file")
-    machine, nsec = struct.unpack_from("<HH", data, pe + 4)
-    opt_size = struct.unpack_from("<H", data, pe + 20)[0]
-    opt = pe + 24
-    magic = struct.unpack_from("<H", data, opt)[0]
-    dd = opt + (112 if magic == 0x20B else 96)
-    dirs = [struct.unpack_from("<II", data, dd + 8 * i) for i in range(2)]
-    secs = []
-    for i in range(nsec):
-        s = opt + opt_size + 40 * i
-        vsize, va, rsize, raw = struct.unpack_from("<IIII", data, s + 8)
-        secs.append((va, max(vsize, rsize), raw))
-
-    def off(rva):
-        for va, size, raw in secs:
-            if va <= rva < va + size:
-                return rva - va + raw
-        raise NativeBuildError(f"RVA {rva:#x} outside every section")
-    return machine, magic, dirs, off
+def _check_host(path: Path, has_fmi: bool = True) -> None:
+    _check_linux64(path, has_fmi, fmu=False)
 
 
-def _cstr(data: bytes, at: int) -> str:
-    return data[at:data.index(b"\0", at)].decode("ascii", "replace")
-
-
-def pe_exports(path: Path) -> tuple[int, list[str]]:
-    """``(machine, exported names)`` of a PE DLL (machine 0x8664: x86-64), read in Python."""
-    data = Path(path).read_bytes()
-    machine, _, dirs, off = _pe_sections(data)
-    rva, size = dirs[0]
-    if not size:
-        return machine, []
-    e = off(rva)
-    n_names, names_rva = struct.unpack_from("<I", data, e + 24)[0], struct.unpack_from("<I", data, e + 32)[0]
-    names = [_cstr(data, off(struct.unpack_from("<I", data, off(names_rva) + 4 * i)[0]))
-             for i in range(n_names)]
-    return machine, names
-
-
-def pe_imports(path: Path) -> list[str]:
-    """Names of the DLLs a PE file imports."""
-    data = Path(path).read_bytes()
-    _, _, dirs, off = _pe_sections(data)
-    rva, size = dirs[1]
-    out, at = [], off(rva) if size else None
-    while at is not None:
-        desc = struct.unpack_from("<IIIII", data, at)
-        if not any(desc):
-            break
-        out.append(_cstr(data, off(desc[3])))
-        at += 20
-    return out
-
-
-def _check_win64(path: Path) -> None:
+def _check_win64(path: Path, has_fmi: bool = True) -> None:
+    if not has_fmi:
+        return
     machine, names = pe_exports(path)
     if machine != 0x8664:
         raise NativeBuildError(f"{path.name} is for machine {machine:#x}; expected: 0x8664 (x86-64)")
@@ -461,17 +496,28 @@ def _check_win64(path: Path) -> None:
         raise NativeBuildError(f"{path.name} imports {', '.join(bad)}; allowed: system DLLs only")
 
 
-def macho_info(path: Path) -> tuple[int, int, int]:
-    """``(magic, cputype, filetype)`` of a Mach-O file (x86_64 dylib: 0xfeedfacf, 0x01000007, 6)."""
-    magic, cpu, _sub, ftype = struct.unpack("<IIII", Path(path).read_bytes()[:16])
-    return magic, cpu, ftype
-
-
-def _check_darwin64(path: Path) -> None:
+def _check_darwin64(path: Path, has_fmi: bool = True) -> None:
     magic, cpu, ftype = macho_info(path)
     if (magic, cpu, ftype) != (0xFEEDFACF, 0x01000007, 6):
         raise NativeBuildError(f"{path.name} is not an x86_64 Mach-O dylib "
                                f"(magic {magic:#x}, cputype {cpu:#x}, filetype {ftype})")
+    try:
+        minos, name = macho_min_os(path), macho_install_name(path)
+        symbols = macho_symbols(path)
+    except ValueError as exc:
+        raise NativeBuildError(f"{path.name}: {exc}") from None
+    if minos[:2] != MACOS_MIN:
+        raise NativeBuildError(f"{path.name} declares macOS {'.'.join(map(str, minos))} as its minimum; "
+                               f"expected: {'.'.join(map(str, MACOS_MIN))}")
+    if not name.startswith("@rpath/"):
+        raise NativeBuildError(f"{path.name} records the install name {name}; expected: @rpath/...")
+    local = [n for n, t in symbols if t & 0xE0 or not t & 0x01]   # debug entries, local symbols
+    if local:
+        raise NativeBuildError(f"{path.name} is not stripped ({len(local)} local or debug symbols, "
+                               f"{local[0]} first)")
+    # Mach-O names carry a leading underscore; every dylib defines the linker's two
+    _check_exports(path, [n[1:] for n in macho_defined_external(path)], has_fmi,
+                   allowed=("_mh_dylib_header", "__dso_handle"))
 
 
 def _has_fmi(sources: list[Path]) -> bool:
@@ -479,11 +525,13 @@ def _has_fmi(sources: list[Path]) -> bool:
     return any(p.name == FMI_LAYER for p in sources)
 
 
-_CHECKS = {"linux64": _check_linux64, "win64": _check_win64, "darwin64": _check_darwin64}
+_CHECKS = {"linux64": _check_linux64, "win64": _check_win64, "darwin64": _check_darwin64, HOST: _check_host}
 
 
 # -------------------------------------------------------------------- build
 def _lib_path(out_dir: Path, platform: str) -> Path:
+    if platform == HOST:
+        return Path(out_dir) / HOST / (HOST_LIBRARY_NAME + SUFFIX["linux64"])
     return Path(out_dir) / platform / (LIBRARY_NAME + SUFFIX[platform])
 
 
@@ -495,21 +543,46 @@ def _read_info(out_dir: Path) -> dict:
     return info if isinstance(info, dict) and info.get("version") == INFO_VERSION else {}
 
 
+def _record(out_dir: Path, platform: str, entry: dict) -> None:
+    """Record ``entry`` (file, sha256 of the sources, compiler) for ``platform`` in build_info.json
+    (atomically)."""
+    plats = _read_info(out_dir).get("platforms", {})
+    plats[platform] = entry
+    staging = Path(out_dir) / f"{INFO_FILE}.{os.getpid()}.{threading.get_ident()}.tmp"
+    staging.write_text(json.dumps({"version": INFO_VERSION, "platforms": plats}, indent=1, sort_keys=True) + "\n")
+    os.replace(staging, Path(out_dir) / INFO_FILE)
+
+
+def _install_file(src: Path, dest: Path) -> None:
+    """Copy ``src`` to ``dest`` atomically, readable by all (0755 under the usual umask)."""
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    staging = dest.with_name(dest.name + f".{os.getpid()}.{threading.get_ident()}.tmp")
+    shutil.copyfile(src, staging)
+    os.chmod(staging, store.file_mode(executable=True))
+    os.replace(staging, dest)
+
+
 def build_libraries(out_dir: Path = BIN_DIR, platforms=PLATFORMS, src_dir: Path = SRC_DIR,
-                    include_dir: Path | None = None) -> dict:
+                    include_dir: Path | None = None, log=None) -> dict:
     """Compile the library for each of ``platforms`` into ``out_dir/<platform>/`` and check it.
 
-    Each library is built in a temporary folder and moved into place only once it
-    passed its checks; ``build_info.json`` then records its sources' digest.
+    Each library comes from the build cache (:mod:`.store`, area ``native``) when it holds
+    one for the same sources digest and compiler identity (:func:`compiler_identity`)
+    that passes the checks again; otherwise it is compiled in a temporary folder of the
+    cache, checked, and kept there. It is then copied into place atomically and
+    ``build_info.json`` records its sources' digest. zig's own caches are kept in the
+    cache root too (:func:`.store.zig_cache_env`).
 
     Parameters
     ----------
     out_dir : Path
         Destination (default: the package's ``native/binaries``).
     platforms : iterable of str
-        Some of ``linux64``, ``win64``, ``darwin64``.
+        Some of ``linux64``, ``win64``, ``darwin64`` and :data:`HOST`.
     src_dir, include_dir : Path
         The C sources and the FMI 2.0 headers (default :func:`fmi2_include_dir`).
+    log : callable, optional
+        ``log(line)`` gets one line per library: compiled (with the time it took) or reused.
 
     Returns
     -------
@@ -528,34 +601,40 @@ def build_libraries(out_dir: Path = BIN_DIR, platforms=PLATFORMS, src_dir: Path 
     built = {}
     out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="hs-native-") as tmp:
-        env = dict(os.environ)
-        # zig's cache stays in the build's own folder unless the caller chose one
-        env.setdefault("ZIG_GLOBAL_CACHE_DIR", str(Path(tmp) / "zig-global"))
-        env.setdefault("ZIG_LOCAL_CACHE_DIR", str(Path(tmp) / "zig-local"))
+        env = store.zig_cache_env(os.environ, Path(tmp) / "zig")
         for platform in platforms:
-            if platform not in PLATFORMS:
-                raise NativeBuildError(f"platform = {platform!r} is unknown; allowed: {', '.join(PLATFORMS)}")
-            digest = sources_digest(platform, src_dir, include_dir)
-            tmp_lib = Path(tmp) / platform / (LIBRARY_NAME + SUFFIX[platform])
-            tmp_lib.parent.mkdir()
-            _compile(platform, sources, tmp_lib, include_dir, env)
-            if platform != "win64" or _has_fmi(sources):
-                _CHECKS[platform](tmp_lib)
-            dest = _lib_path(out_dir, platform)
-            dest.parent.mkdir(parents=True, exist_ok=True)
-            staging = dest.with_name(dest.name + f".{os.getpid()}.{threading.get_ident()}.tmp")
-            shutil.copyfile(tmp_lib, staging)
-            os.replace(staging, dest)
-            info = _read_info(out_dir)
-            plats = info.get("platforms", {})
-            plats[platform] = {"file": f"{platform}/{dest.name}", "sha256": digest,
-                               "compiler": _compiler_name(platform)}
-            staging = out_dir / f"{INFO_FILE}.{os.getpid()}.{threading.get_ident()}.tmp"
-            staging.write_text(json.dumps({"version": INFO_VERSION, "platforms": plats}, indent=1,
-                                          sort_keys=True) + "\n")
-            os.replace(staging, out_dir / INFO_FILE)
-            built[platform] = dest
+            if platform not in TARGETS:
+                raise NativeBuildError(f"platform = {platform!r} is unknown; allowed: {', '.join(TARGETS)}")
+            built[platform] = _build_one(out_dir, platform, sources, include_dir, env, log)
     return built
+
+
+def _build_one(out_dir: Path, target: str, sources: list[Path], include_dir: Path, env: dict, log) -> Path:
+    digest = sources_digest(target, sources[0].parent, include_dir)
+    name = _lib_path(out_dir, target).name
+    has_fmi = _has_fmi(sources)
+    key = {"target": target, "sources": digest, "compiler": compiler_identity(target)}
+    start = time.monotonic()
+
+    def build(folder: Path) -> None:
+        if _compiler(target) is None:
+            raise NativeBuildError(f"cannot build the {target} native library: no compiler; "
+                                   f"install {_what_to_install(target)}")
+        _compile(target, sources, folder / name, include_dir, env)
+
+    def verify(folder: Path) -> None:
+        _CHECKS[target](folder / name, has_fmi)
+
+    with store.entry("native", key, build, verify) as (folder, reused):
+        dest = _lib_path(out_dir, target)
+        _install_file(folder / name, dest)
+    _record(out_dir, target, {"file": f"{dest.parent.name}/{dest.name}", "sha256": digest,
+                              "compiler": _compiler_name(target)})
+    if log is not None:
+        how = f"reused from the build cache ({folder})" if reused else \
+            f"compiled in {time.monotonic() - start:.0f} s ({key['compiler']})"
+        log(f"hyperstable: {target} native library {how}")
+    return dest
 
 
 def stale_platforms(out_dir: Path = BIN_DIR, platforms=PLATFORMS, src_dir: Path = SRC_DIR,
@@ -572,9 +651,31 @@ def stale_platforms(out_dir: Path = BIN_DIR, platforms=PLATFORMS, src_dir: Path 
     return out
 
 
+def _ensure(out_dir: Path, platform: str, reason: str, required: bool, rebuild: bool, src_dir: Path,
+            include_dir: Path | None) -> bool:
+    """Rebuild a stale or missing library when possible; False when a missing, optional one is
+    left out; raises when it must be there or is stale."""
+    stale = reason != "missing"
+    if rebuild and _compiler(platform) is not None:
+        try:
+            build_libraries(out_dir, [platform], src_dir, include_dir)
+            return True
+        except (NativeBuildError, OSError) as exc:
+            if stale or required:
+                raise NativeBuildError(f"the {platform} native library is {reason} and rebuilding it "
+                                       f"failed: {exc}") from None
+    elif stale or required:
+        where = "" if out_dir.resolve() == BIN_DIR.resolve() else f" --out {out_dir}"
+        raise NativeBuildError(
+            f"the {platform} native library in {out_dir} is {reason}; run "
+            f"`{Path(sys.executable).name} -m controller_fmu.native.build{where}` with "
+            f"{_what_to_install(platform)} available")
+    return False
+
+
 def library_paths(out_dir: Path = BIN_DIR, required=("linux64",), rebuild: bool = True,
                   src_dir: Path = SRC_DIR, include_dir: Path | None = None) -> dict:
-    """The native libraries, fresh: ``{'linux64': Path, 'win64': Path, 'darwin64': Path}``.
+    """The native FMU libraries, fresh: ``{'linux64': Path, 'win64': Path, 'darwin64': Path}``.
 
     A library built from other sources than today's is rebuilt (``rebuild``, when a
     compiler is there) or refused; a missing one is built when a compiler is there,
@@ -602,59 +703,51 @@ def library_paths(out_dir: Path = BIN_DIR, required=("linux64",), rebuild: bool 
     out_dir = Path(out_dir)
     required = tuple(required)
     bad = stale_platforms(out_dir, PLATFORMS, src_dir, include_dir)
-    skip = set()
-    for platform, reason in bad.items():
-        stale = reason != "missing"
-        if rebuild and _compiler(platform) is not None:
-            try:
-                build_libraries(out_dir, [platform], src_dir, include_dir)
-                continue
-            except (NativeBuildError, OSError) as exc:
-                if stale or platform in required:
-                    raise NativeBuildError(f"the {platform} native library is {reason} and rebuilding it "
-                                           f"failed: {exc}") from None
-        elif stale or platform in required:
-            where = "" if out_dir.resolve() == BIN_DIR.resolve() else f" --out {out_dir}"
-            raise NativeBuildError(
-                f"the {platform} native library in {out_dir} is {reason}; run "
-                f"`{Path(sys.executable).name} -m controller_fmu.native.build{where}` with "
-                f"{_what_to_install(platform)} available")
-        skip.add(platform)
+    skip = {p for p, reason in bad.items()
+            if not _ensure(out_dir, p, reason, p in required, rebuild, src_dir, include_dir)}
     return {p: _lib_path(out_dir, p) for p in PLATFORMS if p not in skip}
 
 
-def build_for_install(out_dir: Path, log=print) -> dict:
-    """What ``setup.py`` runs: every platform that can be built here, linux64 required.
+def host_library(out_dir: Path = BIN_DIR, rebuild: bool = True, src_dir: Path = SRC_DIR,
+                 include_dir: Path | None = None) -> Path | None:
+    """The host library (every ``hs_*`` function, for ctypes; never put in an FMU), fresh; None
+    when this host has none (not linux x86_64, or no compiler for a missing one).
 
-    Libraries already fresh in the source tree's ``binaries/`` and built by the compiler
-    that would build them now (linux64: zig for glibc 2.17, not an earlier ``cc`` build)
-    are copied rather than rebuilt.  A platform without a compiler is skipped with a
-    message (the FMU then lacks that binary); a failing linux64 build raises.
+    Raises
+    ------
+    NativeBuildError
+        One line when it is stale and cannot be rebuilt.
+    """
+    if not _host_is_linux64():
+        return None
+    out_dir = Path(out_dir)
+    reason = stale_platforms(out_dir, [HOST], src_dir, include_dir).get(HOST)
+    if reason is not None and not _ensure(out_dir, HOST, reason, False, rebuild, src_dir, include_dir):
+        return None
+    return _lib_path(out_dir, HOST)
+
+
+def build_for_install(out_dir: Path, log=print) -> dict:
+    """What ``setup.py`` runs: every library that can be built here, linux64 required.
+
+    A library already fresh in ``out_dir`` and built by the compiler that would build it
+    now (linux64: zig for glibc 2.17, not an earlier ``cc`` build) is kept; the others
+    come from the build cache or are compiled (:func:`build_libraries`, one ``log`` line
+    each, with the time). A platform without a compiler is skipped with a message (the
+    FMU then lacks that binary); a failing linux64 build raises.
     """
     out_dir = Path(out_dir)
     built = {}
-
-    def reusable(folder: Path, platform: str) -> bool:
-        recorded = _read_info(folder).get("platforms", {}).get(platform, {}).get("compiler")
-        return platform not in stale_platforms(folder, [platform]) and recorded == _compiler_name(platform)
-
-    for platform in PLATFORMS:
-        if out_dir.resolve() != BIN_DIR.resolve() and reusable(BIN_DIR, platform):
-            dest = _lib_path(out_dir, platform)
-            dest.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(_lib_path(BIN_DIR, platform), dest)
-            info = _read_info(out_dir)
-            plats = info.get("platforms", {})
-            plats[platform] = _read_info(BIN_DIR)["platforms"][platform]
-            (out_dir / INFO_FILE).write_text(json.dumps({"version": INFO_VERSION, "platforms": plats},
-                                                        indent=1, sort_keys=True) + "\n")
-            built[platform] = dest
-            continue
-        if reusable(out_dir, platform):
+    for platform in TARGETS:
+        recorded = _read_info(out_dir).get("platforms", {}).get(platform, {}).get("compiler")
+        if platform not in stale_platforms(out_dir, [platform]) and recorded == _compiler_name(platform):
             built[platform] = _lib_path(out_dir, platform)
+            log(f"hyperstable: {platform} native library up to date in {out_dir}")
+            continue
+        if platform == HOST and not _host_is_linux64():
             continue
         try:
-            built.update(build_libraries(out_dir, [platform]))
+            built.update(build_libraries(out_dir, [platform], log=log))
         except NativeBuildError as exc:
             if platform == "linux64":
                 raise

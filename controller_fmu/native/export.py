@@ -44,7 +44,6 @@ import hashlib
 import json
 import math
 import os
-import sys
 import tempfile
 import time
 import uuid
@@ -56,7 +55,8 @@ from xml.etree.ElementTree import Element, SubElement, tostring
 import plants
 from controller_fmu import interface
 from controller_fmu.core import ControllerConfig
-from controller_fmu.native.build import library_paths, source_files
+from controller_fmu.native.build import host_library, library_paths, source_files
+from controller_fmu.native.store import file_mode
 
 __all__ = ["KINDS", "DESCRIPTION_FILE", "build_native_fmu", "interface_of", "description_text",
            "model_description", "native_guid", "native_plants"]
@@ -127,20 +127,14 @@ class _PlantInfo(ctypes.Structure):
                 ("param_names", ctypes.POINTER(ctypes.c_char_p))]
 
 
-def _host_platform() -> str | None:
-    if sys.maxsize <= 2**32:
-        return None
-    return {"linux": "linux64", "win32": "win64", "darwin": "darwin64"}.get(sys.platform)
-
-
-def native_plants(libraries: dict | None = None) -> dict | None:
+def native_plants(host: Path | None = None) -> dict | None:
     """The plants the native library implements: ``{name: (n_u, n_y, discrete, [parameter names])}``.
 
-    Read from the host's library (its plant registry, ``hs_plant_count``/``hs_plant_at``);
-    None when no library for this host is there.
+    Read from the host library (:func:`~controller_fmu.native.build.host_library`: the FMU
+    libraries export the FMI functions only) through its plant registry
+    (``hs_plant_count``/``hs_plant_at``); None when this host has no such library.
     """
-    libraries = library_paths() if libraries is None else libraries
-    lib_path = libraries.get(_host_platform() or "")
+    lib_path = host_library() if host is None else host
     if lib_path is None:
         return None
     lib = ctypes.CDLL(str(lib_path))
@@ -155,8 +149,8 @@ def native_plants(libraries: dict | None = None) -> dict | None:
     return out
 
 
-def _check_native_plant(name: str, variables: list, libraries: dict) -> None:
-    known = native_plants(libraries)
+def _check_native_plant(name: str, variables: list) -> None:
+    known = native_plants()
     if known is None:
         return
     cls = plants.get(name)
@@ -309,7 +303,7 @@ def build_native_fmu(kind: str, settings: dict, out, model_identifier: str) -> P
     sources = source_files()
     libraries = library_paths()
     if kind == "plant":
-        _check_native_plant(settings["plant"], variables, libraries)
+        _check_native_plant(settings["plant"], variables)
     guid = native_guid(kind, settings, model_identifier, sources)
     text = description_text(kind, guid, variables, extra)
     description = settings.get("description") or f"hyperstable {kind} FMU (native)"
@@ -320,6 +314,7 @@ def build_native_fmu(kind: str, settings: dict, out, model_identifier: str) -> P
     target = out / f"{model_identifier}.fmu"
     fd, tmp = tempfile.mkstemp(prefix=f".{model_identifier}.", suffix=".fmu.tmp", dir=out)
     try:
+        os.fchmod(fd, file_mode())      # mkstemp makes 0600; an FMU is readable by all, as open() makes it
         with os.fdopen(fd, "wb") as fh:
             with zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED) as z:
                 z.writestr("modelDescription.xml", xml)
