@@ -6,9 +6,16 @@ and the editable ``pip install -e .`` (they go into the source tree's
 ``controller_fmu/native/binaries``) build them, with ``controller_fmu/native/build.py``:
 linux64 with zig for glibc 2.17, win64 with mingw-w64 or zig, darwin64 with zig (the ``ziglang``
 build requirement).  Without a working linux64 build the installation fails.
+
+Each library is compiled once per sources and compiler version and kept in the user's
+build cache (``$HYPERSTABLE_CACHE_DIR``, else ``$XDG_CACHE_HOME/hyperstable``, else
+``~/.cache/hyperstable``): a reinstall, ``pip install -e .`` after ``pip install .``,
+or another virtual environment copies it from there. One line per library (compiled,
+with the time it took, or reused) goes to stderr, which pip shows with ``pip install -v``.
 """
 import importlib.util
 import sys
+import time
 from pathlib import Path
 
 from setuptools import setup
@@ -41,13 +48,14 @@ class BuildPyWithNative(build_py):
             out = nb.BIN_DIR
         else:
             out = Path(self.build_lib) / "controller_fmu" / "native" / "binaries"
+        start = time.monotonic()
         try:
-            built = nb.build_for_install(out, log=lambda m: print(m, file=sys.stderr))
+            built = nb.build_for_install(out, log=lambda m: print(m, file=sys.stderr, flush=True))
         except nb.NativeBuildError as exc:
             raise SystemExit(f"error: hyperstable needs its linux64 native library and cannot build it: "
                              f"{exc}")
-        for platform, path in built.items():
-            print(f"hyperstable: native {platform} library {path}", file=sys.stderr)
+        print(f"hyperstable: native libraries ({', '.join(built)}) ready in {time.monotonic() - start:.0f} s",
+              file=sys.stderr)
 
 
 setup(cmdclass={"build_py": BuildPyWithNative})
