@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -23,13 +22,14 @@ from controller_fmu.commands import add_command
 from .files import atomic_write
 from .loop import ResultTable
 from .metrics import plant_events, table_metrics
-from .pi_tuning import tune_pi
+from .pi_tuning import PI_SOURCES, pi_baseline
 from .plots import FORMATS, plot_run
 from .plots_compare import plot_compare
 from .runner import FMU_BACKENDS, VARIANTS, controller_config, run_scenario
 from .settings import apply_settings
 from .spec import SCENARIO_DIR, find, load, names
 from .sweep import compare_all
+from .user_plant import read_interface
 
 __all__ = ["add_parser", "REFERENCE_SAMPLES", "REFERENCE_TOLERANCE", "reference_path",
            "reference_columns", "compare_to_reference", "run_record", "output_folder", "source_checkout",
@@ -126,6 +126,7 @@ def add_parser(sub) -> None:
                    help="seed of the controller's network (and offset of random references); default 0")
     s.add_argument("--controller", choices=VARIANTS, default="default",
                    help="default or paper preset, no-network (the network switched off) or pi (a discrete PI)")
+    _pi_option(s)
 
     c = add_command(sub, "compare", _compare, "one scenario with every controller, or --all scenarios")
     _common(c)
@@ -141,6 +142,7 @@ def add_parser(sub) -> None:
                    help="samples shown in compare_outputs (default the first 300 of the evaluation window)")
     c.add_argument("--out", default=None, help="output folder (default out/compare-<scenario>, "
                                                 "out/compare-all with --all)")
+    _pi_option(c)
 
     p = add_command(sub, "plot", _plot, "redraw the figures of a simulate or compare folder from its files")
     p.add_argument("folder", help="a folder written by simulate or compare")
@@ -155,6 +157,12 @@ def add_parser(sub) -> None:
                                 f"default controller, seed 0) and write scenarios/data/; only in a source "
                                 f"checkout of the project.")
     r.add_argument("--check", action="store_true", help="compare instead of writing; exit 1 on a mismatch")
+
+
+def _pi_option(p) -> None:
+    p.add_argument("--pi", choices=PI_SOURCES, default="tuned",
+                   help="gains of the PI baseline: tuned on the scenario (default; the same in simulate, "
+                        "compare and compare --all) or the scenario file's [baseline] table")
 
 
 # ------------------------------------------------------------------ helpers
@@ -179,15 +187,32 @@ def _window_note(original, sc) -> dict | None:
                    f"of {original.samples} samples is scaled to [{sc.window[0]}, {sc.window[1]})"}
 
 
+def plant_signals(sc) -> dict:
+    """What the columns ``y[i]`` and ``u[i]`` of ``result.csv`` are: ``{"y": [{"column", "name",
+    "unit"}], "u": [...]}``. For a plant FMU its own variables (the scenario's ``outputs`` and
+    ``inputs``) with the units its model description declares (None where it declares none); for
+    a plant of the registry the columns themselves. ``result.csv`` keeps the ``y[i]``/``u[i]``
+    columns (``hyperstable plot``, sweeps and tools read them); the figures label the axes with these."""
+    if sc.plant_fmu is None:
+        return {k: [{"column": f"{k}[{i + 1}]", "name": f"{k}[{i + 1}]", "unit": None} for i in range(sc.n)]
+                for k in ("y", "u")}
+    variables = read_interface(sc.plant_fmu.path).variables
+    return {k: [{"column": f"{k}[{i + 1}]", "name": name, "unit": getattr(variables.get(name), "unit", None)}
+                for i, name in enumerate(names)]
+            for k, names in (("y", sc.plant_fmu.outputs), ("u", sc.plant_fmu.inputs))}
+
+
 def run_record(run, original=None, applied=None) -> dict:
     """The ``metrics.json`` content of a run: the runner's metrics with every figure of
     :func:`scenarios.metrics.channel_metrics`, the output limits, the plant's events, the
-    scenario description, the ``--set`` settings and where ``--samples`` moved the window."""
+    scenario description, the ``--set`` settings, where ``--samples`` moved the window and the
+    plant's names and units of the ``y[i]``, ``u[i]`` columns (:func:`plant_signals`)."""
     sc = run.scenario
     m = dict(run.metrics)
     cfg = controller_config(sc, "default" if run.variant == "pi" else run.variant, run.seed)
     m.update(description=sc.description, Ts=sc.Ts, u_min=list(cfg.u_min), u_max=list(cfg.u_max),
-             settings=dict(applied or {}), window_moved=_window_note(original or sc, sc), events=[])
+             settings=dict(applied or {}), window_moved=_window_note(original or sc, sc), events=[],
+             signals=plant_signals(sc))
     if sc.plant_fmu is None:
         m["events"] = plant_events(plants.get(sc.plant), sc.plant_params)
     first, end = sc.window
@@ -249,6 +274,8 @@ def _simulate(args) -> int:
     preset = "paper" if args.controller == "paper" else "default"
     original, sc, applied = _scenario(args, (preset,))
     out = Path(args.out) if args.out else output_folder(sc.name, args.controller)
+    if args.controller == "pi":
+        sc = _pi_baseline(sc, args.pi)[0]
     out.mkdir(parents=True, exist_ok=True)
     # the rows stream straight into result.csv (published when the run ends): memory stays flat
     run = run_scenario(sc, args.controller, args.seed, args.backend, progress=True, result=out / "result.csv",
@@ -267,16 +294,15 @@ def _worst(run) -> float:
     return float("nan") if any(r is None for r in ratios) else max(ratios)
 
 
-def _tuned_baseline(sc) -> dict:
-    """The PI baseline of ``compare``: tuned on ``sc`` (seed 0, :func:`scenarios.pi_tuning.tune_pi`) for a
-    plant of the registry; a plant FMU keeps the scenario's ``[baseline]`` gains."""
-    if sc.plant_fmu is not None:
-        print(f"PI baseline: the scenario's [baseline] gains kp = {sc.baseline['kp']}, ki = {sc.baseline['ki']} "
-              f"(a plant FMU is not tuned here)")
-        return {"tuned": False, "gains": dict(sc.baseline)}
-    t = tune_pi(sc)
-    print(f"PI baseline tuned on seed 0 ({t.runs} runs): kp = {t.kp:.4g}, ki = {t.ki:.4g} (cost {t.cost:.4g})")
-    return {"tuned": True, "gains": {"kp": [t.kp] * sc.n, "ki": [t.ki] * sc.n}, "cost": t.cost, "runs": t.runs}
+def _pi_baseline(sc, source: str):
+    """The scenario with the PI baseline's gains (:func:`scenarios.pi_tuning.pi_baseline`), said on stdout."""
+    sc, baseline = pi_baseline(sc, source)
+    gains = ", ".join(f"{k} = {' '.join(f'{v:.4g}' for v in vs)}" for k, vs in baseline["gains"].items())
+    if baseline["tuned"]:
+        print(f"PI baseline tuned on seed 0 ({baseline['runs']} runs, cost {baseline['cost']:.4g}): {gains}")
+    else:
+        print(f"PI baseline: the scenario's [baseline] gains {gains}")
+    return sc, baseline
 
 
 def _compare(args) -> int:
@@ -293,9 +319,8 @@ def _compare(args) -> int:
         print(f"note: {note['why']}")
     print(f"scenario {sc.name}: rms(e)/floor per channel over [{sc.window[0]}, {sc.window[1]}), "
           f"worst over {seeds} seed(s)")
-    baseline = _tuned_baseline(sc)
-    scenarios = {v: (replace(sc, baseline=baseline["gains"]) if v == "pi" and baseline["tuned"] else sc)
-                 for v in VARIANTS}
+    tuned, baseline = _pi_baseline(sc, args.pi)
+    scenarios = {v: (tuned if v == "pi" else sc) for v in VARIANTS}
     print(f"{'controller':>12}  " + "  ".join(f"{'ch' + str(i + 1):>7}" for i in range(sc.n)))
     summary = {}
     for variant in VARIANTS:
@@ -331,7 +356,8 @@ def _compare_all(args) -> int:
     if args.span is not None:
         raise ValueError("--span does not combine with --all (compare --all draws no outputs figure); "
                          "run compare on one scenario")
-    return compare_all(args.seeds or 5, args.samples, args.out, args.backend, args.workers, args.scheduler)
+    return compare_all(args.seeds or 5, args.samples, args.out, args.backend, args.workers, args.scheduler,
+                       pi=args.pi)
 
 
 def _plot(args) -> int:

@@ -16,15 +16,28 @@ every channel, in two stages:
 
 The PI is :class:`controller_fmu.core.pi.DiscretePI` with the scenario's output
 limits and conditional integration; the plant is stepped in process.
+
+:func:`pi_baseline` is the one PI baseline of ``simulate --controller pi``,
+``compare`` and ``compare --all`` (and of sweeps through the latter): the tuned PI
+(``source = "tuned"``, the default), or the gains of the scenario file's
+``[baseline]`` table when asked for (``source = "scenario"``, ``--pi scenario``).
+A scenario whose plant is a user's FMU cannot be tuned in process: it needs its
+``[baseline]`` table, and says so. A tuning is kept in the cache
+(``<cache>/pi/<key>.json``, the key a hash of the scenario's settings and of the
+code the cost depends on), so that a second ``compare`` does not search again.
 """
 from __future__ import annotations
 
+import hashlib
+import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 
 import plants
+from controller_fmu.cache import cached_file
 from controller_fmu.core import ControllerConfig
 from controller_fmu.core.pi import DiscretePI
 from plants.base import PlantError
@@ -33,7 +46,10 @@ from .metrics import channel_metrics
 from .spec import Scenario
 
 __all__ = ["TunedPI", "simulate", "make_plant", "output_limits", "figure_key", "pi_cost", "tune_pi", "KP_GRID",
-           "KI_GRID"]
+           "KI_GRID", "PI_SOURCES", "cached_tune_pi", "pi_baseline"]
+
+#: Where the PI baseline's gains come from: tuned on the scenario, or its ``[baseline]`` table.
+PI_SOURCES = ("tuned", "scenario")
 
 #: The coarse grid of stage 1.
 KP_GRID = tuple(10.0 ** np.linspace(-2.0, 2.0, 9))
@@ -147,3 +163,68 @@ def tune_pi(sc: Scenario, seed: int = 0) -> TunedPI:
         if not moved:
             step /= 2.0
     return TunedPI(10.0 ** best[0], 10.0 ** best[1], best_cost, len(cache))
+
+
+def _tuning_key(sc: Scenario, seed: int) -> str:
+    """A hash of what a tuning depends on: the scenario's settings (not its name, description or
+    path; a CSV reference by its content) and the code of the search, the PI and the plants."""
+    refs = [(r.kind, sorted(r.params.items())) for r in sc.references]
+    data = [sc.Ts, sc.samples, list(sc.window), sc.master, sc.plant, sorted(sc.plant_params.items()), sc.preset,
+            sorted(sc.overrides.items()), refs, seed, hashlib.sha256(sc.reference(seed).tobytes()).hexdigest()]
+    h = hashlib.sha256(json.dumps(data, default=str).encode())
+    here = Path(__file__).resolve()
+    for code in [here, here.parents[1] / "controller_fmu" / "core" / "pi.py",
+                 *sorted((here.parents[1] / "plants").glob("*.py"))]:
+        h.update(code.read_bytes())
+    return h.hexdigest()[:32]
+
+
+def cached_tune_pi(sc: Scenario, seed: int = 0) -> TunedPI:
+    """:func:`tune_pi`, kept in the cache: a scenario tuned once is not searched again."""
+    def build(folder: Path) -> Path:
+        t = tune_pi(sc, seed)
+        out = folder / "tuned.json"
+        out.write_text(json.dumps({"kp": t.kp, "ki": t.ki, "cost": t.cost, "runs": t.runs}) + "\n")
+        return out
+
+    data = json.loads(cached_file(Path("pi") / f"{_tuning_key(sc, seed)}.json", build).read_text())
+    return TunedPI(data["kp"], data["ki"], data["cost"], data["runs"])
+
+
+def pi_baseline(sc: Scenario, source: str = "tuned") -> tuple[Scenario, dict]:
+    """The scenario with the PI baseline's gains in ``baseline``, and what they are.
+
+    Parameters
+    ----------
+    sc : Scenario
+    source : str
+        ``tuned`` (:func:`cached_tune_pi` on seed 0, one ``(kp, ki)`` for every channel) or
+        ``scenario`` (the file's ``[baseline]`` table). A plant FMU is not tuned here: its
+        ``[baseline]`` is used, whichever the source.
+
+    Returns
+    -------
+    Scenario
+        ``sc`` with ``baseline = {"kp": [...], "ki": [...]}``.
+    dict
+        ``source`` (``tuned`` or ``scenario``), ``tuned`` (bool), ``gains`` and, when tuned,
+        ``cost`` and ``runs``: what ``compare.json`` records.
+
+    Raises
+    ------
+    ValueError
+        One line: an unknown source, or a scenario without the ``[baseline]`` it needs.
+    """
+    if source not in PI_SOURCES:
+        raise ValueError(f"pi = {source!r} is unknown; allowed: {', '.join(PI_SOURCES)}")
+    if source == "scenario" or sc.plant_fmu is not None:
+        if not sc.baseline:
+            why = ("its plant is an FMU, on which the PI is not tuned here" if sc.plant_fmu is not None
+                   else "--pi scenario asks for it")
+            raise ValueError(f"scenario {sc.name!r} has no [baseline] table (kp, ki: one per channel), and "
+                             f"{why}; add one to {sc.path or 'the scenario file'}")
+        return sc, {"source": "scenario", "tuned": False, "gains": dict(sc.baseline)}
+    t = cached_tune_pi(sc)
+    gains = {"kp": [t.kp] * sc.n, "ki": [t.ki] * sc.n}
+    return replace(sc, baseline=gains), {"source": "tuned", "tuned": True, "gains": gains, "cost": t.cost,
+                                         "runs": t.runs}

@@ -107,6 +107,18 @@ def _events(ax, meta: dict, dt: float, label: bool = True) -> None:
                    label=f"plant event: {ev['label']} (t = {ev['sample'] * dt:g} s)" if label else None)
 
 
+def _signal_label(meta: dict, kind: str, i: int, fallback: str) -> str:
+    """The axis label of channel ``i``'s ``y`` or ``u``: the plant FMU's own name and unit
+    (``h1 [m]``, from metrics.json's ``signals``), else ``fallback``."""
+    try:
+        sig = meta["signals"][kind][i]
+    except (KeyError, IndexError, TypeError):
+        return fallback
+    if sig.get("name") == sig.get("column"):
+        return fallback
+    return f"{sig['name']} [{sig['unit'] or 'plant units'}]"
+
+
 def _finish_panel(ax, t, meta: dict, dt: float, title: str, ylabel: str) -> None:
     """Plant events, the title and y label of one panel over the whole record."""
     _events(ax, meta, dt)
@@ -189,7 +201,8 @@ def figure_outputs(table: ResultTable, meta: dict, title: str = ""):
         curves = ((table[f"r[{i + 1}]"], dict(where="post", color="k", lw=1.0, label="reference r")),
                   (table[f"y[{i + 1}]"], dict(color="C0", lw=1.1, label="output y")))
         _zoomed_channel(axes[i], table, meta, i, curves,
-                        f"channel {i + 1}: reference and output", f"y{i + 1} [plant units]")
+                        f"channel {i + 1}: reference and output",
+                        _signal_label(meta, "y", i, f"y{i + 1} [plant units]"))
     return _finish(fig, axes, meta, "outputs against the references", title)
 
 
@@ -268,7 +281,7 @@ def figure_control(table: ResultTable, meta: dict, title: str = ""):
             span = lim[1] - lim[0]
             ax.set_ylim(min(lim[0], float(np.min(u))) - 0.05 * span, max(lim[1], float(np.max(u))) + 0.05 * span)
             text += f", limits [{lim[0]:g}, {lim[1]:g}], at a limit {100 * np.mean(mask):.1f} % of the samples"
-        _finish_panel(ax, t, meta, dt, text, f"u{i + 1} [plant input units]")
+        _finish_panel(ax, t, meta, dt, text, _signal_label(meta, "u", i, f"u{i + 1} [plant input units]"))
     return _finish(fig, axes, meta, "control and its limits", title)
 
 

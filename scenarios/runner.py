@@ -11,7 +11,8 @@ Controller variants (``hyperstable compare``):
     The default preset with the network switched off: zero weights and zero
     learning rates, so ``f0_hat = 0`` at every sample.
 ``pi``
-    The discrete PI baseline with the scenario's ``[baseline]`` gains.
+    The discrete PI baseline with the gains in ``sc.baseline`` (those of
+    :func:`scenarios.pi_tuning.pi_baseline`: tuned, or the file's ``[baseline]``).
 
 A scenario whose plant is an FMU file (:mod:`scenarios.user_plant`) runs with
 ``backend="fmu"`` only: the user's FMU is wired by its own variable names and
@@ -159,6 +160,9 @@ def run_scenario(sc: Scenario, variant: str = "default", seed: int = 0, backend:
     """
     if variant not in VARIANTS:
         raise ValueError(f"controller = {variant!r}; allowed: {', '.join(VARIANTS)}")
+    if variant == "pi" and not sc.baseline:
+        raise ValueError(f"controller = 'pi': scenario {sc.name!r} carries no PI gains; take them from "
+                         f"scenarios.pi_tuning.pi_baseline (tuned, or the file's [baseline] table)")
     R = sc.reference(seed)
     if backend == "inprocess":
         if sc.plant_fmu is not None:

@@ -25,7 +25,7 @@ A scenario file (``scenarios/<name>.toml``)::
     preset = "default"              # or "paper"
     overrides = { }                 # ControllerConfig fields (none in the shipped scenarios)
 
-    [baseline]                      # discrete PI of `hyperstable compare`
+    [baseline]                      # optional: the PI's gains of `--pi scenario` (default: tuned)
     kp = [0.6, 0.6]
     ki = [0.35, 0.35]
 
@@ -376,11 +376,11 @@ def load(path) -> Scenario:
         references.append(ReferenceSpec(kind, p))
     base = _take(path, top.get("baseline", {}), "baseline.",
                  {"kp": (list, False, None), "ki": (list, False, None)})
-    baseline = {}
-    for key, default in (("kp", 0.5), ("ki", 0.3)):
-        values = base.get(key, [default] * n)
-        if len(values) != n or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                                        and math.isfinite(v) for v in values):
+    baseline = {}      # no table: no gains (the PI is then tuned, scenarios.pi_tuning.pi_baseline)
+    for key in ("kp", "ki") if "baseline" in top else ():
+        values = base.get(key)
+        if not isinstance(values, list) or len(values) != n or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in values):
             raise _err(path, f"baseline.{key}", values, f"must be {n} finite numbers")
         baseline[key] = [float(v) for v in values]
     return Scenario(name=top["name"], description=top.get("description", ""), Ts=top["Ts"],

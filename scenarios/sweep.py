@@ -19,10 +19,12 @@ import json
 import math
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from controller_fmu.commands import add_command
 
+from .pi_tuning import PI_SOURCES, pi_baseline
 from .runner import VARIANTS, run_scenario
 from .spec import names
 from .sweep_exec import dask_client, pending, run_sweep
@@ -46,11 +48,30 @@ def add_parser(sub) -> None:
                    help="run on an existing Dask cluster (tcp://host:port) instead of a local one")
     s.add_argument("--retry-failed", action="store_true", help="also redo the runs whose row is failed")
     s.add_argument("--no-progress", action="store_true", help="no progress line")
+    s.add_argument("--pi", choices=PI_SOURCES, default="tuned",
+                   help="gains of the pi controller: tuned on each scenario (default, as compare) or the "
+                        "scenario file's [baseline] table")
+
+
+def with_pi_baseline(spec: SweepSpec, pi: str = "tuned") -> SweepSpec:
+    """``spec`` with the PI baseline's gains in each scenario (:func:`scenarios.pi_tuning.pi_baseline`:
+    tuned on the scenario as the sweep runs it, before its grid, or its ``[baseline]`` table), when
+    the sweep runs the ``pi`` controller: the same PI as ``compare``."""
+    if "pi" not in spec.controllers:
+        return spec
+    scenarios = []
+    for sc in spec.scenarios:
+        gains = pi_baseline(sc if spec.samples is None else sc.shortened(spec.samples), pi)[0].baseline
+        print(f"PI baseline of {sc.name} ({pi}): " + ", ".join(f"{k} = {' '.join(f'{v:.4g}' for v in gains[k])}"
+                                                               for k in ("kp", "ki")))
+        scenarios.append(replace(sc, baseline=gains))
+    return replace(spec, scenarios=tuple(scenarios))
 
 
 def sweep(spec: SweepSpec, out, workers: int | None = None, scheduler: str | None = None,
-          retry_failed: bool = False, progress: bool = True):
-    """Run ``spec`` into ``out``, then write the summary and the figures.
+          retry_failed: bool = False, progress: bool = True, pi: str = "tuned"):
+    """Run ``spec`` into ``out``, then write the summary and the figures; the ``pi`` controller
+    runs the PI baseline of :func:`with_pi_baseline` (``pi``: ``tuned`` or ``scenario``).
 
     Returns
     -------
@@ -63,6 +84,7 @@ def sweep(spec: SweepSpec, out, workers: int | None = None, scheduler: str | Non
     if workers is not None and workers < 1:
         raise ValueError(f"--workers {workers}: allowed: >= 1")
     out = Path(out)
+    spec = with_pi_baseline(spec, pi)
     if pending(spec, out, retry_failed):
         with dask_client(workers, scheduler) as client:
             outcome = run_sweep(spec, out, client, retry_failed=retry_failed, progress=progress)
@@ -85,7 +107,7 @@ def _execute(args) -> int:
           f"controllers x {len(spec.seeds)} seeds x {total // max(1, len(spec.scenarios) * len(spec.controllers) * len(spec.seeds))} "
           f"grid points), results in {out}")
     outcome, summary, files = sweep(spec, out, args.workers, args.scheduler, args.retry_failed,
-                                    not args.no_progress)
+                                    not args.no_progress, args.pi)
     print(f"ran {len(outcome.ran)} run(s); {total - len(outcome.ran)} already had a row")
     print("worst rms(e)/floor over channels, per run; worst and median over the runs:")
     print(format_summary(summary))
@@ -94,12 +116,13 @@ def _execute(args) -> int:
 
 
 def compare_all(seeds: int = 5, samples: int | None = None, out=None, backend: str = "fmu",
-                workers: int | None = None, scheduler: str | None = None, scenarios=None) -> int:
+                workers: int | None = None, scheduler: str | None = None, scenarios=None, pi: str = "tuned") -> int:
     """``hyperstable compare --all`` as a sweep: every shipped scenario x controller x seed.
 
     Prints the table of the worst ``rms(e)/floor`` over channels and seeds and
     writes ``compare_all.json`` (same format as before) beside the sweep's
-    results in ``out`` (default ``out/compare-all``).  Returns 1 when the
+    results in ``out`` (default ``out/compare-all``); the PI is ``compare``'s
+    (``pi``: tuned on each scenario, or its ``[baseline]``).  Returns 1 when the
     ``default`` controller diverged on a scenario, else 0.  ``scenarios``:
     names or files (default: every shipped scenario).
     """
@@ -109,7 +132,7 @@ def compare_all(seeds: int = 5, samples: int | None = None, out=None, backend: s
     if samples is not None:
         data["samples"] = samples
     spec = make_sweep(data, "compare --all")
-    outcome, summary, _files = sweep(spec, out, workers, scheduler, progress=True)
+    outcome, summary, _files = sweep(spec, out, workers, scheduler, progress=True, pi=pi)
     cell = {(s["scenario"], s["controller"]): s for s in summary}
     print(f"worst rms(e)/floor over all channels and {seeds} seed(s), evaluation window of each scenario")
     print(f"{'scenario':>16}  {'step-like':>9}  " + "  ".join(f"{v:>10}" for v in VARIANTS))

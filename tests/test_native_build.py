@@ -213,3 +213,56 @@ def test_a_bad_declaration_is_refused_in_one_line(edit, message):
     with pytest.raises(nb.NativeBuildError) as exc:
         nb.plant_table(edit(nb.PLANTS_TOML.read_text()))
     assert message in str(exc.value) and "\n" not in str(exc.value)
+
+
+# ------------------------------------------- binaries as a user's tool expects them
+def _nm_defined(path) -> set:
+    out = subprocess.run(["nm", "-D", "--defined-only", str(path)], capture_output=True, text=True,
+                         check=True).stdout
+    return {ln.split()[-1] for ln in out.splitlines() if ln.strip()}
+
+
+def test_linux64_exports_exactly_the_fmi_functions(libs):
+    """nm -D lists the FMI functions and nothing else: the hs_* code is hidden (-fvisibility=hidden);
+    an FMI 3.0 layer adds fmi3* names, nothing else may appear."""
+    defined = _nm_defined(libs["linux64"])
+    assert {s for s in defined if not s.startswith("fmi3")} == set(nb.FMI2_FUNCTIONS)
+    assert all(re.fullmatch(r"fmi3[A-Z]\w*", s) for s in defined - set(nb.FMI2_FUNCTIONS))
+
+
+def test_the_host_library_keeps_the_hs_functions_for_ctypes():
+    host = nb.host_library()
+    assert host is not None and host.parent.name == "host"
+    defined = _nm_defined(host)
+    assert {"hs_plant_count", "hs_plant_at", "hs_controller_step", "hs_bench_step_us"} <= defined
+    assert set(nb.FMI2_FUNCTIONS) <= defined
+    assert host not in nb.library_paths().values()      # never shipped in an FMU
+
+
+def test_darwin64_exports_the_fmi_functions_only_and_declares_macos_11(libs):
+    dylib = libs["darwin64"]
+    assert nb.macho_min_os(dylib) == (11, 0, 0) and nb.MACOS_MIN == (11, 0)
+    exported = {n[1:] for n in nb.macho_defined_external(dylib)} - {"_mh_dylib_header", "__dso_handle"}
+    assert {s for s in exported if not s.startswith("fmi3")} == set(nb.FMI2_FUNCTIONS)
+    assert nb.macho_install_name(dylib) == "@rpath/hyperstable_native.dylib"
+    objdump = shutil.which("llvm-objdump")
+    if objdump:   # an independent reading of LC_BUILD_VERSION
+        text = subprocess.run([objdump, "--macho", "--private-headers", str(dylib)], capture_output=True,
+                              text=True, check=True).stdout
+        assert re.search(r"cmd LC_BUILD_VERSION(?:\n.*){3}\n\s+minos 11\.0\n", text), text
+
+
+def test_the_libraries_carry_no_debug_information_nor_build_path(libs):
+    paths = {str(nb.SRC_DIR.parents[2]), str(nb.fmi2_include_dir()), str(nb.store.cache_root()), "/tmp/",
+             "hs-native-", "hs-build-"}
+    for platform, lib in {**libs, "host": nb.host_library()}.items():
+        data = lib.read_bytes()
+        assert not [p for p in paths if p.encode() in data], platform
+        assert b"hs_controller.c" not in data and b".debug_info" not in data, platform
+    for lib in (libs["linux64"], nb.host_library()):
+        sections = nb.elf_sections(lib)
+        assert ".dynsym" in sections and ".symtab" not in sections
+        assert not [s for s in sections if s.startswith(".debug")]
+        assert "stripped" in subprocess.run(["file", "-b", str(lib)], capture_output=True, text=True).stdout
+    # darwin64: no local symbol, no debug (stab) entry in its symbol table
+    assert all(t & 0x01 and not t & 0xE0 for _, t in nb.macho_symbols(libs["darwin64"]))

@@ -12,6 +12,7 @@ import math
 import re
 import shutil
 import zipfile
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -19,7 +20,9 @@ import pytest
 from controller_fmu.core import HyperstableController
 from scenarios.examples.tank2_fmu import START as TANK2_START
 from scenarios.examples.tank2_fmu import build_tank2
-from scenarios.loop import run_loop
+from scenarios import plots
+from scenarios.loop import ResultTable, run_loop
+from scenarios.pi_tuning import pi_baseline
 from scenarios.master import FMUSpec, Master
 from scenarios.runner import controller_config, run_scenario
 from scenarios.spec import ScenarioError, load
@@ -221,6 +224,10 @@ def test_a_user_plant_does_not_run_in_process(tank2_fmu, tmp_path):
 
 def test_compare_variants_run_with_a_user_plant(tank2_fmu, tmp_path):
     sc = load(_scenario(tmp_path, tank2_fmu, TANK2_PLANT)).shortened(80)
+    with pytest.raises(ValueError, match="plant is an FMU, on which the PI is not tuned here"):
+        pi_baseline(sc)                     # no [baseline] table: no gains made up
+    sc = replace(sc, baseline={"kp": [0.5, 0.5], "ki": [0.3, 0.3]})
+    assert pi_baseline(sc)[0] is sc         # a plant FMU runs its scenario's [baseline]
     for variant in ("pi", "no-network"):
         run = run_scenario(sc, variant)
         assert not run.diverged and len(run.table) == 80 and np.isfinite(run.table["y[2]"]).all()
@@ -397,3 +404,9 @@ def test_the_example_scenario_simulates_and_draws_its_figures(tank2_fmu, tmp_pat
     import json
     metrics = json.loads((out / "metrics.json").read_text())
     assert not metrics["diverged"] and max(c["ratio_to_floor"] for c in metrics["channels"]) < 2.0
+    # result.csv keeps the y[i]/u[i] columns; metrics.json and the figures give the FMU's own names and units
+    assert metrics["signals"]["y"] == [{"column": "y[1]", "name": "h1", "unit": "m"},
+                                       {"column": "y[2]", "name": "h2", "unit": "m"}]
+    assert [(s["name"], s["unit"]) for s in metrics["signals"]["u"]] == [("pump1", None), ("pump2", None)]   # no unit declared
+    assert "y[1]" in ResultTable.from_csv(out / "result.csv").names
+    assert plots._signal_label(metrics, "y", 1, "fallback") == "h2 [m]"
