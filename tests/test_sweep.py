@@ -252,6 +252,38 @@ def test_a_run_that_raises_or_times_out_is_a_failed_row(cluster, tmp_path):
     assert 0.3 <= row["wall_s"] < 5
 
 
+def test_retry_failed_reruns_the_failed_rows_only(cluster, tmp_path, capsys):
+    """A failed row stays failed on a plain rerun (it has a row); --retry-failed runs it again, and
+    only it, once the cause is gone."""
+    ref = tmp_path / "ref.csv"
+    ref.write_text("r1,r2\n1.0,0.5\n0.8,0.5\n")
+    text = find("paper").path.read_text().replace('name = "paper"', 'name = "badcsv"', 1)
+    head, _sep, _refs = text.partition("[[reference]]")
+    (tmp_path / "badcsv.toml").write_text(head + '[[reference]]\nkind = "csv"\nfile = "ref.csv"\ncolumn = "r1"\n\n'
+                                                 '[[reference]]\nkind = "csv"\nfile = "ref.csv"\ncolumn = "r2"\n')
+    spec_file = tmp_path / "s.toml"
+    spec_file.write_text('name = "retry"\nscenarios = ["badcsv.toml", "paper"]\nseeds = [0]\nsamples = 400\n')
+    out = tmp_path / "out"
+    spec = load_sweep(spec_file)
+    ref.unlink()                                      # the CSV reference is gone when the run reads it
+    outcome, _s, _f = sweep_mod.sweep(spec, out, scheduler=cluster.address, progress=False)
+    by = {r["scenario"]: r for r in outcome.rows}
+    assert (by["badcsv"]["status"], by["paper"]["status"]) == ("failed", "ok")
+    files = {rid: (out / "rows" / f"{rid}.parquet").stat().st_mtime_ns for rid in (r["run_id"] for r in outcome.rows)}
+    ref.write_text("r1,r2\n" + "1.0,0.5\n" * 200 + "0.8,0.5\n" * 200)   # the cause is gone
+    argv = ["sweep", str(spec_file), "--out", str(out), "--scheduler", cluster.address, "--no-progress"]
+    assert _cli(argv) == 1                           # a failed row is a row: nothing ran, still failed
+    assert "ran 0 run(s); 2 already had a row" in capsys.readouterr().out
+    assert {rid: (out / "rows" / f"{rid}.parquet").stat().st_mtime_ns for rid in files} == files
+    assert _cli(argv + ["--retry-failed"]) == 0
+    assert "ran 1 run(s); 1 already had a row" in capsys.readouterr().out
+    after = {r["scenario"]: r for r in _rows(out / "runs.parquet").values()}
+    assert after["badcsv"]["status"] == "ok" and after["badcsv"]["message"] == ""
+    assert after["paper"] == by["paper"]              # the ok row was not run again
+    assert (out / "rows" / f"{by['paper']['run_id']}.parquet").stat().st_mtime_ns == files[by["paper"]["run_id"]]
+    assert (out / "rows" / f"{by['badcsv']['run_id']}.parquet").stat().st_mtime_ns != files[by["badcsv"]["run_id"]]
+
+
 def _row_files(out: Path) -> int:
     return len(list((out / "rows").glob("[0-9a-f]*.parquet"))) if (out / "rows").exists() else 0
 
