@@ -17,14 +17,37 @@ darwin64  ``zig cc -target x86_64-macos``                  ``hyperstable_native.
 cross-compiles offline.  The libraries are built when the package is built or
 installed (``setup.py``), into ``controller_fmu/native/binaries/<platform>/``, with
 ``build_info.json`` beside them recording a SHA-256 of the sources and flags.
+
+Two kinds of library, by decision.  The FMU libraries above are what an FMU ships:
+they export the FMI functions and nothing else (``-fvisibility=hidden``; the FMI
+headers declare ``fmi2*``/``fmi3*`` with ``visibility("default")``, so an FMI 3.0
+layer needs no change here; the checks refuse any other exported name), are stripped
+and name no folder of the build machine (``-ffile-prefix-map``; darwin64 records
+``@rpath/hyperstable_native.dylib`` as its install name and macOS 11 as its minimum).
+The *host library*, ``binaries/host/hyperstable_host.so`` (linux64, the same sources
+plus ``hs_bench.c``, default visibility), is for this machine's ctypes callers --
+:func:`host_library`, the native plant registry of :mod:`.export`, closed-loop drivers
+that call ``hs_*`` functions -- and is never put in an FMU.  One library for both would
+either expose the project's internal symbols to every FMU host (where they can clash
+with another FMU's) or hide what ctypes needs.
+
+Every library is compiled once per source and compiler version: the build cache
+(:mod:`.store`, ``<cache root>/native/<key>/``, the key a hash of the sources digest,
+the flags and :func:`compiler_identity`) keeps each one that passed its checks, and a
+later build -- another virtual environment, ``pip install -e .`` after ``pip install .``,
+a reinstall -- copies it after checking it again (a damaged entry is rebuilt).  zig's
+own caches are kept in ``<cache root>/zig``.
 :func:`library_paths` checks it each time: libraries built from other sources
 (a developer edited a ``.c`` file in an editable checkout) are rebuilt when a
 compiler is there, and refused with a one-line message saying what to run when
 not -- a stale library is never used silently.
 
-Every build is checked: the linux64 library needs nothing but libc and libm (no
-Python symbol), the win64 DLL exports every FMI 2.0 function and imports only
-system DLLs, the darwin64 file is an x86_64 Mach-O dylib.
+Every build is checked (and every cache entry before it is reused): the linux64
+library needs nothing but libc and libm (no Python symbol, no glibc newer than 2.17),
+is stripped and exports exactly the FMI functions; the win64 DLL exports every FMI 2.0
+function and imports only system DLLs; the darwin64 file is an x86_64 Mach-O dylib for
+macOS 11 exporting only the FMI functions, without local or debug symbols.  The
+readers of the three formats are in :mod:`.binfmt`.
 
 Run ``python -m controller_fmu.native.build`` to (re)build, ``--check`` to report.
 
@@ -337,7 +360,9 @@ def sources_digest(platform: str, src_dir: Path = SRC_DIR, include_dir: Path | N
     :data:`PLATFORMS` or :data:`HOST`."""
     headers = [_include(include_dir) / name for name in FMI2_HEADERS]
     h = hashlib.sha256()
-    h.update(f"v{INFO_VERSION} {platform} {' '.join(COMMON_FLAGS)} {' '.join(_tool_flags(platform))}\n"
+    # the zig target is part of what is built (its glibc or macOS version), not of the compiler
+    target = ZIG_TARGET.get(_platform_of(platform), "")
+    h.update(f"v{INFO_VERSION} {platform} {target} {' '.join(COMMON_FLAGS)} {' '.join(_tool_flags(platform))}\n"
              .encode())
     sources = source_files(src_dir)
     for p in _c_sources(platform, sources) + [p for p in sources if p.suffix != ".c"] + headers:
@@ -760,11 +785,11 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m controller_fmu.native.build",
                                  description="(re)build the native FMU libraries")
     ap.add_argument("--out", type=Path, default=BIN_DIR, help="destination (default: the package's)")
-    ap.add_argument("--platform", action="append", choices=PLATFORMS,
-                    help="platform to build (repeatable; default: all three)")
+    ap.add_argument("--platform", action="append", choices=TARGETS,
+                    help="platform to build (repeatable; default: all three and the host library)")
     ap.add_argument("--check", action="store_true", help="only report which libraries are stale")
     args = ap.parse_args(argv)
-    platforms = args.platform or list(PLATFORMS)
+    platforms = args.platform or list(TARGETS)
     if args.check:
         bad = stale_platforms(args.out, platforms)
         for p in platforms:
