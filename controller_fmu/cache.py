@@ -35,7 +35,7 @@ import tempfile
 from pathlib import Path
 from typing import Callable
 
-from controller_fmu.native.store import ENV_VAR, cache_root
+from controller_fmu.native.store import ENV_VAR, cache_root, file_sha256
 
 __all__ = ["cache_dir", "cached", "cached_file", "file_sha256", "python_environment"]
 
@@ -64,14 +64,6 @@ def python_environment() -> dict:
     """What a python-backend FMU is recorded against: interpreter version, prefix, site dirs."""
     return {"version": sys.version, "prefix": sys.prefix, "base_prefix": sys.base_prefix,
             "site": sorted(site.getsitepackages() + [site.getusersitepackages()])}
-
-
-def file_sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def _valid(target: Path, stamp: Path) -> bool:

@@ -87,7 +87,7 @@ def test_a_damaged_entry_is_rebuilt(cache, sources, tmp_path, damage):
     else:   # a file that matches its recorded hash but fails the checks (exports hs_* symbols)
         shutil.copyfile(nb.host_library(), lib)
         manifest = json.loads((entry / "manifest.json").read_text())
-        manifest["files"][lib.name] = store._sha256(lib)
+        manifest["files"][lib.name] = store.file_sha256(lib)
         (entry / "manifest.json").write_text(json.dumps(manifest))
     again = _build(tmp_path / "b", sources, lines)
     assert "compiled in" in lines[-1]

@@ -32,7 +32,8 @@ import tempfile
 from pathlib import Path
 from typing import Callable, Iterator
 
-__all__ = ["ENV_VAR", "cache_root", "entry_key", "entry", "valid_entry", "zig_cache_env", "umask", "file_mode"]
+__all__ = ["ENV_VAR", "cache_root", "entry_key", "entry", "valid_entry", "zig_cache_env", "umask", "file_mode",
+           "file_sha256"]
 
 #: the environment variable that moves the whole cache (tests point it at their own folder)
 ENV_VAR = "HYPERSTABLE_CACHE_DIR"
@@ -71,7 +72,8 @@ def entry_key(key_data: dict) -> str:
     return hashlib.sha256(json.dumps(key_data, sort_keys=True).encode()).hexdigest()[:32]
 
 
-def _sha256(path: Path) -> str:
+def file_sha256(path: Path) -> str:
+    """SHA-256 of a file's content (hex), read in chunks."""
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         for chunk in iter(lambda: fh.read(1 << 20), b""):
@@ -87,7 +89,7 @@ def valid_entry(folder: Path, key_data: dict, verify: Callable[[Path], None]) ->
         files = manifest["files"]
         if manifest.get("key") != key_data or not files:
             return False
-        if any(_sha256(Path(folder) / name) != digest for name, digest in files.items()):
+        if any(file_sha256(Path(folder) / name) != digest for name, digest in files.items()):
             return False
         verify(Path(folder))
     except Exception:      # unreadable, half-written, foreign, or failing its checks: rebuild
@@ -105,7 +107,7 @@ def _writable_area(area: str) -> Path | None:
 
 
 def _seal(tmp: Path) -> None:
-    files = {p.name: _sha256(p) for p in sorted(tmp.iterdir()) if p.is_file() and p.name != MANIFEST}
+    files = {p.name: file_sha256(p) for p in sorted(tmp.iterdir()) if p.is_file() and p.name != MANIFEST}
     (tmp / MANIFEST).write_text(json.dumps({"files": files}, indent=1, sort_keys=True) + "\n")
 
 
