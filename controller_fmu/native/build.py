@@ -642,9 +642,6 @@ def _build_one(out_dir: Path, target: str, sources: list[Path], include_dir: Pat
     start = time.monotonic()
 
     def build(folder: Path) -> None:
-        if _compiler(target) is None:
-            raise NativeBuildError(f"cannot build the {target} native library: no compiler; "
-                                   f"install {_what_to_install(target)}")
         _compile(target, sources, folder / name, include_dir, env)
 
     def verify(folder: Path) -> None:
