@@ -197,8 +197,10 @@ def plant_signals(sc) -> dict:
         return {k: [{"column": f"{k}[{i + 1}]", "name": f"{k}[{i + 1}]", "unit": None} for i in range(sc.n)]
                 for k in ("y", "u")}
     variables = read_interface(sc.plant_fmu.path).variables
-    return {k: [{"column": f"{k}[{i + 1}]", "name": name, "unit": getattr(variables.get(name), "unit", None)}
-                for i, name in enumerate(names)]
+    # an FMI 3.0 array element (h[2]) has the unit of its array (h)
+    unit = {name: getattr(variables.get(name) or variables.get(name.split("[")[0]), "unit", None)
+            for name in (*sc.plant_fmu.outputs, *sc.plant_fmu.inputs)}
+    return {k: [{"column": f"{k}[{i + 1}]", "name": name, "unit": unit[name]} for i, name in enumerate(names)]
             for k, names in (("y", sc.plant_fmu.outputs), ("u", sc.plant_fmu.inputs))}
 
 
