@@ -392,3 +392,6 @@ def test_the_fmi3_example_scenario_simulates(twin_fmu, tmp_path, capsys):
     metrics = json.loads((out / "metrics.json").read_text())
     assert not metrics["diverged"] and max(c["ratio_to_floor"] for c in metrics["channels"]) < 2.0
     assert (out / "outputs.png").stat().st_size > 0
+    # the array elements' names and their array's unit, as metrics.json gives them for the figures
+    assert [(g["name"], g["unit"]) for g in metrics["signals"]["y"]] == [("h[1]", "m"), ("h[2]", "m")]
+    assert [g["name"] for g in metrics["signals"]["u"]] == ["pump[1]", "pump[2]"]
