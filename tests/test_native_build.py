@@ -223,11 +223,9 @@ def _nm_defined(path) -> set:
 
 
 def test_linux64_exports_exactly_the_fmi_functions(libs):
-    """nm -D lists the FMI functions and nothing else: the hs_* code is hidden (-fvisibility=hidden);
-    an FMI 3.0 layer adds fmi3* names, nothing else may appear."""
-    defined = _nm_defined(libs["linux64"])
-    assert {s for s in defined if not s.startswith("fmi3")} == set(nb.FMI2_FUNCTIONS)
-    assert all(re.fullmatch(r"fmi3[A-Z]\w*", s) for s in defined - set(nb.FMI2_FUNCTIONS))
+    """nm -D lists the FMI 2.0 and FMI 3.0 functions and nothing else: the hs_* code is hidden
+    (-fvisibility=hidden)."""
+    assert _nm_defined(libs["linux64"]) == set(nb.FMI2_FUNCTIONS) | set(nb.FMI3_FUNCTIONS)
 
 
 def test_the_host_library_keeps_the_hs_functions_for_ctypes():
@@ -243,7 +241,7 @@ def test_darwin64_exports_the_fmi_functions_only_and_declares_macos_11(libs):
     dylib = libs["darwin64"]
     assert nb.macho_min_os(dylib) == (11, 0, 0) and nb.MACOS_MIN == (11, 0)
     exported = {n[1:] for n in nb.macho_defined_external(dylib)} - {"_mh_dylib_header", "__dso_handle"}
-    assert {s for s in exported if not s.startswith("fmi3")} == set(nb.FMI2_FUNCTIONS)
+    assert exported == set(nb.FMI2_FUNCTIONS) | set(nb.FMI3_FUNCTIONS)
     assert nb.macho_install_name(dylib) == "@rpath/hyperstable_native.dylib"
     objdump = shutil.which("llvm-objdump")
     if objdump:   # an independent reading of LC_BUILD_VERSION
