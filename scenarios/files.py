@@ -49,6 +49,8 @@ try:
 except ImportError:  # pragma: no cover - Windows: no locks, no clean-up of other runs' staging folders
     fcntl = None
 
+from controller_fmu.native.store import file_mode
+
 __all__ = ["atomic_write", "atomic_path", "publish", "run_folder", "RunFolder", "folder_status", "check_out",
            "printable", "STATUS_FILE", "STAGING_PREFIX", "TRUSTED"]
 
@@ -61,24 +63,12 @@ TRUSTED = ("ok", "diverged", "failed")
 _LOCK = ".lock"
 
 
-def _umask() -> int:
-    """The process's umask, read without changing it (Linux), else the usual 022."""
-    try:
-        with open("/proc/self/status") as fh:
-            for line in fh:
-                if line.startswith("Umask:"):
-                    return int(line.split()[1], 8)
-    except OSError:
-        pass
-    return 0o022
-
-
 def _temporary(path: Path) -> Path:
     """A new empty file beside ``path``: ``.<name>.<random>.tmp<suffix>``, with the permissions of a new file."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{path.suffix}", dir=path.parent)
     try:
-        os.fchmod(fd, 0o666 & ~_umask())     # mkstemp makes 0600; an output file is readable as open() makes it
+        os.fchmod(fd, file_mode())     # mkstemp makes 0600; an output file is readable as open() makes it
     finally:
         os.close(fd)
     return Path(tmp)

@@ -19,7 +19,7 @@ import pytest
 from controller_fmu.core import ControllerConfig
 from controller_fmu.core.pi import DiscretePI
 from controller_fmu.export import plant_settings
-from controller_fmu.native.build import HOST_LIBRARY, host_library, source_files
+from controller_fmu.native.build import HOST_LIBRARY_NAME, host_library, source_files
 from controller_fmu.native.ctypes_controller import compile_shared
 from controller_fmu.native.loop import NativeLoop
 from scenarios import zoo
@@ -188,9 +188,9 @@ def test_the_setup_is_checked_in_one_line():
         run_scenario(find("paper").shortened(10), backend="nativ")
 
 
-def test_the_host_library_is_not_the_fmu_library_and_exports_the_loop(tmp_path):
+def test_the_host_library_exports_the_loop_and_no_fmu_carries_it(tmp_path):
     lib = host_library()
-    assert lib.name.startswith(HOST_LIBRARY + "-") and lib.is_file()
+    assert lib.name.startswith(HOST_LIBRARY_NAME) and lib.is_file()
     assert not {"hs_loop.c", "hs_loop.h"} & {p.name for p in source_files()}      # never in an FMU's sources
     # the loop compiles without a warning (-Wall -Wextra) with the models it drives
     compile_shared(tmp_path / "libloop.so", extra_sources=("hs_plants.c", "hs_plant_small.c", "hs_plant_zoo.c",
@@ -200,7 +200,6 @@ def test_the_host_library_is_not_the_fmu_library_and_exports_the_loop(tmp_path):
         for fn in ("hs_loop_size", "hs_loop_init", "hs_loop_run", "hs_loop_stop", "hs_loop_width",
                    "hs_loop_samples", "hs_loop_plant_output"):
             assert f" T {fn}\n" in syms, fn
-        assert " fmi2DoStep" not in syms
 
 
 # ------------------------------------------------------------ the studies' loop

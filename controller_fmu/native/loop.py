@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import ctypes
 import functools
+import platform
+import sys
 import time
 from dataclasses import dataclass
 
@@ -31,7 +33,7 @@ import numpy as np
 from controller_fmu.core.config import ControllerConfig
 from controller_fmu.interface import controller_interface, pi_interface
 
-from .build import host_library
+from .build import NativeBuildError, host_library
 from .ctypes_controller import HS_MAX_CHANNELS, VALUE_CODES, HsConfig, config_to_c
 
 __all__ = ["BLOCK", "MASTERS", "HsLoopSetup", "LoopStop", "NativeLoop", "load_host_library"]
@@ -62,7 +64,11 @@ class HsLoopSetup(ctypes.Structure):
 @functools.lru_cache(maxsize=None)
 def load_host_library() -> ctypes.CDLL:
     """The host library (built when missing or stale), with the signatures of its ``hs_loop_*`` functions."""
-    lib = ctypes.CDLL(str(host_library()))
+    path = host_library()
+    if path is None:
+        raise NativeBuildError(f"backend = 'native' needs the host library, built on x86_64 Linux only; this is "
+                               f"{sys.platform} on {platform.machine()}: use backend 'fmu'")
+    lib = ctypes.CDLL(str(path))
     P, S, C, L = ctypes.c_void_p, ctypes.c_size_t, ctypes.c_char_p, ctypes.c_longlong
     PS, PD = ctypes.POINTER(HsLoopSetup), ctypes.POINTER(_D)
     sig = {"hs_loop_size": (S, [PS, C, S]), "hs_loop_init": (_I, [P, S, PS, C, S]), "hs_loop_width": (_I, [P]),
