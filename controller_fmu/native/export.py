@@ -63,7 +63,7 @@ from controller_fmu import interface
 from controller_fmu.core import ControllerConfig
 from controller_fmu.native.build import fmi2_include_dir, host_library, library_paths, source_files
 from controller_fmu.native.fmi3 import (FMI3_FILE, PLATFORM_DIRS, build_description, model_description3,
-                                       variant_text)
+                                       units_categories_experiment, variant_text)
 from controller_fmu.native.fmi3 import xml_start as _xml_start
 from controller_fmu.native.store import file_mode
 from controller_fmu.variables import ts_error
@@ -240,18 +240,7 @@ def model_description(variables: list, model_identifier: str, guid: str, Ts: flo
     sf = SubElement(cs, "SourceFiles")
     for name in c_files:
         SubElement(sf, "File", name=name)
-    units = sorted({v.unit for v in variables if v.unit})
-    if units:
-        ud = SubElement(root, "UnitDefinitions")
-        for u in units:
-            unit = SubElement(ud, "Unit", name=u)
-            if u == "s":
-                SubElement(unit, "BaseUnit", s="1")
-    lc = SubElement(root, "LogCategories")
-    for name, desc in LOG_CATEGORIES:
-        SubElement(lc, "Category", name=name, description=desc)
-    SubElement(root, "DefaultExperiment", startTime="0.0", stepSize=repr(float(Ts)))
-    mv = SubElement(root, "ModelVariables")
+    mv = units_categories_experiment(root, variables, LOG_CATEGORIES, Ts)
     outputs = []
     for vr, v in enumerate(variables):
         attrs = {"name": v.name, "valueReference": str(vr), "description": v.description,

@@ -25,7 +25,8 @@ from xml.etree.ElementTree import Element, SubElement, tostring
 from controller_fmu.interface import FMI3_TYPE_NAMES as TYPES
 from controller_fmu.interface import fmi3_description, fmi3_groups
 
-__all__ = ["FMI3_FILE", "PLATFORM_DIRS", "xml_start", "variant_text", "model_description3", "build_description"]
+__all__ = ["FMI3_FILE", "PLATFORM_DIRS", "xml_start", "variant_text", "model_description3", "build_description",
+           "units_categories_experiment"]
 
 #: the file the FMI 3.0 layer reads beside hyperstable_native.txt (src/fmi3_cosim.h)
 FMI3_FILE = "hyperstable_fmi3.txt"
@@ -72,6 +73,25 @@ def _variable(mv, vr: int, name: str, group: list, clock_vr: int | None) -> None
         SubElement(el, "Dimension", start=str(len(group)))
 
 
+def units_categories_experiment(root, variables: list, log_categories, Ts: float):
+    """The parts FMI 2.0 and FMI 3.0 descriptions share, in the order both schemas want them:
+    ``UnitDefinitions`` (every unit of ``variables``; ``s`` with its SI base unit),
+    ``LogCategories``, ``DefaultExperiment`` (step ``Ts``); returns the empty
+    ``ModelVariables`` element that follows."""
+    units = sorted({v.unit for v in variables if v.unit})
+    if units:
+        ud = SubElement(root, "UnitDefinitions")
+        for u in units:
+            unit = SubElement(ud, "Unit", name=u)
+            if u == "s":
+                SubElement(unit, "BaseUnit", s="1")
+    lc = SubElement(root, "LogCategories")
+    for name, desc in log_categories:
+        SubElement(lc, "Category", name=name, description=desc)
+    SubElement(root, "DefaultExperiment", startTime="0.0", stepSize=repr(float(Ts)))
+    return SubElement(root, "ModelVariables")
+
+
 def model_description3(variables: list, model_identifier: str, guid: str, Ts: float, description: str,
                        sampled: bool, clock: bool, log_categories) -> bytes:
     """``modelDescription.xml`` (FMI 3.0) of an interface table (pretty-printed UTF-8).
@@ -101,18 +121,7 @@ def model_description3(variables: list, model_identifier: str, guid: str, Ts: fl
     if clock:
         cs["hasEventMode"] = "true"
     SubElement(root, "CoSimulation", cs)
-    units = sorted({v.unit for v in variables if v.unit})
-    if units:
-        ud = SubElement(root, "UnitDefinitions")
-        for u in units:
-            unit = SubElement(ud, "Unit", name=u)
-            if u == "s":
-                SubElement(unit, "BaseUnit", s="1")
-    lc = SubElement(root, "LogCategories")
-    for name, desc in log_categories:
-        SubElement(lc, "Category", name=name, description=desc)
-    SubElement(root, "DefaultExperiment", startTime="0.0", stepSize=repr(float(Ts)))
-    mv = SubElement(root, "ModelVariables")
+    mv = units_categories_experiment(root, variables, log_categories, Ts)
     SubElement(mv, "Float64", name="time", valueReference="0", causality="independent",
                variability="continuous", description="simulation time")
     outputs, inputs = [], []
