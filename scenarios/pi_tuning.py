@@ -43,6 +43,7 @@ import plants
 from controller_fmu.cache import cached_file
 from controller_fmu.core import ControllerConfig
 from controller_fmu.core.pi import DiscretePI
+from controller_fmu.native.build import NativeBuildError, host_library
 from plants.base import PlantError
 
 from .metrics import channel_metrics
@@ -191,10 +192,21 @@ def _tuning_key(sc: Scenario, seed: int) -> str:
     return h.hexdigest()[:32]
 
 
+def _tuning_backend() -> str:
+    """``native`` where the host library is there (or can be built), else ``inprocess``."""
+    try:
+        return "native" if host_library() is not None else "inprocess"
+    except NativeBuildError:
+        return "inprocess"
+
+
 def cached_tune_pi(sc: Scenario, seed: int = 0) -> TunedPI:
-    """:func:`tune_pi`, kept in the cache: a scenario tuned once is not searched again."""
+    """:func:`tune_pi`, kept in the cache: a scenario tuned once is not searched again.
+
+    The search runs in the compiled loop (``backend="native"``, ~100x faster, the same
+    gains) where this machine has the host library, else in process."""
     def build(folder: Path) -> Path:
-        t = tune_pi(sc, seed)
+        t = tune_pi(sc, seed, _tuning_backend())
         out = folder / "tuned.json"
         out.write_text(json.dumps({"kp": t.kp, "ki": t.ki, "cost": t.cost, "runs": t.runs}) + "\n")
         return out
