@@ -336,6 +336,8 @@ def _compare_into(out: Path, args, original, sc, applied) -> list[Path]:
         for seed in range(seeds):
             run = run_scenario(scenarios[variant], variant, seed, args.backend or "fmu",
                                fmu_backend=args.fmu_backend)
+            if run.error:   # an FMU crashed, hung or refused its set-up: no comparison, the previous folder kept
+                raise MasterError(f"compare, controller {variant}, seed {seed}: {run.error}")
             record = run_record(run, original, applied)
             if seed == 0:
                 write_files(run, out / variant, record, args.format)

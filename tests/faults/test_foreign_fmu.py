@@ -123,6 +123,23 @@ def test_a_misbehaving_plant_is_one_error_line_and_the_rows_so_far(faulty, tmp_p
     assert _isolation_children() == []
 
 
+def test_compare_on_a_crashing_plant_is_one_error_line_and_keeps_the_previous_folder(faulty, tmp_path, capsys,
+                                                                                     monkeypatch):
+    sc = _scenario(tmp_path, faulty, FAULTS["segv"][0], WHERE["fmi2DoStep"])
+    sc.write_text(sc.read_text() + "\n[baseline]\nkp = [0.5]\nki = [0.3]\n")
+    out = tmp_path / "cmp"
+    out.mkdir()
+    (out / "compare.json").write_text("{}\n")        # a previous comparison's file, to be kept
+    monkeypatch.setattr(scenarios.cli, "plot_compare", lambda *a, **k: [])
+    code = main(["compare", str(sc), "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert err == ["hyperstable: error: compare, controller default, seed 0: plant FMU 'Faulty' "
+                   + SEGV.format(call="fmi2DoStep", t=AT)]
+    assert (out / "compare.json").read_text() == "{}\n" and not (out / "default").exists()
+    assert _isolation_children() == []
+
+
 @pytest.mark.parametrize("fault", ["segv", "loop"])
 def test_a_plant_that_fails_in_instantiate_is_refused_at_load_time(faulty, tmp_path, capsys, monkeypatch, fault):
     monkeypatch.setenv("HS_FAULT_INSTANTIATE", str(FAULTS[fault][0]))
