@@ -61,6 +61,8 @@ def test_every_registry_scenario_is_covered():
 @pytest.mark.parametrize("name", sorted(SCENARIOS))
 def test_native_equals_fmu_for_every_controller_and_master(name):
     base = SCENARIOS[name].shortened(SAMPLES)
+    if not base.baseline:   # the zoo's files carry no PI gains (the zoo tunes them); any fixed ones test the loop
+        base = replace(base, baseline={"kp": [0.4] * base.n, "ki": [0.3] * base.n})
     for master in ("gauss-seidel", "jacobi"):
         sc = replace(base, master=master)
         for variant in VARIANTS:
