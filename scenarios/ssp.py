@@ -7,7 +7,7 @@ libcosim's loader needs) and the parameter values as inline parameter
 bindings (they equal the FMUs' start values, so that a tool which ignores the
 bindings, like fmpy's ``simulate_ssp``, runs the same system).
 
-Known limits of the importers (FMI_NOTES.md): fmpy's ``simulate_ssp`` is a
+Known limits of the importers (measured here): fmpy's ``simulate_ssp`` is a
 plain Jacobi loop that starts every connector at 0.0 (so the controller's
 first step sees ``r = y = 0``) and ignores ``doStep`` statuses; libcosim's
 loader reads the bindings and starts from the FMUs' initial outputs.

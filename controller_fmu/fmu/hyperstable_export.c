@@ -1,7 +1,8 @@
 /*
  * hyperstable_export.c -- the FMI 2.0 co-simulation binary of hyperstable's FMUs.
  *
- * Replaces pythonfmu's stock export library (see ../shared/FMI_NOTES.md) for three
+ * Replaces pythonfmu's stock export library (it needs libpython from its host and
+ * aborts at process exit in a plain C host; see README "The controller FMU") for three
  * reasons:
  *  1. It links to nothing but libc and libdl.  Every Python C-API function is looked
  *     up with dlsym at fmi2Instantiate: in a Python host they are already in the
