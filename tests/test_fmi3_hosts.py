@@ -20,7 +20,7 @@ import pytest
 from controller_fmu.export import export_controller
 from test_controller import open_loop_inputs
 from test_fmi3 import F3
-from test_native_hosts import _remove_wine_server_dir, _wine, _winpath
+from test_native_hosts import _winpath, wine_host
 
 HERE = Path(__file__).resolve().parent
 HOST = HERE / "c_host" / "host_fmi3.c"
@@ -89,24 +89,7 @@ def test_clocked_host_run_equals_the_unclocked_fmu(hosts):
 
 @pytest.fixture(scope="module")
 def wine(hosts):
-    w, mingw = _wine(), shutil.which("x86_64-w64-mingw32-gcc")
-    if not w or not mingw:
-        pytest.skip("wine64 or x86_64-w64-mingw32-gcc missing (.ci/install_native_tools.sh installs them)")
-    tmp = hosts["tmp"]
-    exe = tmp / "host_fmi3.exe"
-    subprocess.run([mingw, "-std=c99", "-O1", "-Wall", f"-I{FMI_HEADERS}", "-static-libgcc", "-o", str(exe),
-                    str(HOST)], check=True, capture_output=True)
-    home = tmp / "wine_home"
-    home.mkdir()
-    env = {"PATH": "/usr/bin:/bin", "HOME": str(home), "WINEPREFIX": str(tmp / "wineprefix"),
-           "WINEDEBUG": "-all", "WINEDLLOVERRIDES": "mscoree,mshtml,winemenubuilder.exe=d",
-           "XDG_CACHE_HOME": str(home / ".cache"), "XDG_CONFIG_HOME": str(home / ".config"),
-           "XDG_DATA_HOME": str(home / ".local" / "share")}
-    yield {"wine": w, "exe": exe, "env": env}
-    server = shutil.which("wineserver") or "/usr/lib/wine/wineserver64"
-    subprocess.run([server, "-k"], env=env, capture_output=True, timeout=60)
-    subprocess.run([server, "-w"], env=env, capture_output=True, timeout=60)
-    _remove_wine_server_dir(Path(env["WINEPREFIX"]))
+    yield from wine_host(hosts["tmp"], HOST, FMI_HEADERS, "host_fmi3.exe")
 
 
 @pytest.mark.parametrize("key", ["step", "clocked"])

@@ -209,15 +209,16 @@ def _winpath(p: Path) -> str:
     return "Z:" + str(p).replace("/", "\\")
 
 
-@pytest.fixture(scope="module")
-def wine(setup):
+def wine_host(tmp: Path, source: Path, include: Path, exe_name: str, flags=("-O1",)):
+    """A win64 C host built from ``source`` with mingw and a wine prefix of its own in ``tmp``
+    (yields ``{"wine", "exe", "env"}``); afterwards the prefix's wineserver is stopped and
+    waited for, and the server folder wine leaves in /tmp removed. Skips without wine or mingw."""
     w, mingw = _wine(), shutil.which("x86_64-w64-mingw32-gcc")
     if not w or not mingw:
         pytest.skip("wine64 or x86_64-w64-mingw32-gcc missing (.ci/install_native_tools.sh installs them)")
-    tmp = setup["tmp"]
-    exe = tmp / "host_native.exe"
-    subprocess.run([mingw, "-std=c99", "-O1", "-Wall", f"-I{FMI_HEADERS}", "-static-libgcc", "-o", str(exe),
-                    str(HOST)], check=True, capture_output=True)
+    exe = tmp / exe_name
+    subprocess.run([mingw, "-std=c99", *flags, "-Wall", f"-I{include}", "-static-libgcc", "-o", str(exe),
+                    str(source)], check=True, capture_output=True)
     home = tmp / "wine_home"
     home.mkdir()
     env = {"PATH": "/usr/bin:/bin", "HOME": str(home), "WINEPREFIX": str(tmp / "wineprefix"),
@@ -230,6 +231,11 @@ def wine(setup):
         subprocess.run([server, "-k"], env=env, capture_output=True, timeout=60)
         subprocess.run([server, "-w"], env=env, capture_output=True, timeout=60)
     _remove_wine_server_dir(Path(env["WINEPREFIX"]))
+
+
+@pytest.fixture(scope="module")
+def wine(setup):
+    yield from wine_host(setup["tmp"], HOST, FMI_HEADERS, "host_native.exe")
 
 
 def _remove_wine_server_dir(prefix: Path) -> None:

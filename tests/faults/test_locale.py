@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 from fmpy import read_model_description
-from test_native_hosts import _remove_wine_server_dir, _wine, _winpath
+from test_native_hosts import _winpath, wine_host
 
 from controller_fmu.fmu.build import _fmi_headers
 from fault_support import Slave, drive
@@ -114,24 +114,7 @@ def test_linux64_host_with_a_decimal_comma_locale_gives_the_c_locale_numbers(lin
 
 @pytest.fixture(scope="module")
 def wine(fmus):
-    w, mingw = _wine(), shutil.which("x86_64-w64-mingw32-gcc")
-    if not w or not mingw:
-        pytest.skip("wine64 or x86_64-w64-mingw32-gcc missing (.ci/install_native_tools.sh installs them)")
-    tmp = fmus["root"]
-    exe = tmp / "host_locale.exe"
-    subprocess.run([mingw, "-std=c99", "-Wall", f"-I{_fmi_headers()}", "-static-libgcc", "-o", str(exe),
-                    str(HOST)], check=True, capture_output=True)
-    home = tmp / "wine_home"
-    home.mkdir()
-    env = {"PATH": "/usr/bin:/bin", "HOME": str(home), "WINEPREFIX": str(tmp / "wineprefix"),
-           "WINEDEBUG": "-all", "WINEDLLOVERRIDES": "mscoree,mshtml,winemenubuilder.exe=d",
-           "XDG_CACHE_HOME": str(home / ".cache"), "XDG_CONFIG_HOME": str(home / ".config"),
-           "XDG_DATA_HOME": str(home / ".local" / "share")}
-    yield {"wine": w, "exe": exe, "env": env}
-    server = shutil.which("wineserver") or "/usr/lib/wine/wineserver64"
-    subprocess.run([server, "-k"], env=env, capture_output=True, timeout=60)
-    subprocess.run([server, "-w"], env=env, capture_output=True, timeout=60)
-    _remove_wine_server_dir(Path(env["WINEPREFIX"]))
+    yield from wine_host(fmus["root"], HOST, _fmi_headers(), "host_locale.exe", flags=())
 
 
 def _run_wine(wine, fmus, name: str) -> dict:
