@@ -54,7 +54,8 @@ from .isolation_child import SLOT, read_message, write_message
 from .slaves import Slave2, Slave3, StepEnded
 from .variables import is_fmi3
 
-__all__ = ["IsolatedSlave", "ChildFailure", "ChildCallError", "ChildRaised", "STARTUP_LIMIT", "SUPPORTED"]
+__all__ = ["IsolatedSlave", "ChildFailure", "ChildCallError", "ChildRaised", "STARTUP_LIMIT", "SUPPORTED",
+           "DEFAULT_ISOLATION", "DEFAULT_TIMEOUT"]
 
 #: Seconds the child may take to start (a Python interpreter and fmpy), apart from any FMI call.
 STARTUP_LIMIT = 60.0
@@ -62,6 +63,10 @@ STARTUP_LIMIT = 60.0
 PICKUP_GRACE = 10.0
 #: Process isolation needs POSIX pipes, ``poll`` and process groups.
 SUPPORTED = os.name == "posix"
+#: ``[plant] isolation`` by default: a child process where the platform allows it (POSIX).
+DEFAULT_ISOLATION = "process" if SUPPORTED else "none"
+#: ``[plant] timeout`` by default: seconds one FMI call of an isolated FMU may take.
+DEFAULT_TIMEOUT = 60.0
 #: Methods whose result the master ignores: sent with the next call that returns one.
 DEFERRED = frozenset({"set_real", "do_step"})
 #: The generic call (:meth:`scenarios.slaves._Slave.function`) behind each method, for messages.

@@ -45,7 +45,7 @@ from pathlib import Path
 import numpy as np
 from fmpy.fmi1 import FMICallException
 
-from .isolation import ChildFailure, IsolatedSlave
+from .isolation import DEFAULT_TIMEOUT, ChildFailure, IsolatedSlave
 from .loop import ResultTable
 from .recorder import MemoryRecorder
 from .slaves import StepEnded, open_slave
@@ -108,7 +108,7 @@ class FMUSpec:
     parameters: dict = field(default_factory=dict)
     substeps: int = 1
     isolation: str = "none"
-    timeout: float = 60.0
+    timeout: float = DEFAULT_TIMEOUT
 
 
 @dataclass(frozen=True)

@@ -18,14 +18,10 @@ from pathlib import Path, PurePosixPath
 from fmpy import platform, platform_tuple, sharedLibraryExtension
 from fmpy.fmi1 import FMICallException
 
-from .isolation import SUPPORTED, ChildFailure, ChildRaised, IsolatedSlave
+from .isolation import DEFAULT_TIMEOUT, SUPPORTED, ChildFailure, ChildRaised, IsolatedSlave
 
-__all__ = ["archive_problem", "shared_references", "probe_fmu", "DEFAULT_ISOLATION", "DEFAULT_TIMEOUT"]
+__all__ = ["archive_problem", "shared_references", "probe_fmu"]
 
-#: ``[plant] isolation`` by default: a child process where the platform allows it (POSIX).
-DEFAULT_ISOLATION = "process" if SUPPORTED else "none"
-#: ``[plant] timeout`` by default: seconds one FMI call of the plant may take.
-DEFAULT_TIMEOUT = 60.0
 _GUID = re.compile(rb"\{?[0-9A-Fa-f]{8}-[0-9A-Fa-f]{4}-[0-9A-Fa-f]{4}-[0-9A-Fa-f]{4}-[0-9A-Fa-f]{12}\}?")
 #: Verdicts of :func:`probe_fmu` by (content hash, timeout, environment): a scenario loaded again is not probed again.
 _PROBED: dict = {}

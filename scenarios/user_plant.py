@@ -57,8 +57,8 @@ from fmpy import platform, platform_tuple, read_model_description, sharedLibrary
 from controller_fmu.commands import add_command
 
 from .files import atomic_write
-from .isolation import SUPPORTED
-from .plant_probe import DEFAULT_ISOLATION, DEFAULT_TIMEOUT, archive_problem, probe_fmu, shared_references
+from .isolation import DEFAULT_ISOLATION, DEFAULT_TIMEOUT, SUPPORTED
+from .plant_probe import archive_problem, probe_fmu, shared_references
 from .variables import display_name, element_names, kind, resolve, shape, start_values, value_problem
 
 __all__ = ["PlantFMU", "PlantFMUError", "FMUInterface", "read_interface", "check_fmu", "check_plant_fmu",
