@@ -10,15 +10,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from controller_fmu.core import ControllerConfig, HyperstableController
-from controller_fmu.core.gains import adapt_gains, control_law, spr_gain
 from controller_fmu.core.network import forward, init_params, train
-from controller_fmu.core.rls import bound_covariance, project, rls_correct
-from oracle import ReferenceController
+from controller_fmu.core.reference import (ReferenceController, adapt_gains, bound_covariance, control_law, project,
+                                           rls_correct, spr_gain)
 from scenarios import paper_reference
 
 
 def test_second_sample_follows_the_algorithm_in_order():
-    """Recompute sample t = 1 from the pure functions, in docs/algorithm.md order."""
+    """Recompute sample t = 1 from the reference's functions, in docs/algorithm.md order."""
     cfg = ControllerConfig.default(2, seed=5)
     c = HyperstableController(cfg)
     r0, y0, r1, y1 = np.array([1.0, 0.8]), np.array([0.1, -0.2]), np.array([1.0, 0.4]), np.array([0.3, 0.1])
@@ -260,7 +259,7 @@ def open_loop_inputs(n: int, samples: int):
 
 @pytest.mark.parametrize("kw", CONFIGS)
 def test_optimised_controller_equals_the_reference_composition(kw):
-    """The fused step against the plain composition of the pure functions.
+    """The fused step against the reference implementation (the plain composition of its functions).
 
     Random inputs (no plant) for 150 samples, switching adaptation off and on,
     then 1500 samples of the closed loop on the paper plant.  Agreement is to
@@ -330,148 +329,6 @@ def test_input_delay_two_controls_the_jacobi_loop():
     assert worst_good < 1.6 and worst_bad > 10.0, (worst_good, worst_bad)
 
 
-# ------------------------------------------------- the kernels of D17-D19 against their pure functions
-def test_limit_step_kernel_equals_the_pure_anti_windup():
-    from controller_fmu.core import _kernels as K
-    from controller_fmu.core.gains import limit_step
-    rng = np.random.default_rng(11)
-    seen = set()
-    for _ in range(300):
-        kp, e = rng.normal(size=2)
-        k, new, p = rng.normal(size=4), rng.normal(size=4) * 2, rng.normal(size=4) * 2
-        for partial in (True, False):
-            gains, u, uc, sat = K.limit_step(kp, e, tuple(k), tuple(new), tuple(p), -1.0, 1.5, partial)
-            Kw, uw, satw = limit_step(np.array([kp]), np.array([e]), k[:, None], new[:, None], p[:, None],
-                                      np.array([-1.0]), np.array([1.5]), partial)
-            np.testing.assert_allclose(gains, Kw[:, 0], rtol=1e-12, atol=1e-13)
-            assert uc == pytest.approx(uw[0], rel=1e-12, abs=1e-13) and sat == satw[0]
-            assert -1.0 <= uc <= 1.5
-            seen.add((partial, sat != 0, abs(uc - 1.5) < 1e-12 or abs(uc + 1.0) < 1e-12))
-    assert (True, True, True) in seen and (False, True, False) in seen   # both branches exercised
-
-
-def test_guard_kernels_equal_the_pure_functions():
-    from controller_fmu.core import _kernels as K
-    from controller_fmu.core.gains import backoff_update, guarded_gain
-    rng = np.random.default_rng(12)
-    bo = K.Backoff(0.5, 3.0, 0.01, 0.5)
-    g, side, left, rs = 1.0, 0.0, 0.0, 0.0
-    ga, sa, la, ra = np.ones(1), np.zeros(1), np.zeros(1), np.zeros(1)
-    for sat in [1, 1, 0, -1, 0, 0, 0, 0, 1, -1, 0, 1]:      # a constant set-point: every reversal counts
-        g, side, left, rs = K.backoff_update(g, side, left, sat, bo, 0.3, 0.2, rs)
-        ga, sa, la, ra = backoff_update(ga, sa, la, np.array([float(sat)]), 0.5, 3, 0.01, np.array([0.3]),
-                                        np.array([0.2]), ra, 0.5)
-        assert (g, side, left, rs) == pytest.approx((ga[0], sa[0], la[0], ra[0]), rel=1e-15)
-    # by hand: reversals at samples 4, 10 and 12 halve g; the saturation at 9 comes after the
-    # window expired at 7 (no reversal); each sample without saturation recovers 1 % of 1 - g
-    want = 0.5
-    for _ in range(4):
-        want += 0.01 * (1 - want)
-    want *= 0.5
-    want += 0.01 * (1 - want)
-    assert g == pytest.approx(0.5 * want, rel=1e-14) and side == 1.0 and left == 3.0
-    # D24: a reversal the set-point made (it moved towards the new side by more than |e| / 2) leaves
-    # g alone; one it did not make (it moved less, or the other way) halves g
-    for r_now, e, r_last, sat, cut in [(-1.0, -0.6, 1.0, -1, False), (1.0, 0.6, -1.0, 1, False),
-                                       (0.9, -0.6, 1.0, -1, True), (-0.2, -0.6, 0.0, -1, True),
-                                       (1.0, -0.6, 0.0, -1, True)]:
-        side = -float(sat)
-        got = K.backoff_update(0.8, side, 2.0, sat, bo, r_now, e, r_last)
-        want = backoff_update(np.array([0.8]), np.array([side]), np.array([2.0]), np.array([float(sat)]), 0.5,
-                              3, 0.01, np.array([r_now]), np.array([e]), np.array([r_last]), 0.5)
-        assert got == pytest.approx(tuple(w[0] for w in want), rel=1e-15)
-        assert got == (0.4 if cut else 0.8, float(sat), 3.0, r_now)
-        # reversal_excuse = inf: every reversal counts (D17 as it was), also at e = 0
-        for ee in (e, 0.0):
-            off = K.backoff_update(0.8, side, 2.0, sat, bo._replace(excuse=math.inf), r_now, ee, r_last)
-            assert off[0] == 0.4
-            assert backoff_update(np.array([0.8]), np.array([side]), np.array([2.0]), np.array([float(sat)]), 0.5,
-                                  3, 0.01, np.array([r_now]), np.array([ee]), np.array([r_last]), math.inf)[0][0] == 0.4
-    for _ in range(200):
-        a, b, kp, gg = rng.uniform(-2, 2), rng.choice([-1, 1]) * rng.uniform(0.05, 2), rng.normal() * 3, rng.uniform()
-        lo, hi = (0.0, 10.0) if b > 0 else (-10.0, 0.0)
-        want = guarded_gain(np.array([kp]), np.array([a]), np.array([b]), np.array([gg]), 0.0, 10.0)[0]
-        assert K.guarded_gain(kp, a, b, gg, lo, hi) == pytest.approx(want, rel=1e-13, abs=1e-14)
-    # an unstable model keeps a stabilising gain however far the guard backs off
-    kp = K.guarded_gain(2.0, 1.3, 0.5, 0.0, 0.0, 10.0)
-    assert abs(1.3 - 0.5 * kp) <= 1.0 + 1e-12
-
-
-def test_reference_prediction_kernel_equals_the_pure_function_and_ignores_steps():
-    from controller_fmu.core import _kernels as K
-    from controller_fmu.core.gains import predict_reference
-    r = np.concatenate([np.sin(np.arange(60) * 0.1), np.repeat([1.0, 0.2, 0.7], 20)])
-    num = den = 0.0
-    na, da = np.zeros(1), np.zeros(1)
-    for t in range(2, len(r)):
-        rh, num, den = K.predict_reference(r[t], r[t - 1], r[t - 2], num, den, 0.98, 1)
-        rw, na, da = predict_reference(r[t:t + 1], r[t - 1:t], r[t - 2:t - 1], na, da, 0.98, 1)
-        assert (rh, num, den) == pytest.approx((rw[0], na[0], da[0]), rel=1e-13, abs=1e-15)
-        if t == 59:   # on the sine: close to the linear extrapolation
-            assert abs(rh - (2 * r[t] - r[t - 1])) < 0.01
-    s = 0.0
-    num = den = 0.0
-    for t in range(2, 60):    # a square wave alone: c = 0, r_hat = r
-        q = np.repeat([1.0, 0.0], 10)[t % 20], np.repeat([1.0, 0.0], 10)[(t - 1) % 20], np.repeat([1.0, 0.0], 10)[(t - 2) % 20]
-        rh, num, den = K.predict_reference(*q, num, den, 0.98, 1)
-        s = max(s, abs(rh - q[0]))
-    assert s == 0.0
-
-
-def test_integral_kernel_equals_the_pure_function_and_respects_the_limits():
-    """D21: the kernel against gains.integral_update, the freeze after a saturation and the bound."""
-    from controller_fmu.core import _kernels as K
-    from controller_fmu.core.gains import integral_update
-    rng = np.random.default_rng(13)
-    lo, hi = -1.0, 1.5
-    frozen = 0
-    for _ in range(400):
-        z, ec, g = rng.uniform(-1.2, 1.7), rng.normal(), rng.uniform()
-        b = rng.choice([-1, 1]) * rng.uniform(0.05, 2)
-        sat = float(rng.choice([-1, 0, 1]))
-        gain, leak = rng.uniform(0, 1), rng.choice([0.0, 0.02, 0.5])
-        for aw in (True, False):
-            got = K.integral_update(z, ec, b, g, sat, gain, 1.0 - leak, lo, hi, aw)
-            want = integral_update(np.array([z]), np.array([ec]), np.array([b]), np.array([g]), np.array([sat]),
-                                   gain, leak, np.array([lo]), np.array([hi]), aw)[0]
-            assert got == want
-            assert lo <= got <= hi
-            if aw and sat * (gain * g * ec / b) > 0:
-                frozen += 1
-                assert got == min(max((1.0 - leak) * z, lo), hi)
-    assert frozen > 50
-    # by hand: z = 0.98 * 0.5 + 0.15 * 0.5 * 0.2 / 0.4; frozen after an upper saturation
-    assert K.integral_update(0.5, 0.2, 0.4, 0.5, 0.0, 0.15, 0.98, -5.0, 5.0, True) == pytest.approx(0.49 + 0.0375)
-    assert K.integral_update(0.5, 0.2, 0.4, 0.5, 1.0, 0.15, 0.98, -5.0, 5.0, True) == pytest.approx(0.49)
-    assert K.integral_update(0.5, 0.2, 0.4, 0.5, -1.0, 0.15, 0.98, -5.0, 5.0, True) == pytest.approx(0.5275)
-
-
-def test_ring_kernel_equals_the_pure_function_and_backs_off_on_alternation():
-    """D22: the kernel against gains.ring_update; an alternating error cuts q, noise and smooth errors do not."""
-    from controller_fmu.core import _kernels as K
-    from controller_fmu.core.gains import ring_update
-    rng = np.random.default_rng(17)
-    rg = K.RingGuard(0.8, 0.002)
-    for _ in range(300):
-        st = tuple(rng.normal(size=6)) + (rng.uniform(0.05, 1.0),)
-        st = (abs(st[0]),) + st[1:]
-        got = K.ring_update(*st, rg)
-        want = ring_update(*(np.array([v]) for v in st), 0.8, 0.002)
-        assert got == tuple(float(w[0]) for w in want)
-
-    def run(errors):
-        st = (0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
-        for ec in errors:
-            st = K.ring_update(ec, *st[:5], st[5], rg)
-        return st[5]
-    k = np.arange(400)
-    assert run(0.1 * (-1.0) ** k * 0.99 ** k) == K.RING_MIN          # ringing: q at its floor
-    assert run(0.1 * np.sin(2 * np.pi * k / 50)) > 0.5                 # a smooth error: q recovers
-    assert run(rng.normal(size=400)) > 0.3                             # white noise: mostly left alone
-    e = rng.normal(size=401)
-    assert run(e[1:] - 0.8 * e[:-1]) > 0.3                             # noise through a dead-beat loop (MA(1))
-
-
 def test_ring_guard_off_in_the_paper_preset_and_state_is_kept():
     assert ControllerConfig.paper(2).ring_backoff == 1.0 and ControllerConfig.default(2).ring_backoff < 1.0
     c = HyperstableController(ControllerConfig.default(1, b0=0.1, a0=0.9, b_min=0.01, forgetting=0.999))
@@ -491,32 +348,6 @@ def test_integral_state_is_kept_and_off_in_the_paper_preset():
     off = HyperstableController(ControllerConfig.default(2, seed=2, integral=0.0))
     _run(off, 30)
     assert off.get_state()["z"] == [0.0, 0.0]
-
-
-def test_rate_kernels_equal_the_pure_boost_and_follow_the_agreement():
-    """D23: the kernels against gains.boost_update; a gradient that keeps its direction raises the
-    multiplier by BOOST_UP a sample up to the bound, one that alternates brings it back to 1."""
-    from controller_fmu.core import _kernels as K
-    from controller_fmu.core.gains import boost_update
-    rng = np.random.default_rng(21)
-    for _ in range(300):
-        q, mean, e = tuple(rng.normal(size=4)), tuple(rng.normal(size=4)), rng.normal()
-        m, m_max = rng.uniform(1, 9), rng.choice([2.0, 8.0])
-        got_mean, got_m = K.rate_update(q, e, mean, m, m_max)
-        want_mean, want_m = boost_update(np.array(q)[:, None] * e, np.array(mean)[:, None], np.array([m]), m_max)
-        assert got_m == want_m[0] and got_mean == tuple(want_mean[:, 0])
-        got = K.integral_rate_update(e, mean[0], m, m_max)
-        want = boost_update(np.array([[e]]), np.array([[mean[0]]]), np.array([m]), m_max)
-        assert got == (want[0][0, 0], want[1][0])
-    mean, m = 0.0, 1.0
-    for k in range(100):
-        mean, m = K.integral_rate_update(0.1, mean, m, 3.0)
-        if k == 10:
-            assert m == pytest.approx(1.0 + 10 * K.BOOST_UP)    # the first sample has no mean to agree with
-    assert m == 3.0
-    for k in range(100):
-        mean, m = K.integral_rate_update(0.1 * (-1.0) ** k, mean, m, 3.0)
-    assert m == 1.0
 
 
 def _closed_loop(ctrl, plant, R, watch=()):
@@ -548,7 +379,7 @@ def sine_reference(samples, period=60.0):
                                 dict(rate_boost=3.0, integral_boost=1.0), dict(input_delay=2, integral_boost=5.0)])
 def test_optimised_controller_equals_the_reference_composition_on_a_smooth_reference(kw):
     """The adaptive rates (D23) act only on a smooth reference and D24 only where the set-point
-    moves: the fast step against the oracle in the closed loop on a sine, with both at work."""
+    moves: the fast step against the reference in the closed loop on a sine, with both at work."""
     cfg = ControllerConfig.default(2, seed=5, **kw)
     fast, ref = HyperstableController(cfg), ReferenceController(cfg)
     U, _, seen = _closed_loop(fast, "paper", sine_reference(800), watch=("bm", "bz"))

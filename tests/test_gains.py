@@ -1,7 +1,7 @@
-"""Proportional gain, adaptive gains and control law (docs/algorithm.md steps 5-8)."""
+"""The reference's proportional gain, adaptive gains and control law (docs/algorithm.md steps 6-8)."""
 import numpy as np
 
-from controller_fmu.core.gains import adapt_gains, control_law, spr_gain
+from controller_fmu.core.reference import adapt_gains, control_law, spr_gain
 
 
 def test_spr_gain_by_hand():

@@ -1,10 +1,12 @@
-"""The native controller step (controller_fmu/native/src/hs_controller.c) equals the Python core.
+"""The native controller step (controller_fmu/native/src/hs_controller.c) equals the Python core
+and the reference implementation.
 
 The C sources are compiled with ``cc`` into a temporary folder once per module and
 driven through ctypes (:mod:`controller_fmu.native.ctypes_controller`): every sample
 of recorded ``(r, y)`` sequences to 1e-12 on the core's own equivalence configs
 (``tests/test_controller.py``) and on presets and settings of their own, bad input
-refused with the core's messages, and state blocks validated.  The generator and the
+refused with the core's messages, and state blocks validated; against the reference
+(controller_fmu/core/reference/) to the core's own tolerance on the same open-loop protocol.  The generator and the
 kernels: ``test_native_controller_kernels.py``; the settings, their table and the FMU
 parameters: ``test_native_controller_settings.py``.
 """
@@ -16,6 +18,7 @@ import numpy as np
 import pytest
 
 from controller_fmu.core import ControllerConfig, HyperstableController
+from controller_fmu.core.reference import ReferenceController
 from controller_fmu.native.ctypes_controller import STATE_KEYS, NativeController, compile_shared, load_library
 from test_controller import CONFIGS as CORE_CONFIGS
 from test_controller import open_loop_inputs, sine_reference
@@ -108,7 +111,7 @@ def _recorded_loop(lib, cfg, samples=1500, sine=False):
     u, the diagnostics and the whole next state.
 
     This compares the step itself: run free, the loop amplifies rounding (see
-    test_free_running_replay_is_as_close_as_the_cores_own_oracle).
+    test_free_running_replay_is_as_close_as_the_reference).
     """
     c = NativeController(lib, cfg)
     rec = _record_loop(cfg, samples, sine)
@@ -127,20 +130,34 @@ def _diff(a: dict, b: dict) -> float:
 
 @pytest.mark.parametrize("kw", [kw for kw in CORE_CONFIGS if kw.get("loop", True) and kw.get("n", 2) == 2],
                          ids=lambda kw: ",".join(f"{k}={v}" for k, v in kw.items()) or "default")
-def test_free_running_replay_is_as_close_as_the_cores_own_oracle(lib, kw):
+def test_free_running_replay_is_as_close_as_the_reference(lib, kw):
     """Replayed free-running, the C step stays within 1e-12 of the core, or where the loop
-    amplifies rounding beyond that, within ten times the distance of the core's own oracle
-    (tests/oracle.py, the plain composition of the pure functions) on the same sequence."""
-    from oracle import ReferenceController
+    amplifies rounding beyond that, within ten times the distance of the reference implementation
+    (controller_fmu/core/reference/, the plain composition of the sample's steps) on the same sequence."""
     cfg = ControllerConfig.default(2, seed=4, **kw)
     c, ref = NativeController(lib, cfg), ReferenceController(cfg)
-    worst_oracle = 0.0
+    worst_ref = 0.0
     for k, (r, y, before, u, dp, _) in enumerate(_record_loop(cfg, 1500)):
         c.adapt = ref.adapt = before["adapt"]
         uc, ur = c.step(r, y), ref.step(r, y)
-        worst_oracle = max(worst_oracle, float(np.max(np.abs(ur - u))), _diff(ref.diagnostics(), dp))
+        worst_ref = max(worst_ref, float(np.max(np.abs(ur - u))), _diff(ref.diagnostics(), dp))
         dist = max(float(np.max(np.abs(uc - u))), _diff(c.diagnostics(), dp))
-        assert dist <= max(TOL, 10.0 * worst_oracle), (k, dist, worst_oracle)
+        assert dist <= max(TOL, 10.0 * worst_ref), (k, dist, worst_ref)
+
+
+@pytest.mark.parametrize("kw", CORE_CONFIGS, ids=lambda kw: ",".join(f"{k}={v}" for k, v in kw.items()) or "default")
+def test_native_step_equals_the_reference_on_the_cores_equivalence_configs(lib, kw):
+    """The C step against the reference implementation directly, on the open-loop protocol and
+    to the tolerance of the core's own test against it (test_controller.py)."""
+    kw = dict(kw)
+    n = kw.pop("n", 2)
+    kw.pop("loop", None)
+    cfg = ControllerConfig.default(n, seed=4, **kw)
+    c, ref = NativeController(lib, cfg), ReferenceController(cfg)
+    for k, r, y, adapt in open_loop_inputs(n, 150):
+        if adapt is not None:
+            c.adapt = ref.adapt = adapt
+        np.testing.assert_allclose(c.step(r, y), ref.step(r, y), rtol=1e-9, atol=1e-9, err_msg=f"sample {k}")
 
 
 @pytest.mark.parametrize("kw", CORE_CONFIGS, ids=lambda kw: ",".join(f"{k}={v}" for k, v in kw.items()) or "default")

@@ -2,8 +2,9 @@
 hs_rng.c) equal numpy's and the core's.
 
 numpy's generator reproduced bit for bit (with and without ``__int128``), the initial
-weights, each per-channel kernel against the core's kernel (the same bits) and the pure
-function it stands for (to 1e-12), the sources' build hygiene and the benchmark.
+weights, each per-channel kernel against the core's kernel (the same bits) and the reference
+implementation's function for its step (controller_fmu/core/reference/, to 1e-12), the
+sources' build hygiene and the benchmark.
 """
 import ctypes
 import math
@@ -15,8 +16,8 @@ import pytest
 
 from controller_fmu.core import ControllerConfig, HyperstableController
 from controller_fmu.core import _kernels as K
-from controller_fmu.core.gains import adapt_gains, control_law, guarded_gain, spr_gain
-from controller_fmu.core.rls import bound_covariance, project, rls_correct
+from controller_fmu.core.reference import (adapt_gains, bound_covariance, control_law, guarded_gain,
+                                           prediction_error, project, rls_correct, spr_gain)
 from controller_fmu.native.ctypes_controller import (SRC_DIR, NativeController, bench_step_us, compile_shared,
                                                      load_library)
 
@@ -123,7 +124,7 @@ def _dp(vals):
 
 
 @pytest.mark.parametrize("seed", range(20))
-def test_rls_kernel_equals_the_cores_kernel_and_the_pure_functions(lib, seed):
+def test_rls_kernel_equals_the_cores_kernel_and_the_reference(lib, seed):
     rng = np.random.default_rng(seed)
     x, theta = rng.normal(size=2) * 3, rng.normal(size=2)
     A = rng.normal(size=(2, 2))
@@ -137,15 +138,17 @@ def test_rls_kernel_equals_the_cores_kernel_and_the_pure_functions(lib, seed):
     _, setp = _dp([s.lam, s.hs, s.p_max, s.p0])
     lib.hs_kernel_rls(sp, xp, y, f0, setp)
     assert st.tolist() == [a, b, *Pk, nu]                  # the same operations: the same bits
-    if hs == 0.0:
-        th_ref, P_ref = rls_correct(theta, P, x, np.array(y - x @ theta - f0), s.lam)
-        P_ref = bound_covariance(P_ref, s.p_max, s.p0)
-        np.testing.assert_allclose(st[:2], th_ref, rtol=TOL, atol=TOL)
-        np.testing.assert_allclose(st[2:5], [P_ref[0, 0], P_ref[0, 1], P_ref[1, 1]], rtol=1e-10, atol=1e-10)
+    # the reference's step 1: the (filtered, D15) prediction error, the correction, the bound (D7)
+    nu_ref = prediction_error(np.array([y]), x[None], theta[None], np.array([f0]), np.array([nu_prev]), hs)[0]
+    th_ref, P_ref = rls_correct(theta, P, x, np.array(nu_ref), s.lam)
+    P_ref = bound_covariance(P_ref, s.p_max, s.p0)
+    assert nu == pytest.approx(nu_ref, rel=TOL, abs=TOL)
+    np.testing.assert_allclose(st[:2], th_ref, rtol=TOL, atol=TOL)
+    np.testing.assert_allclose(st[2:5], [P_ref[0, 0], P_ref[0, 1], P_ref[1, 1]], rtol=1e-10, atol=1e-10)
 
 
 @pytest.mark.parametrize("sign", [1.0, -1.0])
-def test_projection_kernel_equals_the_pure_projection(lib, sign):
+def test_projection_kernel_equals_the_reference_projection(lib, sign):
     rng = np.random.default_rng(1)
     lo, hi = sorted((sign * 0.05, sign * 10.0))
     for _ in range(100):
@@ -158,7 +161,7 @@ def test_projection_kernel_equals_the_pure_projection(lib, sign):
 
 @pytest.mark.parametrize("pole_max", [0.5, 0.3, 2e9, math.inf])
 @pytest.mark.parametrize("delta", [1.0, 1.8, 0.2])
-def test_spr_gain_kernel_equals_the_cores_kernel_and_the_pure_gain(lib, pole_max, delta):
+def test_spr_gain_kernel_equals_the_cores_kernel_and_the_reference_gain(lib, pole_max, delta):
     rng = np.random.default_rng(2)
     spr = K.SPRSettings.of(delta, pole_max)
     for _ in range(200):
@@ -171,7 +174,7 @@ def test_spr_gain_kernel_equals_the_cores_kernel_and_the_pure_gain(lib, pole_max
         assert got == pytest.approx(want, rel=TOL, abs=TOL)
 
 
-def test_guarded_gain_kernel_equals_the_cores_kernel_and_the_pure_gain(lib):
+def test_guarded_gain_kernel_equals_the_cores_kernel_and_the_reference_gain(lib):
     """Step 6 under the limit-cycle guard (D17), on models inside and outside the unit circle."""
     rng = np.random.default_rng(12)
     for _ in range(400):
@@ -191,7 +194,7 @@ def test_guarded_gain_kernel_equals_the_cores_kernel_and_the_pure_gain(lib):
 
 
 @pytest.mark.parametrize("seed", range(20))
-def test_adaptive_gain_kernel_equals_the_cores_kernel_and_the_pure_law(lib, seed):
+def test_adaptive_gain_kernel_equals_the_cores_kernel_and_the_reference_law(lib, seed):
     rng = np.random.default_rng(seed)
     sign = float(rng.choice([-1.0, 1.0]))
     lam = tuple(rng.uniform(0, 0.5, 4))
@@ -221,14 +224,14 @@ def test_adaptive_gain_kernel_equals_the_cores_kernel_and_the_pure_law(lib, seed
     kr, krp = _dp(np.zeros(4))
     lib.hs_kernel_adapt_gains_rate(kp_, krp, qp, e, setp, rate)
     assert tuple(ka) == leaked and tuple(kr) == new
-    if km == 100.0:        # the pure law (its k3 range inside [-k_max, k_max])
-        pure = adapt_gains(np.array(k)[:, None], np.array(q)[:, None], np.array([e]), np.array([sign]),
+    if km == 100.0:        # the reference law (its k3 range inside [-k_max, k_max])
+        want = adapt_gains(np.array(k)[:, None], np.array(q)[:, None], np.array([e]), np.array([sign]),
                            np.array(lam)[:, None], leak, dz, km, norm, bool(seed % 2), (-0.25, 0.5),
                            np.array([b]), ks)[:, 0]
-        np.testing.assert_allclose(kn, pure, rtol=TOL, atol=TOL)
+        np.testing.assert_allclose(kn, want, rtol=TOL, atol=TOL)
 
 
-def test_control_law_kernel_equals_the_pure_law(lib):
+def test_control_law_kernel_equals_the_reference_law(lib):
     rng = np.random.default_rng(5)
     for _ in range(200):
         kp, ec = rng.normal(size=2)

@@ -4,8 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from controller_fmu.core.network import (ModellingErrorNetwork, backward, forward,
-                                         init_params, sigmoid, train)
+from controller_fmu.core.network import backward, forward, init_params, sigmoid, train
 
 KINDS = ("bipolar", "sigmoid", "linear")
 
@@ -84,14 +83,12 @@ def test_training_reduces_the_error_and_target_is_clipped():
         np.testing.assert_array_equal(x, y)
 
 
-def test_class_agrees_with_functions_and_is_seeded():
-    net = ModellingErrorNetwork(4, 3, 2, 0.1, 0.1, seed=7)
+def test_initial_weights_are_seeded():
     p = init_params(np.random.default_rng(7), 4, 3, 2, 0.5)
-    I, tgt = np.array([0.1, 0.2, 0.3, 0.4]), np.array([0.1, -0.1])
-    np.testing.assert_array_equal(net.predict(I), forward(p, I)[1])
-    net.step(I, tgt, passes=2)
-    p = train(p, I, tgt, 0.1, 0.1, 2)
-    for a, b in zip(net.params, p):
+    again = init_params(np.random.default_rng(7), 4, 3, 2, 0.5)
+    for a, b in zip(p, again):
         np.testing.assert_array_equal(a, b)
-    other = ModellingErrorNetwork(4, 3, 2, 0.1, 0.1, seed=8)
-    assert not np.array_equal(other.params[0], init_params(np.random.default_rng(7), 4, 3, 2, 0.5)[0])
+    assert np.abs(p[0]).max() <= 0.5 / 2 and np.abs(p[2]).max() <= 0.5 / np.sqrt(3)   # +-scale / sqrt(fan_in)
+    assert not p[1].any() and not p[3].any()                                           # thresholds 0
+    other = init_params(np.random.default_rng(8), 4, 3, 2, 0.5)
+    assert not np.array_equal(other[0], p[0])

@@ -1,8 +1,12 @@
-"""RLS (docs/algorithm.md steps 1-2): hand-computed values and a least-squares cross-check."""
+"""The reference's RLS (docs/algorithm.md steps 1-2): hand-computed values and a least-squares cross-check."""
 import numpy as np
 
-from controller_fmu.core.rls import (RLSEstimator, bound_covariance, project, rls_correct,
-                                     rls_update)
+from controller_fmu.core.reference import bound_covariance, prediction_error, project, rls_correct
+
+
+def rls_update(theta, P, x, y, lam):
+    """One RLS step on ``y = x' theta``: the correction with the a-priori error ``y - x' theta``."""
+    return rls_correct(theta, P, x, y - (x * theta).sum(-1), lam)
 
 
 def test_one_step_by_hand():
@@ -21,14 +25,14 @@ def test_forgetting_divides_by_lambda():
     np.testing.assert_allclose(P, np.diag([(1 - k0) / lam, 1 / lam]), atol=1e-15)
 
 
-def test_filtered_error_entry_point_matches():
-    th, P = np.array([0.3, -0.2]), np.array([[2.0, 0.5], [0.5, 1.0]])
-    x, y = np.array([0.7, -1.1]), np.array(0.4)
-    nu = y - x @ th
-    a = rls_update(th, P, x, y, 0.97)
-    b = rls_correct(th, P, x, np.array(nu), 0.97)
-    np.testing.assert_array_equal(a[0], b[0])
-    np.testing.assert_array_equal(a[1], b[1])
+def test_prediction_error_subtracts_the_network_and_filters_with_hs():
+    y, x = np.array([0.4, 1.0]), np.array([[0.7, -1.1], [1.0, 0.5]])
+    theta, f0 = np.array([[0.3, -0.2], [0.0, 0.0]]), np.array([0.1, -0.5])
+    raw = prediction_error(y, x, theta, f0, np.zeros(2), 0.0)
+    np.testing.assert_allclose(raw, [0.4 - 0.21 - 0.22 - 0.1, 1.5], rtol=0, atol=1e-15)
+    # Hs(z) = (1 - c) / (1 - c z^-1): nu = c nu(t-1) + (1 - c) (y - x'theta - f0)
+    np.testing.assert_allclose(prediction_error(y, x, theta, f0, np.array([0.8, 2.0]), 0.25),
+                               0.25 * np.array([0.8, 2.0]) + 0.75 * raw, rtol=0, atol=1e-15)
 
 
 def test_forgetting_one_equals_regularised_least_squares():
@@ -71,19 +75,3 @@ def test_projection_keeps_b_on_the_known_side():
     theta = np.array([[2.0, -0.3], [-3.0, 0.01], [0.2, 50.0]])
     out = project(theta, a_max=1.5, b_min=0.1, b_max=10.0, sign_b=np.array([1.0, -1.0, 1.0]))
     np.testing.assert_allclose(out, [[1.5, 0.1], [-1.5, -0.1], [0.2, 10.0]])
-
-
-def test_class_agrees_with_functions():
-    est = RLSEstimator(np.zeros((2, 2)), 10.0, 0.98, 1e3, (1.5, 0.05, 5.0, [1, 1]))
-    theta, P = np.zeros((2, 2)), 10.0 * np.broadcast_to(np.eye(2), (2, 2, 2))
-    rng = np.random.default_rng(0)
-    for _ in range(20):
-        x, y = rng.normal(size=(2, 2)), rng.normal(size=2)
-        est.step(x, y)
-        theta, P = rls_update(theta, P, x, y, 0.98)
-        P = bound_covariance(P, 1e3, 10.0)
-        theta = project(theta, 1.5, 0.05, 5.0, np.ones(2))
-    np.testing.assert_array_equal(est.theta, theta)
-    np.testing.assert_array_equal(est.P, P)
-    est.reset()
-    np.testing.assert_array_equal(est.theta, np.zeros((2, 2)))

@@ -1,29 +1,26 @@
 """The per-channel kernels of :class:`~controller_fmu.core.controller.HyperstableController`.
 
-One kernel per step of the algorithm, each named after the pure function whose
-numbers it computes for one channel in Python floats (a numpy call costs more than
-these dozen multiplications): :func:`rls_update` (:func:`.rls.rls_correct` and
-:func:`.rls.bound_covariance`), :func:`project` (:func:`.rls.project`),
-:func:`spr_gain` (:func:`.gains.spr_gain`), :func:`adapt_gains`
-(:func:`.gains.adapt_gains`) and :func:`control_law` (:func:`.gains.control_law`
-with the output limits), :func:`limit_step` (:func:`.gains.limit_step`, the
-anti-windup) and :func:`backoff_update` (:func:`.gains.backoff_update`, the
-limit-cycle guard), :func:`predict_reference` (:func:`.gains.predict_reference`) and
-:func:`integral_update` (:func:`.gains.integral_update`, the integral of D21),
-:func:`ring_update` (:func:`.gains.ring_update`, D22), :func:`smoothness`
-(:func:`.gains.smoothness`) and :func:`rate_update`, :func:`integral_rate_update`
-(:func:`.gains.boost_update`, the adaptive rates of D23).
-``tests/test_kernels.py`` and ``tests/test_controller.py`` check each
-against its pure function.  The network steps (training and prediction) are in
-:mod:`.halfnet`.  Equation numbers are the paper's; see ``docs/algorithm.md``.
+One kernel per step of the algorithm, each named after the function of the reference
+implementation (:mod:`.reference`) whose numbers it computes for one channel in Python
+floats (a numpy call costs more than these dozen multiplications): :func:`rls_update`
+(:func:`.reference.prediction_error`, :func:`.reference.rls_correct` and
+:func:`.reference.bound_covariance`), :func:`project`, :func:`spr_gain`,
+:func:`adapt_gains`, :func:`control_law` (with the output limits), :func:`limit_step`
+(the anti-windup), :func:`guarded_gain` and :func:`backoff_update` (the limit-cycle
+guard), :func:`predict_reference`, :func:`smoothness`, :func:`integral_update` (the
+integral of D21), :func:`ring_update` (D22) and :func:`rate_update`,
+:func:`integral_rate_update` (:func:`.reference.boost_update`, the adaptive rates of D23).
+``tests/test_kernels.py`` checks each against its reference function.  The network
+steps (training and prediction) are in :mod:`.halfnet`.  Equation numbers are the
+paper's; see ``docs/algorithm.md``.
 """
 from __future__ import annotations
 
 import math
 from typing import NamedTuple
 
-# the constants of D22, D23 and D24, declared once
-from .gains import BOOST_DOWN, BOOST_FORGETTING, BOOST_UP, RING_FORGETTING, RING_LAG1, RING_LAG2, RING_MIN
+# the constants of D22 and D23, declared once (in the reference)
+from .reference.control import BOOST_DOWN, BOOST_FORGETTING, BOOST_UP, RING_FORGETTING, RING_LAG1, RING_LAG2, RING_MIN
 
 __all__ = ["RLSSettings", "SPRSettings", "GainLaw", "GainChannel", "Backoff", "rls_update", "project",
            "spr_gain", "adapt_gains", "control_law", "limit_step", "guarded_gain", "backoff_update",
@@ -415,7 +412,7 @@ def _boost(agree: float, m: float, m_max: float) -> float:
 
 def rate_update(q: tuple, e: float, mean: tuple, m: float, m_max: float) -> tuple:
     """D23 for the adaptive gains of one channel (step 7, while adapting): the gradient
-    ``phi_j(t-d) eps`` against its running ``mean`` (:func:`.gains.boost_update`).
+    ``phi_j(t-d) eps`` against its running ``mean`` (:func:`.reference.boost_update`).
 
     Returns
     -------

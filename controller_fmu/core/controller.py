@@ -4,10 +4,10 @@ One call of :meth:`HyperstableController.step` is one sample of ``docs/algorithm
 in its order: RLS estimate of ``a, b`` (1), projection (2), network training (3),
 network prediction (4), tracking error (5), SPR proportional gain (6), adaptive
 gains (7) and the limited control law (8).  Each step is a kernel
-of :mod:`._kernels` (or of :mod:`.halfnet` for the network) named after the pure
-function of :mod:`.rls`, :mod:`.network` or :mod:`.gains` whose numbers it computes;
-the tests check each kernel against its function and the whole step against their
-plain composition (``tests/oracle.py``).  What makes it fast, measured with
+of :mod:`._kernels` (or of :mod:`.halfnet` for the network) named after the function
+of the reference implementation (:mod:`.reference`, the sample written to be read)
+whose numbers it computes; the tests check each kernel against its function and the
+whole step against the reference's composition.  What makes it fast, measured with
 ``hyperstable bench``:
 
 * **Per-channel arithmetic in Python floats.**  Each channel's RLS is a 2x2

@@ -9,6 +9,11 @@ Parameters are a tuple ``(W1, b1, W2, b2)``: ``W1`` shape ``(m, L)`` (``W_jp``),
 ``b1`` shape ``(m,)`` (``beta_j``), ``W2`` shape ``(n, m)`` (``W_kj``), ``b2`` shape
 ``(n,)`` (``beta_k``).
 
+These are the network of the reference implementation (:mod:`.reference`, steps 3 and 4),
+against which the fast step's half-weight network (:mod:`.halfnet`) is tested; both
+controllers draw their initial weights with :func:`init_params` and clip the training
+target to :func:`output_range`.
+
 References
 ----------
 .. [1] The paper, eqs. 26-38; ``docs/algorithm.md``, "The network".
@@ -19,8 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["sigmoid", "forward", "output_derivative", "backward", "train",
-           "output_range", "init_params", "ModellingErrorNetwork"]
+__all__ = ["sigmoid", "forward", "output_derivative", "backward", "train", "output_range", "init_params"]
 
 
 def sigmoid(x: np.ndarray) -> np.ndarray:
@@ -145,45 +149,3 @@ def init_params(rng: np.random.Generator, L: int, m: int, n: int,
     W1 = rng.uniform(-scale, scale, size=(m, L)) / np.sqrt(max(L, 1))
     W2 = rng.uniform(-scale, scale, size=(n, m)) / np.sqrt(m)
     return W1, np.zeros(m), W2, np.zeros(n)
-
-
-class ModellingErrorNetwork:
-    """Stateful wrapper of :func:`forward` / :func:`train`.
-
-    Parameters
-    ----------
-    L, m, n : int
-        Inputs, hidden units, outputs.
-    eta, rho : float
-        Learning rates of weights and thresholds.
-    kind : str
-        Output unit.
-    f_max : float
-        Output bound.
-    seed : int
-        Seed of the initial weights.
-    scale : float
-        Initial weight scale.
-    """
-
-    def __init__(self, L: int, m: int, n: int, eta: float, rho: float,
-                 kind: str = "bipolar", f_max: float = 1.0, seed: int = 0,
-                 scale: float = 0.5):
-        self.shape = (L, m, n)
-        self.eta, self.rho, self.kind, self.f_max = eta, rho, kind, f_max
-        self.seed, self.scale = seed, scale
-        self.reset()
-
-    def reset(self) -> None:
-        """Re-draw the initial weights from the seed."""
-        L, m, n = self.shape
-        self.params = init_params(np.random.default_rng(self.seed), L, m, n, self.scale)
-
-    def predict(self, I: np.ndarray) -> np.ndarray:
-        """Network output for input ``I``."""
-        return forward(self.params, I, self.kind, self.f_max)[1]
-
-    def step(self, I: np.ndarray, target: np.ndarray, passes: int = 1) -> None:
-        """Train ``passes`` times towards ``target``."""
-        self.params = train(self.params, I, target, self.eta, self.rho, passes,
-                            self.kind, self.f_max)
