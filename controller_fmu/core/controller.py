@@ -301,67 +301,126 @@ class HyperstableController(HalfWeightNetwork):
         self._step(in_range(list(r), "r", lim), in_range(list(y), "y", lim))
 
     def _step(self, r: list, y: list) -> np.ndarray:
-        c, v, n, d = self.config, self._v, self._n, self._d
-        H, yl = self._H, self._yl
+        """One sample of ``r``, ``y`` (lists of floats, already checked), in the order of
+        ``docs/algorithm.md``."""
         if self.t == 0:
-            # plant taken as at rest before the first sample (so are the earlier network inputs)
-            H[:yl] = y
-            v["y1"], v["rh"] = list(y), [list(r) for _ in range(d)]
-            v["rx1"], v["rx2"] = list(r), list(r)
-            self._Ih[:] = self._Ia
+            self._at_rest(r, y)
         r_in = r
-        if c.ref_predict:
-            # 5 (first part). the set-point the control aims at: r extrapolated by d samples (D19)
-            rx1, rx2, rnum, rden, lam_r = v["rx1"], v["rx2"], v["rnum"], v["rden"], c.ref_forgetting
-            r = [0.0] * n
-            for i in range(n):
-                r[i], rnum[i], rden[i] = predict_reference(r_in[i], rx1[i], rx2[i], rnum[i], rden[i], lam_r, d)
-            v["rx2"], v["rx1"] = rx1, list(r_in)
-        adapt = self.adapt
-        a_l, b_l = v["a"], v["b"]
-        uh, rh, fh, qh = v["uh"], v["rh"], v["fh"], v["qh"]
-        y1_l, u1_l, u2_l, ud_l = v["y1"], uh[0], uh[1], uh[d - 1]
-        if d > 1:
-            I_prev = self._Ia.copy()             # I(t-1), for the history of inputs
+        if self.config.ref_predict:
+            r = self._aim(r_in)
+        I_prev = self._Ia.copy() if self._d > 1 else None      # I(t-1), for the history of inputs
+        if self.adapt and self.t > 0:
+            self._estimate(y)
+        f0 = self._predict(y)
+        ec = self._proportional(r, y)
+        phi = self._adapt_and_limit(r, r_in, y, f0, ec)
+        self._advance(r, y, f0, phi, I_prev)
+        self.t += 1
+        return np.array(self._v["u"])
 
-        if adapt and self.t > 0:
-            rls, a_max, b_lo, b_hi, f_lo, f_hi = self._rls, c.a_max, self._b_lo, self._b_hi, self._f_lo, self._f_hi
-            p11_l, p12_l, p22_l, f0_l, nuf_l = v["p11"], v["p12"], v["p22"], fh[0], v["nu_f"]
-            fd = [0.0] * n
-            for i in range(n):
-                x1, x2 = y1_l[i], ud_l[i]
-                # 1. RLS (eqs. 39-44) on x = [y(t-1), u(t-d)] and y(t) - f0hat(t)
-                a, b, P, nuf_l[i] = rls_update((x1, x2), y[i], f0_l[i], (a_l[i], b_l[i]),
-                                              (p11_l[i], p12_l[i], p22_l[i]), rls, nuf_l[i])
-                # 2. projection: |a_hat| <= a_max, b_min <= sign_b b_hat <= b_max
-                a, b = project(a, b, a_max, b_lo[i], b_hi[i])
-                a_l[i], b_l[i] = a, b
-                p11_l[i], p12_l[i], p22_l[i] = P
-                # 3. training target (eqs. 28, 45): fd = y - a_hat y(t-1) - b_hat u(t-d)
-                fd[i] = min(max(y[i] - a * x1 - b * x2, f_lo), f_hi)
-            if self._learn:
-                # on I(t-d), whose prediction was f0hat(t): for d = 1 still in the buffer
-                self._train(fd, None if d == 1 else self._Ih[d - 2])
+    def _at_rest(self, r: list, y: list) -> None:
+        """D3: the plant taken as at rest before the first sample (so are the earlier network inputs)."""
+        v = self._v
+        self._H[:self._yl] = y
+        v["y1"], v["rh"] = list(y), [list(r) for _ in range(self._d)]
+        v["rx1"], v["rx2"] = list(r), list(r)
+        self._Ih[:] = self._Ia
 
-        # 4. predict the modelling error of sample t+d (eq. 26) on I(t) = [y(t) .., u(t-1) ..]
+    def _aim(self, r_in: list) -> list:
+        """Step 5 (first part), D19: the set-point the control aims at, ``r`` extrapolated by ``d`` samples."""
+        v, n, d, lam_r = self._v, self._n, self._d, self.config.ref_forgetting
+        rx1, rx2, rnum, rden = v["rx1"], v["rx2"], v["rnum"], v["rden"]
+        r = [0.0] * n
+        for i in range(n):
+            r[i], rnum[i], rden[i] = predict_reference(r_in[i], rx1[i], rx2[i], rnum[i], rden[i], lam_r, d)
+        v["rx2"], v["rx1"] = rx1, list(r_in)
+        return r
+
+    def _estimate(self, y: list) -> None:
+        """Steps 1-3 (``t > 0``, adapting): RLS, projection, training of the network."""
+        c, v, n, d = self.config, self._v, self._n, self._d
+        rls, a_max, b_lo, b_hi, f_lo, f_hi = self._rls, c.a_max, self._b_lo, self._b_hi, self._f_lo, self._f_hi
+        a_l, b_l, y1_l, ud_l = v["a"], v["b"], v["y1"], v["uh"][d - 1]
+        p11_l, p12_l, p22_l, f0_l, nuf_l = v["p11"], v["p12"], v["p22"], v["fh"][0], v["nu_f"]
+        fd = [0.0] * n
+        for i in range(n):
+            x1, x2 = y1_l[i], ud_l[i]
+            # 1. RLS (eqs. 39-44) on x = [y(t-1), u(t-d)] and y(t) - f0hat(t)
+            a, b, P, nuf_l[i] = rls_update((x1, x2), y[i], f0_l[i], (a_l[i], b_l[i]),
+                                          (p11_l[i], p12_l[i], p22_l[i]), rls, nuf_l[i])
+            # 2. projection: |a_hat| <= a_max, b_min <= sign_b b_hat <= b_max
+            a, b = project(a, b, a_max, b_lo[i], b_hi[i])
+            a_l[i], b_l[i] = a, b
+            p11_l[i], p12_l[i], p22_l[i] = P
+            # 3. training target (eqs. 28, 45): fd = y - a_hat y(t-1) - b_hat u(t-d)
+            fd[i] = min(max(y[i] - a * x1 - b * x2, f_lo), f_hi)
+        if self._learn:
+            # on I(t-d), whose prediction was f0hat(t): for d = 1 still in the buffer
+            self._train(fd, None if d == 1 else self._Ih[d - 2])
+
+    def _predict(self, y: list) -> list:
+        """Step 4: the modelling error of sample ``t+d`` (eq. 26) on ``I(t) = [y(t) .., u(t-1) ..]``."""
+        c, v, H, yl = self.config, self._v, self._H, self._yl
         if yl == 2 and c.u_lags == 2:         # the default lags: one write of the whole input
-            self._Ia[:self._L] = y + y1_l + u1_l + u2_l
+            self._Ia[:self._L] = y + v["y1"] + v["uh"][0] + v["uh"][1]
         else:
             if yl > 1:
                 H[1:yl] = H[0:yl - 1]
             H[0] = y
             if c.u_lags:
                 H[yl + 1:] = H[yl:-1]
-                H[yl] = u1_l                  # u(t-1)
-        f0 = self._forward()
+                H[yl] = v["uh"][0]            # u(t-1)
+        return self._forward()
 
-        # 5.-8. per channel: error, SPR gain, adaptive gains, limited control law
-        spr, law, chan, aw, bo, part = self._spr, self._law, self._chan, c.anti_windup, self._bo, c.windup_partial
-        g_l, side_l, left_l = v["g"], v["side"], v["left"]
-        rg, rq_l, rc0_l, rc1_l, rc2_l, re1_l, re2_l = self._rg, v["rq"], v["rc0"], v["rc1"], v["rc2"], v["re1"], v["re2"]
-        kp_lo, kp_hi, u_lo, u_hi = self._kp_lo, self._kp_hi, self._u_lo, self._u_hi
-        rp_l, rd_l, e_l, kp_l, u_l = rh[0], rh[d - 1], v["e"], v["kp"], v["u"]
-        K1, K2, K3, K4 = v["k1"], v["k2"], v["k3"], v["k4"]
+    def _proportional(self, r: list, y: list) -> list:
+        """Steps 5 and 6 per channel: the error the proportional term acts on and the gain
+        (written to ``kp``).
+
+        Returns the errors ``r_aim(t) - y(t)``, or with ``d > 1`` ``r_aim(t) - y(t+d-1)``,
+        ``y(t+d-1)`` predicted by the model from the inputs already applied.
+        """
+        v, n, d, spr, bo, rg = self._v, self._n, self._d, self._spr, self._bo, self._rg
+        a_l, b_l, g_l, kp_l, kp_lo, kp_hi = v["a"], v["b"], v["g"], v["kp"], self._kp_lo, self._kp_hi
+        uh, fh, rd_l = v["uh"], v["fh"], v["rh"][d - 1]
+        ring = rg is not None and self.adapt and self.t > 0
+        rq_l, rc0_l, rc1_l, rc2_l, re1_l, re2_l = v["rq"], v["rc0"], v["rc1"], v["rc2"], v["re1"], v["re2"]
+        ec_l = [0.0] * n
+        for i in range(n):
+            yi, a, b = y[i], a_l[i], b_l[i]
+            # 5. tracking error (eq. 7); with d > 1 on the predicted y(t+d-1)
+            if d > 1:
+                yp = yi
+                for j in range(1, d):
+                    yp = a * yp + b * uh[d - 1 - j][i] + fh[j][i]
+                ec_l[i] = r[i] - yp
+            else:
+                ec_l[i] = r[i] - yi
+            # 6. proportional gain from the SPR condition (eqs. 16-17), bounded,
+            #    scaled by the limit-cycle guard's g (D17)
+            kp = spr_gain(a, b, spr, kp_lo[i], kp_hi[i])
+            if rg is not None:
+                # the ringing guard (D22) on the causal error r_aim(t-d) - y(t): its scale q
+                # multiplies D17's g in the gain (not in the integral)
+                if ring:
+                    rc0_l[i], rc1_l[i], rc2_l[i], re1_l[i], re2_l[i], rq_l[i] = ring_update(
+                        rd_l[i] - yi, rc0_l[i], rc1_l[i], rc2_l[i], re1_l[i], re2_l[i], rq_l[i], rg)
+                kp = guarded_gain(kp, a, b, g_l[i] * rq_l[i] if bo is not None else rq_l[i], kp_lo[i], kp_hi[i])
+            elif bo is not None:
+                kp = guarded_gain(kp, a, b, g_l[i], kp_lo[i], kp_hi[i])
+            kp_l[i] = kp
+        return ec_l
+
+    def _adapt_and_limit(self, r: list, r_in: list, y: list, f0: list, ec_l: list) -> tuple:
+        """Steps 7, 7b and 8 per channel: the adaptive gains, the integral, the limited
+        control law (written to ``u``) and the limit-cycle guard.
+
+        Returns the rows of ``phi(t)``.
+        """
+        c, v, n, d, adapt = self.config, self._v, self._n, self._d, self.adapt
+        law, chan, aw, bo, part = self._law, self._chan, c.anti_windup, self._bo, c.windup_partial
+        g_l, side_l, left_l, rsat_l, u_lo, u_hi = v["g"], v["side"], v["left"], v["rsat"], self._u_lo, self._u_hi
+        uh, qh, rp_l, rd_l, e_l, kp_l, u_l = v["uh"], v["qh"], v["rh"][0], v["rh"][d - 1], v["e"], v["kp"], v["u"]
+        u1_l, u2_l, b_l, K1, K2, K3, K4 = uh[0], uh[1], v["b"], v["k1"], v["k2"], v["k3"], v["k4"]
         Q1, Q2, Q3, Q4 = qh[4 * d - 4:4 * d]           # phi(t-d)
         if d == 1:   # phi(t-1) is read before phi(t) is written, channel by channel: in place
             N1, N2, N3, N4 = Q1, Q2, Q3, Q4
@@ -372,35 +431,12 @@ class HyperstableController(HalfWeightNetwork):
         # the adaptive rates (D23), off for rate_boost = 1 (integral_boost = 1), and D19's smoothness
         rb = c.rate_boost if c.rate_boost > 1.0 else 0.0
         zb = c.integral_boost if c.integral_boost > 1.0 else 0.0
-        rsat_l = v["rsat"]
         bm_l, bz_l, be_l, (BG1, BG2, BG3, BG4) = v["bm"], v["bz"], v["be"], v["bg"]
         # (D19's smoothness only where a rate uses it)
         rnum_l, rden_l, smooth = v["rnum"], v["rden"], c.ref_predict and bool(rb or zb)
         for i in range(n):
-            ri, yi, a, b = r[i], y[i], a_l[i], b_l[i]
+            ri, yi, b, kp, ec = r[i], y[i], b_l[i], kp_l[i], ec_l[i]
             cs = smoothness(rnum_l[i], rden_l[i]) if smooth else 0.0
-            # 5. tracking error (eq. 7); with d > 1 the control acts on r(t) - y(t+d-1),
-            #    y(t+d-1) predicted by the model from the inputs already applied
-            e = r_in[i] - yi
-            if d > 1:
-                yp = yi
-                for j in range(1, d):
-                    yp = a * yp + b * uh[d - 1 - j][i] + fh[j][i]
-                ec = ri - yp
-            else:
-                ec = ri - yi
-            # 6. proportional gain from the SPR condition (eqs. 16-17), bounded,
-            #    scaled by the limit-cycle guard's g (D17)
-            kp = spr_gain(a, b, spr, kp_lo[i], kp_hi[i])
-            if rg is not None:
-                # the ringing guard (D22) on the causal error r_aim(t-d) - y(t): its scale q
-                # multiplies D17's g in the gain (not in the integral)
-                if adapt and first_done:
-                    rc0_l[i], rc1_l[i], rc2_l[i], re1_l[i], re2_l[i], rq_l[i] = ring_update(
-                        rd_l[i] - yi, rc0_l[i], rc1_l[i], rc2_l[i], re1_l[i], re2_l[i], rq_l[i], rg)
-                kp = guarded_gain(kp, a, b, g_l[i] * rq_l[i] if bo is not None else rq_l[i], kp_lo[i], kp_hi[i])
-            elif bo is not None:
-                kp = guarded_gain(kp, a, b, g_l[i], kp_lo[i], kp_hi[i])
             # 7. adaptive gains (eqs. 18-22) on phi = [r, r(t-1), du(t-1), f0hat]
             p = (ri, rp_l[i], u1_l[i] - u2_l[i], f0[i])
             k = (K1[i], K2[i], K3[i], K4[i])
@@ -439,6 +475,7 @@ class HyperstableController(HalfWeightNetwork):
             else:
                 u, uc = control_law(kp, ec, new, p, u_lo[i], u_hi[i], zi)
                 sat = 0 if uc == u else (1 if u > uc else -1)
+            e = r_in[i] - yi
             if bo is not None and adapt:
                 # the limit-cycle guard (D17): back off kp at each reversal of the saturation
                 # (D24: not at a reversal the set-point made)
@@ -447,19 +484,23 @@ class HyperstableController(HalfWeightNetwork):
             zs_l[i] = float(sat)
             K1[i], K2[i], K3[i], K4[i] = new
             N1[i], N2[i], N3[i], N4[i] = p
-            e_l[i], kp_l[i], u_l[i] = e, kp, uc
+            e_l[i], u_l[i] = e, uc
+        return N1, N2, N3, N4
 
-        # advance the histories
-        uh.insert(0, list(u_l))
+    def _advance(self, r: list, y: list, f0: list, phi: tuple, I_prev) -> None:
+        """The histories one sample on: ``u``, ``r_aim``, ``f0hat``, ``y`` and, with ``d > 1``,
+        ``phi`` and the network inputs."""
+        v = self._v
+        uh, rh, fh = v["uh"], v["rh"], v["fh"]
+        uh.insert(0, list(v["u"]))
         uh.pop()
         rh.insert(0, r)
         rh.pop()
         fh.append(f0)
         del fh[0]
         v["y1"] = y
-        if d > 1:
+        if self._d > 1:
+            qh = v["qh"]
             qh[4:] = qh[:-4]
-            qh[:4] = [N1, N2, N3, N4]
+            qh[:4] = list(phi)
             self._Ih = np.concatenate([I_prev[None], self._Ih[:-1]])
-        self.t += 1
-        return np.array(u_l)

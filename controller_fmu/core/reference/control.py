@@ -84,9 +84,10 @@ def ring_update(e_c: np.ndarray, c0: np.ndarray, c1: np.ndarray, c2: np.ndarray,
         ``e1, e2`` shifted: ``(e_c, e1)``.
     """
     f = RING_FORGETTING
+    # the energy and the lag-1, lag-2 correlations of the causal error, with forgetting
+    c0 = f * c0 + 0.5 * (e_c * e_c + e1 * e1)
     c1 = f * c1 + e_c * e1
     c2 = f * c2 + e_c * e2
-    c0 = f * c0 + 0.5 * (e_c * e_c + e1 * e1)
     ring = (c0 > 0.0) & (c1 < -RING_LAG1 * c0) & (c2 > RING_LAG2 * c0)
     q = np.where(ring, np.maximum(RING_MIN, factor * q), q + recovery * (1.0 - q))
     return c0, c1, c2, e_c, e1, q
