@@ -61,44 +61,23 @@ from ._kernels import (
 from .config import ControllerConfig
 from .halfnet import HalfWeightNetwork
 from .network import init_params, output_range
+from .settings import SIGNALS, STATE, STATE_VERSION
 from .state import checked_state, checked_values, in_range, stamped_state
 
 __all__ = ["HyperstableController", "STATE_VERSION", "DIAGNOSTICS", "DIAGNOSTIC_NAMES"]
 
-STATE_VERSION = 6
-
 #: The diagnostics of a sample (what :meth:`HyperstableController.value` and
-#: :meth:`~HyperstableController.diagnostics` give): name, FMI type, description.
-#: The FMU outputs and the recorded result columns are these.
-DIAGNOSTICS = (
-    ("e", "Real", "tracking error r - y (eq. 7)"),
-    ("a_hat", "Real", "RLS estimate of a (eq. 41)"),
-    ("b_hat", "Real", "RLS estimate of b (eq. 41)"),
-    ("f0_hat", "Real", "network estimate of the next modelling error (eq. 26)"),
-    ("kp", "Real", "proportional gain from the SPR condition (eq. 17)"),
-    ("k1", "Real", "adaptive gain on r(t) (eq. 18)"),
-    ("k2", "Real", "adaptive gain on r(t-1) (eq. 19)"),
-    ("k3", "Real", "adaptive gain on du(t-1) (eq. 20)"),
-    ("k4", "Real", "adaptive gain on f0_hat (eq. 21)"),
-    ("spr_ok", "Boolean", "the SPR condition 1 + b_hat kp > |a_hat| holds"),
-)
+#: :meth:`~HyperstableController.diagnostics` give): name, FMI type, description -- the
+#: signals of ``settings.toml`` but ``u``.  The FMU outputs and the recorded result columns are these.
+DIAGNOSTICS = tuple((g.name, g.type, g.description) for g in SIGNALS[1:])
 DIAGNOSTIC_NAMES = tuple(name for name, _, _ in DIAGNOSTICS)
 
-
-#: per-channel values (lists of n floats)
-#: g, side, left: the limit-cycle guard (D17)
-_LIST_KEYS = ("a", "b", "p11", "p12", "p22", "nu_f", "k1", "k2", "k3", "k4", "y1", "e", "kp", "u",
-              "g", "side", "left", "rx1", "rx2", "rnum", "rden", "z", "zsat",
-              "rq", "rc0", "rc1", "rc2", "re1", "re2", "bm", "bz", "be", "rsat")
-#: rx1, rx2 = r(t-1), r(t-2) as given, rnum, rden: the reference prediction (D19); z, zsat: the integral (D21) and the last sample's saturation
-#: rq, rc0, rc1, rc2, re1, re2: the ringing guard (D22): scale q, correlation sums, e_c(t-1), e_c(t-2)
-#: bm, bz, be: the adaptive rates (D23) of the gains and of the integral, and the running mean of the
-#: causal error; rsat: r at the last saturation (D24)
-#: histories (lists of rows of n floats), rows as functions of the config:
-#: uh[j] = u(t-1-j), rh[j] = r(t-1-j), fh[j] = f0hat(t+j), qh[4j + m] = phi_m(t-1-j),
-#: bg[m] = the running mean of the gradient phi_m(t-d) eps (D23)
-_ROW_KEYS = {"uh": lambda c: max(2, c.input_delay), "rh": lambda c: c.input_delay,
-             "fh": lambda c: c.input_delay, "qh": lambda c: 4 * c.input_delay, "bg": lambda c: 4}
+#: The state arrays of ``settings.toml`` (their meaning is its ``description``): per-channel values
+#: (lists of n floats), histories (lists of rows of n floats) and the network's arrays (numpy).
+_LIST_KEYS = tuple(a.key for a in STATE if a.per_channel)
+_ROW_KEYS = {a.key: a for a in STATE if len(a.shape) == 2 and a.shape[1] == "n"}
+#: the reset values of the per-channel arrays that do not start at 0 (a number or a setting's name)
+_INITS = {a.key: a.init for a in STATE if a.per_channel and a.init not in (None, 0, 0.0)}
 
 
 class HyperstableController(HalfWeightNetwork):
@@ -130,6 +109,7 @@ class HyperstableController(HalfWeightNetwork):
         self.config = c = config if config is not None else ControllerConfig.default(2)
         n, m = c.n, c.hidden
         self._n, self._m, self._L, self._yl, self._d = n, m, c.inputs, c.y_lags, c.input_delay
+        self._dims = {a.key: a.dims(n, m, c.inputs, c.input_delay) for a in STATE}   # the state's shapes
         pos = [v > 0 for v in c.sign_b]
         # step 1: RLS settings; step 2: the projection box |a_hat| <= a_max,
         # b_min <= sign_b b_hat <= b_max as bounds of b_hat
@@ -183,15 +163,13 @@ class HyperstableController(HalfWeightNetwork):
         self._Ih = np.zeros((self._d - 1, L + 1))      # I(t-2), I(t-3), .. (input_delay > 1)
         self._Ih[:, L] = cb
         self._bind()
-        zeros = [0.0] * n
-        v = {k: list(zeros) for k in _LIST_KEYS}
-        for k, rows in _ROW_KEYS.items():
-            v[k] = [list(zeros) for _ in range(rows(c))]
-        v["a"], v["b"] = list(c.a0), list(c.b0)
-        v["p11"], v["p22"] = [c.p0] * n, [c.p0] * n
-        v["g"] = [1.0] * n
-        v["rq"] = [1.0] * n
-        v["bm"], v["bz"] = [1.0] * n, [1.0] * n
+        dims = self._dims
+        v = {k: [0.0] * n for k in _LIST_KEYS}
+        for k in _ROW_KEYS:
+            v[k] = [[0.0] * n for _ in range(dims[k][0])]
+        for k, init in _INITS.items():
+            value = getattr(c, init) if isinstance(init, str) else float(init)
+            v[k] = list(value) if isinstance(value, tuple) else [value] * n
         v["kp"] = [spr_gain(a, b, self._spr, lo, hi)
                    for a, b, lo, hi in zip(v["a"], v["b"], self._kp_lo, self._kp_hi)]
         self._v = v
@@ -220,11 +198,7 @@ class HyperstableController(HalfWeightNetwork):
             If the state is not one of this controller's (version, settings,
             missing keys, shapes, non-finite values).  Nothing is changed then.
         """
-        n, m, L = self._n, self._m, self._L
-        shapes = {k: (n,) for k in _LIST_KEYS}
-        shapes.update({k: (rows(self.config), n) for k, rows in _ROW_KEYS.items()})
-        shapes.update(W1h=(m, L + 1), W2h=(n, m + 1), Ia=(L + 1,), Ih=(self._d - 1, L + 1))
-        new, t, adapt, rng = checked_state(state, self.config, STATE_VERSION, shapes)
+        new, t, adapt, rng = checked_state(state, self.config, STATE_VERSION, dict(self._dims))
         self._v = {k: new[k].tolist() for k in (*_LIST_KEYS, *_ROW_KEYS)}
         self._W1h, self._W2h, self._Ia, self._Ih = new["W1h"], new["W2h"], new["Ia"], new["Ih"]
         self._bind()

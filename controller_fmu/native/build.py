@@ -102,9 +102,9 @@ def _by_path(name: str):
 
 
 if __package__ == "controller_fmu.native":
-    from controller_fmu.native import binfmt, store
+    from controller_fmu.native import binfmt, store, tables
 else:           # loaded by path from setup.py, before the package and its dependencies are installed
-    binfmt, store = _by_path("binfmt"), _by_path("store")
+    binfmt, store, tables = _by_path("binfmt"), _by_path("store"), _by_path("tables")
 
 elf_needed, elf_undefined, elf_defined, elf_sections = (binfmt.elf_needed, binfmt.elf_undefined,
                                                         binfmt.elf_defined, binfmt.elf_sections)
@@ -113,7 +113,7 @@ macho_info, macho_min_os, macho_install_name = binfmt.macho_info, binfmt.macho_m
 macho_symbols, macho_defined_external = binfmt.macho_symbols, binfmt.macho_defined_external
 
 __all__ = ["PLATFORMS", "LIBRARY_NAME", "NativeBuildError", "FMI2_HEADERS", "fmi2_include_dir",
-           "PLANTS_TOML", "PLANT_TABLE", "plant_table", "write_plant_table", "source_files", "sources_digest",
+           "PLANTS_TOML", "PLANT_TABLE", "plant_table", "write_plant_table", "write_settings_header", "source_files", "sources_digest",
            "library_paths", "host_library", "build_libraries", "stale_platforms", "FMI2_FUNCTIONS",
            "FMI3_FUNCTIONS", "HOST", "TARGETS", "MACOS_MIN", "compiler_identity", "elf_needed", "elf_undefined", "elf_defined",
            "elf_sections", "glibc_version", "LINUX_GLIBC", "pe_exports", "pe_imports", "macho_info", "macho_min_os",
@@ -316,16 +316,20 @@ def write_plant_table(src_dir: Path = SRC_DIR, toml_path: Path = PLANTS_TOML) ->
         text = plant_table(Path(toml_path).read_text(encoding="utf-8"))
     except OSError as exc:
         raise NativeBuildError(f"cannot read the plants' declaration {toml_path}: {exc.strerror}") from None
-    if not out.is_file() or out.read_text(encoding="utf-8") != text:
-        try:
-            fd, staging = tempfile.mkstemp(dir=out.parent, prefix=out.name + ".", suffix=".tmp")
-            with os.fdopen(fd, "w", encoding="utf-8") as fh:
-                fh.write(text)
-            os.replace(staging, out)
-        except OSError as exc:
-            raise NativeBuildError(f"cannot write the plant table {out} (plants.toml changed since it was "
-                                   f"generated): {exc.strerror}") from None
-    return out
+    try:
+        return tables.write_if_changed(out, text)
+    except OSError as exc:
+        raise NativeBuildError(f"cannot write the plant table {out} (plants.toml changed since it was "
+                               f"generated): {exc.strerror}") from None
+
+
+def write_settings_header(src_dir: Path = SRC_DIR) -> Path:
+    """Write ``src_dir/hs_settings.h`` from the controller's ``settings.toml``
+    (:func:`controller_fmu.native.tables.write_settings_header`)."""
+    try:
+        return tables.write_settings_header(src_dir)
+    except ValueError as exc:
+        raise NativeBuildError(str(exc)) from None
 
 
 def source_files(src_dir: Path = SRC_DIR) -> list[Path]:
@@ -347,6 +351,8 @@ def source_files(src_dir: Path = SRC_DIR) -> list[Path]:
     src_dir = Path(src_dir)
     if src_dir.resolve() == SRC_DIR.resolve() or not (src_dir / PLANT_TABLE).is_file():
         write_plant_table(src_dir)
+    if src_dir.resolve() == SRC_DIR.resolve() or not (src_dir / tables.SETTINGS_HEADER).is_file():
+        write_settings_header(src_dir)
     c = sorted(p for p in src_dir.glob("*.c") if p.name not in EXCLUDED)
     h = sorted(p for p in src_dir.glob("*.h") if p.name not in EXCLUDED)
     return c + h

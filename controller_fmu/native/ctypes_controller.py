@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from controller_fmu.core.config import OUTPUT_KINDS, PER_CHANNEL_FIELDS, ControllerConfig
+from controller_fmu.core.settings import SETTINGS, SIGNALS, STATE
 
 __all__ = ["SRC_DIR", "SOURCES", "HS_MAX_CHANNELS", "VALUE_CODES", "STATE_KEYS", "HsConfig", "FIELD_KINDS",
            "HsConfigField", "config_fields", "config_to_c", "compile_shared", "load_library", "NativeController",
@@ -33,39 +34,22 @@ SRC_DIR = Path(__file__).resolve().parent / "src"
 SOURCES = ("hs_controller.c", "hs_math.c", "hs_rng.c", "hs_locale.c")
 HS_MAX_CHANNELS = 64
 
-#: hs_controller_value's signal codes, by the names of the core's value().
-VALUE_CODES = {"u": 0, "e": 1, "a_hat": 2, "b_hat": 3, "f0_hat": 4, "kp": 5,
-               "k1": 6, "k2": 7, "k3": 8, "k4": 9, "spr_ok": 10}
+#: hs_controller_value's signal codes (HS_<NAME>), by the names of the core's value(): settings.toml's order.
+VALUE_CODES = {g.name: code for code, g in enumerate(SIGNALS)}
 
-#: The arrays of the block by the core's state keys (hs_controller_state_array).
-STATE_KEYS = ("a", "b", "p11", "p12", "p22", "nu_f", "k1", "k2", "k3", "k4", "y1", "e", "kp", "u",
-              "g", "side", "left", "rx1", "rx2", "rnum", "rden", "z", "zsat",
-              "rq", "rc0", "rc1", "rc2", "re1", "re2", "bm", "bz", "be", "rsat", "uh", "rh", "fh", "qh", "bg",
-              "W1h", "W2h", "Ia", "Ih")
+#: The arrays of the block by the core's state keys (hs_controller_state_array): settings.toml's order.
+STATE_KEYS = tuple(a.key for a in STATE)
 
 _D, _I = ctypes.c_double, ctypes.c_int
-_DA, _IA = _D * HS_MAX_CHANNELS, _I * HS_MAX_CHANNELS
+_C_TYPES = {"int": _I, "bool": _I, "choice": _I, "float": _D, "seed": ctypes.c_ulonglong}
 
 
 class HsConfig(ctypes.Structure):
-    """``hs_config`` of ``hs_controller.h``: every ControllerConfig field, in field order."""
+    """``hs_config`` of ``hs_controller.h``: ``n``, then every setting of settings.toml in its order
+    (the generated ``HS_SETTINGS``), per-channel ones as arrays of ``HS_MAX_CHANNELS``."""
 
-    _fields_ = [
-        ("n", _I), ("y_lags", _I), ("u_lags", _I), ("input_delay", _I), ("hidden", _I),
-        ("eta", _D), ("rho", _D), ("train_passes", _I), ("weight_init", _D), ("output", _I),
-        ("f_max", _D), ("forgetting", _D), ("p0", _D), ("p_max", _D), ("hs_pole", _D),
-        ("a0", _DA), ("b0", _DA), ("a_max", _D), ("b_min", _D), ("b_max", _D), ("sign_b", _IA),
-        ("delta", _D), ("pole_max", _D), ("kp_min", _D), ("kp_max", _D),
-        ("lam1", _DA), ("lam2", _DA), ("lam3", _DA), ("lam4", _DA),
-        ("leakage", _D), ("dead_zone", _D), ("normalize", _I), ("sign_projection", _I),
-        ("k3_min", _D), ("k3_max", _D), ("k_scale", _D), ("k_max", _D),
-        ("u_min", _DA), ("u_max", _DA), ("causal_adaptation", _I), ("anti_windup", _I),
-        ("input_max", _D), ("seed", ctypes.c_ulonglong),
-        ("windup_partial", _I), ("backoff", _D), ("backoff_window", _I), ("backoff_recovery", _D),
-        ("ref_predict", _I), ("ref_forgetting", _D), ("integral", _D), ("integral_leak", _D),
-        ("ring_backoff", _D), ("ring_recovery", _D), ("rate_boost", _D), ("integral_boost", _D),
-        ("reversal_excuse", _D),
-    ]
+    _fields_ = [("n", _I)] + [(s.name, _C_TYPES[s.type] * HS_MAX_CHANNELS if s.per_channel else _C_TYPES[s.type])
+                              for s in SETTINGS]
 
 
 #: hs_config_field's kinds (HS_FIELD_* of hs_controller.h)
