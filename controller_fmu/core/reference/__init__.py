@@ -28,11 +28,11 @@ References
 from .control import (BOOST_DOWN, BOOST_FORGETTING, BOOST_UP, RING_FORGETTING, RING_LAG1, RING_LAG2, RING_MIN,
                       adapt_gains, backoff_update, boost_update, boosted, control_errors, control_law, guarded_gain,
                       integral_update, limit_step, ring_update, spr_gain)
-from .controller import STATE_VERSION, ReferenceController
+from .controller import ReferenceController
 from .estimate import (bound_covariance, network_input, predict_modelling_error, predict_reference,
                        prediction_error, project, rls_correct, smoothness, training_target)
 
-__all__ = ["ReferenceController", "STATE_VERSION", "predict_reference", "smoothness", "prediction_error",
+__all__ = ["ReferenceController", "predict_reference", "smoothness", "prediction_error",
            "rls_correct", "bound_covariance", "project", "training_target", "network_input",
            "predict_modelling_error", "control_errors", "spr_gain", "ring_update", "guarded_gain", "adapt_gains",
            "boost_update", "boosted", "integral_update", "control_law", "limit_step", "backoff_update",

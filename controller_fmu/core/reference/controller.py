@@ -6,17 +6,18 @@ import numpy as np
 
 from ..config import ControllerConfig
 from ..network import init_params, train
+from ..settings import SIGNALS, STATE_VERSION
 from ..state import checked_state, checked_values, stamped_state
 from .control import (adapt_gains, backoff_update, boost_update, boosted, control_errors, control_law, guarded_gain,
                       integral_update, limit_step, ring_update, spr_gain)
 from .estimate import (bound_covariance, network_input, predict_modelling_error, predict_reference,
                        prediction_error, project, rls_correct, smoothness, training_target)
 
-__all__ = ["ReferenceController", "STATE_VERSION"]
+__all__ = ["ReferenceController"]
 
-STATE_VERSION = 5
-
-#: The arrays of the state, with their shapes as functions of the settings.  The histories:
+#: The arrays of the state, in the paper's symbols (not the fast layout that ``settings.toml``
+#: declares for the core and the C block; under the same version), with their shapes as
+#: functions of the settings.  The histories:
 #: ``y_hist[j] = y(t-1-j)``, ``u_hist[j] = u(t-1-j)``, ``r_hist[j] = r_aim(t-1-j)``,
 #: ``I_hist[j] = I(t-1-j)``, ``phi_hist[j] = phi(t-1-j)``, ``f0_buf[j] = f0hat(t+j)``.
 _STATE_ARRAYS = {
@@ -87,15 +88,13 @@ class ReferenceController:
         self._s, self.t, self.adapt, self._rng = new, t, adapt, rng
 
     def diagnostics(self) -> dict:
-        """Per-channel diagnostics of the last sample (arrays of length n), as the core's."""
+        """Per-channel diagnostics of the last sample (arrays of length n): the signals of
+        ``settings.toml`` but ``u``, as the core's."""
         s = self._s
-        return {
-            "a_hat": s["theta"][:, 0].copy(), "b_hat": s["theta"][:, 1].copy(),
-            "f0_hat": s["f0_buf"][-1].copy(), "kp": s["kp"].copy(),
-            "k1": s["K"][0].copy(), "k2": s["K"][1].copy(),
-            "k3": s["K"][2].copy(), "k4": s["K"][3].copy(),
-            "e": s["e"].copy(), "spr_ok": s["spr_ok"].astype(bool),
-        }
+        values = {"e": s["e"], "a_hat": s["theta"][:, 0], "b_hat": s["theta"][:, 1], "f0_hat": s["f0_buf"][-1],
+                  "kp": s["kp"], "k1": s["K"][0], "k2": s["K"][1], "k3": s["K"][2], "k4": s["K"][3],
+                  "spr_ok": s["spr_ok"].astype(bool)}
+        return {g.name: values[g.name].copy() for g in SIGNALS[1:]}
 
     # ------------------------------------------------------------------- step
     def step(self, r, y) -> np.ndarray:
