@@ -139,6 +139,11 @@ class HyperstableController(HalfWeightNetwork):
                     if c.backoff < 1.0 else None)
         # step 6: the ringing guard (D22), off for ring_backoff = 1
         self._rg = RingGuard(c.ring_backoff, c.ring_recovery) if c.ring_backoff < 1.0 else None
+        # steps 7-8: the switches of the per-channel loop, read once (the adaptive rates of D23, off
+        # for rate_boost = 1 (integral_boost = 1), and whether D19's smoothness is needed for them)
+        rb, zb = (c.rate_boost if c.rate_boost > 1.0 else 0.0), (c.integral_boost if c.integral_boost > 1.0 else 0.0)
+        self._loop = (c.causal_adaptation, c.anti_windup, c.windup_partial, c.integral, 1.0 - c.integral_leak,
+                      rb, zb, c.ref_predict and bool(rb or zb))
         self._f_lo, self._f_hi = output_range(c.output, c.f_max)
         self._learn = c.train_passes > 0 and (c.eta > 0 or c.rho > 0)
         self._cb = math.sqrt(c.rho / c.eta) if c.eta > 0 else 0.0
@@ -390,8 +395,8 @@ class HyperstableController(HalfWeightNetwork):
 
         Returns the rows of ``phi(t)``.
         """
-        c, v, n, d, adapt = self.config, self._v, self._n, self._d, self.adapt
-        law, chan, aw, bo, part = self._law, self._chan, c.anti_windup, self._bo, c.windup_partial
+        v, n, d, adapt, law, chan, bo = self._v, self._n, self._d, self.adapt, self._law, self._chan, self._bo
+        causal, aw, part, gi, keep, rb, zb, smooth = self._loop
         g_l, side_l, left_l, rsat_l, u_lo, u_hi = v["g"], v["side"], v["left"], v["rsat"], self._u_lo, self._u_hi
         uh, qh, rp_l, rd_l, e_l, kp_l, u_l = v["uh"], v["qh"], v["rh"][0], v["rh"][d - 1], v["e"], v["kp"], v["u"]
         u1_l, u2_l, b_l, K1, K2, K3, K4 = uh[0], uh[1], v["b"], v["k1"], v["k2"], v["k3"], v["k4"]
@@ -400,14 +405,8 @@ class HyperstableController(HalfWeightNetwork):
             N1, N2, N3, N4 = Q1, Q2, Q3, Q4
         else:
             N1, N2, N3, N4 = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n   # phi(t)
-        causal, first_done = c.causal_adaptation, self.t > 0
-        gi, keep, z_l, zs_l = c.integral, 1.0 - c.integral_leak, v["z"], v["zsat"]
-        # the adaptive rates (D23), off for rate_boost = 1 (integral_boost = 1), and D19's smoothness
-        rb = c.rate_boost if c.rate_boost > 1.0 else 0.0
-        zb = c.integral_boost if c.integral_boost > 1.0 else 0.0
+        first_done, z_l, zs_l, rnum_l, rden_l = self.t > 0, v["z"], v["zsat"], v["rnum"], v["rden"]
         bm_l, bz_l, be_l, (BG1, BG2, BG3, BG4) = v["bm"], v["bz"], v["be"], v["bg"]
-        # (D19's smoothness only where a rate uses it)
-        rnum_l, rden_l, smooth = v["rnum"], v["rden"], c.ref_predict and bool(rb or zb)
         for i in range(n):
             ri, yi, b, kp, ec = r[i], y[i], b_l[i], kp_l[i], ec_l[i]
             cs = smoothness(rnum_l[i], rden_l[i]) if smooth else 0.0
