@@ -39,10 +39,11 @@ class BuildPyWithNative(build_py):
 
     def run(self):
         nb = _native_build_module()
-        try:   # first, so that the package data copied below holds the generated plant table
+        try:   # first, so that the package data copied below holds the generated headers
             nb.write_plant_table()
+            nb.write_vr_layout()
         except nb.NativeBuildError as exc:
-            raise SystemExit(f"error: hyperstable cannot generate its native plant table: {exc}")
+            raise SystemExit(f"error: hyperstable cannot generate its native headers: {exc}")
         super().run()
         if getattr(self, "editable_mode", False):
             out = nb.BIN_DIR

@@ -300,6 +300,15 @@ def test_each_parameter_reaches_its_setting(fmu):
         s.free()
 
 
+def _description_rows(fmu):
+    """The variable lines of the fixture FMU's description, without their value references."""
+    from pathlib import Path
+    from controller_fmu.native.export import DESCRIPTION_FILE
+    lines = (Path(fmu[1]) / "resources" / DESCRIPTION_FILE).read_text().splitlines()
+    at = next(i for i, ln in enumerate(lines) if ln.startswith("variables "))
+    return [ln.split(" ", 1)[1] for ln in lines[at + 1:at + 1 + int(lines[at].split()[1])]]
+
+
 def _edited_description(fmu, tmp_path, edit):
     """A copy of the unpacked FMU whose resources/hyperstable_native.txt has its variable
     lines replaced by edit(lines), renumbered: the folder."""
@@ -319,17 +328,82 @@ def _edited_description(fmu, tmp_path, edit):
     return str(folder)
 
 
-@pytest.mark.parametrize("what,edit,message", [
+def _vr(rows, name):
+    return next(k for k, r in enumerate(rows) if r.split()[3] == name)
+
+
+def _swap(rows, a, b):
+    rows = list(rows)
+    i, j = _vr(rows, a), _vr(rows, b)
+    rows[i], rows[j] = rows[j], rows[i]
+    return rows
+
+
+def _retype(rows, name, typ):
+    return [" ".join([typ] + r.split()[1:]) if r.split()[3] == name else r for r in rows]
+
+
+# (what, edit(rows), message(rows)): the one-line message names the first variable that differs from
+# the generated layout (its value reference) and what the layout has there
+LAYOUT_CASES = [
     ("missing", lambda rows: [r for r in rows if r.split()[3] != "backoff"],
-     "the description lacks the controller parameter backoff (it has 0 of 1)"),
+     lambda rows: f"variable backoff_window (value reference {_vr(rows, 'backoff')}) differs from this library's "
+                  f"layout, which has backoff (a Real parameter) there"),
     ("missing channel", lambda rows: [r for r in rows if r.split()[3] != "lam4[2]"],
-     "the description lacks the controller parameter lam4[..] (it has 1 of 2)"),
+     lambda rows: f"variable leakage (value reference {_vr(rows, 'lam4[2]')}) differs from this library's layout, "
+                  f"which has lam4[2] (a Real parameter) there"),
     ("twice", lambda rows: rows + [next(r for r in rows if r.split()[3] == "ref_forgetting")],
-     "sets the setting of ref_forgetting again"),
-])
-def test_a_description_without_a_setting_or_with_one_twice_is_refused_at_instantiation(fmu, tmp_path, what,
-                                                                                         edit, message):
+     lambda rows: f"variable ref_forgetting (value reference {len(rows)}) is unknown to this library: its layout "
+                  f"ends after {len(rows)} variables"),
+    ("truncated", lambda rows: rows[:-1],
+     lambda rows: f"the description ends after {len(rows) - 1} variables; this library expects "
+                  f"{rows[-1].split()[3]} (a Real parameter) at value reference {len(rows) - 1}"),
+    ("swapped", lambda rows: _swap(rows, "integral", "integral_leak"),
+     lambda rows: f"variable integral_leak (value reference {_vr(rows, 'integral')}) differs from this library's "
+                  f"layout, which has integral (a Real parameter) there"),
+    ("swapped channels", lambda rows: _swap(rows, "u[1]", "u[2]"),
+     lambda rows: f"variable u[2] (value reference {_vr(rows, 'u[1]')}) differs from this library's layout, "
+                  f"which has u[1] (a Real output) there"),
+    ("retyped", lambda rows: _retype(rows, "hidden", "Real"),
+     lambda rows: f"variable hidden (value reference {_vr(rows, 'hidden')}) differs from this library's layout, "
+                  f"which has hidden (an Integer parameter) there"),
+]
+
+
+@pytest.mark.parametrize("what,edit,message", LAYOUT_CASES, ids=[c[0] for c in LAYOUT_CASES])
+def test_a_description_that_is_not_the_generated_layout_is_refused_naming_the_first_variable_that_differs(
+        fmu, tmp_path, what, edit, message):
     log = []
     with pytest.raises(Exception):
         _Instance(fmu, log, _edited_description(fmu, tmp_path, edit))
+    rows = _description_rows(fmu)
+    message = message(rows)
     assert any(message in m for st, m in log if st == ERROR), (what, log)
+
+
+def test_a_library_whose_generated_layout_disagrees_with_its_settings_table_refuses_every_controller(fmu, tmp_path):
+    """The layout (generated from ControllerConfig) and hs_config_fields (the C settings table) must
+    list the settings in one order: a library compiled with two of them swapped in its layout
+    refuses to instantiate, naming the first setting where they part."""
+    import dataclasses
+    import shutil
+    import subprocess
+    from pathlib import Path
+    from controller_fmu.native import vrmap
+    from controller_fmu.native.build import fmi2_include_dir
+    groups = vrmap.layouts()
+    ctrl = groups["controller"]
+    i = next(k for k, g in enumerate(ctrl) if g.key == "integral")
+    ctrl[i], ctrl[i + 1] = dataclasses.replace(ctrl[i + 1]), dataclasses.replace(ctrl[i])
+    folder = Path(tmp_path / "swapped")
+    shutil.copytree(fmu[1], folder)
+    (folder / "sources" / vrmap.LAYOUT_HEADER).write_text(vrmap.layout_header(groups))
+    lib = folder / "binaries" / "linux64" / f"{fmu[0].coSimulation.modelIdentifier}.so"
+    cc = shutil.which("cc") or shutil.which("gcc")
+    subprocess.run([cc, "-shared", "-fPIC", "-std=c99", "-O2", f"-I{fmi2_include_dir()}", "-o", str(lib),
+                    *sorted(map(str, (folder / "sources").glob("*.c"))), "-lm"], check=True)
+    log = []
+    with pytest.raises(Exception):
+        _Instance(fmu, log, str(folder))
+    assert (ERROR, "fmi2Instantiate: this library's value-reference layout disagrees with its settings table at "
+                   "integral_leak") in log, log

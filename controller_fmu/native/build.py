@@ -62,11 +62,16 @@ The FMI 2.0 headers (``fmi2Functions.h``, ``fmi2FunctionTypes.h``,
 The plants' table (``hs_plant_table.h``: names, shapes, parameter names, ranges and
 defaults, one index per parameter) is not written by hand: :func:`write_plant_table`
 generates it from ``plants/plants.toml``, the declaration the Python plants read too,
-whenever :func:`source_files` lists the sources (git ignores the generated file).
+whenever :func:`source_files` lists the sources (git ignores the generated file).  The
+value-reference layout of every FMU kind (``hs_vr_layout.h``, by which the FMI layer
+binds the description's variables to the models by position) is generated the same
+way, by :func:`write_vr_layout`, from the interface tables (:mod:`.vrmap`).
 
 This module uses the standard library (and ``tomli`` on Python 3.10) only: ``setup.py``
 loads it by path before the package's dependencies are installed (it finds fmpy
-without importing it).
+without importing it); loaded so, it runs the layout generator, which reads the
+interface tables, in a child Python with the checkout on its path (numpy, which they
+need, is a build requirement).
 """
 from __future__ import annotations
 
@@ -102,9 +107,10 @@ def _by_path(name: str):
 
 
 if __package__ == "controller_fmu.native":
-    from controller_fmu.native import binfmt, store
+    from controller_fmu.native import binfmt, store, vrmap
 else:           # loaded by path from setup.py, before the package and its dependencies are installed
     binfmt, store = _by_path("binfmt"), _by_path("store")
+    vrmap = None     # the layout generator needs the package: run in a child (write_vr_layout)
 
 elf_needed, elf_undefined, elf_defined, elf_sections = (binfmt.elf_needed, binfmt.elf_undefined,
                                                         binfmt.elf_defined, binfmt.elf_sections)
@@ -113,7 +119,8 @@ macho_info, macho_min_os, macho_install_name = binfmt.macho_info, binfmt.macho_m
 macho_symbols, macho_defined_external = binfmt.macho_symbols, binfmt.macho_defined_external
 
 __all__ = ["PLATFORMS", "LIBRARY_NAME", "NativeBuildError", "FMI2_HEADERS", "fmi2_include_dir",
-           "PLANTS_TOML", "PLANT_TABLE", "plant_table", "write_plant_table", "source_files", "sources_digest",
+           "PLANTS_TOML", "PLANT_TABLE", "plant_table", "write_plant_table", "VR_LAYOUT", "write_vr_layout",
+           "source_files", "sources_digest",
            "library_paths", "host_library", "build_libraries", "stale_platforms", "FMI2_FUNCTIONS",
            "FMI3_FUNCTIONS", "HOST", "TARGETS", "MACOS_MIN", "compiler_identity", "elf_needed", "elf_undefined", "elf_defined",
            "elf_sections", "glibc_version", "LINUX_GLIBC", "pe_exports", "pe_imports", "macho_info", "macho_min_os",
@@ -127,6 +134,8 @@ INFO_FILE = "build_info.json"
 PLANTS_TOML = HERE.parents[1] / "plants" / "plants.toml"
 #: the header generated from it into the sources
 PLANT_TABLE = "hs_plant_table.h"
+#: the header of the value-reference layouts, generated from the interface tables (:mod:`.vrmap`)
+VR_LAYOUT = "hs_vr_layout.h"
 LIBRARY_NAME = "hyperstable_native"
 PLATFORMS = ("linux64", "win64", "darwin64")
 SUFFIX = {"linux64": ".so", "win64": ".dll", "darwin64": ".dylib"}
@@ -328,11 +337,38 @@ def write_plant_table(src_dir: Path = SRC_DIR, toml_path: Path = PLANTS_TOML) ->
     return out
 
 
+def write_vr_layout(src_dir: Path = SRC_DIR) -> Path:
+    """Write ``src_dir/hs_vr_layout.h`` from the interface tables unless it already holds
+    that text (:func:`.vrmap.write_layout_header`).  Loaded by path (``setup.py``), this
+    module runs the generator as ``python -m controller_fmu.native.vrmap`` with the
+    checkout on the child's path.  Returns its path.
+
+    Raises
+    ------
+    NativeBuildError
+        One line: an interface table does not fold into a layout, or the child failed.
+    """
+    if vrmap is not None:
+        try:
+            return vrmap.write_layout_header(src_dir)
+        except vrmap.LayoutError as exc:
+            raise NativeBuildError(f"the value-reference layout cannot be generated: {exc}") from None
+    root = HERE.parents[1]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(root), os.environ.get("PYTHONPATH")])))
+    proc = subprocess.run([sys.executable, "-m", "controller_fmu.native.vrmap", str(src_dir)], cwd=root, env=env,
+                          capture_output=True, text=True)
+    if proc.returncode != 0:
+        last = (proc.stderr.strip().splitlines() or ["(no output)"])[-1]
+        raise NativeBuildError(f"the value-reference layout cannot be generated: {last}")
+    return Path(src_dir) / VR_LAYOUT
+
+
 def source_files(src_dir: Path = SRC_DIR) -> list[Path]:
     """The library's C sources, then its headers (sorted): what an FMU's ``sources/`` holds.
 
-    The generated plant table is brought up to date first (:func:`write_plant_table`
-    from the ``plants/plants.toml`` beside the package, when ``src_dir`` is the package's).
+    The generated headers are brought up to date first (:func:`write_plant_table` from the
+    ``plants/plants.toml`` beside the package and :func:`write_vr_layout` from the interface
+    tables, when ``src_dir`` is the package's or lacks them).
 
     Parameters
     ----------
@@ -345,8 +381,11 @@ def source_files(src_dir: Path = SRC_DIR) -> list[Path]:
         ``*.c`` and ``*.h`` but :data:`EXCLUDED`, the C files first.
     """
     src_dir = Path(src_dir)
-    if src_dir.resolve() == SRC_DIR.resolve() or not (src_dir / PLANT_TABLE).is_file():
+    own = src_dir.resolve() == SRC_DIR.resolve()
+    if own or not (src_dir / PLANT_TABLE).is_file():
         write_plant_table(src_dir)
+    if (own and vrmap is not None) or not (src_dir / VR_LAYOUT).is_file():
+        write_vr_layout(src_dir)
     c = sorted(p for p in src_dir.glob("*.c") if p.name not in EXCLUDED)
     h = sorted(p for p in src_dir.glob("*.h") if p.name not in EXCLUDED)
     return c + h

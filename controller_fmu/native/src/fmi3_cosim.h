@@ -3,8 +3,9 @@
  * what its four files (fmi3_cosim.c, fmi3_step.c, fmi3_state.c, fmi3_other.c) share.
  *
  * The layer is an adapter over the FMI 2.0 layer of the same library
- * (fmi2_cosim.c): an FMI 3.0 instance holds one FMI 2.0 instance and calls the
- * fmi2* functions for everything the two versions share -- the description file,
+ * (fmi2_cosim.c, fmi2_state.c, fmi2_other.c over the models of hs_model.h): an
+ * FMI 3.0 instance holds one FMI 2.0 instance and calls the fmi2* functions for
+ * everything the two versions share -- the description file,
  * the models, the sample clock, the status rules, the FMU state -- so the FMI 3.0
  * FMU computes exactly what the FMI 2.0 one does.  What this layer adds:
  *
