@@ -160,6 +160,9 @@ def _plant() -> list[Group]:
             + [("Ts", "parameter", -1)] + [(f.name, "parameter", -1) for f in fields(cls.Params)]
         if [(v.key, v.causality, v.channel) for v in table] != want or any(v.type != "Real" for v in table):
             raise LayoutError(f"the plant {name}'s interface is not u, y, Ts and its parameters")
+        if [f.name for f in fields(cls.Params)] != list(plants.declarations()[name]["params"]):
+            # the C layer names them by the plant table, generated from plants.toml
+            raise LayoutError(f"the plant {name}'s parameters are not in the order of plants.toml")
     return layout
 
 
