@@ -115,17 +115,26 @@ static int check_format(const unsigned char *blob, size_t size, hs_state_header 
     return 0;
 }
 
-/* The phase, the times and the sample clock of a header are those of a state this layer can make. */
+/* A phase a state is taken in (a failed step's state is that of the step before). */
+static int valid_phase(uint32_t phase) {
+    return phase == ST_INSTANTIATED || phase == ST_INIT || phase == ST_STEP_COMPLETE || phase == ST_TERMINATED;
+}
+
+/* Finite times, Ts > 0, next_k in [0, 2^53]. */
+static int valid_times(const hs_state_header *h) {
+    return isfinite(h->t_start) && isfinite(h->time) && isfinite(h->clock_t0) && isfinite(h->Ts) && h->Ts > 0
+           && h->next_k >= 0 && h->next_k <= (int64_t)1 << 53;
+}
+
+/* The phase, the times and the sample clock of a header are those of a state this layer can make
+ * (before initialisation: no model block and no instant executed). */
 static int check_clock(const hs_state_header *h, char *msg, size_t len) {
-    int built;
-    if (!(h->phase == ST_INSTANTIATED || h->phase == ST_INIT || h->phase == ST_STEP_COMPLETE || h->phase == ST_TERMINATED)
-        || h->warned > 1) {
+    int built = h->phase == ST_STEP_COMPLETE || h->phase == ST_TERMINATED;
+    if (!valid_phase(h->phase) || h->warned > 1) {
         snprintf(msg, len, "the FMU state has an invalid phase");
         return 1;
     }
-    built = h->phase == ST_STEP_COMPLETE || h->phase == ST_TERMINATED;
-    if (!isfinite(h->t_start) || !isfinite(h->time) || !isfinite(h->clock_t0) || !isfinite(h->Ts) || h->Ts <= 0
-        || h->next_k < 0 || h->next_k > (int64_t)1 << 53 || (!built && (h->model_size != 0 || h->next_k != 0))) {
+    if (!valid_times(h) || (!built && (h->model_size != 0 || h->next_k != 0))) {
         snprintf(msg, len, "the FMU state has an invalid time or clock");
         return 1;
     }
