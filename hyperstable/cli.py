@@ -19,8 +19,9 @@ from pathlib import Path
 
 from controller_fmu import __version__, export, interface, validate
 from controller_fmu.commands import add_command
-from scenarios import bench, cli, cli_loop, sweep, user_plant, zoo
-from scenarios.files import printable
+from scenarios import bench, cli, cli_loop, sweep, zoo
+from scenarios.cosim import user_plant
+from scenarios.cosim.files import printable
 from scenarios.spec import find
 from scenarios.ssp import export_ssp
 

@@ -1,5 +1,5 @@
 """Scenarios: references, the in-process loop, metrics and (later) the runner."""
-from .loop import DIAGNOSTIC_NAMES, ResultTable, run_loop
+from .cosim.loop import DIAGNOSTIC_NAMES, ResultTable, run_loop
 from .metrics import channel_metrics, floor_ratio
 from .reference import paper_reference
 

@@ -56,9 +56,9 @@ from controller_fmu.native.export import build_native_fmu
 from controller_fmu.native.loop import NativeLoop
 
 from .examples.tank2_fmu import build_tank2
-from .files import atomic_write
-from .master import Connection, FMUSpec, Master
-from .recorder import MemoryRecorder
+from .cosim.files import atomic_write
+from .cosim.master import Connection, FMUSpec, Master
+from .cosim.recorder import MemoryRecorder
 from .reference import paper_reference
 from .runner import controller_config
 from .spec import find

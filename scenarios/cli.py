@@ -19,9 +19,9 @@ import numpy as np
 import plants
 from controller_fmu.commands import add_command
 
-from .files import STATUS_FILE, TRUSTED, atomic_write, check_out, folder_status, printable, run_folder
-from .loop import ResultTable
-from .master import MasterError
+from .cosim.files import STATUS_FILE, TRUSTED, atomic_write, check_out, folder_status, printable, run_folder
+from .cosim.loop import ResultTable
+from .cosim.master import MasterError
 from .metrics import plant_events, table_metrics
 from .pi_tuning import PI_SOURCES, pi_baseline
 from .plots import FORMATS, plot_run, read_meta
@@ -30,7 +30,7 @@ from .runner import BACKENDS, FMU_BACKENDS, VARIANTS, controller_config, run_sce
 from .settings import apply_settings
 from .spec import SCENARIO_DIR, find, load, names
 from .sweep import compare_all
-from .user_plant import read_interface
+from .cosim.user_plant import read_interface
 
 __all__ = ["add_parser", "REFERENCE_SAMPLES", "REFERENCE_TOLERANCE", "reference_path",
            "reference_columns", "compare_to_reference", "run_record", "output_folder", "source_checkout",

@@ -12,9 +12,9 @@ from controller_fmu.core import PRESETS, ControllerConfig, HyperstableController
 from controller_fmu.native.loop import NativeLoop
 
 from .cli import count
-from .loop import run_loop
+from .cosim.loop import run_loop
 from .metrics import channel_metrics
-from .recorder import MemoryRecorder
+from .cosim.recorder import MemoryRecorder
 from .reference import paper_reference
 
 BACKENDS = ("inprocess", "native")

@@ -91,7 +91,7 @@ def output_limits(sc: Scenario) -> tuple:
 
 
 def simulate(ctrl, plant, R: np.ndarray, Ts: float = 1.0) -> tuple:
-    """The closed loop of :func:`scenarios.loop.run_loop` without the diagnostics.
+    """The closed loop of :func:`scenarios.cosim.loop.run_loop` without the diagnostics.
 
     Returns
     -------

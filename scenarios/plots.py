@@ -37,8 +37,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .files import atomic_path
-from .loop import ResultTable, envelope
+from .cosim.files import atomic_path
+from .cosim.loop import ResultTable, envelope
 from .metrics import at_limits, reference_steps
 
 __all__ = ["FORMATS", "plot_run", "read_meta", "figure_outputs", "figure_error", "figure_control",
@@ -89,7 +89,7 @@ def _figure(rows: int, cols: int = 1, height: float = 2.4, width_ratios=None, sh
 
 def _line(ax, t, v, where: str | None = None, **kw):
     """``ax.plot`` (``ax.step`` with ``where``) of a record thinned to what a figure can show: a long
-    record keeps each block's minimum and maximum (:func:`scenarios.loop.envelope`), so that a
+    record keeps each block's minimum and maximum (:func:`scenarios.cosim.loop.envelope`), so that a
     million samples cost a few thousand points and no spike disappears."""
     t, v = envelope(t, v)
     return ax.step(t, v, where=where, **kw) if where else ax.plot(t, v, **kw)

@@ -1,7 +1,7 @@
 """One runner for every scenario: export (cached), co-simulate, measure, write.
 
 ``run_scenario`` co-simulates the controller FMU with the plant FMU in the
-master of :mod:`scenarios.master` (``backend="fmu"``, what users run), runs the
+master of :mod:`scenarios.cosim.master` (``backend="fmu"``, what users run), runs the
 native FMUs' C controller and plant in one compiled loop with the master's rows
 (``backend="native"``, :mod:`controller_fmu.native.loop`: sweeps and studies) or
 runs the same loop in-process on the core (``backend="inprocess"``).
@@ -16,7 +16,7 @@ Controller variants (``hyperstable compare``):
     The discrete PI baseline with the gains in ``sc.baseline`` (those of
     :func:`scenarios.pi_tuning.pi_baseline`: tuned, or the file's ``[baseline]``).
 
-A scenario whose plant is an FMU file (:mod:`scenarios.user_plant`) runs with
+A scenario whose plant is an FMU file (:mod:`scenarios.cosim.user_plant`) runs with
 ``backend="fmu"`` only (the others refuse it in one line): the user's FMU is wired by its own variable names and
 stepped ``plant_fmu.substeps`` times per sample; the result table is the
 controller's (``r[i]``, ``y[i]``, ``u[i]`` and the diagnostics) as for a
@@ -35,12 +35,12 @@ from controller_fmu.export import BACKENDS as FMU_BACKENDS
 from controller_fmu.export import cached_fmu, controller_settings, pi_settings, plant_identifier, plant_settings
 from controller_fmu.native.loop import NativeLoop
 
-from .files import STATUS_FILE, atomic_write, run_folder
-from .loop import CSVTable, ResultTable, run_loop
-from .master import Connection, FMUSpec, Master, MasterError
+from .cosim.files import STATUS_FILE, atomic_write, run_folder
+from .cosim.loop import CSVTable, ResultTable, run_loop
+from .cosim.master import Connection, FMUSpec, Master, MasterError
 from .metrics import table_metrics
 from .plots import plot_run
-from .recorder import CSVRecorder, MemoryRecorder, temporary_recorder
+from .cosim.recorder import CSVRecorder, MemoryRecorder, temporary_recorder
 from .spec import Scenario
 
 __all__ = ["VARIANTS", "BACKENDS", "run_scenario", "scenario_metrics", "write_outputs", "write_files",
@@ -59,13 +59,13 @@ MEMORY_ROWS = 20_000
 class ScenarioRun:
     """A finished run: the result table, its metrics and how it ended.
 
-    ``table`` is a :class:`~scenarios.loop.CSVTable` (columns read from the file
+    ``table`` is a :class:`~scenarios.cosim.loop.CSVTable` (columns read from the file
     on use) when the run streamed its rows to disk; ``write_outputs`` then moves
     or copies that file instead of writing it again.
 
     ``error`` is the one-line message of a failure of the run itself (an
     isolated plant FMU's process crashed, exited or timed out, an FMU could not
-    be set up, or teardown failed; :attr:`scenarios.master.MasterError.fatal`),
+    be set up, or teardown failed; :attr:`scenarios.cosim.master.MasterError.fatal`),
     "" otherwise: the table then holds the rows up to the failure (all of them
     when teardown failed), and the caller reports the error.
     """
@@ -285,7 +285,7 @@ def scenario_metrics(run: ScenarioRun) -> dict:
 def write_files(run: ScenarioRun, folder, metrics: dict | None = None, fmt: str = "png") -> list[Path]:
     """Write ``result.csv``, ``metrics.json`` and the figures of ``run`` into ``folder``, each atomically.
 
-    ``folder`` is usually the staging folder of a :class:`~scenarios.files.RunFolder`
+    ``folder`` is usually the staging folder of a :class:`~scenarios.cosim.files.RunFolder`
     (see :func:`write_outputs`).  A streamed table's file is moved into place (a
     temporary one), left where it is (streamed into ``folder`` already) or copied
     (from the snapshot the table holds open), never parsed again; the figures
@@ -324,7 +324,7 @@ def folder_record(run: ScenarioRun, command: str = "run_scenario") -> dict:
 
 
 def write_outputs(run: ScenarioRun, out: Path, fmt: str = "png", metrics: dict | None = None) -> dict:
-    """Write the files of ``run`` into the run folder ``out`` as one transaction (:func:`scenarios.files.run_folder`).
+    """Write the files of ``run`` into the run folder ``out`` as one transaction (:func:`scenarios.cosim.files.run_folder`).
 
     The files are written into a staging folder inside ``out`` and renamed into
     place together, ``status.json`` written first (``running``) and last (``ok``,

@@ -14,7 +14,7 @@ A scenario file (``scenarios/<name>.toml``)::
     name = "paper"
     params = { b1 = 0.5 }           # optional parameter overrides
 
-    [plant]                         # ... or a plant FMU (scenarios.user_plant)
+    [plant]                         # ... or a plant FMU (scenarios.cosim.user_plant)
     fmu = "models/MyTank.fmu"       # relative to the scenario file
     inputs = ["pump1", "pump2"]     # driven by u[1], u[2]; n = len(inputs)
     outputs = ["h1", "h2"]          # fed back as y[1], y[2]
@@ -83,9 +83,9 @@ import plants
 from controller_fmu.core import PRESETS, ControllerConfig
 
 from . import reference as refs
-from .master import MODES
+from .cosim.master import MODES
 from .metrics import plant_events
-from .user_plant import PlantFMU, PlantFMUError, check_plant_fmu
+from .cosim.user_plant import PlantFMU, PlantFMUError, check_plant_fmu
 
 if sys.version_info >= (3, 11):
     import tomllib

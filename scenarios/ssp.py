@@ -12,7 +12,7 @@ plain Jacobi loop that starts every connector at 0.0 (so the controller's
 first step sees ``r = y = 0``) and ignores ``doStep`` statuses; libcosim's
 loader reads the bindings and starts from the FMUs' initial outputs.
 
-A plant FMU of the user's (:mod:`scenarios.user_plant`) goes into the archive
+A plant FMU of the user's (:mod:`scenarios.cosim.user_plant`) goes into the archive
 as it is, with connections to its own variable names; its bindings are the
 scenario's ``plant.start`` values only (fmpy's ``simulate_ssp`` ignores them).
 SSP 1.0 has no per-component step: importers step it at ``Ts``, so a
@@ -21,7 +21,7 @@ SSP 1.0 has no per-component step: importers step it at ``Ts``, so a
 An FMI 3.0 FMU goes in the same way; SSP 1.0 has scalar connectors only, so an
 element of an FMI 3.0 array is a connector (and a parameter binding) of its
 own, named as a scenario names it (``pump[1]``, ``A[1,2]``, see
-:mod:`scenarios.variables`), and a warning says that an importer has to map
+:mod:`scenarios.cosim.variables`), and a warning says that an importer has to map
 such names to array elements itself.  Float64 connectors and bindings are SSP
 ``Real``, the FMI 3.0 integer types ``Integer``.  Neither importer used here
 (fmpy's ``simulate_ssp``, libcosim) runs FMI 3.0 FMUs.
@@ -36,10 +36,10 @@ from xml.etree.ElementTree import Element, SubElement, tostring
 
 from fmpy import read_model_description
 
-from .files import atomic_write
+from .cosim.files import atomic_write
 from .spec import Scenario
 from .system import system_connections, system_fmus
-from .variables import INT_TYPES, REAL_TYPES, element_names, expand, flatten, resolve, shape, start_values
+from .cosim.variables import INT_TYPES, REAL_TYPES, element_names, expand, flatten, resolve, shape, start_values
 
 __all__ = ["export_ssp"]
 

@@ -24,7 +24,7 @@ from pathlib import Path
 
 from controller_fmu.commands import add_command
 
-from .files import atomic_write, check_out
+from .cosim.files import atomic_write, check_out
 from .pi_tuning import PI_SOURCES, pi_baseline
 from .runner import VARIANTS, run_scenario
 from .spec import names

@@ -4,7 +4,7 @@ Layout of a results folder ``DIR``:
 
 ``DIR/rows/<run_id>.parquet``
     One file per finished run, written atomically (a temporary file renamed
-    over it, :mod:`scenarios.files`).  These files are the record: a sweep started again on
+    over it, :mod:`scenarios.cosim.files`).  These files are the record: a sweep started again on
     ``DIR`` runs exactly the ids of its runs that have no row file, so deleting
     row files (the ``run_id`` column names them) redoes those runs.
 ``DIR/runs.parquet``
@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .files import atomic_path, atomic_write
+from .cosim.files import atomic_path, atomic_write
 
 __all__ = ["RowStore", "row_from_metrics", "failed_row", "summarize", "write_summary",
            "format_summary", "plot_sweep", "STATUSES", "GRID_METADATA_KEY"]

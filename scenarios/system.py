@@ -12,7 +12,7 @@ discrete loop, which the controller's ``input_delay = 2`` accounts for (with the
 paper's ``d = 1`` the paper loop ends in a limit cycle at the output limits).  In Gauss-Seidel order the reference FMU must step last (it
 outputs ``r(t+1)`` after the step that starts at ``t``).
 
-A plant FMU of the user's (:mod:`scenarios.user_plant`) takes the plant's
+A plant FMU of the user's (:mod:`scenarios.cosim.user_plant`) takes the plant's
 place as it is, wired by its own variable names; other tools step it at the
 system step ``Ts`` (a ``plant.step`` below ``Ts`` needs our master).
 """
@@ -26,8 +26,8 @@ from fmpy import read_model_description
 from controller_fmu.core import DIAGNOSTIC_NAMES
 from controller_fmu.export import cached_fmu, controller_settings, plant_identifier, plant_settings
 
-from .loop import ResultTable
-from .master import Connection
+from .cosim.loop import ResultTable
+from .cosim.master import Connection
 from .runner import controller_config
 from .spec import Scenario
 

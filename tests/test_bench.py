@@ -9,7 +9,7 @@ import sys
 import numpy as np
 
 from scenarios import bench
-from scenarios.master import FMUSpec, Master
+from scenarios.cosim.master import FMUSpec, Master
 from scenarios.reference import paper_reference
 
 

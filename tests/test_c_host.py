@@ -11,7 +11,7 @@ from fmpy import read_model_description
 from controller_fmu.export import export_controller, export_plant
 from controller_fmu.fmu.build import _fmi_headers
 from scenarios import paper_reference
-from scenarios.master import Connection, FMUSpec, Master
+from scenarios.cosim.master import Connection, FMUSpec, Master
 
 HOST_SOURCE = Path(__file__).with_name("c_host") / "host.c"
 STEPS = 2000

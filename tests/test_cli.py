@@ -9,8 +9,8 @@ import pytest
 import plants
 import scenarios.cli as scli
 from hyperstable.cli import build_parser, error_message, main, plain_words
-from scenarios.loop import ResultTable
-from scenarios.master import MasterError
+from scenarios.cosim.loop import ResultTable
+from scenarios.cosim.master import MasterError
 from scenarios.runner import controller_config
 from scenarios.settings import apply_settings, parse_setting
 from scenarios.spec import SCENARIO_DIR, find, load, names

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from controller_fmu.export import export_controller, export_plant
-from scenarios.master import Connection, FMUSpec, Master
+from scenarios.cosim.master import Connection, FMUSpec, Master
 
 N, STEPS = 2, 600
 

@@ -4,7 +4,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from scenarios.loop import ResultTable
+from scenarios.cosim.loop import ResultTable
 from scenarios.metrics import (MIN_STEP_SHARE, SETTLING_BAND, at_limits, channel_metrics, control_metrics,
                                longest_run, plant_events, reference_steps, step_metrics, table_metrics)
 

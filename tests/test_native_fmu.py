@@ -27,7 +27,7 @@ from controller_fmu.export import controller_settings, pi_settings, plant_identi
 from controller_fmu.native.export import DESCRIPTION_FILE, build_native_fmu  # noqa: E402
 from fmi_helpers import Instance  # noqa: E402
 from scenarios import paper_reference  # noqa: E402
-from scenarios.master import Connection, FMUSpec, Master  # noqa: E402
+from scenarios.cosim.master import Connection, FMUSpec, Master  # noqa: E402
 
 OK, WARNING, DISCARD, ERROR = 0, 1, 2, 3
 fmi2LastSuccessfulTime, fmi2Terminated, fmi2DoStepStatus = 2, 3, 0

@@ -24,10 +24,10 @@ from controller_fmu.native.ctypes_controller import compile_shared
 from controller_fmu.native.loop import NativeLoop
 from scenarios import zoo
 from scenarios.examples.tank2_fmu import build_tank2
-from scenarios.master import FMUSpec, Master, MasterError
+from scenarios.cosim.master import FMUSpec, Master, MasterError
 from scenarios.native_loop import simulate_native
 from scenarios.pi_tuning import make_plant, simulate
-from scenarios.recorder import CSVRecorder, MemoryRecorder
+from scenarios.cosim.recorder import CSVRecorder, MemoryRecorder
 from scenarios.runner import VARIANTS, _fmus, loop_connections, plant_spec, run_scenario
 from scenarios.spec import SCENARIO_DIR, find, load, names
 

@@ -6,7 +6,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from scenarios.master import FMUSpec, Master
+from scenarios.cosim.master import FMUSpec, Master
 from scenarios.metrics import channel_metrics
 from scenarios.spec import find
 from scenarios.ssp import export_ssp

@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 from matplotlib.collections import PolyCollection  # noqa: E402
 
 from scenarios import plots, plots_compare  # noqa: E402
-from scenarios.loop import ResultTable  # noqa: E402
+from scenarios.cosim.loop import ResultTable  # noqa: E402
 
 N = 400
 WINDOW = [200, 400]
@@ -56,13 +56,13 @@ def _titles(fig):
 @pytest.fixture
 def no_simulation(monkeypatch):
     """Plotting must never simulate: running a loop or a scenario fails the test."""
-    import scenarios.loop
+    import scenarios.cosim.loop
     import scenarios.runner
 
     def refuse(*args, **kwargs):
         raise AssertionError("plotting simulated")
     monkeypatch.setattr(scenarios.runner, "run_scenario", refuse)
-    monkeypatch.setattr(scenarios.loop, "run_loop", refuse)
+    monkeypatch.setattr(scenarios.cosim.loop, "run_loop", refuse)
 
 
 @pytest.mark.parametrize("fmt", ["png", "svg", "pdf"])

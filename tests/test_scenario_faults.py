@@ -18,12 +18,12 @@ import numpy as np
 import pytest
 
 import plants
-import scenarios.master as master
+import scenarios.cosim.master as master
 import scenarios.runner as runner
 import scenarios.spec as spec
 import scenarios.system as system
 from controller_fmu.core import DIAGNOSTIC_NAMES, ControllerConfig
-from scenarios.loop import envelope
+from scenarios.cosim.loop import envelope
 from scenarios.settings import apply_settings
 from scenarios.spec import ScenarioError, find, load
 

@@ -11,7 +11,7 @@ import plants
 from controller_fmu.core import HyperstableController
 from scenarios import paper_reference, run_loop
 from scenarios.cli import REFERENCE_SAMPLES, REFERENCE_TOLERANCE, compare_to_reference, reference_path
-from scenarios.master import Connection, FMUSpec, Master, MasterError
+from scenarios.cosim.master import Connection, FMUSpec, Master, MasterError
 from scenarios.runner import VARIANTS, run_scenario
 from scenarios.spec import ScenarioError, find, load, names
 

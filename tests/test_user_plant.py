@@ -21,12 +21,12 @@ from controller_fmu.core import HyperstableController
 from scenarios.examples.tank2_fmu import START as TANK2_START
 from scenarios.examples.tank2_fmu import build_tank2
 from scenarios import plots
-from scenarios.loop import ResultTable, run_loop
+from scenarios.cosim.loop import ResultTable, run_loop
 from scenarios.pi_tuning import pi_baseline
-from scenarios.master import FMUSpec, Master
+from scenarios.cosim.master import FMUSpec, Master
 from scenarios.runner import controller_config, run_scenario
 from scenarios.spec import ScenarioError, load
-from scenarios.user_plant import add_inspect_parser, check_plant_fmu, substeps
+from scenarios.cosim.user_plant import add_inspect_parser, check_plant_fmu, substeps
 
 SAMPLES = 300
 
@@ -206,7 +206,7 @@ def test_c_plant_stepped_at_a_tenth_of_Ts_equals_the_in_process_loop(tank2_fmu, 
 
 def test_master_checks_the_status_of_every_sub_step(tank2_fmu, tmp_path):
     """A non-finite input makes tank2.c return fmi2Discard; the master names the call and the time."""
-    from scenarios.master import MasterError
+    from scenarios.cosim.master import MasterError
     m = Master([FMUSpec("plant", tank2_fmu, {"A1": 4.0}, substeps=4)], [], 1.0)
     series = np.array([0.5, 0.5, np.nan, 0.5])
     with pytest.raises(MasterError, match=r"fmi2DoStep at t = 2 returned DISCARD: .*inputs must be finite") as info:

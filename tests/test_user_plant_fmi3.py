@@ -20,11 +20,11 @@ from fmpy import read_model_description
 from test_user_plant import TANK2_PLANT, Delayed, Tank2, _assert_equal_to_inprocess, _cli, _inspect, _scenario
 
 from scenarios.examples.tank2_fmu import SOURCE_DIR_FMI3, START, build_tank2, build_tank2_fmi3
-from scenarios.master import Connection, FMUSpec, Master, MasterError
+from scenarios.cosim.master import Connection, FMUSpec, Master, MasterError
 from scenarios.runner import run_scenario
-from scenarios.slaves import Slave3, open_slave
+from scenarios.cosim.slaves import Slave3, open_slave
 from scenarios.spec import ScenarioError, load
-from scenarios.variables import element_names, resolve
+from scenarios.cosim.variables import element_names, resolve
 
 SAMPLES = 300
 TWIN = ['fmu = "Tank2FMI3.fmu"', 'inputs = ["pump"]', 'outputs = ["h[1]", "h[2]"]',

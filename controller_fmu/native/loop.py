@@ -3,7 +3,7 @@
 :class:`NativeLoop` runs the native controller (or the native PI baseline) and a
 plant of the registry in one C loop, in blocks of :data:`BLOCK` samples, one
 ctypes call per block.  Each sample is what the co-simulation master
-(``scenarios/master.py``) does with the native controller FMU and the native
+(``scenarios/cosim/master.py``) does with the native controller FMU and the native
 plant FMU: the same order (Gauss-Seidel or Jacobi, the latter giving the plant
 ``u(t - 1)``), the same C code for the controller and the plant, the same
 recorded columns (``time``, the controller's Real inputs ``r[i]``, ``y[i]``,
@@ -40,7 +40,7 @@ __all__ = ["BLOCK", "MASTERS", "HsLoopSetup", "LoopStop", "NativeLoop", "load_ho
 
 #: samples per ctypes call (a block of rows is ~4096 x 27 doubles, under 1 MB)
 BLOCK = 4096
-#: the master orders, as ``scenarios.master.MODES`` names them, and their codes in hs_loop.h
+#: the master orders, as ``scenarios.cosim.master.MODES`` names them, and their codes in hs_loop.h
 MASTERS = {"gauss-seidel": 0, "jacobi": 1}
 HS_PLANT_MAX_PARAMS = 16
 HS_LOOP_MAX_OUTPUTS = 16 * HS_MAX_CHANNELS

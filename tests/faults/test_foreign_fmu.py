@@ -26,7 +26,7 @@ import pytest
 
 import scenarios.cli
 from hyperstable.cli import main
-from scenarios.master import FMUSpec, Master, MasterError
+from scenarios.cosim.master import FMUSpec, Master, MasterError
 from scenarios.runner import run_scenario
 from scenarios.spec import ScenarioError, load
 
@@ -79,7 +79,7 @@ def _isolation_children() -> list:
     out = []
     for p in psutil.Process().children(recursive=True):
         try:
-            if "scenarios.isolation_child" in " ".join(p.cmdline()):
+            if "scenarios.cosim.isolation_child" in " ".join(p.cmdline()):
                 out.append(p)
         except psutil.NoSuchProcess:
             pass
@@ -251,7 +251,7 @@ def test_the_child_ends_itself_when_its_master_is_killed(faulty, tmp_path):
     """A master killed while its plant loops (a Dask worker restarted after a sweep's timeout): the child
     process group, which SIGKILL of the master does not reach, ends by its watchdog."""
     code = (f"import sys, numpy as np; sys.path.insert(0, {str(Path(__file__).resolve().parents[2])!r})\n"
-            "from scenarios.master import FMUSpec, Master\n"
+            "from scenarios.cosim.master import FMUSpec, Master\n"
             f"m = Master([FMUSpec('plant', {str(faulty)!r}, {{'fault': 5.0, 'where': 1.0, 'at': 3.0}}, "
             "isolation='process', timeout=600)], [], 1.0)\n"
             "print('running', flush=True)\n"
@@ -263,7 +263,7 @@ def test_the_child_ends_itself_when_its_master_is_killed(faulty, tmp_path):
         master = psutil.Process(proc.pid)
         deadline = time.monotonic() + 120
         while not children and time.monotonic() < deadline:   # the child is up and looping in fmi2DoStep
-            children = [c for c in master.children() if "scenarios.isolation_child" in " ".join(c.cmdline())]
+            children = [c for c in master.children() if "scenarios.cosim.isolation_child" in " ".join(c.cmdline())]
             time.sleep(0.2)
         (child,) = children
         while child.cpu_times().user < 1.0 and time.monotonic() < deadline:   # spinning in fmi2DoStep

@@ -15,7 +15,7 @@ import pytest
 
 from hyperstable.cli import main
 from scenarios.spec import ScenarioError, load
-from scenarios.user_plant import check_fmu, read_interface
+from scenarios.cosim.user_plant import check_fmu, read_interface
 
 FAULTS = {
     "no_dostep": "binaries/linux64/Faulty.so lacks FMI 2.0 function(s) fmi2DoStep",

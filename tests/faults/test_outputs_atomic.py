@@ -1,6 +1,6 @@
 """Run folders under interrupts, kills and full disks (issue 24, point 6).
 
-``hyperstable simulate`` writes a run folder as one transaction (:func:`scenarios.files.run_folder`):
+``hyperstable simulate`` writes a run folder as one transaction (:func:`scenarios.cosim.files.run_folder`):
 every file is staged in a hidden folder inside ``--out`` and renamed into place between two writes of
 ``status.json``.  Whatever stops a run (SIGINT or SIGKILL at a random moment, a full file system, a file
 size limit, an exception while the files are renamed), the folder afterwards is the previous complete
@@ -21,10 +21,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import scenarios.files as files
+import scenarios.cosim.files as files
 from hyperstable.cli import main
-from scenarios.files import STAGING_PREFIX, STATUS_FILE, TRUSTED, folder_status
-from scenarios.loop import ResultTable
+from scenarios.cosim.files import STAGING_PREFIX, STATUS_FILE, TRUSTED, folder_status
+from scenarios.cosim.loop import ResultTable
 
 ROOT = Path(__file__).resolve().parents[2]
 SAMPLES = 150

@@ -27,10 +27,10 @@ import scenarios.reference as refs
 from controller_fmu.export import controller_settings, plant_identifier, plant_settings
 from controller_fmu.fmu.build import build_fmu
 import scenarios.runner as runner
-from scenarios.files import atomic_path, atomic_write
-from scenarios.loop import CSVTable, ResultTable
-from scenarios.master import Connection, FMUSpec, Master, MasterError
-from scenarios.recorder import CSVRecorder
+from scenarios.cosim.files import atomic_path, atomic_write
+from scenarios.cosim.loop import CSVTable, ResultTable
+from scenarios.cosim.master import Connection, FMUSpec, Master, MasterError
+from scenarios.cosim.recorder import CSVRecorder
 from scenarios.reference import paper_reference
 from scenarios.spec import MAX_SAMPLES, ScenarioError, find, load
 
@@ -330,8 +330,8 @@ def test_atomic_write_replaces_whole_or_not_at_all(tmp_path):
 _WRITER = """
 import sys
 import numpy as np
-from scenarios.loop import ResultTable
-from scenarios.files import atomic_write
+from scenarios.cosim.loop import ResultTable
+from scenarios.cosim.files import atomic_write
 value, rows, out = float(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
 t = ResultTable({"time": np.arange(rows, dtype=float), "y[1]": np.full(rows, value)})
 for _ in range(40):
@@ -396,7 +396,7 @@ def test_the_master_leaves_nothing_in_the_temporary_folder_on_any_path(paper_fmu
     with pytest.raises(Exception):                                        # an FMU that cannot be extracted
         Master([FMUSpec("controller", paper_fmus[0]), FMUSpec("plant", broken)], [], 1.0).run(5)
     wrong_guid = Master([FMUSpec("controller", paper_fmus[0])], [], 1.0)
-    monkeypatch.setattr("scenarios.slaves.read_model_description", _with_guid("{00000000-bad}"))
+    monkeypatch.setattr("scenarios.cosim.slaves.read_model_description", _with_guid("{00000000-bad}"))
     with pytest.raises(MasterError, match="fmi2Instantiate"):             # instantiate refused
         wrong_guid.run(5, {("controller", "r[1]"): R[:, 0], ("controller", "r[2]"): R[:, 1]})
     monkeypatch.undo()

@@ -1,6 +1,6 @@
 /*
  * hs_loop.h -- the closed loop of a controller and a registry plant in one compiled
- * loop, sample by sample as the co-simulation master (scenarios/master.py) runs the
+ * loop, sample by sample as the co-simulation master (scenarios/cosim/master.py) runs the
  * native controller FMU and the native plant FMU (fmi2_cosim.c), for the in-process
  * backend "native" of the scenarios (controller_fmu/native/loop.py drives it).
  *

@@ -22,8 +22,8 @@ a variable that cannot be set, or a ``step`` that does not divide ``Ts``.
 It also refuses an archive with an entry outside its folder (an absolute path
 or ``..``) and value references shared by two variables that both take a start
 value (FMI 2.0 lets aliases share one, but only one of them may have a start
-value), and then (:func:`~scenarios.plant_probe.probe_fmu`) loads the binary and
-instantiates the FMU once in a child process (:mod:`scenarios.isolation`), so
+value), and then (:func:`~scenarios.cosim.plant_probe.probe_fmu`) loads the binary and
+instantiates the FMU once in a child process (:mod:`scenarios.cosim.isolation`), so
 that a library that does not load, lacks an FMI function, crashes or refuses
 the GUID is one line at load time and cannot take the caller down.
 
@@ -36,7 +36,7 @@ FMI 2.0 and FMI 3.0 co-simulation FMUs are accepted.  In an FMI 3.0 FMU
 arrays (``"u[2]"``) or whole arrays (``"u"``: every element, one channel each,
 row-major), and ``start`` takes a TOML array for an array variable (nested for
 a matrix) or one value for an element (``"A[1,2]" = 0.5``); see
-:mod:`scenarios.variables`.  Structural parameters (array sizes) cannot be set.
+:mod:`scenarios.cosim.variables`.  Structural parameters (array sizes) cannot be set.
 
 The master steps such a plant ``m = Ts / step`` times per controller sample,
 with communication step ``Ts / m``; the controller samples ``y`` and holds ``u``
@@ -261,7 +261,7 @@ def _check_start(iface: FMUInterface, fname: str, name: str, value, fail) -> Non
 
 
 def check_fmu(path, where: str = "", key: str = "fmu", value=None, timeout: float = DEFAULT_TIMEOUT) -> FMUInterface:
-    """:func:`read_interface`, then :func:`~scenarios.plant_probe.probe_fmu`: the binary loads, exports
+    """:func:`read_interface`, then :func:`~scenarios.cosim.plant_probe.probe_fmu`: the binary loads, exports
     every FMI function and instantiates (in a child process).
 
     Raises

@@ -1,6 +1,6 @@
 """Recording the rows of a co-simulation apart from stepping it (fmpy's ``Recorder`` idea).
 
-The master (:mod:`scenarios.master`) calls, for one run::
+The master (:mod:`scenarios.cosim.master`) calls, for one run::
 
     recorder.start(columns)        # the recorded variables, in column order (``time`` is added first)
     recorder.record(row)           # once per step: [t, value, value, ...]
@@ -11,9 +11,9 @@ The master (:mod:`scenarios.master`) calls, for one run::
 :class:`MemoryRecorder` keeps the rows in a flat ``array('d')`` (8 bytes a
 value).  :class:`CSVRecorder` streams them to a CSV file, so that memory stays
 flat with the number of samples; the file is written beside its target and
-renamed over it when the run ends (:mod:`scenarios.files`), and the table it
+renamed over it when the run ends (:mod:`scenarios.cosim.files`), and the table it
 returns reads columns from the file only when they are used
-(:class:`~scenarios.loop.CSVTable`).  The CSV format is
+(:class:`~scenarios.cosim.loop.CSVTable`).  The CSV format is
 :meth:`ResultTable.to_csv`'s: ``time`` first, then the columns, floats as
 ``repr`` (17 significant digits, which round-trip), ``\\r\\n`` line ends.
 """

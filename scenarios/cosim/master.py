@@ -13,12 +13,12 @@ Fixed communication step ``h``, any number of FMUs and connections, two modes:
     plant receives ``u(t-1)`` at step ``t`` (documented and tested).
 
 An FMU may take ``substeps = m`` steps of ``h / m`` per communication step
-(a plant FMU with a continuous-time model inside, see :mod:`scenarios.user_plant`):
+(a plant FMU with a continuous-time model inside, see :mod:`scenarios.cosim.user_plant`):
 its inputs are set once before the ``m`` steps and held over them (the
 controller samples and holds), its outputs are read after the last one.
 
 FMI 2.0 and FMI 3.0 co-simulation FMUs mix freely: each instance is a slave of
-:mod:`scenarios.slaves` (one method set for both versions), and a connection or
+:mod:`scenarios.cosim.slaves` (one method set for both versions), and a connection or
 an input may name an element of an FMI 3.0 array (``u[2]``).
 
 Every FMI call's status is checked; a status worse than warning stops the run
@@ -29,10 +29,10 @@ terminated and freed, so that a failing teardown leaves the complete result
 (``MasterError.complete``).
 
 An FMU with ``isolation = "process"`` runs in a child process of its own
-(:class:`scenarios.isolation.IsolatedSlave`, the same method set), each call
+(:class:`scenarios.cosim.isolation.IsolatedSlave`, the same method set), each call
 within ``timeout`` seconds: a crash, an exit or a time-out there is a
 :class:`MasterError` whose message is the one line of
-:class:`~scenarios.isolation.ChildFailure`, and the master lives on.
+:class:`~scenarios.cosim.isolation.ChildFailure`, and the master lives on.
 """
 from __future__ import annotations
 
@@ -98,7 +98,7 @@ class FMUSpec:
         ``m >= 1``: ``doStep`` calls of ``h / m`` per communication step ``h``.
     isolation : str
         ``none`` (in the master's process) or ``process`` (a child process of
-        its own, :mod:`scenarios.isolation`).
+        its own, :mod:`scenarios.cosim.isolation`).
     timeout : float
         With ``isolation = "process"``: seconds one FMI call may take.
     """
@@ -122,7 +122,7 @@ class Connection:
 
 
 class _Instance:
-    """One FMU of a run: its slave (:func:`scenarios.slaves.open_slave`) under its instance name."""
+    """One FMU of a run: its slave (:func:`scenarios.cosim.slaves.open_slave`) under its instance name."""
 
     def __init__(self, spec: FMUSpec, workdir: Path):
         self.name = spec.name
@@ -224,15 +224,15 @@ class Master:
         progress : callable, optional
             ``progress(done, steps)``, called about a hundred times.
         recorder : MemoryRecorder or CSVRecorder, optional
-            Where the rows go (:mod:`scenarios.recorder`); default in memory.  A
-            :class:`~scenarios.recorder.CSVRecorder` streams them to disk, so
+            Where the rows go (:mod:`scenarios.cosim.recorder`); default in memory.  A
+            :class:`~scenarios.cosim.recorder.CSVRecorder` streams them to disk, so
             memory stays flat with ``steps``.
 
         Returns
         -------
         ResultTable
             ``time`` then the recorded variables named as in the FMU (the
-            recorder's table: a :class:`~scenarios.loop.CSVTable` for a CSV
+            recorder's table: a :class:`~scenarios.cosim.loop.CSVTable` for a CSV
             recorder).
 
         Raises

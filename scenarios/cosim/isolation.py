@@ -3,9 +3,9 @@
 A plant FMU the user brings may crash (a signal), call ``exit()``, overflow its
 stack, loop for ever or sleep in any FMI call.  In process, each of these takes
 the master down or hangs it.  :class:`IsolatedSlave` has the method set of the
-slaves of :mod:`scenarios.slaves` (FMI 2.0 and FMI 3.0 alike); it forwards the
-calls to a child process (``python -m scenarios.isolation_child``) that opens
-the slave there (:func:`scenarios.slaves.open_slave`, which loads the FMU's
+slaves of :mod:`scenarios.cosim.slaves` (FMI 2.0 and FMI 3.0 alike); it forwards the
+calls to a child process (``python -m scenarios.cosim.isolation_child``) that opens
+the slave there (:func:`scenarios.cosim.slaves.open_slave`, which loads the FMU's
 library) and makes them, and turns whatever goes wrong there into a
 :class:`ChildFailure`: one line naming the FMU, the FMI call, the simulation
 time and the cause.
@@ -28,7 +28,7 @@ child's whole process group (``SIGKILL``) and the proxy raises.  The same slot
 says which call a crashed child was in.  A child whose parent died ends itself
 (a watchdog thread polls ``getppid``).
 
-Both FMI versions.  The child opens the slave of :mod:`scenarios.slaves`
+Both FMI versions.  The child opens the slave of :mod:`scenarios.cosim.slaves`
 (``FMU2Slave`` or ``FMU3Slave``; when the library does not open it says why:
 not a loadable library, or the FMI functions it lacks); the messages name each
 version's FMI functions (:meth:`IsolatedSlave.function`).
@@ -69,7 +69,7 @@ DEFAULT_ISOLATION = "process" if SUPPORTED else "none"
 DEFAULT_TIMEOUT = 60.0
 #: Methods whose result the master ignores: sent with the next call that returns one.
 DEFERRED = frozenset({"set_real", "do_step"})
-#: The generic call (:meth:`scenarios.slaves._Slave.function`) behind each method, for messages.
+#: The generic call (:meth:`scenarios.cosim.slaves._Slave.function`) behind each method, for messages.
 _GENERIC = {"instantiate": "Instantiate", "enter_initialization": "EnterInitializationMode",
             "set_start": "SetStart", "exit_initialization": "ExitInitializationMode", "get_real": "GetReal",
             "set_real": "SetReal", "get_boolean": "GetBoolean", "do_step": "DoStep", "terminate": "Terminate",
@@ -121,7 +121,7 @@ def _describe_exit(code: int) -> tuple[str, str]:
 
 
 class IsolatedSlave:
-    """A slave of :mod:`scenarios.slaves` in a child process: the same methods, forwarded.
+    """A slave of :mod:`scenarios.cosim.slaves` in a child process: the same methods, forwarded.
 
     Parameters
     ----------
@@ -168,12 +168,12 @@ class IsolatedSlave:
         self._shm = mmap.mmap(self._shm_file.fileno(), SLOT.size)
         to_child_r, self._to_child = os.pipe()
         self._from_child, from_child_w = os.pipe()
-        root = str(Path(__file__).resolve().parent.parent)
+        root = str(Path(__file__).resolve().parents[2])   # the folder that holds the scenarios package
         env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p))
         fds = (to_child_r, from_child_w, self._shm_file.fileno())
         try:
             self.proc = subprocess.Popen(
-                [sys.executable, "-m", "scenarios.isolation_child", *map(str, fds), str(os.getpid())],
+                [sys.executable, "-m", "scenarios.cosim.isolation_child", *map(str, fds), str(os.getpid())],
                 pass_fds=fds, stdin=subprocess.DEVNULL, env=env, start_new_session=True, close_fds=True)
         finally:
             os.close(to_child_r)

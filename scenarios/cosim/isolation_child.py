@@ -1,8 +1,8 @@
-"""The child process of :mod:`scenarios.isolation`: opening the slave, the framing, its loop.
+"""The child process of :mod:`scenarios.cosim.isolation`: opening the slave, the framing, its loop.
 
-``python -m scenarios.isolation_child RFD WFD SLOTFD PARENT_PID`` reads
+``python -m scenarios.cosim.isolation_child RFD WFD SLOTFD PARENT_PID`` reads
 batches of calls from ``RFD``, executes them on a slave of
-:mod:`scenarios.slaves` (opened by the batch's ``create`` call,
+:mod:`scenarios.cosim.slaves` (opened by the batch's ``create`` call,
 :func:`open_checked`, which says why a library does not load or which FMI
 functions it lacks), and writes each batch's answer, with the FMU's new log messages,
 to ``WFD``.  Before each call it writes the batch, the call's index and
@@ -28,8 +28,8 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave
 
-from scenarios.slaves import open_slave
-from scenarios.variables import is_fmi3
+from scenarios.cosim.slaves import open_slave
+from scenarios.cosim.variables import is_fmi3
 
 __all__ = ["open_checked", "required_functions", "write_message", "read_message", "SLOT", "main"]
 
@@ -64,7 +64,7 @@ def _library_problem(path: str, unzipdir: str) -> str | None:
 
 
 def open_checked(path: str, name: str, unzipdir: str):
-    """Open the FMU's slave (:func:`scenarios.slaves.open_slave`); when its library does not open, say why
+    """Open the FMU's slave (:func:`scenarios.cosim.slaves.open_slave`); when its library does not open, say why
     (not a loadable library, or which FMI functions it lacks) rather than fmpy's message."""
     try:
         return open_slave(path, name, unzipdir)
@@ -144,7 +144,7 @@ def _serve(rfd: int, wfd: int, slot_fd: int) -> None:
 
 
 def main(argv: list[str]) -> int:
-    """``python -m scenarios.isolation_child RFD WFD SLOTFD PARENT_PID``: the child's entry point."""
+    """``python -m scenarios.cosim.isolation_child RFD WFD SLOTFD PARENT_PID``: the child's entry point."""
     rfd, wfd, slot_fd, parent = (int(a) for a in argv)
     threading.Thread(target=_watchdog, args=(parent,), daemon=True, name="isolation-watchdog").start()
     _serve(rfd, wfd, slot_fd)

@@ -3,7 +3,7 @@
 :func:`archive_problem` and :func:`shared_references` read only the zip's
 entry names and the model description.  :func:`probe_fmu` loads the FMU's
 library and instantiates it once, in a child process
-(:class:`scenarios.isolation.IsolatedSlave`), so that a binary that is a text
+(:class:`scenarios.cosim.isolation.IsolatedSlave`), so that a binary that is a text
 file, is truncated, lacks FMI functions, crashes, hangs or refuses the GUID is
 a one-line answer and never takes the caller down.  Each returns ``None`` when
 all is well, else the problem in words (the caller prefixes the file and key).

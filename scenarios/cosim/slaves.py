@@ -11,7 +11,7 @@ short sequence of them:
     FMI 3.0 ``fmi3EnterInitializationMode(startTime)``);
 ``ref(name)``, ``scalars(causality)``
     the scalar a scenario or a connection names (an FMI 3.0 array element
-    ``u[2]``, see :mod:`scenarios.variables`) as an ``int`` the getters and
+    ``u[2]``, see :mod:`scenarios.cosim.variables`) as an ``int`` the getters and
     setters take: the value reference in FMI 2.0, an index of the slave's
     element table in FMI 3.0;
 ``get_real(refs)``, ``set_real(refs, values)``, ``get_boolean(refs)``, ``do_step(t, h)``
