@@ -3,9 +3,9 @@
 ``simulate`` and ``compare`` run a scenario (``--set NAME=VALUE`` changes a
 controller setting or plant parameter, :mod:`scenarios.settings`) and write
 ``result.csv``, ``metrics.json`` (the runner's metrics completed by
-:func:`run_record`: every figure of :mod:`scenarios.metrics`, the output limits,
+:func:`run_record`: every figure of :mod:`scenarios.analysis.metrics`, the output limits,
 the plant's events, the description, the settings and where ``--samples`` moved
-the window) and the figures of :mod:`scenarios.plots`; ``plot`` redraws the
+the window) and the figures of :mod:`scenarios.analysis.plots`; ``plot`` redraws the
 figures from those files alone.
 """
 from __future__ import annotations
@@ -22,10 +22,10 @@ from controller_fmu.commands import add_command
 from .cosim.files import STATUS_FILE, TRUSTED, atomic_write, check_out, folder_status, printable, run_folder
 from .cosim.loop import ResultTable
 from .cosim.master import MasterError
-from .metrics import plant_events, table_metrics
+from .analysis.metrics import plant_events, table_metrics
 from .pi_tuning import PI_SOURCES, pi_baseline
-from .plots import FORMATS, plot_run, read_meta
-from .plots_compare import plot_compare
+from .analysis.plots import FORMATS, plot_run, read_meta
+from .analysis.plots_compare import plot_compare
 from .runner import BACKENDS, FMU_BACKENDS, VARIANTS, controller_config, run_scenario, write_files
 from .settings import apply_settings
 from .spec import SCENARIO_DIR, find, load, names
@@ -208,7 +208,7 @@ def plant_signals(sc) -> dict:
 
 def run_record(run, original=None, applied=None) -> dict:
     """The ``metrics.json`` content of a run: the runner's metrics with every figure of
-    :func:`scenarios.metrics.channel_metrics`, the output limits, the plant's events, the
+    :func:`scenarios.analysis.metrics.channel_metrics`, the output limits, the plant's events, the
     scenario description, the ``--set`` settings, where ``--samples`` moved the window and the
     plant's names and units of the ``y[i]``, ``u[i]`` columns (:func:`plant_signals`)."""
     sc = run.scenario
@@ -254,7 +254,7 @@ def _print_metrics(m: dict) -> None:
     print("over the window: ratio = rms(e)/rms(r(t) - r(t-1)) (1.0 is the one-step limit); at lim = share of "
           "samples at the\noutput limits; overshoot in % of the step; settling = samples to stay within 5 % of "
           "the step;\nmax|e1| bed-in: largest r(t-1) - y(t) before the window (all in metrics.json, defined in "
-          "scenarios/metrics.py)")
+          "scenarios/analysis/metrics.py)")
 
 
 # ----------------------------------------------------------------- commands

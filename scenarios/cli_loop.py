@@ -13,7 +13,7 @@ from controller_fmu.native.loop import NativeLoop
 
 from .cli import count
 from .cosim.loop import run_loop
-from .metrics import channel_metrics
+from .analysis.metrics import channel_metrics
 from .cosim.recorder import MemoryRecorder
 from .reference import paper_reference
 

@@ -46,7 +46,7 @@ from controller_fmu.core.pi import DiscretePI
 from controller_fmu.native.build import NativeBuildError, host_library
 from plants.base import PlantError
 
-from .metrics import channel_metrics
+from .analysis.metrics import channel_metrics
 from .native_loop import simulate_native
 from .spec import Scenario
 

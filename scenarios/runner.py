@@ -38,8 +38,8 @@ from controller_fmu.native.loop import NativeLoop
 from .cosim.files import STATUS_FILE, atomic_write, run_folder
 from .cosim.loop import CSVTable, ResultTable, run_loop
 from .cosim.master import Connection, FMUSpec, Master, MasterError
-from .metrics import table_metrics
-from .plots import plot_run
+from .analysis.metrics import table_metrics
+from .analysis.plots import plot_run
 from .cosim.recorder import CSVRecorder, MemoryRecorder, temporary_recorder
 from .spec import Scenario
 

@@ -84,7 +84,7 @@ from controller_fmu.core import PRESETS, ControllerConfig
 
 from . import reference as refs
 from .cosim.master import MODES
-from .metrics import plant_events
+from .analysis.metrics import plant_events
 from .cosim.user_plant import PlantFMU, PlantFMUError, check_plant_fmu
 
 if sys.version_info >= (3, 11):
@@ -221,7 +221,7 @@ class Scenario:
     def events(self) -> list:
         """The plant's known events within the run: ``[{"sample": k, "label": text}, ...]``.
 
-        From the plant class's ``EVENTS`` attribute (:func:`scenarios.metrics.plant_events`:
+        From the plant class's ``EVENTS`` attribute (:func:`scenarios.analysis.metrics.plant_events`:
         a sample or the name of the parameter that holds it, and a label); a
         plant FMU has none.
         """

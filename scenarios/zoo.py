@@ -33,7 +33,7 @@ from controller_fmu.commands import add_command
 from controller_fmu.core import ControllerConfig, HyperstableController
 from controller_fmu.core.pi import DiscretePI
 
-from .metrics import channel_metrics
+from .analysis.metrics import channel_metrics
 from .native_loop import simulate_native
 from .pi_tuning import figure_key, make_plant, output_limits, simulate, tune_pi
 from .reference import ramp

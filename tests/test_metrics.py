@@ -1,11 +1,11 @@
-"""Metrics per channel on hand-computed signals (scenarios/metrics.py, issue 13)."""
+"""Metrics per channel on hand-computed signals (scenarios/analysis/metrics.py, issue 13)."""
 from dataclasses import dataclass
 
 import numpy as np
 import pytest
 
 from scenarios.cosim.loop import ResultTable
-from scenarios.metrics import (MIN_STEP_SHARE, SETTLING_BAND, at_limits, channel_metrics, control_metrics,
+from scenarios.analysis.metrics import (MIN_STEP_SHARE, SETTLING_BAND, at_limits, channel_metrics, control_metrics,
                                longest_run, plant_events, reference_steps, step_metrics, table_metrics)
 
 

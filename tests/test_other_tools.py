@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from scenarios.cosim.master import FMUSpec, Master
-from scenarios.metrics import channel_metrics
+from scenarios.analysis.metrics import channel_metrics
 from scenarios.spec import find
 from scenarios.ssp import export_ssp
 from scenarios.system import system_connections, system_fmus

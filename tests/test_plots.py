@@ -1,4 +1,4 @@
-"""Figures drawn from result files alone (scenarios/plots.py, scenarios/plots_compare.py, issue 13)."""
+"""Figures drawn from result files alone (scenarios/analysis/plots.py, scenarios/analysis/plots_compare.py, issue 13)."""
 import json
 
 import matplotlib
@@ -9,7 +9,7 @@ matplotlib.use("Agg")
 
 from matplotlib.collections import PolyCollection  # noqa: E402
 
-from scenarios import plots, plots_compare  # noqa: E402
+from scenarios.analysis import plots, plots_compare  # noqa: E402
 from scenarios.cosim.loop import ResultTable  # noqa: E402
 
 N = 400

@@ -20,7 +20,7 @@ import pytest
 from controller_fmu.core import HyperstableController
 from scenarios.examples.tank2_fmu import START as TANK2_START
 from scenarios.examples.tank2_fmu import build_tank2
-from scenarios import plots
+from scenarios.analysis import plots
 from scenarios.cosim.loop import ResultTable, run_loop
 from scenarios.pi_tuning import pi_baseline
 from scenarios.cosim.master import FMUSpec, Master

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .cosim.loop import ResultTable
+from ..cosim.loop import ResultTable
 from .plots import FORMATS, WIDTH, _plt, save
 
 __all__ = ["figure_ratio", "figure_small_multiples", "plot_compare", "default_span"]

@@ -27,7 +27,7 @@ output limits, plant events) and writes, in PNG, SVG or PDF:
 
 The figures of a controller without diagnostics (the PI baseline) are the first
 three.  Each ``figure_*`` function returns the matplotlib Figure (for tests);
-:mod:`scenarios.plots_compare` draws the figures of ``hyperstable compare``.
+:mod:`scenarios.analysis.plots_compare` draws the figures of ``hyperstable compare``.
 """
 from __future__ import annotations
 
@@ -37,8 +37,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .cosim.files import atomic_path
-from .cosim.loop import ResultTable, envelope
+from ..cosim.files import atomic_path
+from ..cosim.loop import ResultTable, envelope
 from .metrics import at_limits, reference_steps
 
 __all__ = ["FORMATS", "plot_run", "read_meta", "figure_outputs", "figure_error", "figure_control",
