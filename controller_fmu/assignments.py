@@ -6,7 +6,7 @@ optionally prefixed ``controller.`` or ``plant.``; ``VALUE`` is read as a TOML v
 is no TOML value as a string (``output=sigmoid``).  The names are checked by the
 layer that takes them (``ControllerConfig`` for controller settings, a plant's
 parameter dataclass for plant parameters), with the same messages as scenario files:
-:func:`export_overrides` here for ``hyperstable export``, ``scenarios.settings`` for
+:func:`export_overrides` here for ``hyperstable export``, ``scenarios.scenario.settings`` for
 ``simulate`` and ``compare``.
 """
 from __future__ import annotations

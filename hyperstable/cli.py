@@ -22,8 +22,8 @@ from controller_fmu.commands import add_command
 from scenarios import bench, cli, cli_loop, sweep, zoo
 from scenarios.cosim import user_plant
 from scenarios.cosim.files import printable
-from scenarios.spec import find
-from scenarios.ssp import export_ssp
+from scenarios.scenario.spec import find
+from scenarios.scenario.ssp import export_ssp
 
 COMMAND_MODULES = (validate, interface, cli, cli_loop, sweep, zoo, bench)
 

@@ -59,9 +59,9 @@ from .examples.tank2_fmu import build_tank2
 from .cosim.files import atomic_write
 from .cosim.master import Connection, FMUSpec, Master
 from .cosim.recorder import MemoryRecorder
-from .reference import paper_reference
-from .runner import controller_config
-from .spec import find
+from .scenario.reference import paper_reference
+from .scenario.runner import controller_config
+from .scenario.spec import find
 from .sweep import sweep_speedup
 
 __all__ = ["run_bench", "readme_block", "write_results", "add_parser", "BENCH_JSON", "README"]

@@ -1,7 +1,7 @@
 """``hyperstable simulate``, ``compare``, ``plot``, ``scenarios`` and ``references``.
 
 ``simulate`` and ``compare`` run a scenario (``--set NAME=VALUE`` changes a
-controller setting or plant parameter, :mod:`scenarios.settings`) and write
+controller setting or plant parameter, :mod:`scenarios.scenario.settings`) and write
 ``result.csv``, ``metrics.json`` (the runner's metrics completed by
 :func:`run_record`: every figure of :mod:`scenarios.analysis.metrics`, the output limits,
 the plant's events, the description, the settings and where ``--samples`` moved
@@ -26,9 +26,9 @@ from .analysis.metrics import plant_events, table_metrics
 from .pi_tuning import PI_SOURCES, pi_baseline
 from .analysis.plots import FORMATS, plot_run, read_meta
 from .analysis.plots_compare import plot_compare
-from .runner import BACKENDS, FMU_BACKENDS, VARIANTS, controller_config, run_scenario, write_files
-from .settings import apply_settings
-from .spec import SCENARIO_DIR, find, load, names
+from .scenario.runner import BACKENDS, FMU_BACKENDS, VARIANTS, controller_config, run_scenario, write_files
+from .scenario.settings import apply_settings
+from .scenario.spec import SCENARIO_DIR, find, load, names
 from .sweep import compare_all
 from .cosim.user_plant import read_interface
 

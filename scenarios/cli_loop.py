@@ -15,7 +15,7 @@ from .cli import count
 from .cosim.loop import run_loop
 from .analysis.metrics import channel_metrics
 from .cosim.recorder import MemoryRecorder
-from .reference import paper_reference
+from .scenario.reference import paper_reference
 
 BACKENDS = ("inprocess", "native")
 

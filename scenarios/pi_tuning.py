@@ -48,7 +48,7 @@ from plants.base import PlantError
 
 from .analysis.metrics import channel_metrics
 from .native_loop import simulate_native
-from .spec import Scenario
+from .scenario.spec import Scenario
 
 __all__ = ["TunedPI", "simulate", "make_plant", "output_limits", "figure_key", "pi_cost", "tune_pi", "KP_GRID",
            "KI_GRID", "PI_SOURCES", "cached_tune_pi", "pi_baseline"]

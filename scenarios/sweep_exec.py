@@ -28,7 +28,7 @@ import traceback
 from contextlib import contextmanager
 from dataclasses import dataclass
 
-from .runner import run_scenario
+from .scenario.runner import run_scenario
 from .sweep_results import RowStore, failed_row, row_from_metrics
 from .sweep_spec import RunSpec, SweepSpec
 

@@ -18,7 +18,7 @@ A sweep file (``scenarios/sweeps/<name>.toml``, or anywhere)::
 
 The runs are the product of every list.  A scenario file given by path is
 resolved relative to the sweep file.  Every error names the file, the key and
-the value, as scenario files do (:mod:`scenarios.spec`).
+the value, as scenario files do (:mod:`scenarios.scenario.spec`).
 
 Each run has a stable id, the hash of its scenario (name and definition), its
 controller, seed, grid values and sample count: the results folder keeps one
@@ -38,8 +38,8 @@ from pathlib import Path
 import plants
 from controller_fmu.core import ControllerConfig
 
-from .runner import VARIANTS
-from .spec import NAME_PATTERN, Scenario, ScenarioError, find, read_toml
+from .scenario.runner import VARIANTS
+from .scenario.spec import NAME_PATTERN, Scenario, ScenarioError, find, read_toml
 
 __all__ = ["SweepError", "SweepSpec", "RunSpec", "load_sweep", "make_sweep", "run_id",
            "DEFAULT_TIMEOUT", "BACKENDS", "PLANT_PREFIX", "resolve_backend", "check_backend"]
@@ -322,7 +322,7 @@ def make_sweep(data: dict, path: Path | str = "<sweep>") -> SweepSpec:
 def load_sweep(path) -> SweepSpec:
     """Parse and validate a sweep file (see the module docstring).
 
-    The file is read as a scenario file is (:func:`scenarios.spec.read_toml`: the
+    The file is read as a scenario file is (:func:`scenarios.scenario.spec.read_toml`: the
     same size limit and the same errors, as SweepError); :func:`make_sweep`
     checks its keys.
 

@@ -2,7 +2,7 @@
 
 The zoo's scenarios are the files of ``scenarios/zoo/`` (plants of
 :data:`plants.ZOO`, each with step-like and sinusoidal references; load one with
-``scenarios.spec.find("scenarios/zoo/<name>.toml")``).  For each scenario the
+``scenarios.scenario.spec.find("scenarios/zoo/<name>.toml")``).  For each scenario the
 command tunes the PI on seed 0 (:mod:`scenarios.pi_tuning`), runs both
 controllers on seeds ``0 .. N-1``, all on ``--backend`` (default ``native``: the native
 FMUs' C controller, PI and plant in one compiled loop,
@@ -36,8 +36,8 @@ from controller_fmu.core.pi import DiscretePI
 from .analysis.metrics import channel_metrics
 from .native_loop import simulate_native
 from .pi_tuning import figure_key, make_plant, output_limits, simulate, tune_pi
-from .reference import ramp
-from .spec import Scenario, find
+from .scenario.reference import ramp
+from .scenario.spec import Scenario, find
 
 __all__ = ["ZOO_DIR", "BACKENDS", "BEDDING_IN", "UNREACHABLE", "RECOVERY_SAMPLES", "zoo_scenarios", "run_controller",
            "run_metrics", "limit_mask", "longest_run", "unreachable_metrics"]

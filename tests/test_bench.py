@@ -10,7 +10,7 @@ import numpy as np
 
 from scenarios import bench
 from scenarios.cosim.master import FMUSpec, Master
-from scenarios.reference import paper_reference
+from scenarios.scenario.reference import paper_reference
 
 
 def test_bench_quick_json_has_every_measurement():

@@ -11,9 +11,9 @@ import scenarios.cli as scli
 from hyperstable.cli import build_parser, error_message, main, plain_words
 from scenarios.cosim.loop import ResultTable
 from scenarios.cosim.master import MasterError
-from scenarios.runner import controller_config
-from scenarios.settings import apply_settings, parse_setting
-from scenarios.spec import SCENARIO_DIR, find, load, names
+from scenarios.scenario.runner import controller_config
+from scenarios.scenario.settings import apply_settings, parse_setting
+from scenarios.scenario.spec import SCENARIO_DIR, find, load, names
 
 
 @pytest.fixture

@@ -16,8 +16,8 @@ from controller_fmu.export import export_controller, export_pi, export_plant
 from controller_fmu.fmu.build import build_fmu
 from controller_fmu.validate import validate_fmu
 from fmi_helpers import FMICallException, Instance
-from scenarios.spec import find
-from scenarios.system import system_fmus
+from scenarios.scenario.spec import find
+from scenarios.scenario.system import system_fmus
 
 
 @pytest.fixture(scope="module")

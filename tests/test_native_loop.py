@@ -28,8 +28,8 @@ from scenarios.cosim.master import FMUSpec, Master, MasterError
 from scenarios.native_loop import simulate_native
 from scenarios.pi_tuning import make_plant, simulate
 from scenarios.cosim.recorder import CSVRecorder, MemoryRecorder
-from scenarios.runner import VARIANTS, _fmus, loop_connections, plant_spec, run_scenario
-from scenarios.spec import SCENARIO_DIR, find, load, names
+from scenarios.scenario.runner import VARIANTS, _fmus, loop_connections, plant_spec, run_scenario
+from scenarios.scenario.spec import SCENARIO_DIR, find, load, names
 
 SAMPLES = 40
 TOL = 1e-12

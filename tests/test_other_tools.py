@@ -8,9 +8,9 @@ import pytest
 
 from scenarios.cosim.master import FMUSpec, Master
 from scenarios.analysis.metrics import channel_metrics
-from scenarios.spec import find
-from scenarios.ssp import export_ssp
-from scenarios.system import system_connections, system_fmus
+from scenarios.scenario.spec import find
+from scenarios.scenario.ssp import export_ssp
+from scenarios.scenario.system import system_connections, system_fmus
 
 STEPS = 600
 
@@ -30,7 +30,7 @@ def _jacobi(sc, fmus):
 
 
 def test_libcosim_runs_the_paper_loop_like_our_jacobi_master(paper):
-    from scenarios.system import run_libcosim
+    from scenarios.scenario.system import run_libcosim
     sc, fmus = paper
     lc = run_libcosim(sc, fmus=fmus)
     ours = _jacobi(sc, fmus)
@@ -43,7 +43,7 @@ def test_libcosim_runs_the_paper_loop_like_our_jacobi_master(paper):
 
 def test_ssp_archive_runs_in_fmpy_and_libcosim(paper, tmp_path):
     from fmpy.ssp.simulation import simulate_ssp
-    from scenarios.system import run_libcosim
+    from scenarios.scenario.system import run_libcosim
     sc, fmus = paper
     path = export_ssp(sc, tmp_path / "paper.ssp")
     with zipfile.ZipFile(path) as z:

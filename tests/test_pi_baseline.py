@@ -5,8 +5,10 @@ from dataclasses import replace
 
 import pytest
 
-from scenarios import pi_tuning, runner, sweep
-from scenarios.spec import ScenarioError, find, load
+from scenarios import pi_tuning, sweep
+
+from scenarios.scenario import runner
+from scenarios.scenario.spec import ScenarioError, find, load
 from scenarios.sweep_spec import make_sweep
 
 SAMPLES = 200

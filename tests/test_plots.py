@@ -57,11 +57,11 @@ def _titles(fig):
 def no_simulation(monkeypatch):
     """Plotting must never simulate: running a loop or a scenario fails the test."""
     import scenarios.cosim.loop
-    import scenarios.runner
+    import scenarios.scenario.runner
 
     def refuse(*args, **kwargs):
         raise AssertionError("plotting simulated")
-    monkeypatch.setattr(scenarios.runner, "run_scenario", refuse)
+    monkeypatch.setattr(scenarios.scenario.runner, "run_scenario", refuse)
     monkeypatch.setattr(scenarios.cosim.loop, "run_loop", refuse)
 
 

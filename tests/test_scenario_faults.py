@@ -19,13 +19,13 @@ import pytest
 
 import plants
 import scenarios.cosim.master as master
-import scenarios.runner as runner
-import scenarios.spec as spec
-import scenarios.system as system
+import scenarios.scenario.runner as runner
+import scenarios.scenario.spec as spec
+import scenarios.scenario.system as system
 from controller_fmu.core import DIAGNOSTIC_NAMES, ControllerConfig
 from scenarios.cosim.loop import envelope
-from scenarios.settings import apply_settings
-from scenarios.spec import ScenarioError, find, load
+from scenarios.scenario.settings import apply_settings
+from scenarios.scenario.spec import ScenarioError, find, load
 
 ROOT = Path(__file__).resolve().parents[1]
 #: The modules of helper H8 (the scenario layer's core), checked for deferred imports.
@@ -140,7 +140,7 @@ def test_the_envelope_of_a_long_record_keeps_every_extreme_in_few_points():
 
 
 def test_a_ramp_reference_is_a_kind_of_its_own(tmp_path):
-    from scenarios import reference as refs
+    from scenarios.scenario import reference as refs
     body = ('name = "r"\nTs = 1.0\nsamples = 100\n[plant]\nname = "narendra"\n'
             '[[reference]]\nkind = "ramp"\nlevels = [0.0, 1.0]\nrise = 10\nhold = 5\n')
     (tmp_path / "r.toml").write_text(body)

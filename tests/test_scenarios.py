@@ -12,8 +12,8 @@ from controller_fmu.core import HyperstableController
 from scenarios import paper_reference, run_loop
 from scenarios.cli import REFERENCE_SAMPLES, REFERENCE_TOLERANCE, compare_to_reference, reference_path
 from scenarios.cosim.master import Connection, FMUSpec, Master, MasterError
-from scenarios.runner import VARIANTS, run_scenario
-from scenarios.spec import ScenarioError, find, load, names
+from scenarios.scenario.runner import VARIANTS, run_scenario
+from scenarios.scenario.spec import ScenarioError, find, load, names
 
 
 def _paper_master(mode, ctrl_path, plant_path):

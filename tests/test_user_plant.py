@@ -24,8 +24,8 @@ from scenarios.analysis import plots
 from scenarios.cosim.loop import ResultTable, run_loop
 from scenarios.pi_tuning import pi_baseline
 from scenarios.cosim.master import FMUSpec, Master
-from scenarios.runner import controller_config, run_scenario
-from scenarios.spec import ScenarioError, load
+from scenarios.scenario.runner import controller_config, run_scenario
+from scenarios.scenario.spec import ScenarioError, load
 from scenarios.cosim.user_plant import add_inspect_parser, check_plant_fmu, substeps
 
 SAMPLES = 300
@@ -359,8 +359,8 @@ def test_inspect_refuses_a_wrong_kind_in_one_line(tank2_fmu, tmp_path, capsys):
 def test_ssp_archive_holds_the_user_fmu_and_runs_in_libcosim_and_fmpy(mixer_fmu, tmp_path):
     from fmpy.ssp.simulation import simulate_ssp
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
-    from scenarios.ssp import export_ssp
-    from scenarios.system import run_libcosim, system_connections, system_fmus
+    from scenarios.scenario.ssp import export_ssp
+    from scenarios.scenario.system import run_libcosim, system_connections, system_fmus
     log_output_level(CosimLogLevel.ERROR)
     sc = load(_scenario(tmp_path, mixer_fmu, MIXER_PLANT, master="jacobi", samples=200))
     path = export_ssp(sc, tmp_path / "user.ssp")

@@ -21,9 +21,9 @@ from test_user_plant import TANK2_PLANT, Delayed, Tank2, _assert_equal_to_inproc
 
 from scenarios.examples.tank2_fmu import SOURCE_DIR_FMI3, START, build_tank2, build_tank2_fmi3
 from scenarios.cosim.master import Connection, FMUSpec, Master, MasterError
-from scenarios.runner import run_scenario
+from scenarios.scenario.runner import run_scenario
 from scenarios.cosim.slaves import Slave3, open_slave
-from scenarios.spec import ScenarioError, load
+from scenarios.scenario.spec import ScenarioError, load
 from scenarios.cosim.variables import element_names, resolve
 
 SAMPLES = 300
@@ -313,7 +313,7 @@ def test_validate_finds_no_problem_in_the_fmi3_twin(twin_fmu, capsys):
 
 # ------------------------------------------------------------------ SSP
 def test_ssp_archive_holds_the_fmi3_plant_with_element_connectors(twin_fmu, tmp_path):
-    from scenarios.ssp import export_ssp
+    from scenarios.scenario.ssp import export_ssp
     sc = load(_twin_scenario(tmp_path, twin_fmu, TWIN[:3] + ['start = { "A[1]" = 4.0, k = [1.0, 0.9] }'],
                              master="jacobi", name="ssp3"))
     with warnings.catch_warnings(record=True) as caught:
@@ -337,7 +337,7 @@ def test_ssp_archive_holds_the_fmi3_plant_with_element_connectors(twin_fmu, tmp_
     names = re.findall(r'<ssd:Connector name="([^"]+)"', plant) + re.findall(r'<ssv:Parameter name="([^"]+)"', plant)
     assert len(names) == 4 + 3 and all(resolve(table, n) is not None for n in names), names
     # libcosim, which loads FMI 1.0/2.0 only (an FMI 3.0 FMU crashes it), is not handed the archive
-    from scenarios.system import run_libcosim
+    from scenarios.scenario.system import run_libcosim
     with pytest.raises(ValueError, match=r"^Tank2FMI3.fmu is an FMI 3.0 FMU; libcosim runs FMI 1.0 and 2.0 FMUs only"):
         run_libcosim(sc, ssp=path)
 

@@ -11,7 +11,7 @@ import plants
 from controller_fmu.core import ControllerConfig, HyperstableController
 from scenarios import zoo
 from scenarios.pi_tuning import KI_GRID, KP_GRID, make_plant, pi_cost, simulate, tune_pi
-from scenarios.spec import find
+from scenarios.scenario.spec import find
 
 
 # ------------------------------------------------------------------ plants
@@ -90,7 +90,7 @@ def test_zoo_scenarios_load_and_cover_the_reference_kinds():
 
 
 def test_the_ramp_csv_is_the_generated_ramp():
-    from scenarios.reference import ramp
+    from scenarios.scenario.reference import ramp
     r = find(str(zoo.ZOO_DIR / "resonant_ramp.toml")).reference()[:, 0]
     np.testing.assert_array_equal(r, zoo.ramp_reference())
     np.testing.assert_allclose(ramp(8, [0.0, 1.0], 2, 1), [0.5, 1.0, 1.0, 0.5, 0.0, 0.0, 0.5, 1.0])

@@ -27,8 +27,8 @@ import pytest
 import scenarios.cli
 from hyperstable.cli import main
 from scenarios.cosim.master import FMUSpec, Master, MasterError
-from scenarios.runner import run_scenario
-from scenarios.spec import ScenarioError, load
+from scenarios.scenario.runner import run_scenario
+from scenarios.scenario.spec import ScenarioError, load
 
 TIMEOUT = 2
 SAMPLES = 300

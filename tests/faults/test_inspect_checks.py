@@ -14,7 +14,7 @@ import faulty_plant
 import pytest
 
 from hyperstable.cli import main
-from scenarios.spec import ScenarioError, load
+from scenarios.scenario.spec import ScenarioError, load
 from scenarios.cosim.user_plant import check_fmu, read_interface
 
 FAULTS = {

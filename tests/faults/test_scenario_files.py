@@ -23,16 +23,16 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-import scenarios.reference as refs
+import scenarios.scenario.reference as refs
 from controller_fmu.export import controller_settings, plant_identifier, plant_settings
 from controller_fmu.fmu.build import build_fmu
-import scenarios.runner as runner
+import scenarios.scenario.runner as runner
 from scenarios.cosim.files import atomic_path, atomic_write
 from scenarios.cosim.loop import CSVTable, ResultTable
 from scenarios.cosim.master import Connection, FMUSpec, Master, MasterError
 from scenarios.cosim.recorder import CSVRecorder
-from scenarios.reference import paper_reference
-from scenarios.spec import MAX_SAMPLES, ScenarioError, find, load
+from scenarios.scenario.reference import paper_reference
+from scenarios.scenario.spec import MAX_SAMPLES, ScenarioError, find, load
 
 ROOT = Path(__file__).resolve().parents[2]
 SECRET = "s3cr3t-line-do-not-echo"
@@ -174,7 +174,7 @@ def test_a_csv_reference_larger_than_the_bound_is_refused_with_the_bound(tmp_pat
     with pytest.raises(ScenarioError) as exc:
         load(_scenario(folder, _csv_ref("r.csv")))
     assert "4003 bytes" in str(exc.value) and "at most 1000 bytes" in str(exc.value)
-    assert refs.MAX_CSV_BYTES == 1000 and refs.from_csv.__module__ == "scenarios.reference"
+    assert refs.MAX_CSV_BYTES == 1000 and refs.from_csv.__module__ == "scenarios.scenario.reference"
 
 
 def test_samples_beyond_the_bound_are_refused_with_the_bound(tmp_path):
@@ -281,8 +281,8 @@ def test_a_long_run_streams_into_a_temporary_file_that_write_outputs_moves_into_
 
 _RSS = """
 import resource, sys
-from scenarios.spec import find
-from scenarios.runner import run_scenario
+from scenarios.scenario.spec import find
+from scenarios.scenario.runner import run_scenario
 def rss():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 sc = find("paper")
@@ -436,7 +436,7 @@ def test_a_scenario_name_that_is_not_a_plain_file_name_is_refused_in_one_line(tm
 
 
 def test_plain_names_and_every_shipped_name_load(tmp_path):
-    from scenarios.spec import NAME_PATTERN, names
+    from scenarios.scenario.spec import NAME_PATTERN, names
     for name in names():
         assert NAME_PATTERN.fullmatch(find(name).name), name
     for name in ("a", "tank_steps", "x-1.v2", "9" * 100, "_x"):

@@ -54,7 +54,7 @@ output folder ``out/<name>``, so it can neither leave ``out`` (no ``/``, no
 ``samples`` is at most :data:`MAX_SAMPLES` (10^7: the references are held in
 memory, 8 bytes per sample and channel; the master streams its rows to disk).
 Every reference is computed in O(``samples``) memory whatever its settings
-(:mod:`scenarios.reference`); its whole-number keys (``at``, ``period``,
+(:mod:`scenarios.scenario.reference`); its whole-number keys (``at``, ``period``,
 ``hold``, ``rise``) are at most :data:`MAX_REFERENCE_INDEX`.  A plant FMU's
 ``step`` asks for at most :data:`MAX_SUBSTEPS` plant steps per sample and
 :data:`MAX_PLANT_STEPS` in the whole run (``samples * Ts / step``).
@@ -65,7 +65,7 @@ to the scenario file; it must resolve, symbolic links followed, inside the
 scenario file's folder: no ``..``, no absolute path out of it).  Its ``file``
 must resolve, symbolic links followed, to a regular file inside that folder
 (no ``/etc/passwd``, no ``../../``) of at most
-:data:`scenarios.reference.MAX_CSV_BYTES` bytes; it is checked when the
+:data:`scenarios.scenario.reference.MAX_CSV_BYTES` bytes; it is checked when the
 scenario is loaded, with one-line errors that name the file, the row and the
 column but never repeat the file's content.
 """
@@ -83,9 +83,9 @@ import plants
 from controller_fmu.core import PRESETS, ControllerConfig
 
 from . import reference as refs
-from .cosim.master import MODES
-from .analysis.metrics import plant_events
-from .cosim.user_plant import PlantFMU, PlantFMUError, check_plant_fmu
+from ..cosim.master import MODES
+from ..analysis.metrics import plant_events
+from ..cosim.user_plant import PlantFMU, PlantFMUError, check_plant_fmu
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -95,7 +95,7 @@ else:  # pragma: no cover
 __all__ = ["Scenario", "ReferenceSpec", "ScenarioError", "load", "read_toml", "find", "names", "SCENARIO_DIR", "MAX_SAMPLES",
            "NAME_PATTERN", "MAX_SUBSTEPS", "MAX_PLANT_STEPS", "MAX_REFERENCE_INDEX"]
 
-SCENARIO_DIR = Path(__file__).resolve().parent
+SCENARIO_DIR = Path(__file__).resolve().parents[1]   # the scenarios package, where the scenario files are
 #: Largest ``samples`` of a scenario (and of ``--samples``).
 MAX_SAMPLES = 10 ** 7
 #: Largest scenario file read, in bytes.
@@ -186,7 +186,7 @@ class Scenario:
     data_dir: Path | None = None
     #: ``(samples, window)`` of the scenario file when :meth:`shortened` changed them, else None
     shortened_from: tuple | None = None
-    #: the ``NAME: value`` settings applied by ``--set`` (:func:`scenarios.settings.apply_settings`), in order
+    #: the ``NAME: value`` settings applied by ``--set`` (:func:`scenarios.scenario.settings.apply_settings`), in order
     settings: dict = field(default_factory=dict)
 
     @property

@@ -26,8 +26,8 @@ from fmpy import read_model_description
 from controller_fmu.core import DIAGNOSTIC_NAMES
 from controller_fmu.export import cached_fmu, controller_settings, plant_identifier, plant_settings
 
-from .cosim.loop import ResultTable
-from .cosim.master import Connection
+from ..cosim.loop import ResultTable
+from ..cosim.master import Connection
 from .runner import controller_config
 from .spec import Scenario
 

@@ -1,6 +1,6 @@
 """``hyperstable export ssp``: a scenario as an SSP 1.0 archive.
 
-The archive holds the three FMUs of :mod:`scenarios.system` under
+The archive holds the three FMUs of :mod:`scenarios.scenario.system` under
 ``resources/`` and ``SystemStructure.ssd`` with their connectors, the
 connections (each naming its ``startElement`` and ``endElement``, which
 libcosim's loader needs) and the parameter values as inline parameter
@@ -36,10 +36,10 @@ from xml.etree.ElementTree import Element, SubElement, tostring
 
 from fmpy import read_model_description
 
-from .cosim.files import atomic_write
+from ..cosim.files import atomic_write
 from .spec import Scenario
 from .system import system_connections, system_fmus
-from .cosim.variables import INT_TYPES, REAL_TYPES, element_names, expand, flatten, resolve, shape, start_values
+from ..cosim.variables import INT_TYPES, REAL_TYPES, element_names, expand, flatten, resolve, shape, start_values
 
 __all__ = ["export_ssp"]
 

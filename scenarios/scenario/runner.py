@@ -35,12 +35,12 @@ from controller_fmu.export import BACKENDS as FMU_BACKENDS
 from controller_fmu.export import cached_fmu, controller_settings, pi_settings, plant_identifier, plant_settings
 from controller_fmu.native.loop import NativeLoop
 
-from .cosim.files import STATUS_FILE, atomic_write, run_folder
-from .cosim.loop import CSVTable, ResultTable, run_loop
-from .cosim.master import Connection, FMUSpec, Master, MasterError
-from .analysis.metrics import table_metrics
-from .analysis.plots import plot_run
-from .cosim.recorder import CSVRecorder, MemoryRecorder, temporary_recorder
+from ..cosim.files import STATUS_FILE, atomic_write, run_folder
+from ..cosim.loop import CSVTable, ResultTable, run_loop
+from ..cosim.master import Connection, FMUSpec, Master, MasterError
+from ..analysis.metrics import table_metrics
+from ..analysis.plots import plot_run
+from ..cosim.recorder import CSVRecorder, MemoryRecorder, temporary_recorder
 from .spec import Scenario
 
 __all__ = ["VARIANTS", "BACKENDS", "run_scenario", "scenario_metrics", "write_outputs", "write_files",
@@ -81,12 +81,12 @@ def controller_config(sc: Scenario, variant: str, seed: int):
     """The ``ControllerConfig`` of controller ``variant`` on scenario ``sc`` with ``seed``.
 
     ``pi`` takes the default preset's (for its output limits).  Under a Jacobi
-    master ``input_delay`` defaults to 2 (see :mod:`scenarios.system`).
+    master ``input_delay`` defaults to 2 (see :mod:`scenarios.scenario.system`).
     """
     preset = "paper" if variant == "paper" else ("default" if variant in ("default", "no-network") else sc.preset)
     overrides = dict(sc.overrides, seed=seed)
     if sc.master == "jacobi":
-        # a Jacobi master gives the plant u(t-1): two samples from u to y (see scenarios.system)
+        # a Jacobi master gives the plant u(t-1): two samples from u to y (see scenarios.scenario.system)
         overrides.setdefault("input_delay", 2)
     if variant == "no-network":
         overrides.update(NO_NETWORK)
