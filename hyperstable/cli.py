@@ -19,7 +19,8 @@ from pathlib import Path
 
 from controller_fmu import __version__, export, interface, validate
 from controller_fmu.commands import add_command
-from scenarios import bench, cli, cli_loop, sweep, zoo
+from scenarios import cli, cli_loop
+from scenarios.studies import bench, sweep, zoo
 from scenarios.cosim import user_plant
 from scenarios.cosim.files import printable
 from scenarios.scenario.spec import find

@@ -23,13 +23,13 @@ from .cosim.files import STATUS_FILE, TRUSTED, atomic_write, check_out, folder_s
 from .cosim.loop import ResultTable
 from .cosim.master import MasterError
 from .analysis.metrics import plant_events, table_metrics
-from .pi_tuning import PI_SOURCES, pi_baseline
+from .studies.pi_tuning import PI_SOURCES, pi_baseline
 from .analysis.plots import FORMATS, plot_run, read_meta
 from .analysis.plots_compare import plot_compare
 from .scenario.runner import BACKENDS, FMU_BACKENDS, VARIANTS, controller_config, run_scenario, write_files
 from .scenario.settings import apply_settings
 from .scenario.spec import SCENARIO_DIR, find, load, names
-from .sweep import compare_all
+from .studies.sweep import compare_all
 from .cosim.user_plant import read_interface
 
 __all__ = ["add_parser", "REFERENCE_SAMPLES", "REFERENCE_TOLERANCE", "reference_path",
@@ -291,7 +291,7 @@ def _worst(run) -> float:
 
 
 def _pi_baseline(sc, source: str):
-    """The scenario with the PI baseline's gains (:func:`scenarios.pi_tuning.pi_baseline`), said on stdout."""
+    """The scenario with the PI baseline's gains (:func:`scenarios.studies.pi_tuning.pi_baseline`), said on stdout."""
     sc, baseline = pi_baseline(sc, source)
     gains = ", ".join(f"{k} = {' '.join(f'{v:.4g}' for v in vs)}" for k, vs in baseline["gains"].items())
     if baseline["tuned"]:

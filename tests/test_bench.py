@@ -8,7 +8,7 @@ import sys
 
 import numpy as np
 
-from scenarios import bench
+from scenarios.studies import bench
 from scenarios.cosim.master import FMUSpec, Master
 from scenarios.scenario.reference import paper_reference
 

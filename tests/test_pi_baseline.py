@@ -1,15 +1,15 @@
 """One PI baseline everywhere: simulate --controller pi, compare, compare --all and sweeps take
-their gains from scenarios.pi_tuning.pi_baseline -- tuned on the scenario by default, the file's
+their gains from scenarios.studies.pi_tuning.pi_baseline -- tuned on the scenario by default, the file's
 [baseline] table only when asked for (--pi scenario), never a default the user did not write."""
 from dataclasses import replace
 
 import pytest
 
-from scenarios import pi_tuning, sweep
+from scenarios.studies import pi_tuning, sweep
 
 from scenarios.scenario import runner
 from scenarios.scenario.spec import ScenarioError, find, load
-from scenarios.sweep_spec import make_sweep
+from scenarios.studies.sweep_spec import make_sweep
 
 SAMPLES = 200
 

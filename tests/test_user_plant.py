@@ -22,7 +22,7 @@ from scenarios.examples.tank2_fmu import START as TANK2_START
 from scenarios.examples.tank2_fmu import build_tank2
 from scenarios.analysis import plots
 from scenarios.cosim.loop import ResultTable, run_loop
-from scenarios.pi_tuning import pi_baseline
+from scenarios.studies.pi_tuning import pi_baseline
 from scenarios.cosim.master import FMUSpec, Master
 from scenarios.scenario.runner import controller_config, run_scenario
 from scenarios.scenario.spec import ScenarioError, load

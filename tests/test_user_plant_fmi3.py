@@ -350,8 +350,8 @@ def test_a_sweep_of_the_fmi3_plant_on_a_local_dask_cluster_equals_simulate(twin_
 
     from test_sweep import _cluster
 
-    from scenarios import sweep as sweep_mod
-    from scenarios.sweep_spec import make_sweep
+    from scenarios.studies import sweep as sweep_mod
+    from scenarios.studies.sweep_spec import make_sweep
     path = _twin_scenario(tmp_path, twin_fmu, samples=120, name="twin_sweep")
     sc = load(path)
     expected = {}

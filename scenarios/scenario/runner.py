@@ -14,7 +14,7 @@ Controller variants (``hyperstable compare``):
     learning rates, so ``f0_hat = 0`` at every sample.
 ``pi``
     The discrete PI baseline with the gains in ``sc.baseline`` (those of
-    :func:`scenarios.pi_tuning.pi_baseline`: tuned, or the file's ``[baseline]``).
+    :func:`scenarios.studies.pi_tuning.pi_baseline`: tuned, or the file's ``[baseline]``).
 
 A scenario whose plant is an FMU file (:mod:`scenarios.cosim.user_plant`) runs with
 ``backend="fmu"`` only (the others refuse it in one line): the user's FMU is wired by its own variable names and
@@ -178,7 +178,7 @@ def run_scenario(sc: Scenario, variant: str = "default", seed: int = 0, backend:
         raise ValueError(f"controller = {variant!r}; allowed: {', '.join(VARIANTS)}")
     if variant == "pi" and not sc.baseline:
         raise ValueError(f"controller = 'pi': scenario {sc.name!r} carries no PI gains; take them from "
-                         f"scenarios.pi_tuning.pi_baseline (tuned, or the file's [baseline] table)")
+                         f"scenarios.studies.pi_tuning.pi_baseline (tuned, or the file's [baseline] table)")
     R = sc.reference(seed)
     if backend == "inprocess":
         if sc.plant_fmu is not None:

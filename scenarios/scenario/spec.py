@@ -401,7 +401,7 @@ def load(path) -> Scenario:
         references.append(ReferenceSpec(kind, p))
     base = _take(path, top.get("baseline", {}), "baseline.",
                  {"kp": (list, False, None), "ki": (list, False, None)})
-    baseline = {}      # no table: no gains (the PI is then tuned, scenarios.pi_tuning.pi_baseline)
+    baseline = {}      # no table: no gains (the PI is then tuned, scenarios.studies.pi_tuning.pi_baseline)
     for key in ("kp", "ki") if "baseline" in top else ():
         values = base.get(key)
         if not isinstance(values, list) or len(values) != n or not all(

@@ -212,8 +212,8 @@ def test_the_command_exits_2_with_one_line_in_a_real_process(faulty, tmp_path):
 def test_in_a_sweep_the_failing_run_is_a_failed_row_and_the_worker_lives(faulty, tmp_path):
     pytest.importorskip("distributed")
     pytest.importorskip("pyarrow")
-    from scenarios import sweep as sweep_mod
-    from scenarios.sweep_spec import make_sweep
+    from scenarios.studies import sweep as sweep_mod
+    from scenarios.studies.sweep_spec import make_sweep
     crash = _scenario(tmp_path, faulty, FAULTS["segv"][0], WHERE["fmi2DoStep"], name="faulty_crash")
     fine = _scenario(tmp_path, faulty, name="faulty_fine")
     hang = _scenario(tmp_path, faulty, FAULTS["loop"][0], WHERE["fmi2Terminate"], name="faulty_hang")

@@ -17,7 +17,7 @@ every channel, in two stages:
 The PI is :class:`controller_fmu.core.pi.DiscretePI` with the scenario's output
 limits and conditional integration; the plant is stepped in process
 (``backend="inprocess"``), or both run in the compiled loop of the native FMUs
-(``backend="native"``, :mod:`scenarios.native_loop`; the C PI and plants equal the
+(``backend="native"``, :mod:`scenarios.studies.native_loop`; the C PI and plants equal the
 Python ones operation for operation).
 
 :func:`pi_baseline` is the one PI baseline of ``simulate --controller pi``,
@@ -46,9 +46,9 @@ from controller_fmu.core.pi import DiscretePI
 from controller_fmu.native.build import NativeBuildError, host_library
 from plants.base import PlantError
 
-from .analysis.metrics import channel_metrics
+from ..analysis.metrics import channel_metrics
 from .native_loop import simulate_native
-from .scenario.spec import Scenario
+from ..scenario.spec import Scenario
 
 __all__ = ["TunedPI", "simulate", "make_plant", "output_limits", "figure_key", "pi_cost", "tune_pi", "KP_GRID",
            "KI_GRID", "PI_SOURCES", "cached_tune_pi", "pi_baseline"]
@@ -186,8 +186,8 @@ def _tuning_key(sc: Scenario, seed: int) -> str:
             sorted(sc.overrides.items()), refs, seed, hashlib.sha256(sc.reference(seed).tobytes()).hexdigest()]
     h = hashlib.sha256(json.dumps(data, default=str).encode())
     here = Path(__file__).resolve()
-    for code in [here, here.parents[1] / "controller_fmu" / "core" / "pi.py",
-                 *sorted((here.parents[1] / "plants").glob("*.py"))]:
+    for code in [here, here.parents[2] / "controller_fmu" / "core" / "pi.py",
+                 *sorted((here.parents[2] / "plants").glob("*.py"))]:
         h.update(code.read_bytes())
     return h.hexdigest()[:32]
 

@@ -1,12 +1,12 @@
 """``hyperstable sweep``: Monte Carlo studies and grids of settings, on Dask.
 
-A sweep file (:mod:`scenarios.sweep_spec`) names scenarios, controller
+A sweep file (:mod:`scenarios.studies.sweep_spec`) names scenarios, controller
 variants, seeds and a grid of ``ControllerConfig`` settings and plant
 parameters; the runs are their product.  Every run is a Dask task
-(:mod:`scenarios.sweep_exec`) on a local cluster of ``--workers`` processes or
+(:mod:`scenarios.studies.sweep_exec`) on a local cluster of ``--workers`` processes or
 on the cluster of ``--scheduler``; the rows land in ``DIR/rows/`` and
 ``DIR/runs.parquet`` as runs finish, then ``DIR/summary.csv`` and the figures
-are written (:mod:`scenarios.sweep_results`).  Started again on the same
+are written (:mod:`scenarios.studies.sweep_results`).  Started again on the same
 ``--out``, a sweep runs only the runs that have no row file.
 
 ``compare_all`` is ``hyperstable compare --all`` as a small sweep, and
@@ -24,10 +24,10 @@ from pathlib import Path
 
 from controller_fmu.commands import add_command
 
-from .cosim.files import atomic_write, check_out
+from ..cosim.files import atomic_write, check_out
 from .pi_tuning import PI_SOURCES, pi_baseline
-from .scenario.runner import VARIANTS, run_scenario
-from .scenario.spec import names
+from ..scenario.runner import VARIANTS, run_scenario
+from ..scenario.spec import names
 from .sweep_exec import dask_client, pending, run_sweep
 from .sweep_results import format_summary, plot_sweep, summarize, write_summary
 from .sweep_spec import BACKENDS, SweepSpec, check_backend, load_sweep, make_sweep
@@ -35,7 +35,7 @@ from .sweep_spec import BACKENDS, SweepSpec, check_backend, load_sweep, make_swe
 __all__ = ["add_parser", "sweep", "compare_all", "sweep_speedup", "SWEEP_DIR"]
 
 #: The example sweep files.
-SWEEP_DIR = Path(__file__).resolve().parent / "sweeps"
+SWEEP_DIR = Path(__file__).resolve().parents[1] / "sweeps"
 
 
 def add_parser(sub) -> None:
@@ -58,7 +58,7 @@ def add_parser(sub) -> None:
 
 
 def with_pi_baseline(spec: SweepSpec, pi: str = "tuned") -> SweepSpec:
-    """``spec`` with the PI baseline's gains in each scenario (:func:`scenarios.pi_tuning.pi_baseline`:
+    """``spec`` with the PI baseline's gains in each scenario (:func:`scenarios.studies.pi_tuning.pi_baseline`:
     tuned on the scenario as the sweep runs it, before its grid, or its ``[baseline]`` table), when
     the sweep runs the ``pi`` controller: the same PI as ``compare``."""
     if "pi" not in spec.controllers:
@@ -81,7 +81,7 @@ def sweep(spec: SweepSpec, out, workers: int | None = None, scheduler: str | Non
     -------
     outcome : SweepOutcome
     summary : list of dict
-        :func:`~scenarios.sweep_results.summarize` of every row of the sweep.
+        :func:`~scenarios.studies.sweep_results.summarize` of every row of the sweep.
     files : list of Path
         ``runs.parquet``, ``summary.csv`` and the figures.
     """

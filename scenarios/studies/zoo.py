@@ -3,7 +3,7 @@
 The zoo's scenarios are the files of ``scenarios/zoo/`` (plants of
 :data:`plants.ZOO`, each with step-like and sinusoidal references; load one with
 ``scenarios.scenario.spec.find("scenarios/zoo/<name>.toml")``).  For each scenario the
-command tunes the PI on seed 0 (:mod:`scenarios.pi_tuning`), runs both
+command tunes the PI on seed 0 (:mod:`scenarios.studies.pi_tuning`), runs both
 controllers on seeds ``0 .. N-1``, all on ``--backend`` (default ``native``: the native
 FMUs' C controller, PI and plant in one compiled loop,
 :mod:`controller_fmu.native.loop`, the rows of the FMU co-simulation; or
@@ -33,16 +33,16 @@ from controller_fmu.commands import add_command
 from controller_fmu.core import ControllerConfig, HyperstableController
 from controller_fmu.core.pi import DiscretePI
 
-from .analysis.metrics import channel_metrics
+from ..analysis.metrics import channel_metrics
 from .native_loop import simulate_native
 from .pi_tuning import figure_key, make_plant, output_limits, simulate, tune_pi
-from .scenario.reference import ramp
-from .scenario.spec import Scenario, find
+from ..scenario.reference import ramp
+from ..scenario.spec import Scenario, find
 
 __all__ = ["ZOO_DIR", "BACKENDS", "BEDDING_IN", "UNREACHABLE", "RECOVERY_SAMPLES", "zoo_scenarios", "run_controller",
            "run_metrics", "limit_mask", "longest_run", "unreachable_metrics"]
 
-ZOO_DIR = Path(__file__).resolve().parent / "zoo"
+ZOO_DIR = Path(__file__).resolve().parents[1] / "zoo"
 #: Where the zoo's runs (the PI's tuning too) run; the first is the default.
 BACKENDS = ("native", "inprocess")
 #: Samples at the start of a run left out of the limit share and of max |e|.
@@ -72,7 +72,7 @@ def run_controller(sc: Scenario, kind: str, seed: int, pi_gains: tuple | None = 
 
     ``pi_gains`` is ``(kp, ki)`` for ``kind = "pi"``; ``overrides`` are extra
     controller settings (for studies); ``backend`` one of :data:`BACKENDS`.  The
-    plant is :func:`~scenarios.pi_tuning.make_plant`'s (a noise seed follows
+    plant is :func:`~scenarios.studies.pi_tuning.make_plant`'s (a noise seed follows
     ``seed``).  Returns ``(r, y, u, diverged)``.
     """
     if backend not in BACKENDS:
@@ -179,7 +179,7 @@ def unreachable_metrics(sc: Scenario, r, y, u) -> dict:
 
 # ------------------------------------------------------------------ evaluation and the table
 RESULTS = ZOO_DIR / "results.json"
-README = Path(__file__).resolve().parents[1] / "README.md"
+README = Path(__file__).resolve().parents[2] / "README.md"
 MARKERS = ("<!-- zoo-table -->", "<!-- /zoo-table -->")
 #: The issue's acceptance margins.
 LIMIT_MARGIN, STEP_FACTOR, STEP_FLOOR, SINE_FACTOR = 0.01, 1.05, 1.25, 1.5
@@ -189,7 +189,7 @@ def evaluate(sc: Scenario, seeds: int, backend: str = "native") -> dict:
     """Tune the PI on seed 0, run it and the default preset on ``seeds`` seeds on ``backend``; the figures.
 
     Returns a JSON-safe dict: ``pi`` (``kp``, ``ki``), ``figure``
-    (:func:`~scenarios.pi_tuning.figure_key`), and per controller the list of
+    (:func:`~scenarios.studies.pi_tuning.figure_key`), and per controller the list of
     :func:`run_metrics` per seed.
     """
     tuned = tune_pi(sc, 0, backend)
@@ -251,7 +251,7 @@ def render(results: list, seeds: int, backend: str) -> str:
     """The README's zoo table (markdown) from the results of :func:`evaluate` run on ``backend``."""
     lines = [f"Worst and median over {seeds} seeds; figure: `ratio` to the floor (step-like references) "
              f"or `rms(e)` (others) over the window; at limits: worst share of samples at the output "
-             f"limits after the first {BEDDING_IN}; PI tuned on seed 0 (`scenarios/pi_tuning.py`); "
+             f"limits after the first {BEDDING_IN}; PI tuned on seed 0 (`scenarios/studies/pi_tuning.py`); "
              f"runs on backend `{backend}`.",
              "",
              "| scenario | plant | figure | hyperstable worst | median | tuned PI worst | median | PI kp, ki "

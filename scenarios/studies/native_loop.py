@@ -1,11 +1,11 @@
-"""The studies' closed loop (:func:`scenarios.pi_tuning.simulate`) on the compiled loop.
+"""The studies' closed loop (:func:`scenarios.studies.pi_tuning.simulate`) on the compiled loop.
 
 :func:`simulate_native` returns what ``simulate`` returns -- ``r``, ``y``, ``u``
 up to where the run stopped and whether it diverged -- from
 :class:`controller_fmu.native.loop.NativeLoop`: the native FMUs' C controller
 (or PI) and C plant in one loop, Gauss-Seidel (the discrete loop), the numbers
 of the FMU co-simulation.  The tuning of the PI and the zoo
-(:mod:`scenarios.pi_tuning`, :mod:`scenarios.zoo`) run on it.
+(:mod:`scenarios.studies.pi_tuning`, :mod:`scenarios.studies.zoo`) run on it.
 """
 from __future__ import annotations
 

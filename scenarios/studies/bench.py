@@ -55,18 +55,18 @@ from controller_fmu.native.ctypes_controller import bench_step_us, compile_share
 from controller_fmu.native.export import build_native_fmu
 from controller_fmu.native.loop import NativeLoop
 
-from .examples.tank2_fmu import build_tank2
-from .cosim.files import atomic_write
-from .cosim.master import Connection, FMUSpec, Master
-from .cosim.recorder import MemoryRecorder
-from .scenario.reference import paper_reference
-from .scenario.runner import controller_config
-from .scenario.spec import find
+from ..examples.tank2_fmu import build_tank2
+from ..cosim.files import atomic_write
+from ..cosim.master import Connection, FMUSpec, Master
+from ..cosim.recorder import MemoryRecorder
+from ..scenario.reference import paper_reference
+from ..scenario.runner import controller_config
+from ..scenario.spec import find
 from .sweep import sweep_speedup
 
 __all__ = ["run_bench", "readme_block", "write_results", "add_parser", "BENCH_JSON", "README"]
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]   # the repository (or the folder the packages are installed in)
 #: Where ``--write`` records the last full run, and the README whose block it regenerates.
 BENCH_JSON = ROOT / "docs" / "bench.json"
 README = ROOT / "README.md"
@@ -341,7 +341,7 @@ def readme_block(res: dict) -> str:
 
 
 def sweep_sentence(sw: dict) -> str:
-    """One sentence on the sweep measurement of :func:`scenarios.sweep.sweep_speedup`."""
+    """One sentence on the sweep measurement of :func:`scenarios.studies.sweep.sweep_speedup`."""
     return (f"Sweep: {sw['runs']} runs of the `{sw['scenario']}` scenario ({sw['samples']} samples each, native "
             f"FMUs) on {sw['workers']} local Dask workers took {sw['sweep_s']:.1f} s, starting and stopping the "
             f"cluster included ({sw['cluster_start_s']:.1f} s to start one), against {sw['serial_s']:.1f} s one "

@@ -38,8 +38,8 @@ from pathlib import Path
 import plants
 from controller_fmu.core import ControllerConfig
 
-from .scenario.runner import VARIANTS
-from .scenario.spec import NAME_PATTERN, Scenario, ScenarioError, find, read_toml
+from ..scenario.runner import VARIANTS
+from ..scenario.spec import NAME_PATTERN, Scenario, ScenarioError, find, read_toml
 
 __all__ = ["SweepError", "SweepSpec", "RunSpec", "load_sweep", "make_sweep", "run_id",
            "DEFAULT_TIMEOUT", "BACKENDS", "PLANT_PREFIX", "resolve_backend", "check_backend"]

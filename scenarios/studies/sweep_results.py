@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .cosim.files import atomic_path, atomic_write
+from ..cosim.files import atomic_path, atomic_write
 
 __all__ = ["RowStore", "row_from_metrics", "failed_row", "summarize", "write_summary",
            "format_summary", "plot_sweep", "STATUSES", "GRID_METADATA_KEY"]

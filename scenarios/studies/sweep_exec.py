@@ -10,7 +10,7 @@ run whose plant FMU crashed, exited or hung in its child process
 ``diverged`` row.
 
 :func:`run_sweep` submits the missing runs to a ``distributed.Client`` and
-writes each row (see :mod:`scenarios.sweep_results`) as its task completes.  A
+writes each row (see :mod:`scenarios.studies.sweep_results`) as its task completes.  A
 worker that dies has its tasks rescheduled on the other workers by the
 scheduler (up to its ``allowed-failures``, 3 by default, after which the run is
 a ``failed`` row naming the lost workers); tasks are also submitted with
@@ -28,7 +28,7 @@ import traceback
 from contextlib import contextmanager
 from dataclasses import dataclass
 
-from .scenario.runner import run_scenario
+from ..scenario.runner import run_scenario
 from .sweep_results import RowStore, failed_row, row_from_metrics
 from .sweep_spec import RunSpec, SweepSpec
 
@@ -209,7 +209,7 @@ def run_sweep(spec: SweepSpec, out, client, retry_failed: bool = False, progress
     ----------
     spec : SweepSpec
     out : path
-        Results folder (created); see :mod:`scenarios.sweep_results`.
+        Results folder (created); see :mod:`scenarios.studies.sweep_results`.
     client : distributed.Client or None
         None only when every run has its row already.
     retry_failed : bool
