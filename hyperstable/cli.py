@@ -19,12 +19,12 @@ from pathlib import Path
 
 from controller_fmu import __version__, export, interface, validate
 from controller_fmu.commands import add_command
-from scenarios import cli, cli_loop
-from scenarios.studies import bench, sweep, zoo
+from scenarios.commands import cli, cli_loop
 from scenarios.cosim import user_plant
 from scenarios.cosim.files import printable
 from scenarios.scenario.spec import find
 from scenarios.scenario.ssp import export_ssp
+from scenarios.studies import bench, sweep, zoo
 
 COMMAND_MODULES = (validate, interface, cli, cli_loop, sweep, zoo, bench)
 

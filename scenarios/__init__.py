@@ -1,6 +1,6 @@
 """Scenarios: references, the in-process loop, metrics and (later) the runner."""
-from .cosim.loop import DIAGNOSTIC_NAMES, ResultTable, run_loop
 from .analysis.metrics import channel_metrics, floor_ratio
+from .cosim.loop import DIAGNOSTIC_NAMES, ResultTable, run_loop
 from .scenario.reference import paper_reference
 
 __all__ = ["DIAGNOSTIC_NAMES", "ResultTable", "run_loop", "channel_metrics",

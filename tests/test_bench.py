@@ -8,9 +8,9 @@ import sys
 
 import numpy as np
 
-from scenarios.studies import bench
 from scenarios.cosim.master import FMUSpec, Master
 from scenarios.scenario.reference import paper_reference
+from scenarios.studies import bench
 
 
 def test_bench_quick_json_has_every_measurement():

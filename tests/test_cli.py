@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import plants
-import scenarios.cli as scli
+import scenarios.commands.cli as scli
 from hyperstable.cli import build_parser, error_message, main, plain_words
 from scenarios.cosim.loop import ResultTable
 from scenarios.cosim.master import MasterError

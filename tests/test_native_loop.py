@@ -22,14 +22,14 @@ from controller_fmu.export import plant_settings
 from controller_fmu.native.build import HOST_LIBRARY_NAME, host_library, source_files
 from controller_fmu.native.ctypes_controller import compile_shared
 from controller_fmu.native.loop import NativeLoop
-from scenarios.studies import zoo
-from scenarios.examples.tank2_fmu import build_tank2
 from scenarios.cosim.master import FMUSpec, Master, MasterError
-from scenarios.studies.native_loop import simulate_native
-from scenarios.studies.pi_tuning import make_plant, simulate
 from scenarios.cosim.recorder import CSVRecorder, MemoryRecorder
+from scenarios.examples.tank2_fmu import build_tank2
 from scenarios.scenario.runner import VARIANTS, _fmus, loop_connections, plant_spec, run_scenario
 from scenarios.scenario.spec import SCENARIO_DIR, find, load, names
+from scenarios.studies import zoo
+from scenarios.studies.native_loop import simulate_native
+from scenarios.studies.pi_tuning import make_plant, simulate
 
 SAMPLES = 40
 TOL = 1e-12

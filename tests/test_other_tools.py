@@ -6,8 +6,8 @@ import zipfile
 import numpy as np
 import pytest
 
-from scenarios.cosim.master import FMUSpec, Master
 from scenarios.analysis.metrics import channel_metrics
+from scenarios.cosim.master import FMUSpec, Master
 from scenarios.scenario.spec import find
 from scenarios.scenario.ssp import export_ssp
 from scenarios.scenario.system import system_connections, system_fmus

@@ -10,7 +10,7 @@ import pytest
 import plants
 from controller_fmu.core import HyperstableController
 from scenarios import paper_reference, run_loop
-from scenarios.cli import REFERENCE_SAMPLES, REFERENCE_TOLERANCE, compare_to_reference, reference_path
+from scenarios.commands.cli import REFERENCE_SAMPLES, REFERENCE_TOLERANCE, compare_to_reference, reference_path
 from scenarios.cosim.master import Connection, FMUSpec, Master, MasterError
 from scenarios.scenario.runner import VARIANTS, run_scenario
 from scenarios.scenario.spec import ScenarioError, find, load, names

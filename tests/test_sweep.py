@@ -30,10 +30,10 @@ pytest.importorskip("pyarrow")
 
 import pyarrow.parquet as pq  # noqa: E402
 
-from scenarios.studies import sweep as sweep_mod  # noqa: E402
 from scenarios.examples.tank2_fmu import build_tank2  # noqa: E402
 from scenarios.scenario.runner import run_scenario  # noqa: E402
 from scenarios.scenario.spec import find  # noqa: E402
+from scenarios.studies import sweep as sweep_mod  # noqa: E402
 from scenarios.studies.sweep_spec import PLANT_PREFIX, SweepError, load_sweep, make_sweep  # noqa: E402
 
 BIN = Path(sys.executable).parent

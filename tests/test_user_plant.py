@@ -18,15 +18,15 @@ import numpy as np
 import pytest
 
 from controller_fmu.core import HyperstableController
-from scenarios.examples.tank2_fmu import START as TANK2_START
-from scenarios.examples.tank2_fmu import build_tank2
 from scenarios.analysis import plots
 from scenarios.cosim.loop import ResultTable, run_loop
-from scenarios.studies.pi_tuning import pi_baseline
 from scenarios.cosim.master import FMUSpec, Master
+from scenarios.cosim.user_plant import add_inspect_parser, check_plant_fmu, substeps
+from scenarios.examples.tank2_fmu import START as TANK2_START
+from scenarios.examples.tank2_fmu import build_tank2
 from scenarios.scenario.runner import controller_config, run_scenario
 from scenarios.scenario.spec import ScenarioError, load
-from scenarios.cosim.user_plant import add_inspect_parser, check_plant_fmu, substeps
+from scenarios.studies.pi_tuning import pi_baseline
 
 SAMPLES = 300
 

@@ -19,12 +19,12 @@ import pytest
 from fmpy import read_model_description
 from test_user_plant import TANK2_PLANT, Delayed, Tank2, _assert_equal_to_inprocess, _cli, _inspect, _scenario
 
-from scenarios.examples.tank2_fmu import SOURCE_DIR_FMI3, START, build_tank2, build_tank2_fmi3
 from scenarios.cosim.master import Connection, FMUSpec, Master, MasterError
-from scenarios.scenario.runner import run_scenario
 from scenarios.cosim.slaves import Slave3, open_slave
-from scenarios.scenario.spec import ScenarioError, load
 from scenarios.cosim.variables import element_names, resolve
+from scenarios.examples.tank2_fmu import SOURCE_DIR_FMI3, START, build_tank2, build_tank2_fmi3
+from scenarios.scenario.runner import run_scenario
+from scenarios.scenario.spec import ScenarioError, load
 
 SAMPLES = 300
 TWIN = ['fmu = "Tank2FMI3.fmu"', 'inputs = ["pump"]', 'outputs = ["h[1]", "h[2]"]',

@@ -9,9 +9,9 @@ import pytest
 
 import plants
 from controller_fmu.core import ControllerConfig, HyperstableController
+from scenarios.scenario.spec import find
 from scenarios.studies import zoo
 from scenarios.studies.pi_tuning import KI_GRID, KP_GRID, make_plant, pi_cost, simulate, tune_pi
-from scenarios.scenario.spec import find
 
 
 # ------------------------------------------------------------------ plants

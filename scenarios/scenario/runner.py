@@ -35,11 +35,11 @@ from controller_fmu.export import BACKENDS as FMU_BACKENDS
 from controller_fmu.export import cached_fmu, controller_settings, pi_settings, plant_identifier, plant_settings
 from controller_fmu.native.loop import NativeLoop
 
+from ..analysis.metrics import table_metrics
+from ..analysis.plots import plot_run
 from ..cosim.files import STATUS_FILE, atomic_write, run_folder
 from ..cosim.loop import CSVTable, ResultTable, run_loop
 from ..cosim.master import Connection, FMUSpec, Master, MasterError
-from ..analysis.metrics import table_metrics
-from ..analysis.plots import plot_run
 from ..cosim.recorder import CSVRecorder, MemoryRecorder, temporary_recorder
 from .spec import Scenario
 

@@ -82,10 +82,10 @@ import numpy as np
 import plants
 from controller_fmu.core import PRESETS, ControllerConfig
 
-from . import reference as refs
-from ..cosim.master import MODES
 from ..analysis.metrics import plant_events
+from ..cosim.master import MODES
 from ..cosim.user_plant import PlantFMU, PlantFMUError, check_plant_fmu
+from . import reference as refs
 
 if sys.version_info >= (3, 11):
     import tomllib

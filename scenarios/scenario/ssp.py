@@ -37,9 +37,9 @@ from xml.etree.ElementTree import Element, SubElement, tostring
 from fmpy import read_model_description
 
 from ..cosim.files import atomic_write
+from ..cosim.variables import INT_TYPES, REAL_TYPES, element_names, expand, flatten, resolve, shape, start_values
 from .spec import Scenario
 from .system import system_connections, system_fmus
-from ..cosim.variables import INT_TYPES, REAL_TYPES, element_names, expand, flatten, resolve, shape, start_values
 
 __all__ = ["export_ssp"]
 

@@ -55,10 +55,10 @@ from controller_fmu.native.ctypes_controller import bench_step_us, compile_share
 from controller_fmu.native.export import build_native_fmu
 from controller_fmu.native.loop import NativeLoop
 
-from ..examples.tank2_fmu import build_tank2
 from ..cosim.files import atomic_write
 from ..cosim.master import Connection, FMUSpec, Master
 from ..cosim.recorder import MemoryRecorder
+from ..examples.tank2_fmu import build_tank2
 from ..scenario.reference import paper_reference
 from ..scenario.runner import controller_config
 from ..scenario.spec import find

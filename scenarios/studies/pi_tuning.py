@@ -47,8 +47,8 @@ from controller_fmu.native.build import NativeBuildError, host_library
 from plants.base import PlantError
 
 from ..analysis.metrics import channel_metrics
-from .native_loop import simulate_native
 from ..scenario.spec import Scenario
+from .native_loop import simulate_native
 
 __all__ = ["TunedPI", "simulate", "make_plant", "output_limits", "figure_key", "pi_cost", "tune_pi", "KP_GRID",
            "KI_GRID", "PI_SOURCES", "cached_tune_pi", "pi_baseline"]

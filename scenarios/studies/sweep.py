@@ -25,9 +25,9 @@ from pathlib import Path
 from controller_fmu.commands import add_command
 
 from ..cosim.files import atomic_write, check_out
-from .pi_tuning import PI_SOURCES, pi_baseline
 from ..scenario.runner import VARIANTS, run_scenario
 from ..scenario.spec import names
+from .pi_tuning import PI_SOURCES, pi_baseline
 from .sweep_exec import dask_client, pending, run_sweep
 from .sweep_results import format_summary, plot_sweep, summarize, write_summary
 from .sweep_spec import BACKENDS, SweepSpec, check_backend, load_sweep, make_sweep

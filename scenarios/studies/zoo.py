@@ -34,10 +34,10 @@ from controller_fmu.core import ControllerConfig, HyperstableController
 from controller_fmu.core.pi import DiscretePI
 
 from ..analysis.metrics import channel_metrics
-from .native_loop import simulate_native
-from .pi_tuning import figure_key, make_plant, output_limits, simulate, tune_pi
 from ..scenario.reference import ramp
 from ..scenario.spec import Scenario, find
+from .native_loop import simulate_native
+from .pi_tuning import figure_key, make_plant, output_limits, simulate, tune_pi
 
 __all__ = ["ZOO_DIR", "BACKENDS", "BEDDING_IN", "UNREACHABLE", "RECOVERY_SAMPLES", "zoo_scenarios", "run_controller",
            "run_metrics", "limit_mask", "longest_run", "unreachable_metrics"]

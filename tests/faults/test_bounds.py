@@ -58,8 +58,8 @@ RAMP = 'kind = "ramp"\nlevels = [0.5, 1.0, 0.7]\nrise = {rise}\nhold = 0'
 
 _PEAK = """
 import resource, sys
-from scenarios.scenario.spec import load
 from scenarios.scenario.runner import run_scenario
+from scenarios.scenario.spec import load
 run = run_scenario(load(sys.argv[1]), "default", backend="inprocess")
 assert len(run.table) == 300, run.message
 print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)

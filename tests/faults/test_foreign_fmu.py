@@ -24,7 +24,7 @@ import numpy as np
 import psutil
 import pytest
 
-import scenarios.cli
+import scenarios.commands.cli
 from hyperstable.cli import main
 from scenarios.cosim.master import FMUSpec, Master, MasterError
 from scenarios.scenario.runner import run_scenario
@@ -88,7 +88,7 @@ def _isolation_children() -> list:
 
 def _simulate(scenario: Path, out: Path, capsys, monkeypatch):
     """``hyperstable simulate`` in this process (no figures): exit status, stderr lines, seconds."""
-    monkeypatch.setattr(scenarios.cli, "plot_run", lambda *a, **k: [])
+    monkeypatch.setattr(scenarios.commands.cli, "plot_run", lambda *a, **k: [])
     start = time.monotonic()
     code = main(["simulate", str(scenario), "--out", str(out)])
     return code, capsys.readouterr().err.strip().splitlines(), time.monotonic() - start
@@ -130,7 +130,7 @@ def test_compare_on_a_crashing_plant_is_one_error_line_and_keeps_the_previous_fo
     out = tmp_path / "cmp"
     out.mkdir()
     (out / "compare.json").write_text("{}\n")        # a previous comparison's file, to be kept
-    monkeypatch.setattr(scenarios.cli, "plot_compare", lambda *a, **k: [])
+    monkeypatch.setattr(scenarios.commands.cli, "plot_compare", lambda *a, **k: [])
     code = main(["compare", str(sc), "--out", str(out)])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2

@@ -14,8 +14,8 @@ import faulty_plant
 import pytest
 
 from hyperstable.cli import main
-from scenarios.scenario.spec import ScenarioError, load
 from scenarios.cosim.user_plant import check_fmu, read_interface
+from scenarios.scenario.spec import ScenarioError, load
 
 FAULTS = {
     "no_dostep": "binaries/linux64/Faulty.so lacks FMI 2.0 function(s) fmi2DoStep",

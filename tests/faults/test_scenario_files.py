@@ -281,8 +281,8 @@ def test_a_long_run_streams_into_a_temporary_file_that_write_outputs_moves_into_
 
 _RSS = """
 import resource, sys
-from scenarios.scenario.spec import find
 from scenarios.scenario.runner import run_scenario
+from scenarios.scenario.spec import find
 def rss():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 sc = find("paper")
@@ -330,8 +330,8 @@ def test_atomic_write_replaces_whole_or_not_at_all(tmp_path):
 _WRITER = """
 import sys
 import numpy as np
-from scenarios.cosim.loop import ResultTable
 from scenarios.cosim.files import atomic_write
+from scenarios.cosim.loop import ResultTable
 value, rows, out = float(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
 t = ResultTable({"time": np.arange(rows, dtype=float), "y[1]": np.full(rows, value)})
 for _ in range(40):

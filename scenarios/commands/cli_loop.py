@@ -11,11 +11,11 @@ from controller_fmu.commands import add_command
 from controller_fmu.core import PRESETS, ControllerConfig, HyperstableController
 from controller_fmu.native.loop import NativeLoop
 
+from ..analysis.metrics import channel_metrics
+from ..cosim.loop import run_loop
+from ..cosim.recorder import MemoryRecorder
+from ..scenario.reference import paper_reference
 from .cli import count
-from .cosim.loop import run_loop
-from .analysis.metrics import channel_metrics
-from .cosim.recorder import MemoryRecorder
-from .scenario.reference import paper_reference
 
 BACKENDS = ("inprocess", "native")
 

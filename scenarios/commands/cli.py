@@ -19,18 +19,18 @@ import numpy as np
 import plants
 from controller_fmu.commands import add_command
 
-from .cosim.files import STATUS_FILE, TRUSTED, atomic_write, check_out, folder_status, printable, run_folder
-from .cosim.loop import ResultTable
-from .cosim.master import MasterError
-from .analysis.metrics import plant_events, table_metrics
-from .studies.pi_tuning import PI_SOURCES, pi_baseline
-from .analysis.plots import FORMATS, plot_run, read_meta
-from .analysis.plots_compare import plot_compare
-from .scenario.runner import BACKENDS, FMU_BACKENDS, VARIANTS, controller_config, run_scenario, write_files
-from .scenario.settings import apply_settings
-from .scenario.spec import SCENARIO_DIR, find, load, names
-from .studies.sweep import compare_all
-from .cosim.user_plant import read_interface
+from ..analysis.metrics import plant_events, table_metrics
+from ..analysis.plots import FORMATS, plot_run, read_meta
+from ..analysis.plots_compare import plot_compare
+from ..cosim.files import STATUS_FILE, TRUSTED, atomic_write, check_out, folder_status, printable, run_folder
+from ..cosim.loop import ResultTable
+from ..cosim.master import MasterError
+from ..cosim.user_plant import read_interface
+from ..scenario.runner import BACKENDS, FMU_BACKENDS, VARIANTS, controller_config, run_scenario, write_files
+from ..scenario.settings import apply_settings
+from ..scenario.spec import SCENARIO_DIR, find, load, names
+from ..studies.pi_tuning import PI_SOURCES, pi_baseline
+from ..studies.sweep import compare_all
 
 __all__ = ["add_parser", "REFERENCE_SAMPLES", "REFERENCE_TOLERANCE", "reference_path",
            "reference_columns", "compare_to_reference", "run_record", "output_folder", "source_checkout",
