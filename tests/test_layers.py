@@ -1,7 +1,9 @@
 """The house: layers whose imports point down, no import dodging a cycle, links that resolve.
 
 Layers, bottom up: ``plants`` and ``controller_fmu.core`` (numpy only), the FMU layer
-(the rest of ``controller_fmu``), ``scenarios``, and the ``hyperstable`` command.
+(the rest of ``controller_fmu``), ``scenarios``, and the ``hyperstable`` command.  Inside
+``scenarios``, rooms (``commands``, ``studies``, ``scenario``, ``analysis``, ``cosim``, in the order
+its ``__init__`` lists them), each importing only from itself and the rooms below it.
 """
 import ast
 import json
@@ -49,6 +51,68 @@ def test_scenarios_do_not_import_the_command():
     mods = _loaded_after("import scenarios, scenarios.commands.cli, scenarios.scenario.runner, scenarios.cosim.master, scenarios.studies.bench")
     assert "scenarios.scenario.runner" in mods
     assert "hyperstable" not in _top(mods)
+
+
+SCENARIOS = ROOT / "scenarios"
+#: Folders of ``scenarios`` that hold code but are no room: the example plant FMU's builder (imports no room).
+NOT_ROOMS = ("examples",)
+
+
+def _rooms() -> list:
+    """The rooms of ``scenarios``, top down, as its ``__init__`` docstring numbers them."""
+    doc = ast.get_docstring(ast.parse((SCENARIOS / "__init__.py").read_text()))
+    return re.findall(r"^\d+\. ``(\w+)/``", doc, re.M)
+
+
+def _imported(path: Path):
+    """``(line, module)`` for every module of ``scenarios`` that the file at ``path`` imports,
+    relative imports resolved, ``from package import module`` naming the module."""
+    package = path.relative_to(ROOT).with_suffix("").parts[:-1]
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            targets = [(alias.name, []) for alias in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = list(package[:len(package) - node.level + 1]) if node.level else []
+            base += node.module.split(".") if node.module else []
+            targets = [(".".join(base), [alias.name for alias in node.names])]
+        else:
+            continue
+        for module, names in targets:
+            if module.split(".")[0] != "scenarios":
+                continue
+            folder = ROOT.joinpath(*module.split("."))
+            subs = [n for n in names if (folder / f"{n}.py").is_file() or (folder / n / "__init__.py").is_file()]
+            for name in subs or [None]:
+                yield node.lineno, module + (f".{name}" if name else "")
+
+
+def test_the_rooms_of_scenarios_are_listed_and_hold_every_module():
+    rooms = _rooms()
+    assert len(rooms) >= 5 and len(set(rooms)) == len(rooms), rooms
+    folders = {p.parent.name for p in SCENARIOS.glob("*/__init__.py")}
+    assert folders == set(rooms) | set(NOT_ROOMS)
+    assert [p.name for p in SCENARIOS.glob("*.py")] == ["__init__.py"], "a module of scenarios/ belongs in a room"
+
+
+def test_the_rooms_of_scenarios_import_only_their_own_and_the_rooms_below():
+    rooms = _rooms()
+    bad = []
+    for path in sorted(SCENARIOS.rglob("*.py")):
+        parts = path.relative_to(SCENARIOS).parts
+        if len(parts) == 1:
+            continue                                 # the package's own names, from the rooms
+        for line, module in _imported(path):
+            target = module.split(".")[1] if "." in module else None
+            where = f"{path.relative_to(ROOT)}:{line} imports {module}"
+            if parts[0] in NOT_ROOMS:
+                bad.append(f"{where}: {parts[0]}/ imports no room")
+            elif target in NOT_ROOMS:
+                continue
+            elif target not in rooms:
+                bad.append(f"{where}: a room imports from a room, not from the package")
+            elif rooms.index(target) < rooms.index(parts[0]):
+                bad.append(f"{where}: room {parts[0]} is below room {target}")
+    assert not bad, "\n".join(bad)
 
 
 def _sources():
