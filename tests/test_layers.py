@@ -48,7 +48,8 @@ def test_the_fmu_layer_does_not_import_scenarios_or_the_command():
 
 
 def test_scenarios_do_not_import_the_command():
-    mods = _loaded_after("import scenarios, scenarios.commands.cli, scenarios.scenario.runner, scenarios.cosim.master, scenarios.studies.bench")
+    mods = _loaded_after("import scenarios, scenarios.commands.cli, scenarios.scenario.runner, scenarios.cosim.master, "
+                         "scenarios.studies.bench")
     assert "scenarios.scenario.runner" in mods
     assert "hyperstable" not in _top(mods)
 

@@ -1,4 +1,5 @@
-"""Figures drawn from result files alone (scenarios/analysis/plots.py, scenarios/analysis/plots_compare.py, issue 13)."""
+"""Figures drawn from result files alone (scenarios/analysis/plots.py, scenarios/analysis/plots_compare.py,
+issue 13)."""
 import json
 
 import matplotlib

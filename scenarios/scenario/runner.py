@@ -324,7 +324,8 @@ def folder_record(run: ScenarioRun, command: str = "run_scenario") -> dict:
 
 
 def write_outputs(run: ScenarioRun, out: Path, fmt: str = "png", metrics: dict | None = None) -> dict:
-    """Write the files of ``run`` into the run folder ``out`` as one transaction (:func:`scenarios.cosim.files.run_folder`).
+    """Write the files of ``run`` into the run folder ``out`` as one transaction
+    (:func:`scenarios.cosim.files.run_folder`).
 
     The files are written into a staging folder inside ``out`` and renamed into
     place together, ``status.json`` written first (``running``) and last (``ok``,
