@@ -29,7 +29,8 @@ from scenarios.scenario.spec import ScenarioError, find, load
 
 ROOT = Path(__file__).resolve().parents[1]
 #: The modules of helper H8 (the scenario layer's core), checked for deferred imports.
-OWN = ("spec", "master", "runner", "loop", "system", "ssp", "user_plant", "reference", "files", "recorder")
+OWN = ("scenario/spec", "cosim/master", "scenario/runner", "cosim/loop", "scenario/system", "scenario/ssp",
+       "cosim/user_plant", "scenario/reference", "cosim/files", "cosim/recorder")
 
 
 @pytest.fixture(scope="module", autouse=True)
