@@ -1,11 +1,11 @@
 """``hyperstable simulate``, ``compare``, ``plot``, ``scenarios`` and ``references``.
 
 ``simulate`` and ``compare`` run a scenario (``--set NAME=VALUE`` changes a
-controller setting or plant parameter, :mod:`scenarios.settings`) and write
+controller setting or plant parameter, :mod:`scenarios.scenario.settings`) and write
 ``result.csv``, ``metrics.json`` (the runner's metrics completed by
-:func:`run_record`: every figure of :mod:`scenarios.metrics`, the output limits,
+:func:`run_record`: every figure of :mod:`scenarios.analysis.metrics`, the output limits,
 the plant's events, the description, the settings and where ``--samples`` moved
-the window) and the figures of :mod:`scenarios.plots`; ``plot`` redraws the
+the window) and the figures of :mod:`scenarios.analysis.plots`; ``plot`` redraws the
 figures from those files alone.
 """
 from __future__ import annotations
@@ -19,18 +19,18 @@ import numpy as np
 import plants
 from controller_fmu.commands import add_command
 
-from .files import STATUS_FILE, TRUSTED, atomic_write, check_out, folder_status, printable, run_folder
-from .loop import ResultTable
-from .master import MasterError
-from .metrics import plant_events, table_metrics
-from .pi_tuning import PI_SOURCES, pi_baseline
-from .plots import FORMATS, plot_run, read_meta
-from .plots_compare import plot_compare
-from .runner import BACKENDS, FMU_BACKENDS, VARIANTS, controller_config, run_scenario, write_files
-from .settings import apply_settings
-from .spec import SCENARIO_DIR, find, load, names
-from .sweep import compare_all
-from .user_plant import read_interface
+from ..analysis.metrics import plant_events, table_metrics
+from ..analysis.plots import FORMATS, plot_run, read_meta
+from ..analysis.plots_compare import plot_compare
+from ..cosim.files import STATUS_FILE, TRUSTED, atomic_write, check_out, folder_status, printable, run_folder
+from ..cosim.loop import ResultTable
+from ..cosim.master import MasterError
+from ..cosim.user_plant import read_interface
+from ..scenario.runner import BACKENDS, FMU_BACKENDS, VARIANTS, controller_config, run_scenario, write_files
+from ..scenario.settings import apply_settings
+from ..scenario.spec import SCENARIO_DIR, find, load, names
+from ..studies.pi_tuning import PI_SOURCES, pi_baseline
+from ..studies.sweep import compare_all
 
 __all__ = ["add_parser", "REFERENCE_SAMPLES", "REFERENCE_TOLERANCE", "reference_path",
            "reference_columns", "compare_to_reference", "run_record", "output_folder", "source_checkout",
@@ -208,7 +208,7 @@ def plant_signals(sc) -> dict:
 
 def run_record(run, original=None, applied=None) -> dict:
     """The ``metrics.json`` content of a run: the runner's metrics with every figure of
-    :func:`scenarios.metrics.channel_metrics`, the output limits, the plant's events, the
+    :func:`scenarios.analysis.metrics.channel_metrics`, the output limits, the plant's events, the
     scenario description, the ``--set`` settings, where ``--samples`` moved the window and the
     plant's names and units of the ``y[i]``, ``u[i]`` columns (:func:`plant_signals`)."""
     sc = run.scenario
@@ -254,7 +254,7 @@ def _print_metrics(m: dict) -> None:
     print("over the window: ratio = rms(e)/rms(r(t) - r(t-1)) (1.0 is the one-step limit); at lim = share of "
           "samples at the\noutput limits; overshoot in % of the step; settling = samples to stay within 5 % of "
           "the step;\nmax|e1| bed-in: largest r(t-1) - y(t) before the window (all in metrics.json, defined in "
-          "scenarios/metrics.py)")
+          "scenarios/analysis/metrics.py)")
 
 
 # ----------------------------------------------------------------- commands
@@ -291,7 +291,7 @@ def _worst(run) -> float:
 
 
 def _pi_baseline(sc, source: str):
-    """The scenario with the PI baseline's gains (:func:`scenarios.pi_tuning.pi_baseline`), said on stdout."""
+    """The scenario with the PI baseline's gains (:func:`scenarios.studies.pi_tuning.pi_baseline`), said on stdout."""
     sc, baseline = pi_baseline(sc, source)
     gains = ", ".join(f"{k} = {' '.join(f'{v:.4g}' for v in vs)}" for k, vs in baseline["gains"].items())
     if baseline["tuned"]:
