@@ -110,12 +110,12 @@ def error_message(exc: BaseException) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Run one ``hyperstable`` command; every error is one line on stderr and exit status 2."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if not hasattr(args, "execute"):
-        parser.print_help()
-        return 0
-    try:
+    try:    # an interrupt while the parser is built (the command's modules import) is one too
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        if not hasattr(args, "execute"):
+            parser.print_help()
+            return 0
         return int(args.execute(args) or 0)
     except KeyboardInterrupt:
         print("hyperstable: interrupted", file=sys.stderr)

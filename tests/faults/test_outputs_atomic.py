@@ -194,6 +194,28 @@ def test_timed_interrupts_and_kills_leave_the_previous_run_or_a_folder_marked_in
     assert not list(out.glob(STAGING_PREFIX + "*"))
 
 
+_EARLY_INTERRUPT = """
+import os, signal, sys
+from hyperstable.cli import main
+# SIGINT to this process `delay` seconds from now: the parser takes about 10 ms to build, so the
+# first delays land while it is built (the commands' modules and options), the last in the run
+signal.signal(signal.SIGALRM, lambda *_: os.kill(os.getpid(), signal.SIGINT))
+signal.setitimer(signal.ITIMER_REAL, float(sys.argv[1]))
+sys.exit(main(sys.argv[2:]))
+"""
+
+
+@pytest.mark.parametrize("delay", [0.0005, 0.002, 0.005, 0.5])
+def test_an_interrupt_while_the_command_line_is_built_is_reported_as_one(tmp_path, delay):
+    """A SIGINT at any moment of a command, also before its options are parsed, ends it with main's one
+    line and exit status 130 (an interrupt that escaped main was a traceback and death by SIGINT, -2)."""
+    proc = subprocess.run([sys.executable, "-c", _EARLY_INTERRUPT, str(delay), *SIMULATE, "--out",
+                           str(tmp_path / "run")], cwd=tmp_path, env=_env(), capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 130, proc.stderr
+    assert proc.stderr.strip().splitlines() == ["hyperstable: interrupted"], proc.stderr
+
+
 # ------------------------------------------------------------------ full disks and file size limits
 @contextlib.contextmanager
 def _tmpfs(folder: Path, size: str):
