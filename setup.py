@@ -42,8 +42,9 @@ class BuildPyWithNative(build_py):
         try:   # first, so that the package data copied below holds the generated headers
             nb.write_plant_table()
             nb.write_settings_header()
+            nb.write_vr_layout()
         except nb.NativeBuildError as exc:
-            raise SystemExit(f"error: hyperstable cannot generate its native plant or settings table: {exc}")
+            raise SystemExit(f"error: hyperstable cannot generate its native headers: {exc}")
         super().run()
         if getattr(self, "editable_mode", False):
             out = nb.BIN_DIR

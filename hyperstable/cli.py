@@ -19,10 +19,12 @@ from pathlib import Path
 
 from controller_fmu import __version__, export, interface, validate
 from controller_fmu.commands import add_command
-from scenarios import bench, cli, cli_loop, sweep, user_plant, zoo
-from scenarios.files import printable
-from scenarios.spec import find
-from scenarios.ssp import export_ssp
+from scenarios.commands import cli, cli_loop
+from scenarios.cosim import user_plant
+from scenarios.cosim.files import printable
+from scenarios.scenario.spec import find
+from scenarios.scenario.ssp import export_ssp
+from scenarios.studies import bench, sweep, zoo
 
 COMMAND_MODULES = (validate, interface, cli, cli_loop, sweep, zoo, bench)
 
@@ -108,12 +110,12 @@ def error_message(exc: BaseException) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Run one ``hyperstable`` command; every error is one line on stderr and exit status 2."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if not hasattr(args, "execute"):
-        parser.print_help()
-        return 0
-    try:
+    try:    # an interrupt while the parser is built (the command's modules import) is one too
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        if not hasattr(args, "execute"):
+            parser.print_help()
+            return 0
         return int(args.execute(args) or 0)
     except KeyboardInterrupt:
         print("hyperstable: interrupted", file=sys.stderr)

@@ -1,4 +1,5 @@
-"""Figures drawn from result files alone (scenarios/plots.py, scenarios/plots_compare.py, issue 13)."""
+"""Figures drawn from result files alone (scenarios/analysis/plots.py, scenarios/analysis/plots_compare.py,
+issue 13)."""
 import json
 
 import matplotlib
@@ -9,8 +10,8 @@ matplotlib.use("Agg")
 
 from matplotlib.collections import PolyCollection  # noqa: E402
 
-from scenarios import plots, plots_compare  # noqa: E402
-from scenarios.loop import ResultTable  # noqa: E402
+from scenarios.analysis import plots, plots_compare  # noqa: E402
+from scenarios.cosim.loop import ResultTable  # noqa: E402
 
 N = 400
 WINDOW = [200, 400]
@@ -56,13 +57,13 @@ def _titles(fig):
 @pytest.fixture
 def no_simulation(monkeypatch):
     """Plotting must never simulate: running a loop or a scenario fails the test."""
-    import scenarios.loop
-    import scenarios.runner
+    import scenarios.cosim.loop
+    import scenarios.scenario.runner
 
     def refuse(*args, **kwargs):
         raise AssertionError("plotting simulated")
-    monkeypatch.setattr(scenarios.runner, "run_scenario", refuse)
-    monkeypatch.setattr(scenarios.loop, "run_loop", refuse)
+    monkeypatch.setattr(scenarios.scenario.runner, "run_scenario", refuse)
+    monkeypatch.setattr(scenarios.cosim.loop, "run_loop", refuse)
 
 
 @pytest.mark.parametrize("fmt", ["png", "svg", "pdf"])

@@ -24,11 +24,11 @@ import numpy as np
 import psutil
 import pytest
 
-import scenarios.cli
+import scenarios.commands.cli
 from hyperstable.cli import main
-from scenarios.master import FMUSpec, Master, MasterError
-from scenarios.runner import run_scenario
-from scenarios.spec import ScenarioError, load
+from scenarios.cosim.master import FMUSpec, Master, MasterError
+from scenarios.scenario.runner import run_scenario
+from scenarios.scenario.spec import ScenarioError, load
 
 TIMEOUT = 2
 SAMPLES = 300
@@ -79,7 +79,7 @@ def _isolation_children() -> list:
     out = []
     for p in psutil.Process().children(recursive=True):
         try:
-            if "scenarios.isolation_child" in " ".join(p.cmdline()):
+            if "scenarios.cosim.isolation_child" in " ".join(p.cmdline()):
                 out.append(p)
         except psutil.NoSuchProcess:
             pass
@@ -88,7 +88,7 @@ def _isolation_children() -> list:
 
 def _simulate(scenario: Path, out: Path, capsys, monkeypatch):
     """``hyperstable simulate`` in this process (no figures): exit status, stderr lines, seconds."""
-    monkeypatch.setattr(scenarios.cli, "plot_run", lambda *a, **k: [])
+    monkeypatch.setattr(scenarios.commands.cli, "plot_run", lambda *a, **k: [])
     start = time.monotonic()
     code = main(["simulate", str(scenario), "--out", str(out)])
     return code, capsys.readouterr().err.strip().splitlines(), time.monotonic() - start
@@ -130,7 +130,7 @@ def test_compare_on_a_crashing_plant_is_one_error_line_and_keeps_the_previous_fo
     out = tmp_path / "cmp"
     out.mkdir()
     (out / "compare.json").write_text("{}\n")        # a previous comparison's file, to be kept
-    monkeypatch.setattr(scenarios.cli, "plot_compare", lambda *a, **k: [])
+    monkeypatch.setattr(scenarios.commands.cli, "plot_compare", lambda *a, **k: [])
     code = main(["compare", str(sc), "--out", str(out)])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2
@@ -212,8 +212,8 @@ def test_the_command_exits_2_with_one_line_in_a_real_process(faulty, tmp_path):
 def test_in_a_sweep_the_failing_run_is_a_failed_row_and_the_worker_lives(faulty, tmp_path):
     pytest.importorskip("distributed")
     pytest.importorskip("pyarrow")
-    from scenarios import sweep as sweep_mod
-    from scenarios.sweep_spec import make_sweep
+    from scenarios.studies import sweep as sweep_mod
+    from scenarios.studies.sweep_spec import make_sweep
     crash = _scenario(tmp_path, faulty, FAULTS["segv"][0], WHERE["fmi2DoStep"], name="faulty_crash")
     fine = _scenario(tmp_path, faulty, name="faulty_fine")
     hang = _scenario(tmp_path, faulty, FAULTS["loop"][0], WHERE["fmi2Terminate"], name="faulty_hang")
@@ -251,7 +251,7 @@ def test_the_child_ends_itself_when_its_master_is_killed(faulty, tmp_path):
     """A master killed while its plant loops (a Dask worker restarted after a sweep's timeout): the child
     process group, which SIGKILL of the master does not reach, ends by its watchdog."""
     code = (f"import sys, numpy as np; sys.path.insert(0, {str(Path(__file__).resolve().parents[2])!r})\n"
-            "from scenarios.master import FMUSpec, Master\n"
+            "from scenarios.cosim.master import FMUSpec, Master\n"
             f"m = Master([FMUSpec('plant', {str(faulty)!r}, {{'fault': 5.0, 'where': 1.0, 'at': 3.0}}, "
             "isolation='process', timeout=600)], [], 1.0)\n"
             "print('running', flush=True)\n"
@@ -263,7 +263,7 @@ def test_the_child_ends_itself_when_its_master_is_killed(faulty, tmp_path):
         master = psutil.Process(proc.pid)
         deadline = time.monotonic() + 120
         while not children and time.monotonic() < deadline:   # the child is up and looping in fmi2DoStep
-            children = [c for c in master.children() if "scenarios.isolation_child" in " ".join(c.cmdline())]
+            children = [c for c in master.children() if "scenarios.cosim.isolation_child" in " ".join(c.cmdline())]
             time.sleep(0.2)
         (child,) = children
         while child.cpu_times().user < 1.0 and time.monotonic() < deadline:   # spinning in fmi2DoStep

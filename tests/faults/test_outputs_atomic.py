@@ -1,6 +1,6 @@
 """Run folders under interrupts, kills and full disks (issue 24, point 6).
 
-``hyperstable simulate`` writes a run folder as one transaction (:func:`scenarios.files.run_folder`):
+``hyperstable simulate`` writes a run folder as one transaction (:func:`scenarios.cosim.files.run_folder`):
 every file is staged in a hidden folder inside ``--out`` and renamed into place between two writes of
 ``status.json``.  Whatever stops a run (SIGINT or SIGKILL at a random moment, a full file system, a file
 size limit, an exception while the files are renamed), the folder afterwards is the previous complete
@@ -21,10 +21,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import scenarios.files as files
+import scenarios.cosim.files as files
 from hyperstable.cli import main
-from scenarios.files import STAGING_PREFIX, STATUS_FILE, TRUSTED, folder_status
-from scenarios.loop import ResultTable
+from scenarios.cosim.files import STAGING_PREFIX, STATUS_FILE, TRUSTED, folder_status
+from scenarios.cosim.loop import ResultTable
 
 ROOT = Path(__file__).resolve().parents[2]
 SAMPLES = 150
@@ -192,6 +192,28 @@ def test_timed_interrupts_and_kills_leave_the_previous_run_or_a_folder_marked_in
     assert main([*SIMULATE, "--out", str(out)]) == 0
     assert check_folder(out, None) == "new"
     assert not list(out.glob(STAGING_PREFIX + "*"))
+
+
+_EARLY_INTERRUPT = """
+import os, signal, sys
+from hyperstable.cli import main
+# SIGINT to this process `delay` seconds from now: the parser takes about 10 ms to build, so the
+# first delays land while it is built (the commands' modules and options), the last in the run
+signal.signal(signal.SIGALRM, lambda *_: os.kill(os.getpid(), signal.SIGINT))
+signal.setitimer(signal.ITIMER_REAL, float(sys.argv[1]))
+sys.exit(main(sys.argv[2:]))
+"""
+
+
+@pytest.mark.parametrize("delay", [0.0005, 0.002, 0.005, 0.5])
+def test_an_interrupt_while_the_command_line_is_built_is_reported_as_one(tmp_path, delay):
+    """A SIGINT at any moment of a command, also before its options are parsed, ends it with main's one
+    line and exit status 130 (an interrupt that escaped main was a traceback and death by SIGINT, -2)."""
+    proc = subprocess.run([sys.executable, "-c", _EARLY_INTERRUPT, str(delay), *SIMULATE, "--out",
+                           str(tmp_path / "run")], cwd=tmp_path, env=_env(), capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 130, proc.stderr
+    assert proc.stderr.strip().splitlines() == ["hyperstable: interrupted"], proc.stderr
 
 
 # ------------------------------------------------------------------ full disks and file size limits

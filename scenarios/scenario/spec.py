@@ -14,7 +14,7 @@ A scenario file (``scenarios/<name>.toml``)::
     name = "paper"
     params = { b1 = 0.5 }           # optional parameter overrides
 
-    [plant]                         # ... or a plant FMU (scenarios.user_plant)
+    [plant]                         # ... or a plant FMU (scenarios.cosim.user_plant)
     fmu = "models/MyTank.fmu"       # relative to the scenario file
     inputs = ["pump1", "pump2"]     # driven by u[1], u[2]; n = len(inputs)
     outputs = ["h1", "h2"]          # fed back as y[1], y[2]
@@ -54,7 +54,7 @@ output folder ``out/<name>``, so it can neither leave ``out`` (no ``/``, no
 ``samples`` is at most :data:`MAX_SAMPLES` (10^7: the references are held in
 memory, 8 bytes per sample and channel; the master streams its rows to disk).
 Every reference is computed in O(``samples``) memory whatever its settings
-(:mod:`scenarios.reference`); its whole-number keys (``at``, ``period``,
+(:mod:`scenarios.scenario.reference`); its whole-number keys (``at``, ``period``,
 ``hold``, ``rise``) are at most :data:`MAX_REFERENCE_INDEX`.  A plant FMU's
 ``step`` asks for at most :data:`MAX_SUBSTEPS` plant steps per sample and
 :data:`MAX_PLANT_STEPS` in the whole run (``samples * Ts / step``).
@@ -65,7 +65,7 @@ to the scenario file; it must resolve, symbolic links followed, inside the
 scenario file's folder: no ``..``, no absolute path out of it).  Its ``file``
 must resolve, symbolic links followed, to a regular file inside that folder
 (no ``/etc/passwd``, no ``../../``) of at most
-:data:`scenarios.reference.MAX_CSV_BYTES` bytes; it is checked when the
+:data:`scenarios.scenario.reference.MAX_CSV_BYTES` bytes; it is checked when the
 scenario is loaded, with one-line errors that name the file, the row and the
 column but never repeat the file's content.
 """
@@ -82,10 +82,10 @@ import numpy as np
 import plants
 from controller_fmu.core import PRESETS, ControllerConfig
 
+from ..analysis.metrics import plant_events
+from ..cosim.master import MODES
+from ..cosim.user_plant import PlantFMU, PlantFMUError, check_plant_fmu
 from . import reference as refs
-from .master import MODES
-from .metrics import plant_events
-from .user_plant import PlantFMU, PlantFMUError, check_plant_fmu
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -95,7 +95,7 @@ else:  # pragma: no cover
 __all__ = ["Scenario", "ReferenceSpec", "ScenarioError", "load", "read_toml", "find", "names", "SCENARIO_DIR", "MAX_SAMPLES",
            "NAME_PATTERN", "MAX_SUBSTEPS", "MAX_PLANT_STEPS", "MAX_REFERENCE_INDEX"]
 
-SCENARIO_DIR = Path(__file__).resolve().parent
+SCENARIO_DIR = Path(__file__).resolve().parents[1]   # the scenarios package, where the scenario files are
 #: Largest ``samples`` of a scenario (and of ``--samples``).
 MAX_SAMPLES = 10 ** 7
 #: Largest scenario file read, in bytes.
@@ -186,7 +186,7 @@ class Scenario:
     data_dir: Path | None = None
     #: ``(samples, window)`` of the scenario file when :meth:`shortened` changed them, else None
     shortened_from: tuple | None = None
-    #: the ``NAME: value`` settings applied by ``--set`` (:func:`scenarios.settings.apply_settings`), in order
+    #: the ``NAME: value`` settings applied by ``--set`` (:func:`scenarios.scenario.settings.apply_settings`), in order
     settings: dict = field(default_factory=dict)
 
     @property
@@ -221,7 +221,7 @@ class Scenario:
     def events(self) -> list:
         """The plant's known events within the run: ``[{"sample": k, "label": text}, ...]``.
 
-        From the plant class's ``EVENTS`` attribute (:func:`scenarios.metrics.plant_events`:
+        From the plant class's ``EVENTS`` attribute (:func:`scenarios.analysis.metrics.plant_events`:
         a sample or the name of the parameter that holds it, and a label); a
         plant FMU has none.
         """
@@ -401,7 +401,7 @@ def load(path) -> Scenario:
         references.append(ReferenceSpec(kind, p))
     base = _take(path, top.get("baseline", {}), "baseline.",
                  {"kp": (list, False, None), "ki": (list, False, None)})
-    baseline = {}      # no table: no gains (the PI is then tuned, scenarios.pi_tuning.pi_baseline)
+    baseline = {}      # no table: no gains (the PI is then tuned, scenarios.studies.pi_tuning.pi_baseline)
     for key in ("kp", "ki") if "baseline" in top else ():
         values = base.get(key)
         if not isinstance(values, list) or len(values) != n or not all(
