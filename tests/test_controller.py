@@ -387,6 +387,9 @@ def test_optimised_controller_equals_the_reference_composition_on_a_smooth_refer
     peak = {key: max(max(row) for row in rows) for key, rows in seen.items()}
     assert peak["bm"] > 1.5 if cfg.rate_boost > 1 else peak["bm"] == 1.0
     assert peak["bz"] > 1.2 if cfg.integral_boost > 1 else peak["bz"] == 1.0
+    df, dr = fast.diagnostics(), ref.diagnostics()      # e is r - y, not r_hat - y (D19)
+    for key in dr:
+        np.testing.assert_allclose(df[key].astype(float), dr[key].astype(float), rtol=1e-8, atol=1e-9, err_msg=key)
     st = fast.get_state()
     for key in ("bm", "bg", "bz", "be", "rsat"):
         np.testing.assert_allclose(np.array(st[key], dtype=float).ravel(), np.asarray(ref._s[key]).ravel(),

@@ -283,16 +283,16 @@ class HyperstableController(HalfWeightNetwork):
         """One sample of ``r``, ``y`` (lists of floats, already checked), in the order of
         ``docs/algorithm.md``."""
         if self.t == 0:
-            self._at_rest(r, y)
+            self._at_rest(r, y)                                 # D3
         r_in = r
         if self.config.ref_predict:
-            r = self._aim(r_in)
+            r = self._aim(r_in)                                 # D19: r_hat(t)
         I_prev = self._Ia.copy() if self._d > 1 else None      # I(t-1), for the history of inputs
         if self.adapt and self.t > 0:
-            self._estimate(y)
-        f0 = self._predict(y)
-        ec = self._proportional(r, y)
-        phi = self._adapt_and_limit(r, r_in, y, f0, ec)
+            self._estimate(y)                                   # steps 1-3
+        f0 = self._predict(y)                                   # step 4: f0hat(t+d)
+        ec = self._proportional(r, y)                           # steps 5-6 (D17, D22)
+        phi = self._adapt_and_limit(r, r_in, y, f0, ec)         # steps 7, 7b, 8 (D13, D17, D18, D21, D23, D24)
         self._advance(r, y, f0, phi, I_prev)
         self.t += 1
         return np.array(self._v["u"])
