@@ -32,7 +32,8 @@ try:
 except ModuleNotFoundError:          # Python 3.10
     import tomli as tomllib
 
-__all__ = ["PlantError", "Plant", "PlantParams", "param", "check_params", "DECLARATIONS_FILE", "declarations"]
+__all__ = ["PlantError", "Plant", "PlantParams", "param", "check_params", "check_whole", "odd_period",
+           "DECLARATIONS_FILE", "declarations"]
 
 #: The plants' shapes and parameters (also read by ``controller_fmu/native/build.py``).
 DECLARATIONS_FILE = Path(__file__).with_name("plants.toml")
@@ -100,6 +101,28 @@ def check_params(params) -> None:
             hi_s = "inf" if hi is None else f"{hi:g}"
             raise ValueError(f"{type(params).__name__}.{f.name} = {v!r} is out of range; "
                              f"allowed: [{lo_s}, {hi_s}]")
+
+
+def check_whole(params, name: str, allowed: str) -> None:
+    """A parameter that counts something (a seed, samples of delay) must be a whole number.
+
+    Raises
+    ------
+    ValueError
+        ``"<Params>.<name> = <value> is not a whole number; allowed: <allowed>"``.
+    """
+    v = getattr(params, name)
+    if v != math.floor(v):
+        raise ValueError(f"{type(params).__name__}.{name} = {v!r} is not a whole number; allowed: {allowed}")
+
+
+def odd_period(k: int, period: float) -> bool:
+    """Whether sample ``k`` lies in the second, fourth, ... stretch of ``period`` samples.
+
+    ``floor(k / period)`` is odd: a switch that is off for ``period`` samples, then on
+    for ``period``, and so on (the native plants compute the same with ``floor``).
+    """
+    return math.floor(k / period) % 2 == 1
 
 
 class Plant:

@@ -35,7 +35,7 @@ import math
 
 import numpy as np
 
-from .base import Plant
+from .base import Plant, check_whole
 
 __all__ = ["NoisyPlant", "NoisyParams"]
 
@@ -49,10 +49,8 @@ class NoisyPlant(Plant, table="noisy"):
     """First-order SISO plant with measurement noise."""
 
     def _init_extra(self) -> None:
-        seed = self.params.seed
-        if seed != math.floor(seed):
-            raise ValueError(f"NoisyParams.seed = {seed!r} is not a whole number; allowed: 0, 1, 2, ...")
-        self._rng = np.random.default_rng(int(seed))
+        check_whole(self.params, "seed", "0, 1, 2, ...")
+        self._rng = np.random.default_rng(int(self.params.seed))
         self.x = 0.0
 
     def _advance(self, p, u: np.ndarray, dt: float | None) -> np.ndarray:

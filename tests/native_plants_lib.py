@@ -1,7 +1,7 @@
 """The native plant sources compiled into one test library and declared for ctypes.
 
 Shared by tests/test_native_plants.py and tests/test_native_zoo.py: the plant sources
-(``hs_plants.c``, ``hs_plant_small.c``, ``hs_plant_zoo.c``, the generator
+(``hs_plants.c``, ``hs_plant_small.c``, ``hs_plant_zoo.c``, ``hs_plant_zoo2.c``, the generator
 ``hs_rng.c`` the noisy plant draws from, and the table hs_plant_table.h generated from
 plants/plants.toml) are compiled with ``-pedantic -Werror`` into
 one shared library, whose functions get their signatures here.
@@ -16,7 +16,7 @@ import numpy as np
 from controller_fmu.native import build as nb
 
 SRC = Path(__file__).resolve().parents[1] / "controller_fmu" / "native" / "src"
-FILES = ("hs_plants.c", "hs_plant_small.c", "hs_plant_zoo.c", "hs_rng.c", "hs_locale.c")
+FILES = ("hs_plants.c", "hs_plant_small.c", "hs_plant_zoo.c", "hs_plant_zoo2.c", "hs_rng.c", "hs_locale.c")
 D = ctypes.POINTER(ctypes.c_double)
 MSG = 512
 

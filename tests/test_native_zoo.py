@@ -80,7 +80,9 @@ def test_registry_holds_every_python_plant(lib):
 DRIVE = {"resonant": (1.0, 0.0), "real_poles": (1.0, 0.0), "lead_zero": (1.0, 0.0),
          "input_coupled": (1.0, 0.0), "tanh_actuator": (6.0, 0.0), "nonmonotone": (5.0, 0.0),
          "unstable1": (1.0, 2.3), "unstable2": (1.0, 3.875), "drifting_gain": (2.0, 0.0),
-         "noisy": (1.0, 0.0), "heater": (60.0, 0.0), "weak_actuator": (5.0, 0.0)}
+         "noisy": (1.0, 0.0), "heater": (60.0, 0.0), "weak_actuator": (5.0, 0.0),
+         "dead_time": (1.0, 0.0), "inverse_response": (1.0, 0.0), "three_lags": (1.0, 0.0), "zones3": (1.0, 0.0),
+         "integrating": (1.0, 0.5), "load_step": (1.0, 0.0), "gain_jumps": (1.0, 0.0)}
 
 
 def _random_params(name, rng):
@@ -90,6 +92,8 @@ def _random_params(name, rng):
         v = f.default * (1 + rng.uniform(-0.1, 0.1))
         if f.name == "seed":
             v = float(rng.integers(0, 2**40))
+        if f.name == "delay":
+            v = float(rng.integers(1, 9))
         lo, hi = f.metadata.get("low"), f.metadata.get("high")
         out[f.name] = min(max(v, -math.inf if lo is None else lo), math.inf if hi is None else hi)
     return out
@@ -127,6 +131,22 @@ def test_zoo_plant_equals_python(lib, name, seed):
     assert lib.hs_plant_samples(cp.mem) == n
     assert np.ptp([py.step(v - k_fb * py.y, 1.0)[0] for v in V[:50]]) > 1e-3   # the plant does something
     assert cp.validate() == (0, cp.msg.value.decode())
+
+
+@pytest.mark.parametrize("delay", range(1, 9))
+def test_dead_time_equals_python_for_every_delay(lib, delay):
+    """Each dead time 1 .. 8 reads its own word of the C input history (u(t-2) .. u(t-7) in the extra words)."""
+    py, cp = plants.create("dead_time", delay=float(delay)), CPlant(lib, "dead_time", {"delay": float(delay)})
+    ys = []
+    for u in np.random.default_rng(delay).uniform(-1, 1, 400):
+        ys.append(py.step([u])[0])
+        assert cp.step([u]) == (0, cp.msg.value.decode()) and cp.y[0] == ys[-1]
+    imp = CPlant(lib, "dead_time", {"delay": float(delay)})
+    seen = []
+    for k in range(10):
+        imp.step([1.0 if k == 0 else 0.0])
+        seen.append(imp.y[0])
+    assert seen.index(next(v for v in seen if v)) == delay - 1          # u(0) first shows in y(delay)
 
 
 def test_drifting_gain_follows_the_sample_count(lib):
@@ -234,6 +254,11 @@ def test_non_finite_input_refused(lib):
     ("heater", "K", math.nan), ("heater", "u_max", math.inf), ("weak_actuator", "b", -math.inf),
     ("lead_zero", "b1", math.nan), ("unstable2", "p1", math.inf), ("input_coupled", "b21", math.nan),
     ("nonmonotone", "c2", math.inf), ("unstable1", "c", math.nan),
+    ("dead_time", "delay", 2.5), ("dead_time", "delay", 0.0), ("dead_time", "delay", 9.0), ("dead_time", "b", math.nan),
+    ("inverse_response", "p1", 1.0), ("inverse_response", "k2", math.inf), ("three_lags", "tau", 0.0),
+    ("three_lags", "K", math.nan), ("zones3", "b23", math.inf), ("integrating", "q", math.nan),
+    ("load_step", "period", 0.5), ("load_step", "load", -math.inf), ("gain_jumps", "b_lo", math.nan),
+    ("gain_jumps", "period", 0.0),
 ])
 def test_parameter_messages_equal_python(lib, name, field, value):
     with pytest.raises(ValueError) as exc:
@@ -288,6 +313,24 @@ def test_noisy_block_is_relocatable_and_validated(lib):
     assert a.validate(bad)[0] == 1 and "whole" in a.msg.value.decode()
     c = CPlant(lib, "heater")
     assert c.validate(raw) == (1, "plant state is of plant noisy; expected: heater")
+
+
+@pytest.mark.parametrize("name, words", [("dead_time", 6), ("inverse_response", 2), ("three_lags", 3)])
+def test_issue21_extra_state_is_validated(lib, name, words):
+    """The state words of the plants of hs_plant_zoo2.c: each non-finite word is refused, a good block kept."""
+    a = CPlant(lib, name)
+    for u in np.random.default_rng(4).uniform(-1, 1, 20):
+        a.step([u])
+    raw, off = bytearray(a.mem.raw), a.zoo_offset()
+    assert a.validate(bytes(raw)) == (0, a.msg.value.decode())
+    for j in range(words):
+        bad = bytearray(raw)
+        struct.pack_into("<d", bad, off + 8 * j, math.inf)
+        assert a.validate(bad) == (1, f"plant state: the {name} plant's state holds a non-finite value"), j
+    if name == "dead_time":
+        bad = bytearray(raw)
+        struct.pack_into("<d", bad, 32 + 8 * 2, 2.5)              # delay (p[2]) not whole
+        assert a.validate(bad) == (1, "plant state: the dead-time plant's delay is not a whole number")
 
 
 def test_reset_reseeds(lib):

@@ -79,6 +79,79 @@ def test_nonmonotone_and_drifting_plants_by_hand():
     assert d.step([1.0])[0] == pytest.approx((0.6 + 0.25 * math.sin(w)) * 1.0 + 0.6 + 0.4 * math.cos(w))
 
 
+def test_dead_time_plant_delays_by_whole_samples():
+    for d in range(1, 9):
+        p = plants.create("dead_time", delay=float(d))
+        y = [p.step([1.0 if k == 0 else 0.0])[0] for k in range(12)]
+        assert y[d - 1] == pytest.approx(0.3) and not any(y[:d - 1])           # u(0) shows in y(d)
+        assert y[d] == pytest.approx(0.7 * 0.3)
+    with pytest.raises(ValueError, match=r"DeadTimeParams.delay = 2.5 is not a whole number; allowed: 1, 2, ..., 8"):
+        plants.create("dead_time", delay=2.5)
+    with pytest.raises(ValueError, match="out of range"):
+        plants.create("dead_time", delay=9.0)
+
+
+def test_inverse_response_is_the_second_order_plant_with_a_zero_outside_the_unit_circle():
+    p1, k1, p2, k2 = 0.5, 0.4, 0.9, 0.18
+    b0, b1 = k2 - k1, k1 * p2 - k2 * p1
+    assert b0 < 0 and -b1 / b0 == pytest.approx(1.227, abs=1e-3)                # the zero, outside
+    assert k2 / (1 - p2) - k1 / (1 - p1) == pytest.approx(1.0)                   # static gain 1
+    p, rng = plants.create("inverse_response"), np.random.default_rng(1)
+    yh, u_prev = [0.0, 0.0], 0.0
+    for u in rng.uniform(-1, 1, 300):
+        y = (p1 + p2) * yh[0] - p1 * p2 * yh[1] + b0 * u + b1 * u_prev           # the ARX form
+        assert p.step([u])[0] == pytest.approx(y, abs=1e-12)
+        yh, u_prev = [y, yh[0]], u
+    step = plants.create("inverse_response")
+    ys = [step.step([1.0])[0] for _ in range(200)]
+    assert ys[0] == pytest.approx(b0) and min(ys) < -0.25 and ys[-1] == pytest.approx(1.0, abs=1e-6)
+
+
+def test_three_lags_is_the_exact_sampled_cascade_with_a_sampling_zero_outside():
+    p, tau = plants.create("three_lags"), 3.0
+    x, rng = np.zeros(3), np.random.default_rng(2)
+    f = lambda x, u: np.array([u - x[0], x[0] - x[1], x[1] - x[2]]) / tau
+    for u in rng.uniform(-1, 1, 40):
+        h = 1.0 / 400                                    # RK4 over one sample, the input held
+        for _ in range(400):
+            a = f(x, u); b = f(x + h / 2 * a, u); c = f(x + h / 2 * b, u); d = f(x + h * c, u)
+            x = x + h / 6 * (a + 2 * b + 2 * c + d)
+        assert p.step([u])[0] == pytest.approx(x[2], abs=1e-12)
+    # the sampled transfer function's zeros: from the plant's first 3 Markov parameters and poles
+    g = math.exp(-1 / tau)
+    imp = plants.create("three_lags")
+    h = [imp.step([1.0 if k == 0 else 0.0])[0] for k in range(3)]
+    den = np.poly([g, g, g])                                                    # (z - g)^3
+    num = np.convolve(den, h)[:3]                                               # h(z) (z - g)^3, first terms
+    zeros = np.roots(num)
+    assert min(zeros.real) == pytest.approx(-2.913, abs=1e-3) and max(abs(zeros)) > 1
+
+
+def test_zones3_gain_matrix_is_ill_conditioned():
+    pr = plants.create("zones3").params
+    B = np.array([[pr.b11, pr.b12, pr.b13], [pr.b21, pr.b22, pr.b23], [pr.b31, pr.b32, pr.b33]])
+    G = np.diag(1 / (1 - np.array([pr.a1, pr.a2, pr.a3]))) @ B
+    assert np.linalg.cond(G) >= 20 and np.linalg.cond(G) == pytest.approx(26.55, abs=0.01)
+    assert (np.diag(G * np.linalg.inv(G).T) > 0).all()                         # relative gains positive
+    p = plants.create("zones3")
+    np.testing.assert_allclose(p.step([1.0, 0.0, 0.0]), B[:, 0], rtol=0, atol=1e-15)
+
+
+def test_integrating_load_and_gain_jump_plants_by_hand():
+    p = plants.create("integrating")
+    assert [p.step([0.5])[0] for _ in range(3)] == [0.0, 0.0, 0.0]             # u = q holds the level
+    assert p.step([1.5])[0] == pytest.approx(0.1)                              # slope b (u - q)
+    ld = plants.create("load_step", period=3.0)
+    y = [ld.step([1.0])[0] for _ in range(7)]
+    want, yy = [], 0.0
+    for k in range(7):
+        yy = 0.9 * yy + 0.2 * (1.0 - (1.5 if k in (3, 4, 5) else 0.0))         # on in the 2nd period
+        want.append(yy)
+    np.testing.assert_allclose(y, want, rtol=0, atol=1e-15)
+    gj = plants.create("gain_jumps", period=2.0, a=0.0)
+    assert [gj.step([1.0])[0] for _ in range(6)] == [0.9, 0.9, 0.15, 0.15, 0.9, 0.9]
+
+
 # ------------------------------------------------------------------ scenarios
 def test_zoo_scenarios_load_and_cover_the_reference_kinds():
     scs = zoo.zoo_scenarios()
@@ -87,6 +160,20 @@ def test_zoo_scenarios_load_and_cover_the_reference_kinds():
     assert {sc.plant for sc in scs} >= set(plants.ZOO)
     for name in zoo.UNREACHABLE:
         assert name in {sc.name for sc in scs}
+
+
+def test_the_zoo_covers_the_classes_of_issue_21():
+    scs = {sc.name: sc for sc in zoo.zoo_scenarios()}
+    delays = {sc.plant_params.get("delay") for sc in scs.values() if sc.plant == "dead_time"}
+    assert delays == {2.0, 3.0, 4.0, 5.0}                                      # beyond input_delay = 1
+    assert {sc.plant_params.get("rho") for sc in scs.values() if sc.plant == "resonant"} >= {0.95, 0.97}
+    for plant in ("dead_time", "inverse_response", "three_lags", "zones3", "integrating", "load_step",
+                  "gain_jumps", "resonant"):
+        kinds = {r.kind for sc in scs.values() if sc.plant == plant for r in sc.references}
+        assert "sine" in kinds and kinds - {"sine"}, plant                     # step-like and sine
+    slow = [sc for sc in scs.values() if sc.plant == "heater" and sc.plant_params.get("tau", 0) >= 150]
+    assert {r.kind for sc in slow for r in sc.references} >= {"sine", "random_steps"}
+    assert all(sc.samples >= 20 * sc.plant_params["tau"] for sc in slow)
 
 
 def test_the_ramp_csv_is_the_generated_ramp():

@@ -19,6 +19,8 @@
  *   heater         plants/heater.py         exact solution of tau dT/dt = -(T - T_amb) + K sat(u)
  *   weak_actuator  plants/weak_actuator.py  y(t+1) = a y(t) + b u(t)
  *
+ * and, from HS_PLANT_ZOO2_FIRST on, the plants of issue 21 (hs_plant_zoo2.c).
+ *
  * The libm functions (sin, cos, tanh, exp, log, sqrt) are those Python's math module
  * calls, so on one platform both sides round alike.
  */
@@ -28,6 +30,7 @@
 #include <string.h>
 
 #include "hs_plant_table.h"
+#include "hs_plant_zoo2.h"
 #include "hs_rng.h"
 
 #if defined(__clang__)
@@ -55,6 +58,7 @@ static double box_muller(double r1, double r2) { return sqrt(-2.0 * log(1.0 - r1
 /* ------------------------------------------------------------ init */
 
 int hs_zoo_init(int plant, const double *p, double *y0, double *y1, uint64_t *extra, char *msg, size_t len) {
+    if (plant >= HS_PLANT_ZOO2_FIRST) return hs_zoo2_init(plant, p, extra, msg, len);
     if (plant == HS_PLANT_NOISY) {
         /* np.random.default_rng(int(seed)), x = 0; the seed must be whole */
         noisy_state s;
@@ -79,6 +83,7 @@ int hs_zoo_init(int plant, const double *p, double *y0, double *y1, uint64_t *ex
 
 int hs_zoo_step(int plant, const double *p, long long k, const double *yt, const double *yt1, const double *ut1,
                 const double *u, double dt, double *y, uint64_t *extra, char *msg, size_t len) {
+    if (plant >= HS_PLANT_ZOO2_FIRST) return hs_zoo2_step(plant, p, k, yt, ut1, u, y, extra, msg, len);
     switch (plant) {
     case HS_PLANT_RESONANT: {
         /* poles rho e^{+-j w}: a1 = 2 rho cos w, a2 = -rho^2 */
@@ -162,6 +167,7 @@ int hs_zoo_validate(int plant, const double *p, const uint64_t *extra, char *msg
         hs_put(msg, len, "plant state: zoo plant %d is unknown", plant);
         return HS_FAIL;
     }
+    if (plant >= HS_PLANT_ZOO2_FIRST) return hs_zoo2_validate(plant, p, extra, msg, len);
     if (plant == HS_PLANT_NOISY) {
         noisy_state s;
         memcpy(&s, extra, sizeof s);
