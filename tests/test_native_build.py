@@ -256,7 +256,8 @@ def test_the_libraries_carry_no_debug_information_nor_build_path(libs):
     for platform, lib in {**libs, "host": nb.host_library()}.items():
         data = lib.read_bytes()
         assert not [p for p in paths if p.encode() in data], platform
-        assert b"hs_controller.c" not in data and b".debug_info" not in data, platform
+        assert not [p.name for p in nb.source_files() if p.suffix == ".c" and p.name.encode() in data], platform
+        assert b".debug_info" not in data, platform
     for lib in (libs["linux64"], nb.host_library()):
         sections = nb.elf_sections(lib)
         assert ".dynsym" in sections and ".symtab" not in sections

@@ -1,4 +1,4 @@
-"""The native controller step (controller_fmu/native/src/hs_controller.c) equals the Python core.
+"""The native controller step (controller_fmu/native/src/hs_step.c) equals the Python core.
 
 The C sources are compiled with ``cc`` into a temporary folder once per module and
 driven through ctypes (:mod:`controller_fmu.native.ctypes_controller`): every sample

@@ -1,5 +1,5 @@
-"""The native controller's generator and kernels (controller_fmu/native/src/hs_controller.c,
-hs_rng.c) equal numpy's and the core's.
+"""The native controller's generator and kernels (controller_fmu/native/src/hs_kernels.c,
+hs_laws.h, hs_rng.c) equal numpy's and the core's.
 
 numpy's generator reproduced bit for bit (with and without ``__int128``), the initial
 weights, each per-channel kernel against the core's kernel (the same bits) and the pure
@@ -17,11 +17,13 @@ from controller_fmu.core import ControllerConfig, HyperstableController
 from controller_fmu.core import _kernels as K
 from controller_fmu.core.gains import adapt_gains, control_law, guarded_gain, spr_gain
 from controller_fmu.core.rls import bound_covariance, project, rls_correct
-from controller_fmu.native.ctypes_controller import (SRC_DIR, NativeController, bench_step_us, compile_shared,
-                                                     load_library)
+from controller_fmu.native.ctypes_controller import (SOURCES, SRC_DIR, NativeController, bench_step_us,
+                                                     compile_shared, load_library)
 
 TOL = 1e-12
-OWN_SOURCES = ("hs_controller.c", "hs_math.c", "hs_rng.c", "hs_locale.c", "hs_bench.c")
+OWN_SOURCES = (*SOURCES, "hs_bench.c")
+#: the controller's headers: its interface and the private ones of its files
+OWN_HEADERS = ("hs_controller.h", "hs_block.h", "hs_laws.h")
 
 
 @pytest.fixture(scope="module")
@@ -49,7 +51,7 @@ def test_sources_compile_clean_for_win64(tmp_path):
 
 def test_no_heap_and_no_global_state_in_the_sources():
     import re
-    for name in OWN_SOURCES:
+    for name in OWN_SOURCES + OWN_HEADERS:
         text = (SRC_DIR / name).read_text()
         assert not re.search(r"\b(malloc|calloc|realloc|free)\s*\(", text), name
         # file-scope variables: only const tables

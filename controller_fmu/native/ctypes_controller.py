@@ -1,11 +1,11 @@
-"""The native controller step (``src/hs_controller.c``) through ctypes.
+"""The native controller step (``src/hs_step.c``, behind ``src/hs_controller.h``) through ctypes.
 
 :class:`NativeController` has the methods of
 :class:`~controller_fmu.core.controller.HyperstableController` that a test or a
 benchmark needs (``step``, ``value``, ``diagnostics``, ``reset``, ``adapt``,
 ``network_params``) plus the state as one block of bytes (``block`` /
-``set_block``).  The library is any shared library built from ``hs_controller.c``
-``hs_rng.c`` and ``hs_locale.c`` (and ``hs_bench.c`` for :func:`bench_step_us`);
+``set_block``).  The library is any shared library built from :data:`SOURCES`
+(and ``hs_bench.c`` for :func:`bench_step_us`);
 :func:`compile_shared` builds one with a C compiler.
 
 Examples
@@ -28,9 +28,11 @@ __all__ = ["SRC_DIR", "SOURCES", "HS_MAX_CHANNELS", "VALUE_CODES", "STATE_KEYS",
            "HsConfigField", "config_fields", "config_to_c", "compile_shared", "load_library", "NativeController",
            "bench_step_us"]
 
-#: The C sources of the controller.
+#: The folder of the C sources.
 SRC_DIR = Path(__file__).resolve().parent / "src"
-SOURCES = ("hs_controller.c", "hs_math.c", "hs_rng.c", "hs_locale.c")
+#: The C sources of the controller: its settings, its block, its step, the kernels for the tests, and
+#: what they use (tanh, the generator of the initial weights, locale-free number formatting).
+SOURCES = ("hs_config.c", "hs_block.c", "hs_step.c", "hs_kernels.c", "hs_math.c", "hs_rng.c", "hs_locale.c")
 HS_MAX_CHANNELS = 64
 
 #: hs_controller_value's signal codes, by the names of the core's value().

@@ -1,5 +1,5 @@
 /*
- * hs_loop.c -- the closed loop of hs_loop.h: the controller (hs_controller.c or the PI
+ * hs_loop.c -- the closed loop of hs_loop.h: the controller (hs_controller.h or the PI
  * of hs_plant_small.c) and a registry plant (hs_plants.c) stepped in one C loop, in
  * the order, with the values and the refusals of the native FMUs under the master.
  */

@@ -1,0 +1,82 @@
+/* The controller block of hs_controller.h from inside: its arrays, its header and the
+ * helpers the controller's files share (private to hs_config.c, hs_block.c, hs_step.c
+ * and hs_kernels.c; no caller of the library includes it).
+ *
+ * The block is ONE contiguous, relocatable piece of memory: the header hs_block (a copy
+ * of the settings, sizes, scalars and the byte offsets of the arrays, no pointers),
+ * then the arrays of the enum below, in that order (the first at a 64-byte boundary).
+ */
+#ifndef HS_BLOCK_H
+#define HS_BLOCK_H
+
+#include "hs_controller.h"
+
+#include <math.h>
+#include <stddef.h>
+#include <stdint.h>
+
+#define HS_MAGIC 0x31435348u /* "HSC1" */
+#define HS_VERSION 5u   /* 2: the settings and state of D17-D19; 3: the integral of D21; 4: D22; 5: D23, D24 */
+
+/* The arrays of the block: first the initial half weights (kept by reset), then per channel (n): */
+enum {
+    A_W1H0, A_W2H0,
+    A_A, A_B, A_P11, A_P12, A_P22, A_NUF, A_K1, A_K2, A_K3, A_K4, A_Y1, A_E, A_KP, A_U,
+    A_G, A_SIDE, A_LEFT,   /* the limit-cycle guard (D17): kp scale, side and window of the last saturation */
+    A_RX1, A_RX2, A_RNUM, A_RDEN,   /* the reference prediction (D19): r(t-1), r(t-2) as given, its sums */
+    A_ZI, A_ZSAT,   /* the integral (D21) and the saturation (+1/-1/0) of the last sample */
+    A_RQ, A_RC0, A_RC1, A_RC2, A_RE1, A_RE2,   /* the ringing guard (D22): scale, sums, e_c(t-1), e_c(t-2) */
+    A_BM, A_BZ, A_BE,   /* the adaptive rates (D23) of the gains and the integral, the mean causal error */
+    A_RSAT,   /* the set-point at the last saturation (D24) */
+    /* histories: uh[j] = u(t-1-j) (urows x n), rh[j] = r(t-1-j) (d x n),
+       fh[j] = f0hat(t+j) (d x n), qh[4j + i] = phi_i(t-1-j) (4d x n) */
+    A_UH, A_RH, A_FH, A_QH,
+    /* bg[j] = the running mean of the gradient phi_j(t-d) eps (D23) (4 x n) */
+    A_BG,
+    /* network: half weights W1h (m x L+1), W2h (n x m+1), input Ia = [I(t), c] (L+1),
+       earlier inputs Ih[j] = I(t-2-j) (d-1 x L+1) */
+    A_W1H, A_W2H, A_IA, A_IH,
+    /* work buffers of one step (h, tanh(h), [O, c], z: the last forward pass) */
+    A_H, A_TANH, A_OA, A_Z, A_ACC, A_EDK, A_EDJ, A_FD, A_F0, A_IPREV, A_NPHI, A_RHAT,
+    A_COUNT
+};
+
+typedef struct {
+    uint32_t magic, version;
+    uint64_t size;       /* bytes of the whole block */
+    hs_config cfg;       /* the settings, unused channels and padding zero */
+    int32_t n, m, L, d;  /* channels, hidden units, network inputs, input delay */
+    int32_t urows;       /* rows of uh: max(2, d) */
+    int32_t learn;       /* train_passes > 0 and (eta > 0 or rho > 0) */
+    int32_t seeded;      /* initial weights drawn from cfg.seed */
+    int32_t adapt;       /* the adapt switch */
+    int32_t cache;       /* the work buffers hold the forward pass on Ia (input_delay 1) */
+    int32_t pad_;
+    int64_t t;           /* samples executed */
+    double cb;           /* c = sqrt(rho / eta), the threshold input */
+    uint64_t off[A_COUNT];
+    uint64_t len[A_COUNT];
+} hs_block;
+
+#define ARR(B, k) ((double *)((char *)(B) + (B)->off[k]))
+#define CARR(B, k) ((const double *)((const char *)(B) + (B)->off[k]))
+
+/* Python's min(a, b) and max(a, b): the same comparisons, the same result for -0.0. */
+static inline double pmin(double a, double b) { return b < a ? b : a; }
+static inline double pmax(double a, double b) { return b > a ? b : a; }
+/* pole_max, k_scale, reversal_excuse: +inf is off */
+static inline int is_off(double v) { return isinf(v) && v > 0; }
+
+/* ---------------------------------------------------------------- hs_config.c */
+
+/* Copy text (NUL-terminated, truncated to len) into msg when there is one; returns 1. */
+int hs_fail(char *msg, size_t len, const char *text);
+
+/* Python's repr(float) into out (len bytes): the shortest digits that round-trip. */
+void hs_py_repr(double x, char *out, size_t len);
+
+/* A copy with the unused channels and the padding zero, so that equal settings are
+ * equal bytes (a block's settings are compared with memcmp). */
+void hs_config_copy(hs_config *dst, const hs_config *src);
+
+#endif
