@@ -1,6 +1,6 @@
 /* The controller block of hs_controller.h from inside: its arrays, its header and the
- * helpers the controller's files share (private to hs_config.c, hs_block.c, hs_step.c
- * and hs_kernels.c; no caller of the library includes it).
+ * helpers the controller's files share (private to hs_config.c, hs_block.c, hs_network.c,
+ * hs_step.c and hs_kernels.c; no caller of the library includes it).
  *
  * The block is ONE contiguous, relocatable piece of memory: the header hs_block (a copy
  * of the settings, sizes, scalars and the byte offsets of the arrays, no pointers),
@@ -78,5 +78,16 @@ void hs_py_repr(double x, char *out, size_t len);
 /* A copy with the unused channels and the padding zero, so that equal settings are
  * equal bytes (a block's settings are compared with memcmp). */
 void hs_config_copy(hs_config *dst, const hs_config *src);
+
+/* -------------------------------------------------------------- hs_network.c */
+
+/* Step 3. train_passes back-propagation steps (eqs. 33-38) towards target (n values) on
+ * the input Ia (L + 1 values); reuse: Ia is the input of the last prediction, whose
+ * forward values the work buffers may still hold (input_delay 1). */
+void hs_net_train(hs_block *B, const double *target, const double *Ia, int reuse);
+
+/* Step 4. The network input I(t) from y(t) and the history of u, and the prediction
+ * f0hat(t+d) on it into f0 (n values). */
+void hs_net_predict(hs_block *B, const double *y, double *f0);
 
 #endif
