@@ -8,12 +8,15 @@ its start value as the core does, and each parameter reaches its setting.
 """
 import ctypes
 import math
+import shutil
 
 import numpy as np
 import pytest
 
 from controller_fmu.core import ControllerConfig
-from controller_fmu.native.ctypes_controller import HsConfig, config_to_c, compile_shared, load_library
+from controller_fmu.native import tables
+from controller_fmu.native.ctypes_controller import (SRC_DIR, HsConfig, NativeController, config_fields, config_to_c,
+                                                     compile_shared, load_library)
 
 
 @pytest.fixture(scope="module")
@@ -151,6 +154,87 @@ def test_the_field_table_is_the_cores_fields_but_n_in_order_with_their_kinds_and
         assert (f["lo"], f["lo_open"], f["hi_open"], f["off"]) == \
             (meta["low"], meta["low_open"], meta["high_open"], meta["off"]), name
         assert f["hi"] == (math.inf if meta["high"] is None else float(meta["high"])), name
+
+
+# ------------------------------------------------------- one declaration
+EXTRA_DECLARATION = '''
+[[setting]]
+name = "extra_gain"
+type = "float"
+default = 0.25
+paper = 0.5
+low = 0.0
+high = 1.0
+decision = "test"
+description = "a setting no C code names"
+doc = "A setting no C code names."
+
+[[state]]
+key = "xs"
+shape = ["n"]
+init = "extra_gain"
+decision = "test"
+description = "a state array no C code names"
+'''
+
+
+def test_a_new_setting_and_state_array_need_no_c_edit(lib, tmp_path):
+    """A setting and a per-channel state array appended to settings.toml reach the C controller
+    through the generated header alone, every C source unchanged: the table of the settings, both
+    presets, the check, the block (its layout, the array's reset value and state key, the
+    validation), and the step's numbers stay those of the declared controller."""
+    src = tmp_path / "src"
+    src.mkdir()
+    for p in SRC_DIR.iterdir():
+        if p.suffix in (".c", ".h"):
+            shutil.copy(p, src / p.name)
+    toml = tmp_path / "settings.toml"
+    toml.write_text(tables.SETTINGS_TOML.read_text(encoding="utf-8") + EXTRA_DECLARATION, encoding="utf-8")
+    tables.write_settings_header(src, toml)
+    ext = ctypes.CDLL(str(compile_shared(tmp_path / "libextra.so", src_dir=src)))
+    P, S, D = ctypes.c_void_p, ctypes.c_size_t, ctypes.c_double
+    ext.hs_controller_size.restype = S
+    ext.hs_controller_size.argtypes = [P]
+    ext.hs_controller_state_array.restype = ctypes.POINTER(D)
+    ext.hs_controller_state_array.argtypes = [P, ctypes.c_char_p, ctypes.POINTER(S)]
+    ext.hs_controller_step.argtypes = [P, P, P, P, ctypes.c_char_p, S]
+    fields = config_fields(ext)
+    assert [f["name"] for f in fields][-2:] == ["reversal_excuse", "extra_gain"]
+    extra = fields[-1]
+    assert (extra["kind"], extra["lo"], extra["hi"], extra["per_channel"]) == ("real", 0.0, 1.0, False)
+    cfg = ctypes.create_string_buffer(ctypes.sizeof(HsConfig) + 64)
+    value = D.from_buffer(cfg, extra["offset"])
+    ext.hs_config_paper(cfg, 2)
+    assert value.value == 0.5
+    ext.hs_config_default(cfg, 2)
+    assert value.value == 0.25 and ext.hs_config_check(cfg, None, S(0)) == 0
+    msg = ctypes.create_string_buffer(256)
+    value.value = 2.0
+    assert ext.hs_config_check(cfg, msg, S(256)) == 1
+    assert msg.value.decode() == "extra_gain = 2.0 is out of range; allowed: [0, 1]"
+    value.value = 0.25
+    # the block: the array is there with its reset value, under its key; a step leaves it
+    size = ext.hs_controller_size(cfg)
+    mem = np.zeros(size // 8, dtype=np.float64)
+    assert ext.hs_controller_init(mem.ctypes.data_as(P), S(size), cfg, msg, S(256)) == 0, msg.value
+    count = S(0)
+    xs = ext.hs_controller_state_array(mem.ctypes.data_as(P), b"xs", ctypes.byref(count))
+    assert count.value == 2 and xs[0] == xs[1] == 0.25
+    # the numbers of the declared controller, bit for bit
+    ref = NativeController(lib, ControllerConfig.default(2))
+    r, u = np.array([1.0, -0.5]), np.zeros(2)
+    y = np.zeros(2)
+    for t in range(200):
+        assert ext.hs_controller_step(mem.ctypes.data_as(P), r.ctypes.data_as(P), y.ctypes.data_as(P),
+                                      u.ctypes.data_as(P), msg, S(256)) == 0
+        want = ref.step(r, y)
+        assert u.tobytes() == want.tobytes(), t
+        y = 0.8 * y + 0.3 * u
+    assert xs[0] == xs[1] == 0.25
+    xs[0] = 7.0
+    ext.hs_controller_reset(mem.ctypes.data_as(P))
+    assert xs[0] == 0.25
+    assert ext.hs_controller_validate_block(mem.ctypes.data_as(P), S(size), cfg, msg, S(256)) == 0, msg.value
 
 
 # -------------------------------------------------------- the controller FMU

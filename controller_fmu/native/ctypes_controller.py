@@ -24,6 +24,7 @@ import numpy as np
 
 from controller_fmu.core.config import OUTPUT_KINDS, PER_CHANNEL_FIELDS, ControllerConfig
 from controller_fmu.core.settings import SETTINGS, SIGNALS, STATE
+from controller_fmu.native import tables
 
 __all__ = ["SRC_DIR", "SOURCES", "HS_MAX_CHANNELS", "VALUE_CODES", "STATE_KEYS", "HsConfig", "FIELD_KINDS",
            "HsConfigField", "config_fields", "config_to_c", "compile_shared", "load_library", "NativeController",
@@ -91,17 +92,24 @@ def config_to_c(cfg: ControllerConfig) -> HsConfig:
     return c
 
 
-def compile_shared(out: Path, cc: str = "cc", extra_sources: tuple = (), flags: tuple = ()) -> Path:
-    """Compile ``SOURCES`` (and ``extra_sources``, names in ``SRC_DIR``) into the shared
+def compile_shared(out: Path, cc: str = "cc", extra_sources: tuple = (), flags: tuple = (),
+                   src_dir: Path = SRC_DIR) -> Path:
+    """Compile ``SOURCES`` (and ``extra_sources``, names in ``src_dir``) into the shared
     library ``out`` with ``cc -std=c99 -Wall -Wextra -O2 -shared -fPIC``.
+
+    The sources include the generated ``hs_settings.h``: in the package's own ``src/`` it is
+    brought up to date from ``settings.toml`` first; another ``src_dir`` (a test's copy) must
+    hold its own.
 
     Raises
     ------
     RuntimeError
         With the compiler's output if it fails or warns.
     """
-    out = Path(out)
-    srcs = [str(SRC_DIR / s) for s in (*SOURCES, *extra_sources)]
+    out, src_dir = Path(out), Path(src_dir)
+    if src_dir.resolve() == SRC_DIR.resolve():
+        tables.write_settings_header(src_dir)
+    srcs = [str(src_dir / s) for s in (*SOURCES, *extra_sources)]
     cmd = [cc, "-std=c99", "-Wall", "-Wextra", "-O2", "-shared", "-fPIC", *flags, *srcs, "-o", str(out), "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0 or proc.stderr.strip():

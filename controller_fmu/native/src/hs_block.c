@@ -33,19 +33,15 @@ static void layout(hs_block *h, const hs_config *c)
     h->urows = d > 2 ? d : 2;
     h->learn = c->train_passes > 0 && (c->eta > 0 || c->rho > 0);
     h->cb = c->eta > 0 ? sqrt(c->rho / c->eta) : 0.0;
-    for (k = A_A; k <= A_RSAT; k++) cnt[k] = (uint64_t)n;
-    cnt[A_UH] = (uint64_t)h->urows * n;
-    cnt[A_RH] = (uint64_t)d * n;
-    cnt[A_FH] = (uint64_t)d * n;
-    cnt[A_QH] = 4u * (uint64_t)d * n;
-    cnt[A_BG] = 4u * (uint64_t)n;
-    cnt[A_W1H] = cnt[A_W1H0] = (uint64_t)m * (L + 1);
-    cnt[A_W2H] = cnt[A_W2H0] = (uint64_t)n * (m + 1);
-    cnt[A_IA] = (uint64_t)L + 1;
-    cnt[A_IH] = (uint64_t)(d - 1) * (L + 1);
+    /* the state arrays (settings.toml), their counts in n, m, L and d */
+#define STATE_COUNT(ENUM, key, count, init) cnt[A_##ENUM] = (uint64_t)(count);
+    HS_STATE_ARRAYS(STATE_COUNT)
+#undef STATE_COUNT
+    cnt[A_W1H0] = cnt[A_W1H];
+    cnt[A_W2H0] = cnt[A_W2H];
     cnt[A_H] = cnt[A_TANH] = cnt[A_ACC] = cnt[A_EDJ] = (uint64_t)m;
     cnt[A_OA] = (uint64_t)m + 1;
-    cnt[A_Z] = cnt[A_EDK] = cnt[A_FD] = cnt[A_F0] = (uint64_t)n;
+    cnt[A_ZN] = cnt[A_EDK] = cnt[A_FD] = cnt[A_F0] = (uint64_t)n;
     cnt[A_IPREV] = (uint64_t)L + 1;
     cnt[A_NPHI] = 4u * (uint64_t)n;
     cnt[A_RHAT] = (uint64_t)n;
@@ -86,6 +82,13 @@ static void seeded_weights(const hs_block *B, double *W1h, double *W2h)
     }
 }
 
+/* Element i of array k at its reset value v, where the array is one value per channel
+ * (count n); settings.toml gives the other arrays no reset value (v = 0, which they hold). */
+static void reset_value(hs_block *B, int k, int i, double v)
+{
+    if (B->len[k] == (uint64_t)B->n) ARR(B, k)[i] = v;
+}
+
 void hs_controller_reset(void *mem)
 {
     hs_block *B = (hs_block *)mem;
@@ -95,25 +98,21 @@ void hs_controller_reset(void *mem)
     if (!B) return;
     c = &B->cfg;
     n = B->n; m = B->m; L = B->L; cb = B->cb;
-    /* everything but the initial weights zero, then the initial values */
-    memset((char *)B + B->off[A_A], 0, (size_t)(B->size - B->off[A_A]));
+    /* everything after the initial weights zero, then the initial values: the per-channel
+       arrays' of settings.toml, the network's weights and threshold inputs, kp */
+    memset((char *)B + B->off[A_W2H0 + 1], 0, (size_t)(B->size - B->off[A_W2H0 + 1]));
+    for (i = 0; i < n; i++) {
+#define STATE_INIT(ENUM, key, count, init) reset_value(B, A_##ENUM, i, init);
+        HS_STATE_ARRAYS(STATE_INIT)
+#undef STATE_INIT
+    }
     memcpy(ARR(B, A_W1H), CARR(B, A_W1H0), (size_t)B->len[A_W1H] * sizeof(double));
     memcpy(ARR(B, A_W2H), CARR(B, A_W2H0), (size_t)B->len[A_W2H] * sizeof(double));
     ARR(B, A_IA)[L] = cb;
     for (j = 0; j < B->d - 1; j++) ARR(B, A_IH)[j * (L + 1) + L] = cb;
     ARR(B, A_OA)[m] = cb;
-    for (i = 0; i < n; i++) {
-        ARR(B, A_A)[i] = c->a0[i];
-        ARR(B, A_B)[i] = c->b0[i];
-        ARR(B, A_P11)[i] = c->p0;
-        ARR(B, A_P22)[i] = c->p0;
-        ARR(B, A_G)[i] = 1.0;
-        ARR(B, A_RQ)[i] = 1.0;
-        ARR(B, A_BM)[i] = 1.0;
-        ARR(B, A_BZ)[i] = 1.0;
-        /* the proportional gain of the initial estimates (step 6) */
-        ARR(B, A_KP)[i] = spr_gain_of(c, i, c->a0[i], c->b0[i]);
-    }
+    /* the proportional gain of the initial estimates (step 6) */
+    for (i = 0; i < n; i++) ARR(B, A_KP)[i] = spr_gain_of(c, i, c->a0[i], c->b0[i]);
     B->t = 0;
     B->adapt = 1;
     B->cache = 0;
@@ -269,17 +268,12 @@ void hs_controller_network(const void *mem, double *W1, double *b1, double *W2, 
     }
 }
 
-/* The core's state keys (HyperstableController.get_state) and their arrays. */
+/* The core's state keys (HyperstableController.get_state) and their arrays (settings.toml). */
+#define STATE_KEY(ENUM, key, count, init) {key, A_##ENUM},
 static const struct { const char *key; int arr; } STATE_KEYS[] = {
-    {"a", A_A}, {"b", A_B}, {"p11", A_P11}, {"p12", A_P12}, {"p22", A_P22}, {"nu_f", A_NUF},
-    {"k1", A_K1}, {"k2", A_K2}, {"k3", A_K3}, {"k4", A_K4}, {"y1", A_Y1}, {"e", A_E}, {"kp", A_KP},
-    {"u", A_U}, {"g", A_G}, {"side", A_SIDE}, {"left", A_LEFT}, {"rx1", A_RX1}, {"rx2", A_RX2},
-    {"rnum", A_RNUM}, {"rden", A_RDEN}, {"z", A_ZI}, {"zsat", A_ZSAT},
-    {"rq", A_RQ}, {"rc0", A_RC0}, {"rc1", A_RC1}, {"rc2", A_RC2}, {"re1", A_RE1}, {"re2", A_RE2},
-    {"bm", A_BM}, {"bz", A_BZ}, {"be", A_BE}, {"rsat", A_RSAT},
-    {"uh", A_UH}, {"rh", A_RH}, {"fh", A_FH}, {"qh", A_QH}, {"bg", A_BG}, {"W1h", A_W1H}, {"W2h", A_W2H},
-    {"Ia", A_IA}, {"Ih", A_IH},
+    HS_STATE_ARRAYS(STATE_KEY)
 };
+#undef STATE_KEY
 
 double *hs_controller_state_array(void *mem, const char *key, size_t *count)
 {

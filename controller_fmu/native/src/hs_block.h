@@ -16,28 +16,22 @@
 #include <stdint.h>
 
 #define HS_MAGIC 0x31435348u /* "HSC1" */
-#define HS_VERSION 5u   /* 2: the settings and state of D17-D19; 3: the integral of D21; 4: D22; 5: D23, D24 */
+/* The block's version: THE state version of settings.toml (the Python state's too), raised
+ * with every change of the state arrays or the settings. */
+#define HS_VERSION HS_CONTROLLER_STATE_VERSION
 
-/* The arrays of the block: first the initial half weights (kept by reset), then per channel (n): */
+/* The arrays of the block: first the initial half weights (kept by reset), then the arrays
+ * of the state, A_<ENUM> of settings.toml in its order (HS_STATE_ARRAYS: the per-channel
+ * ones, the histories uh[j] = u(t-1-j), rh[j] = r(t-1-j), fh[j] = f0hat(t+j),
+ * qh[4j + i] = phi_i(t-1-j), bg, the network's half weights W1h, W2h, its input
+ * Ia = [I(t), c] and the earlier inputs Ih[j] = I(t-2-j)), then the work buffers of one
+ * step (h, tanh(h), [O, c], the output sums zn: the last forward pass), which are the C
+ * step's own. */
+#define HS_STATE_ENUM(ENUM, key, count, init) A_##ENUM,
 enum {
     A_W1H0, A_W2H0,
-    A_A, A_B, A_P11, A_P12, A_P22, A_NUF, A_K1, A_K2, A_K3, A_K4, A_Y1, A_E, A_KP, A_U,
-    A_G, A_SIDE, A_LEFT,   /* the limit-cycle guard (D17): kp scale, side and window of the last saturation */
-    A_RX1, A_RX2, A_RNUM, A_RDEN,   /* the reference prediction (D19): r(t-1), r(t-2) as given, its sums */
-    A_ZI, A_ZSAT,   /* the integral (D21) and the saturation (+1/-1/0) of the last sample */
-    A_RQ, A_RC0, A_RC1, A_RC2, A_RE1, A_RE2,   /* the ringing guard (D22): scale, sums, e_c(t-1), e_c(t-2) */
-    A_BM, A_BZ, A_BE,   /* the adaptive rates (D23) of the gains and the integral, the mean causal error */
-    A_RSAT,   /* the set-point at the last saturation (D24) */
-    /* histories: uh[j] = u(t-1-j) (urows x n), rh[j] = r(t-1-j) (d x n),
-       fh[j] = f0hat(t+j) (d x n), qh[4j + i] = phi_i(t-1-j) (4d x n) */
-    A_UH, A_RH, A_FH, A_QH,
-    /* bg[j] = the running mean of the gradient phi_j(t-d) eps (D23) (4 x n) */
-    A_BG,
-    /* network: half weights W1h (m x L+1), W2h (n x m+1), input Ia = [I(t), c] (L+1),
-       earlier inputs Ih[j] = I(t-2-j) (d-1 x L+1) */
-    A_W1H, A_W2H, A_IA, A_IH,
-    /* work buffers of one step (h, tanh(h), [O, c], z: the last forward pass) */
-    A_H, A_TANH, A_OA, A_Z, A_ACC, A_EDK, A_EDJ, A_FD, A_F0, A_IPREV, A_NPHI, A_RHAT,
+    HS_STATE_ARRAYS(HS_STATE_ENUM)
+    A_H, A_TANH, A_OA, A_ZN, A_ACC, A_EDK, A_EDJ, A_FD, A_F0, A_IPREV, A_NPHI, A_RHAT,
     A_COUNT
 };
 

@@ -14,55 +14,32 @@
 #include <stdlib.h>
 #include <string.h>
 
-static void fill_common(hs_config *c, int n)
-{
-    int i;
-    memset(c, 0, sizeof *c);
-    c->n = n;
-    c->y_lags = 2; c->u_lags = 2; c->input_delay = 1; c->hidden = 16;
-    c->eta = 0.15; c->rho = 0.05; c->train_passes = 2; c->weight_init = 0.5;
-    c->output = HS_OUTPUT_BIPOLAR; c->f_max = 1.0; c->forgetting = 0.99; c->p0 = 100.0;
-    c->p_max = 1e4; c->hs_pole = 0.0;
-    c->a_max = 1.5; c->b_min = 0.05; c->b_max = 10.0;
-    c->delta = 1.0; c->pole_max = 0.5; c->kp_min = 0.0; c->kp_max = 10.0;
-    c->leakage = 0.0; c->dead_zone = 0.0; c->normalize = 1; c->sign_projection = 1;
-    c->k3_min = -0.25; c->k3_max = 0.5; c->k_scale = 1.5; c->k_max = 100.0;
-    c->causal_adaptation = 1; c->anti_windup = 1; c->windup_partial = 1;
-    c->backoff = 0.5; c->backoff_window = 40; c->backoff_recovery = 0.0002;
-    c->ref_predict = 1; c->ref_forgetting = 0.98;
-    c->integral = 0.15; c->integral_leak = 0.02;
-    c->ring_backoff = 0.8; c->ring_recovery = 0.002;
-    c->rate_boost = 8.0; c->integral_boost = 2.0;
-    c->reversal_excuse = 0.5;
-    c->input_max = 1e6; c->seed = 0;
-    for (i = 0; i < HS_MAX_CHANNELS; i++) {
-        c->a0[i] = 0.0; c->b0[i] = 1.0; c->sign_b[i] = 1;
-        c->lam1[i] = 0.415; c->lam2[i] = 0.0055; c->lam3[i] = 0.005; c->lam4[i] = 1.0;
-        c->u_min[i] = -5.0; c->u_max[i] = 5.0;
-    }
-}
+/* One preset value v of a setting into c: a scalar, or every channel of a per-channel one. */
+#define PRESET_0(c, name, v) (c)->name = (v);
+#define PRESET_1(c, name, v) for (i = 0; i < HS_MAX_CHANNELS; i++) (c)->name[i] = (v);
+#define PRESET_DEFAULT(name, ctype, kind, per_channel, dflt, paper, lo, hi, lo_open, hi_open, has_off, off) \
+    PRESET_##per_channel(c, name, dflt)
+#define PRESET_PAPER(name, ctype, kind, per_channel, dflt, paper, lo, hi, lo_open, hi_open, has_off, off) \
+    PRESET_##per_channel(c, name, paper)
 
+/* ControllerConfig.default(n), every channel filled (settings.toml's defaults). */
 void hs_config_default(hs_config *c, int n)
 {
-    if (c) fill_common(c, n);
+    int i;
+    if (!c) return;
+    memset(c, 0, sizeof *c);
+    c->n = n;
+    HS_SETTINGS(PRESET_DEFAULT)
 }
 
+/* ControllerConfig.paper(n), every channel filled (settings.toml's paper values). */
 void hs_config_paper(hs_config *c, int n)
 {
     int i;
     if (!c) return;
-    fill_common(c, n);
-    for (i = 0; i < HS_MAX_CHANNELS; i++) {
-        c->lam1[i] = 0.0083; c->lam2[i] = 0.00011; c->lam3[i] = 0.0001; c->lam4[i] = 0.0006666;
-        c->u_min[i] = -1e3; c->u_max[i] = 1e3;
-    }
-    c->hidden = 9; c->eta = 0.0025; c->rho = 0.0025; c->train_passes = 2;
-    c->output = HS_OUTPUT_BIPOLAR; c->f_max = 1.0; c->forgetting = 0.97; c->delta = 1.0;
-    c->kp_min = -1e6; c->kp_max = 1e6; c->leakage = 0.0; c->dead_zone = 0.0; c->k_max = 1e6;
-    c->anti_windup = 0; c->normalize = 0; c->sign_projection = 0; c->k3_min = -INFINITY;
-    c->k3_max = INFINITY; c->pole_max = INFINITY; c->k_scale = INFINITY; c->causal_adaptation = 0;
-    c->windup_partial = 0; c->backoff = 1.0; c->ref_predict = 0; c->integral = 0.0;
-    c->ring_backoff = 1.0; c->rate_boost = 1.0; c->integral_boost = 1.0;
+    memset(c, 0, sizeof *c);
+    c->n = n;
+    HS_SETTINGS(PRESET_PAPER)
 }
 
 /* Python's repr(float): the shortest digits that round-trip, fixed notation for
@@ -113,74 +90,17 @@ void hs_py_repr(double x, char *out, size_t len)
     }
 }
 
-#define FS(name, kind, lo, hi, lo_open, hi_open) {#name, kind, 0, offsetof(hs_config, name), lo, hi, lo_open, hi_open, 0, 0.0}
-#define FS_CH(name, kind, lo, hi) {#name, kind, 1, offsetof(hs_config, name), lo, hi, 0, 0, 0, 0.0}
-#define FS_INF_OFF(name, lo) {#name, HS_FIELD_REAL, 0, offsetof(hs_config, name), lo, INFINITY, 1, 0, 1, INFINITY}
-#define FS_OFF(name, lo, hi, lo_open, hi_open, off) \
-    {#name, HS_FIELD_REAL, 0, offsetof(hs_config, name), lo, hi, lo_open, hi_open, 1, off}
-#define FS_FLAG(name) {#name, HS_FIELD_BOOL, 0, offsetof(hs_config, name), 0, 1, 0, 0, 0, 0.0}
-
 /* n, checked first (it is not a parameter: the export fixes it). */
-static const hs_config_field FIELD_N = FS(n, HS_FIELD_INT, 1, 64, 0, 0);
+static const hs_config_field FIELD_N = {"n", HS_FIELD_INT, 0, offsetof(hs_config, n), 1, HS_MAX_CHANNELS, 0, 0, 0, 0.0};
 
-/* ControllerConfig's fields but n with their ranges (config.py), in field order: the one
- * table of the settings, for hs_config_check, config_copy and the FMI layer (fmi2_cosim.c). */
+/* One row of the table from settings.toml (HS_SETTINGS). */
+#define FIELD_ROW(name, ctype, kind, per_channel, dflt, paper, lo, hi, lo_open, hi_open, has_off, off) \
+    {#name, kind, per_channel, offsetof(hs_config, name), lo, hi, lo_open, hi_open, has_off, off},
+
+/* ControllerConfig's fields but n with their ranges, in field order: the one table of the
+ * settings, for hs_config_check, hs_config_copy and the FMI layer (fmi2_cosim.c). */
 const hs_config_field hs_config_fields[] = {
-    FS(y_lags, HS_FIELD_INT, 1, 8, 0, 0),
-    FS(u_lags, HS_FIELD_INT, 0, 8, 0, 0),
-    FS(input_delay, HS_FIELD_INT, 1, 8, 0, 0),
-    FS(hidden, HS_FIELD_INT, 1, 256, 0, 0),
-    FS_OFF(eta, 1e-12, 10, 0, 0, 0.0),          /* below 1e-12 sqrt(rho / eta) heads for overflow (docs/algorithm.md, the network) */
-    FS(rho, HS_FIELD_REAL, 0, 10, 0, 0),
-    FS(train_passes, HS_FIELD_INT, 0, 100, 0, 0),
-    FS(weight_init, HS_FIELD_REAL, 0, 10, 0, 0),
-    FS(output, HS_FIELD_OUTPUT, 0, 2, 0, 0),
-    FS(f_max, HS_FIELD_REAL, 0, 1e6, 1, 0),
-    FS(forgetting, HS_FIELD_REAL, 0.5, 1.0, 0, 0),
-    FS(p0, HS_FIELD_REAL, 0, 1e12, 1, 0),
-    FS(p_max, HS_FIELD_REAL, 0, 1e15, 1, 0),
-    FS(hs_pole, HS_FIELD_REAL, 0, 1, 0, 1),
-    FS_CH(a0, HS_FIELD_REAL, -1e3, 1e3),
-    FS_CH(b0, HS_FIELD_REAL, -1e6, 1e6),
-    FS(a_max, HS_FIELD_REAL, 0, 1e3, 1, 0),
-    FS(b_min, HS_FIELD_REAL, 0, 1e6, 1, 0),
-    FS(b_max, HS_FIELD_REAL, 0, 1e6, 1, 0),
-    FS_CH(sign_b, HS_FIELD_INT, -1, 1),
-    FS(delta, HS_FIELD_REAL, 0, 100, 1, 0),
-    FS_INF_OFF(pole_max, 0),
-    FS(kp_min, HS_FIELD_REAL, -1e9, 1e9, 0, 0),
-    FS(kp_max, HS_FIELD_REAL, -1e9, 1e9, 0, 0),
-    FS_CH(lam1, HS_FIELD_REAL, 0, 1e3),
-    FS_CH(lam2, HS_FIELD_REAL, 0, 1e3),
-    FS_CH(lam3, HS_FIELD_REAL, 0, 1e3),
-    FS_CH(lam4, HS_FIELD_REAL, 0, 1e3),
-    FS(leakage, HS_FIELD_REAL, 0, 1, 0, 1),
-    FS(dead_zone, HS_FIELD_REAL, 0, 1e6, 0, 0),
-    FS_FLAG(normalize),
-    FS_FLAG(sign_projection),
-    FS_OFF(k3_min, -0.5, 1, 1, 1, -INFINITY),   /* the stable range of the u-recursion (D10) */
-    FS_OFF(k3_max, -0.5, 1, 1, 1, INFINITY),
-    FS_INF_OFF(k_scale, 0),
-    FS(k_max, HS_FIELD_REAL, 0, 1e9, 1, 0),
-    FS_CH(u_min, HS_FIELD_REAL, -1e9, 1e9),
-    FS_CH(u_max, HS_FIELD_REAL, -1e9, 1e9),
-    FS_FLAG(causal_adaptation),
-    FS_FLAG(anti_windup),
-    FS(input_max, HS_FIELD_REAL, 0, 1e12, 1, 0),
-    FS(seed, HS_FIELD_SEED, 0, 9223372036854775807.0, 0, 0),
-    FS_FLAG(windup_partial),
-    FS(backoff, HS_FIELD_REAL, 0, 1, 1, 0),
-    FS(backoff_window, HS_FIELD_INT, 1, 100000, 0, 0),
-    FS(backoff_recovery, HS_FIELD_REAL, 0, 1, 0, 1),
-    FS_FLAG(ref_predict),
-    FS(ref_forgetting, HS_FIELD_REAL, 0.5, 1.0, 0, 0),
-    FS(integral, HS_FIELD_REAL, 0, 1, 0, 0),
-    FS(integral_leak, HS_FIELD_REAL, 0, 1, 0, 1),
-    FS(ring_backoff, HS_FIELD_REAL, 0, 1, 1, 0),
-    FS(ring_recovery, HS_FIELD_REAL, 0, 1, 0, 1),
-    FS(rate_boost, HS_FIELD_REAL, 1, 1000, 0, 0),
-    FS(integral_boost, HS_FIELD_REAL, 1, 1000, 0, 0),
-    FS_INF_OFF(reversal_excuse, 0),
+    HS_SETTINGS(FIELD_ROW)
 };
 const int hs_config_field_count = (int)(sizeof hs_config_fields / sizeof hs_config_fields[0]);
 

@@ -28,6 +28,8 @@
 
 #include <stddef.h>
 
+#include "hs_settings.h"   /* generated from settings.toml (controller_fmu/native/tables.py) */
+
 #ifdef __cplusplus
 extern "C" {
 #endif
@@ -39,42 +41,17 @@ extern "C" {
 #define HS_OUTPUT_SIGMOID 1
 #define HS_OUTPUT_LINEAR 2
 
-/* Every ControllerConfig field, in dataclass field order.  Per-channel fields
- * hold n values (entries beyond n are ignored).  pole_max and k_scale are off
- * when +inf (INFINITY), as in config.py. */
+/* Every ControllerConfig field, in dataclass field order: n, then the settings of
+ * settings.toml (HS_SETTINGS of the generated hs_settings.h) in its order.  Per-channel
+ * fields hold HS_MAX_CHANNELS values (entries beyond n are ignored).  pole_max, k_scale
+ * and reversal_excuse are off when +inf (INFINITY), as in config.py. */
+#define HS_CONFIG_MEMBER_0(ctype, name) ctype name;
+#define HS_CONFIG_MEMBER_1(ctype, name) ctype name[HS_MAX_CHANNELS];
+#define HS_CONFIG_MEMBER(name, ctype, kind, per_channel, dflt, paper, lo, hi, lo_open, hi_open, has_off, off) \
+    HS_CONFIG_MEMBER_##per_channel(ctype, name)
 typedef struct {
-    int n, y_lags, u_lags, input_delay, hidden;
-    double eta, rho;
-    int train_passes;
-    double weight_init;
-    int output; /* 0 bipolar, 1 sigmoid, 2 linear */
-    double f_max, forgetting, p0, p_max, hs_pole;
-    double a0[HS_MAX_CHANNELS], b0[HS_MAX_CHANNELS];
-    double a_max, b_min, b_max;
-    int sign_b[HS_MAX_CHANNELS];
-    double delta, pole_max, kp_min, kp_max;
-    double lam1[HS_MAX_CHANNELS], lam2[HS_MAX_CHANNELS], lam3[HS_MAX_CHANNELS], lam4[HS_MAX_CHANNELS];
-    double leakage, dead_zone;
-    int normalize, sign_projection;
-    double k3_min, k3_max, k_scale, k_max;
-    double u_min[HS_MAX_CHANNELS], u_max[HS_MAX_CHANNELS];
-    int causal_adaptation, anti_windup;
-    double input_max;
-    unsigned long long seed;
-    /* issue 14's safeguards (D17-D19), last as in config.py */
-    int windup_partial;
-    double backoff;
-    int backoff_window;
-    double backoff_recovery;
-    int ref_predict;
-    double ref_forgetting;
-    /* the integral action (D21) and the ringing guard (D22), after them as in config.py */
-    double integral, integral_leak;
-    double ring_backoff, ring_recovery;
-    /* the adaptive rates (D23), after them as in config.py */
-    double rate_boost, integral_boost;
-    /* a reversal the set-point made (D24; +inf: off), after them as in config.py */
-    double reversal_excuse;
+    int n;
+    HS_SETTINGS(HS_CONFIG_MEMBER)
 } hs_config;
 
 /* The kinds of a setting, by the type of its FMU parameter: Integer (int; per channel
@@ -104,10 +81,10 @@ typedef struct {
 extern const hs_config_field hs_config_fields[];
 extern const int hs_config_field_count;
 
-/* Signals for hs_controller_value() (the core's value(name, i)). */
-enum {
-    HS_U = 0, HS_E, HS_A_HAT, HS_B_HAT, HS_F0_HAT, HS_KP, HS_K1, HS_K2, HS_K3, HS_K4, HS_SPR_OK
-};
+/* Signals for hs_controller_value() (the core's value(name, i)): HS_U, HS_E, ..., HS_SPR_OK,
+ * in the order of settings.toml (HS_SIGNALS). */
+#define HS_SIGNAL_ENUM(ENUM, key, type) HS_##ENUM,
+enum { HS_SIGNALS(HS_SIGNAL_ENUM) HS_SIGNALS_END_ };
 
 /* ControllerConfig.default(n): the tuned default preset, every channel filled. */
 void hs_config_default(hs_config *c, int n);

@@ -32,7 +32,7 @@ static void net_forward(hs_block *B, const double *Ia, double *f)
 {
     int m = B->m, n = B->n, L1 = B->L + 1, j, p;
     const double *W1h = CARR(B, A_W1H), *W2h = CARR(B, A_W2H);
-    double *h = ARR(B, A_H), *t = ARR(B, A_TANH), *Oa = ARR(B, A_OA), *z = ARR(B, A_Z);
+    double *h = ARR(B, A_H), *t = ARR(B, A_TANH), *Oa = ARR(B, A_OA), *z = ARR(B, A_ZN);
     double f_max = B->cfg.f_max;
     for (j = 0; j < m; j++) {
         const double *w = W1h + (size_t)j * L1;
@@ -60,7 +60,7 @@ void hs_net_train(hs_block *B, const double *target, const double *Ia, int reuse
     const hs_config *c = &B->cfg;
     int m = B->m, n = B->n, L1 = B->L + 1, s, j, k;
     double *W1h = ARR(B, A_W1H), *W2h = ARR(B, A_W2H);
-    double *h0 = ARR(B, A_H), *t = ARR(B, A_TANH), *Oa = ARR(B, A_OA), *z = ARR(B, A_Z);
+    double *h0 = ARR(B, A_H), *t = ARR(B, A_TANH), *Oa = ARR(B, A_OA), *z = ARR(B, A_ZN);
     double *acc = ARR(B, A_ACC), *edk = ARR(B, A_EDK);
     double eta_half = 0.5 * c->eta, f_max = c->f_max, gk = eta_half * 0.5 * f_max, ss = 0.0;
     if (!(reuse && B->cache)) net_forward(B, Ia, NULL);

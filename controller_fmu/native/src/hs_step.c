@@ -97,7 +97,7 @@ static void step123_estimate(hs_block *B, const double *y)
     int n = B->n, d = B->d, L = B->L, i;
     rls_settings ks;
     double *a_l = ARR(B, A_A), *b_l = ARR(B, A_B), *fd = ARR(B, A_FD);
-    double *p11 = ARR(B, A_P11), *p12 = ARR(B, A_P12), *p22 = ARR(B, A_P22), *nuf = ARR(B, A_NUF);
+    double *p11 = ARR(B, A_P11), *p12 = ARR(B, A_P12), *p22 = ARR(B, A_P22), *nuf = ARR(B, A_NU_F);
     const double *y1 = CARR(B, A_Y1), *f0t = CARR(B, A_FH);      /* fh[0] = f0hat(t) */
     const double *ud = CARR(B, A_UH) + (size_t)(d - 1) * n;      /* u(t-d) */
     double f_lo = c->output == HS_OUTPUT_SIGMOID ? 0.0 : -c->f_max, f_hi = c->f_max;
@@ -171,7 +171,7 @@ static void sample_of(hs_block *B, const double *r, const double *y, const doubl
     s->K[0] = ARR(B, A_K1); s->K[1] = ARR(B, A_K2); s->K[2] = ARR(B, A_K3); s->K[3] = ARR(B, A_K4);
     s->e = ARR(B, A_E); s->kp = ARR(B, A_KP); s->u = ARR(B, A_U);
     s->G = ARR(B, A_G); s->SIDE = ARR(B, A_SIDE); s->LEFT = ARR(B, A_LEFT); s->RSAT = ARR(B, A_RSAT);
-    s->ZI = ARR(B, A_ZI); s->ZSAT = ARR(B, A_ZSAT);
+    s->ZI = ARR(B, A_Z); s->ZSAT = ARR(B, A_ZSAT);
     s->RQ = ARR(B, A_RQ); s->RC0 = ARR(B, A_RC0); s->RC1 = ARR(B, A_RC1); s->RC2 = ARR(B, A_RC2);
     s->RE1 = ARR(B, A_RE1); s->RE2 = ARR(B, A_RE2);
     s->BM = ARR(B, A_BM); s->BZ = ARR(B, A_BZ); s->BE = ARR(B, A_BE); s->BG = ARR(B, A_BG);
