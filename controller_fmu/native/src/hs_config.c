@@ -17,29 +17,26 @@
 /* One preset value v of a setting into c: a scalar, or every channel of a per-channel one. */
 #define PRESET_0(c, name, v) (c)->name = (v);
 #define PRESET_1(c, name, v) for (i = 0; i < HS_MAX_CHANNELS; i++) (c)->name[i] = (v);
-#define PRESET_DEFAULT(name, ctype, kind, per_channel, dflt, paper, lo, hi, lo_open, hi_open, has_off, off) \
-    PRESET_##per_channel(c, name, dflt)
-#define PRESET_PAPER(name, ctype, kind, per_channel, dflt, paper, lo, hi, lo_open, hi_open, has_off, off) \
-    PRESET_##per_channel(c, name, paper)
+#define PRESET(name, ctype, kind, per_channel, dflt, paper_value, lo, hi, lo_open, hi_open, has_off, off) \
+    PRESET_##per_channel(c, name, paper ? (paper_value) : (dflt))
 
-/* ControllerConfig.default(n), every channel filled (settings.toml's defaults). */
-void hs_config_default(hs_config *c, int n)
+/* settings.toml's default (paper = 0) or paper (1) preset for n channels, every channel filled. */
+static void preset(hs_config *c, int n, int paper)
 {
     int i;
-    if (!c) return;
     memset(c, 0, sizeof *c);
     c->n = n;
-    HS_SETTINGS(PRESET_DEFAULT)
+    HS_SETTINGS(PRESET)
 }
 
-/* ControllerConfig.paper(n), every channel filled (settings.toml's paper values). */
+void hs_config_default(hs_config *c, int n)
+{
+    if (c) preset(c, n, 0);
+}
+
 void hs_config_paper(hs_config *c, int n)
 {
-    int i;
-    if (!c) return;
-    memset(c, 0, sizeof *c);
-    c->n = n;
-    HS_SETTINGS(PRESET_PAPER)
+    if (c) preset(c, n, 1);
 }
 
 /* Python's repr(float): the shortest digits that round-trip, fixed notation for
