@@ -1,11 +1,11 @@
-"""The native controller step (``src/hs_controller.c``) through ctypes.
+"""The native controller step (``src/hs_step.c``, behind ``src/hs_controller.h``) through ctypes.
 
 :class:`NativeController` has the methods of
 :class:`~controller_fmu.core.controller.HyperstableController` that a test or a
 benchmark needs (``step``, ``value``, ``diagnostics``, ``reset``, ``adapt``,
 ``network_params``) plus the state as one block of bytes (``block`` /
-``set_block``).  The library is any shared library built from ``hs_controller.c``
-``hs_rng.c`` and ``hs_locale.c`` (and ``hs_bench.c`` for :func:`bench_step_us`);
+``set_block``).  The library is any shared library built from :data:`SOURCES`
+(and ``hs_bench.c`` for :func:`bench_step_us`);
 :func:`compile_shared` builds one with a C compiler.
 
 Examples
@@ -24,14 +24,18 @@ import numpy as np
 
 from controller_fmu.core.config import OUTPUT_KINDS, PER_CHANNEL_FIELDS, ControllerConfig
 from controller_fmu.core.settings import SETTINGS, SIGNALS, STATE
+from controller_fmu.native import tables
 
 __all__ = ["SRC_DIR", "SOURCES", "HS_MAX_CHANNELS", "VALUE_CODES", "STATE_KEYS", "HsConfig", "FIELD_KINDS",
            "HsConfigField", "config_fields", "config_to_c", "compile_shared", "load_library", "NativeController",
            "bench_step_us"]
 
-#: The C sources of the controller.
+#: The folder of the C sources.
 SRC_DIR = Path(__file__).resolve().parent / "src"
-SOURCES = ("hs_controller.c", "hs_math.c", "hs_rng.c", "hs_locale.c")
+#: The C sources of the controller: its settings, its block, its network, its step, the kernels for the tests,
+#: and what they use (tanh, the generator of the initial weights, locale-free number formatting).
+SOURCES = ("hs_config.c", "hs_block.c", "hs_network.c", "hs_step.c", "hs_kernels.c", "hs_math.c", "hs_rng.c",
+           "hs_locale.c")
 HS_MAX_CHANNELS = 64
 
 #: hs_controller_value's signal codes (HS_<NAME>), by the names of the core's value(): settings.toml's order.
@@ -88,17 +92,24 @@ def config_to_c(cfg: ControllerConfig) -> HsConfig:
     return c
 
 
-def compile_shared(out: Path, cc: str = "cc", extra_sources: tuple = (), flags: tuple = ()) -> Path:
-    """Compile ``SOURCES`` (and ``extra_sources``, names in ``SRC_DIR``) into the shared
+def compile_shared(out: Path, cc: str = "cc", extra_sources: tuple = (), flags: tuple = (),
+                   src_dir: Path = SRC_DIR) -> Path:
+    """Compile ``SOURCES`` (and ``extra_sources``, names in ``src_dir``) into the shared
     library ``out`` with ``cc -std=c99 -Wall -Wextra -O2 -shared -fPIC``.
+
+    The sources include the generated ``hs_settings.h``: in the package's own ``src/`` it is
+    brought up to date from ``settings.toml`` first; another ``src_dir`` (a test's copy) must
+    hold its own.
 
     Raises
     ------
     RuntimeError
         With the compiler's output if it fails or warns.
     """
-    out = Path(out)
-    srcs = [str(SRC_DIR / s) for s in (*SOURCES, *extra_sources)]
+    out, src_dir = Path(out), Path(src_dir)
+    if src_dir.resolve() == SRC_DIR.resolve():
+        tables.write_settings_header(src_dir)
+    srcs = [str(src_dir / s) for s in (*SOURCES, *extra_sources)]
     cmd = [cc, "-std=c99", "-Wall", "-Wextra", "-O2", "-shared", "-fPIC", *flags, *srcs, "-o", str(out), "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0 or proc.stderr.strip():
