@@ -206,13 +206,13 @@ void hs_kernel_ring(double *s, double ec, double factor, double recovery);
 double hs_kernel_reference(double *s, const double *rr, double lam, int d);
 
 /* The limit-cycle guard (D17, with D24): s = [g, side, left, r_sat] in/out after a sample
- * with saturation sat (+1, -1, 0), set-point r and error e = r - y; set = [backoff,
- * backoff_window, backoff_recovery, reversal_excuse]. */
+ * with saturation sat (+1, -1, 0), set-point r and error e = r - y; set = [D17's factor,
+ * window and recovery, D24's excuse] (the settings of those decisions, in settings.toml's order). */
 void hs_kernel_backoff(double *s, int sat, double r, double e, const double *set);
 
 /* 7. The adaptive rate of the gains (D23): s = [mean1..mean4, m] in/out after a sample with
- * regressor q (4) and error ea; m_max = rate_boost.  7b: the same for the integral, s =
- * [mean, m] and the causal error ec; m_max = integral_boost. */
+ * regressor q (4) and error ea; m_max = D23's bound of m for the gains.  7b: the same for the
+ * integral, s = [mean, m] and the causal error ec; m_max = D23's bound for the integral. */
 void hs_kernel_rate(double *s, const double *q, double ea, double m_max);
 void hs_kernel_integral_rate(double *s, double ec, double m_max);
 
