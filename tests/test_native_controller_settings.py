@@ -14,6 +14,8 @@ import numpy as np
 import pytest
 
 from controller_fmu.core import ControllerConfig
+from controller_fmu.core.config import PER_CHANNEL_FIELDS
+from controller_fmu.core.settings import SETTINGS
 from controller_fmu.native import tables
 from controller_fmu.native.ctypes_controller import (SRC_DIR, HsConfig, NativeController, config_fields, config_to_c,
                                                      compile_shared, load_library)
@@ -60,20 +62,37 @@ BAD = [
     ("reversal_excuse", [0.0, -1.0, math.nan, -math.inf]),
     ("input_max", [0.0, 2e12]), ("seed", [2**63, 2**64 - 1]),
 ]
-PER_CHANNEL = ("a0", "b0", "sign_b", "lam1", "lam2", "lam3", "lam4", "u_min", "u_max")
+PER_CHANNEL = PER_CHANNEL_FIELDS
+
+
+def _edges():
+    """For every setting of settings.toml, the values just outside its range (and NaN for a
+    Real): the cases no hand list needs to name, so that a new setting is checked too."""
+    for st in SETTINGS:
+        if st.type == "bool":
+            yield st.name, 2
+        elif st.type in ("int", "seed"):
+            low = st.low - 1 if st.low is not None and st.type == "int" else None   # the seed is unsigned in C
+            yield from ((st.name, v) for v in (low,
+                                               st.high + 1 if st.high is not None else None) if v is not None)
+        elif st.type == "float":
+            lo = None if st.low is None else (st.low if st.low_open else math.nextafter(st.low, -math.inf))
+            hi = None if st.high is None else (st.high if st.high_open else math.nextafter(st.high, math.inf))
+            yield from ((st.name, v) for v in (lo, hi, math.nan) if v is not None and v != st.off)
 
 
 def test_the_c_settings_are_the_cores_fields_in_order_and_all_are_checked():
     from dataclasses import fields
     names = [f.name for f in fields(ControllerConfig)]
     assert [name for name, _ in HsConfig._fields_] == names
-    assert {name for name, _ in BAD} == set(names) - {"output"}
+    assert {name for name, _ in _bad_cases()} == set(names) - {"output"}
 
 
 def _bad_cases():
     for field, values in BAD:
         for v in values:
             yield field, v
+    yield from _edges()
     yield "eta", 0.0          # rho > 0 needs eta > 0
     yield "p0", 2e4           # p0 > p_max
 
