@@ -218,7 +218,7 @@ def test_a_new_setting_and_state_array_need_no_c_edit(lib, tmp_path):
     ext.hs_controller_state_array.argtypes = [P, ctypes.c_char_p, ctypes.POINTER(S)]
     ext.hs_controller_step.argtypes = [P, P, P, P, ctypes.c_char_p, S]
     fields = config_fields(ext)
-    assert [f["name"] for f in fields][-2:] == ["reversal_excuse", "extra_gain"]
+    assert [f["name"] for f in fields][-2:] == [SETTINGS[-1].name, "extra_gain"]
     extra = fields[-1]
     assert (extra["kind"], extra["lo"], extra["hi"], extra["per_channel"]) == ("real", 0.0, 1.0, False)
     cfg = ctypes.create_string_buffer(ctypes.sizeof(HsConfig) + 64)
