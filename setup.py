@@ -14,6 +14,7 @@ or another virtual environment copies it from there. One line per library (compi
 with the time it took, or reused) goes to stderr, which pip shows with ``pip install -v``.
 """
 import importlib.util
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -45,6 +46,12 @@ class BuildPyWithNative(build_py):
             nb.write_vr_layout()
         except nb.NativeBuildError as exc:
             raise SystemExit(f"error: hyperstable cannot generate its native headers: {exc}")
+        if not getattr(self, "editable_mode", False):
+            # build_py only adds files to the build tree: a module or C source removed or moved
+            # since an earlier build (a checkout built before) would go into the wheel beside
+            # its successor (two C definitions of one function, two copies of a module)
+            for package in ("controller_fmu", "plants", "scenarios", "hyperstable"):
+                shutil.rmtree(Path(self.build_lib) / package, ignore_errors=True)
         super().run()
         if getattr(self, "editable_mode", False):
             out = nb.BIN_DIR

@@ -44,21 +44,14 @@ typedef struct {
     uint64_t checksum;     /* FNV-1a of the blob with this field zero */
 } hs_state_header;
 
-static uint64_t fnv1a(uint64_t h, const void *data, size_t n) {
-    const unsigned char *p = (const unsigned char *)data;
-    size_t i;
-    for (i = 0; i < n; i++) { h ^= p[i]; h *= 1099511628211ull; }
-    return h;
-}
-#define FNV_BASIS 14695981039346656037ull
 
 static uint64_t blob_checksum(const unsigned char *blob, size_t size) {
     hs_state_header h;
     uint64_t sum;
     memcpy(&h, blob, sizeof h);
     h.checksum = 0;
-    sum = fnv1a(FNV_BASIS, &h, sizeof h);
-    return fnv1a(sum, blob + sizeof h, size - sizeof h);
+    sum = hs_fnv1a(HS_FNV_BASIS, &h, sizeof h);
+    return hs_fnv1a(sum, blob + sizeof h, size - sizeof h);
 }
 
 /* Where the model block of a state of S starts: after the header and one 8-byte value per variable. */
@@ -79,7 +72,7 @@ static void write_state(const Instance *S, unsigned char *blob, size_t size) {
     h.version = HS_STATE_VERSION;
     h.header_size = (uint32_t)sizeof h;
     h.total_size = size;
-    h.guid_hash = fnv1a(FNV_BASIS, S->d.guid, strlen(S->d.guid));
+    h.guid_hash = hs_fnv1a(HS_FNV_BASIS, S->d.guid, strlen(S->d.guid));
     h.kind = (uint32_t)S->d.kind;
     h.nvars = (uint32_t)S->d.nvars;
     h.phase = (uint32_t)(S->state == ST_STEP_FAILED ? ST_STEP_COMPLETE : S->state);
@@ -145,7 +138,7 @@ static int check_clock(const hs_state_header *h, char *msg, size_t len) {
 static int check_header(const Instance *S, const unsigned char *blob, size_t size, hs_state_header *h,
                         char *msg, size_t len) {
     if (check_format(blob, size, h, msg, len)) return 1;
-    if (h->guid_hash != fnv1a(FNV_BASIS, S->d.guid, strlen(S->d.guid)) || h->kind != (uint32_t)S->d.kind
+    if (h->guid_hash != hs_fnv1a(HS_FNV_BASIS, S->d.guid, strlen(S->d.guid)) || h->kind != (uint32_t)S->d.kind
         || h->nvars != (uint32_t)S->d.nvars) {
         snprintf(msg, len, "the FMU state belongs to another FMU (GUID, kind or variables differ)");
         return 1;

@@ -35,18 +35,12 @@ typedef struct {
     fmi2FMUstate inner;
 } h3_state;
 
-static uint64_t fnv1a(uint64_t h, const void *data, size_t n) {
-    const unsigned char *p = (const unsigned char *)data;
-    size_t i;
-    for (i = 0; i < n; i++) { h ^= p[i]; h *= 1099511628211ull; }
-    return h;
-}
 
 static uint64_t blob_checksum(const unsigned char *blob, size_t size) {
     h3_state_header h;
     memcpy(&h, blob, sizeof h);
     h.checksum = 0;
-    return fnv1a(fnv1a(14695981039346656037ull, &h, sizeof h), blob + sizeof h, size - sizeof h);
+    return hs_fnv1a(hs_fnv1a(HS_FNV_BASIS, &h, sizeof h), blob + sizeof h, size - sizeof h);
 }
 
 static int is_ours(const void *state) {

@@ -356,3 +356,11 @@ int hs_uri_to_path(const char *uri, char *path, size_t pathlen, char *msg, size_
     while (n > 1 && (path[n - 1] == '/' || path[n - 1] == '\\')) path[--n] = '\0';
     return 0;
 }
+
+uint64_t hs_fnv1a(uint64_t h, const void *data, size_t n)
+{
+    const unsigned char *p = (const unsigned char *)data;
+    size_t i;
+    for (i = 0; i < n; i++) { h ^= p[i]; h *= 1099511628211ull; }
+    return h;
+}

@@ -30,6 +30,7 @@
 #define HS_FMU_DESC_H
 
 #include <stddef.h>
+#include <stdint.h>
 
 #define HS_DESC_VERSION 1
 #define HS_DESC_MAX_FILE (512u * 1024u * 1024u)   /* largest description file read */
@@ -82,5 +83,10 @@ void hs_desc_free(hs_desc *d, hs_free_fn release);
 /* Convert an FMI resource location (file:///path, file:/path, file://localhost/path,
  * file:///C:/path; percent-escapes decoded) into a path.  0 ok, 1 with a message. */
 int hs_uri_to_path(const char *uri, char *path, size_t pathlen, char *msg, size_t msglen);
+
+/* FNV-1a (64-bit) of n bytes, continuing from hash h (HS_FNV_BASIS to start): the checksum of
+ * the FMU states of both FMI layers (a change of any one byte changes it: each step is a bijection). */
+#define HS_FNV_BASIS 14695981039346656037ull
+uint64_t hs_fnv1a(uint64_t h, const void *data, size_t n);
 
 #endif /* HS_FMU_DESC_H */
