@@ -114,6 +114,8 @@ for line in sys.stdin:
     if pid == 0:
         sys.stdin.close()
         sys.stdout = open(os.devnull, "w")       # the pipe carries only the server's pids and exit codes
+        err = os.open(f"stderr-{os.getpid()}.txt", os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        os.dup2(err, 2)                          # what the run said, for a failure's message
         os._exit(main(argv))
     print(pid, flush=True)
     _, status = os.waitpid(pid, 0)
@@ -179,7 +181,11 @@ def test_timed_interrupts_and_kills_leave_the_previous_run_or_a_folder_marked_in
             time.sleep(rng.uniform(0.0, 1.1) * duration)
             with contextlib.suppress(ProcessLookupError):
                 os.kill(pid, signal.SIGINT if i % 2 else signal.SIGKILL)
-            assert server.wait() in (0, 130, -signal.SIGKILL)     # 130: main's "interrupted"
+            status = server.wait()
+            said = out.parent / f"stderr-{pid}.txt"
+            assert status in (0, 130, -signal.SIGKILL), (      # 130: main's "interrupted"
+                f"run {i} ({'SIGINT' if i % 2 else 'SIGKILL'}) ended with {status}: "
+                f"{said.read_text() if said.is_file() else '(no stderr)'}")
             state = check_folder(out, before)
             seen.append(state)
             if state == "new":          # the run finished: the previous of the next one
