@@ -108,6 +108,19 @@ def error_message(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {text} (an unexpected error; set HYPERSTABLE_TRACEBACK=1 to see where)"
 
 
+def _caused_by_interrupt(exc: BaseException) -> bool:
+    """Whether ``exc`` comes from a KeyboardInterrupt: an extension module interrupted while it
+    initialises raises ``ImportError: initialization failed`` from it (pybind11's modules do, such
+    as matplotlib's, imported when the first figure is drawn)."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run one ``hyperstable`` command; every error is one line on stderr and exit status 2."""
     try:    # an interrupt while the parser is built (the command's modules import) is one too
@@ -121,6 +134,9 @@ def main(argv: list[str] | None = None) -> int:
         print("hyperstable: interrupted", file=sys.stderr)
         return 130
     except Exception as exc:  # noqa: BLE001 - the command line turns every error into one line
+        if _caused_by_interrupt(exc):
+            print("hyperstable: interrupted", file=sys.stderr)
+            return 130
         if os.environ.get("HYPERSTABLE_TRACEBACK"):
             raise
         print(f"hyperstable: error: {printable(error_message(exc))}", file=sys.stderr)   # no escape code gets through
