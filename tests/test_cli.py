@@ -8,7 +8,7 @@ import pytest
 
 import plants
 import scenarios.commands.cli as scli
-from hyperstable.cli import build_parser, error_message, main, plain_words
+from hyperstable.cli import _caused_by_interrupt, build_parser, error_message, main, plain_words
 from scenarios.cosim.loop import ResultTable
 from scenarios.cosim.master import MasterError
 from scenarios.scenario.runner import controller_config
@@ -283,3 +283,33 @@ def test_help_is_in_plain_words_and_every_option_has_one():
             for action in sub._actions:
                 if not isinstance(action, argparse._HelpAction):
                     assert action.help, (name, action.dest)
+
+
+def test_an_error_an_interrupt_caused_counts_as_the_interrupt():
+    """What an extension module raises when a SIGINT lands in its initialisation (pybind11: an
+    ImportError from the KeyboardInterrupt) is the interrupt, directly or further down the chain;
+    other errors are not, and a chain that loops ends."""
+    def raised(make):
+        try:
+            make()
+        except Exception as exc:  # noqa: BLE001
+            return exc
+
+    def pybind():
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as k:
+            raise ImportError("initialization failed") from k
+
+    def deeper():
+        try:
+            pybind()
+        except ImportError:
+            raise RuntimeError("while importing the figures")     # implicit context
+
+    assert _caused_by_interrupt(raised(pybind)) and _caused_by_interrupt(raised(deeper))
+    assert not _caused_by_interrupt(raised(lambda: int("x")))
+    loop = ValueError("a")
+    loop.__context__ = ValueError("b")
+    loop.__context__.__context__ = loop
+    assert not _caused_by_interrupt(loop)
