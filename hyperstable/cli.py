@@ -10,8 +10,10 @@ the scenario layer adds ``ssp`` to it.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import re
+import signal
 import sys
 import warnings
 import zipfile
@@ -121,8 +123,47 @@ def _caused_by_interrupt(exc: BaseException) -> bool:
     return False
 
 
+class _InterruptWatch:
+    """Python's SIGINT handler (raise KeyboardInterrupt) that also remembers it ran: a library may turn
+    the KeyboardInterrupt raised inside its code into another error without chaining it (matplotlib's
+    "Invalid affine transformation matrix" when the interrupt lands in its transform conversion)."""
+
+    def __init__(self):
+        self.seen = False
+
+    def __call__(self, signum, frame):
+        self.seen = True
+        raise KeyboardInterrupt
+
+    @contextlib.contextmanager
+    def installed(self):
+        """Watch SIGINT while the block runs where Python's own handler is in place (not when a
+        caller ignores SIGINT or handles it, nor outside the main thread), then put it back."""
+        try:
+            mine = signal.getsignal(signal.SIGINT) is signal.default_int_handler
+            if mine:
+                signal.signal(signal.SIGINT, self)
+        except ValueError:      # not the main thread
+            mine = False
+        try:
+            yield self
+        finally:
+            if mine:
+                signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run one ``hyperstable`` command; every error is one line on stderr and exit status 2."""
+    watch = _InterruptWatch()
+    try:
+        with watch.installed():
+            return _run(argv, watch)
+    except KeyboardInterrupt:       # one that lands while the watch is put in place or taken away
+        print("hyperstable: interrupted", file=sys.stderr)
+        return 130
+
+
+def _run(argv, watch: _InterruptWatch) -> int:
     try:    # an interrupt while the parser is built (the command's modules import) is one too
         parser = build_parser()
         args = parser.parse_args(argv)
@@ -134,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
         print("hyperstable: interrupted", file=sys.stderr)
         return 130
     except Exception as exc:  # noqa: BLE001 - the command line turns every error into one line
-        if _caused_by_interrupt(exc):
+        if watch.seen or _caused_by_interrupt(exc):
             print("hyperstable: interrupted", file=sys.stderr)
             return 130
         if os.environ.get("HYPERSTABLE_TRACEBACK"):

@@ -313,3 +313,21 @@ def test_an_error_an_interrupt_caused_counts_as_the_interrupt():
     loop.__context__ = ValueError("b")
     loop.__context__.__context__ = loop
     assert not _caused_by_interrupt(loop)
+
+
+def test_main_watches_sigint_only_where_python_handles_it_and_puts_the_handler_back(capsys):
+    """main records an interrupt with a handler of its own (a library may turn the KeyboardInterrupt into
+    another error without chaining it) and restores Python's handler after; a caller that ignores SIGINT
+    keeps ignoring it."""
+    import signal
+    before = signal.getsignal(signal.SIGINT)
+    try:
+        assert before is signal.default_int_handler
+        assert main(["scenarios"]) == 0
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        assert main(["scenarios"]) == 0
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, before)
+    capsys.readouterr()
