@@ -244,15 +244,6 @@ def _include(include_dir: Path | None) -> Path:
     return fmi2_include_dir() if include_dir is None else Path(include_dir)
 
 
-def _c_double(v) -> str:
-    if v == float("inf"):
-        return "HUGE_VAL"
-    if v == float("-inf"):
-        return "-HUGE_VAL"
-    r = repr(float(v))
-    return r if any(c in r for c in ".en") else r + ".0"
-
-
 def _c_string(s: str) -> str:
     if not re.fullmatch(r"[A-Za-z0-9_ ().,+-]*", s):
         raise NativeBuildError(f"plants.toml: {s!r} cannot be a C string of the plant table")
@@ -307,9 +298,9 @@ def plant_table(toml_text: str) -> str:
         # the parameter vector of the plant block holds HS_PLANT_MAX_PARAMS (hs_plants.h)
         head.append(f"typedef char hs_params_fit_{n}[{len(spec)} <= HS_PLANT_MAX_PARAMS ? 1 : -1];")
         body += [f"static const char *const hs_names_{n}[] = {{{', '.join(_c_string(k) for k, *_ in spec)}}};",
-                 f"static const double hs_low_{n}[] = {{{', '.join(_c_double(lo) for _, _, lo, _ in spec)}}};",
-                 f"static const double hs_high_{n}[] = {{{', '.join(_c_double(hi) for *_, hi in spec)}}};",
-                 f"static const double hs_default_{n}[] = {{{', '.join(_c_double(d) for _, d, *_ in spec)}}};"]
+                 f"static const double hs_low_{n}[] = {{{', '.join(tables.c_double(lo) for _, _, lo, _ in spec)}}};",
+                 f"static const double hs_high_{n}[] = {{{', '.join(tables.c_double(hi) for *_, hi in spec)}}};",
+                 f"static const double hs_default_{n}[] = {{{', '.join(tables.c_double(d) for _, d, *_ in spec)}}};"]
         entries.append(f"    {{{_c_string(n)}, {nu}, {ny}, {disc}, {len(spec)}, hs_names_{n}, hs_low_{n}, "
                        f"hs_high_{n}, hs_default_{n}, {cls}, {pcls}}},")
     body += ["", "static const hs_plant_info hs_plant_table[HS_PLANT_COUNT] = {", *entries, "};",

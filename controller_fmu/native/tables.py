@@ -38,7 +38,7 @@ import tempfile
 from pathlib import Path
 
 __all__ = ["SETTINGS_HEADER", "SETTINGS_TOML", "settings_header", "write_settings_header", "write_if_changed",
-           "load_table"]
+           "load_table", "c_double"]
 
 HERE = Path(__file__).resolve().parent
 #: the declaration (in the package, so installed with it)
@@ -68,7 +68,8 @@ def load_table(path: Path = SETTINGS_TOML):
     return _settings_module().load(path)
 
 
-def _c_double(v) -> str:
+def c_double(v) -> str:
+    """The number ``v`` as a C double constant that reads back exactly (``INFINITY`` for inf)."""
     v = float(v)
     if math.isinf(v):
         return "INFINITY" if v > 0 else "-INFINITY"
@@ -86,21 +87,21 @@ def _c_value(s, v) -> str:
         return f"{int(v)}ULL"
     if s.type == "int":
         return str(int(v))
-    return _c_double(v)
+    return c_double(v)
 
 
 def _setting_row(s) -> str:
     if s.type == "bool":
         lo, hi = "0.0", "1.0"
     elif s.type == "choice":
-        lo, hi = "0.0", _c_double(len(s.choices) - 1)
+        lo, hi = "0.0", c_double(len(s.choices) - 1)
     else:
-        lo = "-INFINITY" if s.low is None else _c_double(s.low)
-        hi = "INFINITY" if s.high is None else _c_double(s.high)
+        lo = "-INFINITY" if s.low is None else c_double(s.low)
+        hi = "INFINITY" if s.high is None else c_double(s.high)
     has_off = s.off is not None
     return (f"X({s.name}, {_C_TYPES[s.type]}, {_KINDS[s.type]}, {int(s.per_channel)}, "
             f"{_c_value(s, s.default)}, {_c_value(s, s.paper)}, {lo}, {hi}, {int(s.low_open)}, "
-            f"{int(s.high_open)}, {int(has_off)}, {_c_double(s.off) if has_off else '0.0'})")
+            f"{int(s.high_open)}, {int(has_off)}, {c_double(s.off) if has_off else '0.0'})")
 
 
 def _state_row(a, settings: dict) -> str:
@@ -108,7 +109,7 @@ def _state_row(a, settings: dict) -> str:
     if isinstance(a.init, str):
         init = f"c->{a.init}[i]" if settings[a.init].per_channel else f"c->{a.init}"
     elif a.init is not None:
-        init = _c_double(a.init)
+        init = c_double(a.init)
     return f'X({a.key.upper()}, "{a.key}", {a.c_count()}, {init})'
 
 

@@ -41,7 +41,7 @@ extern "C" {
 
 /* A registered plant.  The first eight fields are the interface H2 codes against;
  * param_low/param_high are the inclusive ranges of the Python dataclass metadata
- * (-HUGE_VAL / HUGE_VAL where the metadata gives none). */
+ * (-INFINITY / INFINITY where the metadata gives none). */
 typedef struct {
     const char *name;                 /* registry name: "paper", "narendra", ... */
     int n_u, n_y, discrete;           /* discrete: 1 sampled (dt ignored), 0 continuous */
