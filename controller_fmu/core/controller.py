@@ -58,6 +58,7 @@ from ._kernels import (
     smoothness,
     spr_gain,
 )
+from ._supervisor import Supervisor, bank_reset
 from .config import ControllerConfig
 from .halfnet import HalfWeightNetwork
 from .network import init_params, output_range
@@ -109,7 +110,10 @@ class HyperstableController(HalfWeightNetwork):
         self.config = c = config if config is not None else ControllerConfig.default(2)
         n, m = c.n, c.hidden
         self._n, self._m, self._L, self._yl, self._d = n, m, c.inputs, c.y_lags, c.input_delay
-        self._dims = {a.key: a.dims(n, m, c.inputs, c.input_delay) for a in STATE}   # the state's shapes
+        # the depth of the histories a delay reads: the largest delay the supervisor (D25) may use;
+        # self._d is the delay in use (input_delay until the supervisor switches it)
+        self._D = max(c.input_delay, c.delay_max)
+        self._dims = {a.key: a.dims(n, m, c.inputs, self._D) for a in STATE}   # the state's shapes
         pos = [v > 0 for v in c.sign_b]
         # step 1: RLS settings; step 2: the projection box |a_hat| <= a_max,
         # b_min <= sign_b b_hat <= b_max as bounds of b_hat
@@ -150,6 +154,8 @@ class HyperstableController(HalfWeightNetwork):
         # work buffers of the network (never part of the state)
         self._Oa = np.empty(m + 1)
         self._tanh = np.empty(m)
+        # the supervisor (D25), off for delay_max = 0
+        self._sup = Supervisor(self) if c.delay_max else None
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -165,7 +171,7 @@ class HyperstableController(HalfWeightNetwork):
             W1h[:, L], W2h[:, m] = 0.5 * b1 / cb, 0.5 * b2 / cb
         Ia[L] = cb
         self._W1h, self._W2h, self._Ia = W1h, W2h, Ia
-        self._Ih = np.zeros((self._d - 1, L + 1))      # I(t-2), I(t-3), .. (input_delay > 1)
+        self._Ih = np.zeros((self._D - 1, L + 1))      # I(t-2), I(t-3), .. (a depth > 1)
         self._Ih[:, L] = cb
         self._bind()
         dims = self._dims
@@ -177,7 +183,12 @@ class HyperstableController(HalfWeightNetwork):
             v[k] = list(value) if isinstance(value, tuple) else [value] * n
         v["kp"] = [spr_gain(a, b, self._spr, lo, hi)
                    for a, b, lo, hi in zip(v["a"], v["b"], self._kp_lo, self._kp_hi)]
-        self._v = v
+        if self._sup is not None:
+            # D25: the delay in use and the bank's selection start at input_delay, the bank's models
+            # at a = 0, b = 1; off, the supervisor's arrays stay 0 (as in a C block without it)
+            v["dl"], v["sel"] = [float(c.input_delay)] * n, [float(c.input_delay)] * n
+            bank_reset(v, n)
+        self._v, self._d = v, c.input_delay
         self.t = 0
         self.adapt = True
 
@@ -207,6 +218,7 @@ class HyperstableController(HalfWeightNetwork):
         self._v = {k: new[k].tolist() for k in (*_LIST_KEYS, *_ROW_KEYS)}
         self._W1h, self._W2h, self._Ia, self._Ih = new["W1h"], new["W2h"], new["Ia"], new["Ih"]
         self._bind()
+        self._d = int(self._v["dl"][0]) if self._sup is not None else self.config.input_delay
         self.t, self.adapt, self._rng = t, adapt, rng
 
     def network_params(self) -> tuple:
@@ -229,6 +241,11 @@ class HyperstableController(HalfWeightNetwork):
             "k1": np.array(v["k1"]), "k2": np.array(v["k2"]), "k3": np.array(v["k3"]),
             "k4": np.array(v["k4"]), "e": np.array(v["e"]), "spr_ok": 1.0 + b * kp > np.abs(a),
         }
+
+    def supervision(self) -> dict:
+        """The supervisor's signals (D25) after the last sample, arrays of length n: ``mode``
+        (0 full adaptation, 1 conservative, 2 conservative for good) and ``delay``, the delay in use."""
+        return {"mode": np.array(self._v["mode"]), "delay": np.array(self._v["dl"])}
 
     _VALUE_KEYS = {"u": "u", "e": "e", "a_hat": "a", "b_hat": "b", "kp": "kp",
                    "k1": "k1", "k2": "k2", "k3": "k3", "k4": "k4"}
@@ -287,12 +304,14 @@ class HyperstableController(HalfWeightNetwork):
         r_in = r
         if self.config.ref_predict:
             r = self._aim(r_in)                                 # D19: r_hat(t)
-        I_prev = self._Ia.copy() if self._d > 1 else None      # I(t-1), for the history of inputs
+        I_prev = self._Ia.copy() if self._D > 1 else None      # I(t-1), for the history of inputs
         if self.adapt and self.t > 0:
             self._estimate(y)                                   # steps 1-3
         f0 = self._predict(y)                                   # step 4: f0hat(t+d)
         ec = self._proportional(r, y)                           # steps 5-6 (D17, D22)
         phi = self._adapt_and_limit(r, r_in, y, f0, ec)         # steps 7, 7b, 8 (D13, D17, D18, D21, D23, D24)
+        if self._sup is not None:
+            self._sup.step(self, r_in, y)                       # D25: the u applied, the supervisor
         self._advance(r, y, f0, phi, I_prev)
         self.t += 1
         return np.array(self._v["u"])
@@ -301,7 +320,7 @@ class HyperstableController(HalfWeightNetwork):
         """D3: the plant taken as at rest before the first sample (so are the earlier network inputs)."""
         v = self._v
         self._H[:self._yl] = y
-        v["y1"], v["rh"] = list(y), [list(r) for _ in range(self._d)]
+        v["y1"], v["rh"] = list(y), [list(r) for _ in range(self._D)]
         v["rx1"], v["rx2"] = list(r), list(r)
         self._Ih[:] = self._Ia
 
@@ -320,7 +339,7 @@ class HyperstableController(HalfWeightNetwork):
         c, v, n, d = self.config, self._v, self._n, self._d
         rls, a_max, b_lo, b_hi, f_lo, f_hi = self._rls, c.a_max, self._b_lo, self._b_hi, self._f_lo, self._f_hi
         a_l, b_l, y1_l, ud_l = v["a"], v["b"], v["y1"], v["uh"][d - 1]
-        p11_l, p12_l, p22_l, f0_l, nuf_l = v["p11"], v["p12"], v["p22"], v["fh"][0], v["nu_f"]
+        p11_l, p12_l, p22_l, f0_l, nuf_l = v["p11"], v["p12"], v["p22"], v["fh"][self._D - d], v["nu_f"]
         fd = [0.0] * n
         for i in range(n):
             x1, x2 = y1_l[i], ud_l[i]
@@ -360,7 +379,7 @@ class HyperstableController(HalfWeightNetwork):
         """
         v, n, d, spr, bo, rg = self._v, self._n, self._d, self._spr, self._bo, self._rg
         a_l, b_l, g_l, kp_l, kp_lo, kp_hi = v["a"], v["b"], v["g"], v["kp"], self._kp_lo, self._kp_hi
-        uh, fh, rd_l = v["uh"], v["fh"], v["rh"][d - 1]
+        uh, fh, rd_l = v["uh"], v["fh"][self._D - d:], v["rh"][d - 1]     # fh[j] = f0hat(t+j)
         ring = rg is not None and self.adapt and self.t > 0
         rq_l, rc0_l, rc1_l, rc2_l, re1_l, re2_l = v["rq"], v["rc0"], v["rc1"], v["rc2"], v["re1"], v["re2"]
         ec_l = [0.0] * n
@@ -401,7 +420,7 @@ class HyperstableController(HalfWeightNetwork):
         uh, qh, rp_l, rd_l, e_l, kp_l, u_l = v["uh"], v["qh"], v["rh"][0], v["rh"][d - 1], v["e"], v["kp"], v["u"]
         u1_l, u2_l, b_l, K1, K2, K3, K4 = uh[0], uh[1], v["b"], v["k1"], v["k2"], v["k3"], v["k4"]
         Q1, Q2, Q3, Q4 = qh[4 * d - 4:4 * d]           # phi(t-d)
-        if d == 1:   # phi(t-1) is read before phi(t) is written, channel by channel: in place
+        if self._D == 1:   # phi(t-1) is read before phi(t) is written, channel by channel: in place
             N1, N2, N3, N4 = Q1, Q2, Q3, Q4
         else:
             N1, N2, N3, N4 = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n   # phi(t)
@@ -472,7 +491,7 @@ class HyperstableController(HalfWeightNetwork):
         fh.append(f0)
         del fh[0]
         v["y1"] = y
-        if self._d > 1:
+        if self._D > 1:
             qh = v["qh"]
             qh[4:] = qh[:-4]
             qh[:4] = list(phi)

@@ -10,6 +10,9 @@ from ..settings import SIGNALS, STATE_VERSION
 from ..state import checked_state, checked_values, stamped_state
 from .control import (adapt_gains, backoff_update, boost_update, boosted, control_errors, control_law, guarded_gain,
                       integral_update, limit_step, ring_update, spr_gain)
+from .supervise import (CONSERVATIVE, DELAY_RATIO, DWELL, FLIP_MIN, FLIP_ON, FLIP_POLE, FULL, OUTSIDE, SETTLE,
+                        bank_reset, bank_select, bank_update, conservative_gain, conservative_law, failed, flipped,
+                        with_failed)
 from .estimate import (bound_covariance, network_input, predict_modelling_error, predict_reference,
                        prediction_error, project, rls_correct, smoothness, training_target)
 
@@ -19,22 +22,33 @@ __all__ = ["ReferenceController"]
 #: declares for the core and the C block; under the same version), with their shapes as
 #: functions of the settings.  The histories:
 #: ``y_hist[j] = y(t-1-j)``, ``u_hist[j] = u(t-1-j)``, ``r_hist[j] = r_aim(t-1-j)``,
-#: ``I_hist[j] = I(t-1-j)``, ``phi_hist[j] = phi(t-1-j)``, ``f0_buf[j] = f0hat(t+j)``.
+#: ``I_hist[j] = I(t-1-j)``, ``phi_hist[j] = phi(t-1-j)``, ``f0_buf[D-1-j]`` the network's
+#: prediction made at ``t-1-j``, so ``f0_buf[D-d+j] = f0hat(t+j)`` (``D = depth(c)``, ``d`` the delay in use).
 _STATE_ARRAYS = {
     "theta": lambda c: (c.n, 2), "P": lambda c: (c.n, 2, 2), "nu_f": lambda c: (c.n,),      # step 1, D15
     "W1": lambda c: (c.hidden, c.inputs), "b1": lambda c: (c.hidden,),                       # the network
     "W2": lambda c: (c.n, c.hidden), "b2": lambda c: (c.n,),
     "K": lambda c: (4, c.n),                                                                  # step 7
-    "y_hist": lambda c: (max(c.y_lags, 2), c.n), "u_hist": lambda c: (max(c.u_lags, 2, c.input_delay), c.n),
-    "r_hist": lambda c: (c.input_delay, c.n), "I_hist": lambda c: (c.input_delay, c.inputs),
-    "f0_buf": lambda c: (c.input_delay, c.n), "phi_hist": lambda c: (c.input_delay, 4, c.n),
+    "y_hist": lambda c: (max(c.y_lags, 2), c.n), "u_hist": lambda c: (max(c.u_lags, 2, depth(c)), c.n),
+    "r_hist": lambda c: (depth(c), c.n), "I_hist": lambda c: (depth(c), c.inputs),
+    "f0_buf": lambda c: (depth(c), c.n), "phi_hist": lambda c: (depth(c), 4, c.n),
     "e": lambda c: (c.n,), "kp": lambda c: (c.n,), "spr_ok": lambda c: (c.n,), "u": lambda c: (c.n,),
     "g": lambda c: (c.n,), "side": lambda c: (c.n,), "left": lambda c: (c.n,), "rsat": lambda c: (c.n,),  # D17, D24
     "r_raw": lambda c: (2, c.n), "r_fit": lambda c: (2, c.n),                                 # D19
     "z": lambda c: (c.n,), "zsat": lambda c: (c.n,),                                          # D21
     "rq": lambda c: (c.n,), "rc": lambda c: (3, c.n), "re": lambda c: (2, c.n),               # D22
     "bm": lambda c: (c.n,), "bg": lambda c: (4, c.n), "bz": lambda c: (c.n,), "be": lambda c: (1, c.n),  # D23
+    "mode": lambda c: (c.n,), "dl": lambda c: (c.n,), "failed": lambda c: (c.n,), "since": lambda c: (c.n,),  # D25
+    "flip": lambda c: (c.n,), "sel": lambda c: (c.n,), "lead": lambda c: (c.n,), "held": lambda c: (c.n,),
+    "bank_theta": lambda c: (depth(c), c.n, 3), "bank_P": lambda c: (depth(c), c.n, 3, 3),
+    "bank_J": lambda c: (depth(c), c.n),
 }
+
+
+def depth(c: ControllerConfig) -> int:
+    """The depth of the histories a delay reads, ``max(input_delay, delay_max)``: the largest
+    delay the supervisor (D25) may put in use, and the number of the bank's models."""
+    return max(c.input_delay, c.delay_max)
 
 
 class ReferenceController:
@@ -73,6 +87,8 @@ class ReferenceController:
             s[key] = np.ones(c.n)
         kp, ok = spr_gain(s["theta"][:, 0], s["theta"][:, 1], c.delta, c.kp_min, c.kp_max, c.pole_max)
         s["kp"], s["spr_ok"] = kp, ok.astype(float)
+        s["dl"][:], s["sel"][:] = c.input_delay, c.input_delay                    # D25
+        s["bank_theta"], s["bank_P"], s["bank_J"] = bank_reset(depth(c), c.n)
         self._s = s
         self.t = 0
         self.adapt = True
@@ -112,7 +128,7 @@ class ReferenceController:
             theta, P, W = self._estimate(y, theta, P, W)                                      # steps 1-3
         I = network_input(y, s["y_hist"], s["u_hist"], c.y_lags, c.u_lags)                   # step 4
         f0_next = predict_modelling_error(W, I, c.output, c.f_max)
-        e, e_aim, e_p = control_errors(r_in, r, y, theta, s["u_hist"], s["f0_buf"], c.input_delay)  # step 5
+        e, e_aim, e_p = control_errors(r_in, r, y, theta, s["u_hist"], self._f0_ahead(), self._d())  # step 5
         kp, spr_ok = self._gain(theta, y)                                                     # step 6
         # the regressor of the adaptive gains: phi = [r, r(t-1), du(t-1), f0hat(t+d)]
         phi = np.stack([r, s["r_hist"][0], s["u_hist"][0] - s["u_hist"][1], f0_next])
@@ -125,11 +141,86 @@ class ReferenceController:
             s["g"], s["side"], s["left"], s["rsat"] = backoff_update(s["g"], s["side"], s["left"], sat, c.backoff,
                                                                      c.backoff_window, c.backoff_recovery, r_in, e,
                                                                      s["rsat"], c.reversal_excuse)
+        if c.delay_max:
+            u = self._supervise(r_in, y, u, theta, P, K_new)                                   # D25
         self._advance(y, u, r, I, f0_next, phi)
         s.update(theta=theta, P=P, K=K_new, e=e, kp=kp, spr_ok=spr_ok.astype(float), u=u, zsat=sat.astype(float))
         s["W1"], s["b1"], s["W2"], s["b2"] = W
         self.t += 1
         return u.copy()
+
+    def _d(self) -> int:
+        """The delay in use (``input_delay`` unless the supervisor, D25, switched it)."""
+        return int(self._s["dl"][0])
+
+    def _f0_ahead(self) -> np.ndarray:
+        """``f0hat(t) .. f0hat(t+d-1)``, the network's predictions for this sample on."""
+        return self._s["f0_buf"][depth(self.config) - self._d():]
+
+    def supervision(self) -> dict:
+        """The supervisor's signals (D25) after the last sample, arrays of length n: ``mode``
+        (0 full adaptation, 1 conservative, 2 conservative for good) and ``delay``, the delay in use."""
+        return {"mode": self._s["mode"].copy(), "delay": self._s["dl"].copy()}
+
+    def _supervise(self, r_in: np.ndarray, y: np.ndarray, u: np.ndarray, theta: np.ndarray, P: np.ndarray,
+                   K: np.ndarray) -> np.ndarray:
+        """D25 after step 8: the conservative law in modes 1 and 2, then (adapting, ``t > 0``)
+        the bank one sample on and the transitions; ``theta``, ``P``, ``K`` (the sample's new
+        estimates and gains) are changed in place by a switch.  Returns the ``u`` applied."""
+        c, s = self.config, self._s
+        u_hist, sb = s["u_hist"], self._sign_b
+        bank = s["bank_theta"]
+        n_ch = np.arange(c.n)
+        sel = s["sel"].astype(int)
+        model = bank[sel - 1, n_ch]                       # the selected model of each channel
+        ki = conservative_gain(model[:, 0], model[:, 1], sel, sb)
+        u = np.where(s["mode"] > FULL, conservative_law(u_hist[0], ki, sb, r_in - y, self._u_min, self._u_max), u)
+        if not (self.adapt and self.t > 0):
+            return u
+        s["bank_theta"], s["bank_P"], s["bank_J"] = bank_update(bank, s["bank_P"], s["bank_J"], y,
+                                                                s["y_hist"][0], u_hist)
+        s["sel"], s["lead"], s["held"] = bank_select(s["bank_J"], s["sel"], s["lead"], s["held"])
+        hit = flipped(u, u_hist[0], u_hist[1], self._u_min, self._u_max)
+        s["since"] = s["since"] + 1.0
+        s["flip"] = np.where(s["mode"] == FULL, FLIP_POLE * s["flip"] + (1.0 - FLIP_POLE) * hit, s["flip"])
+        for i in range(c.n):
+            u[i] = self._transition(i, u[i], theta, P, K)
+        return u
+
+    def _transition(self, i: int, u: float, theta: np.ndarray, P: np.ndarray, K: np.ndarray) -> float:
+        """D25's transitions of channel ``i`` (see ``docs/algorithm.md``); returns its ``u``."""
+        c, s = self.config, self._s
+        d, k, J = self._d(), int(s["sel"][i]), s["bank_J"][:, i]
+        if s["mode"][i] == FULL:
+            if (k != d and k < depth(c) and not failed(s["failed"][i], k) and s["held"][i] >= SETTLE
+                    and J[k - 1] < DELAY_RATIO * J[d - 1]):
+                # evidence (2): another delay explains the data far better -- switch, warm
+                s["failed"][i] = with_failed(s["failed"][i], d)
+                self._switch(i, k, theta, P)
+            elif s["since"][i] >= FLIP_MIN and s["flip"][i] >= FLIP_ON:
+                # evidence (1): the limit cycle -- the conservative law, from mid-range
+                s["failed"][i] = with_failed(s["failed"][i], d)
+                s["mode"][i], s["since"][i], s["flip"][i] = CONSERVATIVE, 0.0, 0.0
+                return 0.5 * (self._u_min[i] + self._u_max[i])
+        elif s["mode"][i] == CONSERVATIVE and s["since"][i] >= DWELL and s["held"][i] >= SETTLE:
+            if failed(s["failed"][i], k):
+                s["mode"][i] = OUTSIDE       # the bank settled on a delay that failed: for good
+            else:
+                # back to full adaptation with the bank's delay, the adaptive parts afresh
+                self._switch(i, k, theta, P)
+                s["mode"][i] = FULL
+                K[:, i] = 0.0
+                s["z"][i], s["g"][i], s["rq"][i], s["bm"][i], s["bz"][i] = 0.0, 1.0, 1.0, 1.0, 1.0
+        return u
+
+    def _switch(self, i: int, k: int, theta: np.ndarray, P: np.ndarray) -> None:
+        """Delay ``k`` in use (for every channel: the network's training input is shared), channel
+        ``i``'s ``a_hat, b_hat`` from the bank's model of ``k`` (projected) with ``P = p0 I``."""
+        c, s = self.config, self._s
+        s["dl"][:] = k
+        theta[i] = project(s["bank_theta"][k - 1, i, :2], c.a_max, c.b_min, c.b_max, self._sign_b[i])
+        P[i] = c.p0 * np.eye(2)
+        s["since"][i], s["flip"][i] = 0.0, 0.0
 
     def _at_rest(self, r: np.ndarray, y: np.ndarray) -> None:
         """D3: before the first sample the plant is taken as at rest (so are the earlier network
@@ -144,18 +235,18 @@ class ReferenceController:
         """D19: ``r_hat(t)``, with the fit of the reference's increments advanced."""
         c, s = self.config, self._s
         r_hat, num, den = predict_reference(r, s["r_raw"][0], s["r_raw"][1], s["r_fit"][0], s["r_fit"][1],
-                                            c.ref_forgetting, c.input_delay)
+                                            c.ref_forgetting, self._d())
         s["r_fit"], s["r_raw"] = np.stack([num, den]), np.stack([r, s["r_raw"][0]])
         return r_hat
 
     def _estimate(self, y: np.ndarray, theta: np.ndarray, P: np.ndarray, W: tuple) -> tuple:
         """Steps 1-3 (``t > 0``, adapting): RLS, projection, training of the network."""
         c, s = self.config, self._s
-        d = c.input_delay
+        d = self._d()
         y1, ud = s["y_hist"][0], s["u_hist"][d - 1]
         # 1. RLS (eqs. 39-44) on x = [y(t-1), u(t-d)], nu = Hs[y - x' theta - f0hat(t)], P bounded (D7)
         x = np.stack([y1, ud], axis=1)
-        nu = prediction_error(y, x, theta, s["f0_buf"][0], s["nu_f"], c.hs_pole)
+        nu = prediction_error(y, x, theta, self._f0_ahead()[0], s["nu_f"], c.hs_pole)
         if c.hs_pole:
             s["nu_f"] = nu
         theta, P = rls_correct(theta, P, x, nu, c.forgetting)
@@ -175,7 +266,7 @@ class ReferenceController:
         if c.ring_backoff < 1.0 and self.adapt and self.t > 0:
             # the ringing guard (D22) on the causal error r_aim(t-d) - y(t)
             rc, re = s["rc"], s["re"]
-            c0, c1, c2, e1, e2, s["rq"] = ring_update(s["r_hist"][c.input_delay - 1] - y, rc[0], rc[1], rc[2],
+            c0, c1, c2, e1, e2, s["rq"] = ring_update(s["r_hist"][self._d() - 1] - y, rc[0], rc[1], rc[2],
                                                       re[0], re[1], s["rq"], c.ring_backoff, c.ring_recovery)
             s["rc"], s["re"] = np.stack([c0, c1, c2]), np.stack([e1, e2])
         if c.backoff < 1.0 or c.ring_backoff < 1.0:
@@ -198,8 +289,8 @@ class ReferenceController:
             return s["K"]
         if c.causal_adaptation:
             # D1: phi(t-d) with eps(t) = r(t-d) - y(t) (none at t = 0)
-            phi_a = s["phi_hist"][c.input_delay - 1]
-            e_a = (s["r_hist"][c.input_delay - 1] - y) if self.t > 0 else np.zeros(c.n)
+            phi_a = s["phi_hist"][self._d() - 1]
+            e_a = (s["r_hist"][self._d() - 1] - y) if self.t > 0 else np.zeros(c.n)
         else:
             phi_a, e_a = phi, e_aim
         rate = None
@@ -215,7 +306,7 @@ class ReferenceController:
         ``t = 0``), at D23's rate, frozen while the last sample saturated on the side it pushes to."""
         c, s = self.config, self._s
         if self.t > 0:
-            e_c = s["r_hist"][c.input_delay - 1] - y
+            e_c = s["r_hist"][self._d() - 1] - y
             gain = c.integral
             if c.integral_boost > 1.0:
                 # the adaptive rate of the integral (D23)

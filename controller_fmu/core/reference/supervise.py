@@ -1,0 +1,118 @@
+"""The supervisor (``docs/algorithm.md`` D25), after step 8: the delay bank, the evidence that
+the plant is outside the model, the conservative law and the transitions between the modes.
+
+Per channel; the bank's arrays are ``theta`` ``(K, n, 3)`` (``[a, b, c]`` of the model of delay
+``k = 1 .. K``), ``P`` ``(K, n, 3, 3)`` and ``J`` ``(K, n)``, ``K = max(input_delay, delay_max)``.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .estimate import rls_correct
+
+__all__ = ["FULL", "CONSERVATIVE", "OUTSIDE", "BANK_FORGETTING", "BANK_P0", "BANK_P_MAX", "BANK_FILTER",
+           "BANK_LEAD", "BANK_LEAD_SAMPLES", "SETTLE", "DWELL", "FLIP_POLE", "FLIP_ON", "FLIP_MIN", "DELAY_RATIO",
+           "KI_MIN", "KI_MAX", "A_CAP", "bank_reset", "bank_update", "bank_select", "flipped", "conservative_gain",
+           "conservative_law", "failed", "with_failed"]
+
+#: The modes: full adaptation, the conservative integral law, the conservative law for good.
+FULL, CONSERVATIVE, OUTSIDE = 0, 1, 2
+
+#: The bank's models: forgetting, initial covariance, trace cap, the pole of the filter of the
+#: squared a-priori error, and the lead (a ratio of filtered errors) a better delay must hold for
+#: ``BANK_LEAD_SAMPLES`` consecutive samples before the bank selects it.
+BANK_FORGETTING, BANK_P0, BANK_P_MAX, BANK_FILTER = 0.995, 100.0, 1e4, 0.98
+BANK_LEAD, BANK_LEAD_SAMPLES = 0.7, 30
+#: The evidence: the bank's selection unchanged for ``SETTLE`` samples before it is acted on; a
+#: delay switch when its model's filtered error is below ``DELAY_RATIO`` times that of the delay
+#: in use; the flip share filtered with pole ``FLIP_POLE``, the limit cycle when it reaches
+#: ``FLIP_ON`` at least ``FLIP_MIN`` samples after the last change; the conservative law kept at
+#: least ``DWELL`` samples.
+SETTLE, DELAY_RATIO, FLIP_POLE, FLIP_ON, FLIP_MIN, DWELL = 100, 0.1, 0.98, 0.5, 50, 150
+#: The conservative law's gain bounds and the cap of the bank's ``a`` in the gain's rule.
+KI_MIN, KI_MAX, A_CAP = 0.005, 0.5, 0.995
+
+
+def bank_reset(K: int, n: int) -> tuple:
+    """The bank at reset: every model ``a = 0, b = 1, c = 0``, ``P = BANK_P0 I``, ``J = 1``."""
+    theta = np.zeros((K, n, 3))
+    theta[..., 1] = 1.0
+    P = np.broadcast_to(BANK_P0 * np.eye(3), (K, n, 3, 3)).copy()
+    return theta, P, np.ones((K, n))
+
+
+def bank_update(theta: np.ndarray, P: np.ndarray, J: np.ndarray, y: np.ndarray, y1: np.ndarray,
+                u_hist: np.ndarray) -> tuple:
+    """One sample of the bank: for each ``k`` the a-priori error ``err = y - theta_k' x_k`` on
+    ``x_k = [y(t-1), u(t-k), 1]`` (``u_hist[j] = u(t-1-j)``), one RLS correction (forgetting
+    ``BANK_FORGETTING``), the trace of ``P`` capped at ``BANK_P_MAX`` by scaling, and
+    ``J_k = BANK_FILTER J_k + (1 - BANK_FILTER) err^2``.
+
+    Returns
+    -------
+    theta, P, J : ndarray
+        New arrays.
+    """
+    K = theta.shape[0]
+    x = np.stack([np.broadcast_to(y1, u_hist[:K].shape), u_hist[:K], np.ones_like(u_hist[:K])], axis=-1)
+    err = y - (x * theta).sum(-1)
+    theta, P = rls_correct(theta, P, x, err, BANK_FORGETTING)
+    tr = np.trace(P, axis1=-2, axis2=-1)
+    P = np.where((tr > BANK_P_MAX)[..., None, None], P * (BANK_P_MAX / tr)[..., None, None], P)
+    return theta, P, BANK_FILTER * J + (1.0 - BANK_FILTER) * err * err
+
+
+def bank_select(J: np.ndarray, sel: np.ndarray, lead: np.ndarray, held: np.ndarray) -> tuple:
+    """The bank's selection with hysteresis: the delay of least ``J`` (the smallest of equals)
+    replaces the selected one when its ``J`` has been below ``BANK_LEAD`` times the selected one's
+    for ``BANK_LEAD_SAMPLES`` consecutive samples; ``held`` counts the samples since the selection
+    last changed.
+
+    Returns
+    -------
+    sel, lead, held : ndarray
+    """
+    n = J.shape[1]
+    best = np.argmin(J, axis=0) + 1
+    j_sel = J[sel.astype(int) - 1, np.arange(n)]
+    ahead = (best != sel) & (J[best - 1, np.arange(n)] < BANK_LEAD * j_sel)
+    lead = np.where(ahead, lead + 1.0, 0.0)
+    change = lead >= BANK_LEAD_SAMPLES
+    return (np.where(change, best.astype(float), sel), np.where(change, 0.0, lead),
+            np.where(change, 0.0, held + 1.0))
+
+
+def flipped(u: np.ndarray, u1: np.ndarray, u2: np.ndarray, u_min: np.ndarray, u_max: np.ndarray) -> np.ndarray:
+    """The evidence of the limit cycle, one sample: ``u(t)`` at a limit and ``u(t-1)`` or ``u(t-2)``
+    at the other (legitimate saturation is one-sided and never flips)."""
+    up, down = u == u_max, u == u_min
+    return (up & ((u1 == u_min) | (u2 == u_min))) | (down & ((u1 == u_max) | (u2 == u_max)))
+
+
+def conservative_gain(a: np.ndarray, b: np.ndarray, k: np.ndarray, sign_b: np.ndarray) -> np.ndarray:
+    """The integral gain from the bank's selected model ``y(t) = a y(t-1) + b u(t-k) + c``:
+    ``ki = 1 / (g (T + 2 k))``, ``g = sign_b b / (1 - a)`` the static gain, ``T = 1 / (1 - a)``
+    the time constant (``a`` capped at ``A_CAP``), within ``[KI_MIN, KI_MAX]``; ``KI_MIN`` where
+    ``g <= 0`` (SIMC's rule read for an integral law, closed-loop time constant = the delay)."""
+    a = np.minimum(a, A_CAP)
+    g = sign_b * b / (1.0 - a)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ki = np.clip(1.0 / (g * (1.0 / (1.0 - a) + 2.0 * k)), KI_MIN, KI_MAX)
+    return np.where(g > 0.0, ki, KI_MIN)
+
+
+def conservative_law(u1: np.ndarray, ki: np.ndarray, sign_b: np.ndarray, e: np.ndarray, u_min: np.ndarray,
+                     u_max: np.ndarray) -> np.ndarray:
+    """The conservative mode's law ``u(t) = sat(u(t-1) + ki sign_b e(t))``: a velocity-form
+    integral whose state is the applied, limited ``u`` (no windup)."""
+    return np.clip(u1 + ki * sign_b * e, u_min, u_max)
+
+
+def failed(mask: float, k: int) -> bool:
+    """Whether delay ``k`` is marked failed in ``mask`` (bit ``k - 1``)."""
+    return bool(int(mask) >> (k - 1) & 1)
+
+
+def with_failed(mask: float, k: int) -> float:
+    """``mask`` with delay ``k`` marked failed."""
+    return float(int(mask) | 1 << (k - 1))

@@ -1,0 +1,142 @@
+"""The supervisor (D25) in the Python core and the reference: the fast step equal to the reference
+in closed loops where it acts (every mode and transition), the dead-time and inverse-response
+plants released, a supervisor that never fires leaving every number as without it, and its
+state carried through get_state / set_state."""
+import json
+
+import numpy as np
+import pytest
+
+import plants
+from controller_fmu.core import ControllerConfig, HyperstableController
+from controller_fmu.core.reference import ReferenceController
+from controller_fmu.core.reference.supervise import conservative_gain, flipped
+from scenarios import paper_reference
+
+
+def _square(samples, period, high=1.0, low=-0.5):
+    """The zoo's square-wave set-points (scenarios/zoo/*.toml), one channel."""
+    return np.where((np.arange(samples) // (period // 2)) % 2 == 0, high, low)[:, None]
+
+
+def _loop(ctrl, plant, params, R):
+    """``ctrl`` on ``plants.create(plant, **params)`` for the rows of ``R``; returns ``u`` per
+    sample and the supervisor's ``(sample, mode, delay)`` at each change of either."""
+    p = plants.create(plant, **params)
+    U, events = np.zeros((len(R), ctrl.config.n)), []
+    last = (0.0, float(ctrl.config.input_delay))
+    for k in range(len(R)):
+        U[k] = ctrl.step(R[k], p.y)
+        p.step(U[k], 1.0)
+        s = ctrl.supervision()
+        now = (float(s["mode"][0]), float(s["delay"][0]))
+        if now != last:
+            events.append((k, *now))
+            last = now
+    return U, events
+
+
+#: (plant, parameters, samples, period, delay_max, the transitions expected in this order:
+#: (mode, delay) after each change).  Measured once; the test asserts their kinds and order.
+CASES = {
+    # evidence (2): another delay explains the data far better -- a warm switch to the plant's 3
+    "delay switch": ("dead_time", dict(delay=3.0), 1200, 100, 8, [(0.0, 3.0)]),
+    # evidence (1) on the inverse response: the conservative law, then back with the bank's delay
+    "conservative and return": ("inverse_response", {}, 1500, 150, 8, [(1.0, 1.0), (0.0, 3.0)]),
+    # a bank of delay 1 only: conservative, and for good once the bank settles on the delay that failed
+    "conservative for good": ("dead_time", dict(delay=3.0), 1200, 100, 1, [(1.0, 1.0), (2.0, 1.0)]),
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_the_core_equals_the_reference_where_the_supervisor_acts(case):
+    plant, params, samples, period, delay_max, want = CASES[case]
+    cfg = ControllerConfig.default(1, seed=0, delay_max=delay_max)
+    fast, ref = HyperstableController(cfg), ReferenceController(cfg)
+    R = _square(samples, period)
+    Uf, ef = _loop(fast, plant, params, R)
+    Ur, er = _loop(ref, plant, params, R)
+    np.testing.assert_allclose(Uf, Ur, rtol=1e-8, atol=1e-9)
+    assert ef == er
+    assert [e[1:] for e in ef] == want, ef
+    df, dr = fast.diagnostics(), ref.diagnostics()
+    for key in dr:
+        np.testing.assert_allclose(df[key].astype(float), dr[key].astype(float), rtol=1e-8, atol=1e-9, err_msg=key)
+
+
+@pytest.mark.parametrize("plant, params, period, limit, ratio", [
+    ("dead_time", dict(delay=2.0), 100, 0.02, 0.5), ("dead_time", dict(delay=3.0), 100, 0.02, 0.5),
+    ("dead_time", dict(delay=5.0), 100, 0.02, 0.5), ("inverse_response", {}, 150, 0.05, 0.7)])
+def test_the_dead_time_and_inverse_response_plants_are_released(plant, params, period, limit, ratio):
+    """Without the supervisor these plants sit at the limits most of the evaluation window (the
+    limit cycle of issue 21); with it the share is at most ``limit`` and the rms error at most
+    ``ratio`` times the one without."""
+    R = _square(3000, period)
+
+    def run(delay_max):
+        U, _ = _loop(HyperstableController(ControllerConfig.default(1, seed=1, delay_max=delay_max)), plant,
+                     params, R)
+        p, Y = plants.create(plant, **params), []
+        for u in U:                       # the plant's output again, from the same inputs
+            Y.append(float(p.y[0]))
+            p.step(u, 1.0)
+        window = slice(1500, 3000)
+        at_limits = np.mean(np.abs(U[window, 0]) >= 5.0)
+        return at_limits, np.sqrt(np.mean((R[window, 0] - np.array(Y)[window]) ** 2))
+    off_lim, off_err = run(0)
+    on_lim, on_err = run(8)
+    assert off_lim > 0.5
+    assert on_lim <= limit and on_err < ratio * off_err, (on_lim, on_err, off_err)
+
+
+def test_a_supervisor_that_never_fires_changes_no_number():
+    """On the paper plant (inside the model) the supervisor stays in mode 0 with the told delay;
+    the deeper histories it needs change nothing: u bit for bit as with it off."""
+    R = paper_reference(1500) * 0.8
+    out = {}
+    for delay_max in (0, 8):
+        c = HyperstableController(ControllerConfig.default(2, seed=4, delay_max=delay_max))
+        p = plants.create("paper")
+        U = []
+        for k in range(len(R)):
+            U.append(c.step(R[k], p.y))
+            p.step(U[-1], 1.0)
+            assert list(c.supervision()["mode"]) == [0.0, 0.0] or delay_max == 0
+        out[delay_max] = np.array(U)
+        assert delay_max == 0 or list(c.supervision()["delay"]) == [1.0, 1.0]
+    assert np.array_equal(out[0], out[8])
+
+
+@pytest.mark.parametrize("cls", [HyperstableController, ReferenceController])
+@pytest.mark.parametrize("stop", [400, 750])     # after the delay switch; in the conservative mode
+def test_the_supervisors_state_round_trips_and_continues_bit_identically(cls, stop):
+    plant, params, samples, period = "dead_time", dict(delay=3.0), 1200, 100
+    delay_max = 8 if stop == 400 else 1
+    cfg = ControllerConfig.default(1, seed=0, delay_max=delay_max)
+    a, p = cls(cfg), plants.create(plant, **params)
+    R = _square(samples, period)
+    for k in range(stop):
+        p.step(a.step(R[k], p.y), 1.0)
+    mode, delay = a.supervision()["mode"][0], a.supervision()["delay"][0]
+    assert (mode, delay) == ((0.0, 3.0) if stop == 400 else (1.0, 1.0))
+    snap, plant_state = json.loads(json.dumps(a.get_state())), p.get_state()
+    b = cls(cfg)
+    b.set_state(snap)
+    q = plants.create(plant, **params)
+    q.set_state(plant_state)
+    for k in range(stop, stop + 200):
+        ua, ub = a.step(R[k], p.y), b.step(R[k], q.y)
+        assert np.array_equal(ua, ub), k
+        p.step(ua, 1.0)
+        q.step(ub, 1.0)
+
+
+def test_the_evidence_and_the_conservative_gain():
+    """The flip indicator is two-sided only; the gain follows the bank's model and its bounds."""
+    lo, hi = np.array([-5.0] * 4), np.array([5.0] * 4)
+    u, u1, u2 = np.array([5.0, 5.0, 5.0, -5.0]), np.array([-5.0, 5.0, 0.0, 0.0]), np.array([0.0, 5.0, -5.0, 5.0])
+    assert flipped(u, u1, u2, lo, hi).tolist() == [True, False, True, True]
+    # g = 0.3 / 0.3 = 1, T = 1 / 0.3, k = 3: ki = 1 / (10/3 + 6)
+    ki = conservative_gain(np.array([0.7, 0.7, 0.7, 0.7]), np.array([0.3, -0.3, 30.0, 1e-6]), np.array([3, 3, 1, 3]),
+                           np.ones(4))
+    np.testing.assert_allclose(ki, [1.0 / (10.0 / 3.0 + 6.0), 0.005, 0.005, 0.5], rtol=1e-12)
