@@ -442,6 +442,11 @@ def _swap(rows, a, b):
     return rows
 
 
+def _article(word):
+    """'an' before a vowel, else 'a' (the C message's article before the type of the last setting)."""
+    return "an" if word[0] in "AEIOU" else "a"
+
+
 def _retype(rows, name, typ):
     return [" ".join([typ] + r.split()[1:]) if r.split()[3] == name else r for r in rows]
 
@@ -460,7 +465,8 @@ LAYOUT_CASES = [
                   f"ends after {len(rows)} variables"),
     ("truncated", lambda rows: rows[:-1],
      lambda rows: f"the description ends after {len(rows) - 1} variables; this library expects "
-                  f"{rows[-1].split()[3]} (a Real parameter) at value reference {len(rows) - 1}"),
+                  f"{rows[-1].split()[3]} ({_article(rows[-1].split()[0])} {rows[-1].split()[0]} parameter) "
+                  f"at value reference {len(rows) - 1}"),
     ("swapped", lambda rows: _swap(rows, "integral", "integral_leak"),
      lambda rows: f"variable integral_leak (value reference {_vr(rows, 'integral')}) differs from this library's "
                   f"layout, which has integral (a Real parameter) there"),
