@@ -89,6 +89,24 @@ def test_the_dead_time_and_inverse_response_plants_are_released(plant, params, p
     assert on_lim <= limit and on_err < ratio * off_err, (on_lim, on_err, off_err)
 
 
+def test_the_conservative_law_holds_the_plant_off_its_limits_when_no_delay_fits():
+    """A bank of delay 1 only on a dead time of 3: the limit cycle, the conservative law, mode 2 for
+    good; from then on ``u`` never touches a limit and ``y`` follows the set-points' mean (with the
+    bank's model of the wrong delay the gain is the floor 0.005: a safe state to wait in, not a
+    tracking controller)."""
+    R = _square(3000, 100)
+    c = HyperstableController(ControllerConfig.default(1, seed=0, delay_max=1))
+    p, U, Y = plants.create("dead_time", delay=3.0), [], []
+    for k in range(len(R)):
+        Y.append(float(p.y[0]))
+        U.append(float(c.step(R[k], p.y)[0]))
+        p.step(U[-1:], 1.0)
+    assert c.supervision()["mode"][0] == 2.0
+    U, Y = np.array(U[1500:]), np.array(Y[1500:])
+    assert np.max(np.abs(U)) < 5.0
+    assert abs(np.mean(Y) - np.mean(R[1500:, 0])) < 0.05
+
+
 def test_a_supervisor_that_never_fires_changes_no_number():
     """On the paper plant (inside the model) the supervisor stays in mode 0 with the told delay;
     the deeper histories it needs change nothing: u bit for bit as with it off."""
