@@ -107,6 +107,28 @@ def test_the_conservative_law_holds_the_plant_off_its_limits_when_no_delay_fits(
     assert abs(np.mean(Y) - np.mean(R[1500:, 0])) < 0.05
 
 
+def test_under_a_jacobi_loop_it_finds_the_extra_sample():
+    """The paper plant handed ``u(t-1)`` (what a Jacobi master does, D2): told ``input_delay = 1``
+    the controller ends in the limit cycle; with the supervisor it switches to 2 on every channel
+    and tracks as well as told 2 (within 5 %)."""
+    R = paper_reference(3000) * 0.8
+
+    def rms(**kw):
+        c = HyperstableController(ControllerConfig.default(2, seed=4, **kw))
+        p, u_prev, E = plants.create("paper"), np.zeros(2), []
+        for k in range(len(R)):
+            E.append(R[k] - p.y)
+            u = c.step(R[k], p.y)
+            p.step(u_prev, 1.0)
+            u_prev = u
+        return np.sqrt(np.mean(np.array(E[1500:]) ** 2, axis=0)), c.supervision()
+    told, _ = rms(input_delay=2)
+    wrong, _ = rms(input_delay=1)
+    found, sup = rms(input_delay=1, delay_max=8)
+    assert list(sup["delay"]) == [2.0, 2.0] and list(sup["mode"]) == [0.0, 0.0]
+    assert np.all(found < 1.05 * told) and np.all(wrong > 10 * told), (found, told, wrong)
+
+
 def test_a_supervisor_that_never_fires_changes_no_number():
     """On the paper plant (inside the model) the supervisor stays in mode 0 with the told delay;
     the deeper histories it needs change nothing: u bit for bit as with it off."""
@@ -121,7 +143,7 @@ def test_a_supervisor_that_never_fires_changes_no_number():
             p.step(U[-1], 1.0)
             assert list(c.supervision()["mode"]) == [0.0, 0.0] or delay_max == 0
         out[delay_max] = np.array(U)
-        assert delay_max == 0 or list(c.supervision()["delay"]) == [1.0, 1.0]
+        assert list(c.supervision()["delay"]) == [1.0, 1.0]
     assert np.array_equal(out[0], out[8])
 
 

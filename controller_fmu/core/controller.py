@@ -28,7 +28,8 @@ whole step against the reference's composition.  What makes it fast, measured wi
 
 The decisions the step implements (start-up, anti-windup, the adapt switch, causal
 adaptation, bad input, the guards, the reference prediction, the integral and the
-adaptive rates: D1-D24) are listed once, in ``docs/algorithm.md``.
+adaptive rates: D1-D24; the supervisor, D25, in :mod:`._supervisor`) are listed once, in
+``docs/algorithm.md``.
 """
 from __future__ import annotations
 
@@ -245,7 +246,8 @@ class HyperstableController(HalfWeightNetwork):
     def supervision(self) -> dict:
         """The supervisor's signals (D25) after the last sample, arrays of length n: ``mode``
         (0 full adaptation, 1 conservative, 2 conservative for good) and ``delay``, the delay in use."""
-        return {"mode": np.array(self._v["mode"]), "delay": np.array(self._v["dl"])}
+        delay = self._v["dl"] if self._sup is not None else [float(self._d)] * self._n
+        return {"mode": np.array(self._v["mode"]), "delay": np.array(delay)}
 
     _VALUE_KEYS = {"u": "u", "e": "e", "a_hat": "a", "b_hat": "b", "kp": "kp",
                    "k1": "k1", "k2": "k2", "k3": "k3", "k4": "k4"}
