@@ -12,14 +12,10 @@ from __future__ import annotations
 
 from ._kernels import project
 from .reference.supervise import (A_CAP, BANK_FILTER, BANK_FORGETTING, BANK_LEAD, BANK_LEAD_SAMPLES, BANK_P0,
-                                  BANK_P_MAX, CONSERVATIVE, DELAY_RATIO, DWELL, FLIP_MIN, FLIP_ON, FLIP_POLE, FULL,
-                                  KI_MAX, KI_MIN, OUTSIDE, SETTLE, failed, with_failed)
+                                  BANK_P_MAX, BANK_SIZE, CONSERVATIVE, DELAY_RATIO, DWELL, FLIP_MIN, FLIP_ON,
+                                  FLIP_POLE, FULL, KI_MAX, KI_MIN, OUTSIDE, SETTLE, failed, with_failed)
 
 __all__ = ["bank_reset", "bank_update", "bank_select", "conservative_gain", "Supervisor"]
-
-#: Models a channel's bank can hold (the range of ``delay_max`` and ``input_delay``).
-BANK_SIZE = 8
-
 
 def bank_reset(v: dict, n: int) -> None:
     """The bank at reset: every model ``a = 0, b = 1, c = 0``, ``P = BANK_P0 I``, ``J = 1``."""

@@ -9,7 +9,9 @@ as plain records:
   ``ControllerConfig``'s fields after ``n`` and of the FMU's parameters);
 * :data:`STATE`: one :class:`StateArray` per array of the state, in the C block's order;
 * :data:`SIGNALS`: one :class:`Signal` per signal (``u`` first, then the diagnostics);
-* :data:`STATE_VERSION`: the one version number of the state, Python's and C's.
+* :data:`STATE_VERSION`: the one version number of the state, Python's and C's;
+* :data:`CONSTANTS`: ``{name: value}``, the fixed numbers of a mechanism that the reference,
+  the core and the C step share (``HS_<NAME>`` in C).
 
 It needs the standard library only (``tomllib``, or ``tomli`` before Python 3.11): the
 native build (``controller_fmu/native/tables.py``) loads it by path while the package is
@@ -29,7 +31,7 @@ except ModuleNotFoundError:      # Python 3.10
     import tomli as tomllib
 
 __all__ = ["Setting", "StateArray", "Signal", "SettingsTable", "TABLE_PATH", "load", "SETTINGS", "STATE",
-           "SIGNALS", "STATE_VERSION", "TYPES", "in_range", "range_text",
+           "SIGNALS", "STATE_VERSION", "CONSTANTS", "Constant", "TYPES", "in_range", "range_text",
            "markdown_table"]
 
 TABLE_PATH = Path(__file__).resolve().with_name("settings.toml")
@@ -104,13 +106,24 @@ class Signal:
 
 
 @dataclass(frozen=True)
+class Constant:
+    """One fixed number of a mechanism (not a setting): name, value, decision, description."""
+
+    name: str
+    value: object
+    decision: str
+    description: str
+
+
+@dataclass(frozen=True)
 class SettingsTable:
-    """The whole declaration: settings, state arrays, signals and the state version."""
+    """The whole declaration: settings, state arrays, signals, the state version, constants."""
 
     settings: tuple
     state: tuple
     signals: tuple
     state_version: int
+    constants: tuple = ()
 
 
 def _evaluate(node, env: dict) -> int:
@@ -265,7 +278,24 @@ def load(path: Path = TABLE_PATH) -> SettingsTable:
     version = decl.get("state_version")
     if type(version) is not int or version < 1:
         raise ValueError(f"settings.toml: state_version = {version!r} must be a positive whole number")
-    return SettingsTable(settings, state, signals, version)
+    return SettingsTable(settings, state, signals, version, _constants(decl.get("constant", [])))
+
+
+def _constants(entries: list) -> tuple:
+    out = []
+    for k, e in enumerate(entries):
+        name, value = e.get("name"), e.get("value")
+        if not isinstance(name, str) or not re.fullmatch(r"[A-Z][A-Z0-9_]*", name):
+            raise ValueError(f"settings.toml: constant {k + 1} has the name {name!r}; allowed: upper case, "
+                             f"a C identifier")
+        if type(value) not in (int, float) or not math.isfinite(value):
+            raise ValueError(f"settings.toml: constant {name} = {value!r}; allowed: a finite int or float")
+        out.append(Constant(name, value, str(e.get("decision", "")), str(e.get("description", ""))))
+    names = [c.name for c in out]
+    dup = sorted({x for x in names if names.count(x) > 1})
+    if dup:
+        raise ValueError(f"settings.toml declares the constant {dup[0]!r} twice")
+    return tuple(out)
 
 
 def _value_text(s: Setting, v) -> str:
@@ -296,3 +326,4 @@ SETTINGS: tuple = _TABLE.settings
 STATE: tuple = _TABLE.state
 SIGNALS: tuple = _TABLE.signals
 STATE_VERSION: int = _TABLE.state_version
+CONSTANTS: dict = {c.name: c.value for c in _TABLE.constants}

@@ -133,7 +133,10 @@ def settings_header(table) -> str:
     body += _macro("HS_STATE_ARRAYS", [_state_row(a, by_name) for a in table.state])
     body += [f"#define HS_STATE_ARRAY_COUNT {len(table.state)}", "", "/* X(ENUM, key, type) */"]
     body += _macro("HS_SIGNALS", [f'X({g.name.upper()}, "{g.name}", {g.type.upper()})' for g in table.signals])
-    body += [f"#define HS_SIGNAL_COUNT {len(table.signals)}", "", "#endif /* HS_SETTINGS_H */", ""]
+    body += [f"#define HS_SIGNAL_COUNT {len(table.signals)}", "", "/* the constants of the mechanisms */"]
+    body += [f"#define HS_{k.name} {k.value if type(k.value) is int else c_double(k.value)}"
+             f"  /* {k.decision}: {k.description.replace('*/', '* /')} */" for k in table.constants]
+    body += ["", "#endif /* HS_SETTINGS_H */", ""]
     return "\n".join(head + body)
 
 

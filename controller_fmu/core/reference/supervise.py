@@ -8,29 +8,36 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..settings import CONSTANTS
 from .estimate import rls_correct
 
 __all__ = ["FULL", "CONSERVATIVE", "OUTSIDE", "BANK_FORGETTING", "BANK_P0", "BANK_P_MAX", "BANK_FILTER",
            "BANK_LEAD", "BANK_LEAD_SAMPLES", "SETTLE", "DWELL", "FLIP_POLE", "FLIP_ON", "FLIP_MIN", "DELAY_RATIO",
-           "KI_MIN", "KI_MAX", "A_CAP", "bank_reset", "bank_update", "bank_select", "flipped", "conservative_gain",
-           "conservative_law", "failed", "with_failed"]
+           "KI_MIN", "KI_MAX", "A_CAP", "BANK_SIZE", "bank_reset", "bank_update", "bank_select", "flipped", "conservative_gain",
+           "conservative_law", "failed", "with_failed", "check_state"]
 
+# The constants are declared once, in settings.toml ([[constant]]), shared with the C step.
+_K = CONSTANTS
 #: The modes: full adaptation, the conservative integral law, the conservative law for good.
-FULL, CONSERVATIVE, OUTSIDE = 0, 1, 2
+FULL, CONSERVATIVE, OUTSIDE = _K["SUP_FULL"], _K["SUP_CONSERVATIVE"], _K["SUP_OUTSIDE"]
 
 #: The bank's models: forgetting, initial covariance, trace cap, the pole of the filter of the
 #: squared a-priori error, and the lead (a ratio of filtered errors) a better delay must hold for
 #: ``BANK_LEAD_SAMPLES`` consecutive samples before the bank selects it.
-BANK_FORGETTING, BANK_P0, BANK_P_MAX, BANK_FILTER = 0.995, 100.0, 1e4, 0.98
-BANK_LEAD, BANK_LEAD_SAMPLES = 0.7, 30
+BANK_FORGETTING, BANK_P0, BANK_P_MAX, BANK_FILTER = (_K["BANK_FORGETTING"], _K["BANK_P0"], _K["BANK_P_MAX"],
+                                                     _K["BANK_FILTER"])
+BANK_LEAD, BANK_LEAD_SAMPLES = _K["BANK_LEAD"], _K["BANK_LEAD_SAMPLES"]
 #: The evidence: the bank's selection unchanged for ``SETTLE`` samples before it is acted on; a
 #: delay switch when its model's filtered error is below ``DELAY_RATIO`` times that of the delay
 #: in use; the flip share filtered with pole ``FLIP_POLE``, the limit cycle when it reaches
 #: ``FLIP_ON`` at least ``FLIP_MIN`` samples after the last change; the conservative law kept at
 #: least ``DWELL`` samples.
-SETTLE, DELAY_RATIO, FLIP_POLE, FLIP_ON, FLIP_MIN, DWELL = 100, 0.1, 0.98, 0.5, 50, 150
+SETTLE, DELAY_RATIO, FLIP_POLE, FLIP_ON, FLIP_MIN, DWELL = (_K["SETTLE"], _K["DELAY_RATIO"], _K["FLIP_POLE"],
+                                                           _K["FLIP_ON"], _K["FLIP_MIN"], _K["DWELL"])
 #: The conservative law's gain bounds and the cap of the bank's ``a`` in the gain's rule.
-KI_MIN, KI_MAX, A_CAP = 0.005, 0.5, 0.995
+KI_MIN, KI_MAX, A_CAP = _K["KI_MIN"], _K["KI_MAX"], _K["A_CAP"]
+#: Models a channel's bank holds (the range of ``delay_max`` and ``input_delay``).
+BANK_SIZE = _K["BANK_SIZE"]
 
 
 def bank_reset(K: int, n: int) -> tuple:
@@ -116,3 +123,34 @@ def failed(mask: float, k: int) -> bool:
 def with_failed(mask: float, k: int) -> float:
     """``mask`` with delay ``k`` marked failed."""
     return float(int(mask) | 1 << (k - 1))
+
+
+def check_state(arrays: dict, depth: int) -> None:
+    """The supervisor's arrays of a state to restore (``delay_max > 0``; ``depth`` is
+    ``max(input_delay, delay_max)``): per channel ``mode`` 0, 1 or 2, ``dl`` the same delay in
+    ``1 .. depth`` in every channel, ``sel`` in ``1 .. depth``, ``failed`` a mask of those delays,
+    the counts ``since, lead, held`` >= 0 -- what the C block's validation refuses too.
+
+    Raises
+    ------
+    ValueError
+        One line naming the channel, the array and what is allowed.
+    """
+    def whole(v, lo, hi):
+        return float(v) == int(v) and lo <= v <= hi
+
+    dl = arrays["dl"]
+    for i in range(len(dl)):
+        bad = None
+        if not whole(arrays["mode"][i], FULL, OUTSIDE):
+            bad = "mode (0, 1 or 2)"
+        elif not (whole(dl[i], 1, depth) and dl[i] == dl[0]):
+            bad = f"dl (one delay in 1 .. {depth} for every channel)"
+        elif not whole(arrays["sel"][i], 1, depth):
+            bad = f"sel (1 .. {depth})"
+        elif not whole(arrays["failed"][i], 0, 2 ** depth - 1):
+            bad = f"failed (a mask of the delays 1 .. {depth})"
+        elif not all(arrays[k][i] >= 0 for k in ("since", "lead", "held")):
+            bad = "since, lead, held (counts >= 0)"
+        if bad:
+            raise ValueError(f"the state's supervisor (D25) is not one: channel {i + 1}, {bad}")
