@@ -12,40 +12,7 @@ from controller_fmu.core import ControllerConfig, HyperstableController
 from controller_fmu.core.reference import ReferenceController
 from controller_fmu.core.reference.supervise import conservative_gain, flipped
 from scenarios import paper_reference
-
-
-def _square(samples, period, high=1.0, low=-0.5):
-    """The zoo's square-wave set-points (scenarios/zoo/*.toml), one channel."""
-    return np.where((np.arange(samples) // (period // 2)) % 2 == 0, high, low)[:, None]
-
-
-def _loop(ctrl, plant, params, R):
-    """``ctrl`` on ``plants.create(plant, **params)`` for the rows of ``R``; returns ``u`` per
-    sample and the supervisor's ``(sample, mode, delay)`` at each change of either."""
-    p = plants.create(plant, **params)
-    U, events = np.zeros((len(R), ctrl.config.n)), []
-    last = (0.0, float(ctrl.config.input_delay))
-    for k in range(len(R)):
-        U[k] = ctrl.step(R[k], p.y)
-        p.step(U[k], 1.0)
-        s = ctrl.supervision()
-        now = (float(s["mode"][0]), float(s["delay"][0]))
-        if now != last:
-            events.append((k, *now))
-            last = now
-    return U, events
-
-
-#: (plant, parameters, samples, period, delay_max, the transitions expected in this order:
-#: (mode, delay) after each change).  Measured once; the test asserts their kinds and order.
-CASES = {
-    # evidence (2): another delay explains the data far better -- a warm switch to the plant's 3
-    "delay switch": ("dead_time", dict(delay=3.0), 1200, 100, 8, [(0.0, 3.0)]),
-    # evidence (1) on the inverse response: the conservative law, then back with the bank's delay
-    "conservative and return": ("inverse_response", {}, 1500, 150, 8, [(1.0, 1.0), (0.0, 3.0)]),
-    # a bank of delay 1 only: conservative, and for good once the bank settles on the delay that failed
-    "conservative for good": ("dead_time", dict(delay=3.0), 1200, 100, 1, [(1.0, 1.0), (2.0, 1.0)]),
-}
+from supervisor_cases import CASES, closed_loop, square
 
 
 @pytest.mark.parametrize("case", list(CASES))
@@ -53,9 +20,9 @@ def test_the_core_equals_the_reference_where_the_supervisor_acts(case):
     plant, params, samples, period, delay_max, want = CASES[case]
     cfg = ControllerConfig.default(1, seed=0, delay_max=delay_max)
     fast, ref = HyperstableController(cfg), ReferenceController(cfg)
-    R = _square(samples, period)
-    Uf, ef = _loop(fast, plant, params, R)
-    Ur, er = _loop(ref, plant, params, R)
+    R = square(samples, period)
+    Uf, ef = closed_loop(fast, plant, params, R)
+    Ur, er = closed_loop(ref, plant, params, R)
     np.testing.assert_allclose(Uf, Ur, rtol=1e-8, atol=1e-9)
     assert ef == er
     assert [e[1:] for e in ef] == want, ef
@@ -71,10 +38,10 @@ def test_the_dead_time_and_inverse_response_plants_are_released(plant, params, p
     """Without the supervisor these plants sit at the limits most of the evaluation window (the
     limit cycle of issue 21); with it the share is at most ``limit`` and the rms error at most
     ``ratio`` times the one without."""
-    R = _square(3000, period)
+    R = square(3000, period)
 
     def run(delay_max):
-        U, _ = _loop(HyperstableController(ControllerConfig.default(1, seed=1, delay_max=delay_max)), plant,
+        U, _ = closed_loop(HyperstableController(ControllerConfig.default(1, seed=1, delay_max=delay_max)), plant,
                      params, R)
         p, Y = plants.create(plant, **params), []
         for u in U:                       # the plant's output again, from the same inputs
@@ -94,7 +61,7 @@ def test_the_conservative_law_holds_the_plant_off_its_limits_when_no_delay_fits(
     good; from then on ``u`` never touches a limit and ``y`` follows the set-points' mean (with the
     bank's model of the wrong delay the gain is the floor 0.005: a safe state to wait in, not a
     tracking controller)."""
-    R = _square(3000, 100)
+    R = square(3000, 100)
     c = HyperstableController(ControllerConfig.default(1, seed=0, delay_max=1))
     p, U, Y = plants.create("dead_time", delay=3.0), [], []
     for k in range(len(R)):
@@ -154,7 +121,7 @@ def test_the_supervisors_state_round_trips_and_continues_bit_identically(cls, st
     delay_max = 8 if stop == 400 else 1
     cfg = ControllerConfig.default(1, seed=0, delay_max=delay_max)
     a, p = cls(cfg), plants.create(plant, **params)
-    R = _square(samples, period)
+    R = square(samples, period)
     for k in range(stop):
         p.step(a.step(R[k], p.y), 1.0)
     mode, delay = a.supervision()["mode"][0], a.supervision()["delay"][0]

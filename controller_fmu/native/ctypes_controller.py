@@ -32,10 +32,11 @@ __all__ = ["SRC_DIR", "SOURCES", "HS_MAX_CHANNELS", "VALUE_CODES", "STATE_KEYS",
 
 #: The folder of the C sources.
 SRC_DIR = Path(__file__).resolve().parent / "src"
-#: The C sources of the controller: its settings, its block, its network, its step, the kernels for the tests,
-#: and what they use (tanh, the generator of the initial weights, locale-free number formatting).
-SOURCES = ("hs_config.c", "hs_block.c", "hs_network.c", "hs_step.c", "hs_kernels.c", "hs_math.c", "hs_rng.c",
-           "hs_locale.c")
+#: The C sources of the controller: its settings, its block, its network, its step, its supervisor (D25),
+#: the kernels for the tests, and what they use (tanh, the generator of the initial weights, locale-free
+#: number formatting).
+SOURCES = ("hs_config.c", "hs_block.c", "hs_network.c", "hs_step.c", "hs_supervise.c", "hs_kernels.c", "hs_math.c",
+           "hs_rng.c", "hs_locale.c")
 HS_MAX_CHANNELS = 64
 
 #: hs_controller_value's signal codes (HS_<NAME>), by the names of the core's value(): settings.toml's order.

@@ -11,8 +11,8 @@ from ..state import checked_state, checked_values, stamped_state
 from .control import (adapt_gains, backoff_update, boost_update, boosted, control_errors, control_law, guarded_gain,
                       integral_update, limit_step, ring_update, spr_gain)
 from .supervise import (CONSERVATIVE, DELAY_RATIO, DWELL, FLIP_MIN, FLIP_ON, FLIP_POLE, FULL, OUTSIDE, SETTLE,
-                        bank_reset, bank_select, bank_update, conservative_gain, conservative_law, failed, flipped,
-                        with_failed)
+                        bank_reset, bank_select, bank_update, check_state, conservative_gain, conservative_law, failed,
+                        flipped, with_failed)
 from .estimate import (bound_covariance, network_input, predict_modelling_error, predict_reference,
                        prediction_error, project, rls_correct, smoothness, training_target)
 
@@ -101,6 +101,8 @@ class ReferenceController:
         """Restore a state from :meth:`get_state` (``ValueError`` as the core's ``set_state``)."""
         shapes = {k: f(self.config) for k, f in _STATE_ARRAYS.items()}
         new, t, adapt, rng = checked_state(state, self.config, STATE_VERSION, shapes)
+        if self.config.delay_max:
+            check_state(new, depth(self.config))
         self._s, self.t, self.adapt, self._rng = new, t, adapt, rng
 
     def diagnostics(self) -> dict:

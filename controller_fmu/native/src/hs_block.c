@@ -20,7 +20,8 @@ static size_t align64(size_t x) { return (x + 63u) & ~(size_t)63u; }
 /* The header of a block for settings c (which must be allowed): sizes, offsets, total size. */
 static void layout(hs_block *h, const hs_config *c)
 {
-    int n = c->n, m = c->hidden, d = c->input_delay;
+    /* d in the state's counts (settings.toml) is the depth of the histories, D */
+    int n = c->n, m = c->hidden, d = c->input_delay > c->delay_max ? c->input_delay : c->delay_max;
     int L = n * (c->y_lags + c->u_lags);
     uint64_t cnt[A_COUNT];
     size_t pos;
@@ -29,7 +30,7 @@ static void layout(hs_block *h, const hs_config *c)
     h->magic = HS_MAGIC;
     h->version = HS_VERSION;
     hs_config_copy(&h->cfg, c);
-    h->n = n; h->m = m; h->L = L; h->d = d;
+    h->n = n; h->m = m; h->L = L; h->d = c->input_delay; h->D = d;
     h->urows = d > 2 ? d : 2;
     h->learn = c->train_passes > 0 && (c->eta > 0 || c->rho > 0);
     h->cb = c->eta > 0 ? sqrt(c->rho / c->eta) : 0.0;
@@ -109,10 +110,12 @@ void hs_controller_reset(void *mem)
     memcpy(ARR(B, A_W1H), CARR(B, A_W1H0), (size_t)B->len[A_W1H] * sizeof(double));
     memcpy(ARR(B, A_W2H), CARR(B, A_W2H0), (size_t)B->len[A_W2H] * sizeof(double));
     ARR(B, A_IA)[L] = cb;
-    for (j = 0; j < B->d - 1; j++) ARR(B, A_IH)[j * (L + 1) + L] = cb;
+    for (j = 0; j < B->D - 1; j++) ARR(B, A_IH)[j * (L + 1) + L] = cb;
     ARR(B, A_OA)[m] = cb;
     /* the proportional gain of the initial estimates (step 6) */
     for (i = 0; i < n; i++) ARR(B, A_KP)[i] = spr_gain_of(c, i, c->a0[i], c->b0[i]);
+    B->d = c->input_delay;
+    if (c->delay_max) hs_supervise_reset(B);
     B->t = 0;
     B->adapt = 1;
     B->cache = 0;
@@ -226,7 +229,7 @@ double hs_controller_value(const void *mem, int which, int channel)
     case HS_E: return CARR(B, A_E)[i];
     case HS_A_HAT: return CARR(B, A_A)[i];
     case HS_B_HAT: return CARR(B, A_B)[i];
-    case HS_F0_HAT: return CARR(B, A_FH)[(size_t)(B->d - 1) * B->n + i];
+    case HS_F0_HAT: return CARR(B, A_FH)[(size_t)(B->D - 1) * B->n + i];   /* f0hat(t+d) */
     case HS_KP: return CARR(B, A_KP)[i];
     case HS_K1: return CARR(B, A_K1)[i];
     case HS_K2: return CARR(B, A_K2)[i];
@@ -327,11 +330,16 @@ static int validate_header(const hs_block *h, const hs_block *want, const unsign
     }
     if (memcmp(&h->cfg, &want->cfg, sizeof h->cfg) != 0)
         return hs_fail(msg, len, "the controller state was taken from a controller with other settings (config differs)");
-    if (h->n != want->n || h->m != want->m || h->L != want->L || h->d != want->d || h->urows != want->urows
+    if (h->n != want->n || h->m != want->m || h->L != want->L || h->D != want->D || h->urows != want->urows
         || h->learn != want->learn || memcmp(&h->cb, &want->cb, sizeof h->cb) != 0
-        || memcmp(h->off, want->off, sizeof h->off) != 0 || memcmp(h->len, want->len, sizeof h->len) != 0
-        || h->pad_ != 0)
+        || memcmp(h->off, want->off, sizeof h->off) != 0 || memcmp(h->len, want->len, sizeof h->len) != 0)
         return hs_fail(msg, len, "the controller state's sizes or offsets do not match its settings");
+    /* the delay in use: input_delay, or with the supervisor (D25) one of 1 .. D */
+    if (want->cfg.delay_max ? !(1 <= h->d && h->d <= want->D) : h->d != want->d) {
+        snprintf(text, sizeof text, "the controller state has the delay in use d = %d; allowed: %s%d", (int)h->d,
+                 want->cfg.delay_max ? "1 .. " : "", want->cfg.delay_max ? (int)want->D : (int)want->d);
+        return hs_fail(msg, len, text);
+    }
     if (h->t < 0) return hs_fail(msg, len, "the controller state has t < 0");
     /* the gaps (after the header, after the last array) hold zeros */
     for (q = sizeof(hs_block); q < want->off[0]; q++)
@@ -363,9 +371,10 @@ static int validate_arrays(const hs_block *B, const hs_config *expected, char *m
     /* the threshold inputs hold c */
     if (CARR(B, A_IA)[B->L] != B->cb || CARR(B, A_OA)[B->m] != B->cb)
         return hs_fail(msg, len, "the controller state's threshold inputs differ from sqrt(rho / eta)");
-    for (j = 0; j < B->d - 1; j++)
+    for (j = 0; j < B->D - 1; j++)
         if (CARR(B, A_IH)[(size_t)j * (B->L + 1) + B->L] != B->cb)
             return hs_fail(msg, len, "the controller state's threshold inputs differ from sqrt(rho / eta)");
+    if (expected->delay_max && hs_supervise_check(B, msg, len)) return 1;
     if (B->seeded) {
         /* the initial weights are those of the seed */
         double s = expected->weight_init, s1 = sqrt((double)(B->L > 1 ? B->L : 1)), s2 = sqrt((double)B->m);

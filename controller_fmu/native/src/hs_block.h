@@ -39,13 +39,14 @@ typedef struct {
     uint32_t magic, version;
     uint64_t size;       /* bytes of the whole block */
     hs_config cfg;       /* the settings, unused channels and padding zero */
-    int32_t n, m, L, d;  /* channels, hidden units, network inputs, input delay */
-    int32_t urows;       /* rows of uh: max(2, d) */
+    int32_t n, m, L;     /* channels, hidden units, network inputs */
+    int32_t d;           /* the delay in use: input_delay, or the supervisor's (D25, dl) */
+    int32_t D;           /* the depth of the histories: max(input_delay, delay_max) */
+    int32_t urows;       /* rows of uh: max(2, D) */
     int32_t learn;       /* train_passes > 0 and (eta > 0 or rho > 0) */
     int32_t seeded;      /* initial weights drawn from cfg.seed */
     int32_t adapt;       /* the adapt switch */
     int32_t cache;       /* the work buffers hold the forward pass on Ia (input_delay 1) */
-    int32_t pad_;
     int64_t t;           /* samples executed */
     double cb;           /* c = sqrt(rho / eta), the threshold input */
     uint64_t off[A_COUNT];
@@ -72,6 +73,22 @@ void hs_py_repr(double x, char *out, size_t len);
 /* A copy with the unused channels and the padding zero, so that equal settings are
  * equal bytes (a block's settings are compared with memcmp). */
 void hs_config_copy(hs_config *dst, const hs_config *src);
+
+/* ------------------------------------------------------------ hs_supervise.c */
+
+/* D25, the end of a sample (after step 8, before the histories move), delay_max > 0: per
+ * channel the conservative law (modes 1 and 2: u replaced), then, adapting and after the
+ * first sample, the delay bank, its selection, the flip share and the transitions (which
+ * may switch the delay in use, B->d).  r is the reference given, y the output. */
+void hs_supervise(hs_block *B, const double *r, const double *y);
+
+/* D25's reset (delay_max > 0): the delay in use and the bank's selection input_delay, every
+ * model of the bank a = 0, b = 1, c = 0, P = BANK_P0 I, J = 1. */
+void hs_supervise_reset(hs_block *B);
+
+/* D25's arrays of a block taken from elsewhere: whole numbers in range (mode, the delay in
+ * use equal to B->d in every channel, the selection, the failed delays); 0 when they are. */
+int hs_supervise_check(const hs_block *B, char *msg, size_t len);
 
 /* -------------------------------------------------------------- hs_network.c */
 

@@ -126,7 +126,7 @@ void hs_net_predict(hs_block *B, const double *y, double *f0)
     double *Ia = ARR(B, A_IA);
     const double *u1 = CARR(B, A_UH);   /* uh[0] = u(t-1) */
     size_t row = (size_t)n * sizeof(double);
-    if (B->d > 1) memcpy(ARR(B, A_IPREV), Ia, (size_t)(B->L + 1) * sizeof(double));   /* I(t-1) */
+    if (B->D > 1) memcpy(ARR(B, A_IPREV), Ia, (size_t)(B->L + 1) * sizeof(double));   /* I(t-1) */
     if (yl > 1) memmove(Ia + n, Ia, (size_t)(yl - 1) * row);
     memcpy(Ia, y, row);
     if (ul) {

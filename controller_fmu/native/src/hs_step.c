@@ -27,11 +27,12 @@
 
 /* Step 5. Tracking error (eq. 7) e = r - y; with d > 1 the control acts on
  * ec = r(t) - y(t+d-1), y(t+d-1) predicted by the model from the inputs already
- * applied (a Smith-predictor reading): y <- a y + b u(t+j-d) + f0hat(t+j). */
+ * applied (a Smith-predictor reading): y <- a y + b u(t+j-d) + f0hat(t+j).  The histories
+ * are D deep: fh[D - d + j] = f0hat(t+j). */
 static double step5_error(const hs_block *B, int i, double r, double y, double a, double b)
 {
     int d = B->d, n = B->n, j;
-    const double *uh = CARR(B, A_UH), *fh = CARR(B, A_FH);
+    const double *uh = CARR(B, A_UH), *fh = CARR(B, A_FH) + (size_t)(B->D - d) * n;
     double yp = y;
     if (d == 1) return r - y;
     for (j = 1; j < d; j++)
@@ -60,7 +61,7 @@ static int check_input(const double *v, int n, const char *name, double lim, cha
  * u(-1) = u(-2) = .. = 0, r(-1) = r(0); so are the earlier network inputs. */
 static void step_start(hs_block *B, const double *r, const double *y)
 {
-    int n = B->n, d = B->d, L = B->L, j;
+    int n = B->n, d = B->D, L = B->L, j;     /* the histories' depth */
     size_t row = (size_t)n * sizeof(double);
     double *Ia = ARR(B, A_IA), *Ih = ARR(B, A_IH), *rh = ARR(B, A_RH);
     for (j = 0; j < B->cfg.y_lags; j++) memcpy(Ia + (size_t)j * n, y, row);
@@ -98,7 +99,7 @@ static void step123_estimate(hs_block *B, const double *y)
     rls_settings ks;
     double *a_l = ARR(B, A_A), *b_l = ARR(B, A_B), *fd = ARR(B, A_FD);
     double *p11 = ARR(B, A_P11), *p12 = ARR(B, A_P12), *p22 = ARR(B, A_P22), *nuf = ARR(B, A_NU_F);
-    const double *y1 = CARR(B, A_Y1), *f0t = CARR(B, A_FH);      /* fh[0] = f0hat(t) */
+    const double *y1 = CARR(B, A_Y1), *f0t = CARR(B, A_FH) + (size_t)(B->D - d) * n;   /* f0hat(t) */
     const double *ud = CARR(B, A_UH) + (size_t)(d - 1) * n;      /* u(t-d) */
     double f_lo = c->output == HS_OUTPUT_SIGMOID ? 0.0 : -c->f_max, f_hi = c->f_max;
     ks.lam = c->forgetting; ks.hs = c->hs_pole; ks.p_max = c->p_max; ks.p0 = c->p0;
@@ -164,8 +165,8 @@ static void sample_of(hs_block *B, const double *r, const double *y, const doubl
     s->u2 = uh + n;                         /* u(t-2) */
     s->f0 = CARR(B, A_F0);
     s->Q = CARR(B, A_QH) + (size_t)(4 * d - 4) * n;    /* phi(t-d) */
-    /* phi(t): for d = 1 written over phi(t-1), channel by channel after it is read */
-    s->N = d == 1 ? ARR(B, A_QH) : ARR(B, A_NPHI);
+    /* phi(t): for a depth of 1 written over phi(t-1), channel by channel after it is read */
+    s->N = B->D == 1 ? ARR(B, A_QH) : ARR(B, A_NPHI);
     s->rnum = CARR(B, A_RNUM); s->rden = CARR(B, A_RDEN);
     s->a = ARR(B, A_A); s->b = ARR(B, A_B);
     s->K[0] = ARR(B, A_K1); s->K[1] = ARR(B, A_K2); s->K[2] = ARR(B, A_K3); s->K[3] = ARR(B, A_K4);
@@ -318,10 +319,10 @@ static void step_channel(const sample *s, int i)
 }
 
 /* The histories advance by one sample: u, the set-point aimed at, f0hat, y(t-1), and
- * with d > 1 phi (N, phi(t)) and the network inputs (Ih gets I(t-1)). */
+ * with a depth D > 1 phi (N, phi(t)) and the network inputs (Ih gets I(t-1)). */
 static void advance_histories(hs_block *B, const double *rr, const double *y, const double *N)
 {
-    int n = B->n, d = B->d, L = B->L;
+    int n = B->n, d = B->D, L = B->L;        /* the histories' depth */
     size_t row = (size_t)n * sizeof(double);
     double *uh = ARR(B, A_UH), *rh = ARR(B, A_RH), *fh = ARR(B, A_FH), *qh = ARR(B, A_QH), *Ih = ARR(B, A_IH);
     memmove(uh + n, uh, (size_t)(B->urows - 1) * row);
@@ -351,6 +352,13 @@ int hs_controller_step(void *mem, const double *r, const double *y, double *u, c
     if (!B || !r || !y) return hs_fail(msg, len, "hs_controller_step: mem, r and y must not be NULL") + 1;
     if (check_input(r, B->n, "r", B->cfg.input_max, msg, len)) return 1;
     if (check_input(y, B->n, "y", B->cfg.input_max, msg, len)) return 1;
+    if (B->cfg.delay_max) {
+        /* D25: the delay in use is the state's dl (which a caller may have written through
+           hs_controller_state_array); a supervisor state that is not one is refused */
+        double dl = CARR(B, A_DL)[0];
+        if (dl >= 1.0 && dl <= (double)B->D) B->d = (int)dl;
+        if (hs_supervise_check(B, msg, len)) return 1;
+    }
     if (B->t == 0) step_start(B, r, y);
     /* 5 (first part). the set-point the control aims at (D19) */
     rr = step5_set_point(B, r);
@@ -361,6 +369,8 @@ int hs_controller_step(void *mem, const double *r, const double *y, double *u, c
     /* 5.-8. per channel: error, SPR gain, adaptive gains, limited control law */
     sample_of(B, r, y, rr, &s);
     for (i = 0; i < B->n; i++) step_channel(&s, i);
+    /* D25: the supervisor (the u applied, the delay bank, the modes) */
+    if (B->cfg.delay_max) hs_supervise(B, r, y);
     advance_histories(B, rr, y, s.N);
     B->t += 1;
     if (u) memcpy(u, CARR(B, A_U), (size_t)B->n * sizeof(double));

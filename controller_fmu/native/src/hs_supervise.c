@@ -1,0 +1,219 @@
+/* The supervisor (docs/algorithm.md D25) of the C step: the end of a sample when
+ * delay_max > 0.  The same operations in the same order as controller_fmu/core/_supervisor.py
+ * (and the reference's supervise.py): per channel the conservative law (modes 1 and 2),
+ * then, adapting and after the first sample, the bank of models
+ * y(t) = a y(t-1) + b u(t-k) + c (k = 1 .. D) one sample on, its selection, the flip share
+ * and the transitions.  The constants are settings.toml's [[constant]] (HS_<NAME>).
+ *
+ * The bank's arrays hold HS_BANK_SIZE models per channel, rows of n: sth[3(k-1) + j]
+ * (a, b, c of delay k), sP[6(k-1) + j] (P11 P12 P13 P22 P23 P33), sJ[k-1] (the filtered
+ * squared a-priori error); the first D = max(input_delay, delay_max) are used.
+ */
+#if defined(__clang__)
+#pragma STDC FP_CONTRACT OFF
+#endif
+
+#include "hs_block.h"
+
+#include <stdio.h>
+
+/* element i of row j of an array of rows of n */
+#define AT(B, j, i) ((size_t)(j) * (size_t)(B)->n + (size_t)(i))
+
+static int is_failed(double mask, int k) { return (int)(((unsigned)mask >> (k - 1)) & 1u); }
+static double with_failed(double mask, int k) { return (double)((unsigned)mask | 1u << (k - 1)); }
+
+void hs_supervise_reset(hs_block *B)
+{
+    int n = B->n, i, k;
+    double *th = ARR(B, A_STH), *P = ARR(B, A_SP), *J = ARR(B, A_SJ);
+    for (i = 0; i < n; i++) {
+        ARR(B, A_DL)[i] = (double)B->cfg.input_delay;
+        ARR(B, A_SEL)[i] = (double)B->cfg.input_delay;
+        for (k = 0; k < HS_BANK_SIZE; k++) {
+            th[AT(B, 3 * k + 1, i)] = 1.0;
+            P[AT(B, 6 * k, i)] = HS_BANK_P0;
+            P[AT(B, 6 * k + 3, i)] = HS_BANK_P0;
+            P[AT(B, 6 * k + 5, i)] = HS_BANK_P0;
+            J[AT(B, k, i)] = 1.0;
+        }
+    }
+}
+
+/* One sample of channel i's bank (models k = 1 .. K): the a-priori error on
+ * x = [y(t-1), u(t-k), 1], one RLS correction with P kept symmetric (the mean of
+ * P - g Px' and its transpose), the trace cap, the filtered error. */
+static void bank_update(hs_block *B, int i, double y, double y1, int K)
+{
+    const double lam = HS_BANK_FORGETTING, f = HS_BANK_FILTER;
+    const double *uh = CARR(B, A_UH);
+    double *th = ARR(B, A_STH), *P = ARR(B, A_SP), *J = ARR(B, A_SJ);
+    int n = B->n, k;
+    for (k = 0; k < K; k++) {
+        double x0 = y1, x1 = uh[(size_t)k * n + i];
+        double *t0 = &th[AT(B, 3 * k, i)], *t1 = &th[AT(B, 3 * k + 1, i)], *t2 = &th[AT(B, 3 * k + 2, i)];
+        double *p[6], p11, p12, p13, p22, p23, p33, err, q0, q1, q2, den, g0, g1, g2;
+        double n11, n12, n13, n22, n23, n33, tr;
+        int j;
+        for (j = 0; j < 6; j++) p[j] = &P[AT(B, 6 * k + j, i)];
+        p11 = *p[0]; p12 = *p[1]; p13 = *p[2]; p22 = *p[3]; p23 = *p[4]; p33 = *p[5];
+        err = y - (*t0 * x0 + *t1 * x1 + *t2);
+        /* Px = P x (x2 = 1), g = Px / (lam + x' P x) */
+        q0 = p11 * x0 + p12 * x1 + p13;
+        q1 = p12 * x0 + p22 * x1 + p23;
+        q2 = p13 * x0 + p23 * x1 + p33;
+        den = lam + (x0 * q0 + x1 * q1 + q2);
+        g0 = q0 / den; g1 = q1 / den; g2 = q2 / den;
+        *t0 = *t0 + g0 * err; *t1 = *t1 + g1 * err; *t2 = *t2 + g2 * err;
+        n11 = (p11 - g0 * q0) / lam; n22 = (p22 - g1 * q1) / lam; n33 = (p33 - g2 * q2) / lam;
+        n12 = 0.5 * ((p12 - g0 * q1) / lam + (p12 - g1 * q0) / lam);
+        n13 = 0.5 * ((p13 - g0 * q2) / lam + (p13 - g2 * q0) / lam);
+        n23 = 0.5 * ((p23 - g1 * q2) / lam + (p23 - g2 * q1) / lam);
+        tr = n11 + n22 + n33;
+        if (tr > HS_BANK_P_MAX) {
+            double s = HS_BANK_P_MAX / tr;
+            n11 = n11 * s; n12 = n12 * s; n13 = n13 * s; n22 = n22 * s; n23 = n23 * s; n33 = n33 * s;
+        }
+        *p[0] = n11; *p[1] = n12; *p[2] = n13; *p[3] = n22; *p[4] = n23; *p[5] = n33;
+        J[AT(B, k, i)] = f * J[AT(B, k, i)] + (1.0 - f) * err * err;
+    }
+}
+
+/* The bank's selection of channel i with hysteresis: the delay of least J (the smallest of
+ * equals) replaces the selected one after BANK_LEAD_SAMPLES consecutive samples with its J
+ * below BANK_LEAD times the selected one's; held counts the samples the selection stood. */
+static void bank_select(hs_block *B, int i, int K)
+{
+    const double *J = CARR(B, A_SJ);
+    double *sel = &ARR(B, A_SEL)[i], *lead = &ARR(B, A_LEAD)[i], *held = &ARR(B, A_HELD)[i];
+    int n = B->n, best = 1, k;
+    double jb = J[i];
+    for (k = 1; k < K; k++)
+        if (J[(size_t)k * n + i] < jb) {
+            best = k + 1;
+            jb = J[(size_t)k * n + i];
+        }
+    if (best != (int)*sel && jb < HS_BANK_LEAD * J[(size_t)((int)*sel - 1) * n + i]) {
+        *lead += 1.0;
+        if (*lead >= HS_BANK_LEAD_SAMPLES) {
+            *sel = (double)best; *lead = 0.0; *held = 0.0;
+            return;
+        }
+        *held += 1.0;
+        return;
+    }
+    *lead = 0.0;
+    *held += 1.0;
+}
+
+/* The conservative law's gain from the bank's model of delay k: ki = 1 / (g (T + 2 k)),
+ * g = sign_b b / (1 - a) the static gain, T = 1 / (1 - a) (a capped at A_CAP), within
+ * [KI_MIN, KI_MAX]; KI_MIN where g <= 0. */
+static double conservative_gain(double a, double b, double k, double sign_b)
+{
+    double g;
+    a = pmin(a, HS_A_CAP);
+    g = sign_b * b / (1.0 - a);
+    if (!(g > 0.0)) return HS_KI_MIN;
+    return pmin(pmax(1.0 / (g * (1.0 / (1.0 - a) + 2.0 * k)), HS_KI_MIN), HS_KI_MAX);
+}
+
+/* Delay k in use for every channel; channel i's a_hat, b_hat from the bank's model of k
+ * (projected), P = p0 I, its evidence restarted. */
+static void switch_delay(hs_block *B, int i, int k)
+{
+    const hs_config *c = &B->cfg;
+    const double *th = CARR(B, A_STH);
+    int pos = c->sign_b[i] > 0, j;
+    double b_lo = pos ? c->b_min : -c->b_max, b_hi = pos ? c->b_max : -c->b_min;
+    B->d = k;
+    for (j = 0; j < B->n; j++) ARR(B, A_DL)[j] = (double)k;
+    ARR(B, A_A)[i] = pmin(pmax(th[AT(B, 3 * k - 3, i)], -c->a_max), c->a_max);
+    ARR(B, A_B)[i] = pmin(pmax(th[AT(B, 3 * k - 2, i)], b_lo), b_hi);
+    ARR(B, A_P11)[i] = c->p0; ARR(B, A_P12)[i] = 0.0; ARR(B, A_P22)[i] = c->p0;
+    ARR(B, A_SINCE)[i] = 0.0; ARR(B, A_FLIP)[i] = 0.0;
+}
+
+/* The transitions of channel i: full adaptation to another delay (the bank settled on one
+ * not yet failed whose J is DELAY_RATIO times below the delay in use) or to the
+ * conservative law (the flip share at FLIP_ON); the conservative law back to full
+ * adaptation on the bank's delay after DWELL samples, or for good when that delay failed. */
+static void transition(hs_block *B, int i, int K)
+{
+    const double *J = CARR(B, A_SJ);
+    double *mode = &ARR(B, A_MODE)[i], *failed = &ARR(B, A_FAILED)[i], *since = &ARR(B, A_SINCE)[i];
+    double *flip = &ARR(B, A_FLIP)[i], held = CARR(B, A_HELD)[i];
+    int n = B->n, d = B->d, k = (int)CARR(B, A_SEL)[i];
+    if (*mode == HS_SUP_FULL) {
+        if (k != d && k < K && !is_failed(*failed, k) && held >= HS_SETTLE
+            && J[(size_t)(k - 1) * n + i] < HS_DELAY_RATIO * J[(size_t)(d - 1) * n + i]) {
+            *failed = with_failed(*failed, d);
+            switch_delay(B, i, k);
+        } else if (*since >= HS_FLIP_MIN && *flip >= HS_FLIP_ON) {
+            *failed = with_failed(*failed, d);
+            *mode = (double)HS_SUP_CONSERVATIVE; *since = 0.0; *flip = 0.0;
+            ARR(B, A_U)[i] = 0.5 * (B->cfg.u_min[i] + B->cfg.u_max[i]);
+        }
+    } else if (*mode == HS_SUP_CONSERVATIVE && *since >= HS_DWELL && held >= HS_SETTLE) {
+        if (is_failed(*failed, k)) {
+            *mode = (double)HS_SUP_OUTSIDE;
+        } else {
+            switch_delay(B, i, k);
+            *mode = (double)HS_SUP_FULL;
+            ARR(B, A_K1)[i] = 0.0; ARR(B, A_K2)[i] = 0.0; ARR(B, A_K3)[i] = 0.0; ARR(B, A_K4)[i] = 0.0;
+            ARR(B, A_Z)[i] = 0.0;
+            ARR(B, A_G)[i] = 1.0; ARR(B, A_RQ)[i] = 1.0; ARR(B, A_BM)[i] = 1.0; ARR(B, A_BZ)[i] = 1.0;
+        }
+    }
+}
+
+void hs_supervise(hs_block *B, const double *r, const double *y)
+{
+    const hs_config *c = &B->cfg;
+    const double *uh = CARR(B, A_UH), *y1 = CARR(B, A_Y1), *th = CARR(B, A_STH);
+    double *u = ARR(B, A_U), *mode = ARR(B, A_MODE);
+    int n = B->n, K = B->D, active = B->adapt && B->t > 0, i;
+    for (i = 0; i < n; i++) {
+        double sb = (double)c->sign_b[i], lo = c->u_min[i], hi = c->u_max[i], ui, u1, u2;
+        int hit;
+        if (mode[i] > HS_SUP_FULL) {
+            int k = (int)ARR(B, A_SEL)[i];
+            double ki = conservative_gain(th[AT(B, 3 * k - 3, i)], th[AT(B, 3 * k - 2, i)], (double)k, sb);
+            u[i] = pmin(pmax(uh[i] + ki * sb * (r[i] - y[i]), lo), hi);
+        }
+        if (!active) continue;
+        bank_update(B, i, y[i], y1[i], K);
+        bank_select(B, i, K);
+        ui = u[i]; u1 = uh[i]; u2 = uh[(size_t)n + i];
+        hit = (ui == hi && (u1 == lo || u2 == lo)) || (ui == lo && (u1 == hi || u2 == hi));
+        ARR(B, A_SINCE)[i] += 1.0;
+        if (mode[i] == HS_SUP_FULL)
+            ARR(B, A_FLIP)[i] = HS_FLIP_POLE * ARR(B, A_FLIP)[i] + (1.0 - HS_FLIP_POLE) * (hit ? 1.0 : 0.0);
+        transition(B, i, K);
+    }
+}
+
+/* a whole number in [lo, hi] */
+static int whole_in(double v, double lo, double hi) { return v == (double)(long long)v && lo <= v && v <= hi; }
+
+int hs_supervise_check(const hs_block *B, char *msg, size_t len)
+{
+    char text[200];
+    int n = B->n, i;
+    double top = (double)((1u << B->D) - 1u);
+    for (i = 0; i < n; i++) {
+        const char *bad = NULL;
+        if (!whole_in(CARR(B, A_MODE)[i], HS_SUP_FULL, HS_SUP_OUTSIDE)) bad = "mode (0, 1 or 2)";
+        else if (CARR(B, A_DL)[i] != (double)B->d) bad = "dl (the delay in use d of its header)";
+        else if (!whole_in(CARR(B, A_SEL)[i], 1.0, (double)B->D)) bad = "sel (1 .. max(input_delay, delay_max))";
+        else if (!whole_in(CARR(B, A_FAILED)[i], 0.0, top)) bad = "failed (a mask of the delays 1 .. D)";
+        else if (!(CARR(B, A_SINCE)[i] >= 0.0 && CARR(B, A_LEAD)[i] >= 0.0 && CARR(B, A_HELD)[i] >= 0.0))
+            bad = "since, lead, held (counts >= 0)";
+        if (bad) {
+            snprintf(text, sizeof text, "the controller state's supervisor (D25) is not one: channel %d, %s", i + 1,
+                     bad);
+            return hs_fail(msg, len, text);
+        }
+    }
+    return 0;
+}

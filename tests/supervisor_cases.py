@@ -1,0 +1,40 @@
+"""The closed loops where the supervisor (D25) acts, shared by tests/test_supervisor.py (the
+Python core against the reference) and tests/test_native_supervisor.py (the C step against the
+core): every mode and every transition."""
+import numpy as np
+
+import plants
+
+
+def square(samples, period, high=1.0, low=-0.5):
+    """The zoo's square-wave set-points (scenarios/zoo/*.toml), one channel."""
+    return np.where((np.arange(samples) // (period // 2)) % 2 == 0, high, low)[:, None]
+
+
+def closed_loop(ctrl, plant, params, R):
+    """``ctrl`` on ``plants.create(plant, **params)`` for the rows of ``R``; returns ``u`` per
+    sample and the supervisor's ``(sample, mode, delay)`` at each change of either."""
+    p = plants.create(plant, **params)
+    U, events = np.zeros((len(R), ctrl.config.n)), []
+    last = (0.0, float(ctrl.config.input_delay))
+    for k in range(len(R)):
+        U[k] = ctrl.step(R[k], p.y)
+        p.step(U[k], 1.0)
+        s = ctrl.supervision()
+        now = (float(s["mode"][0]), float(s["delay"][0]))
+        if now != last:
+            events.append((k, *now))
+            last = now
+    return U, events
+
+
+#: (plant, parameters, samples, period, delay_max, the transitions expected in this order:
+#: (mode, delay) after each change).  Measured once; the test asserts their kinds and order.
+CASES = {
+    # evidence (2): another delay explains the data far better -- a warm switch to the plant's 3
+    "delay switch": ("dead_time", dict(delay=3.0), 1200, 100, 8, [(0.0, 3.0)]),
+    # evidence (1) on the inverse response: the conservative law, then back with the bank's delay
+    "conservative and return": ("inverse_response", {}, 1500, 150, 8, [(1.0, 1.0), (0.0, 3.0)]),
+    # a bank of delay 1 only: conservative, and for good once the bank settles on the delay that failed
+    "conservative for good": ("dead_time", dict(delay=3.0), 1200, 100, 1, [(1.0, 1.0), (2.0, 1.0)]),
+}

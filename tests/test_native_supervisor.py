@@ -1,0 +1,152 @@
+"""The supervisor (D25) of the native step (controller_fmu/native/src/hs_supervise.c) equals the
+Python core's: every sample of the recorded closed loops where it acts (tests/supervisor_cases.py:
+the delay switch, the conservative law and its return, the conservative law for good) to 1e-12,
+the whole state included; a block taken in any mode continues bit-identically; a block whose
+supervisor is not one is refused, by the validation and by the step, with the state untouched."""
+import ctypes
+import json
+import struct
+
+import numpy as np
+import pytest
+
+import plants
+from controller_fmu.core import ControllerConfig, HyperstableController
+from controller_fmu.native.ctypes_controller import STATE_KEYS, NativeController, compile_shared, load_library
+from supervisor_cases import CASES, closed_loop, square
+
+TOL = 1e-12
+
+
+@pytest.fixture(scope="module")
+def lib(tmp_path_factory):
+    out = tmp_path_factory.mktemp("native_sup") / "libhs_controller.so"
+    return load_library(compile_shared(out))
+
+
+def _array(c, key):
+    count = ctypes.c_size_t()
+    ptr = c.lib.hs_controller_state_array(c._mem, key.encode(), ctypes.byref(count))
+    return np.ctypeslib.as_array(ptr, (count.value,))
+
+
+def _state(c):
+    return {key: _array(c, key).copy() for key in STATE_KEYS}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_every_sample_of_a_loop_where_it_acts_equals_the_core(lib, case):
+    """The C step started from the core's state before each sample gives the core's u and its
+    whole next state (the bank, the evidence, the modes, the delay in use) within 1e-12."""
+    plant, params, samples, period, delay_max, want = CASES[case]
+    cfg = ControllerConfig.default(1, seed=0, delay_max=delay_max)
+    py, c, p = HyperstableController(cfg), NativeController(lib, cfg), plants.create(plant, **params)
+    R = square(samples, period)
+    seen = []
+    for k in range(samples):
+        y = np.array(p.y, dtype=float)
+        before = py.get_state()
+        u = py.step(R[k], y)
+        c.load_core_state(before)
+        uc = c.step(R[k], y)
+        after, got = py.get_state(), _state(c)
+        np.testing.assert_allclose(uc, u, rtol=TOL, atol=TOL, err_msg=f"sample {k}: u")
+        g = np.concatenate([np.ravel(got[key]) for key in STATE_KEYS])
+        w = np.concatenate([np.ravel(np.asarray(after[key], dtype=float)) for key in STATE_KEYS])
+        if not np.all(np.abs(g - w) <= TOL + TOL * np.abs(w)):
+            for key in STATE_KEYS:
+                np.testing.assert_allclose(got[key], np.ravel(after[key]), rtol=TOL, atol=TOL,
+                                           err_msg=f"sample {k}: {key}")
+        now = (float(got["mode"][0]), float(got["dl"][0]))
+        if not seen or seen[-1] != now:
+            seen.append(now)
+        p.step(u, 1.0)
+    # the loop went through the transitions the case names, in their order
+    assert seen[1:] == want, seen
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_run_free_the_c_step_makes_the_cores_transitions(lib, case):
+    """Free-running (each its own loop), the C controller changes mode and delay at the samples
+    the core does."""
+    plant, params, samples, period, delay_max, want = CASES[case]
+    cfg = ControllerConfig.default(1, seed=0, delay_max=delay_max)
+    R = square(samples, period)
+    _, core_events = closed_loop(HyperstableController(cfg), plant, params, R)
+    c, p, events, last = NativeController(lib, cfg), plants.create(plant, **params), [], (0.0, 1.0)
+    for k in range(samples):
+        p.step(c.step(R[k], p.y), 1.0)
+        now = (float(_array(c, "mode")[0]), float(_array(c, "dl")[0]))
+        if now != last:
+            events.append((k, *now))
+            last = now
+    assert events == core_events
+    assert [e[1:] for e in events] == want
+
+
+@pytest.mark.parametrize("stop, delay_max, where", [(400, 8, (0.0, 3.0)), (750, 1, (1.0, 1.0)),
+                                                     (1100, 1, (2.0, 1.0))])
+def test_a_block_taken_in_any_mode_continues_bit_identically(lib, stop, delay_max, where):
+    cfg = ControllerConfig.default(1, seed=0, delay_max=delay_max)
+    a, p, R = NativeController(lib, cfg), plants.create("dead_time", delay=3.0), square(1400, 100)
+    for k in range(stop):
+        p.step(a.step(R[k], p.y), 1.0)
+    assert (float(_array(a, "mode")[0]), float(_array(a, "dl")[0])) == where
+    snap, plant_state = a.block(), p.get_state()
+    b = NativeController(lib, cfg)
+    assert b.validate(snap) == ""
+    b.set_block(snap)
+    q = plants.create("dead_time", delay=3.0)
+    q.set_state(plant_state)
+    for k in range(stop, stop + 200):
+        ua, ub = a.step(R[k], p.y), b.step(R[k], q.y)
+        assert np.array_equal(ua, ub), k
+        p.step(ua, 1.0)
+        q.step(ub, 1.0)
+
+
+def _patch_array(c, data: bytes, key: str, i: int, value: float) -> bytes:
+    """``data`` (c's block) with element ``i`` of state array ``key`` set to ``value``."""
+    count = ctypes.c_size_t()
+    ptr = c.lib.hs_controller_state_array(c._mem, key.encode(), ctypes.byref(count))
+    at = ctypes.addressof(ptr.contents) - ctypes.addressof(c._mem) + 8 * i
+    return data[:at] + struct.pack("<d", value) + data[at + 8:]
+
+
+@pytest.mark.parametrize("key, value, why", [("mode", 3.0, "mode"), ("mode", 0.5, "mode"), ("dl", 2.0, "dl"),
+                                             ("dl", 9.0, "dl"), ("sel", 0.0, "sel"), ("sel", 9.0, "sel"),
+                                             ("failed", 256.0, "failed"), ("held", -1.0, "held")])
+def test_a_supervisor_that_is_not_one_is_refused(lib, key, value, why):
+    """validate / set_block refuse it (the target untouched), the step refuses it when it was
+    written into the block, and the core's set_state refuses the same values.  (A block's delay
+    in use is its header's d; dl = 2 against d = 3 is refused by the validation, while the step
+    takes a dl in 1 .. 8 written into the block as the delay in use: that is how a core state is
+    loaded.)"""
+    cfg = ControllerConfig.default(1, seed=0, delay_max=8)
+    c, R = NativeController(lib, cfg), square(300, 100)
+    p = plants.create("dead_time", delay=3.0)
+    for k in range(300):
+        p.step(c.step(R[k], p.y), 1.0)
+    good = c.block()
+    bad = _patch_array(c, good, key, 0, value)
+    target = NativeController(lib, cfg)
+    before = target.block()
+    msg = target.validate(bad)
+    assert "supervisor (D25)" in msg and why in msg, msg
+    with pytest.raises(ValueError):
+        target.set_block(bad)
+    assert target.block() == before
+    if (key, value) == ("dl", 2.0):
+        return
+    # written through hs_controller_state_array: the step refuses, changes nothing, says why
+    _array(c, key)[0] = value
+    held = c.block()
+    with pytest.raises(ValueError, match="supervisor"):
+        c.step([1.0], [0.0])
+    assert c.block() == held
+    # the core refuses the same state
+    py = HyperstableController(cfg)
+    state = json.loads(json.dumps(py.get_state()))
+    state[key][0] = value
+    with pytest.raises(ValueError, match=f"supervisor.*{why}"):
+        py.set_state(state)
