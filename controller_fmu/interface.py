@@ -71,7 +71,7 @@ def controller_interface(config: ControllerConfig, Ts: float = 1.0) -> list[Var]
                key="u", channel=i) for name, i in _chan("u", n)]
     initial = HyperstableController(config).diagnostics()   # the values before the first step
     for key, typ, desc in DIAGNOSTICS:
-        conv = bool if typ == "Boolean" else float
+        conv = {"Boolean": bool, "Integer": int}.get(typ, float)
         vs += [Var(name, typ, "output", "discrete", conv(initial[key][i]), f"{desc}, channel {i + 1}",
                    key=key, channel=i) for name, i in _chan(key, n)]
     vs.append(Var("Ts", "Real", "parameter", "fixed", float(Ts), "sample period", unit="s", key="Ts",

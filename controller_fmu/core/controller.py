@@ -60,7 +60,7 @@ from ._kernels import (
     spr_gain,
 )
 from ._supervisor import Supervisor, bank_reset
-from .reference.supervise import check_state
+from .reference.supervise import change_message, check_state
 from .config import ControllerConfig
 from .halfnet import HalfWeightNetwork
 from .network import init_params, output_range
@@ -236,7 +236,8 @@ class HyperstableController(HalfWeightNetwork):
 
         Keys: ``a_hat``, ``b_hat``, ``f0_hat`` (the prediction for the next sample),
         ``kp``, ``k1`` .. ``k4``, ``e``, ``spr_ok`` (the SPR condition of eq. 17 with
-        the gain in use: ``1 + b_hat kp > |a_hat|``).
+        the gain in use: ``1 + b_hat kp > |a_hat|``), ``mode`` and ``delay`` (integers: the
+        supervisor's, :meth:`supervision`).
         """
         v = self._v
         a, b, kp = np.array(v["a"]), np.array(v["b"]), np.array(v["kp"])
@@ -244,13 +245,30 @@ class HyperstableController(HalfWeightNetwork):
             "a_hat": a, "b_hat": b, "f0_hat": np.array(v["fh"][-1]), "kp": kp,
             "k1": np.array(v["k1"]), "k2": np.array(v["k2"]), "k3": np.array(v["k3"]),
             "k4": np.array(v["k4"]), "e": np.array(v["e"]), "spr_ok": 1.0 + b * kp > np.abs(a),
+            **self.supervision(),
         }
 
     def supervision(self) -> dict:
-        """The supervisor's signals (D25) after the last sample, arrays of length n: ``mode``
-        (0 full adaptation, 1 conservative, 2 conservative for good) and ``delay``, the delay in use."""
-        delay = self._v["dl"] if self._sup is not None else [float(self._d)] * self._n
-        return {"mode": np.array(self._v["mode"]), "delay": np.array(delay)}
+        """The supervisor's signals (D25) after the last sample, integer arrays of length n:
+        ``mode`` (0 full adaptation, 1 conservative, 2 conservative for good; 0 with the supervisor
+        off) and ``delay``, the delay in use (``input_delay`` with the supervisor off)."""
+        return {"mode": np.array(self._v["mode"], dtype=np.int64),
+                "delay": np.full(self._n, self._d, dtype=np.int64)}
+
+    def supervision_counts(self) -> list:
+        """Per channel ``(mode, delay, since)`` now: what :meth:`supervision_changes` compares with."""
+        v = self._v
+        return [(int(v["mode"][i]), self._d, v["since"][i]) for i in range(self._n)]
+
+    def supervision_changes(self, before: list) -> list:
+        """The supervisor's changes (D25) in the sample since ``before`` (:meth:`supervision_counts`),
+        one line each (:func:`~controller_fmu.core.reference.supervise.change_message`): a channel
+        changed when its count of samples since the last change restarted."""
+        out = []
+        for i, ((m0, d0, s0), (m1, d1, s1)) in enumerate(zip(before, self.supervision_counts())):
+            if s1 == 0.0 and s0 != 0.0:
+                out.append(change_message(i, self.t - 1, m0, d0, m1, d1))
+        return out
 
     _VALUE_KEYS = {"u": "u", "e": "e", "a_hat": "a", "b_hat": "b", "kp": "kp",
                    "k1": "k1", "k2": "k2", "k3": "k3", "k4": "k4"}
@@ -258,10 +276,14 @@ class HyperstableController(HalfWeightNetwork):
     def value(self, name: str, i: int):
         """One signal of channel ``i`` (0-based) after the last sample, without copies.
 
-        ``name`` is ``u`` or a key of :meth:`diagnostics`; ``spr_ok`` is a bool, the
-        rest floats.  This is what the FMU's getters read.
+        ``name`` is ``u`` or a key of :meth:`diagnostics`; ``spr_ok`` is a bool, ``mode``
+        and ``delay`` ints, the rest floats.  This is what the FMU's getters read.
         """
         v = self._v
+        if name == "mode":
+            return int(v["mode"][i])
+        if name == "delay":
+            return self._d
         if name == "spr_ok":
             return 1.0 + v["b"][i] * v["kp"][i] > abs(v["a"][i])
         if name == "f0_hat":

@@ -98,7 +98,7 @@ class StateArray:
 
 @dataclass(frozen=True)
 class Signal:
-    """One signal of a sample: name, FMI type (Real or Boolean), description."""
+    """One signal of a sample: name, FMI type (Real, Integer or Boolean), description."""
 
     name: str
     type: str
@@ -273,8 +273,8 @@ def load(path: Path = TABLE_PATH) -> SettingsTable:
             raise ValueError(f"settings.toml declares the {what} {dup[0]!r} twice")
     if "n" in by_name:
         raise ValueError("settings.toml: n (the number of channels) is structural, not a setting")
-    if any(g.type not in ("Real", "Boolean") for g in signals) or not signals or signals[0].name != "u":
-        raise ValueError("settings.toml: the signals are Real or Boolean, u first")
+    if any(g.type not in ("Real", "Integer", "Boolean") for g in signals) or not signals or signals[0].name != "u":
+        raise ValueError("settings.toml: the signals are Real, Integer or Boolean, u first")
     version = decl.get("state_version")
     if type(version) is not int or version < 1:
         raise ValueError(f"settings.toml: state_version = {version!r} must be a positive whole number")

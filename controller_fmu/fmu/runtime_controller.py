@@ -69,14 +69,25 @@ class ControllerRuntime(Runtime):
             adapt_before = core.adapt
             core.adapt = v["adapt"][0] != 0.0
             r, y = v["r"], v["y"]
+            notes = []
             try:
-                for _ in range(count):
-                    core.step_values(r, y)
+                if core.config.delay_max:
+                    for _ in range(count):
+                        before = core.supervision_counts()
+                        core.step_values(r, y)
+                        notes += core.supervision_changes(before)
+                else:
+                    for _ in range(count):
+                        core.step_values(r, y)
             except ValueError as exc:
                 core.adapt = adapt_before
                 self.log(f"doStep at t = {t!r}: input {exc}; step discarded, state unchanged",
                          Fmi2Status.discard)
                 return False
+            for line in notes[:16]:          # D25's changes, once the step succeeded (as the native FMU)
+                self.log(line, Fmi2Status.warning)
+            if len(notes) > 16:
+                self.log(f"supervisor (D25): {len(notes) - 16} more changes in this step", Fmi2Status.warning)
             bad = next((i for i in range(len(r)) if not math.isfinite(core.value("u", i))), None)
             if bad is not None:
                 self.log(f"doStep at t = {t!r}: the controller's output u[{bad + 1}] = "

@@ -42,6 +42,11 @@ HS_MAX_CHANNELS = 64
 #: hs_controller_value's signal codes (HS_<NAME>), by the names of the core's value(): settings.toml's order.
 VALUE_CODES = {g.name: code for code, g in enumerate(SIGNALS)}
 
+#: The signals' FMI types, and what their values are in Python (hs_controller_value gives doubles).
+_SIGNAL_TYPES = {g.name: g.type for g in SIGNALS}
+_CONV = {"Real": float, "Integer": int, "Boolean": bool}
+_DTYPES = {"Real": float, "Integer": np.int64, "Boolean": bool}
+
 #: The arrays of the block by the core's state keys (hs_controller_state_array): settings.toml's order.
 STATE_KEYS = tuple(a.key for a in STATE)
 
@@ -229,14 +234,14 @@ class NativeController:
     def value(self, name: str, i: int):
         """One signal of channel ``i`` (0-based), as the core's ``value``."""
         v = self.lib.hs_controller_value(self._mem, VALUE_CODES[name], i)
-        return bool(v) if name == "spr_ok" else v
+        return _CONV[_SIGNAL_TYPES[name]](v)
 
     def diagnostics(self) -> dict:
-        """As the core's ``diagnostics()`` (``spr_ok`` as bools)."""
+        """As the core's ``diagnostics()`` (``spr_ok`` as bools, ``mode`` and ``delay`` as ints)."""
         out = {}
-        for key in ("a_hat", "b_hat", "f0_hat", "kp", "k1", "k2", "k3", "k4", "e", "spr_ok"):
-            vals = [self.lib.hs_controller_value(self._mem, VALUE_CODES[key], i) for i in range(self.n)]
-            out[key] = np.array(vals, dtype=bool) if key == "spr_ok" else np.array(vals)
+        for g in SIGNALS[1:]:
+            vals = [self.lib.hs_controller_value(self._mem, VALUE_CODES[g.name], i) for i in range(self.n)]
+            out[g.name] = np.array(vals, dtype=_DTYPES[g.type])
         return out
 
     def reset(self) -> None:

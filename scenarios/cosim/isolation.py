@@ -72,7 +72,8 @@ DEFERRED = frozenset({"set_real", "do_step"})
 #: The generic call (:meth:`scenarios.cosim.slaves._Slave.function`) behind each method, for messages.
 _GENERIC = {"instantiate": "Instantiate", "enter_initialization": "EnterInitializationMode",
             "set_start": "SetStart", "exit_initialization": "ExitInitializationMode", "get_real": "GetReal",
-            "set_real": "SetReal", "get_boolean": "GetBoolean", "do_step": "DoStep", "terminate": "Terminate",
+            "set_real": "SetReal", "get_boolean": "GetBoolean", "get_integer": "GetInteger", "do_step": "DoStep",
+            "terminate": "Terminate",
             "free": "FreeInstance", "ref": "GetVariableNames", "scalars": "GetVariableNames"}
 
 

@@ -56,6 +56,8 @@ MODES = ("gauss-seidel", "jacobi")
 #: Where an FMU's library runs: in the master's process, or in a child process of its own.
 ISOLATION = ("none", "process")
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
+#: The integer types of an output the recorder reads (FMI 2.0's Integer, FMI 3.0's own).
+_INTEGER_TYPES = frozenset({"Integer", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64"})
 
 
 class MasterError(RuntimeError):
@@ -268,6 +270,9 @@ class Master:
             out_real = [rec.vr(n) for n, typ in outs if typ == "Real"]
             out_bool = [rec.vr(n) for n, typ in outs if typ == "Boolean"]
             bool_pos = [i for i, (_, typ) in enumerate(outs) if typ == "Boolean"]
+            # the integer outputs (the controller's mode and delay; FMI 3.0's Int8 .. UInt64)
+            out_int = [rec.vr(n) for n, typ in outs if typ in _INTEGER_TYPES]
+            int_pos = [i for i, (_, typ) in enumerate(outs) if typ in _INTEGER_TYPES]
             real_pos = [i for i, (_, typ) in enumerate(outs) if typ == "Real"]
             # connections grouped by destination, then by source (one getReal per source)
             links = {name: {} for name in insts}
@@ -334,6 +339,10 @@ class Master:
                             for i, v in zip(bool_pos, self._call(inst, "GetBoolean", t,
                                                                  inst.slave.get_boolean, out_bool)):
                                 out[i] = float(v)
+                        if out_int:
+                            for i, v in zip(int_pos, self._call(inst, "GetInteger", t,
+                                                                inst.slave.get_integer, out_int)):
+                                out[i] = v
                         recorder.record([t, *row_in, *out])
                 if progress is not None and ((k + 1) % every == 0 or k + 1 == steps):
                     progress(k + 1, steps)

@@ -14,8 +14,9 @@ short sequence of them:
     ``u[2]``, see :mod:`scenarios.cosim.variables`) as an ``int`` the getters and
     setters take: the value reference in FMI 2.0, an index of the slave's
     element table in FMI 3.0;
-``get_real(refs)``, ``set_real(refs, values)``, ``get_boolean(refs)``, ``do_step(t, h)``
-    the stepping calls;
+``get_real(refs)``, ``set_real(refs, values)``, ``get_boolean(refs)``, ``get_integer(refs)``,
+``do_step(t, h)``
+    the stepping calls (Booleans and integers read as floats);
 ``terminate()``, ``free()``, ``last_message()``, ``warnings()``
     tear-down and the FMU's log.
 
@@ -122,7 +123,8 @@ class Slave2(_Slave):
     """An FMI 2.0 co-simulation FMU: the getters, setters and ``do_step`` are fmpy's own (no layer)."""
 
     PREFIX = "fmi2"
-    FUNCTIONS = {"GetReal": "fmi2GetReal", "SetReal": "fmi2SetReal", "GetBoolean": "fmi2GetBoolean"}
+    FUNCTIONS = {"GetReal": "fmi2GetReal", "SetReal": "fmi2SetReal", "GetBoolean": "fmi2GetBoolean",
+                 "GetInteger": "fmi2GetInteger"}
 
     def __init__(self, md, path, name: str, unzipdir):
         super().__init__(md, path, name, unzipdir)
@@ -139,6 +141,9 @@ class Slave2(_Slave):
 
     def get_boolean(self, refs) -> list:
         return [float(b) for b in self.fmu.getBoolean(refs)]
+
+    def get_integer(self, refs) -> list:
+        return [float(i) for i in self.fmu.getInteger(refs)]
 
     def ref(self, name: str) -> int:
         if name not in self.vars:
@@ -192,7 +197,7 @@ class Slave3(_Slave):
 
     PREFIX = "fmi3"
     FUNCTIONS = {"Instantiate": "fmi3InstantiateCoSimulation", "GetReal": "fmi3GetFloat64",
-                 "SetReal": "fmi3SetFloat64", "GetBoolean": "fmi3GetBoolean"}
+                 "SetReal": "fmi3SetFloat64", "GetBoolean": "fmi3GetBoolean", "GetInteger": "fmi3GetInt32"}
 
     def __init__(self, md, path, name: str, unzipdir):
         super().__init__(md, path, name, unzipdir)
@@ -286,6 +291,12 @@ class Slave3(_Slave):
     def get_boolean(self, refs) -> list:
         vrs, _, offsets, n = self._plan(refs)
         values = self.fmu.getBoolean(vrs, nValues=n)
+        return [float(values[i]) for i in offsets]
+
+    def get_integer(self, refs) -> list:
+        """The integer scalars ``refs`` (any of FMI 3.0's integer types, one call per variable)."""
+        _, variables, offsets, _ = self._plan(refs)
+        values = [x for v in variables for x in self._read(v)]
         return [float(values[i]) for i in offsets]
 
     def set_real(self, refs, values) -> None:

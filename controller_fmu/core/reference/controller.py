@@ -111,7 +111,7 @@ class ReferenceController:
         s = self._s
         values = {"e": s["e"], "a_hat": s["theta"][:, 0], "b_hat": s["theta"][:, 1], "f0_hat": s["f0_buf"][-1],
                   "kp": s["kp"], "k1": s["K"][0], "k2": s["K"][1], "k3": s["K"][2], "k4": s["K"][3],
-                  "spr_ok": s["spr_ok"].astype(bool)}
+                  "spr_ok": s["spr_ok"].astype(bool), **self.supervision()}
         return {g.name: values[g.name].copy() for g in SIGNALS[1:]}
 
     # ------------------------------------------------------------------- step
@@ -160,9 +160,10 @@ class ReferenceController:
         return self._s["f0_buf"][depth(self.config) - self._d():]
 
     def supervision(self) -> dict:
-        """The supervisor's signals (D25) after the last sample, arrays of length n: ``mode``
-        (0 full adaptation, 1 conservative, 2 conservative for good) and ``delay``, the delay in use."""
-        return {"mode": self._s["mode"].copy(), "delay": self._s["dl"].copy()}
+        """The supervisor's signals (D25) after the last sample, as the core's :meth:`supervision
+        <controller_fmu.core.controller.HyperstableController.supervision>`."""
+        d = self._d() if self.config.delay_max else self.config.input_delay
+        return {"mode": self._s["mode"].astype(np.int64), "delay": np.full(self.config.n, d, dtype=np.int64)}
 
     def _supervise(self, r_in: np.ndarray, y: np.ndarray, u: np.ndarray, theta: np.ndarray, P: np.ndarray,
                    K: np.ndarray) -> np.ndarray:

@@ -14,7 +14,7 @@ from .estimate import rls_correct
 __all__ = ["FULL", "CONSERVATIVE", "OUTSIDE", "BANK_FORGETTING", "BANK_P0", "BANK_P_MAX", "BANK_FILTER",
            "BANK_LEAD", "BANK_LEAD_SAMPLES", "SETTLE", "DWELL", "FLIP_POLE", "FLIP_ON", "FLIP_MIN", "DELAY_RATIO",
            "KI_MIN", "KI_MAX", "A_CAP", "BANK_SIZE", "bank_reset", "bank_update", "bank_select", "flipped", "conservative_gain",
-           "conservative_law", "failed", "with_failed", "check_state"]
+           "conservative_law", "failed", "with_failed", "check_state", "change_message"]
 
 # The constants are declared once, in settings.toml ([[constant]]), shared with the C step.
 _K = CONSTANTS
@@ -154,3 +154,23 @@ def check_state(arrays: dict, depth: int) -> None:
             bad = "since, lead, held (counts >= 0)"
         if bad:
             raise ValueError(f"the state's supervisor (D25) is not one: channel {i + 1}, {bad}")
+
+
+def change_message(channel: int, sample: int, mode0: int, delay0: int, mode1: int, delay1: int) -> str:
+    """The one-line message of a change of ``channel`` (0-based) at ``sample`` from ``mode0``,
+    ``delay0`` to ``mode1``, ``delay1``: the evidence and the action.  Both FMUs log it (category
+    ``logStatusWarning``), the native one through ``hs_controller_supervisor_message``, which
+    writes the same text."""
+    if mode0 == FULL and mode1 == CONSERVATIVE:
+        what = (f"evidence: u flips between u_min and u_max (a limit cycle) with delay {delay0}; action: the "
+                f"conservative integral law (mode 1), u to the middle of its range")
+    elif mode0 == CONSERVATIVE and mode1 == FULL:
+        what = (f"evidence: the delay bank settled on delay {delay1}, not yet tried; action: full adaptation again "
+                f"(mode 0) with delay {delay1}")
+    elif mode1 == OUTSIDE:
+        what = (f"evidence: the delay bank settled on delay {delay1}, which failed before; action: the conservative "
+                f"law for good (mode 2): the plant is outside the controller's assumptions")
+    else:
+        what = (f"evidence: the delay bank's model of delay {delay1} predicts y far better than that of delay "
+                f"{delay0}; action: delay {delay1} in use (a_hat, b_hat from its model)")
+    return f"supervisor (D25), channel {channel + 1}, sample {sample}: {what}"

@@ -235,6 +235,8 @@ double hs_controller_value(const void *mem, int which, int channel)
     case HS_K2: return CARR(B, A_K2)[i];
     case HS_K3: return CARR(B, A_K3)[i];
     case HS_K4: return CARR(B, A_K4)[i];
+    case HS_MODE: return CARR(B, A_MODE)[i];       /* D25: 0 with the supervisor off */
+    case HS_DELAY: return (double)B->d;           /* the delay in use */
     case HS_SPR_OK:
         /* eq. 17 with the gain in use: 1 + b_hat kp > |a_hat| */
         return 1.0 + CARR(B, A_B)[i] * CARR(B, A_KP)[i] > fabs(CARR(B, A_A)[i]) ? 1.0 : 0.0;

@@ -128,11 +128,23 @@ void hs_controller_set_adapt(void *mem, int adapt);
 int hs_controller_get_adapt(const void *mem);
 
 /* One signal of channel `channel` (0-based) after the last sample; HS_SPR_OK is
- * 1.0 or 0.0.  NaN for an unknown signal or channel. */
+ * 1.0 or 0.0, HS_MODE and HS_DELAY whole numbers (the supervisor's, D25).  NaN for an
+ * unknown signal or channel. */
 double hs_controller_value(const void *mem, int which, int channel);
 
 /* Samples executed (t). */
 long long hs_controller_samples(const void *mem);
+
+/* The supervisor (D25) of channel `channel` after the last sample: its mode, the delay in use
+ * and the samples since the channel's last change of either (0 right after one; the count only
+ * runs while adapting).  0 done; 1 for a NULL block or a bad channel. */
+int hs_controller_supervisor(const void *mem, int channel, int *mode, int *delay, double *since);
+
+/* The one-line message (into msg, len bytes; msg returned) of a change of channel `channel`
+ * (0-based) at sample `sample` from mode0 and delay0 to mode1 and delay1: the evidence and the
+ * action, as controller_fmu/core/reference/supervise.py's change_message writes it. */
+const char *hs_controller_supervisor_message(char *msg, size_t len, int channel, long long sample, int mode0,
+                                             int delay0, int mode1, int delay1);
 
 /* The settings stored in the block. */
 const hs_config *hs_controller_config(const void *mem);

@@ -144,9 +144,13 @@ static void controller_outputs(Instance *S) {
     for (i = 0; i < S->d.nvars; i++) {
         const hs_var_role *ro = &S->roles[i];
         int ch = S->d.vars[i].channel;
+        double v;
         if (ro->role != HS_R_SIGNAL) continue;
-        if (ro->index == HS_SPR_OK) S->iv[i] = hs_controller_value(S->blk, HS_SPR_OK, ch) != 0.0;
-        else S->r[i] = hs_controller_value(S->blk, ro->index, ch);
+        v = hs_controller_value(S->blk, ro->index, ch);
+        /* the signals' FMI types (settings.toml): spr_ok Boolean, mode and delay Integer */
+        if (S->d.vars[i].type == HS_T_BOOLEAN) S->iv[i] = v != 0.0;
+        else if (S->d.vars[i].type == HS_T_INTEGER) S->iv[i] = (long long)v;
+        else S->r[i] = v;
     }
 }
 
@@ -217,11 +221,56 @@ static fmi2Status controller_failed(Instance *S, double t, int rc, int bad, cons
     return fmi2Discard;
 }
 
+/* The supervisor's changes (D25) of the samples of one doStep, logged once the step succeeded
+ * (a refused step is undone, its changes with it): channel, sample, mode and delay before/after. */
+#define HS_NOTES 16
+typedef struct {
+    int count, more;
+    struct { int ch, mode0, delay0, mode1, delay1; long long sample; } at[HS_NOTES];
+} sup_notes;
+
+/* Before a sample (after = 0) keep every channel's mode, delay and count since its last change;
+ * after it (after = 1) note each channel whose count restarted: it changed in this sample. */
+static void sup_watch(Instance *S, int after, int *mode, int *delay, double *since, sup_notes *notes) {
+    int i, m, d;
+    double s;
+    for (i = 0; i < S->d.n; i++) {
+        hs_controller_supervisor(S->blk, i, &m, &d, &s);
+        if (after && s == 0.0 && since[i] != 0.0) {
+            if (notes->count < HS_NOTES) {
+                notes->at[notes->count].ch = i;
+                notes->at[notes->count].sample = hs_controller_samples(S->blk) - 1;
+                notes->at[notes->count].mode0 = mode[i];
+                notes->at[notes->count].delay0 = delay[i];
+                notes->at[notes->count].mode1 = m;
+                notes->at[notes->count].delay1 = d;
+                notes->count++;
+            } else {
+                notes->more++;
+            }
+        }
+        mode[i] = m; delay[i] = d; since[i] = s;
+    }
+}
+
+static void sup_log(Instance *S, const sup_notes *notes) {
+    char text[400];
+    int j;
+    for (j = 0; j < notes->count; j++)
+        hs_log(S, fmi2Warning, "%s", hs_controller_supervisor_message(text, sizeof text, notes->at[j].ch,
+               notes->at[j].sample, notes->at[j].mode0, notes->at[j].delay0, notes->at[j].mode1, notes->at[j].delay1));
+    if (notes->more) hs_log(S, fmi2Warning, "supervisor (D25): %d more changes in this step", notes->more);
+}
+
 static fmi2Status do_controller(Instance *S, double t, long long count) {
-    double r[HS_MAX_CHANNELS], y[HS_MAX_CHANNELS], u[HS_MAX_CHANNELS];
+    double r[HS_MAX_CHANNELS], y[HS_MAX_CHANNELS], u[HS_MAX_CHANNELS], since[HS_MAX_CHANNELS];
+    int mode[HS_MAX_CHANNELS], delay[HS_MAX_CHANNELS];
     long long k;
     int adapt = S->adapt_vr >= 0 ? S->iv[S->adapt_vr] != 0 : -1, copied = 0, old_adapt = S->adapt_set;
+    int watch = hs_controller_config(S->blk)->delay_max > 0;
+    sup_notes notes;
     if (count == 0) return fmi2OK;
+    notes.count = notes.more = 0;
     gather(S, 0, S->d.n, r);
     gather(S, 1, S->d.n, y);
     if (count > 1 || (adapt >= 0 && adapt != S->adapt_set)) {
@@ -232,11 +281,14 @@ static fmi2Status do_controller(Instance *S, double t, long long count) {
         hs_controller_set_adapt(S->blk, adapt);
         S->adapt_set = adapt;
     }
+    if (watch) sup_watch(S, 0, mode, delay, since, &notes);
     for (k = 0; k < count; k++) {
         int rc = hs_controller_step(S->blk, r, y, u, S->msg, HS_MSG);
         int bad = rc == 0 ? first_non_finite(u, S->d.n) : 0;
         if (rc != 0 || bad != 0) return controller_failed(S, t, rc, bad, u, copied, old_adapt);
+        if (watch) sup_watch(S, 1, mode, delay, since, &notes);
     }
+    if (watch) sup_log(S, &notes);
     return fmi2OK;
 }
 

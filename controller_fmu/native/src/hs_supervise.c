@@ -217,3 +217,35 @@ int hs_supervise_check(const hs_block *B, char *msg, size_t len)
     }
     return 0;
 }
+
+int hs_controller_supervisor(const void *mem, int channel, int *mode, int *delay, double *since)
+{
+    const hs_block *B = (const hs_block *)mem;
+    if (!B || channel < 0 || channel >= B->n) return 1;
+    if (mode) *mode = (int)CARR(B, A_MODE)[channel];
+    if (delay) *delay = B->d;
+    if (since) *since = CARR(B, A_SINCE)[channel];
+    return 0;
+}
+
+const char *hs_controller_supervisor_message(char *msg, size_t len, int channel, long long sample, int mode0,
+                                             int delay0, int mode1, int delay1)
+{
+    char what[240];
+    if (!msg || !len) return msg;
+    if (mode0 == HS_SUP_FULL && mode1 == HS_SUP_CONSERVATIVE)
+        snprintf(what, sizeof what, "evidence: u flips between u_min and u_max (a limit cycle) with delay %d; "
+                 "action: the conservative integral law (mode 1), u to the middle of its range", delay0);
+    else if (mode0 == HS_SUP_CONSERVATIVE && mode1 == HS_SUP_FULL)
+        snprintf(what, sizeof what, "evidence: the delay bank settled on delay %d, not yet tried; action: full "
+                 "adaptation again (mode 0) with delay %d", delay1, delay1);
+    else if (mode1 == HS_SUP_OUTSIDE)
+        snprintf(what, sizeof what, "evidence: the delay bank settled on delay %d, which failed before; action: "
+                 "the conservative law for good (mode 2): the plant is outside the controller's assumptions",
+                 delay1);
+    else
+        snprintf(what, sizeof what, "evidence: the delay bank's model of delay %d predicts y far better than that "
+                 "of delay %d; action: delay %d in use (a_hat, b_hat from its model)", delay1, delay0, delay1);
+    snprintf(msg, len, "supervisor (D25), channel %d, sample %lld: %s", channel + 1, sample, what);
+    return msg;
+}
