@@ -32,12 +32,16 @@ Settling time of a step
     sample late settles in 1).  A step that has not settled by the end of its
     segment counts its segment length (a lower bound) and is counted in
     ``steps_unsettled``.
+The supervisor (D25)
+    With the controller's ``mode[i]`` and ``delay[i]`` recorded, the share of the samples
+    in each mode, over the run and over the window, the changes of mode or delay and the
+    delays used (:func:`supervisor_metrics`).
 """
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["floor_ratio", "channel_metrics", "table_metrics", "control_metrics", "step_metrics",
+__all__ = ["floor_ratio", "channel_metrics", "table_metrics", "control_metrics", "step_metrics", "supervisor_metrics",
            "reference_steps", "at_limits", "longest_run", "plant_events", "SETTLING_BAND", "MIN_HOLD", "MIN_STEP_SHARE", "TRACKING_KEYS", "CONTROL_KEYS", "STEP_KEYS"]
 
 #: Settling band, as a fraction of the step size.
@@ -289,13 +293,30 @@ def channel_metrics(r: np.ndarray, y: np.ndarray, window=None, bedding_in: int |
     return out
 
 
+def supervisor_metrics(mode: np.ndarray, delay: np.ndarray, window) -> dict:
+    """The supervisor's record (D25) of one channel: the share of the samples in each mode (0 full
+    adaptation, 1 the conservative law, 2 conservative for good) over the whole run and over the
+    evaluation ``window``, the number of changes of mode or delay, and the delays used (in order)."""
+    mode, delay = np.asarray(mode, dtype=float), np.asarray(delay, dtype=float)
+    first, end = _window(len(mode), window)
+    changes = int(np.count_nonzero((np.diff(mode) != 0) | (np.diff(delay) != 0))) if len(mode) > 1 else 0
+    used = [int(d) for k, d in enumerate(delay) if k == 0 or d != delay[k - 1]]
+    return {"mode_share": [float(np.mean(mode == m)) for m in (0, 1, 2)],
+            "mode_share_window": [float(np.mean(mode[first:end] == m)) for m in (0, 1, 2)],
+            "supervisor_changes": changes, "delays_used": used}
+
+
 def table_metrics(table, window, limits=None, bedding_in: int | None = None) -> list[dict]:
-    """:func:`channel_metrics` of a result table (``r[i]``, ``y[i]``, ``u[i]``), JSON-ready.
+    """:func:`channel_metrics` of a result table (``r[i]``, ``y[i]``, ``u[i]``), JSON-ready;
+    with the controller's ``mode[i]`` and ``delay[i]`` recorded, :func:`supervisor_metrics` too.
 
     Non-finite numbers (the ratio of a reference that does not move) become ``None``.
     """
     u = table.channels("u") if "u[1]" in table.names else None
     ms = channel_metrics(table.channels("r"), table.channels("y"), window, bedding_in, u, limits)
+    if "mode[1]" in table.names and "delay[1]" in table.names:
+        for i, m in enumerate(ms):
+            m.update(supervisor_metrics(table[f"mode[{i + 1}]"], table[f"delay[{i + 1}]"], window))
     return [{k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in m.items()} for m in ms]
 
 

@@ -201,8 +201,9 @@ def figure_outputs(table: ResultTable, meta: dict, title: str = ""):
     for i in range(n):
         curves = ((table[f"r[{i + 1}]"], dict(where="post", color="k", lw=1.0, label="reference r")),
                   (table[f"y[{i + 1}]"], dict(color="C0", lw=1.1, label="output y")))
+        note = _shade_supervisor(axes[i][0], table, i)
         _zoomed_channel(axes[i], table, meta, i, curves,
-                        f"channel {i + 1}: reference and output",
+                        f"channel {i + 1}: reference and output{note}",
                         _signal_label(meta, "y", i, f"y{i + 1} [plant units]"))
     return _finish(fig, axes, meta, "outputs against the references", title)
 
@@ -254,6 +255,20 @@ def _shade_mask(ax, t, mask, label: str, color: str) -> None:
                    lw=0, label=label, zorder=1)
 
 
+def _shade_supervisor(ax, table: ResultTable, i: int) -> str:
+    """Shade channel ``i``'s samples in the supervisor's conservative modes (D25; the ``mode[i]``
+    column the controller FMU records); returns a note for the panel's title ("" when it never
+    left mode 0 or the column is absent)."""
+    col = f"mode[{i + 1}]"
+    if col not in table.names:
+        return ""
+    t, mode = table["time"], np.asarray(table[col])
+    _shade_mask(ax, t, mode == 1, "supervisor: conservative law (mode 1)", "C1")
+    _shade_mask(ax, t, mode == 2, "supervisor: conservative for good (mode 2)", "C4")
+    share = float(np.mean(mode > 0))
+    return f", supervisor conservative {100 * share:.1f} % of the samples" if share > 0 else ""
+
+
 def _limits(meta: dict, i: int):
     lo, hi = meta.get("u_min"), meta.get("u_max")
     if lo is None or hi is None or i >= len(lo) or i >= len(hi):
@@ -282,6 +297,7 @@ def figure_control(table: ResultTable, meta: dict, title: str = ""):
             span = lim[1] - lim[0]
             ax.set_ylim(min(lim[0], float(np.min(u))) - 0.05 * span, max(lim[1], float(np.max(u))) + 0.05 * span)
             text += f", limits [{lim[0]:g}, {lim[1]:g}], at a limit {100 * np.mean(mask):.1f} % of the samples"
+        text += _shade_supervisor(ax, table, i)
         _finish_panel(ax, t, meta, dt, text, _signal_label(meta, "u", i, f"u{i + 1} [plant input units]"))
     return _finish(fig, axes, meta, "control and its limits", title)
 

@@ -251,6 +251,11 @@ def _print_metrics(m: dict) -> None:
         print(f"{i + 1:>7}  {_num(ch['ratio_to_floor'], '.3f', 7)}  {ch['rms_error']:8.4f}  {ch['iae']:8.2f}  "
               f"{ch['rms_u']:7.3f}  {_pct(ch['share_at_limits'])}  {over:>19}  {settle:>18}  "
               f"{ch['max_abs_error_bedding_in']:14.4f}")
+    for i, ch in enumerate(m["channels"]):
+        if ch.get("supervisor_changes"):
+            share = ", ".join(f"{100 * s:.1f} %" for s in ch["mode_share"])
+            print(f"supervisor (D25), channel {i + 1}: {ch['supervisor_changes']} changes, samples in modes 0/1/2: "
+                  f"{share}, delays used {ch['delays_used']}")
     print("over the window: ratio = rms(e)/rms(r(t) - r(t-1)) (1.0 is the one-step limit); at lim = share of "
           "samples at the\noutput limits; overshoot in % of the step; settling = samples to stay within 5 % of "
           "the step;\nmax|e1| bed-in: largest r(t-1) - y(t) before the window (all in metrics.json, defined in "

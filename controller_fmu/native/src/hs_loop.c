@@ -75,7 +75,7 @@ static int check_setup(const hs_loop_setup *s, const hs_plant_info **plant, size
         return 1;
     }
     for (j = 0; j < s->n_outputs; j++) {
-        int hi = s->controller == HS_LOOP_PI ? HS_E : HS_SPR_OK;
+        int hi = s->controller == HS_LOOP_PI ? HS_E : HS_SIGNAL_COUNT - 1;
         if (s->out_code[j] < 0 || s->out_code[j] > hi || s->out_channel[j] < 0 || s->out_channel[j] >= s->n) {
             hs_put(msg, len, "output column %d: code %d, channel %d; allowed: codes 0 .. %d, channels 0 .. %d",
                    j, s->out_code[j], s->out_channel[j], hi, s->n - 1);
