@@ -324,8 +324,10 @@ def test_outputs_after_initialisation_equal_their_start_values(fmus):
         for v in inst.md.modelVariables:
             if v.causality != "output":
                 continue
-            got = (inst.s.getBoolean if v.type == "Boolean" else inst.s.getReal)([v.valueReference])[0]
-            start = {"true": True, "false": False}.get(v.start, v.start) if v.type == "Boolean" else float(v.start)
+            get = {"Boolean": inst.s.getBoolean, "Integer": inst.s.getInteger}.get(v.type, inst.s.getReal)
+            got = get([v.valueReference])[0]
+            start = ({"true": True, "false": False}.get(v.start, v.start) if v.type == "Boolean"
+                     else int(v.start) if v.type == "Integer" else float(v.start))
             assert got == start, v.name
     finally:
         inst.close()
