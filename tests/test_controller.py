@@ -320,13 +320,16 @@ class _DelayedPlant:
 def test_input_delay_two_controls_the_jacobi_loop():
     from scenarios import floor_ratio, run_loop
     R = paper_reference(5000)
-    bad = run_loop(HyperstableController(ControllerConfig.default(2)), _DelayedPlant(), R)
+    bad = run_loop(HyperstableController(ControllerConfig.default(2, delay_max=0)), _DelayedPlant(), R)
     good = run_loop(HyperstableController(ControllerConfig.default(2, input_delay=2)), _DelayedPlant(), R)
-    assert not good.diverged
+    # the default (the supervisor on, D25) told input_delay = 1 finds the extra sample on its own
+    found = run_loop(HyperstableController(ControllerConfig.default(2)), _DelayedPlant(), R)
+    assert not good.diverged and not found.diverged
     worst_bad = floor_ratio(bad.channels("r"), bad.channels("y"), (2500, 5000)).max() if not bad.diverged else np.inf
     worst_good = floor_ratio(good.channels("r"), good.channels("y"), (2500, 5000)).max()
+    worst_found = floor_ratio(found.channels("r"), found.channels("y"), (2500, 5000)).max()
     # with two samples of delay the floor itself is about sqrt(2) = 1.41 of the one-step floor
-    assert worst_good < 1.6 and worst_bad > 10.0, (worst_good, worst_bad)
+    assert worst_good < 1.6 and worst_found < 1.6 and worst_bad > 10.0, (worst_good, worst_found, worst_bad)
 
 
 def test_ring_guard_off_in_the_paper_preset_and_state_is_kept():

@@ -41,7 +41,7 @@ def test_the_cores_state_is_the_tables_arrays_with_their_shapes_and_version():
     for a in STATE:
         arr = state[a.key]
         got = (len(arr), len(arr[0])) if isinstance(arr[0], list) else (len(arr),)
-        assert got == a.dims(2, 5, c.config.inputs, 3), a.key
+        assert got == a.dims(2, 5, c.config.inputs, max(3, c.config.delay_max)), a.key   # d: the depth
     assert state["g"] == [1.0, 1.0] and state["p11"] == [100.0, 100.0]     # the table's init values
 
 

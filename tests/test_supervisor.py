@@ -90,7 +90,7 @@ def test_under_a_jacobi_loop_it_finds_the_extra_sample():
             u_prev = u
         return np.sqrt(np.mean(np.array(E[1500:]) ** 2, axis=0)), c.supervision()
     told, _ = rms(input_delay=2)
-    wrong, _ = rms(input_delay=1)
+    wrong, _ = rms(input_delay=1, delay_max=0)
     found, sup = rms(input_delay=1, delay_max=8)
     assert list(sup["delay"]) == [2.0, 2.0] and list(sup["mode"]) == [0.0, 0.0]
     assert np.all(found < 1.05 * told) and np.all(wrong > 10 * told), (found, told, wrong)
@@ -147,3 +147,20 @@ def test_the_evidence_and_the_conservative_gain():
     ki = conservative_gain(np.array([0.7, 0.7, 0.7, 0.7]), np.array([0.3, -0.3, 30.0, 1e-6]), np.array([3, 3, 1, 3]),
                            np.ones(4))
     np.testing.assert_allclose(ki, [1.0 / (10.0 / 3.0 + 6.0), 0.005, 0.005, 0.5], rtol=1e-12)
+
+
+def test_a_delay_to_switch_to_stands_out():
+    """The bank's profiles measured at the switches D25 made before this rule (J of delays 1..8,
+    relative to the delay in use): a dead time's one clear minimum stands out; a loop ringing at
+    period 2 (every other delay fits), a spoilt model in use with the others level (a drifting
+    gain) and a trend to the longest delays (a 0.97 resonance under a sine) do not."""
+    from controller_fmu.core.reference.supervise import stands_out
+    dead_time3 = [1.0, 0.624, 0.1139, 1.1178, 1.0061, 0.7558, 1.0514, 3.5725]
+    three_lags = [1.0, 0.5859, 0.2287, 0.1036, 0.1684, 0.4582, 0.975, 0.9504]
+    ringing = [1.0, 0.1023, 1.1484, 0.1803, 1.0667, 0.2895, 0.8777, 0.5695]
+    level = [1.0, 0.0965, 0.1014, 0.1128, 0.1054, 0.1051, 0.1023, 0.1014]
+    trend = [1.0, 1.2182, 1.2374, 0.8536, 0.4049, 0.1351, 0.0287, 0.0269]
+    assert stands_out(dead_time3, 3, 8) and stands_out(three_lags, 4, 8)
+    assert not stands_out(ringing, 2, 8) and not stands_out(level, 2, 8) and not stands_out(trend, 7, 8)
+    # the neighbour rule alone: a minimum whose neighbour is nearly as good is not a delay
+    assert not stands_out([1.0, 0.5, 0.12, 0.15, 1.0, 1.0, 1.0, 1.0], 3, 8)

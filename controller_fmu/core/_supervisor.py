@@ -13,7 +13,8 @@ from __future__ import annotations
 from ._kernels import project
 from .reference.supervise import (A_CAP, BANK_FILTER, BANK_FORGETTING, BANK_LEAD, BANK_LEAD_SAMPLES, BANK_P0,
                                   BANK_P_MAX, BANK_SIZE, CONSERVATIVE, DELAY_RATIO, DWELL, FLIP_MIN, FLIP_ON,
-                                  FLIP_POLE, FULL, KI_MAX, KI_MIN, OUTSIDE, SETTLE, failed, with_failed)
+                                  FLIP_POLE, FULL, KI_MAX, KI_MIN, OUTSIDE, SETTLE, failed, stands_out,
+                                  with_failed)
 
 __all__ = ["bank_reset", "bank_update", "bank_select", "conservative_gain", "Supervisor"]
 
@@ -123,8 +124,8 @@ class Supervisor:
         v = ctrl._v
         d, k, J = ctrl._d, int(v["sel"][i]), v["sJ"]
         if v["mode"][i] == FULL:
-            if (k != d and k < self._K and not failed(v["failed"][i], k) and v["held"][i] >= SETTLE
-                    and J[k - 1][i] < DELAY_RATIO * J[d - 1][i]):
+            if (k != d and k < self._K - 1 and not failed(v["failed"][i], k) and v["held"][i] >= SETTLE
+                    and J[k - 1][i] < DELAY_RATIO * J[d - 1][i] and stands_out([row[i] for row in J], k, self._K)):
                 v["failed"][i] = with_failed(v["failed"][i], d)
                 self._switch(ctrl, i, k)
             elif v["since"][i] >= FLIP_MIN and v["flip"][i] >= FLIP_ON:

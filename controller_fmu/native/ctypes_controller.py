@@ -160,6 +160,7 @@ def load_library(path) -> ctypes.CDLL:
         "hs_kernel_backoff": (None, [PD, _I, _D, _D, PD]),
         "hs_kernel_reference": (_D, [PD, PD, _D, _I]),
         "hs_bench_step_us": (_D, [_I, ctypes.c_long]),
+        "hs_bench_step_us_delay_max": (_D, [_I, ctypes.c_long, _I]),
     }
     for name, (res, args) in sig.items():
         fn = getattr(lib, name, None)
@@ -303,9 +304,12 @@ class NativeController:
         ctypes.memmove(self._mem, data, self.size)
 
 
-def bench_step_us(lib, n: int = 2, samples: int = 20000) -> float:
-    """``hs_bench_step_us``: microseconds per step of the default preset, timed in C."""
+def bench_step_us(lib, n: int = 2, samples: int = 20000, delay_max: int | None = None) -> float:
+    """``hs_bench_step_us``: microseconds per step of the default preset, timed in C; with
+    ``delay_max`` that setting instead of the preset's (``hs_bench_step_us_delay_max``)."""
     fn = getattr(lib, "hs_bench_step_us", None)
     if fn is None:
         raise RuntimeError("this library has no hs_bench_step_us (build it with hs_bench.c)")
-    return fn(n, samples)
+    if delay_max is None:
+        return fn(n, samples)
+    return lib.hs_bench_step_us_delay_max(n, samples, int(delay_max))

@@ -103,8 +103,8 @@ def _inputs(samples: int, n: int, seed: int = 0):
     return rng.uniform(0.2, 1.0, (samples, n)), rng.uniform(-0.2, 1.2, (samples, n))
 
 
-def _time_core(n: int, samples: int) -> float:
-    ctrl = HyperstableController(ControllerConfig.default(n))
+def _time_core(n: int, samples: int, **settings) -> float:
+    ctrl = HyperstableController(ControllerConfig.default(n, **settings))
     R, Y = _inputs(samples + 50, n)
     for k in range(50):                       # warm up (caches, first-sample path)
         ctrl.step(R[k], Y[k])
@@ -239,7 +239,8 @@ def run_bench(quick: bool = False, progress=None, sweep=None) -> dict:
         lib = _native_step_lib(tmp)
         alone_py = _FMUAlone(fmus["controller_python"], tmp / "alone_python")
         alone_nat = _FMUAlone(fmus["controller_native"], tmp / "alone_native")
-        m = {k: [] for k in ("core_step_us", "native_step_us", "fmu_step_us", "native_fmu_step_us",
+        m = {k: [] for k in ("core_step_us", "native_step_us", "core_step_off_us", "native_step_off_us",
+                             "fmu_step_us", "native_fmu_step_us",
                              "closed_loop_us", "closed_loop_python_us", "floor_us", "isolated_plant_us",
                              "inprocess_plant_us", "native_loop_us")}
         try:
@@ -247,6 +248,9 @@ def run_bench(quick: bool = False, progress=None, sweep=None) -> dict:
                 say(f"repeat {rep + 1}/{repeats}")
                 m["core_step_us"].append(_time_core(2, core_n))
                 m["native_step_us"].append(bench_step_us(lib, 2, native_n))
+                # the supervisor's cost (D25), side by side: the same steps with delay_max = 0
+                m["core_step_off_us"].append(_time_core(2, core_n, delay_max=0))
+                m["native_step_off_us"].append(bench_step_us(lib, 2, native_n, delay_max=0))
                 m["fmu_step_us"].append(alone_py.time(fmu_n))
                 m["native_fmu_step_us"].append(alone_nat.time(fmu_n))
                 m["closed_loop_us"].append(_time_master(fmus["controller_native"], fmus["plant_native"], loop_n))
@@ -282,6 +286,8 @@ def run_bench(quick: bool = False, progress=None, sweep=None) -> dict:
                    "native_loop_to_step": med["native_loop_us"] / med["native_step_us"],
                    "closed_loop_to_native_loop": med["closed_loop_us"] / med["native_loop_us"],
                    "core_n16_to_n2": scaling["16"]["median"] / scaling["2"]["median"],
+                   "supervisor_core_us": med["core_step_us"] - med["core_step_off_us"],
+                   "supervisor_native_us": med["native_step_us"] - med["native_step_off_us"],
                    "isolation_us": med["isolated_plant_us"] - med["inprocess_plant_us"]},
         "scaling": scaling,
         "rss_before_mb": rss_before, "rss_after_mb": rss_after, "rss_samples": rss_samples,
@@ -300,6 +306,8 @@ def run_bench(quick: bool = False, progress=None, sweep=None) -> dict:
 
 _ROWS = (("core_step_us", "1 core step, Python, default preset, n = 2"),
          ("native_step_us", "2 native step, C (timed in C), same settings"),
+         ("core_step_off_us", "1b core step with the supervisor off (delay_max = 0)"),
+         ("native_step_off_us", "2b native step with the supervisor off (delay_max = 0)"),
          ("fmu_step_us", "3 controller FMU alone in fmpy, python backend (setReal, doStep, getReal)"),
          ("native_fmu_step_us", "4 controller FMU alone in fmpy, native backend"),
          ("closed_loop_us", "5 paper closed loop in the master, native FMUs"),
@@ -324,7 +332,11 @@ def readme_block(res: dict) -> str:
     lines += ["", f"Ratios: (1)/(2) = {r['core_to_native']:.1f} (the native step against the Python core), "
                   f"(3)/(4) = {r['python_fmu_to_native_fmu']:.1f}, (6)/(5) = {r['closed_loop_python_to_native']:.1f}, "
                   f"(5)/(7) = {r['closed_loop_to_floor']:.2f}, (8)/(2) = {r['native_loop_to_step']:.2f} (the "
-                  f"compiled loop against the bare step), (5)/(8) = {r['closed_loop_to_native_loop']:.1f}. Core step for n = 1, 2, 4, 8, 16 channels: "
+                  f"compiled loop against the bare step), (5)/(8) = {r['closed_loop_to_native_loop']:.1f}. "
+                  + (f"The supervisor (D25, on by default) costs (1) - (1b) = {r['supervisor_core_us']:.1f} us in the "
+                     f"core and (2) - (2b) = {r['supervisor_native_us']:.2f} us in the native step. "
+                     if "supervisor_core_us" in r else "")
+                  + "Core step for n = 1, 2, 4, 8, 16 channels: "
                   + ", ".join(f"{v['median']:.1f}" for v in res["scaling"].values())
                   + f" us (n = 16 is {r['core_n16_to_n2']:.1f}x n = 2). Resident memory: {res['rss_before_mb']:.1f} MB "
                   f"before and {res['rss_after_mb']:.1f} MB after {res['rss_samples']:.0e} core samples "

@@ -12,7 +12,7 @@ from .control import (adapt_gains, backoff_update, boost_update, boosted, contro
                       integral_update, limit_step, ring_update, spr_gain)
 from .supervise import (CONSERVATIVE, DELAY_RATIO, DWELL, FLIP_MIN, FLIP_ON, FLIP_POLE, FULL, OUTSIDE, SETTLE,
                         bank_reset, bank_select, bank_update, check_state, conservative_gain, conservative_law, failed,
-                        flipped, with_failed)
+                        flipped, stands_out, with_failed)
 from .estimate import (bound_covariance, network_input, predict_modelling_error, predict_reference,
                        prediction_error, project, rls_correct, smoothness, training_target)
 
@@ -195,8 +195,8 @@ class ReferenceController:
         c, s = self.config, self._s
         d, k, J = self._d(), int(s["sel"][i]), s["bank_J"][:, i]
         if s["mode"][i] == FULL:
-            if (k != d and k < depth(c) and not failed(s["failed"][i], k) and s["held"][i] >= SETTLE
-                    and J[k - 1] < DELAY_RATIO * J[d - 1]):
+            if (k != d and k < depth(c) - 1 and not failed(s["failed"][i], k) and s["held"][i] >= SETTLE
+                    and J[k - 1] < DELAY_RATIO * J[d - 1] and stands_out(J, k, depth(c))):
                 # evidence (2): another delay explains the data far better -- switch, warm
                 s["failed"][i] = with_failed(s["failed"][i], d)
                 self._switch(i, k, theta, P)

@@ -14,7 +14,8 @@ from .estimate import rls_correct
 __all__ = ["FULL", "CONSERVATIVE", "OUTSIDE", "BANK_FORGETTING", "BANK_P0", "BANK_P_MAX", "BANK_FILTER",
            "BANK_LEAD", "BANK_LEAD_SAMPLES", "SETTLE", "DWELL", "FLIP_POLE", "FLIP_ON", "FLIP_MIN", "DELAY_RATIO",
            "KI_MIN", "KI_MAX", "A_CAP", "BANK_SIZE", "bank_reset", "bank_update", "bank_select", "flipped", "conservative_gain",
-           "conservative_law", "failed", "with_failed", "check_state", "change_message"]
+           "conservative_law", "failed", "with_failed", "check_state", "change_message", "stands_out", "DELAY_NEAR",
+           "DELAY_FAR"]
 
 # The constants are declared once, in settings.toml ([[constant]]), shared with the C step.
 _K = CONSTANTS
@@ -34,6 +35,9 @@ BANK_LEAD, BANK_LEAD_SAMPLES = _K["BANK_LEAD"], _K["BANK_LEAD_SAMPLES"]
 #: least ``DWELL`` samples.
 SETTLE, DELAY_RATIO, FLIP_POLE, FLIP_ON, FLIP_MIN, DWELL = (_K["SETTLE"], _K["DELAY_RATIO"], _K["FLIP_POLE"],
                                                            _K["FLIP_ON"], _K["FLIP_MIN"], _K["DWELL"])
+#: A delay the bank selects stands out (:func:`stands_out`): its neighbours' ``J`` at least
+#: ``1 / DELAY_NEAR`` times its own, every other model's at least ``1 / DELAY_FAR`` times.
+DELAY_NEAR, DELAY_FAR = _K["DELAY_NEAR"], _K["DELAY_FAR"]
 #: The conservative law's gain bounds and the cap of the bank's ``a`` in the gain's rule.
 KI_MIN, KI_MAX, A_CAP = _K["KI_MIN"], _K["KI_MAX"], _K["A_CAP"]
 #: Models a channel's bank holds (the range of ``delay_max`` and ``input_delay``).
@@ -113,6 +117,20 @@ def conservative_law(u1: np.ndarray, ki: np.ndarray, sign_b: np.ndarray, e: np.n
     """The conservative mode's law ``u(t) = sat(u(t-1) + ki sign_b e(t))``: a velocity-form
     integral whose state is the applied, limited ``u`` (no windup)."""
     return np.clip(u1 + ki * sign_b * e, u_min, u_max)
+
+
+def stands_out(J, k: int, K: int) -> bool:
+    """Whether delay ``k`` stands out in one channel's filtered errors ``J`` (``J[j - 1]`` of the
+    model of delay ``j = 1 .. K``): ``J_k <= DELAY_NEAR J_j`` for ``|j - k| = 1`` and
+    ``J_k <= DELAY_FAR J_j`` for ``|j - k| >= 2``.  A dead time gives one clear minimum; a loop
+    that rings at period 2 fits every other delay alike, a drifting or jumping gain spoils the
+    model in use and leaves the others level, a slow or resonant plant makes the longest delays
+    fit ever better: none of these stands out, so none is a delay to switch to."""
+    jk = J[k - 1]
+    for j in range(1, K + 1):
+        if j != k and not jk <= (DELAY_NEAR if abs(j - k) == 1 else DELAY_FAR) * J[j - 1]:
+            return False
+    return True
 
 
 def failed(mask: float, k: int) -> bool:

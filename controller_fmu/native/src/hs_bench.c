@@ -9,7 +9,9 @@
  * time the thread was descheduled).  The plant's few multiplications are part
  * of it; reading the clock per step would cost more.  The block lives
  * on the stack: no heap.  Returns a negative number if the settings are refused
- * or the block does not fit (n too large).
+ * or the block does not fit (n too large).  hs_bench_step_us_delay_max(n, samples,
+ * delay_max) is the same with the supervisor's delay_max set (D25; 0 off): the cost of
+ * the supervisor, side by side.
  */
 #if !defined(_WIN32) && !defined(_POSIX_C_SOURCE)
 #define _POSIX_C_SOURCE 199309L
@@ -40,7 +42,16 @@ static double now_s(void)
 
 #define HS_BENCH_BYTES (256u * 1024u)
 
-double hs_bench_step_us(int n, long samples)
+static double bench(int n, long samples, int delay_max);
+
+double hs_bench_step_us(int n, long samples) { return bench(n, samples, -1); }
+
+double hs_bench_step_us_delay_max(int n, long samples, int delay_max)
+{
+    return delay_max < 0 ? -1.0 : bench(n, samples, delay_max);
+}
+
+static double bench(int n, long samples, int delay_max)
 {
     double mem[HS_BENCH_BYTES / sizeof(double)];
     double r[HS_MAX_CHANNELS], y[HS_MAX_CHANNELS], u[HS_MAX_CHANNELS], yn[HS_MAX_CHANNELS];
@@ -51,6 +62,7 @@ double hs_bench_step_us(int n, long samples)
     int i;
     if (n < 1 || n > HS_MAX_CHANNELS || samples < 1) return -1.0;
     hs_config_default(&c, n);
+    if (delay_max >= 0) c.delay_max = delay_max;
     size = hs_controller_size(&c);
     if (size == 0 || size > sizeof mem) return -1.0;
     if (hs_controller_init(mem, sizeof mem, &c, NULL, 0)) return -1.0;

@@ -118,6 +118,19 @@ static double conservative_gain(double a, double b, double k, double sign_b)
     return pmin(pmax(1.0 / (g * (1.0 / (1.0 - a) + 2.0 * k)), HS_KI_MIN), HS_KI_MAX);
 }
 
+/* Whether delay k stands out in channel i's filtered errors (the reference's stands_out): the
+ * neighbours' J at least 1 / DELAY_NEAR times J_k, every other model's 1 / DELAY_FAR times. */
+static int stands_out(const hs_block *B, int i, int k, int K)
+{
+    const double *J = CARR(B, A_SJ);
+    double jk = J[AT(B, k - 1, i)];
+    int j;
+    for (j = 1; j <= K; j++)
+        if (j != k && !(jk <= (j - k == 1 || k - j == 1 ? HS_DELAY_NEAR : HS_DELAY_FAR) * J[AT(B, j - 1, i)]))
+            return 0;
+    return 1;
+}
+
 /* Delay k in use for every channel; channel i's a_hat, b_hat from the bank's model of k
  * (projected), P = p0 I, its evidence restarted. */
 static void switch_delay(hs_block *B, int i, int k)
@@ -145,8 +158,8 @@ static void transition(hs_block *B, int i, int K)
     double *flip = &ARR(B, A_FLIP)[i], held = CARR(B, A_HELD)[i];
     int n = B->n, d = B->d, k = (int)CARR(B, A_SEL)[i];
     if (*mode == HS_SUP_FULL) {
-        if (k != d && k < K && !is_failed(*failed, k) && held >= HS_SETTLE
-            && J[(size_t)(k - 1) * n + i] < HS_DELAY_RATIO * J[(size_t)(d - 1) * n + i]) {
+        if (k != d && k < K - 1 && !is_failed(*failed, k) && held >= HS_SETTLE
+            && J[(size_t)(k - 1) * n + i] < HS_DELAY_RATIO * J[(size_t)(d - 1) * n + i] && stands_out(B, i, k, K)) {
             *failed = with_failed(*failed, d);
             switch_delay(B, i, k);
         } else if (*since >= HS_FLIP_MIN && *flip >= HS_FLIP_ON) {
