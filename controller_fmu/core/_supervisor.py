@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from ._kernels import project
 from .reference.supervise import (A_CAP, BANK_FILTER, BANK_FORGETTING, BANK_LEAD, BANK_LEAD_SAMPLES, BANK_P0,
-                                  BANK_P_MAX, BANK_SIZE, CONSERVATIVE, DELAY_RATIO, DWELL, FLIP_MIN, FLIP_ON,
+                                  BANK_P_MAX, BANK_SIZE, CONSERVATIVE, DELAY_RATIO, DWELL, EXCITE, FLIP_MIN, FLIP_ON,
                                   FLIP_POLE, FULL, KI_MAX, KI_MIN, OUTSIDE, SETTLE, failed, stands_out,
                                   with_failed)
 
@@ -115,6 +115,8 @@ class Supervisor:
             u, u1, u2 = u_l[i], uh[0][i], uh[1][i]
             hit = (u == hi[i] and (u1 == lo[i] or u2 == lo[i])) or (u == lo[i] and (u1 == hi[i] or u2 == hi[i]))
             v["since"][i] += 1.0
+            du = (u - u1) / (hi[i] - lo[i])
+            v["ex"][i] = BANK_FILTER * v["ex"][i] + (1.0 - BANK_FILTER) * du * du
             if mode[i] == FULL:
                 v["flip"][i] = FLIP_POLE * v["flip"][i] + (1.0 - FLIP_POLE) * (1.0 if hit else 0.0)
             self._transition(ctrl, i)
@@ -125,7 +127,8 @@ class Supervisor:
         d, k, J = ctrl._d, int(v["sel"][i]), v["sJ"]
         if v["mode"][i] == FULL:
             if (k != d and k < self._K - 1 and not failed(v["failed"][i], k) and v["held"][i] >= SETTLE
-                    and J[k - 1][i] < DELAY_RATIO * J[d - 1][i] and stands_out([row[i] for row in J], k, self._K)):
+                    and J[k - 1][i] < DELAY_RATIO * J[d - 1][i] and v["ex"][i] >= EXCITE
+                    and stands_out([row[i] for row in J], k, self._K)):
                 v["failed"][i] = with_failed(v["failed"][i], d)
                 self._switch(ctrl, i, k)
             elif v["since"][i] >= FLIP_MIN and v["flip"][i] >= FLIP_ON:

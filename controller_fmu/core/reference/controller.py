@@ -10,8 +10,8 @@ from ..settings import SIGNALS, STATE_VERSION
 from ..state import checked_state, checked_values, stamped_state
 from .control import (adapt_gains, backoff_update, boost_update, boosted, control_errors, control_law, guarded_gain,
                       integral_update, limit_step, ring_update, spr_gain)
-from .supervise import (CONSERVATIVE, DELAY_RATIO, DWELL, FLIP_MIN, FLIP_ON, FLIP_POLE, FULL, OUTSIDE, SETTLE,
-                        bank_reset, bank_select, bank_update, check_state, conservative_gain, conservative_law, failed,
+from .supervise import (BANK_FILTER, CONSERVATIVE, DELAY_RATIO, DWELL, EXCITE, FLIP_MIN, FLIP_ON, FLIP_POLE, FULL,
+                        OUTSIDE, SETTLE, bank_reset, bank_select, bank_update, check_state, conservative_gain, conservative_law, failed,
                         flipped, stands_out, with_failed)
 from .estimate import (bound_covariance, network_input, predict_modelling_error, predict_reference,
                        prediction_error, project, rls_correct, smoothness, training_target)
@@ -40,6 +40,7 @@ _STATE_ARRAYS = {
     "bm": lambda c: (c.n,), "bg": lambda c: (4, c.n), "bz": lambda c: (c.n,), "be": lambda c: (1, c.n),  # D23
     "mode": lambda c: (c.n,), "dl": lambda c: (c.n,), "failed": lambda c: (c.n,), "since": lambda c: (c.n,),  # D25
     "flip": lambda c: (c.n,), "sel": lambda c: (c.n,), "lead": lambda c: (c.n,), "held": lambda c: (c.n,),
+    "ex": lambda c: (c.n,),
     "bank_theta": lambda c: (depth(c), c.n, 3), "bank_P": lambda c: (depth(c), c.n, 3, 3),
     "bank_J": lambda c: (depth(c), c.n),
 }
@@ -186,6 +187,8 @@ class ReferenceController:
         hit = flipped(u, u_hist[0], u_hist[1], self._u_min, self._u_max)
         s["since"] = s["since"] + 1.0
         s["flip"] = np.where(s["mode"] == FULL, FLIP_POLE * s["flip"] + (1.0 - FLIP_POLE) * hit, s["flip"])
+        du = (u - u_hist[0]) / (self._u_max - self._u_min)
+        s["ex"] = BANK_FILTER * s["ex"] + (1.0 - BANK_FILTER) * du * du
         for i in range(c.n):
             u[i] = self._transition(i, u[i], theta, P, K)
         return u
@@ -196,7 +199,8 @@ class ReferenceController:
         d, k, J = self._d(), int(s["sel"][i]), s["bank_J"][:, i]
         if s["mode"][i] == FULL:
             if (k != d and k < depth(c) - 1 and not failed(s["failed"][i], k) and s["held"][i] >= SETTLE
-                    and J[k - 1] < DELAY_RATIO * J[d - 1] and stands_out(J, k, depth(c))):
+                    and J[k - 1] < DELAY_RATIO * J[d - 1] and s["ex"][i] >= EXCITE
+                    and stands_out(J, k, depth(c))):
                 # evidence (2): another delay explains the data far better -- switch, warm
                 s["failed"][i] = with_failed(s["failed"][i], d)
                 self._switch(i, k, theta, P)

@@ -15,7 +15,7 @@ __all__ = ["FULL", "CONSERVATIVE", "OUTSIDE", "BANK_FORGETTING", "BANK_P0", "BAN
            "BANK_LEAD", "BANK_LEAD_SAMPLES", "SETTLE", "DWELL", "FLIP_POLE", "FLIP_ON", "FLIP_MIN", "DELAY_RATIO",
            "KI_MIN", "KI_MAX", "A_CAP", "BANK_SIZE", "bank_reset", "bank_update", "bank_select", "flipped", "conservative_gain",
            "conservative_law", "failed", "with_failed", "check_state", "change_message", "stands_out", "DELAY_NEAR",
-           "DELAY_FAR"]
+           "DELAY_FAR", "EXCITE"]
 
 # The constants are declared once, in settings.toml ([[constant]]), shared with the C step.
 _K = CONSTANTS
@@ -38,6 +38,9 @@ SETTLE, DELAY_RATIO, FLIP_POLE, FLIP_ON, FLIP_MIN, DWELL = (_K["SETTLE"], _K["DE
 #: A delay the bank selects stands out (:func:`stands_out`): its neighbours' ``J`` at least
 #: ``1 / DELAY_NEAR`` times its own, every other model's at least ``1 / DELAY_FAR`` times.
 DELAY_NEAR, DELAY_FAR = _K["DELAY_NEAR"], _K["DELAY_FAR"]
+#: ... and the loop is excited: the filtered ``(du / (u_max - u_min))^2`` (pole ``BANK_FILTER``) at
+#: least ``EXCITE`` (on a constant set-point every model fits alike and their ratios are noise).
+EXCITE = _K["EXCITE"]
 #: The conservative law's gain bounds and the cap of the bank's ``a`` in the gain's rule.
 KI_MIN, KI_MAX, A_CAP = _K["KI_MIN"], _K["KI_MAX"], _K["A_CAP"]
 #: Models a channel's bank holds (the range of ``delay_max`` and ``input_delay``).

@@ -159,7 +159,8 @@ static void transition(hs_block *B, int i, int K)
     int n = B->n, d = B->d, k = (int)CARR(B, A_SEL)[i];
     if (*mode == HS_SUP_FULL) {
         if (k != d && k < K - 1 && !is_failed(*failed, k) && held >= HS_SETTLE
-            && J[(size_t)(k - 1) * n + i] < HS_DELAY_RATIO * J[(size_t)(d - 1) * n + i] && stands_out(B, i, k, K)) {
+            && J[(size_t)(k - 1) * n + i] < HS_DELAY_RATIO * J[(size_t)(d - 1) * n + i]
+            && CARR(B, A_EX)[i] >= HS_EXCITE && stands_out(B, i, k, K)) {
             *failed = with_failed(*failed, d);
             switch_delay(B, i, k);
         } else if (*since >= HS_FLIP_MIN && *flip >= HS_FLIP_ON) {
@@ -187,7 +188,7 @@ void hs_supervise(hs_block *B, const double *r, const double *y)
     double *u = ARR(B, A_U), *mode = ARR(B, A_MODE);
     int n = B->n, K = B->D, active = B->adapt && B->t > 0, i;
     for (i = 0; i < n; i++) {
-        double sb = (double)c->sign_b[i], lo = c->u_min[i], hi = c->u_max[i], ui, u1, u2;
+        double sb = (double)c->sign_b[i], lo = c->u_min[i], hi = c->u_max[i], ui, u1, u2, du;
         int hit;
         if (mode[i] > HS_SUP_FULL) {
             int k = (int)ARR(B, A_SEL)[i];
@@ -200,6 +201,8 @@ void hs_supervise(hs_block *B, const double *r, const double *y)
         ui = u[i]; u1 = uh[i]; u2 = uh[(size_t)n + i];
         hit = (ui == hi && (u1 == lo || u2 == lo)) || (ui == lo && (u1 == hi || u2 == hi));
         ARR(B, A_SINCE)[i] += 1.0;
+        du = (ui - u1) / (hi - lo);
+        ARR(B, A_EX)[i] = HS_BANK_FILTER * ARR(B, A_EX)[i] + (1.0 - HS_BANK_FILTER) * du * du;
         if (mode[i] == HS_SUP_FULL)
             ARR(B, A_FLIP)[i] = HS_FLIP_POLE * ARR(B, A_FLIP)[i] + (1.0 - HS_FLIP_POLE) * (hit ? 1.0 : 0.0);
         transition(B, i, K);
