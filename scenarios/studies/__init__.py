@@ -9,5 +9,7 @@ The study files stay in the package's own folders (``scenarios/sweeps/``, ``scen
 - :mod:`~scenarios.studies.sweep_spec`, :mod:`~scenarios.studies.sweep_exec`,
   :mod:`~scenarios.studies.sweep_results`, :mod:`~scenarios.studies.sweep`: ``hyperstable sweep``
   (a sweep file, its runs on Dask, their rows and summary, the command);
-- :mod:`~scenarios.studies.bench`: ``hyperstable bench``, what a sample costs.
+- :mod:`~scenarios.studies.bench`: ``hyperstable bench``, what a sample costs;
+- :mod:`~scenarios.studies.longrun`: long runs (10^6 samples) of the paper and zoo scenarios, whether
+  the gains and estimates settle, and what a setting costs (``docs/longrun-study.md``).
 """
