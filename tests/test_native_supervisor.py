@@ -152,19 +152,21 @@ def test_a_supervisor_that_is_not_one_is_refused(lib, key, value, why):
         py.set_state(state)
 
 
-@pytest.mark.parametrize("scenario, seed", [("resonant97", 0), ("drifting_gain", 8)])
-def test_a_switch_the_evidence_refuses_is_refused_alike(lib, scenario, seed):
-    """Zoo runs where the bank's selection passes the ratio test but does not stand out
-    (stands_out: a ringing loop, a spoilt model in use): the C step, started from the core's
-    state on every sample, gives the core's u and state, and the refusal happened."""
-    from controller_fmu.core.reference.supervise import DELAY_RATIO, SETTLE, stands_out
+@pytest.mark.parametrize("scenario, seed, kind", [("resonant97", 0, "stands_out"), ("drifting_gain", 9, "excite"),
+                                                  ("resonant97_sine", 3, "edge")])
+def test_a_switch_the_evidence_refuses_is_refused_alike(lib, scenario, seed, kind):
+    """Zoo runs where the bank's selection passes the ratio test but the evidence is not clean
+    (it does not stand out: a ringing loop, a spoilt model in use; the loop is not excited; the
+    bank's edge): the C step, started from the core's state on every sample, gives the core's u
+    and state, and the refusal of that kind happened."""
+    from controller_fmu.core.reference.supervise import DELAY_RATIO, EXCITE, SETTLE, stands_out
     from scenarios.scenario.spec import find
     from scenarios.studies.pi_tuning import make_plant
     from scenarios.studies.zoo import ZOO_DIR
     sc = find(str(ZOO_DIR / f"{scenario}.toml"))
     cfg = ControllerConfig.preset("default", sc.n, **dict(sc.overrides, seed=seed, delay_max=8))
     py, c, p, R = HyperstableController(cfg), NativeController(lib, cfg), make_plant(sc, seed), sc.reference(seed)
-    refused = 0
+    refused = {"stands_out": 0, "edge": 0, "excite": 0}
     for k in range(len(R)):
         y = np.array(p.y, dtype=float)
         before = py.get_state()
@@ -172,11 +174,15 @@ def test_a_switch_the_evidence_refuses_is_refused_alike(lib, scenario, seed):
         c.load_core_state(before)
         np.testing.assert_allclose(c.step(R[k], y), u, rtol=TOL, atol=TOL, err_msg=f"sample {k}")
         after, got = py.get_state(), _state(c)
-        for key in ("mode", "dl", "sel", "failed", "since", "sJ", "sth", "a", "b"):
+        for key in ("mode", "dl", "sel", "failed", "since", "ex", "sJ", "sth", "sP", "a", "b"):
             np.testing.assert_allclose(got[key], np.ravel(after[key]), rtol=TOL, atol=TOL, err_msg=f"{k}: {key}")
         J, sel, d = [row[0] for row in after["sJ"]], int(after["sel"][0]), int(after["dl"][0])
-        if (after["mode"][0] == 0 and sel != d and sel < 7 and after["held"][0] >= SETTLE
-                and J[sel - 1] < DELAY_RATIO * J[d - 1] and not stands_out(J, sel, 8)):
-            refused += 1
+        if after["mode"][0] == 0 and sel != d and after["held"][0] >= SETTLE and J[sel - 1] < DELAY_RATIO * J[d - 1]:
+            if sel >= 7:
+                refused["edge"] += 1
+            elif after["ex"][0] < EXCITE:
+                refused["excite"] += 1
+            elif not stands_out(J, sel, 8):
+                refused["stands_out"] += 1
         p.step(u, sc.Ts)
-    assert refused > 0
+    assert refused[kind] > 0, refused

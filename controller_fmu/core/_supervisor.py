@@ -110,13 +110,14 @@ class Supervisor:
                 u_l[i] = min(max(uh[0][i] + ki * sb * (r_in[i] - y[i]), lo[i]), hi[i])
             if not active:
                 continue
-            bank_update(th, v["sP"], v["sJ"], i, y[i], v["y1"][i], uh, K)
-            sel_l[i], v["lead"][i], v["held"][i] = bank_select(v["sJ"], i, K, sel_l[i], v["lead"][i], v["held"][i])
             u, u1, u2 = u_l[i], uh[0][i], uh[1][i]
-            hit = (u == hi[i] and (u1 == lo[i] or u2 == lo[i])) or (u == lo[i] and (u1 == hi[i] or u2 == hi[i]))
-            v["since"][i] += 1.0
             du = (u - u1) / (hi[i] - lo[i])
             v["ex"][i] = BANK_FILTER * v["ex"][i] + (1.0 - BANK_FILTER) * du * du
+            if v["ex"][i] >= EXCITE:          # the bank learns while the loop is excited
+                bank_update(th, v["sP"], v["sJ"], i, y[i], v["y1"][i], uh, K)
+            sel_l[i], v["lead"][i], v["held"][i] = bank_select(v["sJ"], i, K, sel_l[i], v["lead"][i], v["held"][i])
+            hit = (u == hi[i] and (u1 == lo[i] or u2 == lo[i])) or (u == lo[i] and (u1 == hi[i] or u2 == hi[i]))
+            v["since"][i] += 1.0
             if mode[i] == FULL:
                 v["flip"][i] = FLIP_POLE * v["flip"][i] + (1.0 - FLIP_POLE) * (1.0 if hit else 0.0)
             self._transition(ctrl, i)

@@ -181,14 +181,18 @@ class ReferenceController:
         u = np.where(s["mode"] > FULL, conservative_law(u_hist[0], ki, sb, r_in - y, self._u_min, self._u_max), u)
         if not (self.adapt and self.t > 0):
             return u
-        s["bank_theta"], s["bank_P"], s["bank_J"] = bank_update(bank, s["bank_P"], s["bank_J"], y,
-                                                                s["y_hist"][0], u_hist)
+        # the excitation: the bank learns only while the loop is excited
+        du = (u - u_hist[0]) / (self._u_max - self._u_min)
+        s["ex"] = BANK_FILTER * s["ex"] + (1.0 - BANK_FILTER) * du * du
+        excited = s["ex"] >= EXCITE
+        theta_b, P_b, J_b = bank_update(bank, s["bank_P"], s["bank_J"], y, s["y_hist"][0], u_hist)
+        s["bank_theta"] = np.where(excited[None, :, None], theta_b, bank)
+        s["bank_P"] = np.where(excited[None, :, None, None], P_b, s["bank_P"])
+        s["bank_J"] = np.where(excited[None, :], J_b, s["bank_J"])
         s["sel"], s["lead"], s["held"] = bank_select(s["bank_J"], s["sel"], s["lead"], s["held"])
         hit = flipped(u, u_hist[0], u_hist[1], self._u_min, self._u_max)
         s["since"] = s["since"] + 1.0
         s["flip"] = np.where(s["mode"] == FULL, FLIP_POLE * s["flip"] + (1.0 - FLIP_POLE) * hit, s["flip"])
-        du = (u - u_hist[0]) / (self._u_max - self._u_min)
-        s["ex"] = BANK_FILTER * s["ex"] + (1.0 - BANK_FILTER) * du * du
         for i in range(c.n):
             u[i] = self._transition(i, u[i], theta, P, K)
         return u

@@ -196,13 +196,13 @@ void hs_supervise(hs_block *B, const double *r, const double *y)
             u[i] = pmin(pmax(uh[i] + ki * sb * (r[i] - y[i]), lo), hi);
         }
         if (!active) continue;
-        bank_update(B, i, y[i], y1[i], K);
-        bank_select(B, i, K);
         ui = u[i]; u1 = uh[i]; u2 = uh[(size_t)n + i];
-        hit = (ui == hi && (u1 == lo || u2 == lo)) || (ui == lo && (u1 == hi || u2 == hi));
-        ARR(B, A_SINCE)[i] += 1.0;
         du = (ui - u1) / (hi - lo);
         ARR(B, A_EX)[i] = HS_BANK_FILTER * ARR(B, A_EX)[i] + (1.0 - HS_BANK_FILTER) * du * du;
+        if (ARR(B, A_EX)[i] >= HS_EXCITE) bank_update(B, i, y[i], y1[i], K);   /* learns while excited */
+        bank_select(B, i, K);
+        hit = (ui == hi && (u1 == lo || u2 == lo)) || (ui == lo && (u1 == hi || u2 == hi));
+        ARR(B, A_SINCE)[i] += 1.0;
         if (mode[i] == HS_SUP_FULL)
             ARR(B, A_FLIP)[i] = HS_FLIP_POLE * ARR(B, A_FLIP)[i] + (1.0 - HS_FLIP_POLE) * (hit ? 1.0 : 0.0);
         transition(B, i, K);
