@@ -12,8 +12,9 @@ from __future__ import annotations
 
 from ._kernels import project
 from .reference.supervise import (A_CAP, BANK_FILTER, BANK_FORGETTING, BANK_LEAD, BANK_LEAD_SAMPLES, BANK_P0,
-                                  BANK_P_MAX, BANK_SIZE, CONSERVATIVE, DELAY_RATIO, DWELL, FLIP_MIN, FLIP_ON,
-                                  FLIP_POLE, FULL, KI_MAX, KI_MIN, OUTSIDE, SETTLE, failed, with_failed)
+                                  BANK_P_MAX, BANK_SIZE, CONSERVATIVE, DELAY_RATIO, DWELL, EXCITE, FLIP_MIN, FLIP_ON,
+                                  FLIP_POLE, FULL, KI_MAX, KI_MIN, OUTSIDE, SETTLE, failed, stands_out,
+                                  with_failed)
 
 __all__ = ["bank_reset", "bank_update", "bank_select", "conservative_gain", "Supervisor"]
 
@@ -109,9 +110,12 @@ class Supervisor:
                 u_l[i] = min(max(uh[0][i] + ki * sb * (r_in[i] - y[i]), lo[i]), hi[i])
             if not active:
                 continue
-            bank_update(th, v["sP"], v["sJ"], i, y[i], v["y1"][i], uh, K)
-            sel_l[i], v["lead"][i], v["held"][i] = bank_select(v["sJ"], i, K, sel_l[i], v["lead"][i], v["held"][i])
             u, u1, u2 = u_l[i], uh[0][i], uh[1][i]
+            du = (u - u1) / (hi[i] - lo[i])
+            v["ex"][i] = BANK_FILTER * v["ex"][i] + (1.0 - BANK_FILTER) * du * du
+            if v["ex"][i] >= EXCITE:          # the bank learns while the loop is excited
+                bank_update(th, v["sP"], v["sJ"], i, y[i], v["y1"][i], uh, K)
+            sel_l[i], v["lead"][i], v["held"][i] = bank_select(v["sJ"], i, K, sel_l[i], v["lead"][i], v["held"][i])
             hit = (u == hi[i] and (u1 == lo[i] or u2 == lo[i])) or (u == lo[i] and (u1 == hi[i] or u2 == hi[i]))
             v["since"][i] += 1.0
             if mode[i] == FULL:
@@ -123,8 +127,9 @@ class Supervisor:
         v = ctrl._v
         d, k, J = ctrl._d, int(v["sel"][i]), v["sJ"]
         if v["mode"][i] == FULL:
-            if (k != d and k < self._K and not failed(v["failed"][i], k) and v["held"][i] >= SETTLE
-                    and J[k - 1][i] < DELAY_RATIO * J[d - 1][i]):
+            if (k != d and k < self._K - 1 and not failed(v["failed"][i], k) and v["held"][i] >= SETTLE
+                    and J[k - 1][i] < DELAY_RATIO * J[d - 1][i] and v["ex"][i] >= EXCITE
+                    and stands_out([row[i] for row in J], k, self._K)):
                 v["failed"][i] = with_failed(v["failed"][i], d)
                 self._switch(ctrl, i, k)
             elif v["since"][i] >= FLIP_MIN and v["flip"][i] >= FLIP_ON:

@@ -118,6 +118,19 @@ static double conservative_gain(double a, double b, double k, double sign_b)
     return pmin(pmax(1.0 / (g * (1.0 / (1.0 - a) + 2.0 * k)), HS_KI_MIN), HS_KI_MAX);
 }
 
+/* Whether delay k stands out in channel i's filtered errors (the reference's stands_out): the
+ * neighbours' J at least 1 / DELAY_NEAR times J_k, every other model's 1 / DELAY_FAR times. */
+static int stands_out(const hs_block *B, int i, int k, int K)
+{
+    const double *J = CARR(B, A_SJ);
+    double jk = J[AT(B, k - 1, i)];
+    int j;
+    for (j = 1; j <= K; j++)
+        if (j != k && !(jk <= (j - k == 1 || k - j == 1 ? HS_DELAY_NEAR : HS_DELAY_FAR) * J[AT(B, j - 1, i)]))
+            return 0;
+    return 1;
+}
+
 /* Delay k in use for every channel; channel i's a_hat, b_hat from the bank's model of k
  * (projected), P = p0 I, its evidence restarted. */
 static void switch_delay(hs_block *B, int i, int k)
@@ -145,8 +158,9 @@ static void transition(hs_block *B, int i, int K)
     double *flip = &ARR(B, A_FLIP)[i], held = CARR(B, A_HELD)[i];
     int n = B->n, d = B->d, k = (int)CARR(B, A_SEL)[i];
     if (*mode == HS_SUP_FULL) {
-        if (k != d && k < K && !is_failed(*failed, k) && held >= HS_SETTLE
-            && J[(size_t)(k - 1) * n + i] < HS_DELAY_RATIO * J[(size_t)(d - 1) * n + i]) {
+        if (k != d && k < K - 1 && !is_failed(*failed, k) && held >= HS_SETTLE
+            && J[(size_t)(k - 1) * n + i] < HS_DELAY_RATIO * J[(size_t)(d - 1) * n + i]
+            && CARR(B, A_EX)[i] >= HS_EXCITE && stands_out(B, i, k, K)) {
             *failed = with_failed(*failed, d);
             switch_delay(B, i, k);
         } else if (*since >= HS_FLIP_MIN && *flip >= HS_FLIP_ON) {
@@ -174,7 +188,7 @@ void hs_supervise(hs_block *B, const double *r, const double *y)
     double *u = ARR(B, A_U), *mode = ARR(B, A_MODE);
     int n = B->n, K = B->D, active = B->adapt && B->t > 0, i;
     for (i = 0; i < n; i++) {
-        double sb = (double)c->sign_b[i], lo = c->u_min[i], hi = c->u_max[i], ui, u1, u2;
+        double sb = (double)c->sign_b[i], lo = c->u_min[i], hi = c->u_max[i], ui, u1, u2, du;
         int hit;
         if (mode[i] > HS_SUP_FULL) {
             int k = (int)ARR(B, A_SEL)[i];
@@ -182,9 +196,11 @@ void hs_supervise(hs_block *B, const double *r, const double *y)
             u[i] = pmin(pmax(uh[i] + ki * sb * (r[i] - y[i]), lo), hi);
         }
         if (!active) continue;
-        bank_update(B, i, y[i], y1[i], K);
-        bank_select(B, i, K);
         ui = u[i]; u1 = uh[i]; u2 = uh[(size_t)n + i];
+        du = (ui - u1) / (hi - lo);
+        ARR(B, A_EX)[i] = HS_BANK_FILTER * ARR(B, A_EX)[i] + (1.0 - HS_BANK_FILTER) * du * du;
+        if (ARR(B, A_EX)[i] >= HS_EXCITE) bank_update(B, i, y[i], y1[i], K);   /* learns while excited */
+        bank_select(B, i, K);
         hit = (ui == hi && (u1 == lo || u2 == lo)) || (ui == lo && (u1 == hi || u2 == hi));
         ARR(B, A_SINCE)[i] += 1.0;
         if (mode[i] == HS_SUP_FULL)
