@@ -38,3 +38,13 @@ CASES = {
     # a bank of delay 1 only: conservative, and for good once the bank settles on the delay that failed
     "conservative for good": ("dead_time", dict(delay=3.0), 1200, 100, 1, [(1.0, 1.0), (2.0, 1.0)]),
 }
+
+
+def continue_alike(a, b, p, q, R, start: int, samples: int = 200) -> None:
+    """Controllers ``a`` and ``b`` (``b`` restored from ``a``'s state), each on its own copy of the
+    plant (``p``, ``q``), over ``R[start:start + samples]``: the same ``u`` bit for bit."""
+    for k in range(start, start + samples):
+        ua, ub = a.step(R[k], p.y), b.step(R[k], q.y)
+        assert np.array_equal(ua, ub), k
+        p.step(ua, 1.0)
+        q.step(ub, 1.0)

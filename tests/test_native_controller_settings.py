@@ -382,14 +382,17 @@ def test_each_parameter_reaches_its_setting(fmu):
     flipped, gives the core's run with that setting flipped (and not the default run)."""
     md = fmu[0]
     sig = _signals()
-    default = _core_run(ControllerConfig.default(2), sig)
+    # random (r, y) make the supervisor (D25) take over, which would hide what a switch changes:
+    # the Booleans are compared with it off
+    default = _core_run(ControllerConfig.default(2, delay_max=0), sig)
     for v in _parameters(md):
         s = _Instance(fmu)
         if v.type == "Boolean":
             flipped = not _start(v)
             s.set(v.name, flipped)
+            s.set("delay_max", 0)
             assert s.exit_init() == OK, (v.name, s.log)
-            want = _core_run(ControllerConfig.default(2, **{v.name: flipped}), sig)
+            want = _core_run(ControllerConfig.default(2, delay_max=0, **{v.name: flipped}), sig)
             got = s.run(sig)
             np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12, err_msg=v.name)
             assert np.max(np.abs(got - default)) > 1e-6, f"{v.name}: flipping it changes nothing here"

@@ -13,7 +13,7 @@ import pytest
 import plants
 from controller_fmu.core import ControllerConfig, HyperstableController
 from controller_fmu.native.ctypes_controller import STATE_KEYS, NativeController, compile_shared, load_library
-from supervisor_cases import CASES, closed_loop, square
+from supervisor_cases import CASES, closed_loop, continue_alike, square
 
 TOL = 1e-12
 
@@ -98,11 +98,7 @@ def test_a_block_taken_in_any_mode_continues_bit_identically(lib, stop, delay_ma
     b.set_block(snap)
     q = plants.create("dead_time", delay=3.0)
     q.set_state(plant_state)
-    for k in range(stop, stop + 200):
-        ua, ub = a.step(R[k], p.y), b.step(R[k], q.y)
-        assert np.array_equal(ua, ub), k
-        p.step(ua, 1.0)
-        q.step(ub, 1.0)
+    continue_alike(a, b, p, q, R, stop)
 
 
 def _patch_array(c, data: bytes, key: str, i: int, value: float) -> bytes:

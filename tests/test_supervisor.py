@@ -12,7 +12,7 @@ from controller_fmu.core import ControllerConfig, HyperstableController
 from controller_fmu.core.reference import ReferenceController
 from controller_fmu.core.reference.supervise import conservative_gain, flipped
 from scenarios import paper_reference
-from supervisor_cases import CASES, closed_loop, square
+from supervisor_cases import CASES, closed_loop, continue_alike, square
 
 
 @pytest.mark.parametrize("case", list(CASES))
@@ -131,11 +131,7 @@ def test_the_supervisors_state_round_trips_and_continues_bit_identically(cls, st
     b.set_state(snap)
     q = plants.create(plant, **params)
     q.set_state(plant_state)
-    for k in range(stop, stop + 200):
-        ua, ub = a.step(R[k], p.y), b.step(R[k], q.y)
-        assert np.array_equal(ua, ub), k
-        p.step(ua, 1.0)
-        q.step(ub, 1.0)
+    continue_alike(a, b, p, q, R, stop)
 
 
 def test_the_evidence_and_the_conservative_gain():
