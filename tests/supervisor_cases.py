@@ -48,3 +48,25 @@ def continue_alike(a, b, p, q, R, start: int, samples: int = 200) -> None:
         assert np.array_equal(ua, ub), k
         p.step(ua, 1.0)
         q.step(ub, 1.0)
+
+
+class TwoDeadTimes:
+    """Two channels with their own first-order plants whose inputs act 3 and 2 samples late: no
+    one delay in use fits both (the case where each channel switching the shared delay to its
+    own would take it to and fro every sample)."""
+
+    def __init__(self):
+        self.p = [plants.create("dead_time", delay=3.0), plants.create("dead_time", delay=2.0)]
+
+    @property
+    def y(self):
+        return np.array([self.p[0].y[0], self.p[1].y[0]])
+
+    def step(self, u, dt=1.0):
+        self.p[0].step(u[:1], dt)
+        self.p[1].step(u[1:], dt)
+
+
+def two_channel_reference(samples: int) -> np.ndarray:
+    r = square(samples, 100)[:, 0]
+    return np.stack([r, np.roll(r, 37)], axis=1)

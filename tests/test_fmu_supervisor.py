@@ -84,6 +84,31 @@ def test_mode_and_delay_are_outputs_and_each_change_is_logged_once(space, core, 
     assert warnings == lines
 
 
+def _for_good_fmus(space, backend: str):
+    """The 'conservative for good' case: a bank of delay 1 only on a dead time of 3."""
+    s = _settings()
+    s["config"] = ControllerConfig.from_dict(s["config"]).replace(delay_max=1).to_dict()
+    folder = space / f"good_{backend}"
+    ps = plant_settings("dead_time", 1.0, {"delay": 3.0})
+    if backend == "native":
+        return (build_native_fmu("controller", s, folder, "HyperstableController"),
+                build_native_fmu("plant", ps, folder, "Plant_DeadTime"))
+    from controller_fmu.fmu.build import build_fmu
+    return build_fmu("controller", s, folder, "HyperstableController"), build_fmu("plant", ps, folder, "Plant_DeadTime")
+
+
+@pytest.mark.parametrize("backend", ["native", "python"])
+def test_the_change_to_conservative_for_good_is_logged(space, backend):
+    """Modes 0 -> 1 -> 2: both changes are logged, the one to mode 2 as well."""
+    ctrl, plant = _for_good_fmus(space, backend)
+    conns = [Connection("plant", "y[1]", "controller", "y[1]"), Connection("controller", "u[1]", "plant", "u[1]")]
+    m = Master([FMUSpec("controller", ctrl), FMUSpec("plant", plant)], conns, 1.0, "gauss-seidel", logging_on=True)
+    table = m.run(1200, {("controller", "r[1]"): square(1200, 100)[:, 0]}, record="controller")
+    lines = [w for w in m.warnings if w.startswith("supervisor")]
+    assert list(np.unique(np.asarray(table["mode[1]"]))) == [0, 1, 2]
+    assert len(lines) == 2 and "mode 1" in lines[0] and "mode 2" in lines[1], lines
+
+
 def test_the_c_message_is_the_python_one():
     """hs_controller_supervisor_message writes change_message's text for every transition."""
     import ctypes

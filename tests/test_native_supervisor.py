@@ -110,7 +110,7 @@ def _patch_array(c, data: bytes, key: str, i: int, value: float) -> bytes:
 
 
 @pytest.mark.parametrize("key, value, why", [("mode", 3.0, "mode"), ("mode", 0.5, "mode"), ("dl", 2.0, "dl"),
-                                             ("dl", 9.0, "dl"), ("sel", 0.0, "sel"), ("sel", 9.0, "sel"),
+                                             ("dl", 9.0, "dl"), ("dl", 2.5, "dl"), ("sel", 0.0, "sel"), ("sel", 9.0, "sel"),
                                              ("failed", 256.0, "failed"), ("held", -1.0, "held")])
 def test_a_supervisor_that_is_not_one_is_refused(lib, key, value, why):
     """validate / set_block refuse it (the target untouched), the step refuses it when it was
@@ -182,3 +182,54 @@ def test_a_switch_the_evidence_refuses_is_refused_alike(lib, scenario, seed, kin
                 refused["stands_out"] += 1
         p.step(u, sc.Ts)
     assert refused[kind] > 0, refused
+
+
+def test_two_channels_that_want_two_delays_equal_the_core(lib):
+    """The two-delay loop of tests/test_supervisor.py: the C step from the core's state on every
+    sample gives the core's u and whole state (the failed masks of both channels included)."""
+    from supervisor_cases import TwoDeadTimes, two_channel_reference
+    cfg = ControllerConfig.default(2, seed=0)
+    py, c, plant, R = HyperstableController(cfg), NativeController(lib, cfg), TwoDeadTimes(), two_channel_reference(1800)
+    modes = set()
+    for k in range(len(R)):
+        y = plant.y
+        before = py.get_state()
+        u = py.step(R[k], y)
+        c.load_core_state(before)
+        np.testing.assert_allclose(c.step(R[k], y), u, rtol=TOL, atol=TOL, err_msg=f"sample {k}")
+        after, got = py.get_state(), _state(c)
+        for key in STATE_KEYS:
+            np.testing.assert_allclose(got[key], np.ravel(after[key]), rtol=TOL, atol=TOL, err_msg=f"{k}: {key}")
+        modes.add(tuple(int(m) for m in after["mode"]))
+        plant.step(u)
+    assert (2, 0) in modes
+
+
+def test_with_the_supervisor_off_its_mode_is_0_and_nothing_else_is_taken(lib):
+    """delay_max = 0: a block or a core state with mode 7 is refused, by the validation and by
+    set_state of both Python controllers; the output mode[i] is 0 with the supervisor off, whatever
+    a caller writes into the block."""
+    from controller_fmu.core.reference import ReferenceController
+    cfg = ControllerConfig.default(1, seed=0, delay_max=0)
+    c = NativeController(lib, cfg)
+    c.step([1.0], [0.0])
+    bad = _patch_array(c, c.block(), "mode", 0, 7.0)
+    assert "mode (0 with delay_max = 0)" in NativeController(lib, cfg).validate(bad)
+    _array(c, "mode")[0] = 7.0          # written into the block: the output stays 0
+    c.step([1.0], [0.0])
+    assert c.value("mode", 0) == 0
+    for cls in (HyperstableController, ReferenceController):
+        py = cls(cfg)
+        state = json.loads(json.dumps(py.get_state()))
+        state["mode"][0] = 7.0
+        with pytest.raises(ValueError, match="mode"):
+            py.set_state(state)
+
+
+def test_the_delay_output_follows_the_state_written(lib):
+    """hs_controller_value's delay is the state's dl (what a caller wrote through
+    hs_controller_state_array), not a copy that waits for the next step."""
+    c = NativeController(lib, ControllerConfig.default(1, seed=0, delay_max=8))
+    c.step([1.0], [0.0])
+    _array(c, "dl")[0] = 3.0
+    assert c.value("delay", 0) == 3

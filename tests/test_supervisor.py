@@ -160,3 +160,36 @@ def test_a_delay_to_switch_to_stands_out():
     assert not stands_out(ringing, 2, 8) and not stands_out(level, 2, 8) and not stands_out(trend, 7, 8)
     # the neighbour rule alone: a minimum whose neighbour is nearly as good is not a delay
     assert not stands_out([1.0, 0.5, 0.12, 0.15, 1.0, 1.0, 1.0, 1.0], 3, 8)
+
+
+def test_the_banks_size_bounds_every_delay_the_settings_allow():
+    """The bank's arrays hold BANK_SIZE models, and the C code indexes them by delays up to
+    max(input_delay, delay_max): the settings' ranges, the arrays' shapes and the constant agree
+    (the failed mask is a 32-bit word)."""
+    from controller_fmu.core.settings import CONSTANTS, SETTINGS, STATE
+    size = CONSTANTS["BANK_SIZE"]
+    highs = {s.name: s.high for s in SETTINGS if s.name in ("input_delay", "delay_max")}
+    assert highs == {"input_delay": size, "delay_max": size} and size < 32
+    shapes = {a.key: a.shape for a in STATE if a.key in ("sth", "sP", "sJ")}
+    assert shapes == {"sth": (str(3 * size), "n"), "sP": (str(6 * size), "n"), "sJ": (str(size), "n")}
+
+
+def test_two_channels_that_want_two_delays_do_not_switch_to_and_fro():
+    """One delay in use for all channels: the delay the loop leaves is failed for every channel,
+    so channel 2 taking the loop to its delay 2 does not let channel 1 take it back to 3 (which
+    made the delay switch every sample, a_hat, b_hat and the evidence reset each time, the
+    fail-safe never reached).  Channel 1 is released by the conservative law (for good: its
+    delay failed), channel 2 tracks; each change is logged, the mode-2 one too."""
+    from supervisor_cases import TwoDeadTimes, two_channel_reference
+    R, plant = two_channel_reference(3500), TwoDeadTimes()
+    c, lines, U = HyperstableController(ControllerConfig.default(2, seed=0)), [], []
+    for k in range(len(R)):
+        before = c.supervision_counts()
+        U.append(c.step(R[k], plant.y))
+        plant.step(U[-1])
+        lines += c.supervision_changes(before)
+    assert len(lines) <= 6, lines
+    assert list(c.supervision()["mode"]) == [2, 0] and list(c.supervision()["delay"]) == [2, 2]
+    assert any("channel 1" in m and "mode 2" in m for m in lines), lines
+    U = np.array(U[2500:])
+    assert np.all(np.mean(np.abs(U) >= 5.0, axis=0) <= 0.01)

@@ -130,7 +130,6 @@ class Supervisor:
             if (k != d and k < self._K - 1 and not failed(v["failed"][i], k) and v["held"][i] >= SETTLE
                     and J[k - 1][i] < DELAY_RATIO * J[d - 1][i] and v["ex"][i] >= EXCITE
                     and stands_out([row[i] for row in J], k, self._K)):
-                v["failed"][i] = with_failed(v["failed"][i], d)
                 self._switch(ctrl, i, k)
             elif v["since"][i] >= FLIP_MIN and v["flip"][i] >= FLIP_ON:
                 v["failed"][i] = with_failed(v["failed"][i], d)
@@ -138,7 +137,7 @@ class Supervisor:
                 v["u"][i] = 0.5 * (ctrl._u_lo[i] + ctrl._u_hi[i])
         elif v["mode"][i] == CONSERVATIVE and v["since"][i] >= DWELL and v["held"][i] >= SETTLE:
             if failed(v["failed"][i], k):
-                v["mode"][i] = float(OUTSIDE)
+                v["mode"][i], v["since"][i] = float(OUTSIDE), 0.0
             else:
                 self._switch(ctrl, i, k)
                 v["mode"][i] = float(FULL)
@@ -152,6 +151,8 @@ class Supervisor:
         model of ``k`` (projected), ``P = p0 I``."""
         v = ctrl._v
         a_max, b_lo, b_hi, p0 = self._ab
+        d = ctrl._d                      # left: failed for every channel (the reference's _switch)
+        v["failed"] = [with_failed(f, d) for f in v["failed"]]
         ctrl._d = k
         v["dl"] = [float(k)] * ctrl._n
         v["a"][i], v["b"][i] = project(v["sth"][3 * k - 3][i], v["sth"][3 * k - 2][i], a_max, b_lo[i], b_hi[i])

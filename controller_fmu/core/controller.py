@@ -217,8 +217,7 @@ class HyperstableController(HalfWeightNetwork):
             missing keys, shapes, non-finite values).  Nothing is changed then.
         """
         new, t, adapt, rng = checked_state(state, self.config, STATE_VERSION, dict(self._dims))
-        if self._sup is not None:
-            check_state(new, self._D)
+        check_state(new, self._D, self._sup is not None)
         self._v = {k: new[k].tolist() for k in (*_LIST_KEYS, *_ROW_KEYS)}
         self._W1h, self._W2h, self._Ia, self._Ih = new["W1h"], new["W2h"], new["Ia"], new["Ih"]
         self._bind()

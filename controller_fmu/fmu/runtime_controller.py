@@ -84,16 +84,16 @@ class ControllerRuntime(Runtime):
                 self.log(f"doStep at t = {t!r}: input {exc}; step discarded, state unchanged",
                          Fmi2Status.discard)
                 return False
-            for line in notes[:16]:          # D25's changes, once the step succeeded (as the native FMU)
-                self.log(line, Fmi2Status.warning)
-            if len(notes) > 16:
-                self.log(f"supervisor (D25): {len(notes) - 16} more changes in this step", Fmi2Status.warning)
             bad = next((i for i in range(len(r)) if not math.isfinite(core.value("u", i))), None)
             if bad is not None:
                 self.log(f"doStep at t = {t!r}: the controller's output u[{bad + 1}] = "
                          f"{core.value('u', bad)!r} is not finite; the instance is in the error state "
                          f"(fmi2SetFMUstate or fmi2Reset)", Fmi2Status.error)
                 return Fmi2Status.error
+            for line in notes[:16]:          # D25's changes, once the step succeeded (as the native FMU)
+                self.log(line, Fmi2Status.warning)
+            if len(notes) > 16:
+                self.log(f"supervisor (D25): {len(notes) - 16} more changes in this step", Fmi2Status.warning)
         if not clock.warned:
             self.warn_step(h)          # after success: a refused step leaves the flag alone
         clock.next_k = next_k

@@ -102,8 +102,7 @@ class ReferenceController:
         """Restore a state from :meth:`get_state` (``ValueError`` as the core's ``set_state``)."""
         shapes = {k: f(self.config) for k, f in _STATE_ARRAYS.items()}
         new, t, adapt, rng = checked_state(state, self.config, STATE_VERSION, shapes)
-        if self.config.delay_max:
-            check_state(new, depth(self.config))
+        check_state(new, depth(self.config), bool(self.config.delay_max))
         self._s, self.t, self.adapt, self._rng = new, t, adapt, rng
 
     def diagnostics(self) -> dict:
@@ -154,7 +153,7 @@ class ReferenceController:
 
     def _d(self) -> int:
         """The delay in use (``input_delay`` unless the supervisor, D25, switched it)."""
-        return int(self._s["dl"][0])
+        return int(self._s["dl"][0]) if self.config.delay_max else self.config.input_delay
 
     def _f0_ahead(self) -> np.ndarray:
         """``f0hat(t) .. f0hat(t+d-1)``, the network's predictions for this sample on."""
@@ -206,7 +205,6 @@ class ReferenceController:
                     and J[k - 1] < DELAY_RATIO * J[d - 1] and s["ex"][i] >= EXCITE
                     and stands_out(J, k, depth(c))):
                 # evidence (2): another delay explains the data far better -- switch, warm
-                s["failed"][i] = with_failed(s["failed"][i], d)
                 self._switch(i, k, theta, P)
             elif s["since"][i] >= FLIP_MIN and s["flip"][i] >= FLIP_ON:
                 # evidence (1): the limit cycle -- the conservative law, from mid-range
@@ -216,6 +214,7 @@ class ReferenceController:
         elif s["mode"][i] == CONSERVATIVE and s["since"][i] >= DWELL and s["held"][i] >= SETTLE:
             if failed(s["failed"][i], k):
                 s["mode"][i] = OUTSIDE       # the bank settled on a delay that failed: for good
+                s["since"][i] = 0.0
             else:
                 # back to full adaptation with the bank's delay, the adaptive parts afresh
                 self._switch(i, k, theta, P)
@@ -228,6 +227,11 @@ class ReferenceController:
         """Delay ``k`` in use (for every channel: the network's training input is shared), channel
         ``i``'s ``a_hat, b_hat`` from the bank's model of ``k`` (projected) with ``P = p0 I``."""
         c, s = self.config, self._s
+        # the delay the loop leaves failed for every channel (one delay for all: a channel that
+        # wants another cannot take the loop back, which would switch to and fro for ever)
+        d = self._d()
+        for j in range(c.n):
+            s["failed"][j] = with_failed(s["failed"][j], d)
         s["dl"][:] = k
         theta[i] = project(s["bank_theta"][k - 1, i, :2], c.a_max, c.b_min, c.b_max, self._sign_b[i])
         P[i] = c.p0 * np.eye(2)

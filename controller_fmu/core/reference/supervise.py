@@ -146,11 +146,12 @@ def with_failed(mask: float, k: int) -> float:
     return float(int(mask) | 1 << (k - 1))
 
 
-def check_state(arrays: dict, depth: int) -> None:
-    """The supervisor's arrays of a state to restore (``delay_max > 0``; ``depth`` is
-    ``max(input_delay, delay_max)``): per channel ``mode`` 0, 1 or 2, ``dl`` the same delay in
-    ``1 .. depth`` in every channel, ``sel`` in ``1 .. depth``, ``failed`` a mask of those delays,
-    the counts ``since, lead, held`` >= 0 -- what the C block's validation refuses too.
+def check_state(arrays: dict, depth: int, on: bool = True) -> None:
+    """The supervisor's arrays of a state to restore (``depth`` is ``max(input_delay,
+    delay_max)``): per channel ``mode`` 0, 1 or 2, ``dl`` the same delay in ``1 .. depth`` in every
+    channel, ``sel`` in ``1 .. depth``, ``failed`` a mask of those delays, the counts ``since, lead,
+    held`` >= 0; with the supervisor off (``on`` false) only ``mode`` 0 -- what the C block's
+    validation refuses too.
 
     Raises
     ------
@@ -158,11 +159,16 @@ def check_state(arrays: dict, depth: int) -> None:
         One line naming the channel, the array and what is allowed.
     """
     def whole(v, lo, hi):
-        return float(v) == int(v) and lo <= v <= hi
+        return lo <= v <= hi and float(v) == int(v)
 
     dl = arrays["dl"]
     for i in range(len(dl)):
         bad = None
+        if not on:
+            if arrays["mode"][i] != FULL:
+                raise ValueError(f"the state's supervisor (D25) is not one: channel {i + 1}, mode (0 with "
+                                 f"delay_max = 0)")
+            continue
         if not whole(arrays["mode"][i], FULL, OUTSIDE):
             bad = "mode (0, 1 or 2)"
         elif not (whole(dl[i], 1, depth) and dl[i] == dl[0]):

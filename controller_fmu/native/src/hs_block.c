@@ -235,8 +235,8 @@ double hs_controller_value(const void *mem, int which, int channel)
     case HS_K2: return CARR(B, A_K2)[i];
     case HS_K3: return CARR(B, A_K3)[i];
     case HS_K4: return CARR(B, A_K4)[i];
-    case HS_MODE: return CARR(B, A_MODE)[i];       /* D25: 0 with the supervisor off */
-    case HS_DELAY: return (double)B->d;           /* the delay in use */
+    case HS_MODE: return B->cfg.delay_max ? CARR(B, A_MODE)[i] : 0.0;   /* D25: 0 with it off */
+    case HS_DELAY: return B->cfg.delay_max ? CARR(B, A_DL)[0] : (double)B->d;   /* the delay in use */
     case HS_SPR_OK:
         /* eq. 17 with the gain in use: 1 + b_hat kp > |a_hat| */
         return 1.0 + CARR(B, A_B)[i] * CARR(B, A_KP)[i] > fabs(CARR(B, A_A)[i]) ? 1.0 : 0.0;
@@ -376,7 +376,7 @@ static int validate_arrays(const hs_block *B, const hs_config *expected, char *m
     for (j = 0; j < B->D - 1; j++)
         if (CARR(B, A_IH)[(size_t)j * (B->L + 1) + B->L] != B->cb)
             return hs_fail(msg, len, "the controller state's threshold inputs differ from sqrt(rho / eta)");
-    if (expected->delay_max && hs_supervise_check(B, msg, len)) return 1;
+    if (hs_supervise_check(B, B->d, msg, len)) return 1;
     if (B->seeded) {
         /* the initial weights are those of the seed */
         double s = expected->weight_init, s1 = sqrt((double)(B->L > 1 ? B->L : 1)), s2 = sqrt((double)B->m);

@@ -87,8 +87,9 @@ void hs_supervise(hs_block *B, const double *r, const double *y);
 void hs_supervise_reset(hs_block *B);
 
 /* D25's arrays of a block taken from elsewhere: whole numbers in range (mode, the delay in
- * use equal to B->d in every channel, the selection, the failed delays); 0 when they are. */
-int hs_supervise_check(const hs_block *B, char *msg, size_t len);
+ * use equal to d in every channel, the selection, the failed delays; with delay_max = 0 only
+ * mode 0); 0 when they are. */
+int hs_supervise_check(const hs_block *B, int d, char *msg, size_t len);
 
 /* -------------------------------------------------------------- hs_network.c */
 

@@ -232,10 +232,10 @@ typedef struct {
 /* Before a sample (after = 0) keep every channel's mode, delay and count since its last change;
  * after it (after = 1) note each channel whose count restarted: it changed in this sample. */
 static void sup_watch(Instance *S, int after, int *mode, int *delay, double *since, sup_notes *notes) {
-    int i, m, d;
-    double s;
+    int i, m = 0, d = 0;
+    double s = 0.0;
     for (i = 0; i < S->d.n; i++) {
-        hs_controller_supervisor(S->blk, i, &m, &d, &s);
+        if (hs_controller_supervisor(S->blk, i, &m, &d, &s)) return;
         if (after && s == 0.0 && since[i] != 0.0) {
             if (notes->count < HS_NOTES) {
                 notes->at[notes->count].ch = i;

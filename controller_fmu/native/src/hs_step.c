@@ -356,8 +356,9 @@ int hs_controller_step(void *mem, const double *r, const double *y, double *u, c
         /* D25: the delay in use is the state's dl (which a caller may have written through
            hs_controller_state_array); a supervisor state that is not one is refused */
         double dl = CARR(B, A_DL)[0];
-        if (dl >= 1.0 && dl <= (double)B->D) B->d = (int)dl;
-        if (hs_supervise_check(B, msg, len)) return 1;
+        int d = dl >= 1.0 && dl <= (double)B->D ? (int)dl : B->d;
+        if (hs_supervise_check(B, d, msg, len)) return 1;     /* refused: the block as it was */
+        B->d = d;
     }
     if (B->t == 0) step_start(B, r, y);
     /* 5 (first part). the set-point the control aims at (D19) */

@@ -139,6 +139,9 @@ static void switch_delay(hs_block *B, int i, int k)
     const double *th = CARR(B, A_STH);
     int pos = c->sign_b[i] > 0, j;
     double b_lo = pos ? c->b_min : -c->b_max, b_hi = pos ? c->b_max : -c->b_min;
+    /* the delay the loop leaves failed for every channel (one delay for all: a channel that
+       wants another cannot take the loop back, which would switch to and fro for ever) */
+    for (j = 0; j < B->n; j++) ARR(B, A_FAILED)[j] = with_failed(ARR(B, A_FAILED)[j], B->d);
     B->d = k;
     for (j = 0; j < B->n; j++) ARR(B, A_DL)[j] = (double)k;
     ARR(B, A_A)[i] = pmin(pmax(th[AT(B, 3 * k - 3, i)], -c->a_max), c->a_max);
@@ -161,7 +164,6 @@ static void transition(hs_block *B, int i, int K)
         if (k != d && k < K - 1 && !is_failed(*failed, k) && held >= HS_SETTLE
             && J[(size_t)(k - 1) * n + i] < HS_DELAY_RATIO * J[(size_t)(d - 1) * n + i]
             && CARR(B, A_EX)[i] >= HS_EXCITE && stands_out(B, i, k, K)) {
-            *failed = with_failed(*failed, d);
             switch_delay(B, i, k);
         } else if (*since >= HS_FLIP_MIN && *flip >= HS_FLIP_ON) {
             *failed = with_failed(*failed, d);
@@ -171,6 +173,7 @@ static void transition(hs_block *B, int i, int K)
     } else if (*mode == HS_SUP_CONSERVATIVE && *since >= HS_DWELL && held >= HS_SETTLE) {
         if (is_failed(*failed, k)) {
             *mode = (double)HS_SUP_OUTSIDE;
+            *since = 0.0;
         } else {
             switch_delay(B, i, k);
             *mode = (double)HS_SUP_FULL;
@@ -209,18 +212,20 @@ void hs_supervise(hs_block *B, const double *r, const double *y)
     }
 }
 
-/* a whole number in [lo, hi] */
-static int whole_in(double v, double lo, double hi) { return v == (double)(long long)v && lo <= v && v <= hi; }
+/* a whole number in [lo, hi] (the range first: the cast is defined only in range) */
+static int whole_in(double v, double lo, double hi) { return lo <= v && v <= hi && v == (double)(long long)v; }
 
-int hs_supervise_check(const hs_block *B, char *msg, size_t len)
+int hs_supervise_check(const hs_block *B, int d, char *msg, size_t len)
 {
     char text[200];
     int n = B->n, i;
     double top = (double)((1u << B->D) - 1u);
     for (i = 0; i < n; i++) {
         const char *bad = NULL;
-        if (!whole_in(CARR(B, A_MODE)[i], HS_SUP_FULL, HS_SUP_OUTSIDE)) bad = "mode (0, 1 or 2)";
-        else if (CARR(B, A_DL)[i] != (double)B->d) bad = "dl (the delay in use d of its header)";
+        if (!B->cfg.delay_max) {
+            if (CARR(B, A_MODE)[i] != HS_SUP_FULL) bad = "mode (0 with delay_max = 0)";
+        } else if (!whole_in(CARR(B, A_MODE)[i], HS_SUP_FULL, HS_SUP_OUTSIDE)) bad = "mode (0, 1 or 2)";
+        else if (CARR(B, A_DL)[i] != (double)d) bad = "dl (the delay in use d of its header)";
         else if (!whole_in(CARR(B, A_SEL)[i], 1.0, (double)B->D)) bad = "sel (1 .. max(input_delay, delay_max))";
         else if (!whole_in(CARR(B, A_FAILED)[i], 0.0, top)) bad = "failed (a mask of the delays 1 .. D)";
         else if (!(CARR(B, A_SINCE)[i] >= 0.0 && CARR(B, A_LEAD)[i] >= 0.0 && CARR(B, A_HELD)[i] >= 0.0))
@@ -238,8 +243,8 @@ int hs_controller_supervisor(const void *mem, int channel, int *mode, int *delay
 {
     const hs_block *B = (const hs_block *)mem;
     if (!B || channel < 0 || channel >= B->n) return 1;
-    if (mode) *mode = (int)CARR(B, A_MODE)[channel];
-    if (delay) *delay = B->d;
+    if (mode) *mode = B->cfg.delay_max ? (int)CARR(B, A_MODE)[channel] : HS_SUP_FULL;
+    if (delay) *delay = B->cfg.delay_max ? (int)CARR(B, A_DL)[0] : B->d;
     if (since) *since = CARR(B, A_SINCE)[channel];
     return 0;
 }
