@@ -120,7 +120,7 @@ def test_the_c_message_is_the_python_one():
         lib = load_library(compile_shared(Path(tmp) / "libhs.so"))
         fn = lib.hs_controller_supervisor_message
         fn.restype = ctypes.c_char_p
-        fn.argtypes = [ctypes.c_char_p, ctypes.c_size_t, ctypes.c_int, ctypes.c_longlong] + [ctypes.c_int] * 4
+        fn.argtypes = [ctypes.c_char_p, ctypes.c_size_t, ctypes.c_int, ctypes.c_longlong] + [ctypes.c_int] * 5
         buf = ctypes.create_string_buffer(400)
-        for args in [(0, 17, 0, 1, 1, 1), (1, 900, 1, 1, 0, 3), (0, 5, 1, 2, 2, 2), (2, 123456, 0, 1, 0, 4)]:
+        for args in [(0, 17, 0, 1, 1, 1, 1), (1, 900, 1, 1, 0, 3, 3), (0, 5, 1, 2, 2, 2, 3), (2, 123456, 0, 1, 0, 4, 4)]:
             assert fn(buf, 400, *args).decode() == change_message(*args), args

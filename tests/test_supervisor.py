@@ -190,6 +190,8 @@ def test_two_channels_that_want_two_delays_do_not_switch_to_and_fro():
         lines += c.supervision_changes(before)
     assert len(lines) <= 6, lines
     assert list(c.supervision()["mode"]) == [2, 0] and list(c.supervision()["delay"]) == [2, 2]
-    assert any("channel 1" in m and "mode 2" in m for m in lines), lines
+    # the mode-2 line names the delay channel 1's bank settled on (3, failed when channel 2 left
+    # it), not the delay in use (2)
+    assert any("channel 1" in m and "settled on delay 3, which failed" in m and "mode 2" in m for m in lines), lines
     U = np.array(U[2500:])
     assert np.all(np.mean(np.abs(U) >= 5.0, axis=0) <= 0.01)

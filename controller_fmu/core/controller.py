@@ -255,18 +255,18 @@ class HyperstableController(HalfWeightNetwork):
                 "delay": np.full(self._n, self._d, dtype=np.int64)}
 
     def supervision_counts(self) -> list:
-        """Per channel ``(mode, delay, since)`` now: what :meth:`supervision_changes` compares with."""
+        """Per channel ``(mode, delay, since, sel)`` now: what :meth:`supervision_changes` compares with."""
         v = self._v
-        return [(int(v["mode"][i]), self._d, v["since"][i]) for i in range(self._n)]
+        return [(int(v["mode"][i]), self._d, v["since"][i], int(v["sel"][i])) for i in range(self._n)]
 
     def supervision_changes(self, before: list) -> list:
         """The supervisor's changes (D25) in the sample since ``before`` (:meth:`supervision_counts`),
         one line each (:func:`~controller_fmu.core.reference.supervise.change_message`): a channel
         changed when its count of samples since the last change restarted."""
         out = []
-        for i, ((m0, d0, s0), (m1, d1, s1)) in enumerate(zip(before, self.supervision_counts())):
+        for i, ((m0, d0, s0, _), (m1, d1, s1, k1)) in enumerate(zip(before, self.supervision_counts())):
             if s1 == 0.0 and s0 != 0.0:
-                out.append(change_message(i, self.t - 1, m0, d0, m1, d1))
+                out.append(change_message(i, self.t - 1, m0, d0, m1, d1, k1))
         return out
 
     _VALUE_KEYS = {"u": "u", "e": "e", "a_hat": "a", "b_hat": "b", "kp": "kp",

@@ -183,9 +183,11 @@ def check_state(arrays: dict, depth: int, on: bool = True) -> None:
             raise ValueError(f"the state's supervisor (D25) is not one: channel {i + 1}, {bad}")
 
 
-def change_message(channel: int, sample: int, mode0: int, delay0: int, mode1: int, delay1: int) -> str:
+def change_message(channel: int, sample: int, mode0: int, delay0: int, mode1: int, delay1: int,
+                   settled: int) -> str:
     """The one-line message of a change of ``channel`` (0-based) at ``sample`` from ``mode0``,
-    ``delay0`` to ``mode1``, ``delay1``: the evidence and the action.  Both FMUs log it (category
+    ``delay0`` to ``mode1``, ``delay1`` (the delay in use), ``settled`` the delay the channel's
+    bank selects: the evidence and the action.  Both FMUs log it (category
     ``logStatusWarning``), the native one through ``hs_controller_supervisor_message``, which
     writes the same text."""
     if mode0 == FULL and mode1 == CONSERVATIVE:
@@ -195,7 +197,7 @@ def change_message(channel: int, sample: int, mode0: int, delay0: int, mode1: in
         what = (f"evidence: the delay bank settled on delay {delay1}, not yet tried; action: full adaptation again "
                 f"(mode 0) with delay {delay1}")
     elif mode1 == OUTSIDE:
-        what = (f"evidence: the delay bank settled on delay {delay1}, which failed before; action: the conservative "
+        what = (f"evidence: the delay bank settled on delay {settled}, which failed before; action: the conservative "
                 f"law for good (mode 2): the plant is outside the controller's assumptions")
     else:
         what = (f"evidence: the delay bank's model of delay {delay1} predicts y far better than that of delay "

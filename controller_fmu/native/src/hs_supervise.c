@@ -239,18 +239,19 @@ int hs_supervise_check(const hs_block *B, int d, char *msg, size_t len)
     return 0;
 }
 
-int hs_controller_supervisor(const void *mem, int channel, int *mode, int *delay, double *since)
+int hs_controller_supervisor(const void *mem, int channel, int *mode, int *delay, double *since, int *sel)
 {
     const hs_block *B = (const hs_block *)mem;
     if (!B || channel < 0 || channel >= B->n) return 1;
     if (mode) *mode = B->cfg.delay_max ? (int)CARR(B, A_MODE)[channel] : HS_SUP_FULL;
     if (delay) *delay = B->cfg.delay_max ? (int)CARR(B, A_DL)[0] : B->d;
     if (since) *since = CARR(B, A_SINCE)[channel];
+    if (sel) *sel = (int)CARR(B, A_SEL)[channel];
     return 0;
 }
 
 const char *hs_controller_supervisor_message(char *msg, size_t len, int channel, long long sample, int mode0,
-                                             int delay0, int mode1, int delay1)
+                                             int delay0, int mode1, int delay1, int settled)
 {
     char what[240];
     if (!msg || !len) return msg;
@@ -263,7 +264,7 @@ const char *hs_controller_supervisor_message(char *msg, size_t len, int channel,
     else if (mode1 == HS_SUP_OUTSIDE)
         snprintf(what, sizeof what, "evidence: the delay bank settled on delay %d, which failed before; action: "
                  "the conservative law for good (mode 2): the plant is outside the controller's assumptions",
-                 delay1);
+                 settled);
     else
         snprintf(what, sizeof what, "evidence: the delay bank's model of delay %d predicts y far better than that "
                  "of delay %d; action: delay %d in use (a_hat, b_hat from its model)", delay1, delay0, delay1);
