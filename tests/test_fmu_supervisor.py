@@ -20,11 +20,8 @@ SAMPLES, PERIOD = 1500, 150
 
 @pytest.fixture(scope="module")
 def space(tmp_path_factory):
-    """A module folder with its own XDG cache (exports never touch the user's)."""
-    root = tmp_path_factory.mktemp("fmu_sup")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("XDG_CACHE_HOME", str(root / "cache"))
-        yield root
+    """A module folder (the exports' cache is the session's own: tests/conftest.py)."""
+    return tmp_path_factory.mktemp("fmu_sup")
 
 
 def _settings():

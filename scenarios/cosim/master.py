@@ -49,6 +49,7 @@ from .isolation import DEFAULT_TIMEOUT, ChildFailure, IsolatedSlave
 from .loop import ResultTable
 from .recorder import MemoryRecorder
 from .slaves import StepEnded, open_slave
+from .variables import INT_TYPES
 
 __all__ = ["FMUSpec", "Connection", "Master", "MasterError", "MODES", "ISOLATION"]
 
@@ -56,8 +57,6 @@ MODES = ("gauss-seidel", "jacobi")
 #: Where an FMU's library runs: in the master's process, or in a child process of its own.
 ISOLATION = ("none", "process")
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
-#: The integer types of an output the recorder reads (FMI 2.0's Integer, FMI 3.0's own).
-_INTEGER_TYPES = frozenset({"Integer", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64"})
 
 
 class MasterError(RuntimeError):
@@ -270,9 +269,9 @@ class Master:
             out_real = [rec.vr(n) for n, typ in outs if typ == "Real"]
             out_bool = [rec.vr(n) for n, typ in outs if typ == "Boolean"]
             bool_pos = [i for i, (_, typ) in enumerate(outs) if typ == "Boolean"]
-            # the integer outputs (the controller's mode and delay; FMI 3.0's Int8 .. UInt64)
-            out_int = [rec.vr(n) for n, typ in outs if typ in _INTEGER_TYPES]
-            int_pos = [i for i, (_, typ) in enumerate(outs) if typ in _INTEGER_TYPES]
+            # the integer outputs (the controller's mode and delay; enumerations; FMI 3.0's Int8 .. UInt64)
+            out_int = [rec.vr(n) for n, typ in outs if typ in INT_TYPES]
+            int_pos = [i for i, (_, typ) in enumerate(outs) if typ in INT_TYPES]
             real_pos = [i for i, (_, typ) in enumerate(outs) if typ == "Real"]
             # connections grouped by destination, then by source (one getReal per source)
             links = {name: {} for name in insts}

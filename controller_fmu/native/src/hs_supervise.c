@@ -48,9 +48,9 @@ static void bank_update(hs_block *B, int i, double y, double y1, int K)
     const double lam = HS_BANK_FORGETTING, f = HS_BANK_FILTER;
     const double *uh = CARR(B, A_UH);
     double *th = ARR(B, A_STH), *P = ARR(B, A_SP), *J = ARR(B, A_SJ);
-    int n = B->n, k;
+    int k;
     for (k = 0; k < K; k++) {
-        double x0 = y1, x1 = uh[(size_t)k * n + i];
+        double x0 = y1, x1 = uh[AT(B, k, i)];
         double *t0 = &th[AT(B, 3 * k, i)], *t1 = &th[AT(B, 3 * k + 1, i)], *t2 = &th[AT(B, 3 * k + 2, i)];
         double *p[6], p11, p12, p13, p22, p23, p33, err, q0, q1, q2, den, g0, g1, g2;
         double n11, n12, n13, n22, n23, n33, tr;
@@ -86,14 +86,14 @@ static void bank_select(hs_block *B, int i, int K)
 {
     const double *J = CARR(B, A_SJ);
     double *sel = &ARR(B, A_SEL)[i], *lead = &ARR(B, A_LEAD)[i], *held = &ARR(B, A_HELD)[i];
-    int n = B->n, best = 1, k;
+    int best = 1, k;
     double jb = J[i];
     for (k = 1; k < K; k++)
-        if (J[(size_t)k * n + i] < jb) {
+        if (J[AT(B, k, i)] < jb) {
             best = k + 1;
-            jb = J[(size_t)k * n + i];
+            jb = J[AT(B, k, i)];
         }
-    if (best != (int)*sel && jb < HS_BANK_LEAD * J[(size_t)((int)*sel - 1) * n + i]) {
+    if (best != (int)*sel && jb < HS_BANK_LEAD * J[AT(B, (int)*sel - 1, i)]) {
         *lead += 1.0;
         if (*lead >= HS_BANK_LEAD_SAMPLES) {
             *sel = (double)best; *lead = 0.0; *held = 0.0;
@@ -159,10 +159,10 @@ static void transition(hs_block *B, int i, int K)
     const double *J = CARR(B, A_SJ);
     double *mode = &ARR(B, A_MODE)[i], *failed = &ARR(B, A_FAILED)[i], *since = &ARR(B, A_SINCE)[i];
     double *flip = &ARR(B, A_FLIP)[i], held = CARR(B, A_HELD)[i];
-    int n = B->n, d = B->d, k = (int)CARR(B, A_SEL)[i];
+    int d = B->d, k = (int)CARR(B, A_SEL)[i];
     if (*mode == HS_SUP_FULL) {
         if (k != d && k < K - 1 && !is_failed(*failed, k) && held >= HS_SETTLE
-            && J[(size_t)(k - 1) * n + i] < HS_DELAY_RATIO * J[(size_t)(d - 1) * n + i]
+            && J[AT(B, k - 1, i)] < HS_DELAY_RATIO * J[AT(B, d - 1, i)]
             && CARR(B, A_EX)[i] >= HS_EXCITE && stands_out(B, i, k, K)) {
             switch_delay(B, i, k);
         } else if (*since >= HS_FLIP_MIN && *flip >= HS_FLIP_ON) {
