@@ -84,7 +84,7 @@ def test_run_free_the_c_step_makes_the_cores_transitions(lib, case):
     assert [e[1:] for e in events] == want
 
 
-@pytest.mark.parametrize("stop, delay_max, where", [(400, 8, (0.0, 3.0)), (750, 1, (1.0, 1.0)),
+@pytest.mark.parametrize("stop, delay_max, where", [(400, 8, (0.0, 3.0)), (550, 1, (1.0, 1.0)),
                                                      (1100, 1, (2.0, 1.0))])
 def test_a_block_taken_in_any_mode_continues_bit_identically(lib, stop, delay_max, where):
     cfg = ControllerConfig.default(1, seed=0, delay_max=delay_max)
@@ -111,7 +111,8 @@ def _patch_array(c, data: bytes, key: str, i: int, value: float) -> bytes:
 
 @pytest.mark.parametrize("key, value, why", [("mode", 3.0, "mode"), ("mode", 0.5, "mode"), ("dl", 2.0, "dl"),
                                              ("dl", 9.0, "dl"), ("dl", 2.5, "dl"), ("sel", 0.0, "sel"), ("sel", 9.0, "sel"),
-                                             ("failed", 256.0, "failed"), ("held", -1.0, "held")])
+                                             ("failed", 256.0, "failed"), ("held", -1.0, "held"),
+                                             ("flo", -1.0, "flo"), ("fhi", 0.5, "fhi"), ("fhi", 9.0, "fhi")])
 def test_a_supervisor_that_is_not_one_is_refused(lib, key, value, why):
     """validate / set_block refuse it (the target untouched), the step refuses it when it was
     written into the block, and the core's set_state refuses the same values.  (A block's delay
@@ -148,21 +149,22 @@ def test_a_supervisor_that_is_not_one_is_refused(lib, key, value, why):
         py.set_state(state)
 
 
-@pytest.mark.parametrize("scenario, seed, kind", [("resonant97", 0, "stands_out"), ("drifting_gain", 9, "excite"),
-                                                  ("resonant97_sine", 3, "edge")])
+@pytest.mark.parametrize("scenario, seed, kind", [("drifting_gain", 9, "stands_out"), ("drifting_gain", 9, "excite"),
+                                                  ("resonant97_sine", 3, "edge"), ("resonant97_sine", 4, "wait")])
 def test_a_switch_the_evidence_refuses_is_refused_alike(lib, scenario, seed, kind):
     """Zoo runs where the bank's selection passes the ratio test but the evidence is not clean
-    (it does not stand out: a ringing loop, a spoilt model in use; the loop is not excited; the
-    bank's edge): the C step, started from the core's state on every sample, gives the core's u
-    and state, and the refusal of that kind happened."""
-    from controller_fmu.core.reference.supervise import DELAY_RATIO, EXCITE, SETTLE, stands_out
+    (it does not stand out: a spoilt model in use; the loop is not excited; the bank's edge), or
+    where the conservative law waits because the bank settled on one of its two longest delays:
+    the C step, started from the core's state on every sample, gives the core's u and state, and
+    the refusal of that kind happened."""
+    from controller_fmu.core.reference.supervise import DELAY_RATIO, DWELL, EXCITE, SETTLE, failed, stands_out
     from scenarios.scenario.spec import find
     from scenarios.studies.pi_tuning import make_plant
     from scenarios.studies.zoo import ZOO_DIR
     sc = find(str(ZOO_DIR / f"{scenario}.toml"))
     cfg = ControllerConfig.preset("default", sc.n, **dict(sc.overrides, seed=seed, delay_max=8))
     py, c, p, R = HyperstableController(cfg), NativeController(lib, cfg), make_plant(sc, seed), sc.reference(seed)
-    refused = {"stands_out": 0, "edge": 0, "excite": 0}
+    refused = {"stands_out": 0, "edge": 0, "excite": 0, "wait": 0}
     for k in range(len(R)):
         y = np.array(p.y, dtype=float)
         before = py.get_state()
@@ -170,7 +172,7 @@ def test_a_switch_the_evidence_refuses_is_refused_alike(lib, scenario, seed, kin
         c.load_core_state(before)
         np.testing.assert_allclose(c.step(R[k], y), u, rtol=TOL, atol=TOL, err_msg=f"sample {k}")
         after, got = py.get_state(), _state(c)
-        for key in ("mode", "dl", "sel", "failed", "since", "ex", "sJ", "sth", "sP", "a", "b"):
+        for key in ("mode", "dl", "sel", "failed", "since", "ex", "flo", "fhi", "flip", "sJ", "sth", "sP", "a", "b"):
             np.testing.assert_allclose(got[key], np.ravel(after[key]), rtol=TOL, atol=TOL, err_msg=f"{k}: {key}")
         J, sel, d = [row[0] for row in after["sJ"]], int(after["sel"][0]), int(after["dl"][0])
         if after["mode"][0] == 0 and sel != d and after["held"][0] >= SETTLE and J[sel - 1] < DELAY_RATIO * J[d - 1]:
@@ -180,6 +182,9 @@ def test_a_switch_the_evidence_refuses_is_refused_alike(lib, scenario, seed, kin
                 refused["excite"] += 1
             elif not stands_out(J, sel, 8):
                 refused["stands_out"] += 1
+        if (after["mode"][0] == 1 and after["since"][0] >= DWELL and after["held"][0] >= SETTLE and sel >= 7
+                and not failed(after["failed"][0], sel)):
+            refused["wait"] += 1
         p.step(u, sc.Ts)
     assert refused[kind] > 0, refused
 

@@ -10,7 +10,7 @@ import pytest
 import plants
 from controller_fmu.core import ControllerConfig, HyperstableController
 from controller_fmu.core.reference import ReferenceController
-from controller_fmu.core.reference.supervise import conservative_gain, flipped
+from controller_fmu.core.reference.supervise import FLIP_WINDOW, conservative_gain, flip_recent, flipped
 from scenarios import paper_reference
 from supervisor_cases import CASES, closed_loop, continue_alike, square
 
@@ -115,7 +115,7 @@ def test_a_supervisor_that_never_fires_changes_no_number():
 
 
 @pytest.mark.parametrize("cls", [HyperstableController, ReferenceController])
-@pytest.mark.parametrize("stop", [400, 750])     # after the delay switch; in the conservative mode
+@pytest.mark.parametrize("stop", [400, 550])     # after the delay switch; in the conservative mode
 def test_the_supervisors_state_round_trips_and_continues_bit_identically(cls, stop):
     plant, params, samples, period = "dead_time", dict(delay=3.0), 1200, 100
     delay_max = 8 if stop == 400 else 1
@@ -135,10 +135,22 @@ def test_the_supervisors_state_round_trips_and_continues_bit_identically(cls, st
 
 
 def test_the_evidence_and_the_conservative_gain():
-    """The flip indicator is two-sided only; the gain follows the bank's model and its bounds."""
-    lo, hi = np.array([-5.0] * 4), np.array([5.0] * 4)
-    u, u1, u2 = np.array([5.0, 5.0, 5.0, -5.0]), np.array([-5.0, 5.0, 0.0, 0.0]), np.array([0.0, 5.0, -5.0, 5.0])
-    assert flipped(u, u1, u2, lo, hi).tolist() == [True, False, True, True]
+    """A sample flips when u reached both limits within the last FLIP_WINDOW samples (one-sided
+    saturation never does); the gain follows the bank's model and its bounds."""
+    lo, hi = np.array([-5.0]), np.array([5.0])
+
+    def shares(seq):
+        flo, fhi, hits = np.zeros(1), np.zeros(1), []
+        for u in seq:
+            flo, fhi = flip_recent(np.array([u]), flo, fhi, lo, hi)
+            hits.append(bool(flipped(flo, fhi)[0]))
+        return hits
+    assert FLIP_WINDOW == 8
+    # u_max then u_min: flips while both lie within the last 8 samples
+    assert shares([5.0, -5.0] + [0.0] * 8) == [False] + [True] * 7 + [False] * 2
+    assert shares([5.0] + [0.0] * 6 + [-5.0] + [0.0] * 3) == [False] * 7 + [True] + [False] * 3
+    # u_min 8 samples after u_max is too late; saturation on one side never flips
+    assert not any(shares([5.0] + [0.0] * 7 + [-5.0])) and not any(shares([5.0] * 30 + [0.0] * 5 + [5.0] * 30))
     # g = 0.3 / 0.3 = 1, T = 1 / 0.3, k = 3: ki = 1 / (10/3 + 6)
     ki = conservative_gain(np.array([0.7, 0.7, 0.7, 0.7]), np.array([0.3, -0.3, 30.0, 1e-6]), np.array([3, 3, 1, 3]),
                            np.ones(4))

@@ -215,6 +215,25 @@ def test_unreachable_metrics_on_a_made_up_run():
     assert m["recovery"] == 5.0
 
 
+def _res(scenario, figure, hs, pi, hs_limits=0.0, pi_limits=0.0):
+    run = lambda v, share: {"diverged": False, figure: v, "limit_share": share}
+    return {"scenario": scenario, "figure": figure, "hyperstable": [run(hs, hs_limits)],
+            "tuned_pi": [run(pi, pi_limits)]}
+
+
+def test_the_verdict_holds_a_plant_outside_the_papers_class_to_issue_21s_line():
+    """Every plant: issue 14's lines (ratio <= max(1.25, 1.05 x PI), rms <= 1.5 x PI, limits <= PI
+    + 1 point); a non-minimum-phase plant: <= 2 x PI with limits <= PI + 5 points."""
+    assert zoo.verdict(_res("zoo_resonant97", "ratio", 2.7, 2.6)) == "ok"
+    assert zoo.verdict(_res("zoo_resonant97", "ratio", 2.7, 2.6, 0.02)) == "limits"
+    assert zoo.verdict(_res("zoo_resonant97", "ratio", 3.0, 2.6)) == "ratio 1.15 x PI"
+    assert zoo.verdict(_res("zoo_resonant97_sine", "rms", 0.5, 0.3)) == "rms 1.67 x PI"
+    assert zoo.verdict(_res("zoo_inverse_response", "ratio", 6.8, 3.44, 0.049)) == "ok"
+    assert zoo.verdict(_res("zoo_inverse_response", "ratio", 7.0, 3.44, 0.051)) == "limits, ratio 2.03 x PI"
+    assert zoo.verdict(_res("zoo_inverse_response_sine", "rms", 0.29, 0.149)) == "ok"
+    assert zoo.verdict(_res("zoo_inverse_response_sine", "rms", 0.3, 0.149)) == "rms 2.01 x PI"
+
+
 # ------------------------------------------------------------------ the failures D17-D19 prevent
 def _run(sc, samples, **overrides):
     sc = sc.shortened(samples)
@@ -225,8 +244,8 @@ def _run(sc, samples, **overrides):
 def test_limit_cycle_guard_d17_keeps_the_resonant_plant_off_the_limits():
     sc = find(str(zoo.ZOO_DIR / "resonant.toml"))
     share = {}
-    for backoff in (0.5, 1.0):
-        r, y, u, diverged = _run(sc, 1500, backoff=backoff)
+    for backoff in (0.5, 1.0):         # D17 alone: the supervisor (D25) off
+        r, y, u, diverged = _run(sc, 1500, backoff=backoff, delay_max=0)
         assert not diverged
         share[backoff] = zoo.limit_mask(u, [-5.0], [5.0])[300:].mean()
     assert share[1.0] > 0.3          # without the guard: the limit cycle of issue 14

@@ -11,9 +11,9 @@ are used.
 from __future__ import annotations
 
 from ._kernels import project
-from .reference.supervise import (A_CAP, BANK_FILTER, BANK_FORGETTING, BANK_LEAD, BANK_LEAD_SAMPLES, BANK_P0,
-                                  BANK_P_MAX, BANK_SIZE, CONSERVATIVE, DELAY_RATIO, DWELL, EXCITE, FLIP_MIN, FLIP_ON,
-                                  FLIP_POLE, FULL, KI_MAX, KI_MIN, OUTSIDE, SETTLE, failed, stands_out,
+from .reference.supervise import (A_CAP, AT_LIMIT, BANK_FILTER, BANK_FORGETTING, BANK_LEAD, BANK_LEAD_SAMPLES,
+                                  BANK_P0, BANK_P_MAX, BANK_SIZE, CONSERVATIVE, DELAY_RATIO, DWELL, EXCITE, FLIP_MIN,
+                                  FLIP_ON, FLIP_POLE, FLIP_WINDOW, FULL, KI_MAX, KI_MIN, OUTSIDE, SETTLE, failed, stands_out,
                                   with_failed)
 
 __all__ = ["bank_reset", "bank_update", "bank_select", "conservative_gain", "Supervisor"]
@@ -109,18 +109,28 @@ class Supervisor:
                 ki = conservative_gain(th[3 * k - 3][i], th[3 * k - 2][i], float(k), sb)
                 u_l[i] = min(max(uh[0][i] + ki * sb * (r_in[i] - y[i]), lo[i]), hi[i])
             if not active:
+                self._recent(v, i, u_l[i], lo[i], hi[i])
                 continue
-            u, u1, u2 = u_l[i], uh[0][i], uh[1][i]
+            u, u1 = u_l[i], uh[0][i]
             du = (u - u1) / (hi[i] - lo[i])
             v["ex"][i] = BANK_FILTER * v["ex"][i] + (1.0 - BANK_FILTER) * du * du
             if v["ex"][i] >= EXCITE:          # the bank learns while the loop is excited
                 bank_update(th, v["sP"], v["sJ"], i, y[i], v["y1"][i], uh, K)
             sel_l[i], v["lead"][i], v["held"][i] = bank_select(v["sJ"], i, K, sel_l[i], v["lead"][i], v["held"][i])
-            hit = (u == hi[i] and (u1 == lo[i] or u2 == lo[i])) or (u == lo[i] and (u1 == hi[i] or u2 == hi[i]))
+            self._recent(v, i, u, lo[i], hi[i])
+            hit = v["flo"][i] > 0.0 and v["fhi"][i] > 0.0
             v["since"][i] += 1.0
             if mode[i] == FULL:
                 v["flip"][i] = FLIP_POLE * v["flip"][i] + (1.0 - FLIP_POLE) * (1.0 if hit else 0.0)
             self._transition(ctrl, i)
+
+    @staticmethod
+    def _recent(v: dict, i: int, u: float, lo: float, hi: float) -> None:
+        """Channel ``i``'s countdowns of the limits last reached by ``u`` (the reference's
+        ``flip_recent``)."""
+        band = AT_LIMIT * (hi - lo)
+        v["flo"][i] = float(FLIP_WINDOW) if u <= lo + band else max(v["flo"][i] - 1.0, 0.0)
+        v["fhi"][i] = float(FLIP_WINDOW) if u >= hi - band else max(v["fhi"][i] - 1.0, 0.0)
 
     def _transition(self, ctrl, i: int) -> None:
         """The transitions of channel ``i`` (the reference's ``_transition``)."""
@@ -138,7 +148,7 @@ class Supervisor:
         elif v["mode"][i] == CONSERVATIVE and v["since"][i] >= DWELL and v["held"][i] >= SETTLE:
             if failed(v["failed"][i], k):
                 v["mode"][i], v["since"][i] = float(OUTSIDE), 0.0
-            else:
+            elif k < self._K - 1:
                 self._switch(ctrl, i, k)
                 v["mode"][i] = float(FULL)
                 for key in ("k1", "k2", "k3", "k4", "z"):

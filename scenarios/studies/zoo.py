@@ -181,8 +181,13 @@ def unreachable_metrics(sc: Scenario, r, y, u) -> dict:
 RESULTS = ZOO_DIR / "results.json"
 README = Path(__file__).resolve().parents[2] / "README.md"
 MARKERS = ("<!-- zoo-table -->", "<!-- /zoo-table -->")
-#: The issue's acceptance margins.
+#: The acceptance margins of issue 14 (every zoo plant): time at the limits, step-like ratio, sine rms.
 LIMIT_MARGIN, STEP_FACTOR, STEP_FLOOR, SINE_FACTOR = 0.01, 1.05, 1.25, 1.5
+#: Scenarios whose plant lies outside the class the paper's analysis covers (a zero outside the
+#: unit circle), judged by issue 21's line for them: the figure at most ``OUTSIDE_FACTOR`` x the
+#: tuned PI's, the time at the limits at most ``OUTSIDE_LIMIT_MARGIN`` beyond the PI's.
+OUTSIDE_CLASS = frozenset({"zoo_inverse_response", "zoo_inverse_response_sine"})
+OUTSIDE_FACTOR, OUTSIDE_LIMIT_MARGIN = 2.0, 0.05
 
 
 def evaluate(sc: Scenario, seeds: int, backend: str = "native") -> dict:
@@ -221,7 +226,9 @@ def _median(runs: list, key: str) -> float:
 
 
 def verdict(res: dict) -> str:
-    """Which acceptance lines of issue 14 the scenario's figures meet: ``ok`` or the failures."""
+    """Which acceptance lines the scenario's figures meet: ``ok`` or the failures.  Issue 14's
+    lines for every plant; for a plant outside the paper's class (:data:`OUTSIDE_CLASS`), issue
+    21's: at most 2 x the tuned PI's figure and 5 points beyond its time at the limits."""
     hs, pi, key = res["hyperstable"], res["tuned_pi"], res["figure"]
     if any(r["diverged"] for r in hs):
         return "diverged"
@@ -234,10 +241,14 @@ def verdict(res: dict) -> str:
         if rec > RECOVERY_SAMPLES:
             fails.append("slow recovery")
         return f"ok ({text})" if not fails else f"{', '.join(fails)} ({text})"
-    if _worst(hs, "limit_share") > _worst(pi, "limit_share") + LIMIT_MARGIN:
+    outside = res["scenario"] in OUTSIDE_CLASS
+    if _worst(hs, "limit_share") > _worst(pi, "limit_share") + (OUTSIDE_LIMIT_MARGIN if outside else LIMIT_MARGIN):
         fails.append("limits")
     w, p = _worst(hs, key), _worst(pi, key)
-    bound = max(STEP_FLOOR, STEP_FACTOR * p) if key == "ratio" else SINE_FACTOR * p
+    if outside:
+        bound = OUTSIDE_FACTOR * p
+    else:
+        bound = max(STEP_FLOOR, STEP_FACTOR * p) if key == "ratio" else SINE_FACTOR * p
     if w > bound:
         fails.append(f"{key} {w / p:.2f} x PI")
     return "ok" if not fails else ", ".join(fails)

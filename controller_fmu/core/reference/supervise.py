@@ -12,7 +12,8 @@ from ..settings import CONSTANTS
 from .estimate import rls_correct
 
 __all__ = ["FULL", "CONSERVATIVE", "OUTSIDE", "BANK_FORGETTING", "BANK_P0", "BANK_P_MAX", "BANK_FILTER",
-           "BANK_LEAD", "BANK_LEAD_SAMPLES", "SETTLE", "DWELL", "FLIP_POLE", "FLIP_ON", "FLIP_MIN", "DELAY_RATIO",
+           "BANK_LEAD", "BANK_LEAD_SAMPLES", "SETTLE", "DWELL", "FLIP_POLE", "FLIP_ON", "FLIP_MIN",
+           "FLIP_WINDOW", "AT_LIMIT", "flip_recent", "DELAY_RATIO",
            "KI_MIN", "KI_MAX", "A_CAP", "BANK_SIZE", "bank_reset", "bank_update", "bank_select", "flipped", "conservative_gain",
            "conservative_law", "failed", "with_failed", "check_state", "change_message", "stands_out", "DELAY_NEAR",
            "DELAY_FAR", "EXCITE"]
@@ -35,6 +36,11 @@ BANK_LEAD, BANK_LEAD_SAMPLES = _K["BANK_LEAD"], _K["BANK_LEAD_SAMPLES"]
 #: least ``DWELL`` samples.
 SETTLE, DELAY_RATIO, FLIP_POLE, FLIP_ON, FLIP_MIN, DWELL = (_K["SETTLE"], _K["DELAY_RATIO"], _K["FLIP_POLE"],
                                                            _K["FLIP_ON"], _K["FLIP_MIN"], _K["DWELL"])
+#: A flip: ``u`` at one limit with the other reached within ``FLIP_WINDOW`` samples before.
+FLIP_WINDOW = _K["FLIP_WINDOW"]
+#: ``u`` within ``AT_LIMIT (u_max - u_min)`` of a limit is at it (a law that steers ``u`` onto a
+#: limit lands there to rounding, which the reference, the core and the C step do not share).
+AT_LIMIT = _K["AT_LIMIT"]
 #: A delay the bank selects stands out (:func:`stands_out`): its neighbours' ``J`` at least
 #: ``1 / DELAY_NEAR`` times its own, every other model's at least ``1 / DELAY_FAR`` times.
 DELAY_NEAR, DELAY_FAR = _K["DELAY_NEAR"], _K["DELAY_FAR"]
@@ -96,11 +102,21 @@ def bank_select(J: np.ndarray, sel: np.ndarray, lead: np.ndarray, held: np.ndarr
             np.where(change, 0.0, held + 1.0))
 
 
-def flipped(u: np.ndarray, u1: np.ndarray, u2: np.ndarray, u_min: np.ndarray, u_max: np.ndarray) -> np.ndarray:
-    """The evidence of the limit cycle, one sample: ``u(t)`` at a limit and ``u(t-1)`` or ``u(t-2)``
-    at the other (legitimate saturation is one-sided and never flips)."""
-    up, down = u == u_max, u == u_min
-    return (up & ((u1 == u_min) | (u2 == u_min))) | (down & ((u1 == u_max) | (u2 == u_max)))
+def flipped(flo: np.ndarray, fhi: np.ndarray) -> np.ndarray:
+    """The evidence of the limit cycle, one sample: ``u`` reached both limits within the last
+    ``FLIP_WINDOW`` samples (both countdowns of :func:`flip_recent` above 0).  Legitimate
+    saturation (an unreachable set-point, a one-sided heater, a large step) is one-sided, or flips
+    once: it does not keep a filtered share of these samples high."""
+    return (flo > 0.0) & (fhi > 0.0)
+
+
+def flip_recent(u: np.ndarray, flo: np.ndarray, fhi: np.ndarray, u_min: np.ndarray, u_max: np.ndarray) -> tuple:
+    """The countdowns of the limits last reached, one sample on: ``FLIP_WINDOW`` where ``u`` is
+    at that limit (within ``AT_LIMIT`` of the range), else one less (down to 0)."""
+    def on(c, at):
+        return np.where(at, float(FLIP_WINDOW), np.maximum(c - 1.0, 0.0))
+    band = AT_LIMIT * (u_max - u_min)
+    return on(flo, u <= u_min + band), on(fhi, u >= u_max - band)
 
 
 def conservative_gain(a: np.ndarray, b: np.ndarray, k: np.ndarray, sign_b: np.ndarray) -> np.ndarray:
@@ -150,7 +166,8 @@ def check_state(arrays: dict, depth: int, on: bool = True) -> None:
     """The supervisor's arrays of a state to restore (``depth`` is ``max(input_delay,
     delay_max)``): per channel ``mode`` 0, 1 or 2, ``dl`` the same delay in ``1 .. depth`` in every
     channel, ``sel`` in ``1 .. depth``, ``failed`` a mask of those delays, the counts ``since, lead,
-    held`` >= 0; with the supervisor off (``on`` false) only ``mode`` 0 -- what the C block's
+    held`` >= 0, the countdowns ``flo, fhi`` whole in ``0 .. FLIP_WINDOW``; with the supervisor
+    off (``on`` false) only ``mode`` 0 -- what the C block's
     validation refuses too.
 
     Raises
@@ -179,6 +196,8 @@ def check_state(arrays: dict, depth: int, on: bool = True) -> None:
             bad = f"failed (a mask of the delays 1 .. {depth})"
         elif not all(arrays[k][i] >= 0 for k in ("since", "lead", "held")):
             bad = "since, lead, held (counts >= 0)"
+        elif not all(whole(arrays[k][i], 0, FLIP_WINDOW) for k in ("flo", "fhi")):
+            bad = "flo, fhi (whole countdowns in 0 .. FLIP_WINDOW)"
         if bad:
             raise ValueError(f"the state's supervisor (D25) is not one: channel {i + 1}, {bad}")
 

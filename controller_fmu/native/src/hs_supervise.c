@@ -3,7 +3,8 @@
  * (and the reference's supervise.py): per channel the conservative law (modes 1 and 2),
  * then, adapting and after the first sample, the bank of models
  * y(t) = a y(t-1) + b u(t-k) + c (k = 1 .. D) one sample on, its selection, the flip share
- * and the transitions.  The constants are settings.toml's [[constant]] (HS_<NAME>).
+ * and the transitions (the flip countdowns move on every sample).  The constants are
+ * settings.toml's [[constant]] (HS_<NAME>).
  *
  * The bank's arrays hold HS_BANK_SIZE models per channel, rows of n: sth[3(k-1) + j]
  * (a, b, c of delay k), sP[6(k-1) + j] (P11 P12 P13 P22 P23 P33), sJ[k-1] (the filtered
@@ -174,7 +175,7 @@ static void transition(hs_block *B, int i, int K)
         if (is_failed(*failed, k)) {
             *mode = (double)HS_SUP_OUTSIDE;
             *since = 0.0;
-        } else {
+        } else if (k < K - 1) {   /* not one of the bank's two longest delays (its guard): wait */
             switch_delay(B, i, k);
             *mode = (double)HS_SUP_FULL;
             ARR(B, A_K1)[i] = 0.0; ARR(B, A_K2)[i] = 0.0; ARR(B, A_K3)[i] = 0.0; ARR(B, A_K4)[i] = 0.0;
@@ -184,6 +185,16 @@ static void transition(hs_block *B, int i, int K)
     }
 }
 
+/* The countdowns of the limits u last reached (the reference's flip_recent): FLIP_WINDOW where
+ * u is at that limit (within AT_LIMIT of the range), else one less down to 0; a sample flips
+ * when both are above 0. */
+static void recent(double *flo, double *fhi, double u, double lo, double hi)
+{
+    double band = HS_AT_LIMIT * (hi - lo);
+    *flo = u <= lo + band ? (double)HS_FLIP_WINDOW : pmax(*flo - 1.0, 0.0);
+    *fhi = u >= hi - band ? (double)HS_FLIP_WINDOW : pmax(*fhi - 1.0, 0.0);
+}
+
 void hs_supervise(hs_block *B, const double *r, const double *y)
 {
     const hs_config *c = &B->cfg;
@@ -191,20 +202,22 @@ void hs_supervise(hs_block *B, const double *r, const double *y)
     double *u = ARR(B, A_U), *mode = ARR(B, A_MODE);
     int n = B->n, K = B->D, active = B->adapt && B->t > 0, i;
     for (i = 0; i < n; i++) {
-        double sb = (double)c->sign_b[i], lo = c->u_min[i], hi = c->u_max[i], ui, u1, u2, du;
+        double sb = (double)c->sign_b[i], lo = c->u_min[i], hi = c->u_max[i], ui, du;
+        double *flo = &ARR(B, A_FLO)[i], *fhi = &ARR(B, A_FHI)[i];
         int hit;
         if (mode[i] > HS_SUP_FULL) {
             int k = (int)ARR(B, A_SEL)[i];
             double ki = conservative_gain(th[AT(B, 3 * k - 3, i)], th[AT(B, 3 * k - 2, i)], (double)k, sb);
             u[i] = pmin(pmax(uh[i] + ki * sb * (r[i] - y[i]), lo), hi);
         }
+        ui = u[i];
+        recent(flo, fhi, ui, lo, hi);
         if (!active) continue;
-        ui = u[i]; u1 = uh[i]; u2 = uh[(size_t)n + i];
-        du = (ui - u1) / (hi - lo);
+        du = (ui - uh[i]) / (hi - lo);
         ARR(B, A_EX)[i] = HS_BANK_FILTER * ARR(B, A_EX)[i] + (1.0 - HS_BANK_FILTER) * du * du;
         if (ARR(B, A_EX)[i] >= HS_EXCITE) bank_update(B, i, y[i], y1[i], K);   /* learns while excited */
         bank_select(B, i, K);
-        hit = (ui == hi && (u1 == lo || u2 == lo)) || (ui == lo && (u1 == hi || u2 == hi));
+        hit = *flo > 0.0 && *fhi > 0.0;
         ARR(B, A_SINCE)[i] += 1.0;
         if (mode[i] == HS_SUP_FULL)
             ARR(B, A_FLIP)[i] = HS_FLIP_POLE * ARR(B, A_FLIP)[i] + (1.0 - HS_FLIP_POLE) * (hit ? 1.0 : 0.0);
@@ -230,6 +243,9 @@ int hs_supervise_check(const hs_block *B, int d, char *msg, size_t len)
         else if (!whole_in(CARR(B, A_FAILED)[i], 0.0, top)) bad = "failed (a mask of the delays 1 .. D)";
         else if (!(CARR(B, A_SINCE)[i] >= 0.0 && CARR(B, A_LEAD)[i] >= 0.0 && CARR(B, A_HELD)[i] >= 0.0))
             bad = "since, lead, held (counts >= 0)";
+        else if (!(whole_in(CARR(B, A_FLO)[i], 0.0, HS_FLIP_WINDOW)
+                   && whole_in(CARR(B, A_FHI)[i], 0.0, HS_FLIP_WINDOW)))
+            bad = "flo, fhi (whole countdowns in 0 .. FLIP_WINDOW)";
         if (bad) {
             snprintf(text, sizeof text, "the controller state's supervisor (D25) is not one: channel %d, %s", i + 1,
                      bad);
