@@ -37,6 +37,9 @@ CASES = {
     "conservative and return": ("inverse_response", {}, 1500, 150, 8, [(1.0, 1.0), (0.0, 3.0)]),
     # a bank of delay 1 only: conservative, and for good once the bank settles on the delay that failed
     "conservative for good": ("dead_time", dict(delay=3.0), 1200, 100, 1, [(1.0, 1.0), (2.0, 1.0)]),
+    # a bank of delays 1 and 2 on a 0.97 resonance: it waits in mode 1 while the bank settles on 2,
+    # one of its two longest, until the loop is too still for it to learn more -- then for good
+    "for good at the bank's edge": ("resonant", dict(rho=0.97), 2000, 200, 2, [(1.0, 1.0), (2.0, 1.0)]),
 }
 
 

@@ -81,29 +81,38 @@ def test_mode_and_delay_are_outputs_and_each_change_is_logged_once(space, core, 
     assert warnings == lines
 
 
-def _for_good_fmus(space, backend: str):
-    """The 'conservative for good' case: a bank of delay 1 only on a dead time of 3."""
+#: The two ways to mode 2 (tests/supervisor_cases.py): the bank settles on the delay that failed
+#: (a bank of delay 1 only on a dead time of 3), or on one of its two longest delays with the loop
+#: too still to learn more (delays 1 and 2 on a 0.97 resonance); the words the message gives.
+FOR_GOOD = {"failed": ("dead_time", {"delay": 3.0}, 1, 100, "which failed before"),
+            "edge": ("resonant", {"rho": 0.97}, 2, 200, "one of its two longest")}
+
+
+def _for_good_fmus(space, backend: str, case: str):
+    plant, params, delay_max = FOR_GOOD[case][:3]
     s = _settings()
-    s["config"] = ControllerConfig.from_dict(s["config"]).replace(delay_max=1).to_dict()
-    folder = space / f"good_{backend}"
-    ps = plant_settings("dead_time", 1.0, {"delay": 3.0})
+    s["config"] = ControllerConfig.from_dict(s["config"]).replace(delay_max=delay_max).to_dict()
+    folder = space / f"good_{case}_{backend}"
+    ps = plant_settings(plant, 1.0, params)
     if backend == "native":
         return (build_native_fmu("controller", s, folder, "HyperstableController"),
-                build_native_fmu("plant", ps, folder, "Plant_DeadTime"))
+                build_native_fmu("plant", ps, folder, "Plant"))
     from controller_fmu.fmu.build import build_fmu
-    return build_fmu("controller", s, folder, "HyperstableController"), build_fmu("plant", ps, folder, "Plant_DeadTime")
+    return build_fmu("controller", s, folder, "HyperstableController"), build_fmu("plant", ps, folder, "Plant")
 
 
+@pytest.mark.parametrize("case", sorted(FOR_GOOD))
 @pytest.mark.parametrize("backend", ["native", "python"])
-def test_the_change_to_conservative_for_good_is_logged(space, backend):
-    """Modes 0 -> 1 -> 2: both changes are logged, the one to mode 2 as well."""
-    ctrl, plant = _for_good_fmus(space, backend)
+def test_the_change_to_conservative_for_good_is_logged(space, backend, case):
+    """Modes 0 -> 1 -> 2: both changes are logged, the one to mode 2 with its evidence."""
+    ctrl, plant = _for_good_fmus(space, backend, case)
+    period, words = FOR_GOOD[case][3:]
     conns = [Connection("plant", "y[1]", "controller", "y[1]"), Connection("controller", "u[1]", "plant", "u[1]")]
     m = Master([FMUSpec("controller", ctrl), FMUSpec("plant", plant)], conns, 1.0, "gauss-seidel", logging_on=True)
-    table = m.run(1200, {("controller", "r[1]"): square(1200, 100)[:, 0]}, record="controller")
+    table = m.run(2000, {("controller", "r[1]"): square(2000, period)[:, 0]}, record="controller")
     lines = [w for w in m.warnings if w.startswith("supervisor")]
     assert list(np.unique(np.asarray(table["mode[1]"]))) == [0, 1, 2]
-    assert len(lines) == 2 and "mode 1" in lines[0] and "mode 2" in lines[1], lines
+    assert len(lines) == 2 and "mode 1" in lines[0] and "mode 2" in lines[1] and words in lines[1], lines
 
 
 def test_the_c_message_is_the_python_one():
@@ -117,7 +126,8 @@ def test_the_c_message_is_the_python_one():
         lib = load_library(compile_shared(Path(tmp) / "libhs.so"))
         fn = lib.hs_controller_supervisor_message
         fn.restype = ctypes.c_char_p
-        fn.argtypes = [ctypes.c_char_p, ctypes.c_size_t, ctypes.c_int, ctypes.c_longlong] + [ctypes.c_int] * 5
+        fn.argtypes = [ctypes.c_char_p, ctypes.c_size_t, ctypes.c_int, ctypes.c_longlong] + [ctypes.c_int] * 6
         buf = ctypes.create_string_buffer(400)
-        for args in [(0, 17, 0, 1, 1, 1, 1), (1, 900, 1, 1, 0, 3, 3), (0, 5, 1, 2, 2, 2, 3), (2, 123456, 0, 1, 0, 4, 4)]:
+        for args in [(0, 17, 0, 1, 1, 1, 1, 0), (1, 900, 1, 1, 0, 3, 3, 0), (0, 5, 1, 2, 2, 2, 3, 1),
+                     (0, 6, 1, 2, 2, 2, 8, 0), (2, 123456, 0, 1, 0, 4, 4, 0)]:
             assert fn(buf, 400, *args).decode() == change_message(*args), args

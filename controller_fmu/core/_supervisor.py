@@ -146,7 +146,7 @@ class Supervisor:
                 v["mode"][i], v["since"][i], v["flip"][i] = float(CONSERVATIVE), 0.0, 0.0
                 v["u"][i] = 0.5 * (ctrl._u_lo[i] + ctrl._u_hi[i])
         elif v["mode"][i] == CONSERVATIVE and v["since"][i] >= DWELL and v["held"][i] >= SETTLE:
-            if failed(v["failed"][i], k):
+            if failed(v["failed"][i], k) or (k >= self._K - 1 and v["ex"][i] < EXCITE):
                 v["mode"][i], v["since"][i] = float(OUTSIDE), 0.0
             elif k < self._K - 1:
                 self._switch(ctrl, i, k)

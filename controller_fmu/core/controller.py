@@ -60,7 +60,7 @@ from ._kernels import (
     spr_gain,
 )
 from ._supervisor import Supervisor, bank_reset
-from .reference.supervise import change_message, check_state
+from .reference.supervise import change_message, check_state, failed
 from .config import ControllerConfig
 from .halfnet import HalfWeightNetwork
 from .network import init_params, output_range
@@ -266,7 +266,7 @@ class HyperstableController(HalfWeightNetwork):
         out = []
         for i, ((m0, d0, s0, _), (m1, d1, s1, k1)) in enumerate(zip(before, self.supervision_counts())):
             if s1 == 0.0 and s0 != 0.0:
-                out.append(change_message(i, self.t - 1, m0, d0, m1, d1, k1))
+                out.append(change_message(i, self.t - 1, m0, d0, m1, d1, k1, failed(self._v["failed"][i], k1)))
         return out
 
     _VALUE_KEYS = {"u": "u", "e": "e", "a_hat": "a", "b_hat": "b", "kp": "kp",

@@ -217,7 +217,12 @@ class ReferenceController:
             if failed(s["failed"][i], k):
                 s["mode"][i] = OUTSIDE       # the bank settled on a delay that failed: for good
                 s["since"][i] = 0.0
-            elif k < depth(c) - 1:           # not one of the bank's two longest (its guard): wait
+            elif k >= depth(c) - 1 and s["ex"][i] < EXCITE:
+                # one of the bank's two longest delays (its guard), and too still a loop for the
+                # bank to learn more: no delay it holds fits -- for good
+                s["mode"][i] = OUTSIDE
+                s["since"][i] = 0.0
+            elif k < depth(c) - 1:           # not one of the bank's two longest (its guard): else wait
                 # back to full adaptation with the bank's delay, the adaptive parts afresh
                 self._switch(i, k, theta, P)
                 s["mode"][i] = FULL

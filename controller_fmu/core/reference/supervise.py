@@ -203,10 +203,10 @@ def check_state(arrays: dict, depth: int, on: bool = True) -> None:
 
 
 def change_message(channel: int, sample: int, mode0: int, delay0: int, mode1: int, delay1: int,
-                   settled: int) -> str:
+                   settled: int, settled_failed: bool) -> str:
     """The one-line message of a change of ``channel`` (0-based) at ``sample`` from ``mode0``,
     ``delay0`` to ``mode1``, ``delay1`` (the delay in use), ``settled`` the delay the channel's
-    bank selects: the evidence and the action.  Both FMUs log it (category
+    bank selects, ``settled_failed`` whether it failed before: the evidence and the action.  Both FMUs log it (category
     ``logStatusWarning``), the native one through ``hs_controller_supervisor_message``, which
     writes the same text."""
     if mode0 == FULL and mode1 == CONSERVATIVE:
@@ -215,9 +215,13 @@ def change_message(channel: int, sample: int, mode0: int, delay0: int, mode1: in
     elif mode0 == CONSERVATIVE and mode1 == FULL:
         what = (f"evidence: the delay bank settled on delay {delay1}, not yet tried; action: full adaptation again "
                 f"(mode 0) with delay {delay1}")
-    elif mode1 == OUTSIDE:
+    elif mode1 == OUTSIDE and settled_failed:
         what = (f"evidence: the delay bank settled on delay {settled}, which failed before; action: the conservative "
                 f"law for good (mode 2): the plant is outside the controller's assumptions")
+    elif mode1 == OUTSIDE:
+        what = (f"evidence: the delay bank settled on delay {settled}, one of its two longest, and the loop is too "
+                f"still for it to learn more; action: the conservative law for good (mode 2): the plant is outside "
+                f"the controller's assumptions")
     else:
         what = (f"evidence: the delay bank's model of delay {delay1} predicts y far better than that of delay "
                 f"{delay0}; action: delay {delay1} in use (a_hat, b_hat from its model)")

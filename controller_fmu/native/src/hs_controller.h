@@ -137,16 +137,18 @@ long long hs_controller_samples(const void *mem);
 
 /* The supervisor (D25) of channel `channel` after the last sample: its mode, the delay in use,
  * the samples since the channel's last change of either (0 right after one; the count only
- * runs while adapting) and the delay its bank selects.  0 done; 1 for a NULL block or a bad
- * channel. */
-int hs_controller_supervisor(const void *mem, int channel, int *mode, int *delay, double *since, int *sel);
+ * runs while adapting), the delay its bank selects and whether that delay failed before (each
+ * pointer may be NULL).  0 done; 1 for a NULL block or a bad channel. */
+int hs_controller_supervisor(const void *mem, int channel, int *mode, int *delay, double *since, int *sel,
+                             int *sel_failed);
 
 /* The one-line message (into msg, len bytes; msg returned) of a change of channel `channel`
  * (0-based) at sample `sample` from mode0 and delay0 to mode1 and delay1 (the delay in use),
- * settled the delay the channel's bank selects: the evidence and the action, as
- * controller_fmu/core/reference/supervise.py's change_message writes it. */
+ * settled the delay the channel's bank selects, settled_failed whether it failed before: the
+ * evidence and the action, as controller_fmu/core/reference/supervise.py's change_message
+ * writes it. */
 const char *hs_controller_supervisor_message(char *msg, size_t len, int channel, long long sample, int mode0,
-                                             int delay0, int mode1, int delay1, int settled);
+                                             int delay0, int mode1, int delay1, int settled, int settled_failed);
 
 /* The settings stored in the block. */
 const hs_config *hs_controller_config(const void *mem);

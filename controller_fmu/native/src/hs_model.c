@@ -226,16 +226,16 @@ static fmi2Status controller_failed(Instance *S, double t, int rc, int bad, cons
 #define HS_NOTES 16
 typedef struct {
     int count, more;
-    struct { int ch, mode0, delay0, mode1, delay1, settled; long long sample; } at[HS_NOTES];
+    struct { int ch, mode0, delay0, mode1, delay1, settled, settled_failed; long long sample; } at[HS_NOTES];
 } sup_notes;
 
 /* Before a sample (after = 0) keep every channel's mode, delay and count since its last change;
  * after it (after = 1) note each channel whose count restarted: it changed in this sample. */
 static void sup_watch(Instance *S, int after, int *mode, int *delay, double *since, sup_notes *notes) {
-    int i, m = 0, d = 0, k = 0;
+    int i, m = 0, d = 0, k = 0, kf = 0;
     double s = 0.0;
     for (i = 0; i < S->d.n; i++) {
-        if (hs_controller_supervisor(S->blk, i, &m, &d, &s, &k)) return;
+        if (hs_controller_supervisor(S->blk, i, &m, &d, &s, &k, &kf)) return;
         if (after && s == 0.0 && since[i] != 0.0) {
             if (notes->count < HS_NOTES) {
                 notes->at[notes->count].ch = i;
@@ -245,6 +245,7 @@ static void sup_watch(Instance *S, int after, int *mode, int *delay, double *sin
                 notes->at[notes->count].mode1 = m;
                 notes->at[notes->count].delay1 = d;
                 notes->at[notes->count].settled = k;
+                notes->at[notes->count].settled_failed = kf;
                 notes->count++;
             } else {
                 notes->more++;
@@ -260,7 +261,7 @@ static void sup_log(Instance *S, const sup_notes *notes) {
     for (j = 0; j < notes->count; j++)
         hs_log(S, fmi2Warning, "%s", hs_controller_supervisor_message(text, sizeof text, notes->at[j].ch,
                notes->at[j].sample, notes->at[j].mode0, notes->at[j].delay0, notes->at[j].mode1,
-               notes->at[j].delay1, notes->at[j].settled));
+               notes->at[j].delay1, notes->at[j].settled, notes->at[j].settled_failed));
     if (notes->more) hs_log(S, fmi2Warning, "supervisor (D25): %d more changes in this step", notes->more);
 }
 

@@ -172,8 +172,8 @@ static void transition(hs_block *B, int i, int K)
             ARR(B, A_U)[i] = 0.5 * (B->cfg.u_min[i] + B->cfg.u_max[i]);
         }
     } else if (*mode == HS_SUP_CONSERVATIVE && *since >= HS_DWELL && held >= HS_SETTLE) {
-        if (is_failed(*failed, k)) {
-            *mode = (double)HS_SUP_OUTSIDE;
+        if (is_failed(*failed, k) || (k >= K - 1 && CARR(B, A_EX)[i] < HS_EXCITE)) {
+            *mode = (double)HS_SUP_OUTSIDE;   /* a delay that failed; the edge with a loop too still */
             *since = 0.0;
         } else if (k < K - 1) {   /* not one of the bank's two longest delays (its guard): wait */
             switch_delay(B, i, k);
@@ -255,7 +255,8 @@ int hs_supervise_check(const hs_block *B, int d, char *msg, size_t len)
     return 0;
 }
 
-int hs_controller_supervisor(const void *mem, int channel, int *mode, int *delay, double *since, int *sel)
+int hs_controller_supervisor(const void *mem, int channel, int *mode, int *delay, double *since, int *sel,
+                             int *sel_failed)
 {
     const hs_block *B = (const hs_block *)mem;
     if (!B || channel < 0 || channel >= B->n) return 1;
@@ -263,11 +264,13 @@ int hs_controller_supervisor(const void *mem, int channel, int *mode, int *delay
     if (delay) *delay = B->cfg.delay_max ? (int)CARR(B, A_DL)[0] : B->d;
     if (since) *since = CARR(B, A_SINCE)[channel];
     if (sel) *sel = (int)CARR(B, A_SEL)[channel];
+    if (sel_failed)
+        *sel_failed = B->cfg.delay_max ? is_failed(CARR(B, A_FAILED)[channel], (int)CARR(B, A_SEL)[channel]) : 0;
     return 0;
 }
 
 const char *hs_controller_supervisor_message(char *msg, size_t len, int channel, long long sample, int mode0,
-                                             int delay0, int mode1, int delay1, int settled)
+                                             int delay0, int mode1, int delay1, int settled, int settled_failed)
 {
     char what[240];
     if (!msg || !len) return msg;
@@ -277,10 +280,14 @@ const char *hs_controller_supervisor_message(char *msg, size_t len, int channel,
     else if (mode0 == HS_SUP_CONSERVATIVE && mode1 == HS_SUP_FULL)
         snprintf(what, sizeof what, "evidence: the delay bank settled on delay %d, not yet tried; action: full "
                  "adaptation again (mode 0) with delay %d", delay1, delay1);
-    else if (mode1 == HS_SUP_OUTSIDE)
+    else if (mode1 == HS_SUP_OUTSIDE && settled_failed)
         snprintf(what, sizeof what, "evidence: the delay bank settled on delay %d, which failed before; action: "
                  "the conservative law for good (mode 2): the plant is outside the controller's assumptions",
                  settled);
+    else if (mode1 == HS_SUP_OUTSIDE)
+        snprintf(what, sizeof what, "evidence: the delay bank settled on delay %d, one of its two longest, and the "
+                 "loop is too still for it to learn more; action: the conservative law for good (mode 2): the plant "
+                 "is outside the controller's assumptions", settled);
     else
         snprintf(what, sizeof what, "evidence: the delay bank's model of delay %d predicts y far better than that "
                  "of delay %d; action: delay %d in use (a_hat, b_hat from its model)", delay1, delay0, delay1);
