@@ -447,3 +447,34 @@ def test_local_cluster_restarts_a_worker_after_a_timeout(cache, simulated, tmp_p
     assert outcome.rows[0]["worker"] != outcome.rows[1]["worker"]
     assert all(r["worker"].startswith("tcp://127.0.0.1:") for r in outcome.rows)
     assert multiprocessing.active_children() == []   # the local cluster is closed
+
+
+def test_the_local_cluster_listens_on_loopback_only_and_leaves_no_scratch_space():
+    """dask_client's local cluster: every socket this process listens on while two of them run
+    (each scheduler and its HTTP server, which distributed starts even without a dashboard) is
+    bound to 127.0.0.1 on a port of its own (no "port 8787 is already in use"), the workers'
+    scratch space is a temporary folder of its own, and that folder is gone once the cluster is
+    closed."""
+    import tempfile
+    import warnings
+
+    import psutil
+
+    from scenarios.studies.sweep_exec import dask_client
+    me = psutil.Process()
+    before = {c.laddr for c in me.net_connections("tcp") if c.status == psutil.CONN_LISTEN}
+    default_scratch = Path(tempfile.gettempdir()) / "dask-scratch-space"     # distributed's default
+    had_default = default_scratch.exists()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        with dask_client(workers=1) as client, dask_client(workers=1):
+            listening = [c.laddr for c in me.net_connections("tcp")
+                         if c.status == psutil.CONN_LISTEN and c.laddr not in before]
+            scratch = list(client.run(lambda dask_worker: dask_worker.local_directory).values())
+    assert not [w for w in caught if "already in use" in str(w.message)], [str(w.message) for w in caught]
+    assert len(listening) >= 4, listening                 # two schedulers and their HTTP servers
+    assert all(a.ip == "127.0.0.1" for a in listening), listening
+    assert len(scratch) == 1, scratch
+    top = [p for p in (Path(scratch[0]), *Path(scratch[0]).parents) if p.name.startswith("hyperstable-dask-")]
+    assert len(top) == 1 and not top[0].exists(), scratch
+    assert had_default or not default_scratch.exists()

@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import logging
 import os
+import shutil
 import sys
+import tempfile
 import threading
 import time
 import traceback
@@ -154,7 +156,12 @@ def dask_client(workers: int | None = None, scheduler: str | None = None):
     ----------
     workers : int, optional
         Worker processes of the local cluster (one thread each, on 127.0.0.1
-        only, no dashboard); default ``os.cpu_count()``.
+        only, no dashboard); default ``os.cpu_count()``.  The scheduler's HTTP
+        server, which distributed starts even without a dashboard (dask/distributed
+        issues 7207, 8136: on every interface, port 8787), is bound to a free port
+        of 127.0.0.1; the cluster's scratch space (distributed's
+        ``temporary-directory``) is a temporary folder removed with the cluster
+        (the default, ``<tmp>/dask-scratch-space``, is left behind).
     scheduler : str, optional
         Address of a running scheduler (``tcp://host:port``); ``workers`` is
         then ignored.
@@ -173,16 +180,23 @@ def dask_client(workers: int | None = None, scheduler: str | None = None):
     n = workers or os.cpu_count() or 1
     if n < 1:
         raise ValueError(f"--workers {n}: allowed: >= 1")
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                           dashboard_address=None, silence_logs=logging.ERROR)
+    import dask
+    scratch = tempfile.mkdtemp(prefix="hyperstable-dask-")
     try:
-        client = Client(cluster)
+        with dask.config.set({"temporary-directory": scratch}):
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                   dashboard_address="127.0.0.1:0", local_directory=scratch,
+                                   silence_logs=logging.ERROR)
         try:
-            yield client
+            client = Client(cluster)
+            try:
+                yield client
+            finally:
+                client.close()
         finally:
-            client.close()
+            cluster.close()
     finally:
-        cluster.close()
+        shutil.rmtree(scratch, ignore_errors=True)
 
 
 @dataclass
