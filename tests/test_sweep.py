@@ -449,7 +449,7 @@ def test_local_cluster_restarts_a_worker_after_a_timeout(cache, simulated, tmp_p
     assert multiprocessing.active_children() == []   # the local cluster is closed
 
 
-def test_the_local_cluster_listens_on_loopback_only_and_leaves_no_scratch_space():
+def test_the_local_cluster_listens_on_loopback_only_and_leaves_no_scratch_space(tmp_path, monkeypatch):
     """dask_client's local cluster: every socket this process listens on while two of them run
     (each scheduler and its HTTP server, which distributed starts even without a dashboard) is
     bound to 127.0.0.1 on a port of its own (no "port 8787 is already in use"), the workers'
@@ -461,10 +461,10 @@ def test_the_local_cluster_listens_on_loopback_only_and_leaves_no_scratch_space(
     import psutil
 
     from scenarios.studies.sweep_exec import dask_client
+    monkeypatch.setenv("TMPDIR", str(tmp_path))           # an empty temporary folder of its own
+    monkeypatch.setattr(tempfile, "tempdir", None)
     me = psutil.Process()
     before = {c.laddr for c in me.net_connections("tcp") if c.status == psutil.CONN_LISTEN}
-    default_scratch = Path(tempfile.gettempdir()) / "dask-scratch-space"     # distributed's default
-    had_default = default_scratch.exists()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         with dask_client(workers=1) as client, dask_client(workers=1):
@@ -477,4 +477,4 @@ def test_the_local_cluster_listens_on_loopback_only_and_leaves_no_scratch_space(
     assert len(scratch) == 1, scratch
     top = [p for p in (Path(scratch[0]), *Path(scratch[0]).parents) if p.name.startswith("hyperstable-dask-")]
     assert len(top) == 1 and not top[0].exists(), scratch
-    assert had_default or not default_scratch.exists()
+    assert list(tmp_path.iterdir()) == []                 # no dask-scratch-space either

@@ -158,10 +158,10 @@ def dask_client(workers: int | None = None, scheduler: str | None = None):
         Worker processes of the local cluster (one thread each, on 127.0.0.1
         only, no dashboard); default ``os.cpu_count()``.  The scheduler's HTTP
         server, which distributed starts even without a dashboard (dask/distributed
-        issues 7207, 8136: on every interface, port 8787), is bound to a free port
-        of 127.0.0.1; the cluster's scratch space (distributed's
-        ``temporary-directory``) is a temporary folder removed with the cluster
-        (the default, ``<tmp>/dask-scratch-space``, is left behind).
+        issues 7207, 8136; at port 8787, so a second cluster warned that the port
+        was in use), is bound to a free port of 127.0.0.1; the cluster's scratch
+        space (distributed's ``temporary-directory``) is a temporary folder removed
+        with the cluster (the default, ``<tmp>/dask-scratch-space``, was left behind).
     scheduler : str, optional
         Address of a running scheduler (``tcp://host:port``); ``workers`` is
         then ignored.
@@ -185,8 +185,8 @@ def dask_client(workers: int | None = None, scheduler: str | None = None):
     try:
         with dask.config.set({"temporary-directory": scratch}):
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                   dashboard_address="127.0.0.1:0", local_directory=scratch,
-                                   silence_logs=logging.ERROR)
+                                   dashboard_address="127.0.0.1:0", scheduler_kwargs={"dashboard": False},
+                                   local_directory=scratch, silence_logs=logging.ERROR)
         try:
             client = Client(cluster)
             try:
