@@ -40,7 +40,15 @@ CASES = {
     # a bank of delays 1 and 2 on a 0.97 resonance: it waits in mode 1 while the bank settles on 2,
     # one of its two longest, until the loop is too still for it to learn more -- then for good
     "for good at the bank's edge": ("resonant", dict(rho=0.97), 2000, 200, 2, [(1.0, 1.0), (2.0, 1.0)]),
+    # a bank of delays 1 and 2 on a dead time of 2: the conservative law, then back with delay 2,
+    # one of the bank's two longest, because it stands out
+    "return to the bank's edge": ("dead_time", dict(delay=2.0), 1400, 100, 2, [(1.0, 1.0), (0.0, 2.0)]),
 }
+
+#: A set-point that itself asks for both limits (a square of period 16 between -2 and 2 on a plant
+#: inside the paper's class): u follows it from limit to limit, which is no limit cycle (plant,
+#: parameters, samples, period, amplitude).
+FOLLOWED = ("real_poles", {}, 1500, 16, 2.0)
 
 
 def continue_alike(a, b, p, q, R, start: int, samples: int = 200) -> None:

@@ -65,6 +65,31 @@ def test_every_sample_of_a_loop_where_it_acts_equals_the_core(lib, case):
     assert seen[1:] == want, seen
 
 
+def test_every_sample_of_a_followed_set_point_equals_the_core(lib):
+    """The loop whose reversals the set-point makes (supervisor_cases.FOLLOWED): the C step from
+    the core's state gives the core's u and whole state on every sample, the excuse included."""
+    from supervisor_cases import FOLLOWED
+    plant, params, samples, period, amp = FOLLOWED
+    cfg = ControllerConfig.default(1, seed=0, delay_max=8)
+    py, c, p = HyperstableController(cfg), NativeController(lib, cfg), plants.create(plant, **params)
+    R = square(samples, period, high=amp, low=-amp)
+    both, flip = 0, 0.0
+    for k in range(samples):
+        y = np.array(p.y, dtype=float)
+        before = py.get_state()
+        u = py.step(R[k], y)
+        c.load_core_state(before)
+        np.testing.assert_allclose(c.step(R[k], y), u, rtol=TOL, atol=TOL, err_msg=f"sample {k}: u")
+        after, got = py.get_state(), _state(c)
+        for key in ("flo", "fhi", "rlo", "rhi", "flip", "mode"):
+            np.testing.assert_allclose(got[key], np.ravel(after[key]), rtol=TOL, atol=TOL, err_msg=f"{k}: {key}")
+        both += bool(got["flo"][0] > 0 and got["fhi"][0] > 0)
+        flip = max(flip, float(got["flip"][0]))
+        p.step(u, 1.0)
+    # both limits within the window on most samples, yet the share stayed low: the excuse acted
+    assert both > 0.7 * samples and flip < 0.1, (both, flip)
+
+
 @pytest.mark.parametrize("case", list(CASES))
 def test_run_free_the_c_step_makes_the_cores_transitions(lib, case):
     """Free-running (each its own loop), the C controller changes mode and delay at the samples

@@ -12,7 +12,7 @@ from controller_fmu.core import ControllerConfig, HyperstableController
 from controller_fmu.core.reference import ReferenceController
 from controller_fmu.core.reference.supervise import FLIP_WINDOW, conservative_gain, flip_recent, flipped
 from scenarios import paper_reference
-from supervisor_cases import CASES, closed_loop, continue_alike, square
+from supervisor_cases import CASES, FOLLOWED, closed_loop, continue_alike, square
 
 
 @pytest.mark.parametrize("case", list(CASES))
@@ -136,14 +136,16 @@ def test_the_supervisors_state_round_trips_and_continues_bit_identically(cls, st
 
 def test_the_evidence_and_the_conservative_gain():
     """A sample flips when u reached both limits within the last FLIP_WINDOW samples (one-sided
-    saturation never does); the gain follows the bank's model and its bounds."""
+    saturation never does) and the set-point did not make the reversal; the gain follows the
+    bank's model and its bounds."""
     lo, hi = np.array([-5.0]), np.array([5.0])
 
-    def shares(seq):
-        flo, fhi, hits = np.zeros(1), np.zeros(1), []
-        for u in seq:
-            flo, fhi = flip_recent(np.array([u]), flo, fhi, lo, hi)
-            hits.append(bool(flipped(flo, fhi)[0]))
+    def shares(seq, refs=None, e=1.0, excuse=0.5):
+        flo, fhi, rlo, rhi, hits = np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1), []
+        for k, u in enumerate(seq):
+            r = np.array([0.0 if refs is None else refs[k]])
+            flo, fhi, rlo, rhi = flip_recent(np.array([u]), flo, fhi, rlo, rhi, r, lo, hi)
+            hits.append(bool(flipped(flo, fhi, rlo, rhi, r, np.array([e]), excuse)[0]))
         return hits
     assert FLIP_WINDOW == 8
     # u_max then u_min: flips while both lie within the last 8 samples
@@ -151,6 +153,14 @@ def test_the_evidence_and_the_conservative_gain():
     assert shares([5.0] + [0.0] * 6 + [-5.0] + [0.0] * 3) == [False] * 7 + [True] + [False] * 3
     # u_min 8 samples after u_max is too late; saturation on one side never flips
     assert not any(shares([5.0] + [0.0] * 7 + [-5.0])) and not any(shares([5.0] * 30 + [0.0] * 5 + [5.0] * 30))
+    # u follows a set-point that stepped down by 1 between the two limits: excused while the step
+    # exceeds excuse |e| (0.5 x 1.0), not when the error is larger, never with excuse = inf
+    refs = [1.0, 0.0] + [0.0] * 8
+    assert not any(shares([5.0, -5.0] + [0.0] * 8, refs))
+    assert shares([5.0, -5.0] + [0.0] * 8, refs, e=2.5) == [False] + [True] * 7 + [False] * 2
+    assert shares([5.0, -5.0] + [0.0] * 8, refs, excuse=np.inf) == [False] + [True] * 7 + [False] * 2
+    # a step the other way (up while u went down) excuses nothing
+    assert shares([5.0, -5.0] + [0.0] * 8, [0.0, 1.0] + [1.0] * 8) == [False] + [True] * 7 + [False] * 2
     # g = 0.3 / 0.3 = 1, T = 1 / 0.3, k = 3: ki = 1 / (10/3 + 6)
     ki = conservative_gain(np.array([0.7, 0.7, 0.7, 0.7]), np.array([0.3, -0.3, 30.0, 1e-6]), np.array([3, 3, 1, 3]),
                            np.ones(4))
@@ -207,3 +217,23 @@ def test_two_channels_that_want_two_delays_do_not_switch_to_and_fro():
     assert any("channel 1" in m and "settled on delay 3, which failed" in m and "mode 2" in m for m in lines), lines
     U = np.array(U[2500:])
     assert np.all(np.mean(np.abs(U) >= 5.0, axis=0) <= 0.01)
+
+
+def test_a_set_point_that_asks_for_both_limits_is_not_a_limit_cycle():
+    """u follows a fast square set-point from limit to limit: both limits are reached within the
+    flip window on most samples, but the set-point made every reversal (D24's excuse), so the
+    supervisor never acts: u bit for bit as with it off.  Without the excuse it takes the plant
+    for one outside the model."""
+    plant, params, samples, period, amp = FOLLOWED
+    R = square(samples, period, high=amp, low=-amp)
+    runs = {}
+    for dm, excuse in ((8, 0.5), (0, 0.5), (8, np.inf)):
+        c = HyperstableController(ControllerConfig.default(1, seed=0, delay_max=dm, reversal_excuse=excuse))
+        U, events = closed_loop(c, plant, params, R)
+        runs[dm, excuse] = (U, events)
+    U, events = runs[8, 0.5]
+    both = np.mean([(np.abs(U[k - 7:k + 1, 0] - 5.0) < 1e-9).any() and (np.abs(U[k - 7:k + 1, 0] + 5.0) < 1e-9).any()
+                    for k in range(300, samples)])
+    assert both > 0.7, both
+    assert events == [] and np.array_equal(U, runs[0, 0.5][0])
+    assert runs[8, np.inf][1][0][1] == 1.0, runs[8, np.inf][1]

@@ -13,8 +13,8 @@ from __future__ import annotations
 from ._kernels import project
 from .reference.supervise import (A_CAP, AT_LIMIT, BANK_FILTER, BANK_FORGETTING, BANK_LEAD, BANK_LEAD_SAMPLES,
                                   BANK_P0, BANK_P_MAX, BANK_SIZE, CONSERVATIVE, DELAY_RATIO, DWELL, EXCITE, FLIP_MIN,
-                                  FLIP_ON, FLIP_POLE, FLIP_WINDOW, FULL, KI_MAX, KI_MIN, OUTSIDE, SETTLE, failed, stands_out,
-                                  with_failed)
+                                  FLIP_ON, FLIP_POLE, FLIP_WINDOW, FULL, KI_MAX, KI_MIN, OUTSIDE, SETTLE, failed,
+                                  stands_out, with_failed)
 
 __all__ = ["bank_reset", "bank_update", "bank_select", "conservative_gain", "Supervisor"]
 
@@ -94,6 +94,7 @@ class Supervisor:
         self._K = max(c.input_delay, c.delay_max)
         self._sign_b = [float(s) for s in c.sign_b]
         self._ab = (c.a_max, ctrl._b_lo, ctrl._b_hi, c.p0)
+        self._excuse = float(c.reversal_excuse)
 
     def step(self, ctrl, r_in: list, y: list) -> None:
         """The end of a sample (after step 8, before the histories move): ``v["u"]`` becomes the
@@ -109,7 +110,7 @@ class Supervisor:
                 ki = conservative_gain(th[3 * k - 3][i], th[3 * k - 2][i], float(k), sb)
                 u_l[i] = min(max(uh[0][i] + ki * sb * (r_in[i] - y[i]), lo[i]), hi[i])
             if not active:
-                self._recent(v, i, u_l[i], lo[i], hi[i])
+                self._recent(v, i, u_l[i], r_in[i], lo[i], hi[i])
                 continue
             u, u1 = u_l[i], uh[0][i]
             du = (u - u1) / (hi[i] - lo[i])
@@ -117,20 +118,34 @@ class Supervisor:
             if v["ex"][i] >= EXCITE:          # the bank learns while the loop is excited
                 bank_update(th, v["sP"], v["sJ"], i, y[i], v["y1"][i], uh, K)
             sel_l[i], v["lead"][i], v["held"][i] = bank_select(v["sJ"], i, K, sel_l[i], v["lead"][i], v["held"][i])
-            self._recent(v, i, u, lo[i], hi[i])
-            hit = v["flo"][i] > 0.0 and v["fhi"][i] > 0.0
+            self._recent(v, i, u, r_in[i], lo[i], hi[i])
+            hit = v["flo"][i] > 0.0 and v["fhi"][i] > 0.0 and not self._excused(v, i, r_in[i], r_in[i] - y[i])
             v["since"][i] += 1.0
             if mode[i] == FULL:
                 v["flip"][i] = FLIP_POLE * v["flip"][i] + (1.0 - FLIP_POLE) * (1.0 if hit else 0.0)
             self._transition(ctrl, i)
 
     @staticmethod
-    def _recent(v: dict, i: int, u: float, lo: float, hi: float) -> None:
-        """Channel ``i``'s countdowns of the limits last reached by ``u`` (the reference's
-        ``flip_recent``)."""
+    def _recent(v: dict, i: int, u: float, r: float, lo: float, hi: float) -> None:
+        """Channel ``i``'s countdowns of the limits last reached by ``u`` and the set-points kept
+        there (the reference's ``flip_recent``)."""
         band = AT_LIMIT * (hi - lo)
-        v["flo"][i] = float(FLIP_WINDOW) if u <= lo + band else max(v["flo"][i] - 1.0, 0.0)
-        v["fhi"][i] = float(FLIP_WINDOW) if u >= hi - band else max(v["fhi"][i] - 1.0, 0.0)
+        if u <= lo + band:
+            v["flo"][i], v["rlo"][i] = float(FLIP_WINDOW), r
+        else:
+            v["flo"][i] = max(v["flo"][i] - 1.0, 0.0)
+        if u >= hi - band:
+            v["fhi"][i], v["rhi"][i] = float(FLIP_WINDOW), r
+        else:
+            v["fhi"][i] = max(v["fhi"][i] - 1.0, 0.0)
+
+    def _excused(self, v: dict, i: int, r: float, e: float) -> bool:
+        """Whether the set-point made channel ``i``'s reversal (the reference's ``flipped``)."""
+        if v["fhi"][i] > v["flo"][i]:
+            moved = r - v["rlo"][i]
+        else:
+            moved = -(r - v["rhi"][i])
+        return moved > self._excuse * abs(e)
 
     def _transition(self, ctrl, i: int) -> None:
         """The transitions of channel ``i`` (the reference's ``_transition``)."""
@@ -146,9 +161,10 @@ class Supervisor:
                 v["mode"][i], v["since"][i], v["flip"][i] = float(CONSERVATIVE), 0.0, 0.0
                 v["u"][i] = 0.5 * (ctrl._u_lo[i] + ctrl._u_hi[i])
         elif v["mode"][i] == CONSERVATIVE and v["since"][i] >= DWELL and v["held"][i] >= SETTLE:
-            if failed(v["failed"][i], k) or (k >= self._K - 1 and v["ex"][i] < EXCITE):
+            clean = k < self._K - 1 or stands_out([row[i] for row in J], k, self._K)
+            if failed(v["failed"][i], k) or (not clean and v["ex"][i] < EXCITE):
                 v["mode"][i], v["since"][i] = float(OUTSIDE), 0.0
-            elif k < self._K - 1:
+            elif clean:
                 self._switch(ctrl, i, k)
                 v["mode"][i] = float(FULL)
                 for key in ("k1", "k2", "k3", "k4", "z"):

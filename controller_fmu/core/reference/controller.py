@@ -40,7 +40,8 @@ _STATE_ARRAYS = {
     "bm": lambda c: (c.n,), "bg": lambda c: (4, c.n), "bz": lambda c: (c.n,), "be": lambda c: (1, c.n),  # D23
     "mode": lambda c: (c.n,), "dl": lambda c: (c.n,), "failed": lambda c: (c.n,), "since": lambda c: (c.n,),  # D25
     "flip": lambda c: (c.n,), "sel": lambda c: (c.n,), "lead": lambda c: (c.n,), "held": lambda c: (c.n,),
-    "ex": lambda c: (c.n,), "flo": lambda c: (c.n,), "fhi": lambda c: (c.n,),
+    "ex": lambda c: (c.n,), "flo": lambda c: (c.n,), "fhi": lambda c: (c.n,), "rlo": lambda c: (c.n,),
+    "rhi": lambda c: (c.n,),
     "bank_theta": lambda c: (depth(c), c.n, 3), "bank_P": lambda c: (depth(c), c.n, 3, 3),
     "bank_J": lambda c: (depth(c), c.n),
 }
@@ -179,7 +180,8 @@ class ReferenceController:
         ki = conservative_gain(model[:, 0], model[:, 1], sel, sb)
         u = np.where(s["mode"] > FULL, conservative_law(u_hist[0], ki, sb, r_in - y, self._u_min, self._u_max), u)
         if not (self.adapt and self.t > 0):
-            s["flo"], s["fhi"] = flip_recent(u, s["flo"], s["fhi"], self._u_min, self._u_max)
+            s["flo"], s["fhi"], s["rlo"], s["rhi"] = flip_recent(u, s["flo"], s["fhi"], s["rlo"], s["rhi"], r_in,
+                                                                 self._u_min, self._u_max)
             return u
         # the excitation: the bank learns only while the loop is excited
         du = (u - u_hist[0]) / (self._u_max - self._u_min)
@@ -190,8 +192,9 @@ class ReferenceController:
         s["bank_P"] = np.where(excited[None, :, None, None], P_b, s["bank_P"])
         s["bank_J"] = np.where(excited[None, :], J_b, s["bank_J"])
         s["sel"], s["lead"], s["held"] = bank_select(s["bank_J"], s["sel"], s["lead"], s["held"])
-        s["flo"], s["fhi"] = flip_recent(u, s["flo"], s["fhi"], self._u_min, self._u_max)
-        hit = flipped(s["flo"], s["fhi"])
+        s["flo"], s["fhi"], s["rlo"], s["rhi"] = flip_recent(u, s["flo"], s["fhi"], s["rlo"], s["rhi"], r_in,
+                                                             self._u_min, self._u_max)
+        hit = flipped(s["flo"], s["fhi"], s["rlo"], s["rhi"], r_in, r_in - y, c.reversal_excuse)
         s["since"] = s["since"] + 1.0
         s["flip"] = np.where(s["mode"] == FULL, FLIP_POLE * s["flip"] + (1.0 - FLIP_POLE) * hit, s["flip"])
         for i in range(c.n):
@@ -217,12 +220,12 @@ class ReferenceController:
             if failed(s["failed"][i], k):
                 s["mode"][i] = OUTSIDE       # the bank settled on a delay that failed: for good
                 s["since"][i] = 0.0
-            elif k >= depth(c) - 1 and s["ex"][i] < EXCITE:
-                # one of the bank's two longest delays (its guard), and too still a loop for the
-                # bank to learn more: no delay it holds fits -- for good
+            elif k >= depth(c) - 1 and not stands_out(J, k, depth(c)) and s["ex"][i] < EXCITE:
+                # one of the bank's two longest delays (its guard) that does not stand out, and too
+                # still a loop for the bank to learn more: no delay it holds fits -- for good
                 s["mode"][i] = OUTSIDE
                 s["since"][i] = 0.0
-            elif k < depth(c) - 1:           # not one of the bank's two longest (its guard): else wait
+            elif k < depth(c) - 1 or stands_out(J, k, depth(c)):    # else wait
                 # back to full adaptation with the bank's delay, the adaptive parts afresh
                 self._switch(i, k, theta, P)
                 s["mode"][i] = FULL

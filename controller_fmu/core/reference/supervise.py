@@ -102,21 +102,37 @@ def bank_select(J: np.ndarray, sel: np.ndarray, lead: np.ndarray, held: np.ndarr
             np.where(change, 0.0, held + 1.0))
 
 
-def flipped(flo: np.ndarray, fhi: np.ndarray) -> np.ndarray:
+def flipped(flo: np.ndarray, fhi: np.ndarray, rlo: np.ndarray, rhi: np.ndarray, r: np.ndarray, e: np.ndarray,
+            excuse: float) -> np.ndarray:
     """The evidence of the limit cycle, one sample: ``u`` reached both limits within the last
-    ``FLIP_WINDOW`` samples (both countdowns of :func:`flip_recent` above 0).  Legitimate
-    saturation (an unreachable set-point, a one-sided heater, a large step) is one-sided, or flips
-    once: it does not keep a filtered share of these samples high."""
-    return (flo > 0.0) & (fhi > 0.0)
+    ``FLIP_WINDOW`` samples (both countdowns of :func:`flip_recent` above 0), and the set-point
+    did not make the reversal: with ``s`` the side reached last (+1 ``u_max``), the set-point has
+    not moved towards it, since ``u`` was at the other limit (``rlo``, ``rhi``), by more than
+    ``excuse |e|`` (D24's test, ``reversal_excuse``; ``inf``: never excused).  Legitimate
+    saturation is one-sided, or follows the set-point, and does not keep a filtered share of
+    these samples high; a limit cycle at a held or slow set-point does."""
+    side = np.where(fhi > flo, 1.0, -1.0)
+    moved = side * (r - np.where(side > 0.0, rlo, rhi))
+    with np.errstate(invalid="ignore"):      # inf * 0 is nan: not excused
+        excused = moved > excuse * np.abs(e)
+    return (flo > 0.0) & (fhi > 0.0) & ~excused
 
 
-def flip_recent(u: np.ndarray, flo: np.ndarray, fhi: np.ndarray, u_min: np.ndarray, u_max: np.ndarray) -> tuple:
+def flip_recent(u: np.ndarray, flo: np.ndarray, fhi: np.ndarray, rlo: np.ndarray, rhi: np.ndarray, r: np.ndarray,
+                u_min: np.ndarray, u_max: np.ndarray) -> tuple:
     """The countdowns of the limits last reached, one sample on: ``FLIP_WINDOW`` where ``u`` is
-    at that limit (within ``AT_LIMIT`` of the range), else one less (down to 0)."""
+    at that limit (within ``AT_LIMIT`` of the range), else one less (down to 0); and the
+    set-point ``r`` kept where ``u`` is at a limit (``rlo``, ``rhi``).
+
+    Returns
+    -------
+    flo, fhi, rlo, rhi : ndarray
+    """
     def on(c, at):
         return np.where(at, float(FLIP_WINDOW), np.maximum(c - 1.0, 0.0))
     band = AT_LIMIT * (u_max - u_min)
-    return on(flo, u <= u_min + band), on(fhi, u >= u_max - band)
+    at_lo, at_hi = u <= u_min + band, u >= u_max - band
+    return on(flo, at_lo), on(fhi, at_hi), np.where(at_lo, r, rlo), np.where(at_hi, r, rhi)
 
 
 def conservative_gain(a: np.ndarray, b: np.ndarray, k: np.ndarray, sign_b: np.ndarray) -> np.ndarray:
@@ -166,8 +182,8 @@ def check_state(arrays: dict, depth: int, on: bool = True) -> None:
     """The supervisor's arrays of a state to restore (``depth`` is ``max(input_delay,
     delay_max)``): per channel ``mode`` 0, 1 or 2, ``dl`` the same delay in ``1 .. depth`` in every
     channel, ``sel`` in ``1 .. depth``, ``failed`` a mask of those delays, the counts ``since, lead,
-    held`` >= 0, the countdowns ``flo, fhi`` whole in ``0 .. FLIP_WINDOW``; with the supervisor
-    off (``on`` false) only ``mode`` 0 -- what the C block's
+    held`` >= 0, the countdowns ``flo, fhi`` whole in ``0 .. FLIP_WINDOW``, ``rlo, rhi`` finite;
+    with the supervisor off (``on`` false) only ``mode`` 0 -- what the C block's
     validation refuses too.
 
     Raises
@@ -198,6 +214,8 @@ def check_state(arrays: dict, depth: int, on: bool = True) -> None:
             bad = "since, lead, held (counts >= 0)"
         elif not all(whole(arrays[k][i], 0, FLIP_WINDOW) for k in ("flo", "fhi")):
             bad = "flo, fhi (whole countdowns in 0 .. FLIP_WINDOW)"
+        elif not all(np.isfinite(arrays[k][i]) for k in ("rlo", "rhi")):
+            bad = "rlo, rhi (finite set-points)"
         if bad:
             raise ValueError(f"the state's supervisor (D25) is not one: channel {i + 1}, {bad}")
 

@@ -172,10 +172,12 @@ static void transition(hs_block *B, int i, int K)
             ARR(B, A_U)[i] = 0.5 * (B->cfg.u_min[i] + B->cfg.u_max[i]);
         }
     } else if (*mode == HS_SUP_CONSERVATIVE && *since >= HS_DWELL && held >= HS_SETTLE) {
-        if (is_failed(*failed, k) || (k >= K - 1 && CARR(B, A_EX)[i] < HS_EXCITE)) {
+        /* clean: not one of the bank's two longest delays (its guard), or one that stands out */
+        int clean = k < K - 1 || stands_out(B, i, k, K);
+        if (is_failed(*failed, k) || (!clean && CARR(B, A_EX)[i] < HS_EXCITE)) {
             *mode = (double)HS_SUP_OUTSIDE;   /* a delay that failed; the edge with a loop too still */
             *since = 0.0;
-        } else if (k < K - 1) {   /* not one of the bank's two longest delays (its guard): wait */
+        } else if (clean) {       /* else wait */
             switch_delay(B, i, k);
             *mode = (double)HS_SUP_FULL;
             ARR(B, A_K1)[i] = 0.0; ARR(B, A_K2)[i] = 0.0; ARR(B, A_K3)[i] = 0.0; ARR(B, A_K4)[i] = 0.0;
@@ -186,13 +188,30 @@ static void transition(hs_block *B, int i, int K)
 }
 
 /* The countdowns of the limits u last reached (the reference's flip_recent): FLIP_WINDOW where
- * u is at that limit (within AT_LIMIT of the range), else one less down to 0; a sample flips
- * when both are above 0. */
-static void recent(double *flo, double *fhi, double u, double lo, double hi)
+ * u is at that limit (within AT_LIMIT of the range), else one less down to 0; the set-point r
+ * kept where u is at a limit. */
+static void recent(double *flo, double *fhi, double *rlo, double *rhi, double u, double r, double lo, double hi)
 {
     double band = HS_AT_LIMIT * (hi - lo);
-    *flo = u <= lo + band ? (double)HS_FLIP_WINDOW : pmax(*flo - 1.0, 0.0);
-    *fhi = u >= hi - band ? (double)HS_FLIP_WINDOW : pmax(*fhi - 1.0, 0.0);
+    if (u <= lo + band) {
+        *flo = (double)HS_FLIP_WINDOW; *rlo = r;
+    } else {
+        *flo = pmax(*flo - 1.0, 0.0);
+    }
+    if (u >= hi - band) {
+        *fhi = (double)HS_FLIP_WINDOW; *rhi = r;
+    } else {
+        *fhi = pmax(*fhi - 1.0, 0.0);
+    }
+}
+
+/* A flip (the reference's flipped): both countdowns above 0, and the set-point has not moved
+ * towards the side reached last, since u was at the other limit, by more than excuse |e| (D24's
+ * test; excuse = inf: inf * 0 is NaN, never excused). */
+static int flips(double flo, double fhi, double rlo, double rhi, double r, double e, double excuse)
+{
+    double moved = fhi > flo ? r - rlo : -(r - rhi);
+    return flo > 0.0 && fhi > 0.0 && !(moved > excuse * fabs(e));
 }
 
 void hs_supervise(hs_block *B, const double *r, const double *y)
@@ -204,6 +223,7 @@ void hs_supervise(hs_block *B, const double *r, const double *y)
     for (i = 0; i < n; i++) {
         double sb = (double)c->sign_b[i], lo = c->u_min[i], hi = c->u_max[i], ui, du;
         double *flo = &ARR(B, A_FLO)[i], *fhi = &ARR(B, A_FHI)[i];
+        double *rlo = &ARR(B, A_RLO)[i], *rhi = &ARR(B, A_RHI)[i];
         int hit;
         if (mode[i] > HS_SUP_FULL) {
             int k = (int)ARR(B, A_SEL)[i];
@@ -211,13 +231,13 @@ void hs_supervise(hs_block *B, const double *r, const double *y)
             u[i] = pmin(pmax(uh[i] + ki * sb * (r[i] - y[i]), lo), hi);
         }
         ui = u[i];
-        recent(flo, fhi, ui, lo, hi);
+        recent(flo, fhi, rlo, rhi, ui, r[i], lo, hi);
         if (!active) continue;
         du = (ui - uh[i]) / (hi - lo);
         ARR(B, A_EX)[i] = HS_BANK_FILTER * ARR(B, A_EX)[i] + (1.0 - HS_BANK_FILTER) * du * du;
         if (ARR(B, A_EX)[i] >= HS_EXCITE) bank_update(B, i, y[i], y1[i], K);   /* learns while excited */
         bank_select(B, i, K);
-        hit = *flo > 0.0 && *fhi > 0.0;
+        hit = flips(*flo, *fhi, *rlo, *rhi, r[i], r[i] - y[i], c->reversal_excuse);
         ARR(B, A_SINCE)[i] += 1.0;
         if (mode[i] == HS_SUP_FULL)
             ARR(B, A_FLIP)[i] = HS_FLIP_POLE * ARR(B, A_FLIP)[i] + (1.0 - HS_FLIP_POLE) * (hit ? 1.0 : 0.0);
@@ -246,6 +266,8 @@ int hs_supervise_check(const hs_block *B, int d, char *msg, size_t len)
         else if (!(whole_in(CARR(B, A_FLO)[i], 0.0, HS_FLIP_WINDOW)
                    && whole_in(CARR(B, A_FHI)[i], 0.0, HS_FLIP_WINDOW)))
             bad = "flo, fhi (whole countdowns in 0 .. FLIP_WINDOW)";
+        else if (!(isfinite(CARR(B, A_RLO)[i]) && isfinite(CARR(B, A_RHI)[i])))
+            bad = "rlo, rhi (finite set-points)";
         if (bad) {
             snprintf(text, sizeof text, "the controller state's supervisor (D25) is not one: channel %d, %s", i + 1,
                      bad);
