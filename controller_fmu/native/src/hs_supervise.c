@@ -154,7 +154,9 @@ static void switch_delay(hs_block *B, int i, int k)
 /* The transitions of channel i: full adaptation to another delay (the bank settled on one
  * not yet failed whose J is DELAY_RATIO times below the delay in use) or to the
  * conservative law (the flip share at FLIP_ON); the conservative law back to full
- * adaptation on the bank's delay after DWELL samples, or for good when that delay failed. */
+ * adaptation on the bank's delay after DWELL samples when that delay is clean (not one of the
+ * bank's two longest, or one that stands out), or for good when that delay failed or, not
+ * clean, the loop is too still for the bank to learn more (else it waits). */
 static void transition(hs_block *B, int i, int K)
 {
     const double *J = CARR(B, A_SJ);
