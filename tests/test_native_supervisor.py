@@ -4,6 +4,7 @@ the delay switch, the conservative law and its return, the conservative law for 
 the whole state included; a block taken in any mode continues bit-identically; a block whose
 supervisor is not one is refused, by the validation and by the step, with the state untouched."""
 import ctypes
+import math
 import json
 import struct
 
@@ -65,18 +66,22 @@ def test_every_sample_of_a_loop_where_it_acts_equals_the_core(lib, case):
     assert seen[1:] == want, seen
 
 
-def test_every_sample_of_a_followed_set_point_equals_the_core(lib):
-    """The loop whose reversals the set-point makes (supervisor_cases.FOLLOWED): the C step from
-    the core's state gives the core's u and whole state on every sample, the excuse included."""
+@pytest.mark.parametrize("excuse", [0.5, math.inf])
+def test_every_sample_of_a_followed_set_point_equals_the_core(lib, excuse):
+    """The loop whose reversals the set-point makes (supervisor_cases.FOLLOWED), with a stretch
+    without adaptation: the C step from the core's state gives the core's u and whole state on
+    every sample.  With D24's excuse the share stays low; without it (inf) the supervisor acts."""
     from supervisor_cases import FOLLOWED
     plant, params, samples, period, amp = FOLLOWED
-    cfg = ControllerConfig.default(1, seed=0, delay_max=8)
+    cfg = ControllerConfig.default(1, seed=0, delay_max=8, reversal_excuse=excuse)
     py, c, p = HyperstableController(cfg), NativeController(lib, cfg), plants.create(plant, **params)
     R = square(samples, period, high=amp, low=-amp)
-    both, flip = 0, 0.0
+    both, flip, modes = 0, 0.0, set()
     for k in range(samples):
         y = np.array(p.y, dtype=float)
+        py.adapt = not 600 <= k < 700
         before = py.get_state()
+        before["adapt"] = py.adapt
         u = py.step(R[k], y)
         c.load_core_state(before)
         np.testing.assert_allclose(c.step(R[k], y), u, rtol=TOL, atol=TOL, err_msg=f"sample {k}: u")
@@ -85,9 +90,12 @@ def test_every_sample_of_a_followed_set_point_equals_the_core(lib):
             np.testing.assert_allclose(got[key], np.ravel(after[key]), rtol=TOL, atol=TOL, err_msg=f"{k}: {key}")
         both += bool(got["flo"][0] > 0 and got["fhi"][0] > 0)
         flip = max(flip, float(got["flip"][0]))
+        modes.add(float(got["mode"][0]))
         p.step(u, 1.0)
-    # both limits within the window on most samples, yet the share stayed low: the excuse acted
-    assert both > 0.7 * samples and flip < 0.1, (both, flip)
+    if excuse == 0.5:   # both limits within the window on most samples, yet the share stayed low
+        assert both > 0.7 * samples and flip < 0.1 and modes == {0.0}, (both, flip, modes)
+    else:
+        assert 1.0 in modes, modes
 
 
 @pytest.mark.parametrize("case", list(CASES))
@@ -212,6 +220,34 @@ def test_a_switch_the_evidence_refuses_is_refused_alike(lib, scenario, seed, kin
             refused["wait"] += 1
         p.step(u, sc.Ts)
     assert refused[kind] > 0, refused
+
+
+@pytest.mark.parametrize("key, value", [("rlo", math.nan), ("rhi", math.inf), ("rlo", -math.inf)])
+def test_a_kept_set_point_that_is_not_finite_is_refused(lib, key, value):
+    """rlo, rhi (the set-points D25's excuse keeps) not finite: the block's validation names the
+    array and the value, set_block refuses it (the target untouched), the step refuses it, and
+    the core's set_state refuses the same state."""
+    cfg = ControllerConfig.default(1, seed=0, delay_max=8)
+    c, R, p = NativeController(lib, cfg), square(300, 100), plants.create("dead_time", delay=3.0)
+    for k in range(300):
+        p.step(c.step(R[k], p.y), 1.0)
+    bad = _patch_array(c, c.block(), key, 0, value)
+    target = NativeController(lib, cfg)
+    before = target.block()
+    msg = target.validate(bad)
+    assert f"{key}[0] = " in msg and "finite" in msg, msg
+    with pytest.raises(ValueError):
+        target.set_block(bad)
+    assert target.block() == before
+    _array(c, key)[0] = value
+    held = c.block()
+    with pytest.raises(ValueError, match=key):
+        c.step([1.0], [0.0])
+    assert c.block() == held
+    state = HyperstableController(cfg).get_state()
+    state[key][0] = value
+    with pytest.raises(ValueError, match=key):
+        HyperstableController(cfg).set_state(state)
 
 
 def test_two_channels_that_want_two_delays_equal_the_core(lib):

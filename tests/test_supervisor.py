@@ -140,12 +140,12 @@ def test_the_evidence_and_the_conservative_gain():
     bank's model and its bounds."""
     lo, hi = np.array([-5.0]), np.array([5.0])
 
-    def shares(seq, refs=None, e=1.0, excuse=0.5):
+    def shares(seq, refs=None, e=1.0, excuse=0.5, smooth=0.0):
         flo, fhi, rlo, rhi, hits = np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1), []
         for k, u in enumerate(seq):
             r = np.array([0.0 if refs is None else refs[k]])
             flo, fhi, rlo, rhi = flip_recent(np.array([u]), flo, fhi, rlo, rhi, r, lo, hi)
-            hits.append(bool(flipped(flo, fhi, rlo, rhi, r, np.array([e]), excuse)[0]))
+            hits.append(bool(flipped(flo, fhi, rlo, rhi, r, np.array([e]), excuse, np.array([smooth]))[0]))
         return hits
     assert FLIP_WINDOW == 8
     # u_max then u_min: flips while both lie within the last 8 samples
@@ -159,6 +159,9 @@ def test_the_evidence_and_the_conservative_gain():
     assert not any(shares([5.0, -5.0] + [0.0] * 8, refs))
     assert shares([5.0, -5.0] + [0.0] * 8, refs, e=2.5) == [False] + [True] * 7 + [False] * 2
     assert shares([5.0, -5.0] + [0.0] * 8, refs, excuse=np.inf) == [False] + [True] * 7 + [False] * 2
+    # on a smooth set-point (D19's c at or above STEP_LIKE) nothing is excused
+    assert shares([5.0, -5.0] + [0.0] * 8, refs, smooth=0.5) == [False] + [True] * 7 + [False] * 2
+    assert not any(shares([5.0, -5.0] + [0.0] * 8, refs, smooth=0.49))
     # a step the other way (up while u went down) excuses nothing
     assert shares([5.0, -5.0] + [0.0] * 8, [0.0, 1.0] + [1.0] * 8) == [False] + [True] * 7 + [False] * 2
     # g = 0.3 / 0.3 = 1, T = 1 / 0.3, k = 3: ki = 1 / (10/3 + 6)
@@ -237,3 +240,19 @@ def test_a_set_point_that_asks_for_both_limits_is_not_a_limit_cycle():
     assert both > 0.7, both
     assert events == [] and np.array_equal(U, runs[0, 0.5][0])
     assert runs[8, np.inf][1][0][1] == 1.0, runs[8, np.inf][1]
+
+def test_a_limit_cycle_under_a_sine_set_point_is_not_excused():
+    """A dead time of 3 with a bank of delays 1 and 2 under a sine of amplitude 3: u cycles
+    between its limits with every reversal towards where the sine is going, so D24's test alone
+    would excuse a third of them and hold the share below the line.  A smooth set-point excuses
+    nothing: the supervisor releases the plant (off it, 44 % of the second half at the limits)."""
+    samples = 3000
+    R = 3.0 * np.sin(2 * np.pi * np.arange(samples) / 100.0)[:, None]
+    share = {}
+    for dm in (2, 0):
+        c = HyperstableController(ControllerConfig.default(1, seed=0, delay_max=dm))
+        U, events = closed_loop(c, "dead_time", dict(delay=3.0), R)
+        share[dm] = float(np.mean(np.abs(U[samples // 2:, 0]) >= 5.0 - 1e-9))
+        if dm:
+            assert [e[1] for e in events][:1] == [1.0], events
+    assert share[0] > 0.3 and share[2] < 0.05, share

@@ -471,6 +471,12 @@ def test_the_local_cluster_listens_on_loopback_only_and_leaves_no_scratch_space(
             listening = [c.laddr for c in me.net_connections("tcp")
                          if c.status == psutil.CONN_LISTEN and c.laddr not in before]
             scratch = list(client.run(lambda dask_worker: dask_worker.local_directory).values())
+            http = client.scheduler_info()["services"]["dashboard"]       # the HTTP server's port
+            import urllib.error
+            import urllib.request
+            assert urllib.request.urlopen(f"http://127.0.0.1:{http}/health", timeout=10).status == 200
+            with pytest.raises(urllib.error.HTTPError, match="404"):       # no dashboard
+                urllib.request.urlopen(f"http://127.0.0.1:{http}/status", timeout=10)
     assert not [w for w in caught if "already in use" in str(w.message)], [str(w.message) for w in caught]
     assert len(listening) >= 4, listening                 # two schedulers and their HTTP servers
     assert all(a.ip == "127.0.0.1" for a in listening), listening

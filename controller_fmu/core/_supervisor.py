@@ -10,11 +10,11 @@ are used.
 """
 from __future__ import annotations
 
-from ._kernels import project
+from ._kernels import project, smoothness
 from .reference.supervise import (A_CAP, AT_LIMIT, BANK_FILTER, BANK_FORGETTING, BANK_LEAD, BANK_LEAD_SAMPLES,
                                   BANK_P0, BANK_P_MAX, BANK_SIZE, CONSERVATIVE, DELAY_RATIO, DWELL, EXCITE, FLIP_MIN,
-                                  FLIP_ON, FLIP_POLE, FLIP_WINDOW, FULL, KI_MAX, KI_MIN, OUTSIDE, SETTLE, failed,
-                                  stands_out, with_failed)
+                                  FLIP_ON, FLIP_POLE, FLIP_WINDOW, FULL, KI_MAX, KI_MIN, OUTSIDE, SETTLE, STEP_LIKE,
+                                  failed, stands_out, with_failed)
 
 __all__ = ["bank_reset", "bank_update", "bank_select", "conservative_gain", "Supervisor"]
 
@@ -95,6 +95,7 @@ class Supervisor:
         self._sign_b = [float(s) for s in c.sign_b]
         self._ab = (c.a_max, ctrl._b_lo, ctrl._b_hi, c.p0)
         self._excuse = float(c.reversal_excuse)
+        self._ref_predict = bool(c.ref_predict)
 
     def step(self, ctrl, r_in: list, y: list) -> None:
         """The end of a sample (after step 8, before the histories move): ``v["u"]`` becomes the
@@ -141,6 +142,9 @@ class Supervisor:
 
     def _excused(self, v: dict, i: int, r: float, e: float) -> bool:
         """Whether the set-point made channel ``i``'s reversal (the reference's ``flipped``)."""
+        c = smoothness(v["rnum"][i], v["rden"][i]) if self._ref_predict else 1.0
+        if not c < STEP_LIKE:
+            return False
         if v["fhi"][i] > v["flo"][i]:
             moved = r - v["rlo"][i]
         else:

@@ -194,7 +194,9 @@ class ReferenceController:
         s["sel"], s["lead"], s["held"] = bank_select(s["bank_J"], s["sel"], s["lead"], s["held"])
         s["flo"], s["fhi"], s["rlo"], s["rhi"] = flip_recent(u, s["flo"], s["fhi"], s["rlo"], s["rhi"], r_in,
                                                              self._u_min, self._u_max)
-        hit = flipped(s["flo"], s["fhi"], s["rlo"], s["rhi"], r_in, r_in - y, c.reversal_excuse)
+        # D19's smoothness of the set-point (1 without ref_predict: no step is known, none excused)
+        smooth = smoothness(s["r_fit"][0], s["r_fit"][1]) if c.ref_predict else np.ones(c.n)
+        hit = flipped(s["flo"], s["fhi"], s["rlo"], s["rhi"], r_in, r_in - y, c.reversal_excuse, smooth)
         s["since"] = s["since"] + 1.0
         s["flip"] = np.where(s["mode"] == FULL, FLIP_POLE * s["flip"] + (1.0 - FLIP_POLE) * hit, s["flip"])
         for i in range(c.n):

@@ -13,7 +13,7 @@ from .estimate import rls_correct
 
 __all__ = ["FULL", "CONSERVATIVE", "OUTSIDE", "BANK_FORGETTING", "BANK_P0", "BANK_P_MAX", "BANK_FILTER",
            "BANK_LEAD", "BANK_LEAD_SAMPLES", "SETTLE", "DWELL", "FLIP_POLE", "FLIP_ON", "FLIP_MIN",
-           "FLIP_WINDOW", "AT_LIMIT", "flip_recent", "DELAY_RATIO",
+           "FLIP_WINDOW", "AT_LIMIT", "STEP_LIKE", "flip_recent", "DELAY_RATIO",
            "KI_MIN", "KI_MAX", "A_CAP", "BANK_SIZE", "bank_reset", "bank_update", "bank_select", "flipped", "conservative_gain",
            "conservative_law", "failed", "with_failed", "check_state", "change_message", "stands_out", "DELAY_NEAR",
            "DELAY_FAR", "EXCITE"]
@@ -41,6 +41,8 @@ FLIP_WINDOW = _K["FLIP_WINDOW"]
 #: ``u`` within ``AT_LIMIT (u_max - u_min)`` of a limit is at it (a law that steers ``u`` onto a
 #: limit lands there to rounding, which the reference, the core and the C step do not share).
 AT_LIMIT = _K["AT_LIMIT"]
+#: A reversal the set-point made is excused only while D19's smoothness is below ``STEP_LIKE``.
+STEP_LIKE = _K["STEP_LIKE"]
 #: A delay the bank selects stands out (:func:`stands_out`): its neighbours' ``J`` at least
 #: ``1 / DELAY_NEAR`` times its own, every other model's at least ``1 / DELAY_FAR`` times.
 DELAY_NEAR, DELAY_FAR = _K["DELAY_NEAR"], _K["DELAY_FAR"]
@@ -103,18 +105,20 @@ def bank_select(J: np.ndarray, sel: np.ndarray, lead: np.ndarray, held: np.ndarr
 
 
 def flipped(flo: np.ndarray, fhi: np.ndarray, rlo: np.ndarray, rhi: np.ndarray, r: np.ndarray, e: np.ndarray,
-            excuse: float) -> np.ndarray:
+            excuse: float, c: np.ndarray) -> np.ndarray:
     """The evidence of the limit cycle, one sample: ``u`` reached both limits within the last
     ``FLIP_WINDOW`` samples (both countdowns of :func:`flip_recent` above 0), and the set-point
-    did not make the reversal: with ``s`` the side reached last (+1 ``u_max``), the set-point has
-    not moved towards it, since ``u`` was at the other limit (``rlo``, ``rhi``), by more than
-    ``excuse |e|`` (D24's test, ``reversal_excuse``; ``inf``: never excused).  Legitimate
-    saturation is one-sided, or follows the set-point, and does not keep a filtered share of
-    these samples high; a limit cycle at a held or slow set-point does."""
+    did not make the reversal.  It made it when it steps (D19's smoothness ``c`` below
+    ``STEP_LIKE``) and, with ``s`` the side reached last (+1 ``u_max``), has moved towards ``s``
+    since ``u`` was at the other limit (``rlo``, ``rhi``) by more than ``excuse |e|`` (D24's
+    test, ``reversal_excuse``; ``inf``: never excused).  On a sine or a ramp nothing is excused:
+    within one swing of a smooth set-point a limit cycle reverses many times, each towards where
+    the set-point is going.  Legitimate saturation is one-sided, or follows the steps of the
+    set-point, and does not keep a filtered share of these samples high."""
     side = np.where(fhi > flo, 1.0, -1.0)
     moved = side * (r - np.where(side > 0.0, rlo, rhi))
     with np.errstate(invalid="ignore"):      # inf * 0 is nan: not excused
-        excused = moved > excuse * np.abs(e)
+        excused = (c < STEP_LIKE) & (moved > excuse * np.abs(e))
     return (flo > 0.0) & (fhi > 0.0) & ~excused
 
 

@@ -280,6 +280,15 @@ static const struct { const char *key; int arr; } STATE_KEYS[] = {
 };
 #undef STATE_KEY
 
+/* The state key of array k (NULL for an array that is no key of the state). */
+static const char *array_key(int k)
+{
+    size_t j;
+    for (j = 0; j < sizeof STATE_KEYS / sizeof STATE_KEYS[0]; j++)
+        if (STATE_KEYS[j].arr == k) return STATE_KEYS[j].key;
+    return NULL;
+}
+
 double *hs_controller_state_array(void *mem, const char *key, size_t *count)
 {
     hs_block *B = (hs_block *)mem;
@@ -365,8 +374,12 @@ static int validate_arrays(const hs_block *B, const hs_config *expected, char *m
         uint64_t q;
         for (q = 0; q < B->len[k]; q++)
             if (!isfinite(v[q])) {
-                snprintf(text, sizeof text, "the controller state holds non-finite values (array %d, entry %lu)",
-                         k, (unsigned long)q);
+                if (array_key(k))
+                    snprintf(text, sizeof text, "the controller state holds a non-finite value: %s[%lu] = %g "
+                             "(allowed: finite numbers)", array_key(k), (unsigned long)q, v[q]);
+                else
+                    snprintf(text, sizeof text, "the controller state holds non-finite values (array %d, entry %lu)",
+                             k, (unsigned long)q);
                 return hs_fail(msg, len, text);
             }
     }

@@ -15,6 +15,7 @@
 #endif
 
 #include "hs_block.h"
+#include "hs_laws.h"
 
 #include <stdio.h>
 
@@ -207,13 +208,14 @@ static void recent(double *flo, double *fhi, double *rlo, double *rhi, double u,
     }
 }
 
-/* A flip (the reference's flipped): both countdowns above 0, and the set-point has not moved
- * towards the side reached last, since u was at the other limit, by more than excuse |e| (D24's
- * test; excuse = inf: inf * 0 is NaN, never excused). */
-static int flips(double flo, double fhi, double rlo, double rhi, double r, double e, double excuse)
+/* A flip (the reference's flipped): both countdowns above 0, and the set-point did not make the
+ * reversal: it made it when it steps (D19's smoothness c below STEP_LIKE) and has moved towards
+ * the side reached last, since u was at the other limit, by more than excuse |e| (D24's test;
+ * excuse = inf: inf * 0 is NaN, never excused). */
+static int flips(double flo, double fhi, double rlo, double rhi, double r, double e, double excuse, double c)
 {
     double moved = fhi > flo ? r - rlo : -(r - rhi);
-    return flo > 0.0 && fhi > 0.0 && !(moved > excuse * fabs(e));
+    return flo > 0.0 && fhi > 0.0 && !(c < HS_STEP_LIKE && moved > excuse * fabs(e));
 }
 
 void hs_supervise(hs_block *B, const double *r, const double *y)
@@ -239,7 +241,8 @@ void hs_supervise(hs_block *B, const double *r, const double *y)
         ARR(B, A_EX)[i] = HS_BANK_FILTER * ARR(B, A_EX)[i] + (1.0 - HS_BANK_FILTER) * du * du;
         if (ARR(B, A_EX)[i] >= HS_EXCITE) bank_update(B, i, y[i], y1[i], K);   /* learns while excited */
         bank_select(B, i, K);
-        hit = flips(*flo, *fhi, *rlo, *rhi, r[i], r[i] - y[i], c->reversal_excuse);
+        hit = flips(*flo, *fhi, *rlo, *rhi, r[i], r[i] - y[i], c->reversal_excuse,
+                    c->ref_predict ? smoothness(CARR(B, A_RNUM)[i], CARR(B, A_RDEN)[i]) : 1.0);
         ARR(B, A_SINCE)[i] += 1.0;
         if (mode[i] == HS_SUP_FULL)
             ARR(B, A_FLIP)[i] = HS_FLIP_POLE * ARR(B, A_FLIP)[i] + (1.0 - HS_FLIP_POLE) * (hit ? 1.0 : 0.0);
