@@ -110,8 +110,8 @@ class Supervisor:
                 k = int(sel_l[i])
                 ki = conservative_gain(th[3 * k - 3][i], th[3 * k - 2][i], float(k), sb)
                 u_l[i] = min(max(uh[0][i] + ki * sb * (r_in[i] - y[i]), lo[i]), hi[i])
+            self._recent(v, i, u_l[i], r_in[i], lo[i], hi[i])     # on every sample, as the C step
             if not active:
-                self._recent(v, i, u_l[i], r_in[i], lo[i], hi[i])
                 continue
             u, u1 = u_l[i], uh[0][i]
             du = (u - u1) / (hi[i] - lo[i])
@@ -119,7 +119,6 @@ class Supervisor:
             if v["ex"][i] >= EXCITE:          # the bank learns while the loop is excited
                 bank_update(th, v["sP"], v["sJ"], i, y[i], v["y1"][i], uh, K)
             sel_l[i], v["lead"][i], v["held"][i] = bank_select(v["sJ"], i, K, sel_l[i], v["lead"][i], v["held"][i])
-            self._recent(v, i, u, r_in[i], lo[i], hi[i])
             hit = v["flo"][i] > 0.0 and v["fhi"][i] > 0.0 and not self._excused(v, i, r_in[i], r_in[i] - y[i])
             v["since"][i] += 1.0
             if mode[i] == FULL:

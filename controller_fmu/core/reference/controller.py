@@ -179,9 +179,10 @@ class ReferenceController:
         model = bank[sel - 1, n_ch]                       # the selected model of each channel
         ki = conservative_gain(model[:, 0], model[:, 1], sel, sb)
         u = np.where(s["mode"] > FULL, conservative_law(u_hist[0], ki, sb, r_in - y, self._u_min, self._u_max), u)
+        # the countdowns of the limits reached move on every sample (before the bank, as the C step)
+        s["flo"], s["fhi"], s["rlo"], s["rhi"] = flip_recent(u, s["flo"], s["fhi"], s["rlo"], s["rhi"], r_in,
+                                                             self._u_min, self._u_max)
         if not (self.adapt and self.t > 0):
-            s["flo"], s["fhi"], s["rlo"], s["rhi"] = flip_recent(u, s["flo"], s["fhi"], s["rlo"], s["rhi"], r_in,
-                                                                 self._u_min, self._u_max)
             return u
         # the excitation: the bank learns only while the loop is excited
         du = (u - u_hist[0]) / (self._u_max - self._u_min)
@@ -192,8 +193,6 @@ class ReferenceController:
         s["bank_P"] = np.where(excited[None, :, None, None], P_b, s["bank_P"])
         s["bank_J"] = np.where(excited[None, :], J_b, s["bank_J"])
         s["sel"], s["lead"], s["held"] = bank_select(s["bank_J"], s["sel"], s["lead"], s["held"])
-        s["flo"], s["fhi"], s["rlo"], s["rhi"] = flip_recent(u, s["flo"], s["fhi"], s["rlo"], s["rhi"], r_in,
-                                                             self._u_min, self._u_max)
         # D19's smoothness of the set-point (1 without ref_predict: no step is known, none excused)
         smooth = smoothness(s["r_fit"][0], s["r_fit"][1]) if c.ref_predict else np.ones(c.n)
         hit = flipped(s["flo"], s["fhi"], s["rlo"], s["rhi"], r_in, r_in - y, c.reversal_excuse, smooth)
@@ -219,15 +218,14 @@ class ReferenceController:
                 s["mode"][i], s["since"][i], s["flip"][i] = CONSERVATIVE, 0.0, 0.0
                 return 0.5 * (self._u_min[i] + self._u_max[i])
         elif s["mode"][i] == CONSERVATIVE and s["since"][i] >= DWELL and s["held"][i] >= SETTLE:
-            if failed(s["failed"][i], k):
-                s["mode"][i] = OUTSIDE       # the bank settled on a delay that failed: for good
-                s["since"][i] = 0.0
-            elif k >= depth(c) - 1 and not stands_out(J, k, depth(c)) and s["ex"][i] < EXCITE:
-                # one of the bank's two longest delays (its guard) that does not stand out, and too
-                # still a loop for the bank to learn more: no delay it holds fits -- for good
+            # clean: not one of the bank's two longest delays (its guard), or one that stands out
+            clean = k < depth(c) - 1 or stands_out(J, k, depth(c))
+            if failed(s["failed"][i], k) or (not clean and s["ex"][i] < EXCITE):
+                # the bank settled on a delay that failed, or on its edge with the loop too still
+                # for it to learn more: no delay it holds fits -- for good
                 s["mode"][i] = OUTSIDE
                 s["since"][i] = 0.0
-            elif k < depth(c) - 1 or stands_out(J, k, depth(c)):    # else wait
+            elif clean:                      # else wait
                 # back to full adaptation with the bank's delay, the adaptive parts afresh
                 self._switch(i, k, theta, P)
                 s["mode"][i] = FULL

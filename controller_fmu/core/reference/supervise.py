@@ -36,7 +36,7 @@ BANK_LEAD, BANK_LEAD_SAMPLES = _K["BANK_LEAD"], _K["BANK_LEAD_SAMPLES"]
 #: least ``DWELL`` samples.
 SETTLE, DELAY_RATIO, FLIP_POLE, FLIP_ON, FLIP_MIN, DWELL = (_K["SETTLE"], _K["DELAY_RATIO"], _K["FLIP_POLE"],
                                                            _K["FLIP_ON"], _K["FLIP_MIN"], _K["DWELL"])
-#: A flip: ``u`` at one limit with the other reached within ``FLIP_WINDOW`` samples before.
+#: A flip: ``u`` reached both limits within the last ``FLIP_WINDOW`` samples (:func:`flipped`).
 FLIP_WINDOW = _K["FLIP_WINDOW"]
 #: ``u`` within ``AT_LIMIT (u_max - u_min)`` of a limit is at it (a law that steers ``u`` onto a
 #: limit lands there to rounding, which the reference, the core and the C step do not share).
@@ -228,9 +228,9 @@ def change_message(channel: int, sample: int, mode0: int, delay0: int, mode1: in
                    settled: int, settled_failed: bool) -> str:
     """The one-line message of a change of ``channel`` (0-based) at ``sample`` from ``mode0``,
     ``delay0`` to ``mode1``, ``delay1`` (the delay in use), ``settled`` the delay the channel's
-    bank selects, ``settled_failed`` whether it failed before: the evidence and the action.  Both FMUs log it (category
-    ``logStatusWarning``), the native one through ``hs_controller_supervisor_message``, which
-    writes the same text."""
+    bank selects, ``settled_failed`` whether it failed before: the evidence and the action.  Both
+    FMUs log it (category ``logStatusWarning``), the native one through
+    ``hs_controller_supervisor_message``, which writes the same text."""
     if mode0 == FULL and mode1 == CONSERVATIVE:
         what = (f"evidence: u flips between u_min and u_max (a limit cycle) with delay {delay0}; action: the "
                 f"conservative integral law (mode 1), u to the middle of its range")
